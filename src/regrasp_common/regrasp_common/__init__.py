@@ -1,0 +1,1 @@
+"""Shared models of regrasp: robot, objects, SE(3) math, names and conversions."""

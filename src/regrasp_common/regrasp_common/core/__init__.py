@@ -1,0 +1,1 @@
+"""ROS-free algorithms and models (numpy, scipy, trimesh, pybullet only; never rclpy)."""

@@ -1,0 +1,276 @@
+"""Signed distance field of an object on a regular grid, with trilinear lookups.
+
+The observation model and the planners query distances to the object many thousand
+times per update, so exact mesh queries (~100 us per point) are replaced by a grid built
+once per mesh and cached on disk (``object_model.load_object``). Exact queries are for tests.
+
+Sign convention: negative inside the object, positive outside. Distances are in metres,
+in the object frame.
+
+How ``DistanceField.build`` works:
+
+* **Magnitude**: distance from each grid node to the nearest of ``num_samples`` points
+  sampled on the surface (``scipy.spatial.cKDTree``). This overestimates the true
+  distance by at most about the gap between samples (sub-millimetre for a mug with 200k
+  samples). Samples lying inside another connected body of the mesh are dropped first,
+  so that the internal faces of overlapping convex pieces (pybullet_data's
+  ``mug_col.obj`` is six such pieces) do not count as surface.
+* **Sign**: the generalised winding number of the whole mesh, thresholded at 1/2. It is
+  the sum of the winding numbers of the bodies, so it is right for unions of overlapping
+  closed bodies, where ray-parity ``contains`` is not. It is evaluated only on the nodes
+  near the surface (``dist <= band``) and on one node of every connected region of the
+  remaining nodes: two 6-neighbours both farther than ``spacing / 2`` from the surface
+  cannot be separated by it, so the sign is constant on such a region.
+* **Normals**: the gradient of the grid by central differences (``np.gradient``),
+  interpolated trilinearly like the distance and normalised.
+
+Outside the grid box a lookup is clamped to the box and extended: with ``c`` the clamped
+point, ``d`` and ``n`` the field there, the result is ``|p - c + d n|``, the distance to
+the estimated closest surface point ``c - d n``. It is continuous at the box border and
+never the clamped (too small) border value.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from regrasp_common.core.errors import InvalidInputError, ModelError
+
+FloatArray = NDArray[np.float64]
+logger = logging.getLogger(__name__)
+
+FIELD_FORMAT_VERSION = 1
+"""Bumped whenever ``build`` changes what it computes; part of the on-disk cache key."""
+
+_WINDING_CHUNK = 2_000_000
+"""Point-triangle pairs evaluated per numpy chunk in ``winding_number`` (memory bound)."""
+
+
+def winding_number(mesh: trimesh.Trimesh, points: ArrayLike) -> FloatArray:
+    """Generalised winding number of ``mesh`` at ``points`` (N, 3) [m] -> (N,).
+
+    About 1 inside a closed outward-oriented body, 0 outside, 1/2 on its surface, and
+    the sum over the bodies for a union of overlapping closed bodies. Cost O(N F) for F
+    faces (Van Oosterom & Strackee solid angles, chunked numpy).
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    tris = np.asarray(mesh.triangles, dtype=np.float64)
+    out = np.zeros(len(pts))
+    if len(tris) == 0 or len(pts) == 0:
+        return out
+    chunk = max(1, _WINDING_CHUNK // len(tris))
+    for start in range(0, len(pts), chunk):
+        p = pts[start:start + chunk, None, :]
+        a, b, c = tris[None, :, 0] - p, tris[None, :, 1] - p, tris[None, :, 2] - p
+        la, lb, lc = (np.linalg.norm(v, axis=-1) for v in (a, b, c))
+        det = np.einsum("pfi,pfi->pf", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("pfi,pfi->pf", a, b) * lc
+               + np.einsum("pfi,pfi->pf", b, c) * la + np.einsum("pfi,pfi->pf", c, a) * lb)
+        out[start:start + chunk] = np.arctan2(det, den).sum(axis=1) / (2.0 * np.pi)
+    return out
+
+
+def _face_components(mesh: trimesh.Trimesh) -> NDArray[np.int64]:
+    """Label (F,) of the edge-connected body each face belongs to."""
+    adjacency = np.asarray(mesh.face_adjacency, dtype=np.int64).reshape(-1, 2)
+    n = len(mesh.faces)
+    graph = coo_matrix((np.ones(len(adjacency)), (adjacency[:, 0], adjacency[:, 1])), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    return np.asarray(labels, dtype=np.int64)
+
+
+def _exterior_samples(mesh: trimesh.Trimesh, num_samples: int, seed: int) -> FloatArray:
+    """Surface samples (S, 3) [m], without those inside another body of the mesh."""
+    samples, face_index = trimesh.sample.sample_surface(mesh, num_samples, seed=seed)
+    samples = np.asarray(samples, dtype=np.float64)
+    labels = _face_components(mesh)
+    if labels.max() == 0:
+        return samples
+    sample_body = labels[face_index]
+    keep = np.ones(len(samples), dtype=bool)
+    for body in range(labels.max() + 1):
+        others = mesh.submesh([np.flatnonzero(labels != body)], append=True)
+        lo, hi = others.bounds
+        candidates = np.flatnonzero((sample_body == body)
+                                    & np.all((samples >= lo) & (samples <= hi), axis=1))
+        if len(candidates):
+            keep[candidates] = winding_number(others, samples[candidates]) < 0.5
+    logger.debug("dropped %d of %d surface samples inside other bodies",
+                 int((~keep).sum()), len(samples))
+    return samples[keep]
+
+
+@dataclass(frozen=True, eq=False)
+class DistanceField:
+    """Signed distance grid of an object, negative inside, in the object frame."""
+
+    origin: FloatArray
+    """Position of node (0, 0, 0) in the object frame [m], shape (3,)."""
+    spacing: float
+    """Distance between neighbouring nodes [m]."""
+    values: NDArray[np.float32]
+    """Signed distance at the nodes [m], shape (nx, ny, nz); node (i, j, k) sits at
+    ``origin + spacing * (i, j, k)``."""
+    _table: NDArray[np.float32] = field(init=False, repr=False)
+    """Distance and its gradient per node, shape (nx, ny, nz, 4) (derived)."""
+
+    def __post_init__(self) -> None:
+        origin = np.asarray(self.origin, dtype=np.float64).reshape(-1)
+        values = np.asarray(self.values, dtype=np.float32)
+        if origin.shape != (3,) or not np.all(np.isfinite(origin)):
+            raise InvalidInputError(f"origin must be a finite 3-vector, got {self.origin!r}")
+        if not (np.isfinite(self.spacing) and self.spacing > 0.0):
+            raise InvalidInputError(f"spacing must be positive, got {self.spacing}")
+        if values.ndim != 3 or min(values.shape) < 2:
+            raise InvalidInputError(f"values must be a 3-D grid at least 2 nodes wide, got {values.shape}")
+        if not np.all(np.isfinite(values)):
+            raise InvalidInputError("values must be finite")
+        gradient = np.gradient(values, float(self.spacing))
+        table = np.stack([values, *gradient], axis=-1).astype(np.float32)
+        for array in (origin, values, table):
+            array.setflags(write=False)
+        object.__setattr__(self, "origin", origin)
+        object.__setattr__(self, "spacing", float(self.spacing))
+        object.__setattr__(self, "values", values)
+        object.__setattr__(self, "_table", table)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """Number of nodes per axis (nx, ny, nz)."""
+        nx, ny, nz = self.values.shape
+        return nx, ny, nz
+
+    @property
+    def bounds(self) -> FloatArray:
+        """Corners of the grid box [m], shape (2, 3): (min, max)."""
+        upper = self.origin + self.spacing * (np.asarray(self.shape) - 1)
+        return np.stack([self.origin, upper])
+
+    @classmethod
+    def build(cls, mesh: trimesh.Trimesh, *, spacing: float = 0.003, padding: float = 0.12,
+              num_samples: int = 200_000, seed: int = 0) -> DistanceField:
+        """Build the field of ``mesh`` (see the module docstring for the method).
+
+        Args:
+            mesh: closed (or a union of overlapping closed bodies), outward oriented.
+            spacing: node spacing [m].
+            padding: margin around the mesh bounds [m]; keep it above the largest
+                distance at which lookups must be accurate (0.10 m for the
+                observation model).
+            num_samples: surface samples for the distance magnitude.
+            seed: seed of the surface sampling.
+        """
+        if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+            raise ModelError("a distance field needs a triangle mesh with faces")
+        if not (spacing > 0.0 and padding >= 0.0 and num_samples > 0):
+            raise InvalidInputError(
+                f"need spacing > 0, padding >= 0 and num_samples > 0, got {spacing}, {padding}, {num_samples}")
+        lo = mesh.bounds[0] - padding
+        shape = np.ceil((mesh.bounds[1] - mesh.bounds[0] + 2.0 * padding) / spacing).astype(int) + 1
+        axes = [lo[i] + spacing * np.arange(shape[i]) for i in range(3)]
+        nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+        samples = _exterior_samples(mesh, num_samples, seed)
+        dist, _ = cKDTree(samples).query(nodes, workers=-1)
+
+        sample_gap = float(np.sqrt(mesh.area / len(samples)))
+        band = dist <= max(spacing, 0.5 * spacing + 3.0 * sample_gap)
+        inside = np.zeros(len(nodes), dtype=bool)
+        inside[band] = np.abs(winding_number(mesh, nodes[band])) > 0.5
+        labels, count = ndimage.label(~band.reshape(shape))
+        labels = labels.reshape(-1)
+        if count:
+            _, first = np.unique(labels, return_index=True)
+            first = first[1:] if labels[first[0]] == 0 else first
+            region_inside = np.zeros(count + 1, dtype=bool)
+            region_inside[labels[first]] = np.abs(winding_number(mesh, nodes[first])) > 0.5
+            inside[~band] = region_inside[labels[~band]]
+        values = np.where(inside, -dist, dist).reshape(shape).astype(np.float32)
+        logger.info("built a %s distance field (spacing %.4f m, %d band nodes, %d regions)",
+                    tuple(shape), spacing, int(band.sum()), count)
+        return cls(origin=lo, spacing=spacing, values=values)
+
+    def _lookup(self, points: ArrayLike, channels: slice) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Trilinear lookup at the points clamped to the box.
+
+        Returns (interpolated channels (N, C), clamped points (N, 3), flat points (N, 3)).
+        """
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.shape[-1:] != (3,):
+            raise InvalidInputError(f"points must have shape (..., 3), got {pts.shape}")
+        flat = pts.reshape(-1, 3)
+        bounds = self.bounds
+        clamped = np.clip(flat, bounds[0], bounds[1])
+        u = (clamped - self.origin) / self.spacing
+        upper = np.asarray(self.shape) - 2
+        i0 = np.clip(np.floor(u).astype(np.int64), 0, upper)
+        t = u - i0
+        table = self._table[..., channels]
+        result = np.zeros((len(flat), table.shape[-1]))
+        for corner in range(8):
+            offset = np.array([(corner >> 2) & 1, (corner >> 1) & 1, corner & 1])
+            idx = i0 + offset
+            weight = np.prod(np.where(offset == 1, t, 1.0 - t), axis=1)
+            result += weight[:, None] * table[idx[:, 0], idx[:, 1], idx[:, 2]]
+        return result, clamped, flat
+
+    def distance(self, points: ArrayLike) -> FloatArray:
+        """Signed distance [m] at points (..., 3) in the object frame -> (...)."""
+        pts = np.asarray(points, dtype=np.float64)
+        values, clamped, flat = self._lookup(pts, slice(0, 4))
+        return self._extend(values, clamped, flat)[0].reshape(pts.shape[:-1])
+
+    def query(self, points: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Signed distance and outward unit normal at points (..., 3) [m].
+
+        Returns:
+            distances (...) [m] and normals (..., 3), unit vectors along the field
+            gradient (outward). Where the gradient vanishes the normal is +z.
+        """
+        pts = np.asarray(points, dtype=np.float64)
+        values, clamped, flat = self._lookup(pts, slice(0, 4))
+        dist, normals = self._extend(values, clamped, flat)
+        return dist.reshape(pts.shape[:-1]), normals.reshape(pts.shape)
+
+    @staticmethod
+    def _extend(values: FloatArray, clamped: FloatArray, flat: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Normalise the gradient and extend distances of points outside the box."""
+        dist = values[:, 0].copy()
+        grad = values[:, 1:4]
+        norm = np.linalg.norm(grad, axis=1)
+        normals = np.tile(np.array([0.0, 0.0, 1.0]), (len(dist), 1))
+        ok = norm > 1e-9
+        normals[ok] = grad[ok] / norm[ok, None]
+        outside = np.any(flat != clamped, axis=1)
+        if np.any(outside):
+            v = flat[outside] - clamped[outside] + dist[outside, None] * normals[outside]
+            length = np.linalg.norm(v, axis=1)
+            dist[outside] = length
+            normals[outside] = v / np.maximum(length, 1e-12)[:, None]
+        return dist, normals
+
+    def save(self, path: str | Path) -> None:
+        """Write the field to an ``.npz`` file."""
+        np.savez_compressed(Path(path), version=FIELD_FORMAT_VERSION, origin=self.origin,
+                            spacing=self.spacing, values=self.values)
+
+    @classmethod
+    def load(cls, path: str | Path) -> DistanceField:
+        """Read a field written by ``save``; raises ``ModelError`` if unreadable."""
+        try:
+            with np.load(Path(path)) as data:
+                if int(data["version"]) != FIELD_FORMAT_VERSION:
+                    raise ModelError(f"{path}: field format {int(data['version'])}, expected {FIELD_FORMAT_VERSION}")
+                return cls(origin=data["origin"], spacing=float(data["spacing"]), values=data["values"])
+        except (OSError, KeyError, ValueError) as error:
+            raise ModelError(f"cannot load a distance field from {path}: {error}") from error
