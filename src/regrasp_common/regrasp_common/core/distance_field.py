@@ -35,6 +35,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import trimesh
@@ -52,7 +53,7 @@ logger = logging.getLogger(__name__)
 FIELD_FORMAT_VERSION = 1
 """Bumped whenever ``build`` changes what it computes; part of the on-disk cache key."""
 
-_WINDING_CHUNK = 2_000_000
+_WINDING_CHUNK = 20_000
 """Point-triangle pairs evaluated per numpy chunk in ``winding_number`` (memory bound)."""
 
 
@@ -68,14 +69,16 @@ def winding_number(mesh: trimesh.Trimesh, points: ArrayLike) -> FloatArray:
     out = np.zeros(len(pts))
     if len(tris) == 0 or len(pts) == 0:
         return out
+    corners = [tris[:, k, :].T[:, None, :] for k in range(3)]  # 3 x (3, 1, F)
     chunk = max(1, _WINDING_CHUNK // len(tris))
     for start in range(0, len(pts), chunk):
-        p = pts[start:start + chunk, None, :]
-        a, b, c = tris[None, :, 0] - p, tris[None, :, 1] - p, tris[None, :, 2] - p
-        la, lb, lc = (np.linalg.norm(v, axis=-1) for v in (a, b, c))
-        det = np.einsum("pfi,pfi->pf", a, np.cross(b, c))
-        den = (la * lb * lc + np.einsum("pfi,pfi->pf", a, b) * lc
-               + np.einsum("pfi,pfi->pf", b, c) * la + np.einsum("pfi,pfi->pf", c, a) * lb)
+        p = pts[start:start + chunk].T[:, :, None]  # (3, P, 1)
+        a, b, c = (corner - p for corner in corners)  # (3, P, F) each
+        la, lb, lc = (np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) for v in (a, b, c))
+        det = (a[0] * (b[1] * c[2] - b[2] * c[1]) + a[1] * (b[2] * c[0] - b[0] * c[2])
+               + a[2] * (b[0] * c[1] - b[1] * c[0]))
+        den = (la * lb * lc + (a * b).sum(axis=0) * lc + (b * c).sum(axis=0) * la
+               + (c * a).sum(axis=0) * lb)
         out[start:start + chunk] = np.arctan2(det, den).sum(axis=1) / (2.0 * np.pi)
     return out
 
@@ -89,25 +92,100 @@ def _face_components(mesh: trimesh.Trimesh) -> NDArray[np.int64]:
     return np.asarray(labels, dtype=np.int64)
 
 
-def _exterior_samples(mesh: trimesh.Trimesh, num_samples: int, seed: int) -> FloatArray:
-    """Surface samples (S, 3) [m], without those inside another body of the mesh."""
+def _inside_body(body: trimesh.Trimesh, points: FloatArray) -> NDArray[np.bool_]:
+    """Whether points (N, 3) are strictly inside the closed ``body``.
+
+    Convex bodies (the pieces of a convex decomposition) use their face planes, others
+    the winding number.
+    """
+    if body.is_convex:
+        offsets = np.einsum("fi,fi->f", body.face_normals, body.triangles[:, 0])
+        return np.all(points @ body.face_normals.T < offsets - 1e-9, axis=1)
+    return np.abs(winding_number(body, points)) > 0.5
+
+
+def _exterior_samples(mesh: trimesh.Trimesh, num_samples: int,
+                      seed: int) -> tuple[FloatArray, FloatArray]:
+    """Surface samples (S, 3) [m] and their face normals (S, 3), without the samples
+    inside another body of the mesh."""
     samples, face_index = trimesh.sample.sample_surface(mesh, num_samples, seed=seed)
     samples = np.asarray(samples, dtype=np.float64)
+    normals = np.asarray(mesh.face_normals[face_index], dtype=np.float64)
     labels = _face_components(mesh)
     if labels.max() == 0:
-        return samples
+        return samples, normals
     sample_body = labels[face_index]
     keep = np.ones(len(samples), dtype=bool)
-    for body in range(labels.max() + 1):
-        others = mesh.submesh([np.flatnonzero(labels != body)], append=True)
-        lo, hi = others.bounds
-        candidates = np.flatnonzero((sample_body == body)
+    bodies = [mesh.submesh([np.flatnonzero(labels == k)], append=True) for k in range(labels.max() + 1)]
+    for k, body in enumerate(bodies):
+        lo, hi = body.bounds
+        candidates = np.flatnonzero((sample_body != k) & keep
                                     & np.all((samples >= lo) & (samples <= hi), axis=1))
         if len(candidates):
-            keep[candidates] = winding_number(others, samples[candidates]) < 0.5
+            keep[candidates] = ~_inside_body(body, samples[candidates])
     logger.debug("dropped %d of %d surface samples inside other bodies",
                  int((~keep).sum()), len(samples))
-    return samples[keep]
+    return samples[keep], normals[keep]
+
+
+def _unsigned_distances(samples: FloatArray, lo: FloatArray, shape: NDArray[np.int64],
+                        spacing: float) -> tuple[FloatArray, NDArray[np.int64]]:
+    """Distance from every grid node to the surface samples [m], flat (N,), and the
+    index of the nearest sample of the seed nodes (-1 elsewhere), flat (N,).
+
+    Seed nodes (within two nodes, Chebyshev, of a sample's node) query all samples. The
+    others take the smaller of two upper bounds: the distance to the closest sample of
+    their nearest seed node (``distance_transform_edt`` indices; good a few nodes away
+    from the seeds) and the distance to the nearest of a subsample with one sample per
+    ``2 * spacing`` cell (good far away, where its lateral error matters little). Each
+    candidate is a surface sample, so no distance is underestimated.
+    """
+    grid = tuple(int(n) for n in shape)
+    cell = np.clip(np.rint((samples - lo) / spacing).astype(np.int64), 0, np.asarray(shape) - 1)
+    occupied = np.zeros(grid, dtype=bool)
+    occupied[cell[:, 0], cell[:, 1], cell[:, 2]] = True
+    seeds = ndimage.binary_dilation(occupied, structure=np.ones((5, 5, 5), dtype=bool))
+    seed_index = np.flatnonzero(seeds)
+    nodes = lo + spacing * np.stack(np.indices(grid), axis=-1).reshape(-1, 3)
+    seed_dist, seed_nearest = cKDTree(samples).query(nodes[seed_index], workers=-1)
+    nearest = np.full(len(nodes), -1, dtype=np.int64)
+    nearest[seed_index] = seed_nearest
+    dist = np.zeros(len(nodes))
+    dist[seed_index] = seed_dist
+
+    rest = np.flatnonzero(~seeds.reshape(-1))
+    if len(rest):
+        source = ndimage.distance_transform_edt(~seeds, return_distances=False, return_indices=True)
+        source_flat = np.ravel_multi_index(tuple(source), grid).reshape(-1)[rest]
+        via_seed = np.linalg.norm(nodes[rest] - samples[nearest[source_flat]], axis=1)
+        _, coarse_first = np.unique(np.floor(samples / (2.0 * spacing)).astype(np.int64),
+                                    axis=0, return_index=True)
+        coarse, _ = cKDTree(samples[coarse_first]).query(nodes[rest], workers=-1)
+        dist[rest] = np.minimum(via_seed, coarse)
+    return dist, nearest
+
+
+def _signs_inside(mesh: trimesh.Trimesh, nodes: FloatArray, samples: FloatArray,
+                  sample_normals: FloatArray, nearest: NDArray[np.int64],
+                  dist: FloatArray) -> NDArray[np.bool_]:
+    """Whether the nodes (K, 3) near the surface are inside.
+
+    A node whose offset from its nearest sample lies well along that sample's face
+    normal (|cos| > 0.9) and is longer than 3 sample gaps takes the side that normal
+    shows; the rest use the winding number of the whole mesh.
+    """
+    offset = nodes - samples[nearest]
+    along = np.einsum("ij,ij->i", offset, sample_normals[nearest])
+    clear = (np.abs(along) > 0.9 * dist) & (dist > 3.0 * _sample_gap(mesh, len(samples)))
+    inside = along < 0.0
+    unclear = np.flatnonzero(~clear)
+    inside[unclear] = np.abs(winding_number(mesh, nodes[unclear])) > 0.5
+    return inside
+
+
+def _sample_gap(mesh: trimesh.Trimesh, count: int) -> float:
+    """Typical distance between neighbouring surface samples [m]."""
+    return float(np.sqrt(mesh.area / max(count, 1)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -180,30 +258,32 @@ class DistanceField:
         axes = [lo[i] + spacing * np.arange(shape[i]) for i in range(3)]
         nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
-        samples = _exterior_samples(mesh, num_samples, seed)
-        dist, _ = cKDTree(samples).query(nodes, workers=-1)
+        samples, sample_normals = _exterior_samples(mesh, num_samples, seed)
+        if _sample_gap(mesh, len(samples)) > 0.25 * spacing:
+            logger.warning("%d surface samples are sparse for a %.4f m grid; raise num_samples",
+                           len(samples), spacing)
+        dist, nearest = _unsigned_distances(samples, lo, shape, spacing)
 
-        sample_gap = float(np.sqrt(mesh.area / len(samples)))
-        band = dist <= max(spacing, 0.5 * spacing + 3.0 * sample_gap)
+        band = dist <= spacing
         inside = np.zeros(len(nodes), dtype=bool)
-        inside[band] = np.abs(winding_number(mesh, nodes[band])) > 0.5
+        inside[band] = _signs_inside(mesh, nodes[band], samples, sample_normals, nearest[band], dist[band])
         labels, count = ndimage.label(~band.reshape(shape))
         labels = labels.reshape(-1)
         if count:
             _, first = np.unique(labels, return_index=True)
-            first = first[1:] if labels[first[0]] == 0 else first
+            first = first[labels[first] > 0]
             region_inside = np.zeros(count + 1, dtype=bool)
             region_inside[labels[first]] = np.abs(winding_number(mesh, nodes[first])) > 0.5
             inside[~band] = region_inside[labels[~band]]
         values = np.where(inside, -dist, dist).reshape(shape).astype(np.float32)
         logger.info("built a %s distance field (spacing %.4f m, %d band nodes, %d regions)",
-                    tuple(shape), spacing, int(band.sum()), count)
+                    tuple(int(n) for n in shape), spacing, int(band.sum()), count)
         return cls(origin=lo, spacing=spacing, values=values)
 
-    def _lookup(self, points: ArrayLike, channels: slice) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Trilinear lookup at the points clamped to the box.
+    def _lookup(self, points: ArrayLike, channels: Literal[1, 4]) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Trilinear lookup of the first ``channels`` table channels at the clamped points.
 
-        Returns (interpolated channels (N, C), clamped points (N, 3), flat points (N, 3)).
+        Returns (interpolated channels (N, channels), clamped points (N, 3), points (N, 3)).
         """
         pts = np.asarray(points, dtype=np.float64)
         if pts.shape[-1:] != (3,):
@@ -212,23 +292,32 @@ class DistanceField:
         bounds = self.bounds
         clamped = np.clip(flat, bounds[0], bounds[1])
         u = (clamped - self.origin) / self.spacing
-        upper = np.asarray(self.shape) - 2
-        i0 = np.clip(np.floor(u).astype(np.int64), 0, upper)
+        i0 = np.minimum(u.astype(np.int64), np.asarray(self.shape) - 2)
         t = u - i0
-        table = self._table[..., channels]
-        result = np.zeros((len(flat), table.shape[-1]))
-        for corner in range(8):
-            offset = np.array([(corner >> 2) & 1, (corner >> 1) & 1, corner & 1])
-            idx = i0 + offset
-            weight = np.prod(np.where(offset == 1, t, 1.0 - t), axis=1)
-            result += weight[:, None] * table[idx[:, 0], idx[:, 1], idx[:, 2]]
+        nx, ny, nz = self.shape
+        base = (i0[:, 0] * ny + i0[:, 1]) * nz + i0[:, 2]
+        table = self.values.reshape(-1, 1) if channels == 1 else self._table.reshape(-1, 4)
+        tx, ty, tz = t[:, 0:1], t[:, 1:2], t[:, 2:3]
+        sx, sy, sz = 1.0 - tx, 1.0 - ty, 1.0 - tz
+        result = np.zeros((len(flat), channels))
+        for dx, wx in ((0, sx), (1, tx)):
+            for dy, wy in ((0, sy), (1, ty)):
+                wxy = wx * wy
+                offset = (dx * ny + dy) * nz
+                result += (wxy * sz) * np.take(table, base + offset, axis=0)
+                result += (wxy * tz) * np.take(table, base + offset + 1, axis=0)
         return result, clamped, flat
 
     def distance(self, points: ArrayLike) -> FloatArray:
         """Signed distance [m] at points (..., 3) in the object frame -> (...)."""
         pts = np.asarray(points, dtype=np.float64)
-        values, clamped, flat = self._lookup(pts, slice(0, 4))
-        return self._extend(values, clamped, flat)[0].reshape(pts.shape[:-1])
+        values, clamped, flat = self._lookup(pts, 1)
+        dist = values[:, 0]
+        outside = np.any(flat != clamped, axis=1)
+        if np.any(outside):
+            full, clamped_out, flat_out = self._lookup(flat[outside], 4)
+            dist[outside] = self._extend(full, clamped_out, flat_out)[0]
+        return dist.reshape(pts.shape[:-1])
 
     def query(self, points: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Signed distance and outward unit normal at points (..., 3) [m].
@@ -238,7 +327,7 @@ class DistanceField:
             gradient (outward). Where the gradient vanishes the normal is +z.
         """
         pts = np.asarray(points, dtype=np.float64)
-        values, clamped, flat = self._lookup(pts, slice(0, 4))
+        values, clamped, flat = self._lookup(pts, 4)
         dist, normals = self._extend(values, clamped, flat)
         return dist.reshape(pts.shape[:-1]), normals.reshape(pts.shape)
 

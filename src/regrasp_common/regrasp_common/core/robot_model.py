@@ -46,10 +46,10 @@ class HandGeometry:
 
     flange_offset: float = 0.045
     """Palm frame origin along the flange's z axis."""
-    palm_size: tuple[float, float, float] = (0.04, 0.09, 0.08)
+    palm_size: tuple[float, float, float] = (0.06, 0.09, 0.08)
     """Palm box (x thickness, y width, z length); it spans z in [0, length]."""
     palm_mass: float = 0.4
-    finger_row_x: float = 0.02
+    finger_row_x: float = 0.03
     finger_spacing: float = 0.023
     finger_lengths: tuple[float, float, float] = (0.05, 0.04, 0.03)
     thumb_lengths: tuple[float, float] = (0.05, 0.045)
@@ -237,7 +237,7 @@ def _joint_from_xml(element: ET.Element) -> JointSpec:
 
 
 def _fmt(values: tuple[float, ...] | list[float] | FloatArray) -> str:
-    return " ".join(f"{float(v):.6g}" for v in values)
+    return " ".join(f"{float(v):.12g}" for v in values)
 
 
 def _inertial(parent: ET.Element, mass: float, size: tuple[float, float, float],

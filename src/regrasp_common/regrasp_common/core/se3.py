@@ -69,7 +69,7 @@ class Pose:
 
     @property
     def rotation(self) -> Rotation:
-        return Rotation.from_quat(self.quaternion)
+        return Rotation.from_quat(self.quaternion.copy())
 
     def matrix(self) -> FloatArray:
         """Homogeneous 4x4 matrix."""
@@ -80,11 +80,12 @@ class Pose:
 
     def inverse(self) -> Pose:
         inv = self.rotation.inv()
-        return Pose(-inv.apply(self.position), inv.as_quat())
+        # scipy's Cython kernels refuse read-only buffers: hand them copies.
+        return Pose(-inv.apply(self.position.copy()), inv.as_quat())
 
     def __matmul__(self, other: Pose) -> Pose:
         """Composition: ``(a @ b)`` maps b's child frame into a's parent frame."""
-        return Pose(self.rotation.apply(other.position) + self.position,
+        return Pose(self.rotation.apply(other.position.copy()) + self.position,
                     (self.rotation * other.rotation).as_quat())
 
     def transform_points(self, points: ArrayLike) -> FloatArray:

@@ -1,0 +1,30 @@
+"""Every test run gets loopback-only DDS and a ROS domain of its own.
+
+The domain is held through domain_coordinator (as launch_testing does), so parallel
+runs on one machine never share a domain.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+
+import pytest
+
+from regrasp_common.ros_env import DOMAIN_VAR, ensure_loopback
+
+ensure_loopback()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def ros_domain() -> Iterator[int]:
+    import domain_coordinator
+
+    with domain_coordinator.domain_id() as domain:
+        previous = os.environ.get(DOMAIN_VAR)
+        os.environ[DOMAIN_VAR] = str(domain)
+        yield int(domain)
+        if previous is None:
+            os.environ.pop(DOMAIN_VAR, None)
+        else:
+            os.environ[DOMAIN_VAR] = previous

@@ -1,0 +1,1 @@
+"""Starting the regrasp graph, its command line, demos and benchmarks."""

@@ -1,0 +1,119 @@
+"""A blocking client of the graph for scripts and tests: calls with timeouts, latest topic values.
+
+It owns its own rclpy ``Context`` and a ``MultiThreadedExecutor`` spinning in a
+background thread, so it never touches the global context nor another node's executor.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.task import Future
+
+
+class CallTimeout(TimeoutError):
+    pass
+
+
+class GraphClient:
+    def __init__(self, name: str = "regrasp_client", *, domain: int | None = None) -> None:
+        self.context = Context()
+        if domain is None:
+            rclpy.init(context=self.context)
+        else:
+            rclpy.init(context=self.context, domain_id=domain)
+        self.node: Node = rclpy.create_node(name, context=self.context)
+        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._latest: dict[str, Any] = {}
+        self._counts: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # shutdown races end the thread quietly
+            pass
+
+    # -- topics -------------------------------------------------------------------------
+    def watch(self, topic: str, msg_type: Any, qos: QoSProfile | int = 10,
+              callback: Callable[[Any], None] | None = None) -> None:
+        def store(msg: Any) -> None:
+            with self._lock:
+                self._latest[topic] = msg
+                self._counts[topic] = self._counts.get(topic, 0) + 1
+            if callback is not None:
+                callback(msg)
+
+        self.node.create_subscription(msg_type, topic, store, qos)
+
+    def count(self, topic: str) -> int:
+        with self._lock:
+            return self._counts.get(topic, 0)
+
+    def latest(self, topic: str, *, timeout: float = 10.0, newer_than: int = 0) -> Any:
+        """The latest message on a watched topic, waiting for message number > newer_than."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._lock:
+                if self._counts.get(topic, 0) > newer_than:
+                    return self._latest[topic]
+            time.sleep(0.02)
+        raise CallTimeout(f"no message on {topic} within {timeout:.1f} s")
+
+    # -- calls --------------------------------------------------------------------------
+    def _wait(self, future: Future, timeout: float, what: str) -> Any:
+        done = threading.Event()
+        future.add_done_callback(lambda _f: done.set())
+        if not done.wait(timeout):
+            raise CallTimeout(f"{what} did not answer within {timeout:.1f} s")
+        return future.result()
+
+    def call(self, srv_type: Any, name: str, request: Any, *, timeout: float = 30.0) -> Any:
+        client = self.node.create_client(srv_type, name)
+        try:
+            if not client.wait_for_service(timeout_sec=min(timeout, 30.0)):
+                raise CallTimeout(f"service {name} is not available")
+            return self._wait(client.call_async(request), timeout, f"service {name}")
+        finally:
+            self.node.destroy_client(client)
+
+    def send_goal(self, action_type: Any, name: str, goal: Any, *, timeout: float = 120.0,
+                  feedback: Callable[[Any], None] | None = None) -> tuple[bool, Any, int]:
+        """Send a goal and wait for its result: (accepted, result, status)."""
+        client = ActionClient(self.node, action_type, name)
+        try:
+            if not client.wait_for_server(timeout_sec=min(timeout, 30.0)):
+                raise CallTimeout(f"action {name} is not available")
+            callback = (lambda fb: feedback(fb.feedback)) if feedback else None
+            handle = self._wait(client.send_goal_async(goal, feedback_callback=callback), timeout,
+                                f"action {name} goal")
+            if not handle.accepted:
+                return False, None, 0
+            response = self._wait(handle.get_result_async(), timeout, f"action {name} result")
+            return True, response.result, response.status
+        finally:
+            client.destroy()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()
+        self._thread.join(timeout=5.0)
+
+    def __enter__(self) -> GraphClient:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()

@@ -1,0 +1,98 @@
+"""``regrasp demo``: the sim as its own process, and a scripted reach-and-grasp at the TRUE pose.
+
+This is the foundation's episode (no perception, belief or planner yet): it places the
+object, reads the ground-truth pose (allowed here: the demo is the evaluator's script),
+plans a straight approach with the robot's own kinematics, executes it as a guarded
+move, closes the hand and prints the grasp quality.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+from sensor_msgs.msg import JointState
+
+from regrasp_common import conversions as cv
+from regrasp_common import names, qos
+from regrasp_common.core.grasping import straight_approach
+from regrasp_common.core.kinematics import Kinematics
+from regrasp_common.core.object_model import load_object
+from regrasp_common.core.robot_model import build_robot_model
+from regrasp_common.core.se3 import Pose
+from regrasp_common.core.trajectory import time_parameterize
+from regrasp_interfaces.action import CloseHand, ExecuteTrajectory
+from regrasp_interfaces.srv import SetupTrial
+from regrasp_bringup.client import GraphClient
+from regrasp_bringup.graph import Graph
+
+OUTCOMES = {v: k[len("OUTCOME_"):] for k, v in vars(ExecuteTrajectory.Result).items() if k.startswith("OUTCOME_")}
+
+
+def scripted_grasp(client: GraphClient, *, object_name: str, seed: int) -> dict[str, object]:
+    """One scripted episode against a running sim; returns a summary."""
+    rng = np.random.default_rng(seed)
+    robot = build_robot_model()
+    kin = Kinematics(robot)
+    obj = load_object(object_name)
+    if obj.grasp is None:
+        raise ValueError(f"object {object_name!r} has no grasp spec")
+    yaw = rng.uniform(-0.4, 0.4)
+    pose = Pose(np.array([rng.uniform(0.55, 0.65), rng.uniform(-0.08, 0.08), obj.rest_z]),
+                np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)]))
+    request = SetupTrial.Request(object_name=object_name, object_pose=cv.pose_to_ros(pose),
+                                 depth_noise_std=0.001, seed=seed, free_object=False)
+    t0 = time.monotonic()
+    setup = client.call(SetupTrial, names.SIM_SETUP_TRIAL, request, timeout=120.0)
+    if not setup.success:
+        raise RuntimeError(f"setup_trial failed: {setup.message}")
+    true_pose = cv.pose_from_ros(setup.object_pose)
+    count = client.count(names.JOINT_STATES)
+    state = client.latest(names.JOINT_STATES, newer_than=count, timeout=10.0)
+    start = cv.joint_positions_from_ros(state, robot.joint_names)
+    waypoints = straight_approach(kin, start, true_pose, obj.grasp, rng=rng)
+    approach = time_parameterize(waypoints, joint_names=robot.joint_names,
+                                 velocity_limits=robot.velocity_limits, speed_scale=0.4)
+    goal = ExecuteTrajectory.Goal(trajectory=cv.trajectory_to_ros(approach), guarded=True)
+    accepted, executed, _ = client.send_goal(ExecuteTrajectory, names.EXECUTE_TRAJECTORY, goal, timeout=300.0)
+    if not accepted:
+        raise RuntimeError("the sim refused the approach goal")
+    summary: dict[str, object] = {
+        "object": object_name, "object_pose": true_pose, "approach_outcome": OUTCOMES[executed.outcome],
+        "approach_message": executed.message,
+        "approach_contacts": [c.link_name for c in executed.contacts.contacts],
+    }
+    if executed.outcome == ExecuteTrajectory.Result.OUTCOME_COMPLETED:
+        target = JointState(name=list(obj.grasp.closed_fingers), position=list(obj.grasp.closed_fingers.values()))
+        accepted, closed, _ = client.send_goal(CloseHand, names.CLOSE_HAND, CloseHand.Goal(target=target),
+                                               timeout=300.0)
+        summary.update(grasp_contacts=[c.link_name for c in closed.contacts.contacts],
+                       force_closure=closed.quality.force_closure, epsilon=closed.quality.epsilon,
+                       epsilon_nominal=closed.quality.epsilon_nominal)
+    summary["wall_time_s"] = time.monotonic() - t0
+    return summary
+
+
+def run_demo(*, object_name: str, seed: int, log_dir: Path) -> int:
+    graph = Graph([names.SIM_NODE], log_dir=log_dir)
+    print(f"[demo] starting the graph (ROS_DOMAIN_ID={graph.domain}, loopback only); logs in {log_dir}/",
+          flush=True)
+    with graph:
+        graph.wait_ready(timeout=120.0)
+        with GraphClient("regrasp_demo", domain=graph.domain) as client:
+            client.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+            summary = scripted_grasp(client, object_name=object_name, seed=seed)
+        graph.check_alive()
+    pose = summary["object_pose"]
+    assert isinstance(pose, Pose)
+    print("[demo] scripted reach-and-grasp at the true object pose")
+    print(f"  object            {summary['object']} at {np.round(pose.position, 3).tolist()}")
+    print(f"  approach          {summary['approach_outcome']}: {summary['approach_message']}")
+    if "epsilon" in summary:
+        print(f"  grasp contacts    {', '.join(summary['grasp_contacts']) or 'none'}")  # type: ignore[arg-type]
+        print(f"  force closure     {summary['force_closure']}")
+        print(f"  epsilon (L1)      {summary['epsilon']:.4f}  (nominal at the true pose: "
+              f"{summary['epsilon_nominal']:.4f})")
+    print(f"  wall time         {summary['wall_time_s']:.1f} s")
+    return 0 if summary.get("force_closure") else 1

@@ -1,0 +1,180 @@
+"""Start regrasp nodes, each in its own OS process, and watch them (what ros2 launch would do).
+
+``Graph`` starts the requested nodes with ``python -m <module> --ros-args ...``, waits
+until each one is visible on the graph with its status topic, forwards SIGINT/SIGTERM,
+stops them all cleanly, and reports a node that died.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+from regrasp_common import names
+from regrasp_common.ros_env import DOMAIN_VAR, ensure_loopback, pick_free_domain
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    name: str
+    module: str
+    sim_time: bool = True
+    """Nodes other than the sim follow its /clock."""
+
+
+NODES: dict[str, NodeSpec] = {
+    names.SIM_NODE: NodeSpec(names.SIM_NODE, "regrasp_sim.node", sim_time=False),
+}
+"""Every node the graph knows, by name; later packages add theirs here."""
+
+DEFAULT_PARAMS = Path(__file__).resolve().parent / "params" / "regrasp.yaml"
+
+
+class NodeDied(RuntimeError):
+    pass
+
+
+class Graph:
+    """A set of node processes sharing one ROS domain on loopback."""
+
+    def __init__(self, nodes: list[str], *, params_file: Path | None = None, domain: int | None = None,
+                 log_dir: Path | None = None, extra_args: dict[str, list[str]] | None = None) -> None:
+        unknown = [n for n in nodes if n not in NODES]
+        if unknown:
+            raise ValueError(f"unknown nodes {unknown}; known: {sorted(NODES)}")
+        self.nodes = [NODES[n] for n in nodes]
+        self.params_file = params_file or DEFAULT_PARAMS
+        if not self.params_file.exists():
+            raise FileNotFoundError(f"parameter file {self.params_file} does not exist")
+        self.env = dict(os.environ)
+        ensure_loopback(self.env)
+        if domain is not None:
+            self.env[DOMAIN_VAR] = str(domain)
+        elif not self.env.get(DOMAIN_VAR):
+            self.env[DOMAIN_VAR] = str(pick_free_domain())
+        self.domain = int(self.env[DOMAIN_VAR])
+        self.log_dir = log_dir
+        self.extra_args = extra_args or {}
+        self.processes: dict[str, subprocess.Popen[bytes]] = {}
+        self._logs: list[IO[bytes]] = []
+
+    def command(self, spec: NodeSpec) -> list[str]:
+        args = [sys.executable, "-m", spec.module, "--ros-args", "-r", f"__node:={spec.name}",
+                "--params-file", str(self.params_file)]
+        if spec.sim_time:
+            args += ["-p", "use_sim_time:=true"]
+        for extra in self.extra_args.get(spec.name, []):
+            args += ["-p", extra]
+        return args
+
+    def start(self) -> None:
+        for spec in self.nodes:
+            stdout: IO[bytes] | None = None
+            if self.log_dir is not None:
+                self.log_dir.mkdir(parents=True, exist_ok=True)
+                stdout = open(self.log_dir / f"{spec.name}.log", "wb")
+                self._logs.append(stdout)
+            # Own session: the graph decides how children stop (SIGINT, then SIGTERM/SIGKILL).
+            self.processes[spec.name] = subprocess.Popen(
+                self.command(spec), env=self.env, stdout=stdout, stderr=subprocess.STDOUT if stdout else None,
+                start_new_session=True)
+
+    def dead(self) -> dict[str, int]:
+        """Nodes whose process has exited, with their exit codes."""
+        return {name: proc.returncode for name, proc in self.processes.items() if proc.poll() is not None}
+
+    def check_alive(self) -> None:
+        dead = self.dead()
+        if dead:
+            detail = ", ".join(f"{n} (exit code {c})" for n, c in dead.items())
+            hint = f"; see {self.log_dir}" if self.log_dir else ""
+            raise NodeDied(f"node died: {detail}{hint}")
+
+    def wait_ready(self, timeout: float = 60.0) -> None:
+        """Block until each node is on the graph and publishes its status topic."""
+        import rclpy
+        from rclpy.context import Context
+
+        context = Context()
+        rclpy.init(context=context, domain_id=self.domain)
+        probe = rclpy.create_node("regrasp_graph_probe", context=context)
+        try:
+            deadline = time.monotonic() + timeout
+            waiting = {spec.name for spec in self.nodes}
+            while waiting:
+                self.check_alive()
+                visible = {name for name, _ns in probe.get_node_names_and_namespaces()}
+                for name in list(waiting):
+                    if name in visible and probe.count_publishers(names.status_topic(name)) > 0:
+                        waiting.discard(name)
+                if waiting and time.monotonic() > deadline:
+                    raise TimeoutError(f"nodes not up after {timeout:.0f} s: {sorted(waiting)}")
+                time.sleep(0.1)
+        finally:
+            probe.destroy_node()
+            context.try_shutdown()
+
+    def stop(self, timeout: float = 10.0) -> dict[str, int]:
+        """SIGINT every node (rclpy shuts down cleanly on it), then SIGTERM, then SIGKILL."""
+        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            alive = [p for p in self.processes.values() if p.poll() is None]
+            if not alive:
+                break
+            for proc in alive:
+                try:
+                    os.killpg(proc.pid, sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + wait
+            for proc in alive:
+                try:
+                    proc.wait(timeout=max(deadline - time.monotonic(), 0.01))
+                except subprocess.TimeoutExpired:
+                    pass
+        for log in self._logs:
+            log.close()
+        return {name: proc.returncode for name, proc in self.processes.items()}
+
+    def __enter__(self) -> Graph:
+        self.start()
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.stop()
+
+
+def run_graph(nodes: list[str], *, params_file: Path | None, log_dir: Path | None = None) -> int:
+    """``regrasp graph``: start the nodes, wait for Ctrl-C/SIGTERM or a death, stop all."""
+    graph = Graph(nodes, params_file=params_file, log_dir=log_dir)
+    stopping = False
+
+    def request_stop(signum: int, _frame: object) -> None:
+        nonlocal stopping
+        stopping = True
+
+    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    graph.start()
+    code = 0
+    try:
+        graph.wait_ready()
+        print(f"[regrasp graph] up: {', '.join(s.name for s in graph.nodes)} "
+              f"(ROS_DOMAIN_ID={graph.domain}, ROS_AUTOMATIC_DISCOVERY_RANGE="
+              f"{graph.env['ROS_AUTOMATIC_DISCOVERY_RANGE']}); Ctrl-C stops", flush=True)
+        while not stopping:
+            graph.check_alive()
+            time.sleep(0.2)
+    except (NodeDied, TimeoutError) as exc:
+        print(f"[regrasp graph] {exc}", file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        codes = graph.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        print(f"[regrasp graph] stopped: {codes}", flush=True)
+    return code

@@ -1,0 +1,58 @@
+"""Where the hand goes to grasp an object at a given pose (the grasp spec made concrete).
+
+Used by the sim's nominal-quality evaluation, the scripted demo grasp and the planner's
+goal configuration.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from regrasp_common.core.errors import KinematicsError
+from regrasp_common.core.kinematics import IKResult, Kinematics
+from regrasp_common.core.object_model import GraspSpec
+from regrasp_common.core.robot_model import PALM_LINK
+from regrasp_common.core.se3 import FloatArray, Pose
+
+
+def pregrasp_wrist_pose(object_pose: Pose, grasp: GraspSpec) -> Pose:
+    """World pose of the palm frame at the pre-grasp for an object at ``object_pose``."""
+    return object_pose @ grasp.pregrasp_wrist
+
+
+def backed_off(wrist: Pose, distance: float) -> Pose:
+    """The palm pose moved back along its approach axis (palm z) by ``distance`` [m]."""
+    return wrist @ Pose(np.array([0.0, 0.0, -distance]))
+
+
+def solve_pregrasp(kin: Kinematics, object_pose: Pose, grasp: GraspSpec, *, rng: np.random.Generator,
+                   seeds: FloatArray | None = None) -> IKResult:
+    """IK of the pre-grasp palm pose with the spec's pre-grasp finger joints."""
+    hand = kin.model.hand_vector(grasp.pregrasp_fingers)
+    return kin.solve_ik(pregrasp_wrist_pose(object_pose, grasp), rng=rng, link=PALM_LINK, hand_q=hand,
+                        seeds=seeds)
+
+
+def straight_approach(kin: Kinematics, start_q: FloatArray, object_pose: Pose, grasp: GraspSpec, *,
+                      rng: np.random.Generator, steps: int = 8) -> FloatArray:
+    """Waypoints (T, 21): from ``start_q`` to the backed-off pre-grasp in joint space, then a
+    straight palm line into the pre-grasp (each step IK-seeded by the previous one).
+
+    The fingers open to the pre-grasp shape during the first segment. This is the
+    scripted approach of the demo (no obstacle avoidance beyond the straight line).
+    """
+    hand = kin.model.hand_vector(grasp.pregrasp_fingers)
+    goal = pregrasp_wrist_pose(object_pose, grasp)
+    start = backed_off(goal, grasp.approach_offset)
+    first = kin.solve_ik(start, rng=rng, hand_q=hand, seeds=np.asarray(start_q)[None, :7])
+    if not first.success:
+        raise KinematicsError(f"approach start unreachable: {first.position_error:.4f} m, "
+                              f"{first.rotation_error:.4f} rad")
+    waypoints = [np.asarray(start_q, dtype=np.float64), first.q]
+    for fraction in np.linspace(0.0, 1.0, steps + 1)[1:]:
+        target = backed_off(goal, grasp.approach_offset * (1.0 - fraction))
+        result = kin.solve_ik(target, rng=rng, hand_q=hand, seeds=waypoints[-1][None, :7], max_restarts=0)
+        if not result.success:
+            raise KinematicsError(f"approach line broken at {fraction:.2f}: {result.position_error:.4f} m")
+        waypoints.append(result.q)
+    return np.array(waypoints)

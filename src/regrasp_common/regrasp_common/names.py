@@ -1,0 +1,48 @@
+"""Every topic, service, action, frame and node name of the regrasp graph (DESIGN.md §4).
+
+The one module that owns names: nodes, tests and tools import them from here.
+"""
+
+from typing import Final
+
+# Frames.
+WORLD_FRAME: Final = "world"
+CAMERA_OPTICAL_FRAME: Final = "camera_depth_optical_frame"
+
+# Node names (each node runs in its own process).
+SIM_NODE: Final = "sim"
+PERCEPTION_NODE: Final = "perception"
+BELIEF_NODE: Final = "belief"
+PLANNER_NODE: Final = "planner"
+ORCHESTRATOR_NODE: Final = "orchestrator"
+
+# Topics.
+ROBOT_DESCRIPTION: Final = "/robot_description"
+CLOCK: Final = "/clock"
+JOINT_STATES: Final = "/joint_states"
+DEPTH_IMAGE: Final = "/camera/depth/image_raw"
+DEPTH_CAMERA_INFO: Final = "/camera/depth/camera_info"
+DEPTH_POINTS: Final = "/camera/depth/points"
+HAND_CONTACTS: Final = "/hand/contacts"
+POSE_SAMPLES: Final = "/perception/pose_samples"
+BELIEF_PARTICLES: Final = "/belief/particles"
+BELIEF_HYPOTHESES: Final = "/belief/hypotheses"
+BELIEF_ESTIMATE: Final = "/belief/estimate"
+PLANNER_TRAJECTORY: Final = "/planner/trajectory"
+JOINT_TRAJECTORY: Final = "/arm_hand_controller/joint_trajectory"
+MARKERS: Final = "/regrasp/markers"
+DIAGNOSTICS: Final = "/diagnostics"
+GROUND_TRUTH_OBJECT_POSE: Final = "/sim/ground_truth/object_pose"
+
+# Actions.
+EXECUTE_TRAJECTORY: Final = "/arm_hand_controller/execute_trajectory"
+CLOSE_HAND: Final = "/hand_controller/close_hand"
+
+# Services.
+SIM_SETUP_TRIAL: Final = "/sim/setup_trial"
+SIM_RESET_ROBOT: Final = "/sim/reset_robot"
+
+
+def status_topic(node_name: str) -> str:
+    """Each node's own DiagnosticArray status topic, ``/<node>/status``."""
+    return f"/{node_name}/status"

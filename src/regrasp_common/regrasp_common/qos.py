@@ -1,0 +1,14 @@
+"""QoS profiles of the graph (STYLE.md: latched model outputs, reliable commands, sensor data)."""
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""Latest value for late subscribers: /robot_description, belief outputs, plans."""
+COMMANDS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+"""Commands and state streams that must not drop: trajectories, joint states, contacts."""
+SENSOR = qos_profile_sensor_data
+"""Best-effort camera streams; a RELIABLE subscriber would not match them."""
+CLOCK = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+"""/clock as rclpy's time source subscribes it (best effort)."""

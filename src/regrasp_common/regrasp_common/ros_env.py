@@ -1,0 +1,59 @@
+"""Keep DDS on loopback: every regrasp entry point calls ``ensure_loopback()`` first.
+
+Fast DDS's default discovery multicasts out of the machine's real interfaces. With
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` it stays on loopback. The variable is read
+when the rmw initialises, so it must be in ``os.environ`` before ``rclpy.init()``.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import socket
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+DISCOVERY_RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+DOMAIN_VAR = "ROS_DOMAIN_ID"
+# Domains whose Fast DDS ports stay below the ephemeral port range (ROS 2 docs: 0-101
+# on Linux); 0 is everyone's default, so we never pick it.
+_FREE_DOMAIN_RANGE = range(1, 101)
+
+
+def ensure_loopback(environ: dict[str, str] | None = None) -> None:
+    """Set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless the user chose a range."""
+    env = os.environ if environ is None else environ
+    if not env.get(DISCOVERY_RANGE_VAR):
+        env[DISCOVERY_RANGE_VAR] = "LOCALHOST"
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+
+
+def _domain_ports_free(domain: int) -> bool:
+    # Fast DDS's discovery port for a domain (RTPS spec: 7400 + 250 * domain, participant 0).
+    port = 7400 + 250 * domain
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        try:
+            sock.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def pick_free_domain(rng: random.Random | None = None) -> int:
+    """A ROS_DOMAIN_ID that no local participant seems to use (for tests and demos)."""
+    rng = rng or random.SystemRandom()
+    candidates = list(_FREE_DOMAIN_RANGE)
+    rng.shuffle(candidates)
+    for domain in candidates:
+        if _domain_ports_free(domain):
+            return domain
+    raise RuntimeError("no free ROS_DOMAIN_ID in 1..100")
+
+
+@contextmanager
+def isolated_domain() -> Iterator[int]:
+    """Hold a unique domain for the duration (domain_coordinator, as launch_testing does)."""
+    import domain_coordinator  # ships with the ROS wheels (ros-domain-coordinator)
+
+    with domain_coordinator.domain_id() as domain:
+        yield int(domain)

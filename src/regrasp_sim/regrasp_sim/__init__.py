@@ -1,0 +1,1 @@
+"""pybullet world of regrasp: the simulated robot, object, table and depth camera."""

@@ -1,0 +1,1 @@
+"""Simulation core: pybullet and numpy only (no rclpy)."""

@@ -1,0 +1,105 @@
+"""A fixed pinhole depth camera rendered by pybullet, and its geometry.
+
+Frames: the optical frame has ``z`` forward, ``x`` right and ``y`` down (REP 103's
+``*_optical_frame``); pybullet's OpenGL camera looks along its ``-z`` with ``y`` up.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+from numpy.typing import NDArray
+
+from regrasp_common.core.errors import InvalidInputError
+from regrasp_common.core.se3 import FloatArray, Pose
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Mount and intrinsics of the depth camera."""
+
+    eye: tuple[float, float, float] = (1.25, 0.45, 0.6)
+    """Optical centre in world [m]."""
+    target: tuple[float, float, float] = (0.6, 0.0, 0.05)
+    """World point on the optical axis [m]."""
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    width: int = 320
+    height: int = 240
+    vertical_fov_deg: float = 45.0
+    near: float = 0.1
+    """Near clipping plane [m]."""
+    far: float = 3.0
+    """Far clipping plane [m]; returns beyond it are invalid (NaN)."""
+
+    def __post_init__(self) -> None:
+        if self.width <= 0 or self.height <= 0:
+            raise InvalidInputError("camera width and height must be positive")
+        if not 0 < self.near < self.far:
+            raise InvalidInputError("camera planes need 0 < near < far")
+        if not 1.0 < self.vertical_fov_deg < 170.0:
+            raise InvalidInputError("vertical_fov_deg must be in (1, 170)")
+
+    @property
+    def fy(self) -> float:
+        return self.height / (2.0 * math.tan(math.radians(self.vertical_fov_deg) / 2.0))
+
+    @property
+    def fx(self) -> float:
+        return self.fy  # square pixels
+
+    @property
+    def cx(self) -> float:
+        return (self.width - 1) / 2.0
+
+    @property
+    def cy(self) -> float:
+        return (self.height - 1) / 2.0
+
+    def intrinsic_matrix(self) -> FloatArray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def optical_pose(self) -> Pose:
+        """Pose of the optical frame in world."""
+        eye = np.asarray(self.eye, float)
+        forward = np.asarray(self.target, float) - eye
+        forward /= np.linalg.norm(forward)
+        right = np.cross(forward, np.asarray(self.up, float))
+        if np.linalg.norm(right) < 1e-9:
+            raise InvalidInputError("camera up vector is parallel to the optical axis")
+        right /= np.linalg.norm(right)
+        down = np.cross(forward, right)
+        m = np.eye(4)
+        m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, down, forward, eye
+        return Pose.from_matrix(m)
+
+
+def render_depth(config: CameraConfig, client_id: int) -> NDArray[np.float32]:
+    """Metric depth along the optical axis [m], shape (height, width); NaN where nothing is hit."""
+    view = p.computeViewMatrix(config.eye, config.target, config.up, physicsClientId=client_id)
+    aspect = config.width / config.height
+    projection = p.computeProjectionMatrixFOV(config.vertical_fov_deg, aspect, config.near,
+                                              config.far, physicsClientId=client_id)
+    _, _, _, buffer, _ = p.getCameraImage(config.width, config.height, view, projection,
+                                          renderer=p.ER_TINY_RENDERER, flags=p.ER_NO_SEGMENTATION_MASK,
+                                          physicsClientId=client_id)
+    return depth_from_buffer(np.asarray(buffer, dtype=np.float64).reshape(config.height, config.width),
+                             near=config.near, far=config.far)
+
+
+def depth_from_buffer(buffer: FloatArray, *, near: float, far: float) -> NDArray[np.float32]:
+    """OpenGL's non-linear depth buffer in [0, 1] to metric depth [m]; the far plane becomes NaN."""
+    depth = far * near / (far - (far - near) * buffer)
+    depth[buffer >= 1.0 - 1e-7] = np.nan
+    return depth.astype(np.float32)
+
+
+def depth_to_points(depth: NDArray[np.float32], config: CameraConfig) -> NDArray[np.float32]:
+    """Back-project valid depth pixels to points (M, 3) in the optical frame [m]."""
+    v, u = np.nonzero(np.isfinite(depth))
+    z = depth[v, u].astype(np.float64)
+    x = (u - config.cx) * z / config.fx
+    y = (v - config.cy) * z / config.fy
+    return np.stack([x, y, z], axis=1).astype(np.float32)

@@ -1,0 +1,342 @@
+"""The simulated world: table, object, the 21-DoF arm+hand and a depth camera, in pybullet.
+
+``HandSim`` owns one pybullet DIRECT client and passes ``physicsClientId`` on every call.
+Physics runs at ``time_step``; ``step()`` advances it and refreshes the sensed state
+(joint positions, velocities, motor torques and torque residuals).
+"""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+
+from regrasp_common.core.contacts import SOURCE_ENVIRONMENT, SOURCE_OBJECT, SOURCE_UNKNOWN, SensedContact
+from regrasp_common.core.errors import InvalidInputError
+from regrasp_common.core.object_model import ObjectModel
+from regrasp_common.core.robot_model import FINGER_NAMES, THUMB_NAME, RobotModel
+from regrasp_common.core.se3 import FloatArray, Pose
+from regrasp_sim.core.camera import CameraConfig, depth_to_points, render_depth
+from regrasp_sim.core.contact_sensing import FingerChain, LinkContact, detect_link_contacts
+
+_log = logging.getLogger(__name__)
+
+
+
+@dataclass(frozen=True)
+class TableConfig:
+    """A box table whose top is the world's z = 0 plane [m]."""
+
+    center_xy: tuple[float, float] = (0.35, 0.0)
+    size: tuple[float, float, float] = (1.5, 1.6, 0.05)
+    friction: float = 0.8
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Physics and sensing settings of the world."""
+
+    time_step: float = 1.0 / 240.0
+    """[s]"""
+    gravity: float = -9.81
+    robot_base: Pose = field(default_factory=Pose)
+    table: TableConfig = field(default_factory=TableConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    hand_torque_threshold: float = 0.15
+    """Residual above which a finger joint reports contact [N m]; sized from free-motion
+    runs (see ``regrasp bench sim``), where residuals stay far below it."""
+    arm_position_gain: float = 0.3
+    hand_position_gain: float = 0.3
+    grasp_effort: float = 1.5
+    """Finger motor torque limit while closing on an object [N m]."""
+    object_friction: float = 0.8
+    depth_noise_std: float = 0.0
+    """Gaussian depth noise [m]."""
+    free_object: bool = False
+    """False: the object is glued to the table (static), as in the paper's real trial."""
+
+
+@dataclass(frozen=True)
+class TruthContact:
+    """A contact point from pybullet's contact list (evaluation only)."""
+
+    robot_link: str
+    other: str
+    """"object" or "table"."""
+    position: FloatArray
+    normal_into_other: FloatArray
+    """Unit normal pointing into the other body (the push direction), shape (3,)."""
+    force: float
+
+
+class HandSim:
+    """pybullet world with the arm+hand; one DIRECT client per instance."""
+
+    def __init__(self, robot: RobotModel, obj: ObjectModel, *, config: SimConfig | None = None,
+                 rng: np.random.Generator | None = None) -> None:
+        self.robot = robot
+        self.object_model = obj
+        self.config = config or SimConfig()
+        self.rng = rng or np.random.default_rng(0)
+        self.client_id = p.connect(p.DIRECT)
+        self._tmp = tempfile.TemporaryDirectory(prefix="regrasp_sim_")
+        self.time = 0.0
+        p.setGravity(0, 0, self.config.gravity, physicsClientId=self.client_id)
+        p.setTimeStep(self.config.time_step, physicsClientId=self.client_id)
+        self.table_id = self._create_table()
+        self.robot_id = self._load_robot()
+        self.object_id = -1
+        self.object_pose = Pose(np.array([0.6, 0.0, obj.rest_z]))
+        self.free_object = self.config.free_object
+        self.depth_noise_std = self.config.depth_noise_std
+        self._spawn_object()
+        self._velocity = np.zeros(self.robot.num_joints)
+        self._previous_velocity = np.zeros(self.robot.num_joints)
+        self.measured_torque = np.zeros(self.robot.num_joints)
+        self.residual = np.zeros(self.robot.num_joints)
+        self.target = self.robot.home.copy()
+        self.efforts = self.robot.effort_limits.copy()
+        self.on_step: Callable[[HandSim], None] | None = None
+        """Called after every ``step()`` (the node publishes /clock and state from it)."""
+        self.reset_robot(self.robot.home)
+
+    # -- construction -------------------------------------------------------------------
+    def _create_table(self) -> int:
+        t = self.config.table
+        half = [s / 2 for s in t.size]
+        shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self.client_id)
+        visual = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[0.55, 0.45, 0.35, 1],
+                                     physicsClientId=self.client_id)
+        body = p.createMultiBody(0, shape, visual, [t.center_xy[0], t.center_xy[1], -half[2]],
+                                 physicsClientId=self.client_id)
+        p.changeDynamics(body, -1, lateralFriction=t.friction, physicsClientId=self.client_id)
+        return int(body)
+
+    def _load_robot(self) -> int:
+        path = self.robot.write_urdf(Path(self._tmp.name) / "regrasp_robot.urdf")
+        base = self.config.robot_base
+        body = p.loadURDF(str(path), base.position.tolist(), base.quaternion.tolist(),
+                          useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE,
+                          physicsClientId=self.client_id)
+        self._joint_index: dict[str, int] = {}
+        self._link_index: dict[str, int] = {}
+        for index in range(p.getNumJoints(body, physicsClientId=self.client_id)):
+            info = p.getJointInfo(body, index, physicsClientId=self.client_id)
+            self._link_index[info[12].decode()] = index
+            if info[2] != p.JOINT_FIXED:
+                self._joint_index[info[1].decode()] = index
+        missing = [n for n in self.robot.joint_names if n not in self._joint_index]
+        if missing:
+            raise InvalidInputError(f"URDF lacks joints {missing}")
+        self._bullet_joints = [self._joint_index[n] for n in self.robot.joint_names]
+        self._link_names_by_index = {v: k for k, v in self._link_index.items()}
+        self._link_names_by_index[-1] = self.robot.link_names[0]
+        # The base sits on the table top: their contact is not information.
+        for link in (-1, 0):
+            p.setCollisionFilterPair(body, self.table_id, link, -1, 0, physicsClientId=self.client_id)
+        for link in self._link_index.values():
+            p.changeDynamics(body, link, lateralFriction=1.0, physicsClientId=self.client_id)
+        hand = self.robot.hand_joint_names
+        self.fingers = tuple(
+            FingerChain(name,
+                        tuple(self.robot.index_of(j) for j in hand if j.startswith(f"{name}_")),
+                        tuple(self.robot.movable_joints[self.robot.index_of(j)].child
+                              for j in hand if j.startswith(f"{name}_")))
+            for name in FINGER_NAMES + (THUMB_NAME,))
+        self.thresholds = np.full(self.robot.num_joints, np.inf)
+        for finger in self.fingers:
+            self.thresholds[list(finger.joint_indices)] = self.config.hand_torque_threshold
+        return int(body)
+
+    def _spawn_object(self) -> None:
+        if self.object_id >= 0:
+            p.removeBody(self.object_id, physicsClientId=self.client_id)
+        obj = self.object_model
+        collision = p.createCollisionShape(p.GEOM_MESH, fileName=str(obj.collision_mesh_path),
+                                           physicsClientId=self.client_id)
+        visual = p.createVisualShape(p.GEOM_MESH, fileName=str(obj.visual_mesh_path or obj.collision_mesh_path),
+                                     rgbaColor=[0.3, 0.5, 0.8, 1], physicsClientId=self.client_id)
+        mass = obj.mass if self.free_object else 0.0
+        self.object_id = int(p.createMultiBody(mass, collision, visual, self.object_pose.position.tolist(),
+                                               self.object_pose.quaternion.tolist(),
+                                               physicsClientId=self.client_id))
+        p.changeDynamics(self.object_id, -1, lateralFriction=self.config.object_friction,
+                         physicsClientId=self.client_id)
+
+    # -- state --------------------------------------------------------------------------
+    @property
+    def joint_positions(self) -> FloatArray:
+        states = p.getJointStates(self.robot_id, self._bullet_joints, physicsClientId=self.client_id)
+        return np.array([s[0] for s in states])
+
+    @property
+    def joint_velocities(self) -> FloatArray:
+        return self._velocity.copy()
+
+    def reset_robot(self, q: FloatArray) -> None:
+        """Teleport the robot to q (21,) at rest, motors holding it."""
+        q = np.asarray(q, dtype=np.float64)
+        if q.shape != (self.robot.num_joints,):
+            raise InvalidInputError(f"q must have shape ({self.robot.num_joints},)")
+        for index, value in zip(self._bullet_joints, q):
+            p.resetJointState(self.robot_id, index, float(value), 0.0, physicsClientId=self.client_id)
+        self.target = q.copy()
+        self.efforts = self.robot.effort_limits.copy()
+        self._velocity[:] = 0.0
+        self._previous_velocity[:] = 0.0
+        self.residual[:] = 0.0
+        self._apply_motors(np.zeros_like(q))
+
+    def place_object(self, pose: Pose, *, free: bool | None = None) -> Pose:
+        """Put the object at ``pose`` (world); returns its pose (settled when free)."""
+        if free is not None:
+            self.free_object = bool(free)
+        self.object_pose = pose
+        self._spawn_object()
+        if self.free_object:
+            for _ in range(int(0.5 / self.config.time_step)):
+                p.stepSimulation(physicsClientId=self.client_id)
+            self.object_pose = self.true_object_pose()
+        return self.object_pose
+
+    def true_object_pose(self) -> Pose:
+        """Ground truth (evaluation only: never for belief or planning)."""
+        position, quaternion = p.getBasePositionAndOrientation(self.object_id, physicsClientId=self.client_id)
+        return Pose(np.array(position), np.array(quaternion))
+
+    def set_target(self, q: FloatArray, velocity: FloatArray | None = None,
+                   efforts: FloatArray | None = None) -> None:
+        self.target = np.asarray(q, dtype=np.float64).copy()
+        if efforts is not None:
+            self.efforts = np.asarray(efforts, dtype=np.float64).copy()
+        self._apply_motors(velocity if velocity is not None else np.zeros_like(self.target))
+
+    def _apply_motors(self, velocity: FloatArray) -> None:
+        gains = np.where(np.arange(self.robot.num_joints) < 7, self.config.arm_position_gain,
+                         self.config.hand_position_gain)
+        p.setJointMotorControlArray(
+            self.robot_id, self._bullet_joints, p.POSITION_CONTROL,
+            targetPositions=self.target.tolist(), targetVelocities=np.asarray(velocity).tolist(),
+            forces=self.efforts.tolist(), positionGains=gains.tolist(),
+            velocityGains=[1.0] * self.robot.num_joints, physicsClientId=self.client_id)
+
+    def step(self, count: int = 1) -> None:
+        """Advance physics ``count`` steps and refresh the sensed state."""
+        for _ in range(count):
+            p.stepSimulation(physicsClientId=self.client_id)
+            self.time += self.config.time_step
+        self._sense()
+        if self.on_step is not None:
+            self.on_step(self)
+
+    def _sense(self) -> None:
+        states = p.getJointStates(self.robot_id, self._bullet_joints, physicsClientId=self.client_id)
+        q = np.array([s[0] for s in states])
+        velocity = np.array([s[1] for s in states])
+        # appliedJointMotorTorque is meaningful under POSITION/VELOCITY control only.
+        self.measured_torque = np.array([s[3] for s in states])
+        acceleration = (velocity - self._velocity) / self.config.time_step
+        self._previous_velocity, self._velocity = self._velocity, velocity
+        expected = p.calculateInverseDynamics(self.robot_id, q.tolist(), velocity.tolist(),
+                                              acceleration.tolist(), physicsClientId=self.client_id)
+        self.residual = np.abs(self.measured_torque - np.asarray(expected))
+
+    # -- contacts -----------------------------------------------------------------------
+    def link_contacts(self, watched: frozenset[str] | None = None) -> list[LinkContact]:
+        return detect_link_contacts(self.residual, self.thresholds, self.fingers, watched)
+
+    def sensed_contacts(self, watched: frozenset[str] | None = None) -> list[SensedContact]:
+        """Torque-detected contacts, localised with the robot's kinematics; the object-or-
+        environment flag is the one ground-truth bit the robot is allowed (the paper's)."""
+        out = []
+        for contact in self.link_contacts(watched):
+            position, normal, lever = self._pad_point(contact.link, contact.joint_index)
+            out.append(SensedContact(contact.link, position, normal, contact.residual,
+                                     contact.residual / max(lever, 1e-3), self._classify(contact.link)))
+        return out
+
+    def _pad_point(self, link: str, joint_index: int) -> tuple[FloatArray, FloatArray, float]:
+        """Centre of the link's inner pad, its outward normal and the lever arm to its joint."""
+        state = p.getLinkState(self.robot_id, self._link_index[link], computeForwardKinematics=True,
+                               physicsClientId=self.client_id)
+        origin, rotation = np.array(state[4]), np.array(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+        spec = self.robot.movable_joints[joint_index]
+        length = self._phalanx_length(link)
+        # Fingers turn about -y and close towards -x of their frame; the thumb the opposite.
+        inward = np.array([-1.0, 0.0, 0.0]) if spec.axis[1] < 0 else np.array([1.0, 0.0, 0.0])
+        local = np.array([0.0, 0.0, 0.6 * length]) + inward * self.robot.hand.phalanx_radius
+        return origin + rotation @ local, rotation @ inward, float(np.linalg.norm(local))
+
+    def _phalanx_length(self, link: str) -> float:
+        finger, index = link.rsplit("_link_", 1)
+        lengths = self.robot.hand.thumb_lengths if finger == THUMB_NAME else self.robot.hand.finger_lengths
+        return float(lengths[int(index)])
+
+    def _classify(self, link: str) -> int:
+        index = self._link_index[link]
+        touching_object = p.getContactPoints(self.robot_id, self.object_id, index, -1,
+                                             physicsClientId=self.client_id)
+        if touching_object:
+            return SOURCE_OBJECT
+        touching_table = p.getContactPoints(self.robot_id, self.table_id, index, -1,
+                                            physicsClientId=self.client_id)
+        return SOURCE_ENVIRONMENT if touching_table else SOURCE_UNKNOWN
+
+    def truth_contacts(self) -> list[TruthContact]:
+        """pybullet's contact list between the robot and object/table (evaluation, tests)."""
+        out = []
+        for other_id, name in ((self.object_id, "object"), (self.table_id, "table")):
+            for c in p.getContactPoints(self.robot_id, other_id, physicsClientId=self.client_id):
+                # contactNormalOnB points from B (other) towards A (robot): negate to push into B.
+                out.append(TruthContact(self._link_names_by_index[c[3]], name, np.array(c[6]),
+                                        -np.array(c[7]), float(c[9])))
+        return out
+
+    def robot_links_touching(self) -> set[str]:
+        return {c.robot_link for c in self.truth_contacts() if c.force > 1e-6}
+
+    # -- camera -------------------------------------------------------------------------
+    def render_depth(self) -> np.ndarray:
+        """Depth image [m] (H, W) float32 with the trial's Gaussian noise; NaN = no return."""
+        depth = render_depth(self.config.camera, self.client_id)
+        if self.depth_noise_std > 0:
+            depth = depth + self.rng.normal(0.0, self.depth_noise_std, depth.shape).astype(np.float32)
+        return depth
+
+    def depth_points(self, depth: np.ndarray) -> np.ndarray:
+        return depth_to_points(depth, self.config.camera)
+
+    # -- save / restore -----------------------------------------------------------------
+    @contextmanager
+    def saved(self) -> Iterator[None]:
+        """Restore the physics state (and the motors' targets) on exit, like WorldSaver.
+
+        What happens inside is hypothetical: ``on_step`` is muted, so /clock never runs
+        ahead and then jumps back.
+        """
+        state = p.saveState(physicsClientId=self.client_id)
+        target, efforts, time = self.target.copy(), self.efforts.copy(), self.time
+        velocity = self._velocity.copy()
+        on_step, self.on_step = self.on_step, None
+        try:
+            yield
+        finally:
+            p.restoreState(stateId=state, physicsClientId=self.client_id)
+            p.removeState(state, physicsClientId=self.client_id)
+            self.target, self.efforts, self.time = target, efforts, time
+            self._velocity = velocity
+            self.on_step = on_step
+            self._apply_motors(np.zeros_like(target))
+            self._sense()
+
+    def close(self) -> None:
+        if self.client_id >= 0 and p.isConnected(self.client_id):
+            p.disconnect(self.client_id)
+        self.client_id = -1
+        self._tmp.cleanup()

@@ -1,0 +1,364 @@
+"""``sim_node``: the pybullet world as a ROS 2 node (DESIGN.md §4)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from concurrent.futures import Future
+from typing import Any
+
+import numpy as np
+import rclpy
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
+from std_msgs.msg import Header, String
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from regrasp_common import conversions as cv
+from regrasp_common import names, qos
+from regrasp_common.core.contacts import TactileObservation
+from regrasp_common.core.errors import InvalidInputError, RegraspError
+from regrasp_common.core.kinematics import Kinematics
+from regrasp_common.core.object_model import load_object
+from regrasp_common.core.robot_model import build_robot_model
+from regrasp_common.core.se3 import Pose
+from regrasp_common.core.trajectory import Trajectory, validate_trajectory
+from regrasp_common.ros_env import ensure_loopback
+from regrasp_common.ros_params import declare
+from regrasp_common.ros_status import StatusReporter
+from regrasp_interfaces.action import CloseHand, ExecuteTrajectory
+from regrasp_interfaces.msg import GraspQuality as GraspQualityMsg
+from regrasp_interfaces.srv import SetupTrial
+from regrasp_sim.core.execution import ExecutionOptions, ExecutionResult, Outcome, close_hand, execute_trajectory
+from regrasp_sim.core.nominal import nominal_grasp_quality
+from regrasp_sim.core.world import HandSim, SimConfig
+from regrasp_sim.worker import SimWorker
+
+_JOB_TIMEOUT = 600.0  # [s] wall; a stuck job must not hang a client forever
+
+
+class SimNode(Node):  # type: ignore[misc]
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(names.SIM_NODE, **kwargs)
+        self._declare_parameters()
+        robot = build_robot_model()
+        obj = load_object(self.p_object)
+        config = SimConfig(hand_torque_threshold=self.p_threshold, free_object=self.p_free_object,
+                           depth_noise_std=self.p_depth_noise, grasp_effort=self.p_grasp_effort)
+        self.robot = robot
+        self.kinematics = Kinematics(robot, base_pose=config.robot_base)
+        self.sim = HandSim(robot, obj, config=config, rng=np.random.default_rng(self.p_seed))
+        self.sim.place_object(Pose(np.array([self.p_object_x, self.p_object_y, obj.rest_z]),
+                                   _yaw_quaternion(self.p_object_yaw)))
+        self.epsilon_nominal = float("nan")
+        self.status = StatusReporter(self)
+
+        self._pub_clock = self.create_publisher(Clock, names.CLOCK, qos.CLOCK)
+        self._pub_description = self.create_publisher(String, names.ROBOT_DESCRIPTION, qos.LATCHED)
+        self._pub_joints = self.create_publisher(JointState, names.JOINT_STATES, qos.COMMANDS)
+        self._pub_depth = self.create_publisher(Image, names.DEPTH_IMAGE, qos.SENSOR)
+        self._pub_info = self.create_publisher(CameraInfo, names.DEPTH_CAMERA_INFO, qos.SENSOR)
+        self._pub_points = self.create_publisher(PointCloud2, names.DEPTH_POINTS, qos.SENSOR)
+        from regrasp_interfaces.msg import ContactArray
+        self._pub_contacts = self.create_publisher(ContactArray, names.HAND_CONTACTS, qos.COMMANDS)
+        self._pub_truth = self.create_publisher(PoseStamped, names.GROUND_TRUTH_OBJECT_POSE, qos.LATCHED)
+        self._pub_description.publish(String(data=robot.urdf_for_ros()))
+
+        self._last_clock_wall = 0.0
+        self._last_state_sim = -1.0
+        self._last_state_wall = 0.0
+        self._last_camera_wall = 0.0
+        self.sim.on_step = self._on_step
+
+        commands = MutuallyExclusiveCallbackGroup()
+        reentrant = ReentrantCallbackGroup()
+        self.create_subscription(JointTrajectory, names.JOINT_TRAJECTORY, self._on_trajectory_topic,
+                                 qos.COMMANDS, callback_group=commands)
+        self._execute_server = ActionServer(
+            self, ExecuteTrajectory, names.EXECUTE_TRAJECTORY, execute_callback=self._execute,
+            goal_callback=self._accept_one_motion, cancel_callback=lambda _: CancelResponse.ACCEPT,
+            callback_group=reentrant)
+        self._close_server = ActionServer(
+            self, CloseHand, names.CLOSE_HAND, execute_callback=self._close,
+            goal_callback=self._accept_one_motion, cancel_callback=lambda _: CancelResponse.REJECT,
+            callback_group=reentrant)
+        self.create_service(SetupTrial, names.SIM_SETUP_TRIAL, self._setup_trial, callback_group=reentrant)
+        self.create_service(Trigger, names.SIM_RESET_ROBOT, self._reset_robot, callback_group=reentrant)
+        self._motion_lock = threading.Lock()
+
+        self.worker = SimWorker(self.sim, idle_real_time_factor=self.p_idle_rtf, on_idle=self._on_idle)
+        self.worker.start()
+        self._publish_truth()
+        self.status.ok("ready", object=obj.name, joints=robot.num_joints)
+        self.get_logger().info(f"sim ready: {robot.num_joints} joints, object {obj.name!r}")
+
+    # -- parameters ---------------------------------------------------------------------
+    def _declare_parameters(self) -> None:
+        self.p_object = declare(self, "object", "mug", "Shipped object name or a path to an object.yaml/mesh",
+                                read_only=True)
+        self.p_object_x = declare(self, "object_x", 0.6, "Initial object x in world [m]", value_range=(-2.0, 2.0))
+        self.p_object_y = declare(self, "object_y", 0.0, "Initial object y in world [m]", value_range=(-2.0, 2.0))
+        self.p_object_yaw = declare(self, "object_yaw", 0.0, "Initial object yaw [rad]",
+                                    value_range=(-np.pi, np.pi))
+        self.p_free_object = declare(self, "free_object", False,
+                                     "Let the object move (default: glued to the table, as in the paper)")
+        self.p_depth_noise = declare(self, "depth_noise_std", 0.001, "Gaussian depth noise [m]",
+                                     value_range=(0.0, 0.05))
+        self.p_seed = declare(self, "seed", 0, "Seed of the sim's noise generators", value_range=(0, 2**31 - 1))
+        self.p_threshold = declare(self, "hand_torque_threshold", 0.15,
+                                   "Finger joint torque residual that counts as contact [N m]",
+                                   value_range=(0.001, 10.0), read_only=True)
+        self.p_grasp_effort = declare(self, "grasp_effort", 1.5, "Finger motor torque limit when closing [N m]",
+                                      value_range=(0.05, 3.0), read_only=True)
+        self.p_camera_rate = declare(self, "camera_rate", 1.0, "Depth frames per wall second when idle [Hz]",
+                                     value_range=(0.0, 30.0))
+        self.p_state_rate = declare(self, "joint_state_rate", 50.0, "Joint states per sim second [Hz]",
+                                    value_range=(1.0, 1000.0))
+        self.p_idle_rtf = declare(self, "idle_real_time_factor", 1.0,
+                                  "Sim speed when no motion runs (motions run as fast as the CPU allows)",
+                                  value_range=(0.1, 100.0), read_only=True)
+        self.p_friction = declare(self, "grasp_friction", 0.5, "Friction coefficient of the grasp-quality metric",
+                                  value_range=(0.01, 2.0))
+
+    # -- publishing (worker thread) -----------------------------------------------------
+    def _header(self, frame: str = names.WORLD_FRAME, stamp: float | None = None) -> Header:
+        return Header(stamp=cv.time_to_ros(self.sim.time if stamp is None else stamp), frame_id=frame)
+
+    def _on_step(self, sim: HandSim) -> None:
+        wall = time.monotonic()
+        if wall - self._last_clock_wall >= 0.002:  # <= 500 Hz of /clock, whatever the sim speed
+            self._pub_clock.publish(Clock(clock=cv.time_to_ros(sim.time)))
+            self._last_clock_wall = wall
+        if sim.time - self._last_state_sim >= 1.0 / self.p_state_rate and wall - self._last_state_wall >= 0.005:
+            self._publish_state(sim)
+            self._last_state_sim, self._last_state_wall = sim.time, wall
+
+    def _publish_state(self, sim: HandSim) -> None:
+        header = self._header()
+        self._pub_joints.publish(cv.joint_state_to_ros(
+            self.robot.joint_names, sim.joint_positions, sim.joint_velocities, sim.measured_torque, header))
+        observation = TactileObservation(tuple(sim.sensed_contacts()), self.robot.hand_links, sim.time)
+        self._pub_contacts.publish(cv.contacts_to_ros(observation, header))
+
+    def _on_idle(self, sim: HandSim) -> None:
+        wall = time.monotonic()
+        if self.p_camera_rate > 0 and wall - self._last_camera_wall >= 1.0 / self.p_camera_rate:
+            self._publish_camera(sim)
+            self._last_camera_wall = wall
+
+    def _publish_camera(self, sim: HandSim) -> None:
+        depth = sim.render_depth()
+        header = self._header(names.CAMERA_OPTICAL_FRAME)
+        camera = sim.config.camera
+        self._pub_depth.publish(cv.depth_image_to_ros(depth, header))
+        self._pub_info.publish(cv.camera_info_to_ros(camera.width, camera.height, camera.intrinsic_matrix(), header))
+        self._pub_points.publish(cv.points_to_ros(sim.depth_points(depth), header))
+
+    def _publish_truth(self) -> None:
+        self._pub_truth.publish(cv.pose_stamped_to_ros(self.sim.object_pose, self._header()))
+
+    # -- jobs ---------------------------------------------------------------------------
+    def _run_job(self, job: Any) -> Any:
+        future: Future[Any] = self.worker.submit(job)
+        return future.result(timeout=_JOB_TIMEOUT)
+
+    def _accept_one_motion(self, _goal: Any) -> GoalResponse:
+        # One motion at a time, as a real controller; a second goal is refused, not queued.
+        if self._motion_lock.locked():
+            self.status.error("motion goal refused: another motion is running")
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def _validated(self, msg: JointTrajectory) -> Trajectory:
+        trajectory = cv.trajectory_from_ros(msg)
+        start = self._run_job(lambda sim: sim.joint_positions)
+        return validate_trajectory(trajectory, joint_names=self.robot.joint_names,
+                                   lower=self.robot.lower_limits, upper=self.robot.upper_limits,
+                                   velocity_limits=self.robot.velocity_limits, start=start)
+
+    def _on_trajectory_topic(self, msg: JointTrajectory) -> None:
+        try:
+            trajectory = self._validated(msg)
+        except InvalidInputError as exc:
+            self.status.error(f"rejected trajectory on {names.JOINT_TRAJECTORY}: {exc}")
+            return
+        with self._motion_lock:
+            result = self._run_job(lambda sim: execute_trajectory(
+                sim, trajectory, options=ExecutionOptions(guarded=False)))
+        self.status.ok(f"trajectory: {result.message}", last_outcome=result.outcome.name)
+
+    def _execute(self, goal_handle: Any) -> ExecuteTrajectory.Result:
+        request = goal_handle.request
+        with self._motion_lock:
+            try:
+                trajectory = self._validated(request.trajectory)
+                unknown = sorted(set(request.guarded_links) - set(self.robot.hand_links))
+                if unknown:
+                    raise InvalidInputError(f"guarded_links {unknown} are not torque-sensed hand links")
+            except InvalidInputError as exc:
+                self.status.error(f"rejected trajectory: {exc}")
+                goal_handle.abort()
+                return ExecuteTrajectory.Result(outcome=ExecuteTrajectory.Result.OUTCOME_REJECTED,
+                                                message=f"rejected: {exc}",
+                                                stop_state=self._state_msg())
+            options = ExecutionOptions(
+                guarded=request.guarded,
+                watched_links=frozenset(request.guarded_links) if request.guarded_links else None,
+                threshold_scale=request.threshold_scale or 1.0)
+
+            def feedback(fraction: float, q: np.ndarray, links: list[str]) -> None:
+                goal_handle.publish_feedback(ExecuteTrajectory.Feedback(
+                    fraction_executed=float(fraction), links_over_threshold=links,
+                    state=cv.joint_state_to_ros(self.robot.joint_names, q, header=self._header())))
+
+            result: ExecutionResult = self._run_job(lambda sim: execute_trajectory(
+                sim, trajectory, options=options, feedback=feedback,
+                should_cancel=lambda: goal_handle.is_cancel_requested))
+        msg = self._execution_result_msg(result)
+        if result.outcome == Outcome.CANCELED:
+            goal_handle.canceled()
+        else:
+            goal_handle.succeed()
+        self.status.ok(f"execute: {result.message}", last_outcome=result.outcome.name)
+        return msg
+
+    def _execution_result_msg(self, result: ExecutionResult) -> ExecuteTrajectory.Result:
+        header = self._header()
+        observation = TactileObservation(result.contacts, result.observed_links, self.sim.time)
+        return ExecuteTrajectory.Result(
+            outcome=int(result.outcome), message=result.message,
+            contacts=cv.contacts_to_ros(observation, header),
+            stop_state=cv.joint_state_to_ros(self.robot.joint_names, result.stop_q, header=header),
+            executed_path=cv.trajectory_to_ros(result.path, header),
+            fraction_executed=float(result.fraction_executed))
+
+    def _state_msg(self) -> JointState:
+        q = self._run_job(lambda sim: sim.joint_positions)
+        return cv.joint_state_to_ros(self.robot.joint_names, q, header=self._header())
+
+    def _close(self, goal_handle: Any) -> CloseHand.Result:
+        request = goal_handle.request
+        try:
+            target = self._hand_target(request.target)
+            speed = request.speed if request.speed > 0 else 1.0
+            if not np.isfinite(speed):
+                raise InvalidInputError("speed must be finite")
+        except InvalidInputError as exc:
+            self.status.error(f"rejected close_hand goal: {exc}")
+            goal_handle.abort()
+            return CloseHand.Result(success=False, message=f"rejected: {exc}")
+        with self._motion_lock:
+            if request.open:
+                q = self._run_job(lambda sim: sim.joint_positions)
+                q[7:] = target
+                duration = max(float(np.max(np.abs(q[7:] - self._run_job(lambda s: s.joint_positions)[7:]))) / speed, 0.1)
+                trajectory = Trajectory(self.robot.joint_names, np.array([duration]), q[None, :])
+                result = self._run_job(lambda sim: execute_trajectory(
+                    sim, trajectory, options=ExecutionOptions(guarded=False)))
+                goal_handle.succeed()
+                return CloseHand.Result(success=True, message=f"opened: {result.message}",
+                                        final_state=cv.joint_state_to_ros(self.robot.joint_names, result.stop_q,
+                                                                          header=self._header()))
+            closed = self._run_job(lambda sim: close_hand(sim, target, speed=speed, mu=self.p_friction))
+        header = self._header()
+        quality = closed.quality
+        msg = CloseHand.Result(
+            success=True, message=f"closed: {len(closed.contacts)} sensed contacts, epsilon={quality.epsilon:.4f}",
+            contacts=cv.contacts_to_ros(TactileObservation(closed.contacts, closed.observed_links, self.sim.time),
+                                        header),
+            final_state=cv.joint_state_to_ros(self.robot.joint_names, closed.final_q, header=header),
+            quality=GraspQualityMsg(force_closure=quality.force_closure, epsilon=float(quality.epsilon),
+                                    epsilon_nominal=float(self.epsilon_nominal), num_contacts=quality.num_contacts,
+                                    friction_coefficient=float(self.p_friction), metric=quality.metric))
+        goal_handle.succeed()
+        self.status.ok(msg.message, epsilon=quality.epsilon, force_closure=quality.force_closure)
+        return msg
+
+    def _hand_target(self, state: JointState) -> np.ndarray:
+        if len(state.name) != len(state.position):
+            raise InvalidInputError(f"target has {len(state.name)} names but {len(state.position)} positions")
+        unknown = sorted(set(state.name) - set(self.robot.hand_joint_names))
+        if unknown:
+            raise InvalidInputError(f"target names {unknown} are not hand joints")
+        values = dict(zip(state.name, state.position))
+        if not all(np.isfinite(v) for v in values.values()):
+            raise InvalidInputError("target has non-finite positions")
+        current = self._run_job(lambda sim: sim.joint_positions)[7:]
+        return self.robot.hand_vector(values, default=current)
+
+    # -- services -----------------------------------------------------------------------
+    def _setup_trial(self, request: SetupTrial.Request, response: SetupTrial.Response) -> SetupTrial.Response:
+        try:
+            pose = cv.pose_from_ros(request.object_pose)
+            if not 0.0 <= request.depth_noise_std <= 0.05:
+                raise InvalidInputError(f"depth_noise_std {request.depth_noise_std} is outside [0, 0.05] m")
+            if request.object_name and request.object_name != self.sim.object_model.name:
+                obj = load_object(request.object_name)
+            else:
+                obj = self.sim.object_model
+        except (InvalidInputError, RegraspError) as exc:
+            self.status.error(f"rejected setup_trial: {exc}")
+            response.success, response.message = False, str(exc)
+            return response
+
+        def setup(sim: HandSim) -> Pose:
+            sim.object_model = obj
+            sim.depth_noise_std = request.depth_noise_std
+            sim.rng = np.random.default_rng(request.seed)
+            sim.reset_robot(self.robot.home)
+            placed = sim.place_object(pose, free=request.free_object)
+            self.epsilon_nominal = nominal_grasp_quality(sim, self.kinematics, mu=self.p_friction).epsilon
+            self._publish_camera(sim)
+            return placed
+
+        with self._motion_lock:
+            placed = self._run_job(setup)
+        self._publish_truth()
+        response.success = True
+        response.message = f"object {obj.name!r} placed; nominal epsilon {self.epsilon_nominal:.4f}"
+        response.object_pose = cv.pose_to_ros(placed)
+        self.status.ok(response.message, epsilon_nominal=self.epsilon_nominal)
+        return response
+
+    def _reset_robot(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        with self._motion_lock:
+            self._run_job(lambda sim: sim.reset_robot(self.robot.home))
+        response.success, response.message = True, "robot reset to home"
+        return response
+
+    def destroy_node(self) -> None:
+        self.worker.stop()
+        self.sim.close()
+        super().destroy_node()
+
+
+def _yaw_quaternion(yaw: float) -> np.ndarray:
+    return np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)])
+
+
+def main(args: list[str] | None = None) -> None:
+    ensure_loopback()
+    rclpy.init(args=args)
+    node = None
+    executor = MultiThreadedExecutor(num_threads=4)
+    try:
+        node = SimNode()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
