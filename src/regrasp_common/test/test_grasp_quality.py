@@ -139,7 +139,7 @@ def test_random_grasps_are_well_formed(seed: int, count: int, mu: float) -> None
 
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), mu=st.floats(0.05, 1.0))
-def test_adding_a_contact_never_lowers_l1_epsilon_below_zero_and_keeps_closure(seed: int, mu: float) -> None:
+def test_adding_a_contact_keeps_closure_and_l1_epsilon(seed: int, mu: float) -> None:
     """The L1 space of a superset of contacts contains the subset's, so closure is kept
     and epsilon does not drop."""
     rng = np.random.default_rng(seed)

@@ -108,8 +108,9 @@ def symmetric_rotation_error(q_est: ArrayLike, q_true: ArrayLike, symmetry: Symm
     r_est = Rotation.from_quat(est.reshape(-1, 4))
     r_true = Rotation.from_quat(true.reshape(-1, 4))
     if symmetry.kind == "continuous":
-        a_est = r_est.apply(symmetry.axis)
-        a_true = r_true.apply(symmetry.axis)
+        axis = np.array(symmetry.axis)  # scipy's apply rejects read-only arrays
+        a_est = r_est.apply(axis)
+        a_true = r_true.apply(axis)
         cos = np.clip(np.sum(a_est * a_true, axis=-1), -1.0, 1.0)
         return np.arccos(cos).reshape(shape)
     delta = r_true.inv() * r_est

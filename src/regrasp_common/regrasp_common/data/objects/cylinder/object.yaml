@@ -8,12 +8,42 @@ symmetry:
   type: continuous  # any turn about z (the upside-down flip is not modelled)
   axis: [0.0, 0.0, 1.0]
   order: 1
-# grasp values are set by the hand-model author
+# Top grasp: the palm comes straight down the object's z axis (palm z = -z), finger
+# row on the object's -x side, thumb on +x, finger row along y (a mug's handle lies
+# beyond the row's span). Values checked in the sim: see test_world.py.
 grasp:
-  pregrasp_wrist:
-    position: [0.0, 0.0, 0.0]
-    quaternion_xyzw: [0.0, 0.0, 0.0, 1.0]
-  pregrasp_fingers: {}
-  closed_fingers: {}
-  approach_offset: 0.10  # [m]
-  description: ""
+  description: "top grasp around the upper half of the bottle"
+  pregrasp_wrist:  # palm frame in the object frame
+    position: [0.0, 0.0, 0.29]
+    quaternion_xyzw: [0.0, 1.0, 0.0, 0.0]
+  pregrasp_fingers:  # open, caging: fingers clear the object by a few mm
+    index_joint_0: -0.55
+    index_joint_1: 0.2
+    index_joint_2: 0.2
+    middle_joint_0: -0.55
+    middle_joint_1: 0.2
+    middle_joint_2: 0.2
+    ring_joint_0: -0.55
+    ring_joint_1: 0.2
+    ring_joint_2: 0.2
+    little_joint_0: -0.55
+    little_joint_1: 0.2
+    little_joint_2: 0.2
+    thumb_joint_0: -0.55
+    thumb_joint_1: 0.2
+  closed_fingers:  # closing targets; each finger stops where it meets the object
+    index_joint_0: 0.8
+    index_joint_1: 1.3
+    index_joint_2: 1.2
+    middle_joint_0: 0.8
+    middle_joint_1: 1.3
+    middle_joint_2: 1.2
+    ring_joint_0: 0.8
+    ring_joint_1: 1.3
+    ring_joint_2: 1.2
+    little_joint_0: 0.8
+    little_joint_1: 1.3
+    little_joint_2: 1.2
+    thumb_joint_0: 0.9
+    thumb_joint_1: 1.3
+  approach_offset: 0.10  # [m] back-off along the palm's approach axis
