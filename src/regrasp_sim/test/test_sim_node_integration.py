@@ -1,0 +1,208 @@
+"""sim_node in-process with rclpy executors: topics, guarded moves, bad input.
+
+Follows rclpy's test_executor.py pattern: a per-test Context and MultiThreadedExecutor,
+a client node, spin in a thread, deadlines on every wait.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import xml.etree.ElementTree as ET
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.action import ActionClient
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from sensor_msgs.msg import JointState, PointCloud2
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from regrasp_common import conversions as cv
+from regrasp_common import names, qos
+from regrasp_common.core.grasping import straight_approach
+from regrasp_common.core.kinematics import Kinematics
+from regrasp_common.core.object_model import load_object
+from regrasp_common.core.se3 import Pose
+from regrasp_common.core.trajectory import time_parameterize
+from regrasp_interfaces.action import CloseHand, ExecuteTrajectory
+from regrasp_interfaces.msg import Contact
+from regrasp_interfaces.srv import SetupTrial
+from regrasp_sim.core.camera import CameraConfig
+from regrasp_sim.node import SimNode
+
+
+class Harness:
+    def __init__(self) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.sim = SimNode(context=self.context, parameter_overrides=[])
+        self.client = rclpy.create_node("test_client", context=self.context)
+        self.executor.add_node(self.sim)
+        self.executor.add_node(self.client)
+        self.messages: dict[str, list[Any]] = {}
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+
+    def watch(self, topic: str, msg_type: Any, profile: Any) -> list[Any]:
+        box: list[Any] = []
+        self.messages[topic] = box
+        self.client.create_subscription(msg_type, topic, box.append, profile)
+        return box
+
+    def wait_for(self, predicate: Any, timeout: float = 20.0, what: str = "condition") -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            time.sleep(0.02)
+        raise AssertionError(f"timed out waiting for {what}")
+
+    def result(self, future: Any, timeout: float = 120.0) -> Any:
+        self.wait_for(future.done, timeout, "a future")
+        return future.result()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.sim.destroy_node()
+        self.client.destroy_node()
+        self.context.try_shutdown()
+
+
+@pytest.fixture(scope="module")
+def harness() -> Iterator[Harness]:
+    h = Harness()
+    yield h
+    h.close()
+
+
+def _setup(h: Harness, x: float, y: float, yaw: float = 0.0) -> Pose:
+    client = h.client.create_client(SetupTrial, names.SIM_SETUP_TRIAL)
+    assert client.wait_for_service(timeout_sec=10.0)
+    pose = Pose(np.array([x, y, 0.0]), np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)]))
+    response = h.result(client.call_async(SetupTrial.Request(object_name="mug", object_pose=cv.pose_to_ros(pose),
+                                                              depth_noise_std=0.0, seed=1)))
+    assert response.success, response.message
+    return cv.pose_from_ros(response.object_pose)
+
+
+def _current_q(h: Harness, joint_states: list[JointState]) -> np.ndarray:
+    count = len(joint_states)
+    h.wait_for(lambda: len(joint_states) > count + 1, what="fresh joint states")
+    return cv.joint_positions_from_ros(joint_states[-1], h.sim.robot.joint_names)
+
+
+def _execute(h: Harness, trajectory: JointTrajectory, guarded: bool = True) -> ExecuteTrajectory.Result:
+    action = ActionClient(h.client, ExecuteTrajectory, names.EXECUTE_TRAJECTORY)
+    assert action.wait_for_server(timeout_sec=10.0)
+    handle = h.result(action.send_goal_async(ExecuteTrajectory.Goal(trajectory=trajectory, guarded=guarded)))
+    assert handle.accepted
+    return h.result(handle.get_result_async()).result
+
+
+def test_description_joint_states_and_cloud(harness: Harness) -> None:
+    h = harness
+    description = h.watch(names.ROBOT_DESCRIPTION, String, qos.LATCHED)
+    joints = h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+    clouds = h.watch(names.DEPTH_POINTS, PointCloud2, qos.SENSOR)
+    truth = _setup(h, 0.6, 0.08)
+    h.wait_for(lambda: description and len(joints) > 2 and clouds, what="description, joint states and a cloud")
+    root = ET.fromstring(description[-1].data)
+    revolute = [j.get("name") for j in root.findall("joint") if j.get("type") == "revolute"]
+    assert len(revolute) == 21
+    state = joints[-1]
+    assert list(state.name) == list(h.sim.robot.joint_names)
+    assert len(state.position) == len(state.effort) == 21
+    assert np.any(np.abs(state.effort[:7]) > 0.1)  # the arm holds itself against gravity
+    cloud = clouds[-1]
+    assert cloud.header.frame_id == names.CAMERA_OPTICAL_FRAME
+    points = CameraConfig().optical_pose().transform_points(cv.points_from_ros(cloud))
+    near = np.linalg.norm(points[:, :2] - truth.position[:2], axis=1) < 0.25
+    on_mug = points[near & (points[:, 2] > 0.01) & (points[:, 2] < 0.2)]
+    assert len(on_mug) > 200
+    assert np.linalg.norm(on_mug[:, :2] - truth.position[:2], axis=1).max() < 0.085
+
+
+def test_guarded_move_into_the_object_stops_with_contacts(harness: Harness) -> None:
+    h = harness
+    joints = h.messages.get(names.JOINT_STATES) or h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+    truth = _setup(h, 0.6, 0.0)
+    obj = load_object("mug")
+    assert obj.grasp is not None
+    believed = Pose(truth.position - truth.rotation.apply([0.03, 0.0, 0.0]), truth.quaternion)
+    kin = Kinematics(h.sim.robot)
+    waypoints = straight_approach(kin, _current_q(h, joints), believed, obj.grasp, rng=np.random.default_rng(0))
+    trajectory = time_parameterize(waypoints, joint_names=h.sim.robot.joint_names,
+                                   velocity_limits=h.sim.robot.velocity_limits, speed_scale=0.4)
+    result = _execute(h, cv.trajectory_to_ros(trajectory))
+    assert result.outcome == ExecuteTrajectory.Result.OUTCOME_CONTACT, result.message
+    links = {c.link_name for c in result.contacts.contacts}
+    assert links and all(link.startswith("thumb") for link in links)
+    assert all(c.source == Contact.SOURCE_OBJECT for c in result.contacts.contacts)
+    assert set(result.contacts.observed_links) == set(h.sim.robot.hand_links)
+    assert len(result.executed_path.points) > 5
+    assert 0.0 < result.fraction_executed < 1.0
+
+
+def test_grasp_at_the_true_pose_reports_force_closure(harness: Harness) -> None:
+    h = harness
+    joints = h.messages.get(names.JOINT_STATES) or h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+    truth = _setup(h, 0.62, -0.05, yaw=0.3)
+    obj = load_object("mug")
+    assert obj.grasp is not None
+    kin = Kinematics(h.sim.robot)
+    waypoints = straight_approach(kin, _current_q(h, joints), truth, obj.grasp, rng=np.random.default_rng(0))
+    trajectory = time_parameterize(waypoints, joint_names=h.sim.robot.joint_names,
+                                   velocity_limits=h.sim.robot.velocity_limits, speed_scale=0.4)
+    assert _execute(h, cv.trajectory_to_ros(trajectory)).outcome == ExecuteTrajectory.Result.OUTCOME_COMPLETED
+    action = ActionClient(h.client, CloseHand, names.CLOSE_HAND)
+    assert action.wait_for_server(timeout_sec=10.0)
+    target = JointState(name=list(obj.grasp.closed_fingers), position=list(obj.grasp.closed_fingers.values()))
+    handle = h.result(action.send_goal_async(CloseHand.Goal(target=target)))
+    result = h.result(handle.get_result_async()).result
+    assert result.success
+    assert result.quality.force_closure
+    assert result.quality.epsilon > 0.02
+    assert result.quality.epsilon_nominal > 0.02
+    assert len(result.contacts.contacts) >= 3
+
+
+def test_bad_trajectory_is_rejected_and_the_robot_does_not_move(harness: Harness) -> None:
+    h = harness
+    joints = h.messages.get(names.JOINT_STATES) or h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+    statuses = h.watch(names.status_topic(names.SIM_NODE), DiagnosticArray, qos.LATCHED)
+    _setup(h, 0.6, 0.3)  # robot home, at rest, nothing in the hand
+    time.sleep(0.5)
+    before = _current_q(h, joints)
+    robot = h.sim.robot
+    cases = {
+        "unknown joints": JointTrajectory(joint_names=["elbow"], points=[JointTrajectoryPoint(positions=[0.0])]),
+        "lacks joints": JointTrajectory(joint_names=list(robot.joint_names[:7]), points=[
+            JointTrajectoryPoint(positions=list(before[:7]), time_from_start=cv.duration_to_ros(1.0))]),
+        "non-finite": JointTrajectory(joint_names=list(robot.joint_names), points=[
+            JointTrajectoryPoint(positions=[float("nan")] * 21, time_from_start=cv.duration_to_ros(1.0))]),
+        "outside": JointTrajectory(joint_names=list(robot.joint_names), points=[
+            JointTrajectoryPoint(positions=list(before[:6]) + [9.0] + list(before[7:]),
+                                 time_from_start=cv.duration_to_ros(5.0))]),
+        "strictly increasing": JointTrajectory(joint_names=list(robot.joint_names), points=[
+            JointTrajectoryPoint(positions=list(before), time_from_start=cv.duration_to_ros(1.0)),
+            JointTrajectoryPoint(positions=list(before), time_from_start=cv.duration_to_ros(0.5))]),
+    }
+    for reason, trajectory in cases.items():
+        result = _execute(h, trajectory)
+        assert result.outcome == ExecuteTrajectory.Result.OUTCOME_REJECTED
+        assert reason in result.message
+    # The plain topic interface rejects it too, reported on the status topic.
+    publisher = h.client.create_publisher(JointTrajectory, names.JOINT_TRAJECTORY, qos.COMMANDS)
+    h.wait_for(lambda: publisher.get_subscription_count() > 0, what="the sim's trajectory subscriber")
+    publisher.publish(cases["non-finite"])
+    h.wait_for(lambda: any(s.level == DiagnosticStatus.ERROR and "rejected trajectory" in s.message
+                           for msg in statuses for s in msg.status), what="an error on /sim/status")
+    after = _current_q(h, joints)
+    assert np.allclose(before, after, atol=1e-3)

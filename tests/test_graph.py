@@ -1,0 +1,70 @@
+"""The real multi-process graph: ``regrasp graph`` machinery, a scripted episode, a dying node."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from regrasp_common import names, qos
+from regrasp_bringup.client import GraphClient
+from regrasp_bringup.demo import scripted_grasp
+from regrasp_bringup.graph import Graph, NodeDied
+
+
+def test_sim_process_serves_topics_and_a_scripted_grasp(tmp_path: Path, ros_domain: int) -> None:
+    with Graph([names.SIM_NODE], domain=ros_domain, log_dir=tmp_path) as graph:
+        graph.wait_ready(timeout=120.0)
+        assert graph.env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+        with GraphClient("test_graph_client", domain=ros_domain) as client:
+            client.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+            client.watch(names.ROBOT_DESCRIPTION, String, qos.LATCHED)
+            state = client.latest(names.JOINT_STATES, timeout=20.0)
+            assert len(state.name) == 21
+            urdf = ET.fromstring(client.latest(names.ROBOT_DESCRIPTION, timeout=20.0).data)
+            assert urdf.get("name") == "regrasp_iiwa_hand"
+            summary = scripted_grasp(client, object_name="mug", seed=7)
+        graph.check_alive()
+        codes = graph.stop()
+    assert summary["approach_outcome"] == "COMPLETED"
+    assert summary["force_closure"] is True
+    assert summary["epsilon"] > 0.02
+    assert codes == {names.SIM_NODE: 0}, (tmp_path / "sim.log").read_text()[-2000:]
+
+
+def test_a_dying_node_is_reported(tmp_path: Path, ros_domain: int) -> None:
+    with Graph([names.SIM_NODE], domain=ros_domain, log_dir=tmp_path) as graph:
+        graph.wait_ready(timeout=120.0)
+        os.kill(graph.processes[names.SIM_NODE].pid, signal.SIGKILL)
+        graph.processes[names.SIM_NODE].wait(timeout=10.0)
+        with pytest.raises(NodeDied, match="sim"):
+            graph.check_alive()
+
+
+def test_regrasp_graph_command_stops_cleanly_on_sigint(tmp_path: Path, ros_domain: int) -> None:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain))
+    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)  # the command must set it by itself
+    proc = subprocess.Popen([sys.executable, "-m", "regrasp_bringup.cli", "graph", "--nodes", "sim",
+                             "--log-dir", str(tmp_path)], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    assert proc.stdout is not None
+    deadline = time.monotonic() + 120.0
+    lines = []
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        lines.append(line)
+        if "up:" in line:
+            break
+    assert any("ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST" in line for line in lines), lines
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=60.0)
+    assert proc.returncode == 0, out
+    assert "stopped: {'sim': 0}" in out
