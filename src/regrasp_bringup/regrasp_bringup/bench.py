@@ -304,6 +304,8 @@ def _bench_residuals(sim: Any, figures: dict[str, float], notes: list[str], rng:
     figures["free_motion_steps"] = float(len(res))
     figures["free_motion_contact_steps"] = float(touching)
     figures["threshold_margin"] = figures["contact_threshold_nm"] / figures["free_motion_max_residual_nm"]
+    skip = 5  # the first steps carry the start transient (acceleration from a zero velocity history)
+    figures["free_motion_after_start_max_residual_nm"] = float(res[skip:].max())
     worst = int(np.argmax(res.max(axis=0)))
     notes.append(f"free motion (speed_scale 0.5, {sim_time:.2f} s sim): max finger residual "
                  f"{res.max():.4f} N m on {model.hand_joint_names[worst]} at step "
@@ -314,6 +316,11 @@ def _bench_residuals(sim: Any, figures: dict[str, float], notes: list[str], rng:
     res_fast, touching_fast, _, _, _ = run(False, 1.0)
     figures["free_motion_fast_max_residual_nm"] = float(res_fast.max())
     figures["threshold_margin_fast"] = figures["contact_threshold_nm"] / max(float(res_fast.max()), 1e-12)
+    figures["free_motion_fast_after_start_max_residual_nm"] = float(res_fast[skip:].max())
+    worst_fast = int(np.argmax(res_fast.max(axis=0)))
+    notes.append(f"free motion at speed_scale 1.0: max finger residual {res_fast.max():.4f} N m on "
+                 f"{model.hand_joint_names[worst_fast]} at step {int(np.argmax(res_fast[:, worst_fast]))}"
+                 f"/{len(res_fast)}; contact steps: {touching_fast}")
 
     res_g, _, sim_time_g, wall_g, result_g = run(True, 0.5)
     figures["guarded_execution_steps_per_s"] = (sim_time_g / dt) / wall_g
@@ -361,9 +368,8 @@ def _bench_contact(sim: Any, figures: dict[str, float], notes: list[str], rng: n
         in_palm[:3, 3] = (0.0, -0.05, axis_z)
         sim.place_object(palm @ pose_cls.from_matrix(in_palm), free=False)
         hand_target = np.full(len(model.hand_joint_names), 1.2)
-        if grasp is None or not (grasp.pregrasp_fingers and grasp.closed_fingers):
-            how = ("a scripted contact (the mug's grasp spec has empty finger maps): hand opened at "
-                   "home, static mug floating in front of the palm, close_hand to 1.2 rad")
+        how = ("a scripted contact (no usable grasp spec: none, empty finger maps or IK failed): hand "
+               "opened at home, static mug floating in front of the palm, close_hand to 1.2 rad")
     sim.reset_robot(start_q)
     sim.set_target(start_q)
     sim.step(5)
@@ -411,7 +417,7 @@ def _bench_contact(sim: Any, figures: dict[str, float], notes: list[str], rng: n
 
 # ----------------------------------------------------------------------------- printing
 
-_UNITS = (("_per_s", "1/s"), ("_ms", "ms"), ("_nm", "N m"), ("_m", "m"), ("_s", "s"), ("_px", "px"))
+_UNITS = (("_per_s", "1/s"), ("_us_per_config", "us"), ("_ms", "ms"), ("_nm", "N m"), ("_m", "m"), ("_s", "s"), ("_px", "px"))
 
 
 def _print_table(figures: dict[str, float]) -> None:

@@ -10,17 +10,21 @@ in the object frame.
 How ``DistanceField.build`` works:
 
 * **Magnitude**: distance from each grid node to the nearest of ``num_samples`` points
-  sampled on the surface (``scipy.spatial.cKDTree``). This overestimates the true
-  distance by at most about the gap between samples (sub-millimetre for a mug with 200k
-  samples). Samples lying inside another connected body of the mesh are dropped first,
-  so that the internal faces of overlapping convex pieces (pybullet_data's
-  ``mug_col.obj`` is six such pieces) do not count as surface.
-* **Sign**: the generalised winding number of the whole mesh, thresholded at 1/2. It is
-  the sum of the winding numbers of the bodies, so it is right for unions of overlapping
-  closed bodies, where ray-parity ``contains`` is not. It is evaluated only on the nodes
-  near the surface (``dist <= band``) and on one node of every connected region of the
-  remaining nodes: two 6-neighbours both farther than ``spacing / 2`` from the surface
-  cannot be separated by it, so the sign is constant on such a region.
+  sampled on the surface. Nodes within about two nodes of the surface query a
+  ``scipy.spatial.cKDTree`` of all samples; the others take the better of the closest
+  sample of their nearest such node (``distance_transform_edt`` indices) and the nearest
+  of a subsample with one sample per ``2 * spacing`` cell. Every candidate is a surface
+  point, so distances are never underestimated; the overestimate is sub-millimetre for
+  the shipped objects with 200k samples. Samples lying inside another connected body of
+  the mesh are dropped first, so that the internal faces of overlapping convex pieces
+  (pybullet_data's ``mug_col.obj`` is six such pieces) do not count as surface.
+* **Sign**: on the nodes near the surface (``dist <= spacing``), the side of the
+  nearest sample's face when the node lies clearly along its normal, else the
+  generalised winding number of the whole mesh thresholded at 1/2. The winding number
+  is the sum over the bodies, so it is right for unions of overlapping closed bodies,
+  where ray-parity ``contains`` is not. The remaining nodes form regions in which two
+  6-neighbours are both farther than ``spacing / 2`` from the surface, so the surface
+  cannot pass between them and the sign is constant: one winding number per region.
 * **Normals**: the gradient of the grid by central differences (``np.gradient``),
   interpolated trilinearly like the distance and normalised.
 

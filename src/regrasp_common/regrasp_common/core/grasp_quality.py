@@ -31,7 +31,6 @@ grasp changes epsilon by at most about ``1 - cos(pi / num_edges)`` of its fricti
 
 from __future__ import annotations
 
-import itertools
 import logging
 from dataclasses import dataclass
 from typing import Literal

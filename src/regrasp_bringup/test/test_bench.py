@@ -1,0 +1,31 @@
+"""``regrasp bench sim`` in its tiny quick size: every figure present, finite, positive (no timing asserts)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from regrasp_bringup.bench import REQUIRED_SIM_KEYS, run_bench
+
+
+def test_bench_sim_quick_writes_every_figure(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setenv("REGRASP_BENCH_QUICK", "1")
+    path = tmp_path / "bench" / "sim.json"
+    assert run_bench("sim", json_path=path) == 0
+    figures = json.loads(path.read_text())
+    assert isinstance(figures, dict)
+    for key in REQUIRED_SIM_KEYS:
+        assert key in figures, key
+        value = figures[key]
+        assert isinstance(value, (int, float)) and math.isfinite(value) and value > 0, (key, value)
+    assert all(isinstance(v, (int, float)) for v in figures.values())  # one flat object of figures
+    out = capsys.readouterr().out
+    assert "sim_steps_per_s" in out and "nproc=" in out
+
+
+def test_bench_unknown_part_fails() -> None:
+    assert run_bench("nope", json_path=None) == 2
