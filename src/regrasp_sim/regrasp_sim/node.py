@@ -33,7 +33,7 @@ from regrasp_common.ros_env import ensure_loopback
 from regrasp_common.ros_params import declare
 from regrasp_common.ros_status import StatusReporter
 from regrasp_interfaces.action import CloseHand, ExecuteTrajectory
-from regrasp_interfaces.msg import GraspQuality as GraspQualityMsg
+from regrasp_interfaces.msg import ContactArray, GraspQuality as GraspQualityMsg
 from regrasp_interfaces.srv import SetupTrial
 from regrasp_sim.core.execution import ExecutionOptions, ExecutionResult, Outcome, close_hand, execute_trajectory
 from regrasp_sim.core.nominal import nominal_grasp_quality
@@ -65,7 +65,6 @@ class SimNode(Node):  # type: ignore[misc]
         self._pub_depth = self.create_publisher(Image, names.DEPTH_IMAGE, qos.SENSOR)
         self._pub_info = self.create_publisher(CameraInfo, names.DEPTH_CAMERA_INFO, qos.SENSOR)
         self._pub_points = self.create_publisher(PointCloud2, names.DEPTH_POINTS, qos.SENSOR)
-        from regrasp_interfaces.msg import ContactArray
         self._pub_contacts = self.create_publisher(ContactArray, names.HAND_CONTACTS, qos.COMMANDS)
         self._pub_truth = self.create_publisher(PoseStamped, names.GROUND_TRUTH_OBJECT_POSE, qos.LATCHED)
         self._pub_description.publish(String(data=robot.urdf_for_ros()))
@@ -255,12 +254,16 @@ class SimNode(Node):  # type: ignore[misc]
             return CloseHand.Result(success=False, message=f"rejected: {exc}")
         with self._motion_lock:
             if request.open:
-                q = self._run_job(lambda sim: sim.joint_positions)
-                q[7:] = target
-                duration = max(float(np.max(np.abs(q[7:] - self._run_job(lambda s: s.joint_positions)[7:]))) / speed, 0.1)
-                trajectory = Trajectory(self.robot.joint_names, np.array([duration]), q[None, :])
-                result = self._run_job(lambda sim: execute_trajectory(
-                    sim, trajectory, options=ExecutionOptions(guarded=False)))
+                def open_hand(sim: HandSim) -> ExecutionResult:
+                    start = sim.joint_positions
+                    goal = start.copy()
+                    goal[7:] = target
+                    duration = max(float(np.max(np.abs(goal[7:] - start[7:]))) / speed, 0.1)
+                    return execute_trajectory(sim, Trajectory(self.robot.joint_names, np.array([duration]),
+                                                              goal[None, :]),
+                                              options=ExecutionOptions(guarded=False))
+
+                result = self._run_job(open_hand)
                 goal_handle.succeed()
                 return CloseHand.Result(success=True, message=f"opened: {result.message}",
                                         final_state=cv.joint_state_to_ros(self.robot.joint_names, result.stop_q,

@@ -171,6 +171,13 @@ def test_grasp_at_the_true_pose_reports_force_closure(harness: Harness) -> None:
     assert result.quality.epsilon > 0.02
     assert result.quality.epsilon_nominal > 0.02
     assert len(result.contacts.contacts) >= 3
+    # Opening releases the object: the fingers go back to the pre-grasp shape.
+    opened = JointState(name=list(obj.grasp.pregrasp_fingers), position=list(obj.grasp.pregrasp_fingers.values()))
+    handle = h.result(action.send_goal_async(CloseHand.Goal(target=opened, open=True)))
+    released = h.result(handle.get_result_async()).result
+    assert released.success, released.message
+    final = cv.joint_positions_from_ros(released.final_state, h.sim.robot.hand_joint_names)
+    assert np.allclose(final, h.sim.robot.hand_vector(obj.grasp.pregrasp_fingers), atol=0.05)
 
 
 def test_bad_trajectory_is_rejected_and_the_robot_does_not_move(harness: Harness) -> None:
