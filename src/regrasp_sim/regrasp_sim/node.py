@@ -130,6 +130,8 @@ class SimNode(Node):  # type: ignore[misc]
         return Header(stamp=cv.time_to_ros(self.sim.time if stamp is None else stamp), frame_id=frame)
 
     def _on_step(self, sim: HandSim) -> None:
+        if not self.context.ok():  # shutting down: the world may still step once more
+            return
         wall = time.monotonic()
         if wall - self._last_clock_wall >= 0.002:  # <= 500 Hz of /clock, whatever the sim speed
             self._pub_clock.publish(Clock(clock=cv.time_to_ros(sim.time)))
@@ -146,6 +148,8 @@ class SimNode(Node):  # type: ignore[misc]
         self._pub_contacts.publish(cv.contacts_to_ros(observation, header))
 
     def _on_idle(self, sim: HandSim) -> None:
+        if not self.context.ok():
+            return
         wall = time.monotonic()
         if self.p_camera_rate > 0 and wall - self._last_camera_wall >= 1.0 / self.p_camera_rate:
             self._publish_camera(sim)

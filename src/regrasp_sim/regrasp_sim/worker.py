@@ -68,7 +68,12 @@ class SimWorker:
             now = time.monotonic()
             steps = int((now - last) * self.idle_real_time_factor / self.sim.config.time_step)
             if steps > 0:
-                self.sim.step(min(steps, 240))
+                try:
+                    self.sim.step(min(steps, 240))
+                except Exception:  # a publisher failing at shutdown must not kill the thread loudly
+                    if self._stop.is_set():
+                        break
+                    _log.exception("idle step failed")
                 last += steps * self.sim.config.time_step / self.idle_real_time_factor
                 if now - last > 1.0:
                     last = now
