@@ -7,7 +7,6 @@ Physics runs at ``time_step``; ``step()`` advances it and refreshes the sensed s
 
 from __future__ import annotations
 
-import logging
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -24,8 +23,6 @@ from regrasp_common.core.robot_model import FINGER_NAMES, THUMB_NAME, RobotModel
 from regrasp_common.core.se3 import FloatArray, Pose
 from regrasp_sim.core.camera import CameraConfig, depth_to_points, render_depth
 from regrasp_sim.core.contact_sensing import FingerChain, LinkContact, detect_link_contacts
-
-_log = logging.getLogger(__name__)
 
 
 
@@ -97,7 +94,6 @@ class HandSim:
         self.depth_noise_std = self.config.depth_noise_std
         self._spawn_object()
         self._velocity = np.zeros(self.robot.num_joints)
-        self._previous_velocity = np.zeros(self.robot.num_joints)
         self.measured_torque = np.zeros(self.robot.num_joints)
         self.residual = np.zeros(self.robot.num_joints)
         self.target = self.robot.home.copy()
@@ -189,7 +185,6 @@ class HandSim:
         self.target = q.copy()
         self.efforts = self.robot.effort_limits.copy()
         self._velocity[:] = 0.0
-        self._previous_velocity[:] = 0.0
         self.residual[:] = 0.0
         self._apply_motors(np.zeros_like(q))
 
@@ -242,7 +237,7 @@ class HandSim:
         # appliedJointMotorTorque is meaningful under POSITION/VELOCITY control only.
         self.measured_torque = np.array([s[3] for s in states])
         acceleration = (velocity - self._velocity) / self.config.time_step
-        self._previous_velocity, self._velocity = self._velocity, velocity
+        self._velocity = velocity
         expected = p.calculateInverseDynamics(self.robot_id, q.tolist(), velocity.tolist(),
                                               acceleration.tolist(), physicsClientId=self.client_id)
         self.residual = np.abs(self.measured_torque - np.asarray(expected))
@@ -297,9 +292,6 @@ class HandSim:
                 out.append(TruthContact(self._link_names_by_index[c[3]], name, np.array(c[6]),
                                         -np.array(c[7]), float(c[9])))
         return out
-
-    def robot_links_touching(self) -> set[str]:
-        return {c.robot_link for c in self.truth_contacts() if c.force > 1e-6}
 
     # -- camera -------------------------------------------------------------------------
     def render_depth(self) -> np.ndarray:
