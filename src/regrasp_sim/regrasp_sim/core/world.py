@@ -93,6 +93,7 @@ class HandSim:
         self.free_object = self.config.free_object
         self.depth_noise_std = self.config.depth_noise_std
         self._spawn_object()
+        self._positions = np.zeros(self.robot.num_joints)
         self._velocity = np.zeros(self.robot.num_joints)
         self.measured_torque = np.zeros(self.robot.num_joints)
         self.residual = np.zeros(self.robot.num_joints)
@@ -168,8 +169,8 @@ class HandSim:
     # -- state --------------------------------------------------------------------------
     @property
     def joint_positions(self) -> FloatArray:
-        states = p.getJointStates(self.robot_id, self._bullet_joints, physicsClientId=self.client_id)
-        return np.array([s[0] for s in states])
+        """Measured q (21,) as of the last step or reset (read once per step in ``_sense``)."""
+        return self._positions.copy()
 
     @property
     def joint_velocities(self) -> FloatArray:
@@ -184,6 +185,7 @@ class HandSim:
             p.resetJointState(self.robot_id, index, float(value), 0.0, physicsClientId=self.client_id)
         self.target = q.copy()
         self.efforts = self.robot.effort_limits.copy()
+        self._positions = q.copy()
         self._velocity[:] = 0.0
         self.residual[:] = 0.0
         self._apply_motors(np.zeros_like(q))
@@ -197,6 +199,7 @@ class HandSim:
         if self.free_object:
             for _ in range(int(0.5 / self.config.time_step)):
                 p.stepSimulation(physicsClientId=self.client_id)
+            self._sense()
             self.object_pose = self.true_object_pose()
         return self.object_pose
 
@@ -237,7 +240,7 @@ class HandSim:
         # appliedJointMotorTorque is meaningful under POSITION/VELOCITY control only.
         self.measured_torque = np.array([s[3] for s in states])
         acceleration = (velocity - self._velocity) / self.config.time_step
-        self._velocity = velocity
+        self._positions, self._velocity = q, velocity
         expected = p.calculateInverseDynamics(self.robot_id, q.tolist(), velocity.tolist(),
                                               acceleration.tolist(), physicsClientId=self.client_id)
         self.residual = np.abs(self.measured_torque - np.asarray(expected))
