@@ -16,6 +16,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/SetupTrial.srv"
   "srv/SamplePoses.srv"
   "srv/UpdateBelief.srv"
+  "srv/InitBelief.srv"
+  "srv/PlanRetreat.srv"
   "action/ExecuteTrajectory.action"
   "action/CloseHand.action"
   "action/PlanGrasp.action"

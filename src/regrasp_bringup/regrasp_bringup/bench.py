@@ -12,6 +12,7 @@ not meaningful.
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import os
@@ -34,17 +35,38 @@ REQUIRED_SIM_KEYS: tuple[str, ...] = (
 """Keys ``regrasp bench sim --json`` always writes (finite and positive on a working sim)."""
 
 
+BENCH_PARTS: dict[str, str] = {
+    "sim": "regrasp_bringup.bench",
+    "perception": "regrasp_perception.bench",
+    "belief": "regrasp_belief.bench",
+    "planner": "regrasp_planner.bench",
+}
+"""``regrasp bench <part>`` → the module that measures it. Each module exposes
+``REQUIRED_KEYS: tuple[str, ...]`` (figures that must be finite and positive) and
+``bench(*, quick: bool) -> tuple[dict[str, float], list[str]]`` (figures, notes)."""
+
+REQUIRED_KEYS = REQUIRED_SIM_KEYS
+
+
+def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
+    """The ``sim`` part (see :func:`bench_sim`)."""
+    return bench_sim(quick=quick)
+
+
 def run_bench(part: str, *, json_path: Path | None) -> int:
-    """Run the benchmark ``part`` ("sim"), print its table, optionally write JSON; exit code."""
-    if part != "sim":
-        print(f"unknown benchmark part {part!r} (known: sim)")
+    """Run the benchmark ``part``, print its table, optionally write JSON; exit code."""
+    if part not in BENCH_PARTS:
+        print(f"unknown benchmark part {part!r} (known: {', '.join(BENCH_PARTS)})")
         return 2
+    module = importlib.import_module(BENCH_PARTS[part])
     quick = os.environ.get("REGRASP_BENCH_QUICK", "") not in ("", "0")
     started = datetime.now(timezone.utc)
-    print(f"regrasp bench sim  started {started.isoformat(timespec='seconds')}  "
+    print(f"regrasp bench {part}  started {started.isoformat(timespec='seconds')}  "
           f"nproc={os.cpu_count()}  {platform.machine()} {platform.python_version()}"
           f"{'  [QUICK: figures not meaningful]' if quick else ''}")
-    figures, notes = bench_sim(quick=quick)
+    wall_start = time.perf_counter()
+    figures, notes = module.bench(quick=quick)
+    figures.setdefault("wall_s", time.perf_counter() - wall_start)
     finished = datetime.now(timezone.utc)
     _print_table(figures)
     for note in notes:
@@ -55,7 +77,7 @@ def run_bench(part: str, *, json_path: Path | None) -> int:
         json_path.parent.mkdir(parents=True, exist_ok=True)
         json_path.write_text(json.dumps(figures, indent=1, sort_keys=True) + "\n")
         print(f"wrote {json_path}")
-    missing = [k for k in REQUIRED_SIM_KEYS if not _positive(figures.get(k))]
+    missing = [k for k in module.REQUIRED_KEYS if not _positive(figures.get(k))]
     if missing:
         print(f"WARNING: missing or non-positive figures: {', '.join(missing)}")
         return 1

@@ -24,7 +24,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--log-dir", type=Path, default=Path("out/demo/logs"))
 
     bench = sub.add_parser("bench", help="benchmarks that print figures and ratios")
-    bench.add_argument("part", choices=["sim"])
+    bench.add_argument("part", choices=["sim", "perception", "belief", "planner"])
     bench.add_argument("--json", type=Path, default=None, help="also write the figures as one flat JSON object")
     return parser
 

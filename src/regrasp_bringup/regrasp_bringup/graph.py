@@ -30,6 +30,9 @@ class NodeSpec:
 
 NODES: dict[str, NodeSpec] = {
     names.SIM_NODE: NodeSpec(names.SIM_NODE, "regrasp_sim.node", sim_time=False),
+    names.PERCEPTION_NODE: NodeSpec(names.PERCEPTION_NODE, "regrasp_perception.node"),
+    names.BELIEF_NODE: NodeSpec(names.BELIEF_NODE, "regrasp_belief.node"),
+    names.PLANNER_NODE: NodeSpec(names.PLANNER_NODE, "regrasp_planner.node"),
 }
 """Every node the graph knows, by name; later packages add theirs here."""
 

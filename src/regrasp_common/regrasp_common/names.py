@@ -25,6 +25,8 @@ DEPTH_CAMERA_INFO: Final = "/camera/depth/camera_info"
 DEPTH_POINTS: Final = "/camera/depth/points"
 HAND_CONTACTS: Final = "/hand/contacts"
 POSE_SAMPLES: Final = "/perception/pose_samples"
+POSE_SAMPLE_SCORES: Final = "/perception/pose_sample_scores"
+"""std_msgs/Float64MultiArray parallel to POSE_SAMPLES (one score per pose), latched."""
 BELIEF_PARTICLES: Final = "/belief/particles"
 BELIEF_HYPOTHESES: Final = "/belief/hypotheses"
 BELIEF_ESTIMATE: Final = "/belief/estimate"
@@ -38,9 +40,22 @@ GROUND_TRUTH_OBJECT_POSE: Final = "/sim/ground_truth/object_pose"
 EXECUTE_TRAJECTORY: Final = "/arm_hand_controller/execute_trajectory"
 CLOSE_HAND: Final = "/hand_controller/close_hand"
 
+PLAN_GRASP: Final = "/planner/plan_grasp"
+RUN_TRIAL: Final = "/orchestrator/run_trial"
+
 # Services.
 SIM_SETUP_TRIAL: Final = "/sim/setup_trial"
 SIM_RESET_ROBOT: Final = "/sim/reset_robot"
+PERCEPTION_SAMPLE: Final = "/perception/sample"
+"""regrasp_interfaces/srv/SamplePoses."""
+BELIEF_INIT: Final = "/belief/initialize"
+"""regrasp_interfaces/srv/InitBelief."""
+BELIEF_UPDATE: Final = "/belief/update"
+"""regrasp_interfaces/srv/UpdateBelief."""
+BELIEF_RESET: Final = "/belief/reset"
+"""std_srvs/srv/Trigger: forget the belief (uninitialised until the next samples)."""
+PLAN_RETREAT: Final = "/planner/plan_retreat"
+"""regrasp_interfaces/srv/PlanRetreat."""
 
 
 def status_topic(node_name: str) -> str:

@@ -15,3 +15,12 @@ sim:
     joint_state_rate: 50.0
     idle_real_time_factor: 1.0
     grasp_friction: 0.5
+perception:
+  ros__parameters:
+    use_sim_time: true
+belief:
+  ros__parameters:
+    use_sim_time: true
+planner:
+  ros__parameters:
+    use_sim_time: true
