@@ -21,6 +21,7 @@ from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.object_model import ObjectModel
 from regrasp_common.core.robot_model import FINGER_NAMES, THUMB_NAME, RobotModel
 from regrasp_common.core.se3 import FloatArray, Pose
+from regrasp_common.core.tactile import build_hand_pads
 from regrasp_sim.core.camera import CameraConfig, depth_to_points, render_depth
 from regrasp_sim.core.contact_sensing import FingerChain, LinkContact, detect_link_contacts
 
@@ -78,6 +79,7 @@ class HandSim:
     def __init__(self, robot: RobotModel, obj: ObjectModel, *, config: SimConfig | None = None,
                  rng: np.random.Generator | None = None) -> None:
         self.robot = robot
+        self._pads = build_hand_pads(robot)
         self.object_model = obj
         self.config = config or SimConfig()
         self.rng = rng or np.random.default_rng(0)
@@ -254,27 +256,19 @@ class HandSim:
         environment flag is the one ground-truth bit the robot is allowed (the paper's)."""
         out = []
         for contact in self.link_contacts(watched):
-            position, normal, lever = self._pad_point(contact.link, contact.joint_index)
+            position, normal, lever = self._pad_point(contact.link)
             out.append(SensedContact(contact.link, position, normal, contact.residual,
                                      contact.residual / max(lever, 1e-3), self._classify(contact.link)))
         return out
 
-    def _pad_point(self, link: str, joint_index: int) -> tuple[FloatArray, FloatArray, float]:
+    def _pad_point(self, link: str) -> tuple[FloatArray, FloatArray, float]:
         """Centre of the link's inner pad, its outward normal and the lever arm to its joint."""
         state = p.getLinkState(self.robot_id, self._link_index[link], computeForwardKinematics=True,
                                physicsClientId=self.client_id)
         origin, rotation = np.array(state[4]), np.array(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
-        spec = self.robot.movable_joints[joint_index]
-        length = self._phalanx_length(link)
-        # Fingers turn about -y and close towards -x of their frame; the thumb the opposite.
-        inward = np.array([-1.0, 0.0, 0.0]) if spec.axis[1] < 0 else np.array([1.0, 0.0, 0.0])
-        local = np.array([0.0, 0.0, 0.6 * length]) + inward * self.robot.hand.phalanx_radius
-        return origin + rotation @ local, rotation @ inward, float(np.linalg.norm(local))
-
-    def _phalanx_length(self, link: str) -> float:
-        finger, index = link.rsplit("_link_", 1)
-        lengths = self.robot.hand.thumb_lengths if finger == THUMB_NAME else self.robot.hand.finger_lengths
-        return float(lengths[int(index)])
+        row = self._pads.index(link)
+        return (origin + rotation @ self._pads.offsets[row], rotation @ self._pads.normals[row],
+                float(self._pads.levers[row]))
 
     def _classify(self, link: str) -> int:
         index = self._link_index[link]

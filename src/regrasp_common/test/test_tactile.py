@@ -1,0 +1,67 @@
+"""Pads and the tactile observation model (no ROS)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from regrasp_common.core.errors import InvalidInputError
+from regrasp_common.core.kinematics import Kinematics
+from regrasp_common.core.robot_model import build_robot_model
+from regrasp_common.core.tactile import ObservationModel, build_hand_pads, pad_poses
+
+
+@pytest.fixture(scope="module")
+def model():
+    return build_robot_model()
+
+
+def test_pads_cover_every_hand_link_and_point_into_the_grasp(model) -> None:
+    kin = Kinematics(model)
+    pads = build_hand_pads(model)
+    assert pads.links == model.hand_links and pads.offsets.shape == (14, 3)
+    q = np.zeros((1, model.num_joints))
+    positions, normals = pad_poses(kin, q, pads)
+    palm = kin.link_poses(q, ["hand_palm"])[0, 0]
+    # At zero finger angles the finger pads face the thumb side and the thumb pads the fingers:
+    # pad normals of fingers and thumb point towards each other along the palm's x axis.
+    palm_x = palm[:3, 0]
+    along = normals[0] @ palm_x
+    thumb_rows = [i for i, link in enumerate(pads.links) if link.startswith("thumb")]
+    finger_rows = [i for i in range(14) if i not in thumb_rows]
+    assert np.all(along[finger_rows] < -0.99) and np.all(along[thumb_rows] > 0.99)
+    assert np.allclose(np.linalg.norm(normals, axis=-1), 1.0)
+    assert np.all(np.linalg.norm(positions[0] - palm[:3, 3], axis=-1) < 0.25)
+
+
+def test_subset_and_unknown_link(model) -> None:
+    pads = build_hand_pads(model)
+    sub = pads.subset(["thumb_link_1", "index_link_2"])
+    assert sub.links == ("thumb_link_1", "index_link_2")
+    assert np.allclose(sub.offsets[1], pads.offsets[pads.index("index_link_2")])
+    with pytest.raises(InvalidInputError, match="not a torque-sensed"):
+        pads.index("hand_palm")
+
+
+def test_observation_model_matches_the_paper() -> None:
+    model = ObservationModel(eta=0.9, lam=50.0, d_max=0.05, floor=1e-3)
+    up, down = np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -1.0])
+    d = np.array([0.0, 0.01, 0.049, 0.051, -0.002])
+    h = model.expected_contact(d, up, down)
+    assert np.allclose(h[:3], 0.9 * np.exp(-50.0 * np.maximum(d[:3], 0.0)))
+    assert h[3] == 0.0 and h[4] == pytest.approx(0.9)
+    # Same distance, but the pad faces away from the surface: no contact expected.
+    assert model.expected_contact(0.0, up, up) == 0.0
+    p = model.contact_probability(d, up, down)
+    assert p.min() >= 1e-3 and p.max() <= 1 - 1e-3
+    log_contact = model.log_likelihood(True, d, up, down)
+    log_free = model.log_likelihood(False, d, up, down)
+    assert np.allclose(np.exp(log_contact) + np.exp(log_free), 1.0)
+    assert np.all(np.isfinite(log_contact)) and np.all(np.isfinite(log_free))
+
+
+def test_observation_model_rejects_nonsense() -> None:
+    with pytest.raises(InvalidInputError):
+        ObservationModel(eta=1.5)
+    with pytest.raises(InvalidInputError):
+        ObservationModel(d_max=-0.1)
