@@ -16,7 +16,7 @@ from std_msgs.msg import String
 
 from regrasp_common import names, qos
 from regrasp_bringup.client import GraphClient
-from regrasp_bringup.demo import scripted_grasp
+from regrasp_bringup.scripted import scripted_grasp
 from regrasp_bringup.graph import Graph, NodeDied
 
 

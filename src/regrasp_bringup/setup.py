@@ -15,7 +15,8 @@ setup(
     zip_safe=True,
     maintainer="regrasp developers",
     maintainer_email="regrasp@example.org",
-    description="Graph start script, the regrasp command line and benchmarks (later the orchestrator) of regrasp.",
+    description="Graph start script, the regrasp command line and benchmarks and the orchestrator node of regrasp.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["regrasp = regrasp_bringup.cli:main"]},
+    entry_points={"console_scripts": ["regrasp = regrasp_bringup.cli:main",
+                                    "orchestrator_node = regrasp_bringup.orchestrator_node:main"]},
 )

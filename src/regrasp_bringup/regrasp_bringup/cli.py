@@ -1,4 +1,4 @@
-"""The ``regrasp`` command: ``graph``, ``demo`` and ``bench`` (later: ``experiment``, ``report``)."""
+"""The ``regrasp`` command: ``graph``, ``demo``, ``experiment``, ``report`` and ``bench``."""
 
 from __future__ import annotations
 
@@ -6,7 +6,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from regrasp_bringup.core.episode import STRATEGIES
 from regrasp_common.ros_env import ensure_loopback
+
+BENCH_PARTS = ("sim", "perception", "belief", "planner")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -18,13 +21,29 @@ def _parser() -> argparse.ArgumentParser:
     graph.add_argument("--params", type=Path, default=None, help="ROS 2 params YAML (default: bundled)")
     graph.add_argument("--log-dir", type=Path, default=None, help="write each node's output to DIR/<node>.log")
 
-    demo = sub.add_parser("demo", help="start the graph and run one headless grasp episode")
-    demo.add_argument("--object", default="mug")
-    demo.add_argument("--seed", type=int, default=7)
-    demo.add_argument("--log-dir", type=Path, default=Path("out/demo/logs"))
+    demo = sub.add_parser("demo", help="start the whole graph and run one headless re-grasp trial")
+    demo.add_argument("--seed", type=int, default=7, help="study seed of the trial (default: 7)")
+    demo.add_argument("--strategy", default="regrasp_ig", choices=list(STRATEGIES))
+    demo.add_argument("--out", type=Path, default=Path("out/demo"), help="records, report and logs (replaced)")
+
+    experiment = sub.add_parser("experiment", help="paired trials of several strategies, appended as they end")
+    experiment.add_argument("--trials", type=int, required=True)
+    experiment.add_argument("--strategies", default=",".join(STRATEGIES),
+                            help=f"comma-separated, from {', '.join(STRATEGIES)}")
+    experiment.add_argument("--seed", type=int, default=0, help="study seed (trial i uses a seed derived from it)")
+    experiment.add_argument("--out", type=Path, required=True, help="study directory (trials.csv, report.md, ...)")
+    experiment.add_argument("--resume", action="store_true", help="continue the study stored in --out")
+    experiment.add_argument("--max-iterations", type=int, default=10)
+    experiment.add_argument("--params", type=Path, default=None, help="ROS 2 params YAML (default: bundled)")
+    experiment.add_argument("--attach", type=int, default=None, metavar="DOMAIN",
+                            help="use a graph already running on ROS_DOMAIN_ID=DOMAIN instead of starting one")
+    experiment.add_argument("--verbose", action="store_true", help="print each trial's iteration log")
+
+    report = sub.add_parser("report", help="rebuild DIR/report.md and its plots from DIR/trials.csv")
+    report.add_argument("dir", type=Path)
 
     bench = sub.add_parser("bench", help="benchmarks that print figures and ratios")
-    bench.add_argument("part", choices=["sim", "perception", "belief", "planner"])
+    bench.add_argument("part", choices=list(BENCH_PARTS))
     bench.add_argument("--json", type=Path, default=None, help="also write the figures as one flat JSON object")
     return parser
 
@@ -38,9 +57,21 @@ def main(argv: list[str] | None = None) -> int:
         nodes = [n.strip() for n in args.nodes.split(",") if n.strip()]
         return run_graph(nodes, params_file=args.params, log_dir=args.log_dir)
     if args.command == "demo":
-        from regrasp_bringup.demo import run_demo
+        from regrasp_bringup.runner import run_demo
 
-        return run_demo(object_name=args.object, seed=args.seed, log_dir=args.log_dir)
+        return run_demo(seed=args.seed, strategy=args.strategy, out=args.out)
+    if args.command == "experiment":
+        from regrasp_bringup.runner import run_experiment
+
+        strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
+        return run_experiment(trials=args.trials, strategies=strategies, seed=args.seed, out=args.out,
+                              resume=args.resume, max_iterations=args.max_iterations, params_file=args.params,
+                              attach_domain=args.attach, verbose=args.verbose, command=["regrasp", *sys.argv[1:]])
+    if args.command == "report":
+        from regrasp_bringup.experiment.report import write_report
+
+        print(f"wrote {write_report(args.dir)}")
+        return 0
     if args.command == "bench":
         from regrasp_bringup.bench import run_bench
 

@@ -33,8 +33,12 @@ NODES: dict[str, NodeSpec] = {
     names.PERCEPTION_NODE: NodeSpec(names.PERCEPTION_NODE, "regrasp_perception.node"),
     names.BELIEF_NODE: NodeSpec(names.BELIEF_NODE, "regrasp_belief.node"),
     names.PLANNER_NODE: NodeSpec(names.PLANNER_NODE, "regrasp_planner.node"),
+    names.ORCHESTRATOR_NODE: NodeSpec(names.ORCHESTRATOR_NODE, "regrasp_bringup.orchestrator_node"),
 }
-"""Every node the graph knows, by name; later packages add theirs here."""
+"""Every node the graph knows, by name."""
+
+ALL_NODES: tuple[str, ...] = tuple(NODES)
+"""The whole regrasp graph, in start-up order."""
 
 DEFAULT_PARAMS = Path(__file__).resolve().parent / "params" / "regrasp.yaml"
 

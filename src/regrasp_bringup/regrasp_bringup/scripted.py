@@ -1,21 +1,20 @@
-"""``regrasp demo``: the sim as its own process, and a scripted reach-and-grasp at the TRUE pose.
+"""A scripted reach-and-grasp at the TRUE pose against a running sim (tests of the sim graph).
 
-This is the foundation's episode (no perception, belief or planner yet): it places the
-object, reads the ground-truth pose (allowed here: the demo is the evaluator's script),
-plans a straight approach with the robot's own kinematics, executes it as a guarded
-move, closes the hand and prints the grasp quality.
+No perception, belief or planner: it places the object, reads the ground-truth pose
+(allowed: this is the evaluator's script), plans a straight approach with the robot's
+own kinematics, executes it as a guarded move and closes the hand. The product's episode
+is the orchestrator's (``regrasp demo``).
 """
 
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 from sensor_msgs.msg import JointState
 
 from regrasp_common import conversions as cv
-from regrasp_common import names, qos
+from regrasp_common import names
 from regrasp_common.core.grasping import straight_approach
 from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.object_model import load_object
@@ -25,7 +24,6 @@ from regrasp_common.core.trajectory import time_parameterize
 from regrasp_interfaces.action import CloseHand, ExecuteTrajectory
 from regrasp_interfaces.srv import SetupTrial
 from regrasp_bringup.client import GraphClient
-from regrasp_bringup.graph import Graph
 
 OUTCOMES = {v: k[len("OUTCOME_"):] for k, v in vars(ExecuteTrajectory.Result).items() if k.startswith("OUTCOME_")}
 
@@ -72,27 +70,3 @@ def scripted_grasp(client: GraphClient, *, object_name: str, seed: int) -> dict[
                        epsilon_nominal=closed.quality.epsilon_nominal)
     summary["wall_time_s"] = time.monotonic() - t0
     return summary
-
-
-def run_demo(*, object_name: str, seed: int, log_dir: Path) -> int:
-    graph = Graph([names.SIM_NODE], log_dir=log_dir)
-    print(f"[demo] starting the graph (ROS_DOMAIN_ID={graph.domain}, loopback only); logs in {log_dir}/",
-          flush=True)
-    with graph:
-        graph.wait_ready(timeout=120.0)
-        with GraphClient("regrasp_demo", domain=graph.domain) as client:
-            client.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
-            summary = scripted_grasp(client, object_name=object_name, seed=seed)
-        graph.check_alive()
-    pose = summary["object_pose"]
-    assert isinstance(pose, Pose)
-    print("[demo] scripted reach-and-grasp at the true object pose")
-    print(f"  object            {summary['object']} at {np.round(pose.position, 3).tolist()}")
-    print(f"  approach          {summary['approach_outcome']}: {summary['approach_message']}")
-    if "epsilon" in summary:
-        print(f"  grasp contacts    {', '.join(summary['grasp_contacts']) or 'none'}")  # type: ignore[arg-type]
-        print(f"  force closure     {summary['force_closure']}")
-        print(f"  epsilon (L1)      {summary['epsilon']:.4f}  (nominal at the true pose: "
-              f"{summary['epsilon_nominal']:.4f})")
-    print(f"  wall time         {summary['wall_time_s']:.1f} s")
-    return 0 if summary.get("force_closure") else 1

@@ -1,0 +1,151 @@
+"""The re-grasp loop's decisions and its record, without ROS (DESIGN.md §1 step 5, §5).
+
+The orchestrator node does the talking; this module decides what an outcome means
+(success, re-plan, give up) and builds the per-trial record the experiment stores
+(schema in ``docs/experiment.md``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from regrasp_common.core.errors import InvalidInputError
+from regrasp_common.core.se3 import Pose
+from regrasp_common.core.symmetry import Symmetry, symmetric_rotation_error
+
+STRATEGIES = ("single", "regrasp", "regrasp_ig")
+"""``single``: one plain attempt (the paper's baseline); ``regrasp``: re-plan with the plain
+cost after each failure; ``regrasp_ig``: re-plan with the information-gain cost."""
+
+
+class Next(Enum):
+    """What the loop does after an attempt."""
+
+    SUCCESS = "success"
+    REPLAN = "replan"
+    GIVE_UP = "give_up"
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoopConfig:
+    strategy: str = "regrasp_ig"
+    max_iterations: int = 10
+    epsilon_min_fraction: float = 0.5
+    """A grasp succeeds with force closure and ε ≥ fraction · ε_nominal, where ε_nominal is the
+    same grasp executed at the true pose (the sim's reference for this set-up)."""
+    epsilon_min_absolute: float = 1e-3
+    """Floor of ε_min when ε_nominal is unknown or degenerate."""
+
+    def __post_init__(self) -> None:
+        if self.strategy not in STRATEGIES:
+            raise InvalidInputError(f"unknown strategy {self.strategy!r}; known: {', '.join(STRATEGIES)}")
+        if not 1 <= self.max_iterations <= 100:
+            raise InvalidInputError(f"max_iterations must be in [1, 100], got {self.max_iterations}")
+        if not 0.0 <= self.epsilon_min_fraction <= 1.0:
+            raise InvalidInputError(f"epsilon_min_fraction must be in [0, 1], got {self.epsilon_min_fraction}")
+
+    @property
+    def plan_mode(self) -> str:
+        """The planner's cost mode for this strategy."""
+        return "regrasp_ig" if self.strategy == "regrasp_ig" else "regrasp"
+
+    def epsilon_min(self, epsilon_nominal: float) -> float:
+        if not (math.isfinite(epsilon_nominal) and epsilon_nominal > 0.0):
+            return self.epsilon_min_absolute
+        return max(self.epsilon_min_absolute, self.epsilon_min_fraction * epsilon_nominal)
+
+    def grasp_succeeded(self, force_closure: bool, epsilon: float, epsilon_nominal: float) -> bool:
+        return bool(force_closure) and math.isfinite(epsilon) and epsilon >= self.epsilon_min(epsilon_nominal)
+
+    def after_failure(self, iteration: int) -> Next:
+        """After failed attempt ``iteration`` (1-based): re-plan or give up."""
+        if self.strategy == "single" or iteration >= self.max_iterations:
+            return Next.GIVE_UP
+        return Next.REPLAN
+
+
+def pose_errors(estimate: Pose, truth: Pose, symmetry: Symmetry) -> tuple[float, float, float]:
+    """(linear [m], 1 − |⟨q_est, q_true⟩| (the paper's angular error), angle modulo symmetry [deg])."""
+    linear = float(np.linalg.norm(estimate.position - truth.position))
+    dot = abs(float(np.dot(estimate.quaternion, truth.quaternion)))
+    angle = float(symmetric_rotation_error(estimate.quaternion, truth.quaternion, symmetry))
+    return linear, 1.0 - min(1.0, dot), math.degrees(angle)
+
+
+def pose_list(pose: Pose) -> list[float]:
+    return [float(v) for v in (*pose.position, *pose.quaternion)]
+
+
+@dataclass
+class IterationRecord:
+    """One attempt (plan → approach → grasp → decide)."""
+
+    iteration: int
+    belief_linear_error_m: float = math.nan
+    """Belief mean versus truth before this attempt's plan."""
+    belief_angular_error_deg: float = math.nan
+    particles: list[list[float]] = field(default_factory=list)
+    p1: list[float] = field(default_factory=list)
+    plan_time_s: float = math.nan
+    plan_success: bool = False
+    plan_message: str = ""
+    mean_jbar: float = math.nan
+    approach_outcome: str = "none"
+    contacts: list[str] = field(default_factory=list)
+    environment_contact: bool = False
+    grasp_closed: bool = False
+    epsilon: float = math.nan
+    force_closure: bool = False
+    belief_updated: bool = False
+    ess: float = math.nan
+    update_message: str = ""
+    retreat: str = ""
+
+
+@dataclass
+class TrialRecord:
+    """The whole trial; ``as_dict`` is the record the experiment stores."""
+
+    trial: int
+    seed: int
+    strategy: str
+    object: str
+    params: dict[str, object] = field(default_factory=dict)
+    true_pose: list[float] = field(default_factory=list)
+    success: bool = False
+    failure_reason: str = ""
+    epsilon: float = math.nan
+    epsilon_nominal: float = math.nan
+    epsilon_min: float = math.nan
+    initial_linear_error_m: float = math.nan
+    initial_angular_error: float = math.nan
+    initial_angular_error_deg: float = math.nan
+    final_linear_error_m: float = math.nan
+    final_angular_error_deg: float = math.nan
+    wall_time_s: float = math.nan
+    iteration_log: list[IterationRecord] = field(default_factory=list)
+
+    @property
+    def iterations(self) -> int:
+        """Attempts that got as far as a plan."""
+        return sum(1 for it in self.iteration_log if it.plan_success)
+
+    def as_dict(self) -> dict[str, object]:
+        out = asdict(self)
+        out["iterations"] = self.iterations
+        plan_times = [it.plan_time_s for it in self.iteration_log if math.isfinite(it.plan_time_s)]
+        out["plan_time_mean_s"] = float(np.mean(plan_times)) if plan_times else math.nan
+        out["plan_time_max_s"] = float(np.max(plan_times)) if plan_times else math.nan
+        return out
+
+
+def subsample(rows: list[list[float]], count: int, rng: np.random.Generator) -> list[list[float]]:
+    """At most ``count`` of ``rows`` (for plotting the belief), in their original order."""
+    if len(rows) <= count:
+        return rows
+    keep = np.sort(rng.choice(len(rows), size=count, replace=False))
+    return [rows[i] for i in keep]

@@ -1,0 +1,219 @@
+"""``regrasp experiment`` and ``regrasp demo``: paired trials through the whole graph.
+
+The runner starts the graph (every node its own process) or attaches to a running one,
+sends one ``run_trial`` goal per (trial, strategy) to the orchestrator, and appends each
+finished record to the study directory at once (``TrialStore``: fsync'ed CSV + JSONL), so
+Ctrl-C, a crash or ``kill -9`` loses at most the trial in flight; ``--resume`` skips what
+is stored. Strategies run interleaved per trial (trial 0 with every strategy, then trial
+1, …), so a study cut short is still paired.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from regrasp_bringup.client import CallTimeout, GraphClient
+from regrasp_bringup.core.episode import STRATEGIES
+from regrasp_bringup.core.trials import trial_seed
+from regrasp_bringup.experiment.records import TrialStore
+from regrasp_bringup.experiment.report import write_report
+from regrasp_bringup.graph import ALL_NODES, Graph, NodeDied
+from regrasp_common import names
+from regrasp_interfaces.action import RunTrial
+
+TRIAL_TIMEOUT = 900.0
+"""[s] wall per trial: a stuck trial is recorded as a timeout instead of hanging the study."""
+
+
+class StudyMismatch(RuntimeError):
+    """--resume on a directory whose study had other parameters."""
+
+
+def study_meta(*, trials: int, strategies: Sequence[str], seed: int, max_iterations: int,
+               params_file: Path | None, command: list[str]) -> dict[str, Any]:
+    return {"trials": trials, "strategies": list(strategies), "seed": seed, "max_iterations": max_iterations,
+            "params_file": str(params_file) if params_file else "bundled regrasp.yaml",
+            "params": _params_text(params_file), "commit": _git_commit(), "command": " ".join(command),
+            "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
+def _params_text(params_file: Path | None) -> str:
+    from regrasp_bringup.graph import DEFAULT_PARAMS
+
+    return (params_file or DEFAULT_PARAMS).read_text()
+
+
+def _git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
+                             cwd=Path(__file__).resolve().parent)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                               text=True, cwd=Path(__file__).resolve().parent).stdout.strip()
+        return out.stdout.strip() + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _check_resume(store: TrialStore, meta: dict[str, Any], resume: bool) -> None:
+    previous = store.read_meta()
+    if not store.done() and previous is None:
+        return
+    if not resume:
+        raise StudyMismatch(f"{store.out_dir} already holds a study; pass --resume to continue it "
+                            f"or choose another --out")
+    if previous is not None:
+        keys = ("seed", "strategies", "max_iterations", "params")
+        changed = [k for k in keys if previous.get(k) != meta.get(k)]
+        if changed:
+            raise StudyMismatch(f"cannot resume {store.out_dir}: {', '.join(changed)} differ from the stored study")
+
+
+def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Path, resume: bool = False,
+                   max_iterations: int = 10, params_file: Path | None = None, attach_domain: int | None = None,
+                   log_dir: Path | None = None, progress: bool = True, verbose: bool = False,
+                   command: list[str] | None = None) -> int:
+    unknown = [s for s in strategies if s not in STRATEGIES]
+    if unknown or not strategies:
+        print(f"unknown strategies {unknown}; choose from {', '.join(STRATEGIES)}", file=sys.stderr)
+        return 2
+    store = TrialStore(out)
+    meta = study_meta(trials=trials, strategies=strategies, seed=seed, max_iterations=max_iterations,
+                      params_file=params_file, command=command or sys.argv)
+    try:
+        _check_resume(store, meta, resume)
+    except StudyMismatch as exc:
+        print(f"[experiment] {exc}", file=sys.stderr)
+        return 2
+    if store.read_meta() is None:
+        store.write_meta(meta)
+    todo = [(t, s) for t in range(trials) for s in strategies if (t, s) not in store.done()]
+    print(f"[experiment] {trials} trials x {len(strategies)} strategies -> {out}/ "
+          f"({trials * len(strategies) - len(todo)} stored, {len(todo)} to run)", flush=True)
+    if todo:
+        graph = None if attach_domain is not None else Graph(list(ALL_NODES), params_file=params_file,
+                                                              log_dir=log_dir or out / "logs")
+        try:
+            if graph is not None:
+                graph.start()
+                print(f"[experiment] graph starting (ROS_DOMAIN_ID={graph.domain}, loopback only); logs in "
+                      f"{graph.log_dir}/", flush=True)
+                graph.wait_ready(timeout=180.0)
+            domain = attach_domain if graph is None else graph.domain
+            with GraphClient("regrasp_experiment", domain=domain) as client:
+                _run_all(client, graph, store, todo, seed=seed, max_iterations=max_iterations,
+                         progress=progress, verbose=verbose)
+        except KeyboardInterrupt:
+            print(f"\n[experiment] interrupted; {len(store.done())} results are safe in {out}/ "
+                  f"(continue with --resume)", flush=True)
+            return 130
+        except (NodeDied, TimeoutError, CallTimeout) as exc:
+            print(f"[experiment] stopped: {exc}; stored results are in {out}/ (continue with --resume)",
+                  file=sys.stderr, flush=True)
+            return 1
+        finally:
+            if graph is not None:
+                graph.stop()
+    report = write_report(out)
+    print(f"[experiment] report: {report}", flush=True)
+    return 0
+
+
+def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: list[tuple[int, str]], *,
+             seed: int, max_iterations: int, progress: bool, verbose: bool) -> None:
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(todo), unit="trial", disable=not progress, dynamic_ncols=True)
+    try:
+        for trial, strategy in todo:
+            bar.set_description(f"trial {trial} {strategy}")
+            record = run_one(client, trial=trial, strategy=strategy, seed=trial_seed(seed, trial),
+                             max_iterations=max_iterations)
+            if graph is not None:
+                graph.check_alive()
+            store.append(record)
+            if verbose:
+                bar.write(format_record(record))
+            bar.set_postfix_str(f"last: {'ok' if record['success'] else 'fail'} in {record['iterations']} it")
+            bar.update(1)
+    finally:
+        bar.close()
+
+
+def run_one(client: GraphClient, *, trial: int, strategy: str, seed: int, max_iterations: int) -> dict[str, Any]:
+    """One trial through the orchestrator's action; the record with its trial number."""
+    goal = RunTrial.Goal(seed=seed, strategy=strategy, max_iterations=max_iterations)
+    started = time.monotonic()
+    try:
+        accepted, result, _ = client.send_goal(RunTrial, names.RUN_TRIAL, goal, timeout=TRIAL_TIMEOUT)
+    except CallTimeout as exc:
+        return _failed_record(trial, seed, strategy, f"timeout: {exc}", time.monotonic() - started)
+    if not accepted:
+        return _failed_record(trial, seed, strategy, "orchestrator refused the goal", time.monotonic() - started)
+    if not result.record_json:
+        return _failed_record(trial, seed, strategy, result.failure_reason or "no record", time.monotonic() - started)
+    record: dict[str, Any] = json.loads(result.record_json)
+    record["trial"] = trial
+    return record
+
+
+def _failed_record(trial: int, seed: int, strategy: str, reason: str, wall: float) -> dict[str, Any]:
+    return {"trial": trial, "seed": seed, "strategy": strategy, "object": "", "success": False, "iterations": 0,
+            "failure_reason": reason, "epsilon": math.nan, "epsilon_nominal": math.nan, "epsilon_min": math.nan,
+            "initial_linear_error_m": math.nan, "initial_angular_error": math.nan,
+            "initial_angular_error_deg": math.nan, "final_linear_error_m": math.nan,
+            "final_angular_error_deg": math.nan, "plan_time_mean_s": math.nan, "plan_time_max_s": math.nan,
+            "wall_time_s": wall, "true_pose": [], "params": {}, "iteration_log": []}
+
+
+def format_record(record: dict[str, Any]) -> str:
+    """The iteration log of one trial, as the demo prints it."""
+    lines = [f"trial {record['trial']} [{record['strategy']}] seed {record['seed']} object {record['object']}: "
+             f"{'SUCCESS' if record['success'] else 'FAILURE'} after {record['iterations']} iteration(s)"
+             f"{'' if record['success'] else ' — ' + str(record['failure_reason'])}",
+             f"  initial belief error {_cm(record['initial_linear_error_m'])} / "
+             f"{_deg(record['initial_angular_error_deg'])}; wall {record['wall_time_s']:.1f} s"]
+    for it in record.get("iteration_log", []):
+        contacts = ", ".join(it["contacts"]) or "none"
+        lines.append(
+            f"  it {it['iteration']}: belief error {_cm(it['belief_linear_error_m'])} / "
+            f"{_deg(it['belief_angular_error_deg'])}; plan {it['plan_time_s']:.2f} s "
+            f"(mean J {it['mean_jbar']:.3f}); approach {it['approach_outcome']}; contacts {contacts}"
+            + (f"; grasp eps {it['epsilon']:.4f} fc={it['force_closure']}" if it["grasp_closed"] else "")
+            + (f"; belief updated (ESS {it['ess']:.0f})" if it["belief_updated"] else "")
+            + (f"; retreat {it['retreat']}" if it["retreat"] else ""))
+    if math.isfinite(record.get("epsilon", math.nan)):
+        lines.append(f"  final epsilon {record['epsilon']:.4f} (nominal {record['epsilon_nominal']:.4f}, "
+                     f"min {record['epsilon_min']:.4f})")
+    return "\n".join(lines)
+
+
+def _cm(value: float) -> str:
+    return f"{100 * value:.1f} cm" if math.isfinite(value) else "n/a"
+
+
+def _deg(value: float) -> str:
+    return f"{value:.1f} deg" if math.isfinite(value) else "n/a"
+
+
+def run_demo(*, seed: int, strategy: str, out: Path) -> int:
+    """``make demo``: the whole graph, one trial on a fixed seed, its iteration log and report."""
+    if out.exists():
+        import shutil
+
+        shutil.rmtree(out)
+    code = run_experiment(trials=1, strategies=[strategy], seed=seed, out=out, progress=False,
+                          command=["regrasp", "demo", f"--seed={seed}", f"--strategy={strategy}"])
+    store = TrialStore(out)
+    for record in store.records():
+        print(format_record(record))
+    print(f"[demo] records: {out}/trials.csv, {out}/records.jsonl; report and plots: {out}/report.md")
+    if code != 0:
+        return code
+    return 0 if all(r["success"] for r in store.records()) else 1

@@ -1,0 +1,88 @@
+"""The trial generator and the loop's decisions (no ROS)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from regrasp_bringup.core.episode import IterationRecord, LoopConfig, Next, TrialRecord, pose_errors
+from regrasp_bringup.core.trials import TrialConfig, generate_trial, trial_seed
+from regrasp_common.core.errors import InvalidInputError
+from regrasp_common.core.se3 import Pose
+from regrasp_common.core.symmetry import Symmetry
+from regrasp_sim.core.camera import CameraConfig
+
+CAMERA = CameraConfig().optical_pose()
+
+
+def _perceived(point: np.ndarray, believed: Pose, true: Pose) -> np.ndarray:
+    """Where perception puts a world point seen by the true camera, believing ``believed``."""
+    in_camera = true.inverse().matrix() @ np.append(point, 1.0)
+    return (believed.matrix() @ in_camera)[:3]
+
+
+def test_same_seed_same_trial_and_seeds_differ_per_trial() -> None:
+    a, b = generate_trial(3, 1234, CAMERA), generate_trial(3, 1234, CAMERA)
+    assert a == b or (a.object_xy == b.object_xy and np.allclose(a.camera_believed.position, b.camera_believed.position))
+    seeds = {trial_seed(0, t) for t in range(200)}
+    assert len(seeds) == 200 and trial_seed(0, 5) == trial_seed(0, 5) != trial_seed(1, 5)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_miscalibration_induces_the_drawn_error_at_the_object(seed: int) -> None:
+    config = TrialConfig()
+    spec = generate_trial(0, seed, CAMERA, config)
+    x, y = spec.object_xy
+    assert config.x_range[0] <= x <= config.x_range[1] and config.y_range[0] <= y <= config.y_range[1]
+    target = np.array([x, y, 0.05])
+    error = _perceived(target, spec.camera_believed, CAMERA) - target
+    np.testing.assert_allclose(error, spec.induced_error, atol=1e-9)
+    low, high = config.induced_error_range
+    assert low - 1e-9 <= np.linalg.norm(error) <= high + 1e-9
+    assert config.camera_rotation_range_deg[0] <= spec.camera_rotation_deg <= config.camera_rotation_range_deg[1]
+    assert spec.camera_shift[2] == 0.0  # horizontal shift only
+    assert math.isclose(np.linalg.norm(spec.camera_believed.quaternion), 1.0)
+
+
+def test_trial_config_rejects_nonsense() -> None:
+    with pytest.raises(InvalidInputError):
+        TrialConfig(x_range=(0.7, 0.5))
+    with pytest.raises(InvalidInputError):
+        TrialConfig(depth_noise_std=-1.0)
+
+
+def test_loop_decisions() -> None:
+    single, ig = LoopConfig(strategy="single"), LoopConfig(strategy="regrasp_ig", max_iterations=3)
+    assert single.plan_mode == "regrasp" and ig.plan_mode == "regrasp_ig"
+    assert LoopConfig(strategy="regrasp").plan_mode == "regrasp"
+    assert single.after_failure(1) is Next.GIVE_UP
+    assert [ig.after_failure(i) for i in (1, 2, 3)] == [Next.REPLAN, Next.REPLAN, Next.GIVE_UP]
+    assert ig.epsilon_min(0.08) == pytest.approx(0.04)
+    assert ig.epsilon_min(math.nan) == ig.epsilon_min_absolute
+    assert ig.grasp_succeeded(True, 0.05, 0.08) and not ig.grasp_succeeded(True, 0.03, 0.08)
+    assert not ig.grasp_succeeded(False, 0.08, 0.08) and not ig.grasp_succeeded(True, math.nan, 0.08)
+    with pytest.raises(InvalidInputError, match="unknown strategy"):
+        LoopConfig(strategy="greedy")
+
+
+def test_pose_errors_modulo_symmetry() -> None:
+    truth = Pose(np.array([0.6, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, 1.0]))
+    yawed = Pose(np.array([0.63, 0.04, 0.0]), np.array([0.0, 0.0, math.sin(0.5), math.cos(0.5)]))
+    linear, dot_error, deg = pose_errors(yawed, truth, Symmetry())
+    assert linear == pytest.approx(0.05) and dot_error == pytest.approx(1 - math.cos(0.5))
+    assert deg == pytest.approx(math.degrees(1.0))
+    _, _, deg_sym = pose_errors(yawed, truth, Symmetry(kind="continuous"))
+    assert deg_sym == pytest.approx(0.0, abs=1e-6)
+
+
+def test_record_counts_planned_attempts_and_summarises_plan_times() -> None:
+    record = TrialRecord(trial=1, seed=2, strategy="regrasp", object="mug")
+    record.iteration_log += [IterationRecord(iteration=1, plan_success=True, plan_time_s=0.4),
+                             IterationRecord(iteration=2, plan_success=True, plan_time_s=0.6),
+                             IterationRecord(iteration=3, plan_success=False, plan_time_s=0.2)]
+    out = record.as_dict()
+    assert out["iterations"] == 2
+    assert out["plan_time_mean_s"] == pytest.approx(0.4) and out["plan_time_max_s"] == pytest.approx(0.6)
+    assert isinstance(out["iteration_log"], list) and out["iteration_log"][0]["iteration"] == 1
