@@ -1,0 +1,180 @@
+"""Weighted particle sets over SE(3): sampling, resampling, averaging, modes.
+
+A particle is an object pose in world: a position (3,) [m] and a unit quaternion (4,)
+xyzw. Weights live in log space, normalised so that ``logsumexp(log_weights) == 0``.
+Rotation perturbations are applied on the left (world frame): ``q' = exp(δ) q``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import logsumexp
+from scipy.spatial.transform import Rotation
+
+from regrasp_common.core.errors import InvalidInputError
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class ParticleSet:
+    """N weighted object poses in world (immutable; arrays are read-only)."""
+
+    positions: FloatArray
+    """(N, 3) object positions in world [m]."""
+    quaternions: FloatArray
+    """(N, 4) unit quaternions xyzw, w >= 0 (hemisphere-canonical)."""
+    log_weights: FloatArray
+    """(N,) normalised log-weights (logsumexp = 0), all finite."""
+
+    def __post_init__(self) -> None:
+        positions = np.array(self.positions, dtype=np.float64)
+        quaternions = np.array(self.quaternions, dtype=np.float64)
+        log_weights = np.array(self.log_weights, dtype=np.float64)
+        n = positions.shape[0] if positions.ndim == 2 else -1
+        if n < 1 or positions.shape != (n, 3) or quaternions.shape != (n, 4) or log_weights.shape != (n,):
+            raise InvalidInputError(
+                f"need positions (N, 3), quaternions (N, 4), log_weights (N,) with N >= 1; got "
+                f"{positions.shape}, {quaternions.shape}, {log_weights.shape}")
+        if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(quaternions))):
+            raise InvalidInputError("particle poses must be finite")
+        norms = np.linalg.norm(quaternions, axis=1, keepdims=True)
+        if np.any(norms < 1e-9):
+            raise InvalidInputError("particle quaternions must be non-zero")
+        quaternions = canonical(quaternions / norms)
+        if not np.all(np.isfinite(log_weights) | (log_weights == -np.inf)) or np.all(log_weights == -np.inf):
+            raise InvalidInputError("log-weights must be finite or -inf, and not all -inf")
+        log_weights = log_weights - logsumexp(log_weights)
+        log_weights = np.maximum(log_weights, np.finfo(np.float64).min)
+        for array in (positions, quaternions, log_weights):
+            array.setflags(write=False)
+        object.__setattr__(self, "positions", positions)
+        object.__setattr__(self, "quaternions", quaternions)
+        object.__setattr__(self, "log_weights", log_weights)
+
+    @classmethod
+    def uniform(cls, positions: ArrayLike, quaternions: ArrayLike) -> ParticleSet:
+        n = np.asarray(positions).shape[0]
+        return cls(np.asarray(positions, dtype=np.float64), np.asarray(quaternions, dtype=np.float64),
+                   np.zeros(n))
+
+    @property
+    def size(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def weights(self) -> FloatArray:
+        """(N,) normalised weights, summing to 1."""
+        w = np.exp(self.log_weights)
+        return np.asarray(w / w.sum())
+
+    @property
+    def effective_sample_size(self) -> float:
+        """1 / sum(w^2), in [1, N]."""
+        return float(1.0 / np.sum(self.weights ** 2))
+
+    def rotations(self) -> Rotation:
+        return Rotation.from_quat(np.array(self.quaternions))
+
+    def reweighted(self, log_likelihood: ArrayLike) -> ParticleSet:
+        """Posterior weights ``w_i * exp(log_likelihood_i)`` (not resampled)."""
+        ll = np.asarray(log_likelihood, dtype=np.float64)
+        if ll.shape != (self.size,) or np.any(np.isnan(ll)):
+            raise InvalidInputError(f"log-likelihood must be ({self.size},) without NaN")
+        return ParticleSet(self.positions, self.quaternions, self.log_weights + ll)
+
+
+def canonical(quaternions: FloatArray) -> FloatArray:
+    """Quaternions (..., 4) flipped to w >= 0 (q and -q are one rotation)."""
+    q = np.array(quaternions, dtype=np.float64)
+    return np.where(q[..., 3:4] < 0.0, -q, q)
+
+
+def perturb(positions: FloatArray, quaternions: FloatArray, *, position_std: float, rotation_std: float,
+            rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
+    """Gaussian noise on position (std [m]) and rotation (world-frame rotation vector, std [rad])."""
+    n = positions.shape[0]
+    new_positions = positions + rng.normal(0.0, position_std, size=(n, 3))
+    delta = Rotation.from_rotvec(rng.normal(0.0, rotation_std, size=(n, 3)))
+    new_quaternions = (delta * Rotation.from_quat(np.array(quaternions))).as_quat()
+    return new_positions, canonical(new_quaternions)
+
+
+def low_variance_indices(weights: ArrayLike, count: int, rng: np.random.Generator) -> IntArray:
+    """Systematic (low-variance) resampling: ``count`` indices drawn by ``weights`` (N,)."""
+    w = np.asarray(weights, dtype=np.float64)
+    cumulative = np.cumsum(w / w.sum())
+    cumulative[-1] = 1.0
+    points = (rng.uniform(0.0, 1.0 / count) + np.arange(count) / count)
+    return np.asarray(np.searchsorted(cumulative, points, side="right").clip(0, len(w) - 1), dtype=np.int64)
+
+
+def resample(particles: ParticleSet, *, position_std: float, rotation_std: float,
+             rng: np.random.Generator) -> ParticleSet:
+    """Low-variance resampling to the same N, equal weights, with roughening noise."""
+    index = low_variance_indices(particles.weights, particles.size, rng)
+    positions, quaternions = perturb(particles.positions[index], particles.quaternions[index],
+                                     position_std=position_std, rotation_std=rotation_std, rng=rng)
+    return ParticleSet.uniform(positions, quaternions)
+
+
+def mean_quaternion(quaternions: FloatArray, weights: FloatArray) -> FloatArray:
+    """Weighted quaternion average (4,): principal eigenvector of sum w q q^T (Markley 2007)."""
+    m = np.einsum("n,ni,nj->ij", weights, quaternions, quaternions)
+    _, vectors = np.linalg.eigh(m)
+    mean = vectors[:, -1]
+    return np.asarray(canonical(mean / np.linalg.norm(mean)))
+
+
+def weighted_moments(particles: ParticleSet) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Mean position (3,), mean quaternion (4,) and 6x6 covariance of (x, y, z, rotX, rotY, rotZ).
+
+    Rotational deviations are world-frame rotation vectors of ``q_i q_mean^-1``.
+    """
+    w = particles.weights
+    mean_p = w @ particles.positions
+    mean_q = mean_quaternion(particles.quaternions, w)
+    deviation = np.empty((particles.size, 6))
+    deviation[:, :3] = particles.positions - mean_p
+    deviation[:, 3:] = (particles.rotations() * Rotation.from_quat(mean_q).inv()).as_rotvec()
+    covariance = np.einsum("n,ni,nj->ij", w, deviation, deviation)
+    return mean_p, mean_q, 0.5 * (covariance + covariance.T)
+
+
+def pose_distance_sq(p_a: FloatArray, q_a: FloatArray, p_b: FloatArray, q_b: FloatArray, *,
+                     position_scale: float, rotation_scale: float) -> FloatArray:
+    """Scaled squared pose distances (A, B): |dp|^2 / ps^2 + angle^2 / rs^2."""
+    dp = np.sum((p_a[:, None, :] - p_b[None, :, :]) ** 2, axis=-1)
+    dot = np.clip(np.abs(q_a @ q_b.T), 0.0, 1.0)
+    angle = 2.0 * np.arccos(dot)
+    return np.asarray(dp / position_scale ** 2 + angle ** 2 / rotation_scale ** 2)
+
+
+def kernel_mode(particles: ParticleSet, *, position_bandwidth: float, rotation_bandwidth: float,
+                max_candidates: int = 400, rng: np.random.Generator) -> int:
+    """Index of the particle with the highest weighted kernel density (the belief's mode).
+
+    Candidates are the heaviest ``max_candidates`` particles (random ones among equal
+    weights); the density at each is sum_j w_j exp(-d^2 / 2) over all particles, in
+    chunks so memory stays bounded.
+    """
+    w = particles.weights
+    n = particles.size
+    if n <= max_candidates:
+        candidates = np.arange(n)
+    else:
+        jitter = rng.uniform(0.0, 1e-12, size=n)  # breaks ties between equal weights at random
+        candidates = np.argsort(-(w + jitter * w.max()))[:max_candidates]
+    density = np.zeros(len(candidates))
+    chunk = max(1, 2_000_000 // max(len(candidates), 1))
+    for start in range(0, n, chunk):
+        stop = min(n, start + chunk)
+        d2 = pose_distance_sq(particles.positions[candidates], particles.quaternions[candidates],
+                              particles.positions[start:stop], particles.quaternions[start:stop],
+                              position_scale=position_bandwidth, rotation_scale=rotation_bandwidth)
+        density += np.exp(-0.5 * d2) @ w[start:stop]
+    return int(candidates[int(np.argmax(density))])
