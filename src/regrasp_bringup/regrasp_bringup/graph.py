@@ -43,6 +43,15 @@ ALL_NODES: tuple[str, ...] = tuple(NODES)
 DEFAULT_PARAMS = Path(__file__).resolve().parent / "params" / "regrasp.yaml"
 
 
+def _die_with_parent() -> None:
+    """In the child, before exec: get SIGTERM when the process that started the graph dies,
+    even by SIGKILL, so no node outlives its graph (Linux prctl PR_SET_PDEATHSIG)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
+
+
 class NodeDied(RuntimeError):
     pass
 
@@ -90,7 +99,7 @@ class Graph:
             # Own session: the graph decides how children stop (SIGINT, then SIGTERM/SIGKILL).
             self.processes[spec.name] = subprocess.Popen(
                 self.command(spec), env=self.env, stdout=stdout, stderr=subprocess.STDOUT if stdout else None,
-                start_new_session=True)
+                start_new_session=True, preexec_fn=_die_with_parent)
 
     def dead(self) -> dict[str, int]:
         """Nodes whose process has exited, with their exit codes."""

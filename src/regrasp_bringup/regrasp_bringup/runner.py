@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -97,6 +99,7 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
     print(f"[experiment] {trials} trials x {len(strategies)} strategies -> {out}/ "
           f"({trials * len(strategies) - len(todo)} stored, {len(todo)} to run)", flush=True)
     if todo:
+        previous_handler = _interrupt_on_sigterm()
         graph = None if attach_domain is not None else Graph(list(ALL_NODES), params_file=params_file,
                                                               log_dir=log_dir or out / "logs")
         try:
@@ -120,9 +123,22 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
         finally:
             if graph is not None:
                 graph.stop()
+            if previous_handler is not None:
+                signal.signal(signal.SIGTERM, previous_handler)
     report = write_report(out)
     print(f"[experiment] report: {report}", flush=True)
     return 0
+
+
+def _interrupt_on_sigterm() -> Any:
+    """SIGTERM stops a study like Ctrl-C (graph stopped, stored trials kept); main thread only."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def interrupt(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGTERM, interrupt)
 
 
 def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: list[tuple[int, str]], *,
@@ -216,4 +232,6 @@ def run_demo(*, seed: int, strategy: str, out: Path) -> int:
     print(f"[demo] records: {out}/trials.csv, {out}/records.jsonl; report and plots: {out}/report.md")
     if code != 0:
         return code
-    return 0 if all(r["success"] for r in store.records()) else 1
+    # A trial that ran to its end is a working demo, whether the grasp succeeded or not.
+    finished = all(r["success"] or str(r["failure_reason"]).startswith("max_iterations") for r in store.records())
+    return 0 if finished and store.records() else 1

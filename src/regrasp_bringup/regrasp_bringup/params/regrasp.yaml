@@ -24,3 +24,29 @@ belief:
 planner:
   ros__parameters:
     use_sim_time: true
+orchestrator:
+  ros__parameters:
+    use_sim_time: true
+    strategy: regrasp_ig
+    max_iterations: 10
+    # Success = force closure and epsilon >= epsilon_min_fraction x the nominal epsilon of the
+    # same grasp executed at the true pose (the sim computes it on every set-up).
+    epsilon_min_fraction: 0.5
+    object: mug
+    object_x_range: [0.55, 0.65]
+    object_y_range: [-0.08, 0.08]
+    object_yaw_range: [-3.141592653589793, 3.141592653589793]
+    depth_noise_std: 0.001
+    # The camera miscalibration perception is given makes the object's estimate err by this much [m]
+    # (DESIGN.md §5: the regime of the paper's Table I, 4-7 cm).
+    induced_error_range: [0.04, 0.07]
+    camera_rotation_range_deg: [0.5, 2.0]
+    num_fits: 50
+    record_particles: 200
+    plan_time_budget: 10.0
+    timeout_setup: 120.0
+    timeout_sense: 60.0
+    timeout_belief: 30.0
+    timeout_motion: 300.0
+    timeout_connect: 30.0
+    retreat_lift: 0.0

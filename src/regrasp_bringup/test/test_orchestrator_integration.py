@@ -1,0 +1,86 @@
+"""orchestrator_node in-process, alone: every call has a timeout, bad goals are refused, it keeps serving."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Iterator
+
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.action import ActionClient
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.parameter import Parameter
+
+from regrasp_bringup.orchestrator_node import OrchestratorNode
+from regrasp_common import names, qos
+from regrasp_interfaces.action import RunTrial
+
+
+class Harness:
+    def __init__(self) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.node = OrchestratorNode(context=self.context, parameter_overrides=[
+            Parameter("timeout_connect", value=0.5)])
+        self.client = rclpy.create_node("test_orchestrator_client", context=self.context)
+        self.status: list[DiagnosticArray] = []
+        self.client.create_subscription(DiagnosticArray, names.status_topic(names.ORCHESTRATOR_NODE),
+                                        self.status.append, qos.LATCHED)
+        self.action = ActionClient(self.client, RunTrial, names.RUN_TRIAL)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.client)
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+
+    def run(self, goal: RunTrial.Goal, timeout: float = 30.0) -> tuple[bool, RunTrial.Result | None]:
+        assert self.action.wait_for_server(timeout_sec=10.0)
+        handle = _wait(self.action.send_goal_async(goal), timeout)
+        if not handle.accepted:
+            return False, None
+        return True, _wait(handle.get_result_async(), timeout).result
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.action.destroy()
+        self.node.destroy_node()
+        self.client.destroy_node()
+        self.context.try_shutdown()
+
+
+def _wait(future, timeout: float):  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while not future.done():
+        assert time.monotonic() < deadline, "no answer in time"
+        time.sleep(0.02)
+    return future.result()
+
+
+@pytest.fixture()
+def harness() -> Iterator[Harness]:
+    h = Harness()
+    yield h
+    h.close()
+
+
+def test_missing_nodes_time_out_with_a_reason_and_the_node_keeps_serving(harness: Harness) -> None:
+    for _ in range(2):  # the second trial proves the first one left nothing behind
+        accepted, result = harness.run(RunTrial.Goal(seed=3, strategy="regrasp", max_iterations=2))
+        assert accepted and result is not None
+        assert not result.success
+        assert result.failure_reason.startswith("timeout: perception/set_parameters service")
+        record = json.loads(result.record_json)
+        assert record["strategy"] == "regrasp" and record["seed"] == 3 and record["iterations"] == 0
+        assert record["params"]["induced_error_m"] > 0.0
+    assert any(s.status and "DONE" in s.status[0].message for s in harness.status)
+
+
+def test_a_nonsensical_goal_is_refused_with_a_clear_reason(harness: Harness) -> None:
+    accepted, result = harness.run(RunTrial.Goal(seed=1, strategy="greedy", max_iterations=1))
+    assert accepted and result is not None and not result.success
+    assert "unknown strategy 'greedy'" in result.failure_reason
+    assert any(s.status and "unknown strategy" in s.status[0].message for s in harness.status)

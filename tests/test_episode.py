@@ -1,0 +1,84 @@
+"""System tests: whole re-grasp trials through the real multi-process graph (every node its own process)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from regrasp_bringup.client import GraphClient
+from regrasp_bringup.core.trials import trial_seed
+from regrasp_bringup.experiment.records import CSV_COLUMNS
+from regrasp_bringup.graph import ALL_NODES, Graph
+from regrasp_bringup.runner import format_record, run_one
+from regrasp_common import names
+
+
+def _log_tail(log_dir: Path) -> str:
+    return "\n".join(f"--- {p.name}\n{p.read_text()[-1500:]}" for p in sorted(log_dir.glob("*.log")))
+
+
+def test_regrasp_ig_trial_through_the_whole_graph(tmp_path: Path, ros_domain: int) -> None:
+    with Graph(list(ALL_NODES), domain=ros_domain, log_dir=tmp_path) as graph:
+        graph.wait_ready(timeout=240.0)
+        with GraphClient("test_episode_client", domain=ros_domain) as client:
+            record = run_one(client, trial=0, strategy="regrasp_ig", seed=trial_seed(2026, 0), max_iterations=3)
+        graph.check_alive()
+    print(format_record(record))
+    assert not record["failure_reason"].startswith(("timeout", "internal", "plan_failed", "perception")), \
+        f"{record['failure_reason']}\n{_log_tail(tmp_path)}"
+    for key in CSV_COLUMNS:
+        if key != "epsilon_relative":
+            assert key in record, key
+    log = record["iteration_log"]
+    assert record["iterations"] >= 1 and len(log) >= 1
+    first = log[0]
+    assert math.isfinite(record["initial_linear_error_m"]) and record["initial_linear_error_m"] > 0.0
+    assert len(first["particles"]) > 0 and len(first["p1"]) == 7 and first["plan_time_s"] > 0.0
+    if record["success"] and record["iterations"] == 1:
+        assert first["force_closure"] and first["epsilon"] >= record["epsilon_min"]
+        return
+    updated = [it for it in log if it["belief_updated"]]
+    assert updated, "a failed attempt must update the belief"
+    later = [it["belief_linear_error_m"] for it in log[1:]]
+    assert later and min(later) < first["belief_linear_error_m"], [it["belief_linear_error_m"] for it in log]
+
+
+def _rows(out: Path) -> list[dict[str, str]]:
+    path = out / "trials.csv"
+    if not path.exists():
+        return []
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_killed_experiment_resumes_without_losing_or_duplicating_trials(tmp_path: Path, ros_domain: int) -> None:
+    out = tmp_path / "study"
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain))
+    command = [sys.executable, "-m", "regrasp_bringup.cli", "experiment", "--trials", "3", "--strategies",
+               "single", "--seed", "5", "--out", str(out), "--max-iterations", "1"]
+    first = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 400.0
+    while len(_rows(out)) < 1 and first.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert len(_rows(out)) >= 1, first.communicate(timeout=60)[0] if first.poll() is not None else "no trial in time"
+    first.send_signal(signal.SIGKILL)  # no clean-up at all: the nodes die with it (PDEATHSIG)
+    first.wait(timeout=30.0)
+    stored = len(_rows(out))
+    assert stored < 3, "the study finished before it could be killed"
+    refused = subprocess.run(command, env=env, capture_output=True, text=True, timeout=120.0)
+    assert refused.returncode == 2 and "--resume" in refused.stdout + refused.stderr
+    resumed = subprocess.run(command + ["--resume"], env=env, capture_output=True, text=True, timeout=900.0)
+    assert resumed.returncode == 0, resumed.stdout[-3000:] + resumed.stderr[-3000:]
+    assert f"{stored} stored" in resumed.stdout
+    rows = _rows(out)
+    assert sorted(int(r["trial"]) for r in rows) == [0, 1, 2]
+    records = [json.loads(line) for line in (out / "records.jsonl").read_text().splitlines() if line.strip()]
+    assert sorted(r["trial"] for r in records) == [0, 1, 2]
+    assert (out / "report.md").exists()
