@@ -22,7 +22,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -328,6 +328,8 @@ class Episode:
             linear, _, angular = pose_errors(cv.pose_from_ros(estimate.pose.pose), self.truth,
                                              self.object_model.symmetry)
             record.final_linear_error_m, record.final_angular_error_deg = linear, angular
+        self._publish_iteration()
+        self.node.status.update(last_trial_success=success, last_trial_iterations=record.iterations)
         self.enter("DONE", "success" if success else reason)
         self._pending = self._waiting = self._next = None
         self.done.set()
@@ -406,7 +408,14 @@ class Episode:
         self.call("belief/initialize", self.node.c_init, request, self.node.p_timeout_belief, done)
 
     # -- one attempt --------------------------------------------------------------------
+    def _publish_iteration(self) -> None:
+        """The last attempt's record on the status topic (particles left out: too long for a status)."""
+        if self.record.iteration_log:
+            summary = {k: v for k, v in asdict(self.current).items() if k != "particles"}
+            self.node.status.update(last_iteration=json.dumps(summary, default=_json_default))
+
     def _begin_iteration(self) -> None:
+        self._publish_iteration()
         self.iteration += 1
         self.record.iteration_log.append(IterationRecord(iteration=self.iteration))
         self.enter("PLAN", "waiting for the belief")
