@@ -1,6 +1,6 @@
 # regrasp on a full ROS 2 Jazzy image: the real ros2 CLI inspects the graph.
 #   docker build -f docker/Dockerfile -t regrasp .
-#   docker run --rm -it --network none regrasp            # starts the sim graph
+#   docker run --rm -it --network none regrasp            # starts the whole graph
 #   docker exec -it <id> bash -lc 'ros2 node list; ros2 topic echo /joint_states --once'
 # --network none keeps DDS inside the container (loopback only), besides the variable below.
 FROM ros:jazzy-ros-base
@@ -22,4 +22,4 @@ RUN . /opt/ros/jazzy/setup.sh && cd ros2_ws && colcon build --event-handlers con
 
 COPY docker/entrypoint.sh /entrypoint.sh
 ENTRYPOINT ["/entrypoint.sh"]
-CMD ["ros2", "run", "regrasp_bringup", "regrasp", "graph", "--nodes", "sim"]
+CMD ["ros2", "run", "regrasp_bringup", "regrasp", "graph"]

@@ -17,7 +17,8 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     graph = sub.add_parser("graph", help="start nodes, each in its own process, until Ctrl-C")
-    graph.add_argument("--nodes", default="sim", help="comma-separated node names (default: sim)")
+    graph.add_argument("--nodes", default="all",
+                       help="comma-separated node names, or 'all' (default): sim,perception,belief,planner,orchestrator")
     graph.add_argument("--params", type=Path, default=None, help="ROS 2 params YAML (default: bundled)")
     graph.add_argument("--log-dir", type=Path, default=None, help="write each node's output to DIR/<node>.log")
 
@@ -54,7 +55,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "graph":
         from regrasp_bringup.graph import run_graph
 
-        nodes = [n.strip() for n in args.nodes.split(",") if n.strip()]
+        from regrasp_bringup.graph import ALL_NODES
+
+        nodes = list(ALL_NODES) if args.nodes == "all" else [n.strip() for n in args.nodes.split(",") if n.strip()]
         return run_graph(nodes, params_file=args.params, log_dir=args.log_dir)
     if args.command == "demo":
         from regrasp_bringup.runner import run_demo
