@@ -223,3 +223,20 @@ def contacts_from_ros(msg: ContactArray) -> TactileObservation:
         contacts.append(SensedContact(c.link_name, position, normal, c.torque_residual, c.force_estimate,
                                       c.source))
     return TactileObservation(tuple(contacts), tuple(msg.observed_links), time_from_ros(msg.header.stamp))
+
+
+# -- pose with covariance (belief estimate) -----------------------------------------------
+def pose_with_covariance_to_ros(pose: Pose, covariance: FloatArray, header: Header) -> "PoseWithCovarianceStamped":
+    """Mean pose and 6x6 covariance (x, y, z, rotX, rotY, rotZ; row-major, as ROS defines)."""
+    from geometry_msgs.msg import PoseWithCovariance, PoseWithCovarianceStamped
+
+    cov = np.asarray(covariance, dtype=np.float64)
+    if cov.shape != (6, 6) or not np.all(np.isfinite(cov)):
+        raise InvalidInputError(f"covariance must be a finite 6x6 matrix, got {cov.shape}")
+    return PoseWithCovarianceStamped(header=header, pose=PoseWithCovariance(
+        pose=pose_to_ros(pose), covariance=[float(v) for v in cov.reshape(-1)]))
+
+
+def pose_with_covariance_from_ros(msg: "PoseWithCovarianceStamped") -> tuple[Pose, FloatArray]:
+    """(pose, 6x6 covariance) of a PoseWithCovarianceStamped."""
+    return pose_from_ros(msg.pose.pose), np.array(msg.pose.covariance, dtype=np.float64).reshape(6, 6)
