@@ -1,0 +1,560 @@
+"""The study's records: one per (trial, strategy), durable, resumable, de-duplicated.
+
+A study directory holds
+
+* ``records.jsonl`` — every full record (the orchestrator's dict, including the
+  iteration log and particles), one JSON object per line. Non-finite floats are written
+  as ``NaN`` / ``Infinity`` (Python's :mod:`json` extension, read back by Python and pandas).
+* ``trials.csv`` — one row of scalars per record (:data:`CSV_COLUMNS`), header once.
+* ``meta.json`` — the command line, commit and parameters of the study.
+
+Each :meth:`TrialStore.append` writes the JSONL line first and the CSV row second, each
+flushed and ``fsync``'ed before returning, so a Ctrl-C, crash or ``kill -9`` between
+trials loses nothing. A (trial, strategy) is *done* when its CSV row is complete: the CSV
+is the source of truth. Opening a store repairs what a kill *during* an append leaves:
+
+* a torn last line (no trailing newline) of either file is dropped, with a warning — a
+  torn JSONL line that still parses as a whole record is kept and its newline restored;
+* a JSONL record without a CSV row (killed between the two writes) is dropped, with a
+  warning, so the trial runs again on resume and is never duplicated;
+* a CSV row without a JSONL record (only possible if the JSONL was damaged by hand) is
+  kept; :meth:`TrialStore.records` then returns the row's scalars only (no iteration log).
+
+Both files are rewritten atomically (temporary file, ``fsync``, ``os.replace``) when they
+need a repair. ``TrialStore(out_dir, readonly=True)`` applies the same rules in memory
+without touching the files (for reports written while a study is still running).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import logging
+import math
+import os
+import re
+import tempfile
+import threading
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from regrasp_bringup.experiment import STRATEGIES
+from regrasp_common.core.errors import InvalidInputError, RegraspError
+
+logger = logging.getLogger(__name__)
+
+RECORDS_FILE = "records.jsonl"
+CSV_FILE = "trials.csv"
+META_FILE = "meta.json"
+
+FloatArray = NDArray[np.float64]
+Key = tuple[int, str]
+"""(trial, strategy) — the identity of a record."""
+
+_INT_COLUMNS: tuple[str, ...] = ("trial", "seed", "iterations", "belief_updates")
+_BOOL_COLUMNS: tuple[str, ...] = ("success",)
+_STR_COLUMNS: tuple[str, ...] = ("strategy", "object", "failure_reason")
+_FLOAT_COLUMNS: tuple[str, ...] = (
+    "epsilon",
+    "epsilon_nominal",
+    "epsilon_relative",
+    "epsilon_min",
+    "initial_linear_error_m",
+    "initial_angular_error",
+    "initial_angular_error_deg",
+    "final_linear_error_m",
+    "final_angular_error_deg",
+    "plan_time_mean_s",
+    "plan_time_max_s",
+    "wall_time_s",
+)
+
+CSV_COLUMNS: tuple[str, ...] = (
+    "trial",
+    "seed",
+    "strategy",
+    "object",
+    "success",
+    "iterations",
+    "belief_updates",
+    *_FLOAT_COLUMNS,
+    "failure_reason",
+)
+"""Columns of ``trials.csv``. ``epsilon_relative`` = ε / ε_nominal (NaN unless both are
+finite and ε_nominal > 0); ``belief_updates`` counts the iteration-log entries with
+``belief_updated``; the rest are copied from the record (NaN / "" when absent)."""
+
+DEFAULT_META_IGNORE: tuple[str, ...] = ("command", "argv", "commit", "date", "started", "resumed")
+"""Keys of ``meta.json`` that :func:`meta_differences` does not compare by default."""
+
+_STRATEGY_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+
+class StoreError(RegraspError):
+    """A study directory that cannot be used (foreign CSV header, corrupt meta, read-only store)."""
+
+
+class DuplicateRecordError(RegraspError):
+    """An append of a (trial, strategy) that is already done."""
+
+
+def _json_default(value: Any) -> Any:
+    """JSON encoder hook for numpy scalars/arrays and paths."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _as_int(record: Mapping[str, Any], name: str, *, default: int | None = None) -> int:
+    value = record.get(name, default)
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        if isinstance(value, (float, np.floating)) and float(value).is_integer():
+            return int(value)
+        raise InvalidInputError(f"record field {name!r} must be an integer, got {value!r}")
+    return int(value)
+
+
+def _as_float(record: Mapping[str, Any], name: str) -> float:
+    value = record.get(name)
+    if value is None:
+        return math.nan
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InvalidInputError(f"record field {name!r} must be a number, got {value!r}")
+    return float(value)
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def epsilon_relative(epsilon: float, epsilon_nominal: float) -> float:
+    """ε / ε_nominal, NaN unless both are finite and ε_nominal > 0."""
+    if math.isfinite(epsilon) and math.isfinite(epsilon_nominal) and epsilon_nominal > 0.0:
+        return epsilon / epsilon_nominal
+    return math.nan
+
+
+def record_to_row(record: Mapping[str, Any]) -> dict[str, Any]:
+    """The typed CSV row of a record (keys :data:`CSV_COLUMNS`); raises InvalidInputError."""
+    if not isinstance(record, Mapping):
+        raise InvalidInputError(f"a record must be a mapping, got {type(record).__name__}")
+    for name in ("trial", "seed", "strategy", "success", "iterations"):
+        if name not in record:
+            raise InvalidInputError(f"record lacks the required field {name!r}")
+    strategy = record["strategy"]
+    if not isinstance(strategy, str) or not _STRATEGY_RE.match(strategy):
+        raise InvalidInputError(f"record field 'strategy' must be a plain name, got {strategy!r}")
+    success = record["success"]
+    if not isinstance(success, (bool, np.bool_)):
+        raise InvalidInputError(f"record field 'success' must be a bool, got {success!r}")
+    row: dict[str, Any] = {
+        "trial": _as_int(record, "trial"),
+        "seed": _as_int(record, "seed"),
+        "strategy": strategy,
+        "object": _one_line(str(record.get("object", ""))),
+        "success": bool(success),
+        "iterations": _as_int(record, "iterations"),
+        "failure_reason": _one_line(str(record.get("failure_reason", "") or "")),
+    }
+    if row["trial"] < 0 or row["iterations"] < 0:
+        raise InvalidInputError(f"record trial and iterations must be ≥ 0, got {row['trial']}, {row['iterations']}")
+    log = record.get("iteration_log") or []
+    if not isinstance(log, list) or not all(isinstance(entry, Mapping) for entry in log):
+        raise InvalidInputError("record field 'iteration_log' must be a list of mappings")
+    row["belief_updates"] = sum(1 for entry in log if entry.get("belief_updated"))
+    for name in _FLOAT_COLUMNS:
+        if name != "epsilon_relative":
+            row[name] = _as_float(record, name)
+    row["epsilon_relative"] = epsilon_relative(row["epsilon"], row["epsilon_nominal"])
+    return {name: row[name] for name in CSV_COLUMNS}
+
+
+def _format_cell(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _parse_bool(text: str) -> bool:
+    lowered = text.strip().lower()
+    if lowered in ("true", "1"):
+        return True
+    if lowered in ("false", "0"):
+        return False
+    raise ValueError(f"not a bool: {text!r}")
+
+
+def _parse_row(fields: list[str]) -> dict[str, Any]:
+    """Typed row from the CSV fields; raises ValueError if it does not parse."""
+    if len(fields) != len(CSV_COLUMNS):
+        raise ValueError(f"{len(fields)} fields, expected {len(CSV_COLUMNS)}")
+    row: dict[str, Any] = {}
+    for name, text in zip(CSV_COLUMNS, fields):
+        if name in _INT_COLUMNS:
+            row[name] = int(text)
+        elif name in _BOOL_COLUMNS:
+            row[name] = _parse_bool(text)
+        elif name in _FLOAT_COLUMNS:
+            row[name] = float(text)
+        else:
+            row[name] = text
+    if not _STRATEGY_RE.match(row["strategy"]):
+        raise ValueError(f"bad strategy {row['strategy']!r}")
+    return row
+
+
+def _csv_line(values: Iterable[str]) -> str:
+    buffer = io.StringIO()
+    csv.writer(buffer, lineterminator="\n").writerow(list(values))
+    return buffer.getvalue()
+
+
+def _row_line(row: Mapping[str, Any]) -> str:
+    return _csv_line(_format_cell(row[name]) for name in CSV_COLUMNS)
+
+
+def _append_durably(path: Path, text: str) -> None:
+    with open(path, "a", encoding="utf-8", newline="") as handle:
+        handle.write(text)
+        handle.flush()
+        os.fsync(handle.fileno())
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Replace ``path`` by ``text`` atomically (temporary file in the same dir, fsync, rename)."""
+    mode = path.stat().st_mode & 0o777 if path.exists() else 0o644
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        os.fchmod(fd, mode)
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp_name, path)
+    except BaseException:
+        Path(tmp_name).unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)
+
+
+def _split_lines(path: Path) -> tuple[list[bytes], bytes]:
+    """Complete lines (without newline) and the torn tail after the last newline."""
+    if not path.exists():
+        return [], b""
+    data = path.read_bytes()
+    parts = data.split(b"\n")
+    return parts[:-1], parts[-1]
+
+
+def _record_key(obj: Any) -> Key:
+    if not isinstance(obj, dict):
+        raise ValueError("not a JSON object")
+    row = record_to_row(obj)
+    return row["trial"], row["strategy"]
+
+
+@dataclass
+class _Loaded:
+    """What the files hold after applying the repair rules, and whether each needs a rewrite."""
+
+    rows: dict[Key, dict[str, Any]] = field(default_factory=dict)
+    records: dict[Key, dict[str, Any]] = field(default_factory=dict)
+    rewrite_csv: bool = False
+    rewrite_jsonl: bool = False
+
+
+def _load_csv(path: Path, loaded: _Loaded) -> None:
+    lines, tail = _split_lines(path)
+    if tail:
+        logger.warning(f"{path}: dropped a torn last line ({len(tail)} bytes, interrupted write)")
+        loaded.rewrite_csv = True
+    if not lines:
+        loaded.rewrite_csv = loaded.rewrite_csv or path.exists()
+        return
+    header = next(csv.reader([lines[0].decode("utf-8", errors="replace")]))
+    if tuple(header) != CSV_COLUMNS:
+        raise StoreError(f"{path} has columns {header}, expected {list(CSV_COLUMNS)}: not a study of this version")
+    for number, raw in enumerate(lines[1:], start=2):
+        try:
+            row = _parse_row(next(csv.reader([raw.decode("utf-8")])))
+        except (ValueError, StopIteration, UnicodeDecodeError) as exc:
+            logger.warning(f"{path}:{number}: dropped a corrupt row ({exc})")
+            loaded.rewrite_csv = True
+            continue
+        key = (row["trial"], row["strategy"])
+        if key in loaded.rows:
+            logger.warning(f"{path}:{number}: duplicate row for trial {key[0]} {key[1]}: the last one wins")
+            loaded.rewrite_csv = True
+        loaded.rows[key] = row
+
+
+def _load_jsonl(path: Path, loaded: _Loaded) -> None:
+    lines, tail = _split_lines(path)
+    candidates = [(number, raw) for number, raw in enumerate(lines, start=1)]
+    if tail:
+        candidates.append((len(lines) + 1, tail))
+        loaded.rewrite_jsonl = True
+    for number, raw in candidates:
+        if not raw.strip():
+            continue
+        try:
+            record = json.loads(raw.decode("utf-8"))
+            key = _record_key(record)
+        except (ValueError, UnicodeDecodeError, RegraspError) as exc:
+            what = "torn last line" if raw is tail else "corrupt line"
+            logger.warning(f"{path}:{number}: dropped a {what} ({exc})")
+            loaded.rewrite_jsonl = True
+            continue
+        if key in loaded.records:
+            loaded.rewrite_jsonl = True
+        loaded.records[key] = record
+
+
+def _reconcile(loaded: _Loaded, jsonl_path: Path) -> None:
+    for key in [k for k in loaded.records if k not in loaded.rows]:
+        logger.warning(
+            f"{jsonl_path}: trial {key[0]} {key[1]} has no CSV row (interrupted between the two writes): "
+            "dropped, it will run again"
+        )
+        del loaded.records[key]
+        loaded.rewrite_jsonl = True
+    for key in loaded.rows:
+        if key not in loaded.records:
+            logger.warning(f"{jsonl_path}: trial {key[0]} {key[1]} has a CSV row but no full record: scalars only")
+
+
+class TrialStore:
+    """The records of one study directory (see the module docstring for the guarantees).
+
+    ``TrialStore(out_dir)`` creates the directory and writes the CSV header if needed and
+    repairs interrupted appends; ``TrialStore(out_dir, readonly=True)`` never writes.
+    """
+
+    def __init__(self, out_dir: str | os.PathLike[str], *, readonly: bool = False) -> None:
+        self.out_dir = Path(out_dir)
+        self.readonly = readonly
+        self.jsonl_path = self.out_dir / RECORDS_FILE
+        self.csv_path = self.out_dir / CSV_FILE
+        self.meta_path = self.out_dir / META_FILE
+        self._lock = threading.Lock()
+        if readonly:
+            if not self.out_dir.is_dir():
+                raise FileNotFoundError(f"no study directory {self.out_dir}")
+        else:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+        loaded = _Loaded()
+        _load_csv(self.csv_path, loaded)
+        _load_jsonl(self.jsonl_path, loaded)
+        _reconcile(loaded, self.jsonl_path)
+        self._rows = loaded.rows
+        self._records = loaded.records
+        if not readonly:
+            self._repair(loaded)
+
+    def _repair(self, loaded: _Loaded) -> None:
+        if loaded.rewrite_csv or not self.csv_path.exists():
+            text = _csv_line(CSV_COLUMNS) + "".join(_row_line(row) for row in self._rows.values())
+            atomic_write_text(self.csv_path, text)
+        if loaded.rewrite_jsonl:
+            text = "".join(self._json_line(record) for record in self._records.values())
+            atomic_write_text(self.jsonl_path, text)
+
+    @staticmethod
+    def _json_line(record: Mapping[str, Any]) -> str:
+        return json.dumps(record, default=_json_default, separators=(",", ":")) + "\n"
+
+    def append(self, record: Mapping[str, Any]) -> None:
+        """Store one finished (trial, strategy) durably; raises DuplicateRecordError if done."""
+        if self.readonly:
+            raise StoreError(f"{self.out_dir} was opened read-only")
+        row = record_to_row(record)
+        key: Key = (row["trial"], row["strategy"])
+        line = self._json_line(record)
+        with self._lock:
+            if key in self._rows:
+                raise DuplicateRecordError(f"trial {key[0]} strategy {key[1]} is already in {self.csv_path}")
+            _append_durably(self.jsonl_path, line)
+            _append_durably(self.csv_path, _row_line(row))
+            self._records[key] = json.loads(line)
+            self._rows[key] = row
+
+    def done(self) -> set[Key]:
+        """The (trial, strategy) pairs whose CSV row is complete."""
+        with self._lock:
+            return set(self._rows)
+
+    def records(self) -> list[dict[str, Any]]:
+        """Complete records, one per done (trial, strategy), sorted by (trial, strategy order).
+
+        A done pair without its JSONL record yields its CSV row (scalars, no iteration log).
+        The dicts are the store's own: read them, do not mutate them.
+        """
+        with self._lock:
+            return [self._records.get(key, dict(row)) for key, row in self._sorted_rows()]
+
+    def rows(self) -> list[dict[str, Any]]:
+        """The CSV rows (typed), one per done (trial, strategy), in the order of :meth:`records`."""
+        with self._lock:
+            return [dict(row) for _, row in self._sorted_rows()]
+
+    def _sorted_rows(self) -> list[tuple[Key, dict[str, Any]]]:
+        def order(item: tuple[Key, dict[str, Any]]) -> tuple[int, int, str]:
+            (trial, strategy), _ = item
+            rank = STRATEGIES.index(strategy) if strategy in STRATEGIES else len(STRATEGIES)
+            return trial, rank, strategy
+
+        return sorted(self._rows.items(), key=order)
+
+    def write_meta(self, meta: Mapping[str, Any]) -> None:
+        """Write ``meta.json`` atomically (command line, commit, parameters, …)."""
+        if self.readonly:
+            raise StoreError(f"{self.out_dir} was opened read-only")
+        text = json.dumps(dict(meta), default=_json_default, indent=2) + "\n"
+        atomic_write_text(self.meta_path, text)
+
+    def read_meta(self) -> dict[str, Any]:
+        """``meta.json`` as a dict, ``{}`` if there is none; raises StoreError if it is corrupt."""
+        if not self.meta_path.exists():
+            return {}
+        try:
+            meta = json.loads(self.meta_path.read_text(encoding="utf-8"))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise StoreError(f"{self.meta_path} is not valid JSON: {exc}") from exc
+        if not isinstance(meta, dict):
+            raise StoreError(f"{self.meta_path} does not hold a JSON object")
+        return meta
+
+
+def _normalise(value: Any) -> Any:
+    return json.loads(json.dumps(value, default=_json_default))
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return bool(a == b)
+
+
+def _differences(stored: Any, current: Any, prefix: str, ignore: tuple[str, ...]) -> list[str]:
+    if isinstance(stored, dict) and isinstance(current, dict):
+        out: list[str] = []
+        for name in sorted(set(stored) | set(current)):
+            if name in ignore and not prefix:
+                continue
+            path = f"{prefix}{name}"
+            if name not in stored:
+                out.append(f"{path}: not in the stored study (now {current[name]!r})")
+            elif name not in current:
+                out.append(f"{path}: missing now (stored {stored[name]!r})")
+            else:
+                out.extend(_differences(stored[name], current[name], f"{path}.", ignore))
+        return out
+    if isinstance(stored, list) and isinstance(current, list) and len(stored) == len(current):
+        return [d for i, (a, b) in enumerate(zip(stored, current)) for d in _differences(a, b, f"{prefix}{i}.", ignore)]
+    if _same(stored, current):
+        return []
+    return [f"{prefix.rstrip('.')}: stored {stored!r}, now {current!r}"]
+
+
+def meta_differences(
+    stored: Mapping[str, Any], current: Mapping[str, Any], *, ignore: tuple[str, ...] = DEFAULT_META_IGNORE
+) -> list[str]:
+    """Human-readable differences between two metas (for ``--resume``); ``[]`` if they match.
+
+    Nested dicts/lists are compared leaf by leaf after a JSON round trip (tuples equal
+    lists, NaN equals NaN); top-level keys in ``ignore`` are skipped.
+    """
+    return _differences(_normalise(dict(stored)), _normalise(dict(current)), "", ignore)
+
+
+def _synthetic_iteration(number: int, truth: FloatArray, mean: FloatArray, final: bool, success: bool,
+                         rng: np.random.Generator) -> dict[str, Any]:
+    particles = np.zeros((20, 7))
+    particles[:, :3] = mean + rng.normal(0.0, 0.01, size=(20, 3))
+    particles[:, 6] = 1.0
+    contact = not final
+    return {
+        "iteration": number,
+        "plan_time_s": float(rng.lognormal(-1.5, 0.4)),
+        "plan_success": True,
+        "approach_outcome": "contact" if contact else "completed",
+        "contacts": ["hand_index_distal"] if contact else [],
+        "environment_contact": False,
+        "grasp_closed": final,
+        "epsilon": float(rng.uniform(0.004, 0.008)) if final and success else math.nan,
+        "force_closure": final and success,
+        "belief_updated": not (final and success),
+        "ess": float(rng.uniform(100.0, 1000.0)),
+        "mean_jbar": float(rng.uniform(0.2, 0.9)),
+        "belief_linear_error_m": float(np.linalg.norm(mean - truth)),
+        "belief_angular_error_deg": float(rng.uniform(0.0, 5.0)),
+        "particles": particles.tolist(),
+        "p1": [*mean.tolist(), 0.0, 0.0, 0.0, 1.0],
+    }
+
+
+def synthetic_record(trial: int, strategy: str, rng: np.random.Generator, *, max_iterations: int = 10,
+                     per_attempt_success: float = 0.5) -> dict[str, Any]:
+    """A made-up record with the orchestrator's schema — for tests and for trying the report only.
+
+    Attempts succeed independently with ``per_attempt_success`` (``single`` gets one attempt);
+    the belief mean moves half-way to the truth after each attempt. Not experimental data.
+    """
+    trial_rng = np.random.default_rng([trial, 7])
+    truth = np.array([0.55 + trial_rng.uniform(-0.05, 0.05), trial_rng.uniform(-0.1, 0.1), 0.0])
+    offset = trial_rng.normal(size=3) * np.array([1.0, 1.0, 0.1])
+    offset *= trial_rng.uniform(0.04, 0.07) / np.linalg.norm(offset)
+    cap = 1 if strategy == "single" else max_iterations
+    attempts, success = cap, False
+    for attempt in range(1, cap + 1):
+        if rng.random() < per_attempt_success:
+            attempts, success = attempt, True
+            break
+    mean, log = truth + offset, []
+    for number in range(1, attempts + 1):
+        log.append(_synthetic_iteration(number, truth, mean, number == attempts, success, rng))
+        mean = truth + (mean - truth) * 0.5
+    plan_times = [entry["plan_time_s"] for entry in log]
+    epsilon = log[-1]["epsilon"] if success else math.nan
+    return {
+        "trial": trial, "seed": 1000 + trial, "strategy": strategy, "object": "mug",
+        "success": success, "iterations": attempts,
+        "failure_reason": "" if success else ("single_attempt_failed" if cap == 1 else "max_iterations"),
+        "epsilon": epsilon, "epsilon_nominal": 0.00692, "epsilon_min": 0.00346,
+        "initial_linear_error_m": float(np.linalg.norm(offset)),
+        "initial_angular_error": float(trial_rng.uniform(0.0, 0.002)),
+        "initial_angular_error_deg": float(trial_rng.uniform(0.0, 5.0)),
+        "final_linear_error_m": float(np.linalg.norm(mean - truth)),
+        "final_angular_error_deg": float(rng.uniform(0.0, 3.0)),
+        "plan_time_mean_s": float(np.mean(plan_times)), "plan_time_max_s": float(np.max(plan_times)),
+        "wall_time_s": float(attempts * rng.uniform(2.0, 4.0)),
+        "true_pose": [*truth.tolist(), 0.0, 0.0, 0.0, 1.0],
+        "params": {"object_x": float(truth[0]), "object_y": float(truth[1]), "object_yaw": 0.0,
+                   "depth_noise_std": 0.002, "camera_offset_m": offset.tolist(), "camera_rotation_deg": 1.0},
+        "iteration_log": log,
+    }

@@ -1,0 +1,370 @@
+"""``report.md`` of a study directory: header, aggregates, paired tests, targets, paper, per-trial table.
+
+:func:`write_report` only reads the store (read-only: safe while a study is still being
+appended to) and writes ``report.md`` and the PNG plots next to it. A partial study (a
+strategy missing, few trials, every ε NaN, no meta) gives a report that says what is
+missing instead of failing.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from regrasp_bringup.experiment import STRATEGIES
+from regrasp_bringup.experiment.plots import (
+    belief_record,
+    default_belief_trial,
+    plot_belief_evolution,
+    plot_iteration_histogram,
+    plot_plan_times,
+)
+from regrasp_bringup.experiment.records import StoreError, TrialStore, atomic_write_text
+from regrasp_bringup.experiment.stats import (
+    DEFAULT_BOOTSTRAP_SEED,
+    RatioEstimate,
+    StrategySummary,
+    WilcoxonResult,
+    by_strategy,
+    iteration_ratio,
+    median_wall_time_s,
+    summarize_all,
+    wilcoxon_iterations,
+)
+from regrasp_common.core.errors import RegraspError
+
+logger = logging.getLogger(__name__)
+Record = Mapping[str, Any]
+
+REPORT_FILE = "report.md"
+BELIEF_PLOT = "belief_evolution.png"
+ITERATIONS_PLOT = "iterations.png"
+PLAN_TIMES_PLOT = "plan_times.png"
+
+TARGET_WALL_TIME_S = 30.0
+TARGET_SUCCESS_RATE = 0.95
+TARGET_MAX_ITERATIONS = 10
+TARGET_PAIRED_TRIALS = 100
+
+PAPER_SINGLE_SUCCESSES, PAPER_TRIALS = 7, 12
+PAPER_MEAN_ITERATIONS = {"regrasp": 2.08, "regrasp_ig": 1.42}
+PAPER_PLAN_TIME_S = {"regrasp": 7.0, "regrasp_ig": 200.0}
+PAPER_PLAN_TIME_RATIO = 28.0
+"""IG / plain planning-time ratio as DESIGN.md §6 quotes the paper (~200 s vs ~7 s)."""
+
+
+def _num(value: float, digits: int = 2) -> str:
+    return f"{value:.{digits}f}" if math.isfinite(value) else "—"
+
+
+def _sci(value: float) -> str:
+    return f"{value:.3g}" if math.isfinite(value) else "—"
+
+
+def _pct(value: float) -> str:
+    return f"{100.0 * value:.1f}%" if math.isfinite(value) else "—"
+
+
+def _ci(interval: tuple[float, float], percent: bool = True) -> str:
+    low, high = interval
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return ""
+    return f" [{_pct(low)}, {_pct(high)}]" if percent else f" [{_num(low)}, {_num(high)}]"
+
+
+def _rate(k: int, n: int, interval: tuple[float, float]) -> str:
+    return f"{k}/{n} = {_pct(k / n)}{_ci(interval)}" if n else "—"
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    def cells(values: Sequence[Any]) -> str:
+        return " | ".join(str(value).replace("|", "\\|") for value in values)
+
+    lines = [f"| {cells(header)} |", f"|{'|'.join('---' for _ in header)}|"]
+    lines += [f"| {cells(row)} |" for row in rows]
+    return "\n".join(lines)
+
+
+def _flatten(value: Any, prefix: str = "") -> list[tuple[str, str]]:
+    if isinstance(value, Mapping):
+        return [item for key, sub in value.items() for item in _flatten(sub, f"{prefix}{key}.")]
+    return [(prefix.rstrip("."), f"`{value}`")]
+
+
+def _header(meta: Mapping[str, Any], meta_note: str, out_dir: Path) -> str:
+    lines = ["# Re-grasp study report", "",
+             f"Study directory: `{out_dir}`; report written {datetime.now(timezone.utc).isoformat(timespec='seconds')}."]
+    if meta_note:
+        lines += ["", f"**{meta_note}**"]
+    command = meta.get("command") or (" ".join(map(str, meta["argv"])) if meta.get("argv") else "")
+    lines += ["", f"- command: `{command}`" if command else "- command: (not recorded)",
+              f"- commit: `{meta.get('commit', '(not recorded)')}`",
+              f"- date: {meta.get('date', '(not recorded)')}"]
+    rest = {k: v for k, v in meta.items() if k not in ("command", "argv", "commit", "date")}
+    if rest:
+        lines += ["", "Parameters (meta.json):", "", _table(("parameter", "value"), _flatten(rest))]
+    return "\n".join(lines)
+
+
+def _missing(records: Sequence[Record]) -> str:
+    groups = by_strategy(records)
+    lines = ["## Data", "", f"{len(records)} records, {len({int(r['trial']) for r in records})} trials, "
+             f"strategies: {', '.join(f'{s} ({len(g)})' for s, g in groups.items()) or 'none'}."]
+    absent = [s for s in STRATEGIES if s not in groups]
+    if absent:
+        lines.append(f"- **Missing strategies:** {', '.join(absent)} — their rows, tests and targets are not measured.")
+    trials: dict[int, set[str]] = {}
+    for record in records:
+        trials.setdefault(int(record["trial"]), set()).add(str(record["strategy"]))
+    incomplete = sorted(t for t, have in trials.items() if have != set(groups))
+    if incomplete:
+        lines.append(f"- Trials without every present strategy (partial pairs): {_listing(incomplete)}.")
+    no_log = sum(1 for r in records if not r.get("iteration_log"))
+    if no_log:
+        lines.append(f"- {no_log} records without an iteration log (CSV scalars only).")
+    if records and not any(math.isfinite(float(r.get("epsilon", math.nan))) for r in records):
+        lines.append("- Every ε is NaN (no grasp was closed): the ε rows are empty.")
+    if not records:
+        lines.append("- **No records yet**: nothing below is measured.")
+    return "\n".join(lines)
+
+
+def _listing(values: Sequence[int], limit: int = 20) -> str:
+    shown = ", ".join(map(str, values[:limit]))
+    return f"{shown}, … ({len(values)} in all)" if len(values) > limit else shown
+
+
+def _aggregates(summaries: Mapping[str, StrategySummary]) -> str:
+    if not summaries:
+        return "## Aggregates per strategy\n\nNo records."
+    names = list(summaries)
+    metrics: list[tuple[str, Any]] = [
+        ("trials", lambda s: str(s.n)),
+        ("success (Wilson 95% CI)", lambda s: _rate(s.successes, s.n, s.success_ci)),
+        ("first-attempt success", lambda s: _rate(s.first_attempt_successes, s.n, s.first_attempt_ci)),
+        (f"success within {TARGET_MAX_ITERATIONS} iterations", lambda s: _rate(s.successes_within, s.n, s.successes_within_ci)),
+        ("iterations mean / median (all)", lambda s: f"{_num(s.mean_iterations)} / {_num(s.median_iterations, 1)}"),
+        ("iterations mean / median (successes)",
+         lambda s: f"{_num(s.mean_iterations_success)} / {_num(s.median_iterations_success, 1)}"),
+        ("ε mean / median (successes with ε)", lambda s: f"{_sci(s.epsilon_mean)} / {_sci(s.epsilon_median)} (n={s.n_epsilon})"),
+        ("ε / ε_nominal mean / median", lambda s: f"{_num(s.epsilon_relative_mean)} / {_num(s.epsilon_relative_median)}"),
+        ("plan time median / p90 / max [s]",
+         lambda s: f"{_num(s.plan_time_median_s, 3)} / {_num(s.plan_time_p90_s, 3)} / {_num(s.plan_time_max_s, 3)} "
+                   f"({s.n_plans} plans)"),
+        ("wall time median / p90 [s]", lambda s: f"{_num(s.wall_time_median_s, 1)} / {_num(s.wall_time_p90_s, 1)}"),
+        ("initial linear error median [cm]", lambda s: _num(100.0 * s.initial_linear_error_median_m)),
+        ("initial angular error median (1−|⟨q,q⟩|) / [deg]",
+         lambda s: f"{_sci(s.initial_angular_error_median)} / {_num(s.initial_angular_error_median_deg)}"),
+        ("failures by reason", lambda s: ", ".join(f"{r}: {c}" for r, c in s.failure_reasons) or "none"),
+    ]
+    rows = [[label, *(fmt(summaries[n]) for n in names)] for label, fmt in metrics]
+    return "\n".join(["## Aggregates per strategy", "", _table(("", *names), rows), "",
+                      "ε statistics are over successful trials (the accepted grasp); plan times over every "
+                      "planning call of the iteration logs; iterations of failures are censored at their count "
+                      "(see docs/experiment.md)."])
+
+
+def _paired(wilcoxon: WilcoxonResult, ratio: RatioEstimate) -> str:
+    a, b = wilcoxon.strategy_a, wilcoxon.strategy_b
+    lines = ["## Paired tests (same trials)", ""]
+    if wilcoxon.n:
+        lines.append(f"- **Wilcoxon signed-rank, iterations {a} vs {b}** (two-sided, zero differences dropped): "
+                     f"n = {wilcoxon.n} pairs ({wilcoxon.n_nonzero} non-zero differences, "
+                     f"{wilcoxon.n_excluded} excluded for 0 iterations), median difference {a} − {b} = "
+                     f"{_num(wilcoxon.median_difference)}, mean = {_num(wilcoxon.mean_difference)}, "
+                     f"W = {_num(wilcoxon.statistic, 1)}, p = {_sci(wilcoxon.p_value)}"
+                     f"{f' — {wilcoxon.note}' if wilcoxon.note else ''}.")
+    else:
+        lines.append(f"- Wilcoxon signed-rank: not computed — {wilcoxon.note}.")
+    if ratio.n:
+        ci = (f"{int(ratio.confidence * 100)}% CI [{_num(ratio.low)}, {_num(ratio.high)}] (paired bootstrap over "
+              f"trials, {ratio.method}, {ratio.resamples} resamples, seed {DEFAULT_BOOTSTRAP_SEED})"
+              if math.isfinite(ratio.low) else "no CI")
+        lines.append(f"- **Mean-iteration ratio {ratio.numerator} / {ratio.denominator}** = {_num(ratio.ratio)}, "
+                     f"{ci}; n = {ratio.n}{f' — {ratio.note}' if ratio.note else ''}.")
+    else:
+        lines.append(f"- Mean-iteration ratio: not computed — {ratio.note}.")
+    return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class TargetCheck:
+    """One line of the targets table."""
+
+    target: str
+    measured: str
+    status: str
+    """'met', 'not met', or 'not measured' (followed by a reason where useful)."""
+
+
+def target_checks(records: Sequence[Record], summaries: Mapping[str, StrategySummary],
+                  ratio: RatioEstimate) -> list[TargetCheck]:
+    """The issue's targets, each stated plainly as met / not met / not measured."""
+    checks: list[TargetCheck] = []
+    wall = median_wall_time_s(records)
+    checks.append(TargetCheck(f"median trial wall time ≤ {TARGET_WALL_TIME_S:.0f} s (all records)",
+                              f"{_num(wall, 1)} s" if math.isfinite(wall) else "—",
+                              "not measured" if not math.isfinite(wall) else
+                              ("met" if wall <= TARGET_WALL_TIME_S else "not met")))
+    for strategy in ("regrasp", "regrasp_ig"):
+        label = f"{strategy} success ≥ {TARGET_SUCCESS_RATE:.0%} within {TARGET_MAX_ITERATIONS} iterations"
+        summary = summaries.get(strategy)
+        if summary is None or summary.n == 0:
+            checks.append(TargetCheck(label, "—", f"not measured (no {strategy} trials)"))
+            continue
+        rate = summary.successes_within / summary.n
+        status = "met" if rate >= TARGET_SUCCESS_RATE else "not met"
+        if status == "met" and summary.successes_within_ci[0] < TARGET_SUCCESS_RATE:
+            status = "met (point estimate; the CI's lower end is below the target)"
+        checks.append(TargetCheck(label, _rate(summary.successes_within, summary.n, summary.successes_within_ci),
+                                  status))
+    label = f"mean-iteration ratio {ratio.numerator}/{ratio.denominator} < 1 with its CI"
+    if not math.isfinite(ratio.ratio):
+        checks.append(TargetCheck(label, "—", f"not measured ({ratio.note})"))
+    else:
+        measured = f"{_num(ratio.ratio)} [{_num(ratio.low)}, {_num(ratio.high)}]"
+        if math.isfinite(ratio.high) and ratio.high < 1.0:
+            status = "met (the whole CI is below 1)"
+        elif ratio.ratio < 1.0:
+            status = "not met: the point estimate is below 1 but the CI reaches 1 or is missing"
+        else:
+            status = "not met: IG does not need fewer iterations"
+        checks.append(TargetCheck(label, measured, status))
+    paired = ratio.n
+    checks.append(TargetCheck(f"≥ {TARGET_PAIRED_TRIALS} paired trials (regrasp & regrasp_ig)", str(paired),
+                              "met" if paired >= TARGET_PAIRED_TRIALS else "not met"))
+    return checks
+
+
+def _targets(checks: Sequence[TargetCheck]) -> str:
+    rows = [(c.target, c.measured, f"**{c.status}**") for c in checks]
+    return "\n".join(["## Targets (issue #6)", "", _table(("target", "this study", "status"), rows)])
+
+
+def _paper(summaries: Mapping[str, StrategySummary], ratio: RatioEstimate) -> str:
+    single = summaries.get("single")
+    rows: list[tuple[str, str, str]] = [(
+        "single-attempt success (`single`)",
+        f"{PAPER_SINGLE_SUCCESSES}/{PAPER_TRIALS} = {_pct(PAPER_SINGLE_SUCCESSES / PAPER_TRIALS)}",
+        _rate(single.successes, single.n, single.success_ci) if single else "not measured",
+    )]
+    for strategy, paper in PAPER_MEAN_ITERATIONS.items():
+        summary = summaries.get(strategy)
+        ours = (f"{_num(summary.mean_iterations)} (all), {_num(summary.mean_iterations_success)} (successes)"
+                if summary else "not measured")
+        rows.append((f"mean iterations `{strategy}`", f"{paper:.2f}", ours))
+    paper_ratio = PAPER_MEAN_ITERATIONS["regrasp_ig"] / PAPER_MEAN_ITERATIONS["regrasp"]
+    direction = ("—" if not math.isfinite(ratio.ratio) else
+                 "same direction as the paper (IG fewer)" if ratio.ratio < 1.0 else
+                 "opposite to the paper (IG not fewer)")
+    rows.append(("mean-iteration ratio IG / plain", f"{paper_ratio:.2f}", f"{_num(ratio.ratio)}: {direction}"))
+    for strategy, paper in PAPER_PLAN_TIME_S.items():
+        summary = summaries.get(strategy)
+        rows.append((f"planning time `{strategy}` (median per call)", f"~{paper:.0f} s",
+                     f"{_num(summary.plan_time_median_s, 3)} s" if summary else "not measured"))
+    plain, ig = summaries.get("regrasp"), summaries.get("regrasp_ig")
+    ours_ratio = (ig.plan_time_median_s / plain.plan_time_median_s
+                  if plain and ig and plain.plan_time_median_s > 0 else math.nan)
+    rows.append(("plan-time ratio IG / plain", f"~{PAPER_PLAN_TIME_RATIO:.0f}×",
+                 f"{_num(ours_ratio)}×" if math.isfinite(ours_ratio) else "not measured"))
+    return "\n".join(["## Against the paper (Zito et al. 2013, Table I and text)", "",
+                      _table(("figure", "paper", "this study"), rows), "",
+                      "The paper's 12 trials are not ours: compare orders of magnitude and directions, not digits."])
+
+
+def _write_plots(out_dir: Path, records: Sequence[Record], belief_trial: int | None) -> str:
+    lines = ["## Plots", ""]
+    trial = belief_trial if belief_trial is not None else default_belief_trial(records)
+    jobs: list[tuple[str, str, Any]] = []
+    record = belief_record(records, trial) if trial is not None else None
+    if record is None:
+        why = f"trial {trial} has no logged belief" if trial is not None else "no record has a logged belief"
+        lines.append(f"- belief evolution: not drawn ({why}).")
+    else:
+        jobs.append((f"belief evolution, trial {trial} ({record['strategy']})", BELIEF_PLOT,
+                     lambda path: plot_belief_evolution(record, path)))
+    jobs.append(("iterations per strategy", ITERATIONS_PLOT, lambda path: plot_iteration_histogram(records, path)))
+    jobs.append(("plan times per strategy", PLAN_TIMES_PLOT, lambda path: plot_plan_times(records, path)))
+    for title, name, draw in jobs:
+        try:
+            written = draw(out_dir / name)
+        except (ValueError, KeyError, TypeError, IndexError, RegraspError) as exc:
+            logger.warning(f"plot {name} failed: {exc}")
+            lines.append(f"- {title}: not drawn ({type(exc).__name__}: {exc}).")
+            continue
+        lines.append(f"- {title}: ![{title}]({name})" if written else f"- {title}: not drawn (no data).")
+    return "\n".join(lines)
+
+
+def _trial_table(records: Sequence[Record]) -> str:
+    groups = by_strategy(records)
+    strategies = list(groups)
+    per_trial: dict[int, dict[str, Record]] = {}
+    for record in records:
+        per_trial.setdefault(int(record["trial"]), {})[str(record["strategy"])] = record
+    header = ["trial", "seed", "init. lin. err [cm]", "ang. err 1−|⟨q,q⟩|", "ang. err [deg]"]
+    for strategy in strategies:
+        header += [f"{strategy} success", f"{strategy} it.", f"{strategy} ε"]
+    rows, differing = [], []
+    for trial in sorted(per_trial):
+        have = per_trial[trial]
+        first = next(have[s] for s in strategies if s in have)
+        errors = {round(float(r.get("initial_linear_error_m", math.nan)), 6) for r in have.values()}
+        mark = "*" if len(errors) > 1 else ""
+        if mark:
+            differing.append(trial)
+        row = [f"{trial}{mark}", str(first.get("seed", "")), _num(100.0 * float(first.get("initial_linear_error_m", math.nan))),
+               _sci(float(first.get("initial_angular_error", math.nan))),
+               _num(float(first.get("initial_angular_error_deg", math.nan)))]
+        for strategy in strategies:
+            record = have.get(strategy)
+            if record is None:
+                row += ["", "", ""]
+            else:
+                row += ["✓" if record["success"] else "✗", str(record["iterations"]),
+                        _sci(float(record.get("epsilon", math.nan)))]
+        rows.append(row)
+    lines = ["## Per trial (Table I style)", "",
+             "Initial errors are the initial belief mean's, from the first strategy listed; ε is the final "
+             "grasp's Ferrari–Canny quality (— when no grasp was closed).", "", _table(header, rows)]
+    if differing:
+        lines += ["", f"\\* the strategies' initial errors differ on trials {_listing(differing)} "
+                      "(the pairing is not exact there)."]
+    return "\n".join(lines)
+
+
+def write_report(out_dir: str | os.PathLike[str], *, belief_trial: int | None = None,
+                 resamples: int = 10_000) -> Path:
+    """Write ``out_dir/report.md`` and its plots from the study's store; returns the report's path."""
+    out = Path(out_dir)
+    store = TrialStore(out, readonly=True)
+    records = store.records()
+    try:
+        meta, meta_note = store.read_meta(), ""
+    except StoreError as exc:
+        meta, meta_note = {}, f"meta.json unreadable: {exc}"
+    if not meta and not meta_note:
+        meta_note = "No meta.json: command, commit and parameters are not recorded."
+    summaries = summarize_all(records, max_iterations=TARGET_MAX_ITERATIONS)
+    wilcoxon = wilcoxon_iterations(records)
+    ratio = iteration_ratio(records, resamples=resamples)
+    sections = [
+        _header(meta, meta_note, out),
+        _missing(records),
+        _targets(target_checks(records, summaries, ratio)),
+        _aggregates(summaries),
+        _paired(wilcoxon, ratio),
+        _paper(summaries, ratio),
+        _write_plots(out, records, belief_trial),
+        _trial_table(records) if records else "## Per trial (Table I style)\n\nNo records.",
+    ]
+    path = out / REPORT_FILE
+    atomic_write_text(path, "\n\n".join(sections) + "\n")
+    logger.info(f"wrote {path} ({len(records)} records)")
+    return path

@@ -1,0 +1,369 @@
+"""Statistics of a study: Wilson intervals, the paired iteration tests, per-strategy summaries.
+
+All functions take the records of :class:`~regrasp_bringup.experiment.records.TrialStore`
+(dicts with at least the CSV's scalars) and never mutate them.
+
+**Iterations of failures.** A trial that fails after ``k ≥ 1`` attempts enters the
+paired tests with ``k`` (usually ``max_iterations``): the count is *censored* at the
+cap, a lower bound on the attempts the strategy would have needed, so the tests are
+conservative where both strategies fail and favour neither. A trial that failed before
+its first plan (``iterations == 0``, e.g. a perception timeout) carries no information
+about the strategy: a pair in which either side has 0 iterations is left out, and the
+number left out is reported.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import warnings
+from collections import Counter
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.stats
+from numpy.typing import NDArray
+
+from regrasp_bringup.experiment import STRATEGIES
+from regrasp_bringup.experiment.records import epsilon_relative
+from regrasp_common.core.errors import InvalidInputError
+
+FloatArray = NDArray[np.float64]
+logger = logging.getLogger(__name__)
+
+DEFAULT_BOOTSTRAP_SEED = 20130611
+"""Seed of the bootstrap's Generator when none is given (reports are reproducible)."""
+
+Record = Mapping[str, Any]
+
+
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion; ``(nan, nan)`` when ``n == 0``."""
+    if not 0.0 < confidence < 1.0:
+        raise InvalidInputError(f"confidence must be in (0, 1), got {confidence}")
+    if n < 0 or not 0 <= successes <= max(n, 0):
+        raise InvalidInputError(f"need 0 ≤ successes ≤ n, got {successes}/{n}")
+    if n == 0:
+        return math.nan, math.nan
+    ci = scipy.stats.binomtest(int(successes), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(ci.low), float(ci.high)
+
+
+def _float(record: Record, name: str) -> float:
+    value = record.get(name)
+    if value is None or isinstance(value, bool):
+        return math.nan
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _finite(values: Iterable[float]) -> FloatArray:
+    array = np.asarray(list(values), dtype=np.float64)
+    return array[np.isfinite(array)]
+
+
+def _median(values: FloatArray) -> float:
+    return float(np.median(values)) if values.size else math.nan
+
+
+def _mean(values: FloatArray) -> float:
+    return float(np.mean(values)) if values.size else math.nan
+
+
+def _percentile(values: FloatArray, q: float) -> float:
+    return float(np.percentile(values, q)) if values.size else math.nan
+
+
+def _max(values: FloatArray) -> float:
+    return float(np.max(values)) if values.size else math.nan
+
+
+def by_strategy(records: Iterable[Record]) -> dict[str, list[Record]]:
+    """Records grouped by strategy, strategies in :data:`STRATEGIES` order, then others sorted."""
+    groups: dict[str, list[Record]] = {}
+    for record in records:
+        groups.setdefault(str(record["strategy"]), []).append(record)
+    ordered = [s for s in STRATEGIES if s in groups] + sorted(s for s in groups if s not in STRATEGIES)
+    return {s: sorted(groups[s], key=lambda r: int(r["trial"])) for s in ordered}
+
+
+@dataclass(frozen=True)
+class PairedIterations:
+    """Iteration counts of two strategies on the trials both ran (see the module docstring)."""
+
+    strategy_a: str
+    strategy_b: str
+    trials: tuple[int, ...]
+    """Trials used, ascending, length n."""
+    a: FloatArray
+    """Iterations of ``strategy_a`` per trial, shape (n,)."""
+    b: FloatArray
+    """Iterations of ``strategy_b`` per trial, shape (n,)."""
+    excluded: tuple[int, ...]
+    """Trials both ran but left out because one side had 0 iterations."""
+
+
+def paired_iterations(records: Iterable[Record], *, a: str = "regrasp", b: str = "regrasp_ig") -> PairedIterations:
+    """Pair the iteration counts of strategies ``a`` and ``b`` by trial."""
+    groups = by_strategy(records)
+    its_a = {int(r["trial"]): int(r["iterations"]) for r in groups.get(a, [])}
+    its_b = {int(r["trial"]): int(r["iterations"]) for r in groups.get(b, [])}
+    common = sorted(set(its_a) & set(its_b))
+    used = [t for t in common if its_a[t] > 0 and its_b[t] > 0]
+    excluded = tuple(t for t in common if t not in set(used))
+    return PairedIterations(
+        strategy_a=a,
+        strategy_b=b,
+        trials=tuple(used),
+        a=np.array([its_a[t] for t in used], dtype=np.float64),
+        b=np.array([its_b[t] for t in used], dtype=np.float64),
+        excluded=excluded,
+    )
+
+
+@dataclass(frozen=True)
+class WilcoxonResult:
+    """Paired Wilcoxon signed-rank test of iterations, differences ``a − b`` per trial."""
+
+    strategy_a: str
+    strategy_b: str
+    n: int
+    """Pairs used (including zero differences)."""
+    n_nonzero: int
+    """Pairs with a non-zero difference (the ones the test ranks, zero_method='wilcox')."""
+    n_excluded: int
+    """Pairs left out because one side failed before its first plan."""
+    statistic: float
+    """scipy's statistic (the smaller of the signed rank sums, two-sided); NaN if n == 0."""
+    p_value: float
+    """Two-sided p-value; 1.0 when every difference is zero; NaN if n == 0."""
+    median_difference: float
+    """Median of ``a − b`` [iterations]; > 0 means ``b`` needed fewer."""
+    mean_difference: float
+    """Mean of ``a − b`` [iterations]."""
+    note: str
+    """Why the test is degenerate, or ''."""
+
+
+def wilcoxon_iterations(records: Iterable[Record], *, a: str = "regrasp", b: str = "regrasp_ig") -> WilcoxonResult:
+    """Two-sided paired Wilcoxon signed-rank test of the iterations of ``a`` vs ``b``.
+
+    Uses ``scipy.stats.wilcoxon(a, b, zero_method='wilcox', method='auto')``: zero
+    differences are dropped before ranking; the exact distribution is used for small
+    samples without ties, the normal approximation otherwise.
+    """
+    pairs = paired_iterations(records, a=a, b=b)
+    diff = pairs.a - pairs.b
+    n, nonzero = int(diff.size), int(np.count_nonzero(diff))
+    base = dict(strategy_a=a, strategy_b=b, n=n, n_nonzero=nonzero, n_excluded=len(pairs.excluded))
+    if n == 0:
+        return WilcoxonResult(**base, statistic=math.nan, p_value=math.nan, median_difference=math.nan,
+                              mean_difference=math.nan, note=f"no trial has both {a} and {b}")
+    median_diff, mean_diff = float(np.median(diff)), float(np.mean(diff))
+    if nonzero == 0:
+        return WilcoxonResult(**base, statistic=0.0, p_value=1.0, median_difference=median_diff,
+                              mean_difference=mean_diff, note="every paired difference is zero")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        result = scipy.stats.wilcoxon(pairs.a, pairs.b, zero_method="wilcox", alternative="two-sided")
+    note = f"only {nonzero} non-zero differences: little power" if nonzero < 6 else ""
+    return WilcoxonResult(**base, statistic=float(result.statistic), p_value=float(result.pvalue),
+                          median_difference=median_diff, mean_difference=mean_diff, note=note)
+
+
+@dataclass(frozen=True)
+class RatioEstimate:
+    """Ratio of mean iterations ``numerator / denominator`` on paired trials, with a bootstrap CI."""
+
+    numerator: str
+    denominator: str
+    n: int
+    """Pairs used."""
+    ratio: float
+    """mean(iterations numerator) / mean(iterations denominator); NaN if n == 0."""
+    low: float
+    """Lower end of the CI (NaN if n < 2)."""
+    high: float
+    """Upper end of the CI (NaN if n < 2)."""
+    confidence: float
+    resamples: int
+    method: str
+    """'BCa', 'percentile' (BCa undefined), 'degenerate' (every resample equal) or 'none'."""
+    note: str
+
+
+def _ratio_of_means(x: FloatArray, y: FloatArray, axis: int = -1) -> FloatArray:
+    return np.asarray(np.mean(x, axis=axis) / np.mean(y, axis=axis))
+
+
+def iteration_ratio(
+    records: Iterable[Record],
+    *,
+    numerator: str = "regrasp_ig",
+    denominator: str = "regrasp",
+    resamples: int = 10_000,
+    confidence: float = 0.95,
+    rng: np.random.Generator | None = None,
+) -> RatioEstimate:
+    """IG/plain mean-iteration ratio with a paired (trial-resampling) bootstrap CI.
+
+    ``scipy.stats.bootstrap((num, den), ratio_of_means, paired=True, method='BCa')``
+    with a seeded Generator (:data:`DEFAULT_BOOTSTRAP_SEED` unless ``rng`` is given);
+    falls back to the percentile method where BCa is undefined.
+    """
+    if resamples < 1 or not 0.0 < confidence < 1.0:
+        raise InvalidInputError(f"need resamples ≥ 1 and confidence in (0, 1), got {resamples}, {confidence}")
+    pairs = paired_iterations(records, a=numerator, b=denominator)
+    n = len(pairs.trials)
+    base = dict(numerator=numerator, denominator=denominator, n=n, confidence=confidence, resamples=resamples)
+    if n == 0:
+        return RatioEstimate(**base, ratio=math.nan, low=math.nan, high=math.nan, method="none",
+                             note=f"no trial has both {numerator} and {denominator}")
+    ratio = float(_ratio_of_means(pairs.a, pairs.b))
+    if n < 2:
+        return RatioEstimate(**base, ratio=ratio, low=math.nan, high=math.nan, method="none",
+                             note="one paired trial: no confidence interval")
+    generator = rng if rng is not None else np.random.default_rng(DEFAULT_BOOTSTRAP_SEED)
+    low, high, method = math.nan, math.nan, "none"
+    for candidate in ("BCa", "percentile"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            result = scipy.stats.bootstrap((pairs.a, pairs.b), _ratio_of_means, paired=True, vectorized=True,
+                                           n_resamples=resamples, confidence_level=confidence, method=candidate,
+                                           rng=generator)
+        low, high = float(result.confidence_interval.low), float(result.confidence_interval.high)
+        if math.isfinite(low) and math.isfinite(high):
+            method = candidate
+            break
+    note = ""
+    if method == "none":
+        low, high, method = ratio, ratio, "degenerate"
+        note = "every bootstrap resample gives the same ratio"
+    return RatioEstimate(**base, ratio=ratio, low=low, high=high, method=method, note=note)
+
+
+@dataclass(frozen=True)
+class StrategySummary:
+    """Aggregates of one strategy over its records. NaN where there is nothing to aggregate."""
+
+    strategy: str
+    n: int
+    successes: int
+    success_rate: float
+    success_ci: tuple[float, float]
+    """Wilson 95% interval of the success rate."""
+    first_attempt_successes: int
+    """Successes with ``iterations == 1``."""
+    first_attempt_rate: float
+    first_attempt_ci: tuple[float, float]
+    max_iterations: int
+    """The cap used for ``successes_within``."""
+    successes_within: int
+    """Successes with ``iterations ≤ max_iterations``."""
+    successes_within_ci: tuple[float, float]
+    mean_iterations: float
+    """Over all records with ≥ 1 iteration (failures censored at their count)."""
+    median_iterations: float
+    mean_iterations_success: float
+    median_iterations_success: float
+    n_epsilon: int
+    """Successful records with a finite ε (the ε statistics are over these)."""
+    epsilon_mean: float
+    epsilon_median: float
+    epsilon_relative_mean: float
+    """Mean of ε / ε_nominal over successful records where both are finite, ε_nominal > 0."""
+    epsilon_relative_median: float
+    n_plans: int
+    """Planning calls behind the plan-time statistics."""
+    plan_time_median_s: float
+    plan_time_p90_s: float
+    plan_time_max_s: float
+    wall_time_median_s: float
+    wall_time_p90_s: float
+    initial_linear_error_median_m: float
+    initial_angular_error_median: float
+    """Median of 1 − |⟨q_est, q_true⟩|."""
+    initial_angular_error_median_deg: float
+    failure_reasons: tuple[tuple[str, int], ...]
+    """(category, count), most frequent first; the category is the reason before its first ':'."""
+
+
+def plan_times(record: Record) -> list[float]:
+    """Finite plan times [s] of a record: every planning call of its iteration log, or, without
+    a log, its ``plan_time_mean_s`` once."""
+    log = record.get("iteration_log") or []
+    times = [_float(entry, "plan_time_s") for entry in log if isinstance(entry, Mapping)]
+    if not log:
+        times = [_float(record, "plan_time_mean_s")]
+    return [t for t in times if math.isfinite(t)]
+
+
+def failure_category(reason: str) -> str:
+    """``"plan_failed: no IK"`` → ``"plan_failed"``; ``""`` → ``"unknown"``."""
+    return reason.split(":", 1)[0].strip() or "unknown"
+
+
+def _relative_epsilons(records: Sequence[Record]) -> FloatArray:
+    return _finite(epsilon_relative(_float(r, "epsilon"), _float(r, "epsilon_nominal")) for r in records)
+
+
+def summarize(records: Sequence[Record], strategy: str, *, max_iterations: int = 10) -> StrategySummary:
+    """The :class:`StrategySummary` of ``strategy`` over those of ``records`` that ran it."""
+    mine = [r for r in records if r["strategy"] == strategy]
+    n = len(mine)
+    won = [r for r in mine if bool(r["success"])]
+    first = sum(1 for r in won if int(r["iterations"]) == 1)
+    within = sum(1 for r in won if 1 <= int(r["iterations"]) <= max_iterations)
+    its = _finite(float(r["iterations"]) for r in mine if int(r["iterations"]) > 0)
+    its_won = _finite(float(r["iterations"]) for r in won)
+    eps = _finite(_float(r, "epsilon") for r in won)
+    plans = _finite(t for r in mine for t in plan_times(r))
+    recorded_max = _finite(_float(r, "plan_time_max_s") for r in mine)
+    walls = _finite(_float(r, "wall_time_s") for r in mine)
+    reasons = Counter(failure_category(str(r.get("failure_reason", ""))) for r in mine if not bool(r["success"]))
+    return StrategySummary(
+        strategy=strategy,
+        n=n,
+        successes=len(won),
+        success_rate=len(won) / n if n else math.nan,
+        success_ci=wilson_interval(len(won), n),
+        first_attempt_successes=first,
+        first_attempt_rate=first / n if n else math.nan,
+        first_attempt_ci=wilson_interval(first, n),
+        max_iterations=max_iterations,
+        successes_within=within,
+        successes_within_ci=wilson_interval(within, n),
+        mean_iterations=_mean(its),
+        median_iterations=_median(its),
+        mean_iterations_success=_mean(its_won),
+        median_iterations_success=_median(its_won),
+        n_epsilon=int(eps.size),
+        epsilon_mean=_mean(eps),
+        epsilon_median=_median(eps),
+        epsilon_relative_mean=_mean(_relative_epsilons(won)),
+        epsilon_relative_median=_median(_relative_epsilons(won)),
+        n_plans=int(plans.size),
+        plan_time_median_s=_median(plans),
+        plan_time_p90_s=_percentile(plans, 90.0),
+        plan_time_max_s=_max(recorded_max) if recorded_max.size else _max(plans),
+        wall_time_median_s=_median(walls),
+        wall_time_p90_s=_percentile(walls, 90.0),
+        initial_linear_error_median_m=_median(_finite(_float(r, "initial_linear_error_m") for r in mine)),
+        initial_angular_error_median=_median(_finite(_float(r, "initial_angular_error") for r in mine)),
+        initial_angular_error_median_deg=_median(_finite(_float(r, "initial_angular_error_deg") for r in mine)),
+        failure_reasons=tuple(sorted(reasons.items(), key=lambda item: (-item[1], item[0]))),
+    )
+
+
+def summarize_all(records: Sequence[Record], *, max_iterations: int = 10) -> dict[str, StrategySummary]:
+    """Summaries of every strategy present, in :data:`STRATEGIES` order, then others sorted."""
+    return {s: summarize(records, s, max_iterations=max_iterations) for s in by_strategy(records)}
+
+
+def median_wall_time_s(records: Iterable[Record]) -> float:
+    """Median trial wall time [s] over every record (all strategies); NaN if none is finite."""
+    return _median(_finite(_float(r, "wall_time_s") for r in records))
