@@ -1,12 +1,266 @@
-"""belief_node: placeholder until its issue lands (see issues)."""
+"""``belief_node``: the particle belief over the object's pose as a ROS 2 node.
 
-import sys
+Initialised from pose samples (``/perception/pose_samples`` or ``/belief/initialize``),
+updated by ``/belief/update`` with one tactile observation, reset by ``/belief/reset``;
+publishes the particles, hypotheses (poses[0] = p1), estimate and markers, latched, all
+with one stamp per belief version (strictly increasing).
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray, Header
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+from regrasp_belief.core.belief import BeliefConfig, ParticleBelief, UpdateOutcome
+from regrasp_belief.core.likelihood import HandGeometry
+from regrasp_belief.markers import belief_markers
+from regrasp_common import conversions as cv
+from regrasp_common import names, qos
+from regrasp_common.core.errors import InvalidInputError, RegraspError
+from regrasp_common.core.kinematics import Kinematics
+from regrasp_common.core.object_model import load_object
+from regrasp_common.core.robot_model import build_robot_model
+from regrasp_common.core.se3 import Pose
+from regrasp_common.core.tactile import ObservationModel
+from regrasp_common.ros_env import ensure_loopback
+from regrasp_common.ros_params import declare
+from regrasp_common.ros_status import StatusReporter
+from regrasp_interfaces.srv import InitBelief, UpdateBelief
 
 
-def main(argv: list[str] | None = None) -> int:
-    print("belief_node is not implemented yet", file=sys.stderr)
-    return 1
+class BeliefNode(Node):  # type: ignore[misc]
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(names.BELIEF_NODE, **kwargs)
+        config = self._declare_parameters()
+        robot = build_robot_model()
+        self.robot = robot
+        self.object = load_object(self.p_object)
+        self.belief = ParticleBelief(self.object, HandGeometry.build(robot, Kinematics(robot)), config=config,
+                                     rng=np.random.default_rng(self.p_seed))
+        self.status = StatusReporter(self)
+        self._lock = threading.Lock()
+        self._stamp_ns = -1
+        self._scores: list[float] = []
+        self._last_outcome = "none"
+
+        self._pub_particles = self.create_publisher(PoseArray, names.BELIEF_PARTICLES, qos.LATCHED)
+        self._pub_hypotheses = self.create_publisher(PoseArray, names.BELIEF_HYPOTHESES, qos.LATCHED)
+        self._pub_estimate = self.create_publisher(PoseWithCovarianceStamped, names.BELIEF_ESTIMATE, qos.LATCHED)
+        self._pub_markers = self.create_publisher(MarkerArray, names.MARKERS, qos.LATCHED)
+        group = MutuallyExclusiveCallbackGroup()  # one belief: every change in one queue
+        self.create_subscription(PoseArray, names.POSE_SAMPLES, self._on_samples, qos.LATCHED,
+                                 callback_group=group)
+        self.create_subscription(Float64MultiArray, names.POSE_SAMPLE_SCORES, self._on_scores, qos.LATCHED,
+                                 callback_group=group)
+        self.create_service(InitBelief, names.BELIEF_INIT, self._initialize, callback_group=group)
+        self.create_service(UpdateBelief, names.BELIEF_UPDATE, self._update, callback_group=group)
+        self.create_service(Trigger, names.BELIEF_RESET, self._reset, callback_group=group)
+        self.status.ok("ready: waiting for pose samples", object=self.object.name, initialized=False,
+                       num_particles=0)
+        self.get_logger().info(f"belief ready: N={config.num_particles}, k={config.num_hypotheses}, "
+                               f"object {self.object.name!r}")
+
+    # -- parameters ---------------------------------------------------------------------
+    def _declare_parameters(self) -> BeliefConfig:
+        d = BeliefConfig()
+        obs = d.observation
+        self.p_object = declare(self, "object", "mug", "Shipped object name or a path to an object.yaml/mesh",
+                                read_only=True)
+        self.p_seed = declare(self, "seed", 0, "Seed of the belief's random generator", value_range=(0, 2**31 - 1),
+                              read_only=True)
+        values = {
+            "num_particles": declare(self, "num_particles", d.num_particles, "Particles N",
+                                     value_range=(10, 100_000), read_only=True),
+            "num_hypotheses": declare(self, "num_hypotheses", d.num_hypotheses,
+                                      "Hypotheses k published (p1 = mode, then k-1 drawn)", value_range=(1, 100),
+                                      read_only=True),
+            "kernel_position_std": declare(self, "kernel_position_std", d.kernel_position_std,
+                                           "Kernel std around each pose sample, per axis [m]",
+                                           value_range=(1e-4, 0.5), read_only=True),
+            "kernel_rotation_std": declare(self, "kernel_rotation_std", d.kernel_rotation_std,
+                                           "Kernel std of the rotation vector, per axis [rad]",
+                                           value_range=(1e-4, 3.0), read_only=True),
+            "use_no_contact_evidence": declare(self, "use_no_contact_evidence", d.use_no_contact_evidence,
+                                               "Observed links without contact count as evidence",
+                                               read_only=True),
+            "use_swept_path": declare(self, "use_swept_path", d.use_swept_path,
+                                      "Rule out poses the hand passed through along the executed path",
+                                      read_only=True),
+            "swept_margin": declare(self, "swept_margin", d.swept_margin,
+                                    "Hand-sphere penetration tolerated along the swept path [m]",
+                                    value_range=(0.0, 0.05), read_only=True),
+            "swept_log_penalty": declare(self, "swept_log_penalty", d.swept_log_penalty,
+                                         "Log-likelihood of a pose the swept path passes through",
+                                         value_range=(-1000.0, 0.0), read_only=True),
+            "resample_threshold": declare(self, "resample_threshold", d.resample_threshold,
+                                          "Resample when ESS < threshold * N", value_range=(0.0, 1.0),
+                                          read_only=True),
+            "roughening_position_std": declare(self, "roughening_position_std", d.roughening_position_std,
+                                               "Position noise after resampling [m]", value_range=(0.0, 0.1),
+                                               read_only=True),
+            "roughening_rotation_std": declare(self, "roughening_rotation_std", d.roughening_rotation_std,
+                                               "Rotation noise after resampling [rad]", value_range=(0.0, 1.0),
+                                               read_only=True),
+            "degeneracy_log_likelihood": declare(self, "degeneracy_log_likelihood", d.degeneracy_log_likelihood,
+                                                 "Re-seed when the best particle's log-likelihood is below this",
+                                                 value_range=(-1000.0, -1e-3), read_only=True),
+        }
+        observation = ObservationModel(
+            eta=declare(self, "obs_eta", obs.eta, "Observation model: contact probability at the surface",
+                        value_range=(1e-3, 1.0), read_only=True),
+            lam=declare(self, "obs_lambda", obs.lam, "Observation model: decay with distance [1/m]",
+                        value_range=(0.0, 10_000.0), read_only=True),
+            d_max=declare(self, "obs_d_max", obs.d_max, "Observation model: no contact beyond [m]",
+                          value_range=(1e-3, 0.1), read_only=True),
+            floor=declare(self, "obs_floor", obs.floor, "Observation model: probability floor",
+                          value_range=(0.0, 0.49), read_only=True),
+            normal_tolerance=(0.0 if declare(self, "obs_normal_test", False,
+                                             "Require the pad normal to oppose the surface normal "
+                                             "(off: unsigned torques also sense back/tip contacts)",
+                                             read_only=True) else obs.normal_tolerance))
+        return BeliefConfig(observation=observation, **values)
+
+    # -- publishing ---------------------------------------------------------------------
+    def _next_stamp(self) -> Time:
+        """Node clock now, but strictly after the previous belief version."""
+        now = self.get_clock().now().nanoseconds
+        self._stamp_ns = max(now, self._stamp_ns + 1)
+        return self._current_stamp()
+
+    def _current_stamp(self) -> Time:
+        ns = max(self._stamp_ns, 0)
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def _publish(self) -> Time:
+        """Publish the current belief (all topics, one new stamp); returns the stamp."""
+        stamp = self._next_stamp()
+        header = Header(stamp=stamp, frame_id=names.WORLD_FRAME)
+        particles = self.belief.particles
+        if particles is None:
+            hypotheses: list[Pose] = []
+            estimate = None
+            self._pub_particles.publish(PoseArray(header=header))
+            self._pub_hypotheses.publish(PoseArray(header=header))
+        else:
+            hypotheses = self.belief.hypotheses()
+            estimate = self.belief.estimate()
+            poses = [Pose(p, q) for p, q in zip(particles.positions, particles.quaternions)]
+            self._pub_particles.publish(cv.pose_array_to_ros(poses, header))
+            self._pub_hypotheses.publish(cv.pose_array_to_ros(hypotheses, header))
+            self._pub_estimate.publish(cv.pose_with_covariance_to_ros(estimate.mean, estimate.covariance, header))
+        self._pub_markers.publish(belief_markers(particles, hypotheses, estimate, self.object.visual_mesh_path,
+                                                 header))
+        return stamp
+
+    def _report(self, message: str) -> None:
+        particles = self.belief.particles
+        if particles is None:
+            self.status.ok(message, initialized=False, num_particles=0, last_update=self._last_outcome)
+            return
+        estimate = self.belief.estimate()
+        self.status.ok(message, initialized=True, num_particles=particles.size,
+                       effective_sample_size=round(particles.effective_sample_size, 1),
+                       spread_m=round(estimate.position_spread, 4),
+                       spread_deg=round(float(np.degrees(estimate.rotation_spread)), 2),
+                       version=self.belief.version, last_update=self._last_outcome)
+
+    # -- initialisation -----------------------------------------------------------------
+    def _init_from(self, msg: PoseArray, scores: list[float]) -> tuple[int, Time]:
+        """Re-initialise from samples; raises InvalidInputError (belief unchanged)."""
+        if msg.header.frame_id and msg.header.frame_id != names.WORLD_FRAME:
+            raise InvalidInputError(f"pose samples must be in {names.WORLD_FRAME!r}, got {msg.header.frame_id!r}")
+        samples = cv.pose_array_from_ros(msg)
+        with self._lock:
+            particles = self.belief.initialize(samples, scores)
+            stamp = self._publish()
+            self._last_outcome = f"initialised from {len(samples)} samples"
+            self._report(self._last_outcome)
+        return particles.size, stamp
+
+    def _on_scores(self, msg: Float64MultiArray) -> None:
+        self._scores = [float(v) for v in msg.data]
+
+    def _on_samples(self, msg: PoseArray) -> None:
+        scores = self._scores if len(self._scores) == len(msg.poses) else []
+        try:
+            self._init_from(msg, scores)
+        except (InvalidInputError, RegraspError) as exc:
+            self.status.error(f"rejected pose samples on {names.POSE_SAMPLES}: {exc}")
+
+    def _initialize(self, request: InitBelief.Request, response: InitBelief.Response) -> InitBelief.Response:
+        try:
+            response.num_particles, response.belief_stamp = self._init_from(request.samples, list(request.scores))
+        except (InvalidInputError, RegraspError) as exc:
+            self.status.error(f"rejected initialize: {exc}")
+            response.success, response.message, response.belief_stamp = False, str(exc), self._current_stamp()
+            return response
+        response.success, response.message = True, f"initialised {response.num_particles} particles"
+        return response
+
+    # -- update -------------------------------------------------------------------------
+    def _update(self, request: UpdateBelief.Request, response: UpdateBelief.Response) -> UpdateBelief.Response:
+        response.belief_stamp = self._current_stamp()
+        try:
+            observation = cv.contacts_from_ros(request.contacts)
+            stop_q = cv.joint_positions_from_ros(request.stop_state, self.robot.joint_names)
+            path = None
+            if request.executed_path.points:
+                path = cv.trajectory_from_ros(request.executed_path).reordered(self.robot.joint_names).positions
+            with self._lock:
+                outcome: UpdateOutcome = self.belief.update(observation, stop_q, path)
+                if outcome.updated:
+                    response.belief_stamp = self._publish()
+                self._last_outcome = outcome.reason
+                self._report(outcome.reason)
+        except (InvalidInputError, RegraspError) as exc:
+            self.status.error(f"rejected update: {exc}")
+            response.success, response.message, response.updated = False, str(exc), False
+            return response
+        response.success, response.message, response.updated = True, outcome.reason, outcome.updated
+        response.effective_sample_size = float(outcome.effective_sample_size)
+        response.recovered = outcome.recovered
+        if outcome.recovered:
+            self.status.warn(f"belief re-seeded: {outcome.reason}")
+        return response
+
+    def _reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        with self._lock:
+            self.belief.reset()
+            self._publish()
+            self._last_outcome = "reset"
+            self._report("reset: waiting for pose samples")
+        response.success, response.message = True, "belief reset (uninitialised)"
+        return response
+
+
+def main(args: list[str] | None = None) -> None:
+    ensure_loopback()
+    rclpy.init(args=args)
+    node = None
+    executor = MultiThreadedExecutor(num_threads=2)
+    try:
+        node = BeliefNode()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

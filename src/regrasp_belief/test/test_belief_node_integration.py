@@ -1,0 +1,200 @@
+"""sim_node + belief_node in one executor (own Context): real torque contacts from a
+guarded move move the estimate toward the truth; bad input leaves the belief unchanged.
+
+The test reads the sim's ground truth to judge the belief; the belief never sees it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
+from rclpy.action import ActionClient
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+from regrasp_belief.node import BeliefNode
+from regrasp_common import conversions as cv
+from regrasp_common import names, qos
+from regrasp_common.core.grasping import straight_approach
+from regrasp_common.core.kinematics import Kinematics
+from regrasp_common.core.se3 import Pose
+from regrasp_common.core.trajectory import time_parameterize
+from regrasp_interfaces.action import ExecuteTrajectory
+from regrasp_interfaces.msg import Contact, ContactArray
+from regrasp_interfaces.srv import InitBelief, SetupTrial, UpdateBelief
+from regrasp_sim.node import SimNode
+
+
+class Harness:
+    def __init__(self) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.sim = SimNode(context=self.context, parameter_overrides=[])
+        self.belief = BeliefNode(context=self.context, parameter_overrides=[
+            Parameter("num_particles", value=1000), Parameter("seed", value=5)])
+        self.client = rclpy.create_node("belief_test_client", context=self.context)
+        for node in (self.sim, self.belief, self.client):
+            self.executor.add_node(node)
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+
+    def watch(self, topic: str, msg_type: Any, profile: Any) -> list[Any]:
+        box: list[Any] = []
+        self.client.create_subscription(msg_type, topic, box.append, profile)
+        return box
+
+    def wait_for(self, predicate: Any, timeout: float = 20.0, what: str = "condition") -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            time.sleep(0.02)
+        raise AssertionError(f"timed out waiting for {what}")
+
+    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 60.0) -> Any:
+        client = self.client.create_client(srv_type, name)
+        assert client.wait_for_service(timeout_sec=10.0), name
+        future = client.call_async(request)
+        self.wait_for(future.done, timeout, f"a reply from {name}")
+        return future.result()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        for node in (self.sim, self.belief, self.client):
+            node.destroy_node()
+        self.context.try_shutdown()
+
+
+@pytest.fixture(scope="module")
+def harness() -> Iterator[Harness]:
+    h = Harness()
+    yield h
+    h.close()
+
+
+def _stamp_ns(stamp: Any) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _errors(h: Harness, status: list[DiagnosticArray]) -> int:
+    return sum(1 for msg in status for s in msg.status if s.level == DiagnosticStatus.ERROR)
+
+
+def test_guarded_contact_moves_the_estimate_toward_the_truth(harness: Harness) -> None:
+    h = harness
+    joints = h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+    hypotheses = h.watch(names.BELIEF_HYPOTHESES, PoseArray, qos.LATCHED)
+    estimates = h.watch(names.BELIEF_ESTIMATE, PoseWithCovarianceStamped, qos.LATCHED)
+    particles = h.watch(names.BELIEF_PARTICLES, PoseArray, qos.LATCHED)
+    markers = h.watch(names.MARKERS, MarkerArray, qos.LATCHED)
+    truth_msg = h.call(SetupTrial, names.SIM_SETUP_TRIAL, SetupTrial.Request(
+        object_name="mug", object_pose=cv.pose_to_ros(Pose(np.array([0.6, 0.0, 0.0]))), depth_noise_std=0.0,
+        seed=1))
+    assert truth_msg.success, truth_msg.message
+    truth = cv.pose_from_ros(truth_msg.object_pose)
+    # Perception got it 3 cm wrong along the object's x axis (the thumb comes down on the rim).
+    believed = Pose(truth.position - truth.rotation.apply([0.03, 0.0, 0.0]), truth.quaternion)
+    rng = np.random.default_rng(0)
+    samples = [Pose(believed.position + rng.normal(0.0, 0.004, 3), believed.quaternion) for _ in range(10)]
+    init = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(
+        samples=cv.pose_array_to_ros(samples, Header(frame_id=names.WORLD_FRAME)), scores=[1.0] * 10))
+    assert init.success and init.num_particles == 1000, init.message
+    stamp = _stamp_ns(init.belief_stamp)
+    h.wait_for(lambda: estimates and _stamp_ns(estimates[-1].header.stamp) == stamp, what="the initial estimate")
+    h.wait_for(lambda: hypotheses and _stamp_ns(hypotheses[-1].header.stamp) == stamp, what="hypotheses")
+    assert len(hypotheses[-1].poses) == 5 and len(particles[-1].poses) == 1000 and markers
+    prior = np.linalg.norm(cv.pose_from_ros(estimates[-1].pose.pose).position - truth.position)
+
+    count = len(joints)
+    h.wait_for(lambda: len(joints) > count + 1, what="joint states")
+    q = cv.joint_positions_from_ros(joints[-1], h.sim.robot.joint_names)
+    kin = Kinematics(h.sim.robot)
+    waypoints = straight_approach(kin, q, cv.pose_with_covariance_from_ros(estimates[-1])[0],
+                                  h.sim.sim.object_model.grasp, rng=rng)
+    trajectory = time_parameterize(waypoints, joint_names=h.sim.robot.joint_names,
+                                   velocity_limits=h.sim.robot.velocity_limits, speed_scale=0.4)
+    action = ActionClient(h.client, ExecuteTrajectory, names.EXECUTE_TRAJECTORY)
+    assert action.wait_for_server(timeout_sec=10.0)
+    goal = action.send_goal_async(ExecuteTrajectory.Goal(trajectory=cv.trajectory_to_ros(trajectory), guarded=True))
+    h.wait_for(goal.done, 30.0, "goal acceptance")
+    result_future = goal.result().get_result_async()
+    h.wait_for(result_future.done, 120.0, "the guarded move")
+    result = result_future.result().result
+    assert result.outcome == ExecuteTrajectory.Result.OUTCOME_CONTACT, result.message
+
+    reply = h.call(UpdateBelief, names.BELIEF_UPDATE, UpdateBelief.Request(
+        contacts=result.contacts, stop_state=result.stop_state, executed_path=result.executed_path))
+    assert reply.success and reply.updated and not reply.recovered, reply.message
+    assert reply.effective_sample_size > 0
+    new_stamp = _stamp_ns(reply.belief_stamp)
+    assert new_stamp > stamp
+    # Synchronous: the new belief was published before the reply.
+    h.wait_for(lambda: _stamp_ns(estimates[-1].header.stamp) == new_stamp, 5.0, "the updated estimate")
+    assert _stamp_ns(hypotheses[-1].header.stamp) == new_stamp
+    posterior = np.linalg.norm(cv.pose_from_ros(estimates[-1].pose.pose).position - truth.position)
+    assert posterior < 0.7 * prior, (prior, posterior)
+
+    # A table contact is skipped, as in the paper: belief and stamp unchanged.
+    table = ContactArray(header=result.contacts.header, observed_links=list(result.contacts.observed_links),
+                         contacts=[Contact(link_name="index_link_2", source=Contact.SOURCE_ENVIRONMENT)])
+    skipped = h.call(UpdateBelief, names.BELIEF_UPDATE, UpdateBelief.Request(
+        contacts=table, stop_state=result.stop_state, executed_path=result.executed_path))
+    assert skipped.success and not skipped.updated and "environment" in skipped.message
+    assert _stamp_ns(skipped.belief_stamp) == new_stamp
+
+
+def test_bad_input_is_reported_and_the_belief_is_unchanged(harness: Harness) -> None:
+    h = harness
+    status = h.watch(names.status_topic(names.BELIEF_NODE), DiagnosticArray, qos.LATCHED)
+    estimates = h.watch(names.BELIEF_ESTIMATE, PoseWithCovarianceStamped, qos.LATCHED)
+    init = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(
+        samples=cv.pose_array_to_ros([Pose(np.array([0.6, 0.0, 0.0]))], Header(frame_id=names.WORLD_FRAME))))
+    assert init.success
+    stamp = _stamp_ns(init.belief_stamp)
+    h.wait_for(lambda: estimates and _stamp_ns(estimates[-1].header.stamp) == stamp, what="estimate")
+    errors = _errors(h, status)
+    names_21 = list(h.sim.robot.joint_names)
+    good_state = JointState(name=names_21, position=[0.0] * 21)
+    bad_requests = [
+        UpdateBelief.Request(contacts=ContactArray(contacts=[Contact(link_name="not_a_link")]),
+                             stop_state=good_state),
+        UpdateBelief.Request(contacts=ContactArray(contacts=[Contact(link_name="thumb_link_1")]),
+                             stop_state=JointState(name=names_21, position=[0.0] * 20 + [float("nan")])),
+        UpdateBelief.Request(contacts=ContactArray(observed_links=["thumb_link_1"]),
+                             stop_state=JointState(name=names_21[:20], position=[0.0] * 20)),
+    ]
+    nan_contact = Contact(link_name="thumb_link_1")
+    nan_contact.position.x = float("nan")
+    bad_requests.append(UpdateBelief.Request(contacts=ContactArray(contacts=[nan_contact]), stop_state=good_state))
+    for request in bad_requests:
+        reply = h.call(UpdateBelief, names.BELIEF_UPDATE, request)
+        assert not reply.success and not reply.updated and reply.message
+        assert _stamp_ns(reply.belief_stamp) == stamp
+    empty = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(samples=PoseArray()))
+    assert not empty.success and "at least one" in empty.message
+    h.wait_for(lambda: _errors(h, status) >= errors + 5, 5.0, "error statuses")
+    assert _stamp_ns(estimates[-1].header.stamp) == stamp  # nothing republished
+
+    reset = h.call(Trigger, names.BELIEF_RESET, Trigger.Request())
+    assert reset.success
+    before_init = h.call(UpdateBelief, names.BELIEF_UPDATE, UpdateBelief.Request(
+        contacts=ContactArray(observed_links=["thumb_link_1"]), stop_state=good_state))
+    assert not before_init.success and "not initialised" in before_init.message
+    # Still serving: a good initialisation works after all that.
+    again = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(
+        samples=cv.pose_array_to_ros([Pose(np.array([0.6, 0.0, 0.0]))], Header(frame_id=names.WORLD_FRAME))))
+    assert again.success and _stamp_ns(again.belief_stamp) > stamp
