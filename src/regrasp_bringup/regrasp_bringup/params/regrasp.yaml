@@ -21,6 +21,27 @@ perception:
 belief:
   ros__parameters:
     use_sim_time: true
+    object: mug
+    seed: 0
+    # N >= 500 as in the paper; 1000 fits the 50 ms update budget (docs/belief.md).
+    num_particles: 1000
+    # k = 5, the authors' implementation's value (p1 = mode + 4 drawn).
+    num_hypotheses: 5
+    kernel_position_std: 0.02
+    kernel_rotation_std: 0.05
+    obs_eta: 1.0
+    obs_lambda: 100.0
+    obs_d_max: 0.04
+    obs_floor: 0.001
+    obs_normal_test: false
+    use_no_contact_evidence: true
+    use_swept_path: true
+    swept_margin: 0.005
+    swept_log_penalty: -20.0
+    resample_threshold: 0.5
+    roughening_position_std: 0.003
+    roughening_rotation_std: 0.02
+    degeneracy_log_likelihood: -12.0
 planner:
   ros__parameters:
     use_sim_time: true
