@@ -1,0 +1,221 @@
+"""Surflet-pair (point-pair feature) hashing and voting, after Drost et al. (CVPR 2010).
+
+A surflet is a point with its unit normal. The feature of the ordered pair (p1, n1),
+(p2, n2) with ``d = p2 - p1`` is ``F = (|d|, angle(n1, d), angle(n2, d), angle(n1, n2))``;
+it is invariant under rigid transforms. Quantised, it keys a hash table of every model
+pair, stored with the pair's reference index and its angle ``alpha_m`` (the angle of p2
+about the x axis once p1 is moved to the origin and n1 onto x).
+
+Voting: a scene reference surflet s_r paired with s_i looks up the model pairs (m_r, m_i)
+of the same key; each votes for (m_r, theta = alpha_m - alpha_s) in s_r's accumulator.
+A peak (m_r, theta) is the object pose ``T_g(s_r)^-1 Rx(-theta) T_g(m_r)`` (model -> scene),
+where ``T_g(p, n)`` moves p to the origin and n onto x.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from regrasp_common.core.errors import InvalidInputError
+from regrasp_common.core.se3 import FloatArray
+
+IntArray = NDArray[np.int64]
+_X = np.array([1.0, 0.0, 0.0])
+
+
+@dataclass(frozen=True)
+class PpfQuantisation:
+    """Bin sizes of the feature and of the voting angle."""
+
+    distance_step: float = 0.006
+    """[m]"""
+    angle_bins: int = 15
+    """Bins of each feature angle over [0, pi]."""
+    alpha_bins: int = 30
+    """Bins of the voting angle over [-pi, pi)."""
+    max_distance: float = 0.2
+    """Longest pair [m] (the model's diameter); longer pairs are not features."""
+
+    def __post_init__(self) -> None:
+        if not (self.distance_step > 0 and self.max_distance > self.distance_step):
+            raise InvalidInputError("need 0 < distance_step < max_distance")
+        if self.angle_bins < 2 or self.alpha_bins < 4:
+            raise InvalidInputError("need angle_bins >= 2 and alpha_bins >= 4")
+
+    @property
+    def distance_bins(self) -> int:
+        return int(np.floor(self.max_distance / self.distance_step)) + 1
+
+
+def _angle(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Angle (N,) between rows of a and b (any lengths) via atan2, robust near 0 and pi."""
+    cross = np.linalg.norm(np.cross(a, b), axis=1)
+    return np.asarray(np.arctan2(cross, np.sum(a * b, axis=1)))
+
+
+def pair_features(p1: FloatArray, n1: FloatArray, p2: FloatArray, n2: FloatArray) -> FloatArray:
+    """Point-pair features (N, 4): distance [m] and three angles [rad] in [0, pi]."""
+    d = p2 - p1
+    return np.stack([np.linalg.norm(d, axis=1), _angle(n1, d), _angle(n2, d), _angle(n1, n2)], axis=1)
+
+
+def feature_keys(features: FloatArray, q: PpfQuantisation) -> tuple[IntArray, NDArray[np.bool_]]:
+    """Integer hash keys (N,) of features and a mask of the pairs that are valid features."""
+    dist = np.floor(features[:, 0] / q.distance_step).astype(np.int64)
+    angles = np.minimum(np.floor(features[:, 1:] / np.pi * q.angle_bins).astype(np.int64), q.angle_bins - 1)
+    valid = (features[:, 0] > 1e-9) & (dist < q.distance_bins)
+    a = q.angle_bins
+    keys = ((dist * a + angles[:, 0]) * a + angles[:, 1]) * a + angles[:, 2]
+    return keys, valid
+
+
+def align_to_x(points: FloatArray, normals: FloatArray) -> FloatArray:
+    """Transforms T_g (N, 4, 4) that move each point to the origin and its normal onto +x."""
+    n = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    v = np.cross(n, _X)
+    c = n @ _X
+    s2 = np.sum(v * v, axis=1)
+    vx = np.zeros((n.shape[0], 3, 3))
+    vx[:, 0, 1], vx[:, 0, 2], vx[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    vx[:, 1, 0], vx[:, 2, 0], vx[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    safe = s2 > 1e-12
+    factor = np.where(safe, (1.0 - c) / np.where(safe, s2, 1.0), 0.0)
+    rot = np.eye(3) + vx + factor[:, None, None] * (vx @ vx)
+    opposite = (~safe) & (c < 0)
+    rot[opposite] = np.diag([-1.0, -1.0, 1.0])
+    out = np.tile(np.eye(4), (n.shape[0], 1, 1))
+    out[:, :3, :3] = rot
+    out[:, :3, 3] = -np.einsum("nij,nj->ni", rot, points)
+    return out
+
+
+def pair_alpha(aligned: FloatArray, other: FloatArray) -> FloatArray:
+    """Angle (N,) about x of ``other`` points (N, 3) mapped by the reference's T_g (N, 4, 4)."""
+    v = np.einsum("nij,nj->ni", aligned[:, :3, :3], other) + aligned[:, :3, 3]
+    return np.asarray(np.arctan2(v[:, 2], v[:, 1]))
+
+
+@dataclass(frozen=True)
+class PairTable:
+    """Hash table of all ordered model pairs, sorted by key."""
+
+    keys: IntArray
+    """Sorted feature keys (P,)."""
+    reference: NDArray[np.int32]
+    """Model reference index m_r (P,) of each pair."""
+    alpha: NDArray[np.float32]
+    """alpha_m (P,) [rad] of each pair."""
+    quantisation: PpfQuantisation
+
+    @classmethod
+    def build(cls, points: FloatArray, normals: FloatArray, q: PpfQuantisation, *, max_bucket: int = 0,
+              rng: np.random.Generator | None = None) -> PairTable:
+        """All ordered pairs of the model surflets (M, 3) + normals (M, 3).
+
+        ``max_bucket`` > 0 keeps a random ``max_bucket`` pairs of any key with more: such
+        keys (e.g. coplanar pairs of a box face) say little about the pose and would
+        dominate the voting time; thinning them weighs features by how discriminative
+        they are.
+        """
+        m = points.shape[0]
+        if m < 3 or normals.shape != points.shape:
+            raise InvalidInputError(f"need >= 3 model surflets with normals, got {points.shape}")
+        aligned = align_to_x(points, normals)
+        keys, refs, alphas = [], [], []
+        for start in range(0, m, 256):
+            i = np.arange(start, min(start + 256, m))
+            ii, jj = np.repeat(i, m), np.tile(np.arange(m), i.size)
+            off = ii != jj
+            ii, jj = ii[off], jj[off]
+            k, valid = feature_keys(pair_features(points[ii], normals[ii], points[jj], normals[jj]), q)
+            ii, jj = ii[valid], jj[valid]
+            keys.append(k[valid])
+            refs.append(ii.astype(np.int32))
+            alphas.append(pair_alpha(aligned[ii], points[jj]).astype(np.float32))
+        all_keys = np.concatenate(keys)
+        if max_bucket > 0:
+            rng = rng or np.random.default_rng(0)
+            shuffle = rng.permutation(all_keys.size)
+            order = shuffle[np.argsort(all_keys[shuffle], kind="stable")]
+            sorted_keys = all_keys[order]
+            starts = np.flatnonzero(np.r_[True, sorted_keys[1:] != sorted_keys[:-1]])
+            rank = np.arange(sorted_keys.size) - np.repeat(starts, np.diff(np.r_[starts, sorted_keys.size]))
+            order = order[rank < max_bucket]
+        else:
+            order = np.argsort(all_keys, kind="stable")
+        return cls(keys=all_keys[order], reference=np.concatenate(refs)[order],
+                   alpha=np.concatenate(alphas)[order], quantisation=q)
+
+    def __len__(self) -> int:
+        return int(self.keys.size)
+
+
+@dataclass(frozen=True)
+class VoteCandidates:
+    """Pose candidates from voting, ``peaks`` per scene reference."""
+
+    poses: FloatArray
+    """Object poses (R, K, 4, 4), model -> believed world."""
+    votes: FloatArray
+    """Votes (R, K) of each candidate."""
+
+
+def vote(table: PairTable, model_points: FloatArray, model_normals: FloatArray, scene_points: FloatArray,
+         scene_normals: FloatArray, reference_index: IntArray, *, peaks: int = 2,
+         chunk: int = 16) -> VoteCandidates:
+    """Hough voting for each scene reference point (indices into the scene), vectorised per chunk."""
+    q = table.quantisation
+    m = model_points.shape[0]
+    n_scene = scene_points.shape[0]
+    bins = q.alpha_bins
+    model_aligned = align_to_x(model_points, model_normals)
+    scene_aligned = align_to_x(scene_points[reference_index], scene_normals[reference_index])
+    poses = np.zeros((reference_index.size, peaks, 4, 4))
+    votes = np.zeros((reference_index.size, peaks))
+    for start in range(0, reference_index.size, chunk):
+        local = np.arange(start, min(start + chunk, reference_index.size))
+        r = reference_index[local]
+        rr_local = np.repeat(np.arange(local.size), n_scene)
+        rr, ii = np.repeat(r, n_scene), np.tile(np.arange(n_scene), local.size)
+        off = rr != ii
+        rr_local, rr, ii = rr_local[off], rr[off], ii[off]
+        keys, valid = feature_keys(pair_features(scene_points[rr], scene_normals[rr], scene_points[ii],
+                                                 scene_normals[ii]), q)
+        rr_local, ii, keys = rr_local[valid], ii[valid], keys[valid]
+        alpha_s = pair_alpha(scene_aligned[local[rr_local]], scene_points[ii])
+        lo = np.searchsorted(table.keys, keys, side="left")
+        hi = np.searchsorted(table.keys, keys, side="right")
+        counts = hi - lo
+        total = int(counts.sum())
+        if total == 0:
+            continue
+        pair_of_match = np.repeat(np.arange(keys.size), counts)
+        offsets = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+        match = lo[pair_of_match] + offsets
+        theta = table.alpha[match].astype(np.float64) - alpha_s[pair_of_match]
+        theta_bin = np.floor((np.mod(theta + np.pi, 2 * np.pi)) / (2 * np.pi) * bins).astype(np.int64) % bins
+        cell = (rr_local[pair_of_match] * m + table.reference[match]) * bins + theta_bin
+        acc = np.bincount(cell, minlength=local.size * m * bins).reshape(local.size, m * bins)
+        top = np.argpartition(acc, -peaks, axis=1)[:, -peaks:]
+        top_votes = np.take_along_axis(acc, top, axis=1).astype(np.float64)
+        model_ref, theta_idx = np.divmod(top, bins)
+        theta_c = -np.pi + (theta_idx + 0.5) * (2 * np.pi / bins)
+        cos, sin = np.cos(-theta_c), np.sin(-theta_c)
+        rx = np.tile(np.eye(4), (local.size, peaks, 1, 1))
+        rx[..., 1, 1], rx[..., 1, 2], rx[..., 2, 1], rx[..., 2, 2] = cos, -sin, sin, cos
+        ts_inv = _invert(scene_aligned[local])
+        poses[local] = ts_inv[:, None] @ rx @ model_aligned[model_ref]
+        votes[local] = top_votes
+    return VoteCandidates(poses=poses, votes=votes)
+
+
+def _invert(t: FloatArray) -> FloatArray:
+    out = np.zeros_like(t)
+    rt = np.swapaxes(t[:, :3, :3], 1, 2)
+    out[:, :3, :3] = rt
+    out[:, :3, 3] = -np.einsum("nij,nj->ni", rt, t[:, :3, 3])
+    out[:, 3, 3] = 1.0
+    return out
