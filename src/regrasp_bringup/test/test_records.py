@@ -84,7 +84,6 @@ def test_rows_hold_the_scalars_and_relative_epsilon(tmp_path: Path) -> None:
     assert row["epsilon"] == record["epsilon"]
     assert row["epsilon_relative"] == pytest.approx(record["epsilon"] / record["epsilon_nominal"])
     assert row["wall_time_s"] == record["wall_time_s"]
-    assert row["belief_updates"] == sum(e["belief_updated"] for e in record["iteration_log"])
 
 
 def test_numpy_values_and_nan_are_stored(tmp_path: Path) -> None:
@@ -226,7 +225,7 @@ def test_foreign_csv_header_is_refused(tmp_path: Path) -> None:
 
 def test_meta_round_trip_and_differences(tmp_path: Path) -> None:
     store = TrialStore(tmp_path)
-    assert store.read_meta() == {}
+    assert store.read_meta() is None
     meta = {"command": "regrasp experiment --trials 3", "commit": "abc", "params": {"k": 5, "camera_offset_m": (0.01, 0.0, 0.0)},
             "trials": 3, "alpha": float("nan")}
     store.write_meta(meta)

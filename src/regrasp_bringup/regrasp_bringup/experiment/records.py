@@ -57,7 +57,7 @@ FloatArray = NDArray[np.float64]
 Key = tuple[int, str]
 """(trial, strategy) — the identity of a record."""
 
-_INT_COLUMNS: tuple[str, ...] = ("trial", "seed", "iterations", "belief_updates")
+_INT_COLUMNS: tuple[str, ...] = ("trial", "seed", "iterations")
 _BOOL_COLUMNS: tuple[str, ...] = ("success",)
 _STR_COLUMNS: tuple[str, ...] = ("strategy", "object", "failure_reason")
 _FLOAT_COLUMNS: tuple[str, ...] = (
@@ -82,13 +82,11 @@ CSV_COLUMNS: tuple[str, ...] = (
     "object",
     "success",
     "iterations",
-    "belief_updates",
     *_FLOAT_COLUMNS,
     "failure_reason",
 )
 """Columns of ``trials.csv``. ``epsilon_relative`` = ε / ε_nominal (NaN unless both are
-finite and ε_nominal > 0); ``belief_updates`` counts the iteration-log entries with
-``belief_updated``; the rest are copied from the record (NaN / "" when absent)."""
+finite and ε_nominal > 0); the rest are copied from the record (NaN / "" when absent)."""
 
 DEFAULT_META_IGNORE: tuple[str, ...] = ("command", "argv", "commit", "date", "started", "resumed")
 """Keys of ``meta.json`` that :func:`meta_differences` does not compare by default."""
@@ -171,7 +169,6 @@ def record_to_row(record: Mapping[str, Any]) -> dict[str, Any]:
     log = record.get("iteration_log") or []
     if not isinstance(log, list) or not all(isinstance(entry, Mapping) for entry in log):
         raise InvalidInputError("record field 'iteration_log' must be a list of mappings")
-    row["belief_updates"] = sum(1 for entry in log if entry.get("belief_updated"))
     for name in _FLOAT_COLUMNS:
         if name != "epsilon_relative":
             row[name] = _as_float(record, name)
@@ -437,10 +434,10 @@ class TrialStore:
         text = json.dumps(dict(meta), default=_json_default, indent=2) + "\n"
         atomic_write_text(self.meta_path, text)
 
-    def read_meta(self) -> dict[str, Any]:
-        """``meta.json`` as a dict, ``{}`` if there is none; raises StoreError if it is corrupt."""
+    def read_meta(self) -> dict[str, Any] | None:
+        """``meta.json`` as a dict, ``None`` if there is none; raises StoreError if it is corrupt."""
         if not self.meta_path.exists():
-            return {}
+            return None
         try:
             meta = json.loads(self.meta_path.read_text(encoding="utf-8"))
         except (ValueError, UnicodeDecodeError) as exc:

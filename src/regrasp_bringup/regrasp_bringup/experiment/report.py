@@ -91,10 +91,25 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     return "\n".join(lines)
 
 
-def _flatten(value: Any, prefix: str = "") -> list[tuple[str, str]]:
+def _flatten(value: Any, prefix: str = "") -> list[tuple[str, Any]]:
     if isinstance(value, Mapping):
         return [item for key, sub in value.items() for item in _flatten(sub, f"{prefix}{key}.")]
-    return [(prefix.rstrip("."), f"`{value}`")]
+    return [(prefix.rstrip("."), value)]
+
+
+def _parameters(meta: Mapping[str, Any]) -> list[str]:
+    """Scalars and lists as a table, multi-line texts (e.g. the params YAML) as code blocks."""
+    items = _flatten({k: v for k, v in meta.items() if k not in ("command", "argv", "commit", "date", "started")})
+    if not items:
+        return []
+    short = [(name, f"`{value}`") for name, value in items if not (isinstance(value, str) and "\n" in value)]
+    blocks = [(name, value) for name, value in items if isinstance(value, str) and "\n" in value]
+    lines = ["", "Parameters (meta.json):"]
+    if short:
+        lines += ["", _table(("parameter", "value"), short)]
+    for name, text in blocks:
+        lines += ["", f"`{name}`:", "", "```yaml", text.rstrip("\n"), "```"]
+    return lines
 
 
 def _header(meta: Mapping[str, Any], meta_note: str, out_dir: Path) -> str:
@@ -102,14 +117,13 @@ def _header(meta: Mapping[str, Any], meta_note: str, out_dir: Path) -> str:
              f"Study directory: `{out_dir}`; report written {datetime.now(timezone.utc).isoformat(timespec='seconds')}."]
     if meta_note:
         lines += ["", f"**{meta_note}**"]
-    command = meta.get("command") or (" ".join(map(str, meta["argv"])) if meta.get("argv") else "")
+    command = meta.get("command") or meta.get("argv") or ""
+    if isinstance(command, (list, tuple)):
+        command = " ".join(map(str, command))
     lines += ["", f"- command: `{command}`" if command else "- command: (not recorded)",
-              f"- commit: `{meta.get('commit', '(not recorded)')}`",
-              f"- date: {meta.get('date', '(not recorded)')}"]
-    rest = {k: v for k, v in meta.items() if k not in ("command", "argv", "commit", "date")}
-    if rest:
-        lines += ["", "Parameters (meta.json):", "", _table(("parameter", "value"), _flatten(rest))]
-    return "\n".join(lines)
+              f"- commit: `{meta['commit']}`" if meta.get("commit") else "- commit: (not recorded)",
+              f"- date: {meta.get('date') or meta.get('started') or '(not recorded)'}"]
+    return "\n".join(lines + _parameters(meta))
 
 
 def _missing(records: Sequence[Record]) -> str:
@@ -260,10 +274,10 @@ def _paper(summaries: Mapping[str, StrategySummary], ratio: RatioEstimate) -> st
                 if summary else "not measured")
         rows.append((f"mean iterations `{strategy}`", f"{paper:.2f}", ours))
     paper_ratio = PAPER_MEAN_ITERATIONS["regrasp_ig"] / PAPER_MEAN_ITERATIONS["regrasp"]
-    direction = ("—" if not math.isfinite(ratio.ratio) else
-                 "same direction as the paper (IG fewer)" if ratio.ratio < 1.0 else
-                 "opposite to the paper (IG not fewer)")
-    rows.append(("mean-iteration ratio IG / plain", f"{paper_ratio:.2f}", f"{_num(ratio.ratio)}: {direction}"))
+    ours_its = ("not measured" if not math.isfinite(ratio.ratio) else
+                f"{_num(ratio.ratio)}: same direction as the paper (IG fewer)" if ratio.ratio < 1.0 else
+                f"{_num(ratio.ratio)}: opposite to the paper (IG not fewer)")
+    rows.append(("mean-iteration ratio IG / plain", f"{paper_ratio:.2f}", ours_its))
     for strategy, paper in PAPER_PLAN_TIME_S.items():
         summary = summaries.get(strategy)
         rows.append((f"planning time `{strategy}` (median per call)", f"~{paper:.0f} s",
@@ -345,11 +359,14 @@ def write_report(out_dir: str | os.PathLike[str], *, belief_trial: int | None = 
     out = Path(out_dir)
     store = TrialStore(out, readonly=True)
     records = store.records()
+    meta: dict[str, Any] = {}
     try:
-        meta, meta_note = store.read_meta(), ""
+        stored, meta_note = store.read_meta(), ""
     except StoreError as exc:
-        meta, meta_note = {}, f"meta.json unreadable: {exc}"
-    if not meta and not meta_note:
+        stored, meta_note = None, f"meta.json unreadable: {exc}"
+    if stored is not None:
+        meta = stored
+    elif not meta_note:
         meta_note = "No meta.json: command, commit and parameters are not recorded."
     summaries = summarize_all(records, max_iterations=TARGET_MAX_ITERATIONS)
     wilcoxon = wilcoxon_iterations(records)
