@@ -1,0 +1,15 @@
+"""The belief benchmark runs (quick mode: tiny) and writes every required key, finite."""
+
+from __future__ import annotations
+
+import math
+
+from regrasp_belief.bench import REQUIRED_KEYS, bench
+
+
+def test_quick_bench_has_every_key_finite() -> None:
+    figures, notes = bench(quick=True)
+    missing = [key for key in REQUIRED_KEYS if key not in figures]
+    assert missing == []
+    assert all(math.isfinite(figures[key]) and figures[key] >= 0.0 for key in REQUIRED_KEYS)
+    assert figures["update_ms_n1000"] > 0.0 and notes
