@@ -155,3 +155,16 @@ def test_synthetic_study_favours_ig_when_its_attempts_succeed_more() -> None:
     ratio = iteration_ratio(records, resamples=1000)
     assert ratio.high < 1.0
     assert wilcoxon_iterations(records).p_value < 0.01
+
+
+def test_failures_can_count_as_the_cap() -> None:
+    records = [_record(0, "regrasp", 3, success=False), _record(0, "regrasp_ig", 2),
+               _record(1, "regrasp", 2), _record(1, "regrasp_ig", 1, success=False),
+               _record(2, "regrasp", 0, success=False), _record(2, "regrasp_ig", 1)]
+    recorded = paired_iterations(records)
+    assert recorded.a.tolist() == [3.0, 2.0] and recorded.b.tolist() == [2.0, 1.0] and recorded.excluded == (2,)
+    capped = paired_iterations(records, failure_iterations=10)
+    assert capped.a.tolist() == [10.0, 2.0] and capped.b.tolist() == [2.0, 10.0] and capped.excluded == (2,)
+    assert iteration_ratio(records, failure_iterations=10, resamples=200).ratio == pytest.approx(12 / 12)
+    with pytest.raises(InvalidInputError):
+        paired_iterations(records, failure_iterations=0)

@@ -184,9 +184,11 @@ def _aggregates(summaries: Mapping[str, StrategySummary]) -> str:
                       "(see docs/experiment.md)."])
 
 
-def _paired(wilcoxon: WilcoxonResult, ratio: RatioEstimate) -> str:
+def _paired(wilcoxon: WilcoxonResult, ratio: RatioEstimate, cap: int) -> str:
     a, b = wilcoxon.strategy_a, wilcoxon.strategy_b
-    lines = ["## Paired tests (same trials)", ""]
+    lines = ["## Paired tests (same trials)", "",
+             f"Failures count as the iteration cap ({cap}, censored); pairs where a side failed before its "
+             "first plan (0 iterations) are excluded.", ""]
     if wilcoxon.n:
         lines.append(f"- **Wilcoxon signed-rank, iterations {a} vs {b}** (two-sided, zero differences dropped): "
                      f"n = {wilcoxon.n} pairs ({wilcoxon.n_nonzero} non-zero differences, "
@@ -353,6 +355,14 @@ def _trial_table(records: Sequence[Record]) -> str:
     return "\n".join(lines)
 
 
+def _max_iterations(meta: Mapping[str, Any], records: Sequence[Record]) -> int:
+    """The study's iteration cap: meta.json's ``max_iterations``, else the largest count seen, else 10."""
+    value = meta.get("max_iterations")
+    if isinstance(value, int) and not isinstance(value, bool) and value >= 1:
+        return value
+    return max([TARGET_MAX_ITERATIONS, *(int(r["iterations"]) for r in records)])
+
+
 def write_report(out_dir: str | os.PathLike[str], *, belief_trial: int | None = None,
                  resamples: int = 10_000) -> Path:
     """Write ``out_dir/report.md`` and its plots from the study's store; returns the report's path."""
@@ -368,15 +378,16 @@ def write_report(out_dir: str | os.PathLike[str], *, belief_trial: int | None = 
         meta = stored
     elif not meta_note:
         meta_note = "No meta.json: command, commit and parameters are not recorded."
+    cap = _max_iterations(meta, records)
     summaries = summarize_all(records, max_iterations=TARGET_MAX_ITERATIONS)
-    wilcoxon = wilcoxon_iterations(records)
-    ratio = iteration_ratio(records, resamples=resamples)
+    wilcoxon = wilcoxon_iterations(records, failure_iterations=cap)
+    ratio = iteration_ratio(records, resamples=resamples, failure_iterations=cap)
     sections = [
         _header(meta, meta_note, out),
         _missing(records),
         _targets(target_checks(records, summaries, ratio)),
         _aggregates(summaries),
-        _paired(wilcoxon, ratio),
+        _paired(wilcoxon, ratio, cap),
         _paper(summaries, ratio),
         _write_plots(out, records, belief_trial),
         _trial_table(records) if records else "## Per trial (Table I style)\n\nNo records.",

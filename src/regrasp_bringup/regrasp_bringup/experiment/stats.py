@@ -3,13 +3,17 @@
 All functions take the records of :class:`~regrasp_bringup.experiment.records.TrialStore`
 (dicts with at least the CSV's scalars) and never mutate them.
 
-**Iterations of failures.** A trial that fails after ``k ≥ 1`` attempts enters the
-paired tests with ``k`` (usually ``max_iterations``): the count is *censored* at the
-cap, a lower bound on the attempts the strategy would have needed, so the tests are
-conservative where both strategies fail and favour neither. A trial that failed before
-its first plan (``iterations == 0``, e.g. a perception timeout) carries no information
-about the strategy: a pair in which either side has 0 iterations is left out, and the
-number left out is reported.
+**Iterations of failures.** A failed trial did not succeed within its budget, so the
+attempts it would have needed are unknown and larger than the cap: in the paired tests
+it enters *censored at* ``max_iterations`` — with ``failure_iterations=max_iterations``
+(what the report passes) every failure counts as the cap, also one that stopped early
+(a plan failure or timeout after ``k < max`` attempts), so stopping early can never make
+a strategy look cheaper; with ``failure_iterations=None`` a failure counts as its
+recorded ``iterations``. Censoring makes the tests conservative (both strategies failing
+on a trial is a zero difference). A record that failed before its first plan
+(``iterations == 0``, e.g. a perception timeout) carries no information about the
+strategy: a pair in which either side has 0 iterations is left out, and the number left
+out is reported.
 """
 
 from __future__ import annotations
@@ -107,11 +111,26 @@ class PairedIterations:
     """Trials both ran but left out because one side had 0 iterations."""
 
 
-def paired_iterations(records: Iterable[Record], *, a: str = "regrasp", b: str = "regrasp_ig") -> PairedIterations:
-    """Pair the iteration counts of strategies ``a`` and ``b`` by trial."""
+def _counted(record: Record, failure_iterations: int | None) -> int:
+    """Iterations of a record as the paired tests count them (see the module docstring)."""
+    recorded = int(record["iterations"])
+    if recorded == 0 or bool(record["success"]) or failure_iterations is None:
+        return recorded
+    return max(recorded, failure_iterations)
+
+
+def paired_iterations(records: Iterable[Record], *, a: str = "regrasp", b: str = "regrasp_ig",
+                      failure_iterations: int | None = None) -> PairedIterations:
+    """Pair the iteration counts of strategies ``a`` and ``b`` by trial.
+
+    ``failure_iterations``: what a failure (with ≥ 1 iteration) counts as — ``None``: its
+    recorded iterations; else ``max(recorded, failure_iterations)`` (censored at the cap).
+    """
+    if failure_iterations is not None and failure_iterations < 1:
+        raise InvalidInputError(f"failure_iterations must be ≥ 1, got {failure_iterations}")
     groups = by_strategy(records)
-    its_a = {int(r["trial"]): int(r["iterations"]) for r in groups.get(a, [])}
-    its_b = {int(r["trial"]): int(r["iterations"]) for r in groups.get(b, [])}
+    its_a = {int(r["trial"]): _counted(r, failure_iterations) for r in groups.get(a, [])}
+    its_b = {int(r["trial"]): _counted(r, failure_iterations) for r in groups.get(b, [])}
     common = sorted(set(its_a) & set(its_b))
     used = [t for t in common if its_a[t] > 0 and its_b[t] > 0]
     excluded = tuple(t for t in common if t not in set(used))
@@ -149,14 +168,15 @@ class WilcoxonResult:
     """Why the test is degenerate, or ''."""
 
 
-def wilcoxon_iterations(records: Iterable[Record], *, a: str = "regrasp", b: str = "regrasp_ig") -> WilcoxonResult:
+def wilcoxon_iterations(records: Iterable[Record], *, a: str = "regrasp", b: str = "regrasp_ig",
+                        failure_iterations: int | None = None) -> WilcoxonResult:
     """Two-sided paired Wilcoxon signed-rank test of the iterations of ``a`` vs ``b``.
 
     Uses ``scipy.stats.wilcoxon(a, b, zero_method='wilcox', method='auto')``: zero
     differences are dropped before ranking; the exact distribution is used for small
     samples without ties, the normal approximation otherwise.
     """
-    pairs = paired_iterations(records, a=a, b=b)
+    pairs = paired_iterations(records, a=a, b=b, failure_iterations=failure_iterations)
     diff = pairs.a - pairs.b
     n, nonzero = int(diff.size), int(np.count_nonzero(diff))
     base = dict(strategy_a=a, strategy_b=b, n=n, n_nonzero=nonzero, n_excluded=len(pairs.excluded))
@@ -208,6 +228,7 @@ def iteration_ratio(
     resamples: int = 10_000,
     confidence: float = 0.95,
     rng: np.random.Generator | None = None,
+    failure_iterations: int | None = None,
 ) -> RatioEstimate:
     """IG/plain mean-iteration ratio with a paired (trial-resampling) bootstrap CI.
 
@@ -217,7 +238,7 @@ def iteration_ratio(
     """
     if resamples < 1 or not 0.0 < confidence < 1.0:
         raise InvalidInputError(f"need resamples ≥ 1 and confidence in (0, 1), got {resamples}, {confidence}")
-    pairs = paired_iterations(records, a=numerator, b=denominator)
+    pairs = paired_iterations(records, a=numerator, b=denominator, failure_iterations=failure_iterations)
     n = len(pairs.trials)
     base = dict(numerator=numerator, denominator=denominator, n=n, confidence=confidence, resamples=resamples)
     if n == 0:
