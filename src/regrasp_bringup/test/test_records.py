@@ -7,6 +7,10 @@ import json
 import logging
 import math
 import re
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -116,6 +120,7 @@ def test_duplicate_append_raises_and_changes_nothing(tmp_path: Path) -> None:
     {"trial": 1.5},
     {"epsilon": "big"},
     {"iteration_log": "none"},
+    {"params": {"object": object()}},
 ])
 def test_malformed_record_is_rejected_before_writing(tmp_path: Path, broken: dict) -> None:
     store = TrialStore(tmp_path)
@@ -238,3 +243,38 @@ def test_meta_round_trip_and_differences(tmp_path: Path) -> None:
     (tmp_path / "meta.json").write_text("{not json")
     with pytest.raises(StoreError):
         TrialStore(tmp_path).read_meta()
+
+
+APPENDER = """
+import sys
+import numpy as np
+from regrasp_bringup.experiment.records import TrialStore, synthetic_record
+store = TrialStore(sys.argv[1])
+rng = np.random.default_rng(0)
+trial = 0
+while True:
+    store.append(synthetic_record(trial, "regrasp", rng))
+    trial += 1
+"""
+
+
+def test_kill_9_while_appending_leaves_a_consistent_resumable_store(tmp_path: Path) -> None:
+    process = subprocess.Popen([sys.executable, "-c", APPENDER, str(tmp_path)])
+    deadline = time.monotonic() + 60.0
+    try:
+        while time.monotonic() < deadline and process.poll() is None:
+            csv_path = tmp_path / CSV_FILE
+            if csv_path.exists() and csv_path.read_text().count("\n") > 20:
+                break
+            time.sleep(0.02)
+    finally:
+        process.send_signal(signal.SIGKILL)
+        process.wait(timeout=10.0)
+    store = TrialStore(tmp_path)
+    done = store.done()
+    assert len(done) >= 20
+    assert _csv_keys(tmp_path / CSV_FILE) == _jsonl_keys(tmp_path / RECORDS_FILE)
+    assert sorted(t for t, _ in done) == list(range(len(done)))
+    store.append(synthetic_record(len(done), "regrasp", np.random.default_rng(1)))
+    assert _csv_keys(tmp_path / CSV_FILE) == _jsonl_keys(tmp_path / RECORDS_FILE)
+    assert len(TrialStore(tmp_path).records()) == len(done) + 1

@@ -391,7 +391,10 @@ class TrialStore:
             raise StoreError(f"{self.out_dir} was opened read-only")
         row = record_to_row(record)
         key: Key = (row["trial"], row["strategy"])
-        line = self._json_line(record)
+        try:
+            line = self._json_line(record)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(f"record of trial {key[0]} {key[1]} is not JSON-serialisable: {exc}") from exc
         with self._lock:
             if key in self._rows:
                 raise DuplicateRecordError(f"trial {key[0]} strategy {key[1]} is already in {self.csv_path}")
