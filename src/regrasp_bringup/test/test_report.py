@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import statistics
 from pathlib import Path
@@ -137,3 +138,21 @@ def test_report_is_read_only_and_tolerates_a_torn_csv_and_bad_meta(tmp_path: Pat
 def test_missing_directory_raises(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError):
         write_report(tmp_path / "nope")
+
+
+def test_orchestrator_records_with_nan_errors_and_failed_plans(tmp_path: Path) -> None:
+    from regrasp_bringup.core.episode import IterationRecord, TrialRecord
+
+    store = TrialStore(tmp_path)
+    for strategy in STRATEGIES:
+        log = [IterationRecord(iteration=1, plan_time_s=0.3, plan_success=True, particles=[[0.6, 0.0, 0.0, 0, 0, 0, 1]] * 5,
+                               p1=[0.62, 0.01, 0.0, 0, 0, 0, 1], approach_outcome="contact", contacts=["a"],
+                               belief_updated=True, belief_linear_error_m=0.05),
+               IterationRecord(iteration=2, plan_success=False)]
+        record = TrialRecord(trial=0, seed=1, strategy=strategy, object="mug", true_pose=[0.6, 0, 0, 0, 0, 0, 1],
+                             iteration_log=log, failure_reason="plan_failed: no path")
+        store.append(json.loads(json.dumps(record.as_dict())))
+    text = write_report(tmp_path, resamples=200).read_text()
+    table = _table_rows(_section(text, "Per trial (Table I style)"))
+    assert table[0][:2] == ["0", "1"] and table[0][2] == "—"
+    assert "| failures by reason | plan_failed: 1 | plan_failed: 1 | plan_failed: 1 |" in text and (tmp_path / BELIEF_PLOT).exists()

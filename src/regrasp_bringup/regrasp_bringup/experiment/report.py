@@ -331,8 +331,9 @@ def _trial_table(records: Sequence[Record]) -> str:
     for trial in sorted(per_trial):
         have = per_trial[trial]
         first = next(have[s] for s in strategies if s in have)
-        errors = {round(float(r.get("initial_linear_error_m", math.nan)), 6) for r in have.values()}
-        mark = "*" if len(errors) > 1 else ""
+        errors = [float(r.get("initial_linear_error_m", math.nan)) for r in have.values()]
+        finite = [e for e in errors if math.isfinite(e)]
+        mark = "*" if finite and max(finite) - min(finite) > 1e-6 else ""
         if mark:
             differing.append(trial)
         row = [f"{trial}{mark}", str(first.get("seed", "")), _num(100.0 * float(first.get("initial_linear_error_m", math.nan))),
