@@ -135,6 +135,7 @@ def test_summary_by_hand() -> None:
     assert summary.plan_time_max_s == 4.0
     assert summary.wall_time_median_s == 20.0
     assert summary.initial_linear_error_median_m == pytest.approx(0.06)
+    assert math.isnan(summary.final_linear_error_median_m)
     assert dict(summary.failure_reasons) == {"max_iterations": 1, "timeout": 1}
     assert list(summarize_all(records)) == ["single", "regrasp"]
     assert math.isnan(summarize(records, "single").epsilon_mean)

@@ -175,6 +175,8 @@ def _aggregates(summaries: Mapping[str, StrategySummary]) -> str:
         ("initial linear error median [cm]", lambda s: _num(100.0 * s.initial_linear_error_median_m)),
         ("initial angular error median (1−|⟨q,q⟩|) / [deg]",
          lambda s: f"{_sci(s.initial_angular_error_median)} / {_num(s.initial_angular_error_median_deg)}"),
+        ("final belief error median [cm] / [deg]",
+         lambda s: f"{_num(100.0 * s.final_linear_error_median_m)} / {_num(s.final_angular_error_median_deg)}"),
         ("failures by reason", lambda s: ", ".join(f"{r}: {c}" for r, c in s.failure_reasons) or "none"),
     ]
     rows = [[label, *(fmt(summaries[n]) for n in names)] for label, fmt in metrics]

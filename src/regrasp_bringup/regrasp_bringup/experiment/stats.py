@@ -309,6 +309,9 @@ class StrategySummary:
     initial_angular_error_median: float
     """Median of 1 − |⟨q_est, q_true⟩|."""
     initial_angular_error_median_deg: float
+    final_linear_error_median_m: float
+    """Median linear error of the belief mean at the end of the trial."""
+    final_angular_error_median_deg: float
     failure_reasons: tuple[tuple[str, int], ...]
     """(category, count), most frequent first; the category is the reason before its first ':'."""
 
@@ -376,6 +379,8 @@ def summarize(records: Sequence[Record], strategy: str, *, max_iterations: int =
         initial_linear_error_median_m=_median(_finite(_float(r, "initial_linear_error_m") for r in mine)),
         initial_angular_error_median=_median(_finite(_float(r, "initial_angular_error") for r in mine)),
         initial_angular_error_median_deg=_median(_finite(_float(r, "initial_angular_error_deg") for r in mine)),
+        final_linear_error_median_m=_median(_finite(_float(r, "final_linear_error_m") for r in mine)),
+        final_angular_error_median_deg=_median(_finite(_float(r, "final_angular_error_deg") for r in mine)),
         failure_reasons=tuple(sorted(reasons.items(), key=lambda item: (-item[1], item[0]))),
     )
 
