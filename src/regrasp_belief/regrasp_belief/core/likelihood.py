@@ -76,7 +76,7 @@ class HandGeometry:
 
     @classmethod
     def build(cls, model: RobotModel, kinematics: Kinematics | None = None, *,
-              palm_error: float = 0.01) -> HandGeometry:
+              palm_error: float = 0.015) -> HandGeometry:
         kin = kinematics if kinematics is not None else Kinematics(model)
         probes = build_link_probes(model)
         palm = build_link_spheres(model, max_error=palm_error, links=("hand_palm",))
@@ -199,31 +199,71 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     centers = sphere_centers_from_frames(geometry.kinematics.forward(path_q), geometry.spheres)
     radii = np.tile(geometry.spheres.radii, path_q.shape[0])
     centers = centers.reshape(-1, 3)
-    # Coarse: spheres near the object box of *some* particle. In the frame of one
-    # reference particle, every particle's box lies within the reference box grown by
-    # the particles' spread (position offset + rotation angle times the box radius).
-    ref = int(np.argmin(np.linalg.norm(positions - positions.mean(axis=0), axis=1)))
-    relative = np.einsum("ji,nj->ni", rotations[ref], positions - positions[ref])
-    angle = np.arccos(np.clip((np.einsum("ij,nij->n", rotations[ref], rotations) - 1.0) / 2.0, -1.0, 1.0))
     box_center = 0.5 * (object_box[0] + object_box[1])
     box_half = 0.5 * (object_box[1] - object_box[0])
-    grow = float(np.max(np.linalg.norm(relative, axis=1) + angle * (np.linalg.norm(box_half)
-                                                                     + np.linalg.norm(box_center))))
+    box_radius = float(np.linalg.norm(box_half) + np.linalg.norm(box_center))
+    hit = np.zeros(positions.shape[0], dtype=bool)
+    everyone, _, _ = _near_spheres(centers, radii, positions, rotations, box_center, box_half, box_radius)
+    if not np.any(everyone):
+        return hit
+    centers, radii = centers[everyone], radii[everyone]
+    # Particles in cells of SWEPT_CLUSTER_CELL: per cell, spheres far from every member's
+    # object box are dropped in one cheap test, then the members test the rest.
+    cells = np.floor(positions / SWEPT_CLUSTER_CELL).astype(np.int64)
+    _, labels = np.unique(cells, axis=0, return_inverse=True)
+    order = np.argsort(labels.reshape(-1), kind="stable")
+    bounds = np.flatnonzero(np.diff(labels.reshape(-1)[order])) + 1
+    for members in np.split(order, bounds):
+        hit[members] = _swept_cluster(field, centers, radii, positions[members], rotations[members],
+                                      box_center, box_half, box_radius, margin)
+    return hit
+
+
+def _near_spheres(centers: FloatArray, radii: FloatArray, positions: FloatArray, rotations: FloatArray,
+                  box_center: FloatArray, box_half: FloatArray,
+                  box_radius: float) -> tuple[NDArray[np.bool_], FloatArray, float]:
+    """Spheres (K,) that may touch the object box of some particle: in the frame of a
+    reference particle, every particle's box lies within the reference box grown by
+    ``grow``, the particles' largest offset (position + rotation angle x ``box_radius``).
+
+    Returns the mask, the sphere centres in the reference frame (K, 3) and ``grow`` [m].
+    """
+    ref = int(np.argmin(np.linalg.norm(positions - positions.mean(axis=0), axis=1)))
+    offset = np.linalg.norm(positions - positions[ref], axis=1)
+    cos = (np.einsum("ij,nij->n", rotations[ref], rotations) - 1.0) / 2.0
+    grow = float(np.max(offset + np.arccos(np.clip(cos, -1.0, 1.0)) * box_radius))
     in_ref = (centers - positions[ref]) @ rotations[ref]
     near = np.all(np.abs(in_ref - box_center) <= box_half + (radii + grow)[:, None], axis=1)
+    return np.asarray(near), in_ref, grow
+
+
+SWEPT_CLUSTER_CELL = 0.045
+"""Cell size [m] of the particle clusters of the swept-path test."""
+
+
+def _swept_cluster(field: DistanceField, centers: FloatArray, radii: FloatArray, positions: FloatArray,
+                   rotations: FloatArray, box_center: FloatArray, box_half: FloatArray, box_radius: float,
+                   margin: float) -> NDArray[np.bool_]:
+    """``swept_penetration`` for one cluster of nearby particles (n,)."""
     hit = np.zeros(positions.shape[0], dtype=bool)
+    near, in_ref, grow = _near_spheres(centers, radii, positions, rotations, box_center, box_half, box_radius)
+    if not np.any(near):
+        return hit
+    # The field is 1-Lipschitz and every member's frame differs from the reference one
+    # by at most ``grow`` at these points: a sphere farther than that from the reference
+    # surface cannot penetrate any member.
+    near[near] = field.distance(in_ref[near]) - radii[near] + margin < grow
     if not np.any(near):
         return hit
     centers, radii = centers[near], radii[near]
-    # Fine: every near sphere in every particle's frame (one batched matmul), kept when
-    # inside the object's box grown by its radius; only those query the field.
-    # float32 here: this (N, K, 3) stage is memory-bound; 1e-7 relative error is far below
-    # the field's millimetre accuracy.
-    offset = centers.astype(np.float32)
-    local = np.matmul(offset[None, :, :] - positions[:, None, :].astype(np.float32),
-                      rotations.astype(np.float32))  # (N, K, 3) = R^T (c - t)
+    # Fine: each near sphere in each member's frame, kept when inside the object's box
+    # grown by its radius; only those query the field. float32 here: the (n, K, 3)
+    # stage is memory-bound, and 1e-7 relative error is far below the field's accuracy.
+    local = np.matmul(centers.astype(np.float32)[None, :, :] - positions[:, None, :].astype(np.float32),
+                      rotations.astype(np.float32))  # (n, K, 3) = R^T (c - t)
     reach = (box_half + radii[:, None]).astype(np.float32)
-    inside = np.all(np.abs(local - box_center.astype(np.float32)) <= reach[None], axis=2)
+    gap = np.abs(local - box_center.astype(np.float32))
+    inside = (gap[..., 0] <= reach[:, 0]) & (gap[..., 1] <= reach[:, 1]) & (gap[..., 2] <= reach[:, 2])
     particle, sphere = np.nonzero(inside)
     if len(particle) == 0:
         return hit
