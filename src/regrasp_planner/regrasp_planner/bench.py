@@ -1,0 +1,113 @@
+"""``regrasp bench planner``: plan times of both cost modes on the same seeded beliefs.
+
+Each belief: a true mug pose in the reach region (x ∈ [0.5, 0.7], y ∈ [−0.15, 0.15], any
+yaw), p1 off by ~4–7 cm and a few degrees (the initial-belief regime of the paper's
+Table I) and k − 1 more hypotheses scattered around p1 with the same spread.  Both modes
+plan on each belief with the same planner (persistent roadmap built once, before timing)
+from the home configuration.  Every approach is re-checked independently with pybullet
+(table and object at p1) for ``collision_free_fraction``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from regrasp_common.core.kinematics import Kinematics
+from regrasp_common.core.object_model import load_object
+from regrasp_common.core.robot_model import build_robot_model
+from regrasp_common.core.se3 import Pose
+
+from regrasp_planner.core.belief import PlanningBelief
+from regrasp_planner.core.config import MODE_IG, MODE_PLAIN, PlannerConfig
+from regrasp_planner.core.planner import GraspPlanner
+from regrasp_planner.verify import PybulletVerifier
+
+REQUIRED_KEYS: tuple[str, ...] = (
+    "ig_median_s", "ig_p90_s", "plain_median_s", "plain_p90_s", "ig_plain_ratio", "ig_mean_jbar",
+    "plain_mean_jbar", "collision_free_fraction", "ig_nodes_expanded", "plain_nodes_expanded",
+    "ig_path_length", "plain_path_length", "success_fraction", "roadmap_build_s",
+)
+
+_CLEARANCE_TOLERANCE = -0.002  # [m] pybullet convex hulls vs the sphere cover's mesh points
+
+
+def seeded_belief(rng: np.random.Generator, *, k: int = 5, spread: float = 0.03) -> tuple[Pose, PlanningBelief]:
+    """(true pose, belief) like the belief node's initial output on a miscalibrated camera."""
+    true_xy = np.array([rng.uniform(0.5, 0.7), rng.uniform(-0.15, 0.15)])
+    yaw = rng.uniform(-np.pi, np.pi)
+    offset = rng.uniform(0.04, 0.07)
+    direction = rng.uniform(-np.pi, np.pi)
+    p1_xy = true_xy + offset * np.array([np.cos(direction), np.sin(direction)])
+    p1_yaw = yaw + np.radians(rng.normal(0.0, 3.0))
+    hypotheses = [Pose(np.r_[p1_xy, 0.0], Rotation.from_euler("z", p1_yaw).as_quat())]
+    for _ in range(k - 1):
+        xy = p1_xy + rng.normal(0.0, spread, 2)
+        hypotheses.append(Pose(np.r_[xy, 0.0], Rotation.from_euler("z", p1_yaw + np.radians(rng.normal(0, 4))).as_quat()))
+    cov = np.array([spread ** 2, spread ** 2, 1e-6, 1e-4, 1e-4, np.radians(4.0) ** 2])
+    true = Pose(np.r_[true_xy, 0.0], Rotation.from_euler("z", yaw).as_quat())
+    return true, PlanningBelief(tuple(hypotheses), cov)
+
+
+def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
+    model = build_robot_model()
+    kin = Kinematics(model)
+    obj = load_object("mug")
+    config = PlannerConfig(arm_nodes=150, goal_region_nodes=60, tube_nodes=60, smoothing_iterations=10) \
+        if quick else PlannerConfig()
+    t0 = time.perf_counter()
+    planner = GraspPlanner(kin, obj, config=config)
+    build = time.perf_counter() - t0
+    verifier = PybulletVerifier(model, obj)
+    rng = np.random.default_rng(2013)
+    trials = 2 if quick else 20
+    times: dict[str, list[float]] = {MODE_IG: [], MODE_PLAIN: []}
+    jbar: dict[str, list[float]] = {MODE_IG: [], MODE_PLAIN: []}
+    expanded: dict[str, list[float]] = {MODE_IG: [], MODE_PLAIN: []}
+    length: dict[str, list[float]] = {MODE_IG: [], MODE_PLAIN: []}
+    free = successes = total = 0
+    notes: list[str] = []
+    try:
+        for _ in range(trials):
+            _, belief = seeded_belief(rng)
+            for mode in (MODE_PLAIN, MODE_IG):
+                total += 1
+                result = planner.plan_grasp(model.home, belief, mode, time_budget=30.0)
+                times[mode].append(result.plan_time)
+                if not result.success or result.approach is None:
+                    notes.append(f"{mode} failed: {result.message}")
+                    continue
+                successes += 1
+                jbar[mode].append(result.costs["mean_jbar"])
+                expanded[mode].append(result.costs["nodes_expanded"])
+                length[mode].append(result.costs["path_length"])
+                table, near = verifier.path_clearance(result.approach.positions, belief.p1)
+                if min(table, near) >= _CLEARANCE_TOLERANCE:
+                    free += 1
+                else:
+                    notes.append(f"{mode}: pybullet clearance table {table:.4f} m, object {near:.4f} m")
+    finally:
+        verifier.close()
+
+    def stat(values: list[float], q: float) -> float:
+        return float(np.percentile(values, q)) if values else float("nan")
+
+    figures = {
+        "ig_median_s": stat(times[MODE_IG], 50), "ig_p90_s": stat(times[MODE_IG], 90),
+        "plain_median_s": stat(times[MODE_PLAIN], 50), "plain_p90_s": stat(times[MODE_PLAIN], 90),
+        "ig_mean_jbar": stat(jbar[MODE_IG], 50), "plain_mean_jbar": stat(jbar[MODE_PLAIN], 50),
+        "ig_nodes_expanded": stat(expanded[MODE_IG], 50), "plain_nodes_expanded": stat(expanded[MODE_PLAIN], 50),
+        "ig_path_length": stat(length[MODE_IG], 50), "plain_path_length": stat(length[MODE_PLAIN], 50),
+        "collision_free_fraction": free / max(successes, 1), "success_fraction": successes / max(total, 1),
+        "roadmap_build_s": build,
+    }
+    figures["ig_plain_ratio"] = figures["ig_median_s"] / figures["plain_median_s"]
+    paired = [a - b for a, b in zip(jbar[MODE_IG], jbar[MODE_PLAIN])]
+    if paired:
+        figures["jbar_ig_lower_fraction"] = float(np.mean(np.array(paired) < -1e-9))
+        figures["jbar_paired_mean_diff"] = float(np.mean(paired))
+    notes.append(f"{trials} beliefs x 2 modes, {config.arm_nodes} roadmap samples, k={config.k}; "
+                 "mean_jbar figures are medians over beliefs of the path mean of J-bar (lower = more informative)")
+    return figures, notes

@@ -1,0 +1,49 @@
+"""The planning belief: k pose hypotheses (p1 first) and the diagonal covariance A."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from regrasp_common.core.errors import InvalidInputError
+from regrasp_common.core.se3 import FloatArray, Pose
+
+
+@dataclass(frozen=True)
+class PlanningBelief:
+    """What the planner knows of the object: hypotheses and the belief's spread."""
+
+    hypotheses: tuple[Pose, ...]
+    """k >= 1 object poses in the world frame; ``hypotheses[0]`` is p1, the most likely one."""
+    covariance_diagonal: FloatArray
+    """(6,) variances of x, y, z [m²] and of the rotation about x, y, z [rad²] (the diagonal of A)."""
+    stamp: float = 0.0
+    """Time of the hypotheses message [s] (0 = unknown)."""
+
+    def __post_init__(self) -> None:
+        if not self.hypotheses or not all(isinstance(p, Pose) for p in self.hypotheses):
+            raise InvalidInputError("a planning belief needs at least one hypothesis Pose")
+        cov = np.asarray(self.covariance_diagonal, dtype=np.float64).reshape(-1)
+        if cov.shape != (6,) or not np.all(np.isfinite(cov)) or np.any(cov < 0):
+            raise InvalidInputError(f"covariance diagonal must be 6 finite non-negative values, got {cov}")
+        cov.setflags(write=False)
+        object.__setattr__(self, "hypotheses", tuple(self.hypotheses))
+        object.__setattr__(self, "covariance_diagonal", cov)
+
+    @property
+    def p1(self) -> Pose:
+        return self.hypotheses[0]
+
+    def limited(self, k: int) -> PlanningBelief:
+        """The belief with at most ``k`` hypotheses (p1 kept first)."""
+        return PlanningBelief(self.hypotheses[:max(1, k)], self.covariance_diagonal, self.stamp)
+
+    def matrices(self) -> FloatArray:
+        """(k, 4, 4) hypothesis poses as matrices."""
+        return np.array([p.matrix() for p in self.hypotheses])
+
+    @classmethod
+    def point(cls, pose: Pose) -> PlanningBelief:
+        """A belief that is certain of ``pose``."""
+        return cls((pose,), np.zeros(6))

@@ -1,0 +1,108 @@
+"""Planner configuration: the cost weights of Zito et al. (2013) eq. (5)/(6) and the roadmap sizes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from regrasp_common.core.errors import InvalidInputError
+
+MODE_PLAIN = "regrasp"
+"""Plain cost c2 = α·d_bound + β·d + γ·d_cfg (also used by the "single" strategy)."""
+MODE_IG = "regrasp_ig"
+"""Information-gain cost c̄2 = α·J̄·d_bound + β·d_A + γ·d_cfg."""
+STRATEGY_MODES: dict[str, str] = {"single": MODE_PLAIN, "regrasp": MODE_PLAIN, "regrasp_ig": MODE_IG}
+"""PlanGrasp strategy -> cost mode."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlannerConfig:
+    """Every tunable of the planner (the node copies its ROS parameters into one)."""
+
+    alpha: float = 1.0
+    """Weight of the edge length d_bound (times J̄ in the IG mode)."""
+    beta: float = 1.0
+    """Weight of the workspace distance to the goal (d, or d_A in the IG mode): the A* heuristic."""
+    gamma: float = 0.2
+    """Weight of the joint-limit penalty d_cfg."""
+    zeta: float = 0.5
+    """ψ = ζ·d_SE3 + (1 − ζ)·‖x − x'‖, in (0, 1)."""
+    rho: float = 0.1
+    """Metres per radian of palm rotation in the SE(3) distances d_SE3, d and d_A [m/rad]."""
+    r_l: float = 0.25
+    """Largest palm translation along one roadmap edge [m] (the SE(3) ball B(r_l, r_a))."""
+    r_a: float = 0.5
+    """Largest 1 − |<q, q'>| of the palm quaternions along one edge is r_a² (r_a in (0, 1))."""
+    r: float = 1.2
+    """Largest joint-space step ‖x − x'‖ along one edge [rad]."""
+    k: int = 5
+    """Hypotheses used (p1 plus up to k − 1 others)."""
+    arm_nodes: int = 1000
+    """Uniform samples of the persistent 7-D arm roadmap (in ``roadmap_half_widths`` around home)."""
+    roadmap_half_widths: tuple[float, ...] = (1.2, 0.9, 1.0, 0.9, 1.2, 1.0, 3.1416)
+    """Half-widths per arm joint of the box around ``model.home`` the persistent samples fill [rad]
+    (the reach region in front of the robot; clipped to the joint limits)."""
+    goal_region_nodes: int = 200
+    """Per-plan arm samples: a third each around the backed-off pre-grasp and along the
+    start-to-pre-grasp segment (σ = ``goal_region_sigma``), and a third along the final descent
+    where the fingertips can feel the object (σ = ``informative_sigma``)."""
+    goal_region_sigma: float = 0.25
+    """Standard deviation of the pre-grasp and corridor samples per arm joint [rad]."""
+    final_descent: float = 0.03
+    """Last part of the straight descent into the pre-grasp kept fixed (the caging entry) [m]."""
+    informative_sigma: float = 0.04
+    """Standard deviation of the samples along the descent per arm joint [rad]."""
+    k_nearest: int = 12
+    """Neighbours connected per node (both roadmaps)."""
+    tube_nodes: int = 250
+    """Full 21-DoF samples in the tube around the arm path."""
+    tube_radius: float = 0.12
+    """Standard deviation of the tube samples per arm joint [rad]."""
+    tube_hand_sigma: float = 0.15
+    """Standard deviation of the tube samples per hand joint [rad]."""
+    smoothing_iterations: int = 60
+    """Random shortcut attempts after the search."""
+    resolution: float = 0.03
+    """Largest joint step between collision-checked samples of an edge [rad]."""
+    cost_resolution: float = 0.1
+    """Largest joint step between the points a path cost is evaluated at (smoothing, J̄ stats) [rad]."""
+    table_margin: float = 0.01
+    """Clearance kept from the table plane z = 0 [m]."""
+    object_margin: float = 0.0
+    """Clearance kept from the object at p1 [m] (the spheres already bulge beyond the links)."""
+    limit_fraction: float = 0.1
+    """d_cfg penalises a joint within this fraction of its range from a limit."""
+    mahalanobis_factor: float = 0.01
+    """Standard deviation added to every axis of the covariance A before d_A [m, rad]."""
+    time_budget: float = 5.0
+    """Default planning budget [s]."""
+    seed: int = 0
+    """Seed of the roadmap samples (per-plan samples derive from it and the query)."""
+    lift_height: float = 0.20
+    """Default retreat lift of the palm [m]."""
+    speed_scale: float = 0.5
+    """Fraction of the joint velocity limits the trajectories use."""
+    lazy_iterations: int = 200
+    """Largest number of search / edge-check rounds of the lazy PRM."""
+
+    def __post_init__(self) -> None:
+        positive = {"alpha": self.alpha, "beta": self.beta, "r_l": self.r_l, "r": self.r, "rho": self.rho,
+                    "resolution": self.resolution, "cost_resolution": self.cost_resolution,
+                    "time_budget": self.time_budget, "tube_radius": self.tube_radius,
+                    "goal_region_sigma": self.goal_region_sigma, "informative_sigma": self.informative_sigma, "limit_fraction": self.limit_fraction}
+        bad = [name for name, value in positive.items() if not (np.isfinite(value) and value > 0)]
+        if bad:
+            raise InvalidInputError(f"planner config: {bad} must be finite and positive")
+        if not (0.0 < self.zeta < 1.0 and 0.0 < self.r_a < 1.0):
+            raise InvalidInputError(f"planner config: need 0 < zeta < 1 and 0 < r_a < 1, got {self.zeta}, {self.r_a}")
+        if self.gamma < 0 or self.mahalanobis_factor < 0 or self.table_margin < 0 or self.tube_hand_sigma < 0:
+            raise InvalidInputError("planner config: gamma, mahalanobis_factor, margins, sigmas must be >= 0")
+        if self.k < 1 or self.arm_nodes < 10 or self.k_nearest < 2 or self.tube_nodes < 0:
+            raise InvalidInputError("planner config: need k >= 1, arm_nodes >= 10, k_nearest >= 2, tube_nodes >= 0")
+        if len(self.roadmap_half_widths) != 7 or not all(np.isfinite(w) and w > 0 for w in self.roadmap_half_widths):
+            raise InvalidInputError("planner config: roadmap_half_widths must be 7 positive values [rad]")
+        if self.goal_region_nodes < 0 or self.smoothing_iterations < 0 or self.lazy_iterations < 1:
+            raise InvalidInputError("planner config: node counts and iterations must be non-negative")
+        if not (0.0 < self.speed_scale <= 1.0 and 0.0 < self.lift_height <= 1.0):
+            raise InvalidInputError("planner config: need 0 < speed_scale <= 1 and 0 < lift_height <= 1 m")

@@ -1,0 +1,536 @@
+"""The hierarchical planner: goal by IK, arm roadmap, full-DoF tube, smoothing, trajectories.
+
+``GraspPlanner.plan_grasp`` (DESIGN.md §1 step 3):
+
+1. goal: IK of the grasp spec's pre-grasp for p1 from several seeds, the collision-free
+   solution with the lowest d_cfg is x̂_goal; the straight descent from the backed-off
+   pre-grasp x_pre (``approach_offset`` up the palm axis) down to x̂_goal is solved by IK
+   along the line and checked against p1; its last ``final_descent`` metres are the
+   fixed caging entry, its upper part (x_pre ... x_entry) joins the roadmap as a chain;
+2. arm roadmap (7-D): the persistent uniform samples (their arm-vs-table results are kept)
+   plus per-plan samples around x_pre, along the corridor from the start and along the
+   descent (where fingertips can feel the object, so the IG cost has somewhere to go),
+   hand joints interpolated from the start to the pre-grasp shape by the node's relative
+   distance; k-nearest graph; lazy A* from the start to x_entry with the mode's cost
+   (``costs.CostModel``);
+3. tube (21-D): samples around the arm path in every joint, lazy A* again;
+4. shortcut smoothing that accepts a shortcut only if it is collision-free and does not
+   raise the path cost under the active mode (evaluated on the densified path);
+5. approach = smoothed path + the fixed final descent; grasp = fingers from the pre-grasp to the spec's
+   ``closed_fingers`` with the arm still; both time-parameterised within the velocity limits.
+
+``GraspPlanner.plan_retreat``: lift the palm straight up (IK along the line, hand held),
+then go home, directly if that segment is free, else through the arm roadmap.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from regrasp_common.core.errors import InvalidInputError, KinematicsError
+from regrasp_common.core.grasping import backed_off, pregrasp_wrist_pose
+from regrasp_common.core.kinematics import NUM_ARM_JOINTS, Kinematics
+from regrasp_common.core.object_model import ObjectModel
+from regrasp_common.core.robot_model import PALM_LINK
+from regrasp_common.core.se3 import FloatArray, Pose
+from regrasp_common.core.tactile import ObservationModel
+from regrasp_common.core.trajectory import Trajectory, time_parameterize
+
+from regrasp_planner.core.belief import PlanningBelief
+from regrasp_planner.core.collision import CollisionChecker, densify
+from regrasp_planner.core.config import MODE_IG, MODE_PLAIN, PlannerConfig
+from regrasp_planner.core.costs import CostModel, PalmPoses, palm_subset
+from regrasp_planner.core.search import BudgetExceeded, EdgeMemo, knn_graph, lazy_search
+
+_LOG = logging.getLogger(__name__)
+_DESCENT_STEPS = 10
+_LIFT_STEPS = 10
+_GOAL_IK_ATTEMPTS = 6
+_TUBE_SPACING = 0.15  # [rad] spacing of the arm-path waypoints the tube is built around
+_MARKER_EDGES = 300
+
+
+class PlanningFailure(Exception):
+    """A plan that cannot be made; the message says why."""
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """Outcome of a plan; trajectories are None when ``success`` is False."""
+
+    success: bool
+    message: str
+    approach: Trajectory | None = None
+    """Start -> caging pre-grasp, all 21 joints, t = 0 at the start."""
+    grasp: Trajectory | None = None
+    """Pre-grasp -> closing target (hand only moves); last point = the CloseHand target."""
+    target_pose: Pose | None = None
+    """p1 the goal was computed for."""
+    plan_time: float = 0.0
+    """Wall time [s]."""
+    costs: dict[str, float] = field(default_factory=dict)
+    """Cost breakdown and statistics (see ``GraspPlanner.plan_grasp``)."""
+    palm_path: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    """(M, 3) palm positions along the densified approach [m] (markers)."""
+    roadmap_edges: FloatArray = field(default_factory=lambda: np.zeros((0, 2, 3)))
+    """(E, 2, 3) palm positions at the ends of a sample of arm-roadmap edges [m] (markers)."""
+
+
+@dataclass
+class _Search:
+    """One roadmap query's outcome."""
+
+    path: FloatArray
+    """(T, 21) waypoints."""
+    expanded: int
+    nodes: int
+    edges_checked: int
+    rounds: int
+    edges_sample: FloatArray
+
+
+class GraspPlanner:
+    """Hierarchical lazy PRM for one robot, object model and world; keeps its roadmap across plans."""
+
+    def __init__(self, kin: Kinematics, obj: ObjectModel, *, config: PlannerConfig,
+                 observation: ObservationModel | None = None) -> None:
+        if obj.grasp is None:
+            raise InvalidInputError(f"object {obj.name!r} has no grasp spec to plan for")
+        self.kin = kin
+        self.obj = obj
+        self.config = config
+        self.model = kin.model
+        self.checker = CollisionChecker(kin, obj, table_margin=config.table_margin,
+                                        object_margin=config.object_margin)
+        self.costs = CostModel(kin, obj, config, observation=observation or ObservationModel())
+        self._lower = self.model.lower_limits
+        self._upper = self.model.upper_limits
+        rng = np.random.default_rng(config.seed)
+        half = np.asarray(config.roadmap_half_widths)
+        samples = np.clip(self.model.home[:NUM_ARM_JOINTS] + rng.uniform(-half, half, size=(config.arm_nodes, 7)),
+                          self._lower[:NUM_ARM_JOINTS], self._upper[:NUM_ARM_JOINTS])
+        full = np.tile(self.model.home, (samples.shape[0], 1))
+        full[:, :NUM_ARM_JOINTS] = samples
+        keep = self.checker.arm_table_free(self.checker.centers(full))
+        self.roadmap_arm = samples[keep]
+        """(P, 7) persistent arm samples whose arm links clear the table."""
+        self.table_memo = EdgeMemo()
+        """Persistent: arm-links-vs-table results of edges between roadmap samples (by sample index)."""
+        self.plans = 0
+
+    # ------------------------------------------------------------------ public API
+
+    def plan_grasp(self, start: FloatArray, belief: PlanningBelief, mode: str, *,
+                   time_budget: float | None = None,
+                   progress: Callable[[str], None] | None = None) -> PlanResult:
+        """Plan approach + grasp from ``start`` (21,) for ``belief`` under ``mode`` (never raises on failure).
+
+        ``costs`` keys: total, d_bound, goal, d_cfg, mean_jbar, sum_jbar, nodes_expanded,
+        roadmap_nodes, tube_nodes, edges_checked, lazy_rounds, path_length (joint space [rad]),
+        palm_path_length_m, waypoints, hypotheses.
+        """
+        t0 = time.monotonic()
+        budget = self.config.time_budget if not time_budget else float(time_budget)
+        report = progress or (lambda _phase: None)
+        try:
+            if mode not in (MODE_PLAIN, MODE_IG):
+                raise PlanningFailure(f"unknown cost mode {mode!r}")
+            if not (np.isfinite(budget) and budget > 0):
+                raise PlanningFailure(f"time budget must be positive, got {budget}")
+            q0 = self._checked_start(start)
+            belief = belief.limited(self.config.k)
+            p1 = belief.p1
+            deadline = t0 + budget
+            rng = self._query_rng(q0, p1)
+            if not self.checker.configurations_free(q0[None], p1)[0]:
+                raise PlanningFailure("start configuration is in collision (table or object at p1)")
+            report("goal")
+            x_goal, descent = self._goal(p1, q0, rng)
+            split = descent.shape[0] - 1 - self._final_steps()
+            upper, final = descent[:split + 1], descent[split:]
+            x_entry = upper[-1]
+            goal_palm = self.costs.palm_poses(x_entry[None])
+            self._check_time(deadline, "goal")
+            report("arm_roadmap")
+            arm = self._roadmap_search(q0, x_entry, belief, p1, mode, goal_palm, deadline, rng, region=True,
+                                       chain=upper)
+            report("tube")
+            tube = self._tube_search(arm.path, belief, p1, mode, goal_palm, deadline, rng)
+            report("smoothing")
+            path = self._smooth(tube.path, belief, p1, mode, rng, deadline)
+            approach_q = np.concatenate([path, final[1:]])
+            approach = time_parameterize(approach_q, joint_names=self.model.joint_names,
+                                         velocity_limits=self.model.velocity_limits,
+                                         speed_scale=self.config.speed_scale)
+            closed = x_goal.copy()
+            assert self.obj.grasp is not None
+            closed[NUM_ARM_JOINTS:] = self.model.hand_vector(self.obj.grasp.closed_fingers, default=x_goal[NUM_ARM_JOINTS:])
+            grasp = time_parameterize(np.stack([x_goal, closed]), joint_names=self.model.joint_names,
+                                      velocity_limits=self.model.velocity_limits,
+                                      speed_scale=self.config.speed_scale)
+            costs, palm_path = self._statistics(approach_q, q0, belief, mode, goal_palm)
+            costs.update(nodes_expanded=float(arm.expanded + tube.expanded), roadmap_nodes=float(arm.nodes),
+                         tube_nodes=float(tube.nodes), edges_checked=float(arm.edges_checked + tube.edges_checked),
+                         lazy_rounds=float(arm.rounds + tube.rounds), hypotheses=float(len(belief.hypotheses)))
+            elapsed = time.monotonic() - t0
+            if elapsed > budget:
+                raise PlanningFailure(f"time budget exceeded ({elapsed:.2f} s > {budget:.2f} s)")
+            self.plans += 1
+            return PlanResult(True, f"planned ({mode}) in {elapsed:.3f} s", approach, grasp, p1, elapsed,
+                              costs, palm_path, arm.edges_sample)
+        except BudgetExceeded as exc:
+            return PlanResult(False, f"{exc} (budget {budget:.2f} s)", plan_time=time.monotonic() - t0)
+        except (PlanningFailure, KinematicsError, InvalidInputError) as exc:
+            return PlanResult(False, str(exc), plan_time=time.monotonic() - t0)
+
+    def plan_retreat(self, start: FloatArray, belief: PlanningBelief | None, *, lift_height: float | None = None,
+                     time_budget: float | None = None) -> PlanResult:
+        """Lift the palm by ``lift_height`` [m] (default config) with the hand held, then go to ``model.home``."""
+        t0 = time.monotonic()
+        lift = self.config.lift_height if not lift_height else float(lift_height)
+        budget = self.config.time_budget if not time_budget else float(time_budget)
+        try:
+            if not (np.isfinite(lift) and 0.0 < lift <= 1.0):
+                raise PlanningFailure(f"lift height must be in (0, 1] m, got {lift}")
+            q0 = self._checked_start(start)
+            deadline = t0 + budget
+            p1 = belief.p1 if belief is not None else None
+            rng = self._query_rng(q0, p1)
+            lifted = self._lift(q0, lift, rng)
+            # The hand may rest against the object where it stopped: the lift (moving away,
+            # upwards) is checked against the table only.
+            if not self.checker.path_free(lifted, None, resolution=self.config.resolution):
+                raise PlanningFailure("the straight lift collides with the table")
+            top = lifted[-1]
+            home = self.model.home.copy()
+            if p1 is not None and not self.checker.configurations_free(top[None], p1)[0]:
+                _LOG.warning("lifted configuration touches the object at p1; retreat ignores the object")
+                p1 = None
+            if self.checker.path_free(np.stack([top, home]), p1, resolution=self.config.resolution):
+                tail = home[None]
+                expanded = 0
+            else:
+                goal_palm = self.costs.palm_poses(home[None])
+                found = self._roadmap_search(top, home, None, p1, MODE_PLAIN, goal_palm, deadline, rng,
+                                             region=False)
+                tail = found.path[1:]
+                expanded = found.expanded
+            waypoints = np.concatenate([lifted, tail])
+            trajectory = time_parameterize(waypoints, joint_names=self.model.joint_names,
+                                           velocity_limits=self.model.velocity_limits,
+                                           speed_scale=self.config.speed_scale)
+            elapsed = time.monotonic() - t0
+            return PlanResult(True, f"retreat planned in {elapsed:.3f} s", approach=trajectory, plan_time=elapsed,
+                              costs={"nodes_expanded": float(expanded), "waypoints": float(waypoints.shape[0])},
+                              palm_path=self.costs.palm_poses(waypoints).positions)
+        except BudgetExceeded as exc:
+            return PlanResult(False, f"{exc} (budget {budget:.2f} s)", plan_time=time.monotonic() - t0)
+        except (PlanningFailure, KinematicsError, InvalidInputError) as exc:
+            return PlanResult(False, str(exc), plan_time=time.monotonic() - t0)
+
+    # ------------------------------------------------------------------ steps
+
+    def _checked_start(self, start: FloatArray) -> FloatArray:
+        q = np.asarray(start, dtype=np.float64).reshape(-1)
+        n = self.model.num_joints
+        if q.shape != (n,):
+            raise PlanningFailure(f"start must have {n} joint positions, got {q.size}")
+        if not np.all(np.isfinite(q)):
+            raise PlanningFailure("start has non-finite joint positions")
+        tolerance = 1e-3
+        outside = (q < self._lower - tolerance) | (q > self._upper + tolerance)
+        if np.any(outside):
+            j = int(np.flatnonzero(outside)[0])
+            raise PlanningFailure(f"start {self.model.joint_names[j]}={q[j]:.3f} rad is outside its limits")
+        return q
+
+    def _query_rng(self, q0: FloatArray, p1: Pose | None) -> np.random.Generator:
+        """Per-query randomness: the same query gives the same plan (and both modes the same samples)."""
+        data = np.round(q0, 6).tobytes() + (b"" if p1 is None else np.round(p1.matrix(), 6).tobytes())
+        return np.random.default_rng([self.config.seed, zlib.crc32(data)])
+
+    def _final_steps(self) -> int:
+        """Descent steps kept as a fixed straight entry (the last ``final_descent`` metres)."""
+        assert self.obj.grasp is not None
+        step = self.obj.grasp.approach_offset / _DESCENT_STEPS
+        return int(np.clip(round(self.config.final_descent / step), 1, _DESCENT_STEPS))
+
+    @staticmethod
+    def _check_time(deadline: float, phase: str) -> None:
+        if time.monotonic() > deadline:
+            raise BudgetExceeded(f"time budget exceeded after the {phase} phase")
+
+    def _goal(self, p1: Pose, q0: FloatArray, rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
+        """x̂_goal (21,) and the descent (T, 21) from x_pre down to it."""
+        grasp = self.obj.grasp
+        assert grasp is not None
+        hand = self.model.hand_vector(grasp.pregrasp_fingers)
+        target = pregrasp_wrist_pose(p1, grasp)
+        seeds = [q0[:NUM_ARM_JOINTS], self.model.home[:NUM_ARM_JOINTS]]
+        seeds += list(rng.uniform(self._lower[:NUM_ARM_JOINTS], self._upper[:NUM_ARM_JOINTS],
+                                  size=(_GOAL_IK_ATTEMPTS - 2, NUM_ARM_JOINTS)))
+        solutions = []
+        for seed in seeds:
+            result = self.kin.solve_ik(target, rng=rng, hand_q=hand, seeds=np.asarray(seed)[None], max_restarts=0)
+            if result.success:
+                solutions.append(result.q)
+        if not solutions:
+            fallback = self.kin.solve_ik(target, rng=rng, hand_q=hand)
+            if not fallback.success:
+                raise PlanningFailure(f"goal unreachable: IK of the pre-grasp for p1 failed "
+                                      f"({fallback.position_error:.3f} m, {fallback.rotation_error:.3f} rad)")
+            solutions.append(fallback.q)
+        candidates = np.array(solutions)
+        free = self.checker.configurations_free(candidates, p1)
+        if not np.any(free):
+            raise PlanningFailure("goal unreachable: every IK solution of the pre-grasp collides at p1")
+        penalty = self.costs.node_terms(candidates, None, self.costs.palm_poses(candidates[:1]), MODE_PLAIN).d_cfg
+        reasons = []
+        for index in np.argsort(np.where(free, penalty, np.inf)):
+            if not free[index]:
+                break
+            try:
+                descent = self._descent(candidates[index], target, grasp.approach_offset, hand, rng)
+            except KinematicsError as exc:
+                reasons.append(str(exc))
+                continue
+            if self.checker.path_free(descent, p1, resolution=self.config.resolution) and \
+                    self.checker.configurations_free(descent[:1], p1)[0]:
+                return candidates[index], descent
+            reasons.append("descent collides at p1")
+        raise PlanningFailure(f"goal unreachable: no IK solution with a clear straight descent ({'; '.join(reasons)})")
+
+    def _descent(self, x_goal: FloatArray, target: Pose, offset: float, hand: FloatArray,
+                 rng: np.random.Generator) -> FloatArray:
+        chain = [x_goal]
+        for fraction in np.linspace(0.0, 1.0, _DESCENT_STEPS + 1)[1:]:
+            result = self.kin.solve_ik(backed_off(target, offset * fraction), rng=rng, hand_q=hand,
+                                       seeds=chain[-1][None, :NUM_ARM_JOINTS], max_restarts=0)
+            if not result.success or np.max(np.abs(result.q - chain[-1])) > 0.5:
+                raise KinematicsError(f"descent line broken at {fraction:.2f} of the approach offset")
+            chain.append(result.q)
+        return np.array(chain[::-1])
+
+    def _lift(self, q0: FloatArray, lift: float, rng: np.random.Generator) -> FloatArray:
+        frame = self.kin.link_poses(q0, [PALM_LINK])[0, 0]
+        start = Pose.from_matrix(frame)
+        chain = [q0]
+        for fraction in np.linspace(0.0, 1.0, _LIFT_STEPS + 1)[1:]:
+            target = Pose(start.position + np.array([0.0, 0.0, lift * fraction]), start.quaternion)
+            result = self.kin.solve_ik(target, rng=rng, hand_q=q0[NUM_ARM_JOINTS:],
+                                       seeds=chain[-1][None, :NUM_ARM_JOINTS], max_restarts=0)
+            if not result.success or np.max(np.abs(result.q - chain[-1])) > 0.5:
+                raise PlanningFailure(f"lift unreachable: IK along the vertical line failed at {fraction:.2f}")
+            chain.append(result.q)
+        return np.array(chain)
+
+    def _hand_interpolation(self, arm: FloatArray, q_from: FloatArray, q_to: FloatArray) -> FloatArray:
+        """Full configurations (N, 21) of arm samples, hand interpolated by relative distance."""
+        d_from = np.linalg.norm(arm - q_from[:NUM_ARM_JOINTS], axis=1)
+        d_to = np.linalg.norm(arm - q_to[:NUM_ARM_JOINTS], axis=1)
+        s = d_from / np.maximum(d_from + d_to, 1e-12)
+        hand = q_from[NUM_ARM_JOINTS:] + s[:, None] * (q_to[NUM_ARM_JOINTS:] - q_from[NUM_ARM_JOINTS:])
+        return np.concatenate([arm, hand], axis=1)
+
+    def _edge_costs(self, q: FloatArray, sources: np.ndarray, targets: np.ndarray, belief: PlanningBelief | None,
+                    mode: str, goal_palm: PalmPoses) -> tuple[np.ndarray, np.ndarray, PalmPoses]:
+        """Directed entry costs (2E,), the heuristic β·goal (N,) and the palm poses of nodes q (N, 21)."""
+        use_ig = mode == MODE_IG and belief is not None
+        terms = self.costs.node_terms(q, belief if use_ig else None, goal_palm, mode)
+        d_bound = self.costs.d_bound(q[sources], q[targets], palm_subset(terms.palm, sources),
+                                     palm_subset(terms.palm, targets))
+        jbar = np.ones(sources.size)
+        if use_ig:
+            assert belief is not None
+            # An edge between two ends that feel nothing under any hypothesis is taken as
+            # uninformative; the others get J̄ averaged along them (both directions alike).
+            informative = np.isfinite(d_bound) & ((terms.jbar[sources] < 1.0) | (terms.jbar[targets] < 1.0))
+            if np.any(informative):
+                lo = np.minimum(sources, targets)[informative]
+                hi = np.maximum(sources, targets)[informative]
+                keys, first, inverse = np.unique(lo * q.shape[0] + hi, return_index=True, return_inverse=True)
+                values = self.costs.edge_jbar(q[lo[first]], q[hi[first]], belief)
+                jbar[informative] = values[inverse.reshape(-1)]
+        cost = self.costs.edge_costs(d_bound, jbar, terms.d_cfg[targets], mode)
+        return cost, self.config.beta * terms.goal, terms.palm
+
+    def _roadmap_search(self, q0: FloatArray, q_target: FloatArray, belief: PlanningBelief | None,
+                        p1: Pose | None, mode: str, goal_palm: PalmPoses, deadline: float,
+                        rng: np.random.Generator, *, region: bool, chain: FloatArray | None = None) -> _Search:
+        """Lazy A* over the arm roadmap from ``q0`` to ``q_target``.
+
+        ``chain`` (C, 21), ending at ``q_target``, is a verified straight line (the upper part
+        of the descent) whose nodes join the roadmap with their consecutive edges known free;
+        with ``region`` the per-plan samples are added (see ``PlannerConfig.goal_region_nodes``).
+        """
+        c = self.config
+        persistent = self.roadmap_arm.shape[0]
+        chain = q_target[None] if chain is None else np.asarray(chain)
+        entry = chain[0]
+        extra = [q0[None, :NUM_ARM_JOINTS], chain[:, :NUM_ARM_JOINTS]]
+        if region and c.goal_region_nodes:
+            near = c.goal_region_nodes // 3
+            low = near if chain.shape[0] > 1 else 0
+            corridor = c.goal_region_nodes - near - low
+            t = rng.uniform(0.0, 1.0, size=(corridor, 1))
+            line = q0[None, :NUM_ARM_JOINTS] + t * (entry - q0)[None, :NUM_ARM_JOINTS]
+            centres = np.concatenate([np.repeat(entry[None, :NUM_ARM_JOINTS], near, axis=0), line])
+            around = [centres + rng.normal(0.0, c.goal_region_sigma, size=centres.shape)]
+            if low:
+                picks = chain[rng.integers(0, chain.shape[0], size=low), :NUM_ARM_JOINTS]
+                around.append(picks + rng.normal(0.0, c.informative_sigma, size=picks.shape))
+            extra.append(np.clip(np.concatenate(around), self._lower[:NUM_ARM_JOINTS], self._upper[:NUM_ARM_JOINTS]))
+        arm = np.concatenate([self.roadmap_arm] + extra)
+        q = self._hand_interpolation(arm, q0, entry)
+        start_id = persistent
+        chain_ids = np.arange(persistent + 1, persistent + 1 + chain.shape[0])
+        goal_id = int(chain_ids[-1])
+        q[start_id] = q0
+        q[chain_ids] = chain
+        first_sample = goal_id + 1
+        centers = self.checker.centers(q)
+        usable = self.checker.hand_table_free(centers) & self.checker.object_free(centers, p1)
+        usable[first_sample:] &= self.checker.arm_table_free(centers[first_sample:])
+        usable[start_id] = True
+        usable[chain_ids] = True
+        links = np.stack([chain_ids[:-1], chain_ids[1:]], axis=1)
+        graph = knn_graph(arm, c.k_nearest, usable=usable, extra_pairs=links)
+        sources, targets = graph.sources(), graph.indices
+        cost, heuristic, palm = self._edge_costs(q, sources, targets, belief, mode, goal_palm)
+        plan_memo = EdgeMemo()
+        for x, y in links.tolist():
+            plan_memo.set(x, y, True)
+
+        def known(a: int, b: int) -> bool | None:
+            if a < persistent and b < persistent and self.table_memo.get(a, b) is False:
+                return False
+            return plan_memo.get(a, b)
+
+        def check(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            free, arm_ok = self.checker.edges_free(q[a], q[b], p1, resolution=c.resolution)
+            for x, y, ok in zip(a.tolist(), b.tolist(), arm_ok.tolist()):
+                if x < persistent and y < persistent:
+                    self.table_memo.set(x, y, bool(ok))
+            return free
+
+        result = lazy_search(graph, cost, heuristic, start_id, goal_id, edge_check=check, known=known,
+                             remember=plan_memo.set, max_rounds=c.lazy_iterations, deadline=deadline)
+        if result.path is None:
+            raise PlanningFailure(f"arm roadmap: {result.reason}")
+        pick = rng.choice(sources.size, size=min(_MARKER_EDGES, sources.size), replace=False) if sources.size else []
+        edges = np.stack([palm.positions[sources[pick]], palm.positions[targets[pick]]], axis=1) \
+            if len(pick) else np.zeros((0, 2, 3))
+        return _Search(q[result.path], result.expanded, int(usable.sum()), result.edges_checked, result.rounds, edges)
+
+    def _tube_search(self, arm_path: FloatArray, belief: PlanningBelief, p1: Pose, mode: str,
+                     goal_palm: PalmPoses, deadline: float, rng: np.random.Generator) -> _Search:
+        c = self.config
+        samples, _ = densify(arm_path[:-1], arm_path[1:], _TUBE_SPACING)
+        keep = np.ones(samples.shape[0], dtype=bool)
+        keep[1:] = np.any(np.abs(np.diff(samples, axis=0)) > 1e-12, axis=1)  # drop repeated edge ends
+        waypoints = samples[keep]
+        w = waypoints.shape[0]
+        if c.tube_nodes == 0 or w < 2:
+            return _Search(arm_path, 0, 0, 0, 0, np.zeros((0, 2, 3)))
+        # Half the tube around the whole path, half around its last third (the approach to the
+        # object, where the fingers can feel it and the hand joints matter).
+        late = c.tube_nodes // 2
+        picks = np.concatenate([rng.integers(0, w, size=c.tube_nodes - late),
+                                rng.integers(min(w - 1, (2 * w) // 3), w, size=late)])
+        centres = waypoints[picks]
+        sigma = np.concatenate([np.full(NUM_ARM_JOINTS, c.tube_radius),
+                                np.full(self.model.num_joints - NUM_ARM_JOINTS, c.tube_hand_sigma)])
+        tube = np.clip(centres + rng.normal(0.0, 1.0, size=centres.shape) * sigma, self._lower, self._upper)
+        q = np.concatenate([waypoints, tube])
+        usable = np.ones(q.shape[0], dtype=bool)
+        usable[w:] = self.checker.configurations_free(tube, p1)
+        chain = np.stack([np.arange(w - 1), np.arange(1, w)], axis=1)
+        graph = knn_graph(q, c.k_nearest, usable=usable, extra_pairs=chain)
+        sources, targets = graph.sources(), graph.indices
+        cost, heuristic, _ = self._edge_costs(q, sources, targets, belief, mode, goal_palm)
+        # Consecutive waypoints lie on verified arm-roadmap edges; their chain may exceed the
+        # edge balls after densification only if the arm edge did, which A* never allows.
+        memo = EdgeMemo()
+        for a, b in chain.tolist():
+            memo.set(a, b, True)
+        on_chain = np.abs(sources - targets) == 1
+        on_chain &= (sources < w) & (targets < w)
+        cost = np.where(on_chain & ~np.isfinite(cost), self.costs.edge_costs(
+            self.costs.psi(q[sources], q[targets], self.costs.palm_poses(q[sources]), self.costs.palm_poses(q[targets])),
+            np.ones(sources.size), np.zeros(sources.size), MODE_PLAIN), cost)
+
+        def check(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            return self.checker.edges_free(q[a], q[b], p1, resolution=c.resolution)[0]
+
+        result = lazy_search(graph, cost, heuristic, 0, w - 1, edge_check=check, known=memo.get,
+                             remember=memo.set, max_rounds=c.lazy_iterations, deadline=deadline)
+        if result.path is None:  # the chain is always there; this only happens on a budget cut
+            raise PlanningFailure(f"tube: {result.reason}")
+        return _Search(q[result.path], result.expanded, int(usable.sum()), result.edges_checked, result.rounds,
+                       np.zeros((0, 2, 3)))
+
+    # ------------------------------------------------------------------ smoothing, statistics
+
+    def path_cost(self, path: FloatArray, belief: PlanningBelief | None, mode: str) -> float:
+        """Σ over the waypoint edges of the mode's A* edge cost α·[J̄(x, x')]·d_bound(x, x') + γ·d_cfg(x').
+
+        The same cost model the search uses (an edge outside the d_bound balls costs +∞,
+        J̄ is averaged along each edge), so smoothing compares a shortcut with the detour it
+        replaces on the search's terms.
+        """
+        path = np.asarray(path, dtype=np.float64)
+        if path.shape[0] < 2:
+            return 0.0
+        palm = self.costs.palm_poses(path)
+        jbar = self.costs.edge_jbar(path[:-1], path[1:], belief) if (mode == MODE_IG and belief is not None) \
+            else np.ones(path.shape[0] - 1)
+        d_cfg = self.costs.node_terms(path[1:], None, palm_subset(palm, slice(0, 1)), MODE_PLAIN).d_cfg
+        bound = self.costs.d_bound(path[:-1], path[1:], palm_subset(palm, slice(0, -1)),
+                                   palm_subset(palm, slice(1, None)))
+        return float(np.sum(self.costs.edge_costs(bound, jbar, d_cfg, mode)))
+
+    def _smooth(self, path: FloatArray, belief: PlanningBelief, p1: Pose, mode: str,
+                rng: np.random.Generator, deadline: float) -> FloatArray:
+        current = [row for row in path]
+        for _ in range(self.config.smoothing_iterations):
+            if len(current) < 3 or time.monotonic() > deadline:
+                break
+            i = int(rng.integers(0, len(current) - 2))
+            j = int(rng.integers(i + 2, len(current)))
+            old = np.array(current[i:j + 1])
+            new = np.stack([current[i], current[j]])
+            if self.path_cost(new, belief, mode) > self.path_cost(old, belief, mode):
+                continue
+            if not self.checker.path_free(new, p1, resolution=self.config.resolution):
+                continue
+            current = current[:i + 1] + current[j:]
+        return np.array(current)
+
+    def _statistics(self, approach: FloatArray, q0: FloatArray, belief: PlanningBelief, mode: str,
+                    goal_palm: PalmPoses) -> tuple[dict[str, float], FloatArray]:
+        points, _ = densify(approach[:-1], approach[1:], self.config.cost_resolution)
+        jbar = self.costs.jbar(points, belief)
+        palm = self.costs.palm_poses(points)
+        d_cfg = self.costs.node_terms(points, None, goal_palm, MODE_PLAIN).d_cfg
+        psi = self.costs.psi(points[:-1], points[1:], palm_subset(palm, slice(0, -1)), palm_subset(palm, slice(1, None)))
+        start_palm = self.costs.palm_poses(q0[None])
+        goal_term = self.config.beta * float(self.costs.goal_distance(start_palm, goal_palm, belief, mode)[0])
+        total = self.path_cost(approach, belief, mode)
+        costs = {
+            "total": total,
+            "d_bound": float(self.config.alpha * np.sum(psi)),
+            "goal": goal_term,
+            "d_cfg": float(self.config.gamma * np.sum(d_cfg[1:])),
+            "mean_jbar": float(np.mean(jbar)),
+            "sum_jbar": float(np.sum(jbar)),
+            "path_length": float(np.sum(np.linalg.norm(np.diff(approach, axis=0), axis=1))),
+            "palm_path_length_m": float(np.sum(np.linalg.norm(np.diff(palm.positions, axis=0), axis=1))),
+            "waypoints": float(approach.shape[0]),
+        }
+        return costs, palm.positions

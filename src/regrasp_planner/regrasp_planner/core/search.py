@@ -1,0 +1,193 @@
+"""k-nearest roadmap graphs and A* with lazily checked edges (lazy PRM).
+
+A graph is built over nodes in some joint space (7-D arm, or 21-D full) with scipy's
+KD-tree; edge costs are computed for every edge at once (``CostModel``), then A* runs
+over the graph with every unchecked edge assumed free.  The edges of the path found are
+checked in one batch (``edge_check``); colliding edges are removed and the search runs
+again, until a path survives or the rounds / time run out.  Edge results are memoised
+in ``EdgeMemo`` by node-pair keys, so the caller decides what may be reused.
+"""
+
+from __future__ import annotations
+
+import heapq
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from regrasp_common.core.errors import InvalidInputError
+from regrasp_common.core.se3 import FloatArray
+
+_LOG = logging.getLogger(__name__)
+IntArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class Graph:
+    """Undirected graph in CSR form (each edge stored in both directions)."""
+
+    indptr: IntArray
+    """(N + 1,) row offsets."""
+    indices: IntArray
+    """(2E,) neighbour of each directed entry."""
+
+    @property
+    def num_nodes(self) -> int:
+        return int(self.indptr.size - 1)
+
+    def sources(self) -> IntArray:
+        """(2E,) the source node of each directed entry."""
+        return np.repeat(np.arange(self.num_nodes), np.diff(self.indptr))
+
+
+def knn_graph(points: FloatArray, k: int, *, usable: NDArray[np.bool_] | None = None,
+              extra_pairs: IntArray | None = None) -> Graph:
+    """Connect every usable node to its ``k`` nearest usable neighbours (plus ``extra_pairs`` (P, 2))."""
+    n = points.shape[0]
+    ids = np.arange(n) if usable is None else np.flatnonzero(usable)
+    pairs = [np.zeros((0, 2), np.int64)]
+    if ids.size >= 2:
+        tree = cKDTree(points[ids])
+        _, nn = tree.query(points[ids], k=min(k + 1, ids.size))
+        src = np.repeat(ids, nn.shape[1] - 1)
+        dst = ids[nn[:, 1:].reshape(-1)]
+        pairs.append(np.stack([src, dst], axis=1))
+    if extra_pairs is not None and len(extra_pairs):
+        pairs.append(np.asarray(extra_pairs, dtype=np.int64).reshape(-1, 2))
+    both = np.concatenate(pairs)
+    both = both[both[:, 0] != both[:, 1]]
+    both = np.concatenate([both, both[:, ::-1]])
+    both = np.unique(both, axis=0)
+    indptr = np.zeros(n + 1, np.int64)
+    np.add.at(indptr, both[:, 0] + 1, 1)
+    return Graph(np.cumsum(indptr), both[:, 1].copy())
+
+
+@dataclass
+class EdgeMemo:
+    """Memoised edge results keyed by (min, max) node keys: True free, False blocked."""
+
+    results: dict[tuple[int, int], bool] = field(default_factory=dict)
+
+    @staticmethod
+    def key(a: int, b: int) -> tuple[int, int]:
+        return (a, b) if a < b else (b, a)
+
+    def get(self, a: int, b: int) -> bool | None:
+        return self.results.get(self.key(a, b))
+
+    def set(self, a: int, b: int, value: bool) -> None:
+        self.results[self.key(a, b)] = value
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    path: list[int] | None
+    """Node ids from start to goal, or None."""
+    expanded: int
+    """Nodes expanded over all A* rounds."""
+    rounds: int
+    edges_checked: int
+    reason: str = ""
+
+
+class BudgetExceeded(Exception):
+    """The planning time budget ran out."""
+
+
+def astar(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: int, goal: int,
+          blocked: NDArray[np.bool_]) -> tuple[list[int] | None, int]:
+    """A* over ``graph`` with directed entry costs ``cost`` (2E,), skipping ``blocked`` entries.
+
+    Returns the node path (or None) and the number of nodes expanded.
+    """
+    n = graph.num_nodes
+    indptr = graph.indptr.tolist()
+    indices = graph.indices.tolist()
+    usable = (~blocked) & np.isfinite(cost)
+    cost_list = np.where(usable, cost, np.inf).tolist()
+    h = heuristic.tolist()
+    g = [float("inf")] * n
+    parent = [-1] * n
+    closed = [False] * n
+    g[start] = 0.0
+    heap = [(h[start], start)]
+    expanded = 0
+    inf = float("inf")
+    while heap:
+        _, u = heapq.heappop(heap)
+        if closed[u]:
+            continue
+        closed[u] = True
+        expanded += 1
+        if u == goal:
+            path = [u]
+            while parent[path[-1]] >= 0:
+                path.append(parent[path[-1]])
+            return path[::-1], expanded
+        gu = g[u]
+        for e in range(indptr[u], indptr[u + 1]):
+            c = cost_list[e]
+            if c == inf:
+                continue
+            v = indices[e]
+            if closed[v]:
+                continue
+            candidate = gu + c
+            if candidate < g[v]:
+                g[v] = candidate
+                parent[v] = u
+                heapq.heappush(heap, (candidate + h[v], v))
+    return None, expanded
+
+
+def lazy_search(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: int, goal: int, *,
+                edge_check: Callable[[IntArray, IntArray], NDArray[np.bool_]],
+                known: Callable[[int, int], bool | None], remember: Callable[[int, int, bool], None],
+                max_rounds: int, deadline: float) -> SearchResult:
+    """Lazy PRM query: A*, check the path's unknown edges in one batch, repeat.
+
+    Args:
+        graph, cost, heuristic: the roadmap, its directed entry costs and h per node.
+        edge_check: (a (M,), b (M,)) node ids -> (M,) free; called only for unknown edges.
+        known: memo lookup of an edge (None = unknown); remember: store a result.
+        max_rounds: largest number of A* rounds.
+        deadline: ``time.monotonic()`` after which ``BudgetExceeded`` is raised.
+    """
+    if not (0 <= start < graph.num_nodes and 0 <= goal < graph.num_nodes):
+        raise InvalidInputError("start or goal is not a node of the graph")
+    sources = graph.sources()
+    blocked = np.zeros(graph.indices.size, dtype=bool)
+    for e, (a, b) in enumerate(zip(sources.tolist(), graph.indices.tolist())):
+        if known(a, b) is False:
+            blocked[e] = True
+    expanded = checked = 0
+    for round_index in range(1, max_rounds + 1):
+        if time.monotonic() > deadline:
+            raise BudgetExceeded("time budget exceeded during the roadmap search")
+        path, count = astar(graph, cost, heuristic, start, goal, blocked)
+        expanded += count
+        if path is None:
+            return SearchResult(None, expanded, round_index, checked, "no collision-free path in the roadmap")
+        a = np.array(path[:-1], np.int64)
+        b = np.array(path[1:], np.int64)
+        unknown = np.array([known(int(x), int(y)) is None for x, y in zip(a, b)], dtype=bool)
+        if np.any(unknown):
+            free = edge_check(a[unknown], b[unknown])
+            checked += int(unknown.sum())
+            for x, y, ok in zip(a[unknown].tolist(), b[unknown].tolist(), free.tolist()):
+                remember(x, y, bool(ok))
+        bad = [(x, y) for x, y in zip(a.tolist(), b.tolist()) if known(x, y) is False]
+        if not bad:
+            return SearchResult(path, expanded, round_index, checked)
+        for x, y in bad:
+            for u, v in ((x, y), (y, x)):
+                lo, hi = graph.indptr[u], graph.indptr[u + 1]
+                pos = lo + int(np.searchsorted(graph.indices[lo:hi], v))
+                blocked[pos] = True
+    return SearchResult(None, expanded, max_rounds, checked, f"no verified path after {max_rounds} lazy rounds")
