@@ -40,13 +40,69 @@ class IcpConfig:
 
 
 @dataclass(frozen=True)
+class DepthView:
+    """What the camera saw, for the free-space check: a depth image rebuilt from the cloud."""
+
+    depth: FloatArray
+    """Depth [m] (H, W) along the optical axis; NaN = no return."""
+    intrinsics: FloatArray
+    """K (3, 3)."""
+    world_to_camera: FloatArray
+    """Inverse of the believed extrinsic (4, 4)."""
+    margin: float = 0.01
+    """A model point this much in front of the observed surface is seen through [m]."""
+
+    @classmethod
+    def from_cloud(cls, points_camera: FloatArray, intrinsics: FloatArray, width: int, height: int,
+                   extrinsic: FloatArray, *, margin: float = 0.01) -> DepthView:
+        """Project the finite cloud points (N, 3) (optical frame) into a (height, width) depth image."""
+        pts = np.asarray(points_camera, dtype=np.float64)
+        pts = pts[np.all(np.isfinite(pts), axis=1) & (pts[:, 2] > 1e-6)] if pts.size else pts.reshape(0, 3)
+        depth = np.full((height, width), np.inf)
+        u = np.rint(intrinsics[0, 0] * pts[:, 0] / pts[:, 2] + intrinsics[0, 2]).astype(np.int64)
+        v = np.rint(intrinsics[1, 1] * pts[:, 1] / pts[:, 2] + intrinsics[1, 2]).astype(np.int64)
+        inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
+        np.minimum.at(depth, (v[inside], u[inside]), pts[inside, 2])
+        depth[np.isinf(depth)] = np.nan
+        inverse = np.linalg.inv(np.asarray(extrinsic, dtype=np.float64))
+        return cls(depth=depth, intrinsics=np.asarray(intrinsics, dtype=np.float64), world_to_camera=inverse,
+                   margin=margin)
+
+    def see_through_fraction(self, model_points: FloatArray, model_normals: FloatArray, pose: FloatArray) -> float:
+        """Fraction of the posed model's camera-facing points (object frame (M, 3)) in the
+        image with a valid depth that lie more than ``margin`` in front of the observed
+        surface: the camera looked through where the model says there is material."""
+        t = self.world_to_camera @ pose
+        p = model_points @ t[:3, :3].T + t[:3, 3]
+        n = model_normals @ t[:3, :3].T
+        facing = (np.sum(n * p, axis=1) < 0) & (p[:, 2] > 1e-3)
+        p = p[facing]
+        u = np.rint(self.intrinsics[0, 0] * p[:, 0] / p[:, 2] + self.intrinsics[0, 2]).astype(np.int64)
+        v = np.rint(self.intrinsics[1, 1] * p[:, 1] / p[:, 2] + self.intrinsics[1, 2]).astype(np.int64)
+        h, w = self.depth.shape
+        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        observed = self.depth[v[inside], u[inside]]
+        valid = np.isfinite(observed)
+        if not np.any(valid):
+            return 0.0
+        return float(np.mean(observed[valid] > p[inside][valid, 2] + self.margin))
+
+
+@dataclass(frozen=True)
 class IcpResult:
     pose: FloatArray
     """Refined object pose (4, 4), model -> world."""
     inlier_fraction: float
     """Fraction of scene points that are inliers, in [0, 1]."""
+    see_through: float
+    """Fraction of the model's camera-facing points the camera saw through (0 without a view)."""
     rms: float
     """RMS point-to-plane residual of the inliers [m] (inf without inliers)."""
+
+    @property
+    def score(self) -> float:
+        """Fit score in [0, 1]: inlier fraction times the share of the model not contradicted."""
+        return self.inlier_fraction * (1.0 - self.see_through)
 
 
 def _correspond(template: ObjectTemplate, pose: FloatArray, points: FloatArray, normals: FloatArray,
@@ -63,7 +119,7 @@ def _correspond(template: ObjectTemplate, pose: FloatArray, points: FloatArray, 
 
 
 def refine(template: ObjectTemplate, pose: FloatArray, points: FloatArray, normals: FloatArray, *,
-           planar: bool, config: IcpConfig) -> IcpResult:
+           planar: bool, config: IcpConfig, view: DepthView | None = None) -> IcpResult:
     """Refine ``pose`` (4, 4) so the model fits the scene surflets (N, 3) + normals (N, 3)."""
     current = np.array(pose, dtype=np.float64)
     columns = [2, 3, 4] if planar else [0, 1, 2, 3, 4, 5]
@@ -85,13 +141,15 @@ def refine(template: ObjectTemplate, pose: FloatArray, points: FloatArray, norma
         current = current @ step
         if np.linalg.norm(delta[:3]) < 1e-5 and np.linalg.norm(delta[3:]) < 1e-6:
             break
-    return score(template, current, points, normals, config=config)
+    return score(template, current, points, normals, config=config, view=view)
 
 
 def score(template: ObjectTemplate, pose: FloatArray, points: FloatArray, normals: FloatArray, *,
-          config: IcpConfig) -> IcpResult:
-    """Inlier fraction and RMS of the scene surflets against the posed model."""
+          config: IcpConfig, view: DepthView | None = None) -> IcpResult:
+    """Inlier fraction and RMS of the scene surflets against the posed model, and the
+    free-space check against ``view`` (the model's sparse ``points``/``normals`` samples)."""
     s, q, n, ok = _correspond(template, pose, points, normals, config.inlier_threshold, config.normal_agreement)
     fraction = float(ok.sum()) / max(points.shape[0], 1)
     rms = float(np.sqrt(np.mean(np.sum(n * (s - q), axis=1) ** 2))) if s.shape[0] else float("inf")
-    return IcpResult(pose=pose, inlier_fraction=fraction, rms=rms)
+    see_through = 0.0 if view is None else view.see_through_fraction(template.points, template.normals, pose)
+    return IcpResult(pose=pose, inlier_fraction=fraction, see_through=see_through, rms=rms)

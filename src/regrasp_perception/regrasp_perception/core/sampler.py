@@ -27,7 +27,7 @@ from scipy.spatial.transform import Rotation
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.se3 import FloatArray, Pose
 from regrasp_common.core.symmetry import symmetric_rotation_error
-from regrasp_perception.core.icp import IcpConfig, refine
+from regrasp_perception.core.icp import DepthView, IcpConfig, IcpResult, refine
 from regrasp_perception.core.model import ObjectTemplate
 from regrasp_perception.core.ppf import vote
 from regrasp_perception.core.scene import ObjectCluster, Plane, SceneConfig, extract_object
@@ -53,12 +53,18 @@ class SamplerConfig:
     """Pose-clustering translation threshold [m]."""
     cluster_angle_deg: float = 20.0
     """Pose-clustering rotation threshold, modulo symmetry [deg]."""
+    clusters_per_fit: int = 2
+    """Heaviest pose clusters of a fit refined by ICP; the best-scoring one is the fit."""
+    reuse_distance: float = 0.001
+    """ICP starts closer than this [m] (and 1 deg) to an earlier start reuse its result."""
     scene: SceneConfig = field(default_factory=SceneConfig)
     icp: IcpConfig = field(default_factory=IcpConfig)
 
     def __post_init__(self) -> None:
         if self.num_references < 1 or self.references_per_fit < 1 or self.peaks < 1:
             raise InvalidInputError("num_references, references_per_fit and peaks must be >= 1")
+        if self.clusters_per_fit < 1 or self.reuse_distance < 0:
+            raise InvalidInputError("clusters_per_fit >= 1 and reuse_distance >= 0")
         if not 0.0 < self.max_tilt_deg <= 180.0 or self.cluster_distance <= 0 or self.cluster_angle_deg <= 0:
             raise InvalidInputError("max_tilt_deg in (0, 180], cluster thresholds > 0")
 
@@ -68,7 +74,7 @@ class PoseFit:
     pose: Pose
     """Object pose in the believed world."""
     score: float
-    """ICP inlier fraction in [0, 1]."""
+    """Inlier fraction times (1 - see-through fraction), in [0, 1]."""
     votes: float
     """Votes of the winning pose cluster."""
     rms: float
@@ -116,9 +122,10 @@ def _snap_upright(poses: FloatArray, plane: Plane, rest_z: float, max_tilt: floa
     return out, keep
 
 
-def _best_cluster(poses: FloatArray, votes: FloatArray, template: ObjectTemplate,
-                  config: SamplerConfig) -> tuple[FloatArray, float]:
-    """Greedy pose clustering in vote order; the heaviest cluster's top pose with its mean position."""
+def _best_clusters(poses: FloatArray, votes: FloatArray, template: ObjectTemplate,
+                   config: SamplerConfig) -> list[tuple[FloatArray, float]]:
+    """Greedy pose clustering in vote order; the ``clusters_per_fit`` heaviest clusters, each as
+    its top pose with the clusters' vote-weighted mean position, and its votes."""
     order = np.argsort(votes)[::-1]
     poses, votes = poses[order], votes[order]
     quats = Rotation.from_matrix(poses[:, :3, :3]).as_quat()
@@ -132,17 +139,39 @@ def _best_cluster(poses: FloatArray, votes: FloatArray, template: ObjectTemplate
             members = close[i] & (label < 0)
             label[members] = i
     sums = np.bincount(label, weights=votes, minlength=n)
-    best = int(np.argmax(sums))
-    members = label == best
-    pose = poses[best].copy()
-    weights = votes[members] / max(float(votes[members].sum()), 1e-12)
-    pose[:3, 3] = weights @ poses[members, :3, 3]
-    return pose, float(sums[best])
+    out = []
+    for best in np.argsort(sums)[::-1][:config.clusters_per_fit]:
+        if sums[best] <= 0:
+            break
+        members = label == best
+        pose = poses[best].copy()
+        weights = votes[members] / float(votes[members].sum())
+        pose[:3, 3] = weights @ poses[members, :3, 3]
+        out.append((pose, float(sums[best])))
+    return out
+
+
+def _refine_cached(template: ObjectTemplate, initial: FloatArray, points: FloatArray, normals: FloatArray,
+                   config: SamplerConfig, view: DepthView | None,
+                   memo: list[tuple[FloatArray, IcpResult]]) -> IcpResult:
+    """ICP from ``initial``, or the result of an earlier start within ``reuse_distance`` and 1 deg
+    (ICP maps such starts to the same optimum; this only saves time)."""
+    for start, result in memo:
+        if (np.linalg.norm(start[:3, 3] - initial[:3, 3]) <= config.reuse_distance
+                and np.trace(start[:3, :3].T @ initial[:3, :3]) >= 1.0 + 2.0 * np.cos(np.radians(1.0))):
+            return result
+    result = refine(template, initial, points, normals, planar=config.upright, config=config.icp, view=view)
+    memo.append((initial, result))
+    return result
 
 
 def sample_poses(points_camera: NDArray[np.floating], extrinsic: Pose, template: ObjectTemplate, *,
-                 num_fits: int, config: SamplerConfig, rng: np.random.Generator) -> SampleResult:
+                 num_fits: int, config: SamplerConfig, rng: np.random.Generator,
+                 view: DepthView | None = None) -> SampleResult:
     """``num_fits`` independent fits of ``template`` to a depth cloud (optical frame, (N, 3)).
+
+    ``view`` (the depth image rebuilt from the same cloud) enables the free-space check of
+    the scores; without it the score is the inlier fraction alone.
 
     Raises ``SceneError`` (an ``InvalidInputError``) when the cloud shows no object, and
     ``InvalidInputError`` when no fit succeeds.
@@ -170,6 +199,7 @@ def sample_poses(points_camera: NDArray[np.floating], extrinsic: Pose, template:
                                 + (" standing upright" if config.upright else ""))
     t2 = time.perf_counter()
     fits: list[PoseFit] = []
+    memo: list[tuple[FloatArray, IcpResult]] = []
     per_fit = min(config.references_per_fit, count)
     for _ in range(num_fits):
         chosen = np.zeros(count, dtype=bool)
@@ -177,10 +207,14 @@ def sample_poses(points_camera: NDArray[np.floating], extrinsic: Pose, template:
         mask = usable & chosen[owner]
         if not np.any(mask):
             mask = usable
-        initial, cluster_votes = _best_cluster(poses[mask], votes[mask], template, config)
-        result = refine(template, initial, scene_p, scene_n, planar=config.upright, config=config.icp)
-        fits.append(PoseFit(pose=Pose.from_matrix(result.pose), score=result.inlier_fraction,
-                            votes=cluster_votes, rms=result.rms))
+        best: tuple[IcpResult, float] | None = None
+        for initial, cluster_votes in _best_clusters(poses[mask], votes[mask], template, config):
+            result = _refine_cached(template, initial, scene_p, scene_n, config, view, memo)
+            if best is None or result.score > best[0].score:
+                best = (result, cluster_votes)
+        assert best is not None
+        fits.append(PoseFit(pose=Pose.from_matrix(best[0].pose), score=best[0].score, votes=best[1],
+                            rms=best[0].rms))
     t3 = time.perf_counter()
     fits.sort(key=lambda f: -f.score)
     timings = {"scene": t1 - t0, "vote": t2 - t1, "fits": t3 - t2, "total": t3 - t0}
