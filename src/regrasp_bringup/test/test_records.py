@@ -228,6 +228,17 @@ def test_foreign_csv_header_is_refused(tmp_path: Path) -> None:
         TrialStore(tmp_path)
 
 
+def test_csv_of_another_version_is_read_by_column_name(tmp_path: Path) -> None:
+    record = synthetic_record(0, "regrasp", np.random.default_rng(0))
+    (tmp_path / RECORDS_FILE).write_text(json.dumps(record) + "\n")
+    (tmp_path / CSV_FILE).write_text("strategy,trial,seed,success,iterations,old_column\nregrasp,0,1000,true,2,x\n")
+    (row,) = TrialStore(tmp_path, readonly=True).rows()
+    assert (row["trial"], row["iterations"], row["success"]) == (0, 2, True) and math.isnan(row["epsilon"])
+    TrialStore(tmp_path)
+    assert (tmp_path / CSV_FILE).read_text().splitlines()[0] == ",".join(CSV_COLUMNS)
+    assert TrialStore(tmp_path).done() == {(0, "regrasp")}
+
+
 def test_meta_round_trip_and_differences(tmp_path: Path) -> None:
     store = TrialStore(tmp_path)
     assert store.read_meta() is None

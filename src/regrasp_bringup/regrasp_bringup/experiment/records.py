@@ -18,7 +18,10 @@ is the source of truth. Opening a store repairs what a kill *during* an append l
 * a JSONL record without a CSV row (killed between the two writes) is dropped, with a
   warning, so the trial runs again on resume and is never duplicated;
 * a CSV row without a JSONL record (only possible if the JSONL was damaged by hand) is
-  kept; :meth:`TrialStore.records` then returns the row's scalars only (no iteration log).
+  kept; :meth:`TrialStore.records` then returns the row's scalars only (no iteration log);
+* a CSV whose header differs from :data:`CSV_COLUMNS` (another version) is read by
+  column name (missing columns NaN / "") and rewritten with the current columns; one
+  that lacks trial, seed, strategy, success or iterations is refused (StoreError).
 
 Both files are rewritten atomically (temporary file, ``fsync``, ``os.replace``) when they
 need a repair. ``TrialStore(out_dir, readonly=True)`` applies the same rules in memory
@@ -193,12 +196,21 @@ def _parse_bool(text: str) -> bool:
     raise ValueError(f"not a bool: {text!r}")
 
 
-def _parse_row(fields: list[str]) -> dict[str, Any]:
-    """Typed row from the CSV fields; raises ValueError if it does not parse."""
-    if len(fields) != len(CSV_COLUMNS):
-        raise ValueError(f"{len(fields)} fields, expected {len(CSV_COLUMNS)}")
+_REQUIRED_COLUMNS: tuple[str, ...] = ("trial", "seed", "strategy", "success", "iterations")
+
+
+def _parse_row(fields: list[str], header: tuple[str, ...] = CSV_COLUMNS) -> dict[str, Any]:
+    """Typed row (keys :data:`CSV_COLUMNS`) from the fields of a CSV with ``header``.
+
+    Columns of :data:`CSV_COLUMNS` the header lacks get NaN / ""; others are ignored.
+    Raises ValueError if the row does not parse.
+    """
+    if len(fields) != len(header):
+        raise ValueError(f"{len(fields)} fields, expected {len(header)}")
+    cells = dict(zip(header, fields))
     row: dict[str, Any] = {}
-    for name, text in zip(CSV_COLUMNS, fields):
+    for name in CSV_COLUMNS:
+        text = cells.get(name, "nan" if name in _FLOAT_COLUMNS else "")
         if name in _INT_COLUMNS:
             row[name] = int(text)
         elif name in _BOOL_COLUMNS:
@@ -293,12 +305,17 @@ def _load_csv(path: Path, loaded: _Loaded) -> None:
     if not lines:
         loaded.rewrite_csv = loaded.rewrite_csv or path.exists()
         return
-    header = next(csv.reader([lines[0].decode("utf-8", errors="replace")]))
-    if tuple(header) != CSV_COLUMNS:
-        raise StoreError(f"{path} has columns {header}, expected {list(CSV_COLUMNS)}: not a study of this version")
+    header = tuple(next(csv.reader([lines[0].decode("utf-8", errors="replace")])))
+    if header != CSV_COLUMNS:
+        missing = [name for name in _REQUIRED_COLUMNS if name not in header]
+        if missing:
+            raise StoreError(f"{path} lacks the columns {missing}: not a study's trials.csv")
+        logger.warning(f"{path}: columns differ from this version's; rows are read by name "
+                       "(a writable store rewrites the file with the current columns)")
+        loaded.rewrite_csv = True
     for number, raw in enumerate(lines[1:], start=2):
         try:
-            row = _parse_row(next(csv.reader([raw.decode("utf-8")])))
+            row = _parse_row(next(csv.reader([raw.decode("utf-8")])), header)
         except (ValueError, StopIteration, UnicodeDecodeError) as exc:
             logger.warning(f"{path}:{number}: dropped a corrupt row ({exc})")
             loaded.rewrite_csv = True
