@@ -65,3 +65,12 @@ def test_observation_model_rejects_nonsense() -> None:
         ObservationModel(eta=1.5)
     with pytest.raises(InvalidInputError):
         ObservationModel(d_max=-0.1)
+
+
+def test_normal_test_can_be_disabled() -> None:
+    up = np.array([0.0, 0.0, 1.0])
+    strict = ObservationModel()
+    lenient = ObservationModel(normal_tolerance=2.0)
+    assert strict.expected_contact(0.0, up, up) == 0.0
+    assert lenient.expected_contact(0.0, up, up) == pytest.approx(lenient.eta)
+    assert lenient.expected_contact(0.05, up, up) == 0.0  # beyond d_max either way

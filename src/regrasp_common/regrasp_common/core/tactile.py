@@ -97,18 +97,29 @@ def pad_poses(kin: Kinematics, q: ArrayLike, pads: HandPads) -> tuple[FloatArray
 
 @dataclass(frozen=True, kw_only=True)
 class ObservationModel:
-    """Parameters of p(y = 1 | x, p) for one link (see the module docstring)."""
+    """Parameters of p(y = 1 | x, p) for one link (see the module docstring).
+
+    Defaults (the paper gives none; docs/belief.md has the measurements): our distances
+    are pad-to-surface (capsule phalanges of 9 mm radius), millimetres at a contact, so
+    the decay is set on that scale (λ = 100/m) instead of the authors' 1/m over 0.1 m,
+    which is nearly flat over a hand's width and would make every reading uninformative.
+    """
 
     eta: float = 1.0
-    """Peak contact probability at the surface, in (0, 1]."""
+    """Peak contact probability at the surface, in (0, 1]. 1: a torque guard fires on
+    every firm touch (0.9 and 200/m measured worse in the belief's seeded cases)."""
     lam: float = 100.0
     """Decay rate with distance [1/m]. 100/m: a pad 1 cm off reads contact with p ≈ 0.37·η."""
     d_max: float = 0.04
-    """Distance beyond which a contact is impossible [m]."""
+    """Distance beyond which a contact is impossible [m] (η·exp(−λ·d_max) ≈ 0.018: the
+    cut-off is almost continuous); well inside the fields' 0.12 m padding."""
     floor: float = 1e-3
-    """Lower bound on p(y = 1) and on p(y = 0), so no single reading zeroes a hypothesis."""
+    """Lower bound on p(y = 1) and on p(y = 0), so no single reading zeroes a hypothesis
+    (one contradicted reading costs log(1e-3) ≈ −6.9)."""
     normal_tolerance: float = 0.0
-    """The pad normal must satisfy dot(pad normal, surface normal) < tolerance to count as opposing."""
+    """The pad normal must satisfy dot(pad normal, surface normal) < tolerance to count as
+    opposing; any value above 1 disables the test (the belief does: unsigned torque
+    residuals also report contacts on a phalanx's back or tip)."""
 
     def __post_init__(self) -> None:
         if not (0.0 < self.eta <= 1.0 and self.lam >= 0.0 and self.d_max > 0.0 and 0.0 <= self.floor < 0.5):
