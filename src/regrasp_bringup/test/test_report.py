@@ -18,6 +18,7 @@ from regrasp_bringup.experiment.report import (
     ITERATIONS_PLOT,
     PLAN_TIMES_PLOT,
     REPORT_FILE,
+    SUMMARY_FILE,
     write_report,
 )
 
@@ -86,6 +87,12 @@ def test_full_study_report_writes_every_file_and_matches_the_csv(tmp_path: Path)
     assert f"| {median_wall:.1f} s | **met** |" in targets
     assert "≥ 100 paired trials" in targets and "| 12 | **not met** |" in targets
     assert "7/12 = 58.3%" in _section(text, "Against the paper")
+    summary = json.loads((tmp_path / SUMMARY_FILE).read_text())
+    for strategy in STRATEGIES:
+        mine = [r for r in rows if r["strategy"] == strategy]
+        assert summary["strategies"][strategy]["successes"] == sum(r["success"] for r in mine)
+        assert summary["strategies"][strategy]["n"] == len(mine)
+    assert summary["iteration_ratio"]["n"] == 12 and len(summary["targets"]) == 5
 
 
 def test_partial_study_says_what_is_missing(tmp_path: Path) -> None:
@@ -102,6 +109,8 @@ def test_partial_study_says_what_is_missing(tmp_path: Path) -> None:
     assert "not measured (no regrasp trials)" in text
     assert "| regrasp_ig success ≥ 95% within 10 iterations | 0/3 = 0.0%" in text and "**not met**" in text
     assert "Wilcoxon signed-rank: not computed" in text
+    summary = json.loads((tmp_path / SUMMARY_FILE).read_text())
+    assert summary["iteration_ratio"]["ratio"] is None and summary["strategies"]["regrasp_ig"]["epsilon_mean"] is None
     assert (tmp_path / BELIEF_PLOT).exists() and (tmp_path / ITERATIONS_PLOT).exists()
 
 

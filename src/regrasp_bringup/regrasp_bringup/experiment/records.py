@@ -116,8 +116,8 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
-def _as_int(record: Mapping[str, Any], name: str, *, default: int | None = None) -> int:
-    value = record.get(name, default)
+def _as_int(record: Mapping[str, Any], name: str) -> int:
+    value = record.get(name)
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
         if isinstance(value, (float, np.floating)) and float(value).is_integer():
             return int(value)

@@ -1,18 +1,19 @@
 """``report.md`` of a study directory: header, aggregates, paired tests, targets, paper, per-trial table.
 
 :func:`write_report` only reads the store (read-only: safe while a study is still being
-appended to) and writes ``report.md`` and the PNG plots next to it. A partial study (a
+appended to) and writes ``report.md``, ``summary.json`` and the PNG plots next to it. A partial study (a
 strategy missing, few trials, every ε NaN, no meta) gives a report that says what is
 missing instead of failing.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -43,6 +44,7 @@ logger = logging.getLogger(__name__)
 Record = Mapping[str, Any]
 
 REPORT_FILE = "report.md"
+SUMMARY_FILE = "summary.json"
 BELIEF_PLOT = "belief_evolution.png"
 ITERATIONS_PLOT = "iterations.png"
 PLAN_TIMES_PLOT = "plan_times.png"
@@ -358,6 +360,30 @@ def _trial_table(records: Sequence[Record]) -> str:
     return "\n".join(lines)
 
 
+def _strict(value: Any) -> Any:
+    """``value`` with NaN/∞ as ``None`` and tuples as lists (strict JSON)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, Mapping):
+        return {str(k): _strict(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_strict(v) for v in value]
+    return value
+
+
+def _summary_json(summaries: Mapping[str, StrategySummary], wilcoxon: WilcoxonResult, ratio: RatioEstimate,
+                  checks: Sequence[TargetCheck], cap: int) -> str:
+    """The report's figures as strict JSON (NaN → null), for scripts and the README."""
+    payload = {
+        "strategies": {name: asdict(summary) for name, summary in summaries.items()},
+        "wilcoxon_iterations": asdict(wilcoxon),
+        "iteration_ratio": asdict(ratio),
+        "failure_iterations": cap,
+        "targets": [asdict(check) for check in checks],
+    }
+    return json.dumps(_strict(payload), indent=2, allow_nan=False) + "\n"
+
+
 def _max_iterations(meta: Mapping[str, Any], records: Sequence[Record]) -> int:
     """The study's iteration cap: meta.json's ``max_iterations``, else the largest count seen, else 10."""
     value = meta.get("max_iterations")
@@ -385,16 +411,18 @@ def write_report(out_dir: str | os.PathLike[str], *, belief_trial: int | None = 
     summaries = summarize_all(records, max_iterations=TARGET_MAX_ITERATIONS)
     wilcoxon = wilcoxon_iterations(records, failure_iterations=cap)
     ratio = iteration_ratio(records, resamples=resamples, failure_iterations=cap)
+    checks = target_checks(records, summaries, ratio)
     sections = [
         _header(meta, meta_note, out),
         _missing(records),
-        _targets(target_checks(records, summaries, ratio)),
+        _targets(checks),
         _aggregates(summaries),
         _paired(wilcoxon, ratio, cap),
         _paper(summaries, ratio),
         _write_plots(out, records, belief_trial),
         _trial_table(records) if records else "## Per trial (Table I style)\n\nNo records.",
     ]
+    atomic_write_text(out / SUMMARY_FILE, _summary_json(summaries, wilcoxon, ratio, checks, cap))
     path = out / REPORT_FILE
     atomic_write_text(path, "\n\n".join(sections) + "\n")
     logger.info(f"wrote {path} ({len(records)} records)")
