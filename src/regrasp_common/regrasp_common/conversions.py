@@ -240,3 +240,20 @@ def pose_with_covariance_to_ros(pose: Pose, covariance: FloatArray, header: Head
 def pose_with_covariance_from_ros(msg: "PoseWithCovarianceStamped") -> tuple[Pose, FloatArray]:
     """(pose, 6x6 covariance) of a PoseWithCovarianceStamped."""
     return pose_from_ros(msg.pose.pose), np.array(msg.pose.covariance, dtype=np.float64).reshape(6, 6)
+
+
+# -- markers (planner roadmap and path) ----------------------------------------------------
+def line_marker_to_ros(ns: str, marker_id: int, points: FloatArray, header: Header, *, strip: bool,
+                       rgba: tuple[float, float, float, float], width: float = 0.004) -> "Marker":
+    """A LINE_STRIP (points (M, 3) in order) or LINE_LIST (consecutive pairs) marker [m]."""
+    from std_msgs.msg import ColorRGBA
+    from visualization_msgs.msg import Marker
+
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    marker = Marker(header=header, ns=ns, id=marker_id, type=Marker.LINE_STRIP if strip else Marker.LINE_LIST,
+                    action=Marker.ADD)
+    marker.pose.orientation.w = 1.0
+    marker.scale.x = float(width)
+    marker.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+    marker.points = [point_to_ros(p) for p in pts]
+    return marker
