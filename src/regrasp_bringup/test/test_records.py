@@ -242,7 +242,8 @@ def test_csv_of_another_version_is_read_by_column_name(tmp_path: Path) -> None:
 def test_meta_round_trip_and_differences(tmp_path: Path) -> None:
     store = TrialStore(tmp_path)
     assert store.read_meta() is None
-    meta = {"command": "regrasp experiment --trials 3", "commit": "abc", "params": {"k": 5, "camera_offset_m": (0.01, 0.0, 0.0)},
+    meta = {"command": "regrasp experiment --trials 3", "commit": "abc",
+            "params": {"k": 5, "camera_offset_m": (0.01, 0.0, 0.0)},
             "trials": 3, "alpha": float("nan")}
     store.write_meta(meta)
     stored = TrialStore(tmp_path).read_meta()

@@ -154,8 +154,9 @@ def test_orchestrator_records_with_nan_errors_and_failed_plans(tmp_path: Path) -
 
     store = TrialStore(tmp_path)
     for strategy in STRATEGIES:
-        log = [IterationRecord(iteration=1, plan_time_s=0.3, plan_success=True, particles=[[0.6, 0.0, 0.0, 0, 0, 0, 1]] * 5,
-                               p1=[0.62, 0.01, 0.0, 0, 0, 0, 1], approach_outcome="contact", contacts=["a"],
+        log = [IterationRecord(iteration=1, plan_time_s=0.3, plan_success=True,
+                               particles=[[0.6, 0.0, 0.0, 0, 0, 0, 1]] * 5, p1=[0.62, 0.01, 0.0, 0, 0, 0, 1],
+                               approach_outcome="contact", contacts=["a"],
                                belief_updated=True, belief_linear_error_m=0.05),
                IterationRecord(iteration=2, plan_success=False)]
         record = TrialRecord(trial=0, seed=1, strategy=strategy, object="mug", true_pose=[0.6, 0, 0, 0, 0, 0, 1],
@@ -164,4 +165,5 @@ def test_orchestrator_records_with_nan_errors_and_failed_plans(tmp_path: Path) -
     text = write_report(tmp_path, resamples=200).read_text()
     table = _table_rows(_section(text, "Per trial (Table I style)"))
     assert table[0][:2] == ["0", "1"] and table[0][2] == "—"
-    assert "| failures by reason | plan_failed: 1 | plan_failed: 1 | plan_failed: 1 |" in text and (tmp_path / BELIEF_PLOT).exists()
+    assert "| failures by reason | plan_failed: 1 | plan_failed: 1 | plan_failed: 1 |" in text
+    assert (tmp_path / BELIEF_PLOT).exists()

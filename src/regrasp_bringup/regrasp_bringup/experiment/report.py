@@ -116,7 +116,8 @@ def _parameters(meta: Mapping[str, Any]) -> list[str]:
 
 def _header(meta: Mapping[str, Any], meta_note: str, out_dir: Path) -> str:
     lines = ["# Re-grasp study report", "",
-             f"Study directory: `{out_dir}`; report written {datetime.now(timezone.utc).isoformat(timespec='seconds')}."]
+             f"Study directory: `{out_dir}`; report written "
+             f"{datetime.now(timezone.utc).isoformat(timespec='seconds')}."]
     if meta_note:
         lines += ["", f"**{meta_note}**"]
     command = meta.get("command") or meta.get("argv") or ""
@@ -134,7 +135,8 @@ def _missing(records: Sequence[Record]) -> str:
              f"strategies: {', '.join(f'{s} ({len(g)})' for s, g in groups.items()) or 'none'}."]
     absent = [s for s in STRATEGIES if s not in groups]
     if absent:
-        lines.append(f"- **Missing strategies:** {', '.join(absent)} — their rows, tests and targets are not measured.")
+        lines.append(f"- **Missing strategies:** {', '.join(absent)} — "
+                     "their rows, tests and targets are not measured.")
     trials: dict[int, set[str]] = {}
     for record in records:
         trials.setdefault(int(record["trial"]), set()).add(str(record["strategy"]))
@@ -164,12 +166,15 @@ def _aggregates(summaries: Mapping[str, StrategySummary]) -> str:
         ("trials", lambda s: str(s.n)),
         ("success (Wilson 95% CI)", lambda s: _rate(s.successes, s.n, s.success_ci)),
         ("first-attempt success", lambda s: _rate(s.first_attempt_successes, s.n, s.first_attempt_ci)),
-        (f"success within {TARGET_MAX_ITERATIONS} iterations", lambda s: _rate(s.successes_within, s.n, s.successes_within_ci)),
+        (f"success within {TARGET_MAX_ITERATIONS} iterations",
+         lambda s: _rate(s.successes_within, s.n, s.successes_within_ci)),
         ("iterations mean / median (all)", lambda s: f"{_num(s.mean_iterations)} / {_num(s.median_iterations, 1)}"),
         ("iterations mean / median (successes)",
          lambda s: f"{_num(s.mean_iterations_success)} / {_num(s.median_iterations_success, 1)}"),
-        ("ε mean / median (successes with ε)", lambda s: f"{_sci(s.epsilon_mean)} / {_sci(s.epsilon_median)} (n={s.n_epsilon})"),
-        ("ε / ε_nominal mean / median", lambda s: f"{_num(s.epsilon_relative_mean)} / {_num(s.epsilon_relative_median)}"),
+        ("ε mean / median (successes with ε)",
+         lambda s: f"{_sci(s.epsilon_mean)} / {_sci(s.epsilon_median)} (n={s.n_epsilon})"),
+        ("ε / ε_nominal mean / median",
+         lambda s: f"{_num(s.epsilon_relative_mean)} / {_num(s.epsilon_relative_median)}"),
         ("plan time median / p90 / max [s]",
          lambda s: f"{_num(s.plan_time_median_s, 3)} / {_num(s.plan_time_p90_s, 3)} / {_num(s.plan_time_max_s, 3)} "
                    f"({s.n_plans} plans)"),
@@ -340,7 +345,8 @@ def _trial_table(records: Sequence[Record]) -> str:
         mark = "*" if finite and max(finite) - min(finite) > 1e-6 else ""
         if mark:
             differing.append(trial)
-        row = [f"{trial}{mark}", str(first.get("seed", "")), _num(100.0 * float(first.get("initial_linear_error_m", math.nan))),
+        row = [f"{trial}{mark}", str(first.get("seed", "")),
+               _num(100.0 * float(first.get("initial_linear_error_m", math.nan))),
                _sci(float(first.get("initial_angular_error", math.nan))),
                _num(float(first.get("initial_angular_error_deg", math.nan)))]
         for strategy in strategies:
