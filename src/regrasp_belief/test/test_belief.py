@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from regrasp_belief.core.belief import BeliefConfig, ParticleBelief, pose_error
-from regrasp_belief.core.likelihood import reading_groups, swept_penetration
+from regrasp_belief.core.likelihood import contact_log_likelihood, reading_groups, swept_penetration
 from regrasp_belief.core.particles import (
     ParticleSet,
     low_variance_indices,
@@ -124,22 +124,28 @@ def test_resampling_keeps_n_and_normalised_weights() -> None:
     assert np.all(np.isfinite(out.positions)) and np.allclose(np.linalg.norm(out.quaternions, axis=1), 1.0)
 
 
-def test_degenerate_reading_reseeds_without_nan(kinematics, mug, geometry) -> None:
-    truth = _truth()
-    q = _pregrasp_q(kinematics, mug, truth)
+def test_degenerate_reading_reseeds_onto_the_contacts_without_nan(world, kinematics, mug, geometry) -> None:
+    rng = np.random.default_rng(21)
+    scenario = next(s for s in (guarded_scenario(world, kinematics, rng) for _ in range(10)) if s.touched)
     belief = _belief(mug, geometry, num_particles=300)
-    far = Pose(truth.position + np.array([0.0, 0.25, 0.0]), truth.quaternion)
-    belief.initialize([far])
-    frames = kinematics.link_poses(q, ["thumb_link_1", "index_link_2"])[0]
-    contacts = tuple(SensedContact(link, frame[:3, 3], frame[:3, 0], 1.0, 10.0, SOURCE_OBJECT)
-                     for link, frame in zip(("thumb_link_1", "index_link_2"), frames))
+    # Perception was 25 cm off: every particle contradicts the contacts.
+    far = [Pose(p.position + np.array([0.0, 0.25, 0.0]), p.quaternion) for p in scenario.samples]
+    belief.initialize(far)
     version = belief.version
-    outcome = belief.update(TactileObservation(contacts, geometry.links), q, None)
+    outcome = belief.update(scenario.observation, scenario.stop_q, scenario.path_q)
     assert outcome.recovered and outcome.updated and belief.version > version
     particles = belief.particles
     assert particles is not None and particles.size == 300
     assert np.all(np.isfinite(particles.log_weights)) and np.all(np.isfinite(particles.positions))
     assert np.isfinite(belief.estimate().covariance).all()
+    # Re-seeded where the contacted links touch the surface, not left 25 cm away.
+    touched = tuple(c.link for c in scenario.observation.contacts)
+    _, gaps, _ = contact_log_likelihood(geometry, mug.field, belief.config.observation, scenario.stop_q, touched,
+                                        np.ones(len(touched), dtype=bool), particles.positions,
+                                        particles.rotations().as_matrix())
+    assert np.median(np.abs(gaps)) < 0.01
+    error, _ = pose_error(belief.estimate().mean, scenario.truth, mug)
+    assert error < 0.1
 
 
 def test_environment_contact_skips_and_bad_input_leaves_the_belief_unchanged(kinematics, mug, geometry) -> None:

@@ -35,6 +35,8 @@ from regrasp_belief.core.particles import ParticleSet, kernel_mode, perturb, res
 
 logger = logging.getLogger(__name__)
 
+RESEED_ITERATIONS = 8
+"""Projection steps that move re-seeded particles onto the contacts."""
 MODE_POSITION_BANDWIDTH = 0.01
 """Kernel bandwidth of the mode (p1) search, position [m]."""
 MODE_ROTATION_BANDWIDTH = 0.05
@@ -79,7 +81,8 @@ class BeliefConfig:
     """[rad]"""
     degeneracy_log_likelihood: float = -12.0
     """Re-seed when the best particle's log-likelihood is below this (it contradicts
-    about two readings at the floor probability of 1e-3)."""
+    about two readings at the floor probability of 1e-3), or when some contact is
+    farther than d_max from every particle's surface."""
 
     def __post_init__(self) -> None:
         checks = [
@@ -249,9 +252,10 @@ class ParticleBelief:
             return UpdateOutcome(False, "no evidence: no observed link and no swept path",
                                  particles.effective_sample_size)
 
-        ll, swept_hits = self._log_likelihood(particles, observed, flags, q, path if use_path else None)
+        ll, swept_hits, explained = self._log_likelihood(particles, observed, flags, q,
+                                                          path if use_path else None)
         best = float(np.max(ll))
-        if best < cfg.degeneracy_log_likelihood:
+        if not explained:
             return self._recover(particles, observed, flags, q, path if use_path else None, best)
         posterior = particles.reweighted(ll)
         ess = posterior.effective_sample_size
@@ -269,13 +273,19 @@ class ParticleBelief:
                              swept_rejected=int(swept_hits))
 
     def _log_likelihood(self, particles: ParticleSet, observed: tuple[str, ...], flags: FloatArray,
-                        q: FloatArray, path: FloatArray | None) -> tuple[FloatArray, int]:
+                        q: FloatArray, path: FloatArray | None) -> tuple[FloatArray, int, bool]:
+        """Log-likelihood (N,), swept-path hits, and whether some particle explains the
+        reading (every contact within d_max of it, log-likelihood above the degeneracy bound)."""
         rotations = particles.rotations().as_matrix()
         ll = np.zeros(particles.size)
+        explained = True
         if observed:
-            ll += contact_log_likelihood(self.geometry, self.object.field, self.config.observation, q,
-                                         observed, np.asarray(flags, dtype=bool), particles.positions,
-                                         rotations)[0]
+            contact = np.asarray(flags, dtype=bool)
+            part, gaps, _ = contact_log_likelihood(self.geometry, self.object.field, self.config.observation, q,
+                                                   observed, contact, particles.positions, rotations)
+            ll += part
+            _, reading_contact = reading_groups(self.geometry.probes, observed, contact)
+            explained = bool(np.all(np.any(gaps[:, reading_contact] <= self.config.observation.d_max, axis=0)))
         hits = 0
         if path is not None:
             hit = swept_penetration(self.geometry, self.object.field, path, margin=self.config.swept_margin,
@@ -284,7 +294,8 @@ class ParticleBelief:
             ll += np.where(hit, self.config.swept_log_penalty, 0.0)
             hits = int(hit.sum())
         ll = np.where(np.isnan(ll), -np.inf, ll)
-        return ll, hits
+        explained = explained and bool(np.max(ll) >= self.config.degeneracy_log_likelihood)
+        return ll, hits, explained
 
     def _recover(self, particles: ParticleSet, observed: tuple[str, ...], flags: FloatArray, q: FloatArray,
                  path: FloatArray | None, best: float) -> UpdateOutcome:
@@ -294,15 +305,18 @@ class ParticleBelief:
         candidates = [particles]
         contact = np.asarray(flags, dtype=bool)
         if contact.any():
+            touched = tuple(link for link, f in zip(observed, contact) if f)
             rotations = particles.rotations().as_matrix()
-            _, d, normals = contact_log_likelihood(self.geometry, self.object.field, cfg.observation, q,
-                                                   observed, contact, particles.positions, rotations,
-                                                   need_normals=True)
-            # Move the object along its surface normal by the gap, so the surface meets the pad.
-            _, group_contact = reading_groups(self.geometry.probes, observed, contact)
-            shift = np.mean(d[:, group_contact, None] * normals[:, group_contact], axis=1)
-            p, quat = perturb(particles.positions + shift, particles.quaternions,
-                              position_std=cfg.roughening_position_std,
+            positions = particles.positions.copy()
+            for _ in range(RESEED_ITERATIONS):
+                # Move each object along its surface normal by the mean gap, so the surface
+                # meets the contacted links (a few projection steps: far from the object
+                # the field's normals are coarse, and several contacts pull different ways).
+                _, d, normals = contact_log_likelihood(self.geometry, self.object.field, cfg.observation, q,
+                                                       touched, np.ones(len(touched), dtype=bool), positions,
+                                                       rotations, need_normals=True)
+                positions = positions + np.mean(d[:, :, None] * normals, axis=1)
+            p, quat = perturb(positions, particles.quaternions, position_std=cfg.roughening_position_std,
                               rotation_std=cfg.roughening_rotation_std, rng=self.rng)
             candidates.insert(0, ParticleSet.uniform(p, quat))
         if self._samples is not None:
@@ -311,8 +325,8 @@ class ParticleBelief:
         labels = ["shifted onto the contacts", "redrawn from the pose samples"]
         labels = labels if contact.any() else labels[1:]
         for candidate, label in zip([c for c in candidates if c is not particles], labels):
-            candidate_ll, _ = self._log_likelihood(candidate, observed, flags, q, path)
-            if np.max(candidate_ll) >= cfg.degeneracy_log_likelihood:
+            candidate_ll, _, candidate_explained = self._log_likelihood(candidate, observed, flags, q, path)
+            if candidate_explained:
                 chosen, ll, how = candidate, candidate_ll, label
                 break
         if chosen is None or ll is None:
@@ -326,7 +340,7 @@ class ParticleBelief:
         self.particles = posterior
         self.version += 1
         logger.warning("belief degenerate (best log-likelihood %.1f): re-seeded, %s", best, how)
-        return UpdateOutcome(True, f"every particle contradicted the reading (best log-likelihood {best:.1f}); "
+        return UpdateOutcome(True, f"no particle explained the reading (best log-likelihood {best:.1f}); "
                              f"re-seeded: {how}", ess, resampled=True, recovered=True,
                              max_log_likelihood=best)
 
