@@ -1,12 +1,287 @@
-"""planner_node: placeholder until its issue lands (see issues)."""
+"""``planner_node``: the hierarchical IG-PRM planner as a ROS 2 node (issue #5).
 
-import sys
+Interface (names in ``regrasp_common.names``):
+
+* action ``/planner/plan_grasp`` (regrasp_interfaces/action/PlanGrasp): strategy "single" |
+  "regrasp" (plain cost) | "regrasp_ig" (information-gain cost), start (21 joints), time
+  budget, belief_min_stamp; result approach + grasp trajectories, p1, plan time, costs;
+* service ``/planner/plan_retreat`` (regrasp_interfaces/srv/PlanRetreat);
+* subscribes ``/belief/hypotheses`` (PoseArray, poses[0] = p1) and ``/belief/estimate``
+  (PoseWithCovarianceStamped, the diagonal is A), both latched;
+* publishes ``/planner/trajectory`` (latched: approach then grasp), ``/regrasp/markers``
+  (ns "planner": sampled roadmap edges and the palm path) and ``/planner/status``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import Header
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from regrasp_common import conversions as cv
+from regrasp_common import names, qos
+from regrasp_common.core.errors import InvalidInputError, RegraspError
+from regrasp_common.core.kinematics import Kinematics
+from regrasp_common.core.object_model import load_object
+from regrasp_common.core.robot_model import build_robot_model
+from regrasp_common.core.se3 import Pose
+from regrasp_common.ros_env import ensure_loopback
+from regrasp_common.ros_params import declare
+from regrasp_common.ros_status import StatusReporter
+from regrasp_interfaces.action import PlanGrasp
+from regrasp_interfaces.srv import PlanRetreat
+
+from regrasp_planner.core.belief import PlanningBelief, covariance_from_hypotheses
+from regrasp_planner.core.config import STRATEGY_MODES, PlannerConfig
+from regrasp_planner.core.planner import GraspPlanner, PlanResult, joined
+
+_WAIT_STEP = 0.02  # [s] wall, polling for a fresh belief
 
 
-def main(argv: list[str] | None = None) -> int:
-    print("planner_node is not implemented yet", file=sys.stderr)
-    return 1
+class PlannerNode(Node):  # type: ignore[misc]
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(names.PLANNER_NODE, **kwargs)
+        self.config = self._declare_parameters()
+        self.robot = build_robot_model()
+        self.kinematics = Kinematics(self.robot)
+        self.status = StatusReporter(self)
+        self.status.ok("starting: building the roadmap")
+        self.planner = GraspPlanner(self.kinematics, load_object(self.p_object), config=self.config)
+        self._plan_lock = threading.Lock()
+        self._belief_lock = threading.Lock()
+        self._hypotheses: list[Pose] | None = None
+        self._hypotheses_stamp = -1.0
+        self._covariance: np.ndarray | None = None
+        self._rejected: str | None = None
+        """Why the latest hypotheses message was refused (None if it was accepted)."""
+
+        latched = ReentrantCallbackGroup()
+        self.create_subscription(PoseArray, names.BELIEF_HYPOTHESES, self._on_hypotheses, qos.LATCHED,
+                                 callback_group=latched)
+        self.create_subscription(PoseWithCovarianceStamped, names.BELIEF_ESTIMATE, self._on_estimate, qos.LATCHED,
+                                 callback_group=latched)
+        self._pub_trajectory = self.create_publisher(JointTrajectory, names.PLANNER_TRAJECTORY, qos.LATCHED)
+        self._pub_markers = self.create_publisher(MarkerArray, names.MARKERS, 10)
+        planning = MutuallyExclusiveCallbackGroup()
+        self._action = ActionServer(self, PlanGrasp, names.PLAN_GRASP, execute_callback=self._plan_grasp,
+                                    goal_callback=lambda _goal: GoalResponse.ACCEPT,
+                                    cancel_callback=lambda _handle: CancelResponse.REJECT,
+                                    callback_group=planning)
+        self.create_service(PlanRetreat, names.PLAN_RETREAT, self._plan_retreat,
+                            callback_group=MutuallyExclusiveCallbackGroup())
+        self.status.ok("ready: waiting for a belief", roadmap_samples=int(self.planner.roadmap_arm.shape[0]))
+
+    # -- parameters ---------------------------------------------------------------------
+    def _declare_parameters(self) -> PlannerConfig:
+        d = PlannerConfig()
+
+        def p(name: str, default: Any, description: str, value_range: tuple[float, float] | None = None) -> Any:
+            return declare(self, name, default, description, value_range=value_range, read_only=True)
+
+        self.p_object = p("object", "mug", "Shipped object name or a path to an object.yaml/mesh")
+        return PlannerConfig(
+            alpha=p("alpha", d.alpha, "Weight of d_bound (times J-bar in regrasp_ig)", (1e-6, 1e3)),
+            beta=p("beta", d.beta, "Weight of the goal distance d / d_A (A* heuristic)", (1e-6, 1e3)),
+            gamma=p("gamma", d.gamma, "Weight of the joint-limit penalty d_cfg", (0.0, 1e3)),
+            zeta=p("zeta", d.zeta, "psi = zeta*d_SE3 + (1-zeta)*|x-x'|", (1e-3, 0.999)),
+            rho=p("rho", d.rho, "Metres per radian of palm rotation in SE(3) distances [m/rad]", (1e-4, 10.0)),
+            r_l=p("r_l", d.r_l, "Largest palm translation along an edge [m]", (1e-3, 5.0)),
+            r_a=p("r_a", d.r_a, "SE(3) ball: 1-|<q,q'>| <= r_a^2 along an edge", (1e-3, 0.999)),
+            r=p("r", d.r, "Largest joint-space step along an edge [rad]", (1e-3, 20.0)),
+            k=p("k", d.k, "Hypotheses used at most (p1 first)", (1, 100)),
+            arm_nodes=p("arm_nodes", d.arm_nodes, "Persistent 7-D arm roadmap samples", (10, 100000)),
+            goal_region_nodes=p("goal_region_nodes", d.goal_region_nodes,
+                                "Per-plan samples around the pre-grasp, the corridor and the descent", (0, 100000)),
+            goal_region_sigma=p("goal_region_sigma", d.goal_region_sigma,
+                                "Std of the pre-grasp/corridor samples per arm joint [rad]", (1e-3, 3.0)),
+            informative_sigma=p("informative_sigma", d.informative_sigma,
+                                "Std of the samples along the descent per arm joint [rad]", (1e-3, 3.0)),
+            k_nearest=p("k_nearest", d.k_nearest, "Neighbours connected per roadmap node", (2, 200)),
+            tube_nodes=p("tube_nodes", d.tube_nodes, "Full 21-DoF samples in the tube around the arm path",
+                         (0, 100000)),
+            tube_radius=p("tube_radius", d.tube_radius, "Tube std per arm joint [rad]", (1e-3, 3.0)),
+            tube_hand_sigma=p("tube_hand_sigma", d.tube_hand_sigma, "Tube std per hand joint [rad]", (0.0, 3.0)),
+            smoothing_iterations=p("smoothing_iterations", d.smoothing_iterations, "Shortcut attempts",
+                                   (0, 100000)),
+            final_descent=p("final_descent", d.final_descent,
+                            "Fixed straight entry into the pre-grasp [m]", (0.0, 1.0)),
+            time_budget=p("time_budget", d.time_budget, "Default planning budget [s] (goal time_budget = 0)",
+                          (0.01, 600.0)),
+            seed=p("seed", d.seed, "Seed of the roadmap samples", (0, 2**31 - 1)),
+            mahalanobis_factor=p("mahalanobis_factor", d.mahalanobis_factor,
+                                 "Std added to each covariance axis before d_A [m, rad]", (0.0, 10.0)),
+            lift_height=p("lift_height", d.lift_height, "Default retreat lift [m]", (1e-3, 1.0)),
+            speed_scale=p("speed_scale", d.speed_scale, "Fraction of the velocity limits used", (1e-3, 1.0)),
+            table_margin=p("table_margin", d.table_margin, "Clearance from the table [m]", (0.0, 0.5)),
+        )
+
+    # -- belief -------------------------------------------------------------------------
+    def _on_hypotheses(self, msg: PoseArray) -> None:
+        stamp = cv.time_from_ros(msg.header.stamp)
+        try:
+            if msg.header.frame_id not in ("", names.WORLD_FRAME):
+                raise InvalidInputError(f"hypotheses in frame {msg.header.frame_id!r}, expected {names.WORLD_FRAME!r}")
+            if not msg.poses:
+                raise InvalidInputError("hypotheses message has no poses")
+            poses = cv.pose_array_from_ros(msg)
+        except InvalidInputError as exc:
+            with self._belief_lock:
+                self._rejected = str(exc)
+            self.status.error(f"rejected {names.BELIEF_HYPOTHESES}: {exc}")
+            return
+        with self._belief_lock:
+            self._hypotheses = poses
+            self._hypotheses_stamp = stamp
+            self._rejected = None
+        self.status.ok(f"belief: {len(poses)} hypotheses", hypotheses=len(poses), belief_stamp=stamp)
+
+    def _on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
+        try:
+            _, covariance = cv.pose_with_covariance_from_ros(msg)
+            diagonal = np.diag(covariance).copy()
+            if not (np.all(np.isfinite(diagonal)) and np.all(diagonal >= 0)):
+                raise InvalidInputError("covariance diagonal must be finite and non-negative")
+        except InvalidInputError as exc:
+            self.status.error(f"rejected {names.BELIEF_ESTIMATE}: {exc}")
+            return
+        with self._belief_lock:
+            self._covariance = diagonal
+
+    def _belief(self, min_stamp: float, deadline: float) -> PlanningBelief:
+        """The latest belief (stamped >= ``min_stamp`` if > 0), waiting until ``deadline`` (wall)."""
+        while True:
+            with self._belief_lock:
+                hypotheses, stamp = self._hypotheses, self._hypotheses_stamp
+                covariance, rejected = self._covariance, self._rejected
+            fresh = hypotheses is not None and (min_stamp <= 0 or stamp >= min_stamp)
+            if fresh and rejected is None:
+                break
+            if time.monotonic() > deadline or not self.context.ok():
+                if rejected is not None:
+                    raise InvalidInputError(f"the latest {names.BELIEF_HYPOTHESES} was invalid: {rejected}")
+                if hypotheses is None:
+                    raise InvalidInputError(f"no belief yet (nothing on {names.BELIEF_HYPOTHESES})")
+                raise InvalidInputError(f"time budget exceeded waiting for hypotheses stamped >= {min_stamp:.3f} s "
+                                        f"(latest {stamp:.3f} s)")
+            time.sleep(_WAIT_STEP)
+        assert hypotheses is not None
+        if covariance is None:
+            covariance = covariance_from_hypotheses(hypotheses)
+        return PlanningBelief(tuple(hypotheses), covariance, stamp)
+
+    # -- plan_grasp ---------------------------------------------------------------------
+    def _plan_grasp(self, goal_handle: Any) -> PlanGrasp.Result:
+        request = goal_handle.request
+        t0 = time.monotonic()
+        with self._plan_lock:
+            try:
+                mode = STRATEGY_MODES.get(request.strategy)
+                if mode is None:
+                    raise InvalidInputError(f"unknown strategy {request.strategy!r} (known: {sorted(STRATEGY_MODES)})")
+                budget = float(request.time_budget) if request.time_budget > 0 else self.config.time_budget
+                if not np.isfinite(budget):
+                    raise InvalidInputError("time_budget must be finite")
+                start = self._start(request.start)
+                belief = self._belief(cv.time_from_ros(request.belief_min_stamp), t0 + budget)
+            except InvalidInputError as exc:
+                return self._fail(goal_handle, f"plan_grasp refused: {exc}", time.monotonic() - t0)
+
+            def progress(phase: str) -> None:
+                goal_handle.publish_feedback(PlanGrasp.Feedback(phase=phase, elapsed=time.monotonic() - t0))
+
+            remaining = max(budget - (time.monotonic() - t0), 1e-3)
+            result = self.planner.plan_grasp(start, belief, mode, time_budget=remaining, progress=progress)
+        elapsed = time.monotonic() - t0
+        if not result.success:
+            return self._fail(goal_handle, f"plan_grasp failed ({request.strategy}): {result.message}", elapsed)
+        assert result.approach is not None and result.grasp is not None and result.target_pose is not None
+        header = Header(stamp=self.get_clock().now().to_msg(), frame_id=names.WORLD_FRAME)
+        self._pub_trajectory.publish(cv.trajectory_to_ros(joined(result.approach, result.grasp), header))
+        self._publish_markers(result, header)
+        costs = dict(result.costs)
+        self.status.ok(f"planned {request.strategy} in {elapsed:.3f} s", plan_time=round(elapsed, 4),
+                       strategy=request.strategy, **{k: round(v, 4) for k, v in costs.items()})
+        goal_handle.succeed()
+        return PlanGrasp.Result(success=True, message=result.message,
+                                approach=cv.trajectory_to_ros(result.approach, header),
+                                grasp=cv.trajectory_to_ros(result.grasp, header),
+                                target_pose=cv.pose_to_ros(result.target_pose), plan_time=elapsed,
+                                cost_names=list(costs), cost_values=[float(v) for v in costs.values()])
+
+    def _start(self, state: Any) -> np.ndarray:
+        if len(state.name) != self.robot.num_joints:
+            raise InvalidInputError(f"start has {len(state.name)} joints, expected {self.robot.num_joints}")
+        return cv.joint_positions_from_ros(state, self.robot.joint_names)
+
+    def _fail(self, goal_handle: Any, message: str, elapsed: float) -> PlanGrasp.Result:
+        self.status.error(message, plan_time=round(elapsed, 4))
+        goal_handle.abort()
+        return PlanGrasp.Result(success=False, message=message, plan_time=elapsed)
+
+    def _publish_markers(self, result: PlanResult, header: Header) -> None:
+        markers = MarkerArray()
+        if result.roadmap_edges.size:
+            markers.markers.append(cv.line_marker_to_ros("planner", 0, result.roadmap_edges.reshape(-1, 3), header,
+                                                         strip=False, rgba=(0.6, 0.6, 0.6, 0.4), width=0.002))
+        if result.palm_path.shape[0] >= 2:
+            markers.markers.append(cv.line_marker_to_ros("planner", 1, result.palm_path, header, strip=True,
+                                                         rgba=(0.1, 0.8, 0.2, 1.0), width=0.006))
+        self._pub_markers.publish(markers)
+
+    # -- plan_retreat -------------------------------------------------------------------
+    def _plan_retreat(self, request: PlanRetreat.Request, response: PlanRetreat.Response) -> PlanRetreat.Response:
+        try:
+            start = self._start(request.start)
+            lift = float(request.lift_height) if request.lift_height > 0 else self.config.lift_height
+            with self._belief_lock:
+                hypotheses, covariance = self._hypotheses, self._covariance
+            belief = None
+            if hypotheses is not None:
+                belief = PlanningBelief(tuple(hypotheses), covariance if covariance is not None else np.zeros(6))
+        except (InvalidInputError, RegraspError) as exc:
+            self.status.error(f"plan_retreat refused: {exc}")
+            response.success, response.message = False, f"refused: {exc}"
+            return response
+        with self._plan_lock:
+            result = self.planner.plan_retreat(start, belief, lift_height=lift)
+        response.success, response.message = result.success, result.message
+        if not result.success or result.approach is None:
+            self.status.error(f"plan_retreat failed: {result.message}")
+            return response
+        header = Header(stamp=self.get_clock().now().to_msg(), frame_id=names.WORLD_FRAME)
+        response.trajectory = cv.trajectory_to_ros(result.approach, header)
+        self.status.ok(f"retreat planned in {result.plan_time:.3f} s", retreat_time=round(result.plan_time, 4))
+        return response
+
+
+def main(argv: list[str] | None = None) -> None:
+    ensure_loopback()
+    rclpy.init(args=argv)
+    node = None
+    executor = MultiThreadedExecutor(num_threads=4)
+    try:
+        node = PlannerNode()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

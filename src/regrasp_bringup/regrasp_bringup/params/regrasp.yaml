@@ -45,6 +45,32 @@ belief:
 planner:
   ros__parameters:
     use_sim_time: true
+    object: mug
+    alpha: 1.0
+    beta: 1.0
+    gamma: 0.2
+    zeta: 0.5
+    rho: 0.1
+    r_l: 0.25
+    r_a: 0.5
+    r: 1.2
+    k: 5
+    arm_nodes: 1000
+    goal_region_nodes: 200
+    goal_region_sigma: 0.25
+    informative_sigma: 0.04
+    k_nearest: 12
+    tube_nodes: 250
+    tube_radius: 0.12
+    tube_hand_sigma: 0.15
+    smoothing_iterations: 60
+    final_descent: 0.03
+    time_budget: 5.0
+    seed: 0
+    mahalanobis_factor: 0.01
+    lift_height: 0.2
+    speed_scale: 0.5
+    table_margin: 0.01
 orchestrator:
   ros__parameters:
     use_sim_time: true

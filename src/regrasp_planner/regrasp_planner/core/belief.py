@@ -47,3 +47,19 @@ class PlanningBelief:
     def point(cls, pose: Pose) -> PlanningBelief:
         """A belief that is certain of ``pose``."""
         return cls((pose,), np.zeros(6))
+
+
+def covariance_from_hypotheses(hypotheses: tuple[Pose, ...] | list[Pose]) -> FloatArray:
+    """Diagonal (6,) of the hypotheses' spread about p1 (positions [m²], rotation vectors [rad²]).
+
+    The paper's A ("the diagonal covariance matrix of our sampled states"); the planner uses it
+    when no belief estimate has arrived.
+    """
+    if not hypotheses:
+        raise InvalidInputError("no hypotheses")
+    p1 = hypotheses[0]
+    positions = np.array([p.position for p in hypotheses])
+    rotations = np.array([(p.rotation * p1.rotation.inv()).as_rotvec() for p in hypotheses])
+    if len(hypotheses) < 2:
+        return np.zeros(6)
+    return np.concatenate([np.var(positions, axis=0), np.mean(rotations ** 2, axis=0)])

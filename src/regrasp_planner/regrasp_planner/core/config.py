@@ -65,7 +65,7 @@ class PlannerConfig:
     """Random shortcut attempts after the search."""
     resolution: float = 0.03
     """Largest joint step between collision-checked samples of an edge [rad]."""
-    cost_resolution: float = 0.1
+    cost_resolution: float = 0.2
     """Largest joint step between the points a path cost is evaluated at (smoothing, J̄ stats) [rad]."""
     table_margin: float = 0.01
     """Clearance kept from the table plane z = 0 [m]."""

@@ -51,7 +51,7 @@ from regrasp_planner.core.search import BudgetExceeded, EdgeMemo, knn_graph, laz
 _LOG = logging.getLogger(__name__)
 _DESCENT_STEPS = 10
 _LIFT_STEPS = 10
-_GOAL_IK_ATTEMPTS = 6
+_GOAL_IK_ATTEMPTS = 4
 _TUBE_SPACING = 0.15  # [rad] spacing of the arm-path waypoints the tube is built around
 _MARKER_EDGES = 300
 
@@ -477,40 +477,59 @@ class GraspPlanner:
 
     # ------------------------------------------------------------------ smoothing, statistics
 
-    def path_cost(self, path: FloatArray, belief: PlanningBelief | None, mode: str) -> float:
-        """Σ over the waypoint edges of the mode's A* edge cost α·[J̄(x, x')]·d_bound(x, x') + γ·d_cfg(x').
-
-        The same cost model the search uses (an edge outside the d_bound balls costs +∞,
-        J̄ is averaged along each edge), so smoothing compares a shortcut with the detour it
-        replaces on the search's terms.
+    def edge_costs_between(self, qa: FloatArray, qb: FloatArray, belief: PlanningBelief | None,
+                           mode: str) -> FloatArray:
+        """Edge costs (E,) of straight edges qa -> qb (E, 21) under ``mode``, as the search defines them:
+        α·[J̄(x, x')]·d_bound(x, x') + γ·d_cfg(x') (+∞ outside the d_bound balls; J̄ averaged along the edge).
         """
+        qa, qb = np.asarray(qa, dtype=np.float64), np.asarray(qb, dtype=np.float64)
+        if qa.shape[0] == 0:
+            return np.zeros(0)
+        pa, pb = self.costs.palm_poses(qa), self.costs.palm_poses(qb)
+        jbar = self.costs.edge_jbar(qa, qb, belief) if (mode == MODE_IG and belief is not None) \
+            else np.ones(qa.shape[0])
+        d_cfg = self.costs.node_terms(qb, None, palm_subset(pb, slice(0, 1)), MODE_PLAIN).d_cfg
+        return self.costs.edge_costs(self.costs.d_bound(qa, qb, pa, pb), jbar, d_cfg, mode)
+
+    def path_cost(self, path: FloatArray, belief: PlanningBelief | None, mode: str) -> float:
+        """The path's cost under ``mode``: Σ of its waypoint edges' ``edge_costs_between``."""
         path = np.asarray(path, dtype=np.float64)
-        if path.shape[0] < 2:
-            return 0.0
-        palm = self.costs.palm_poses(path)
-        jbar = self.costs.edge_jbar(path[:-1], path[1:], belief) if (mode == MODE_IG and belief is not None) \
-            else np.ones(path.shape[0] - 1)
-        d_cfg = self.costs.node_terms(path[1:], None, palm_subset(palm, slice(0, 1)), MODE_PLAIN).d_cfg
-        bound = self.costs.d_bound(path[:-1], path[1:], palm_subset(palm, slice(0, -1)),
-                                   palm_subset(palm, slice(1, None)))
-        return float(np.sum(self.costs.edge_costs(bound, jbar, d_cfg, mode)))
+        return float(np.sum(self.edge_costs_between(path[:-1], path[1:], belief, mode)))
 
     def _smooth(self, path: FloatArray, belief: PlanningBelief, p1: Pose, mode: str,
                 rng: np.random.Generator, deadline: float) -> FloatArray:
-        current = [row for row in path]
-        for _ in range(self.config.smoothing_iterations):
-            if len(current) < 3 or time.monotonic() > deadline:
-                break
-            i = int(rng.integers(0, len(current) - 2))
-            j = int(rng.integers(i + 2, len(current)))
-            old = np.array(current[i:j + 1])
-            new = np.stack([current[i], current[j]])
-            if self.path_cost(new, belief, mode) > self.path_cost(old, belief, mode):
+        """Random shortcuts, each accepted only if collision-free and not costlier under ``mode``.
+
+        Candidates are drawn and evaluated in batches; per batch, non-overlapping winners are
+        applied, largest saving first.
+        """
+        current = np.asarray(path, dtype=np.float64)
+        edge_cost = self.edge_costs_between(current[:-1], current[1:], belief, mode)
+        remaining = self.config.smoothing_iterations
+        while remaining > 0 and current.shape[0] >= 3 and time.monotonic() <= deadline:
+            batch = min(remaining, 15)
+            remaining -= batch
+            n = current.shape[0]
+            i = rng.integers(0, n - 2, size=batch)
+            j = np.minimum(n - 1, i + 2 + (rng.random(batch) * (n - 2 - i)).astype(np.int64))
+            pairs = np.unique(np.stack([i, j], axis=1), axis=0)
+            i, j = pairs[:, 0], pairs[:, 1]
+            new_cost = self.edge_costs_between(current[i], current[j], belief, mode)
+            cumulative = np.concatenate([[0.0], np.cumsum(edge_cost)])
+            saving = (cumulative[j] - cumulative[i]) - new_cost
+            ok = np.isfinite(new_cost) & (saving >= 0.0)
+            if not np.any(ok):
                 continue
-            if not self.checker.path_free(new, p1, resolution=self.config.resolution):
-                continue
-            current = current[:i + 1] + current[j:]
-        return np.array(current)
+            i, j, new_cost, saving = i[ok], j[ok], new_cost[ok], saving[ok]
+            free, _ = self.checker.edges_free(current[i], current[j], p1, resolution=self.config.resolution)
+            taken: list[tuple[int, int, float]] = []
+            for k in np.argsort(-saving):
+                if free[k] and all(j[k] <= a or i[k] >= b for a, b, _ in taken):
+                    taken.append((int(i[k]), int(j[k]), float(new_cost[k])))
+            for a, b, cost in sorted(taken, reverse=True):
+                current = np.concatenate([current[:a + 1], current[b:]])
+                edge_cost = np.concatenate([edge_cost[:a], [cost], edge_cost[b:]])
+        return current
 
     def _statistics(self, approach: FloatArray, q0: FloatArray, belief: PlanningBelief, mode: str,
                     goal_palm: PalmPoses) -> tuple[dict[str, float], FloatArray]:
@@ -534,3 +553,11 @@ class GraspPlanner:
             "waypoints": float(approach.shape[0]),
         }
         return costs, palm.positions
+
+
+def joined(first: Trajectory, second: Trajectory) -> Trajectory:
+    """``second`` appended after ``first`` (its first point, the same configuration, dropped)."""
+    if first.joint_names != second.joint_names:
+        raise InvalidInputError("joined trajectories need the same joints")
+    times = np.concatenate([first.times, first.duration + second.times[1:]])
+    return Trajectory(first.joint_names, times, np.concatenate([first.positions, second.positions[1:]]))
