@@ -155,7 +155,7 @@ def pose_distance_sq(p_a: FloatArray, q_a: FloatArray, p_b: FloatArray, q_b: Flo
 
 
 def kernel_mode(particles: ParticleSet, *, position_bandwidth: float, rotation_bandwidth: float,
-                max_candidates: int = 400, rng: np.random.Generator) -> int:
+                max_candidates: int = 200, rng: np.random.Generator) -> int:
     """Index of the particle with the highest weighted kernel density (the belief's mode).
 
     Candidates are the heaviest ``max_candidates`` particles (random ones among equal
