@@ -121,7 +121,10 @@ def test_empty_study_and_missing_belief_trial(tmp_path: Path) -> None:
     _study(tmp_path / "s", trials=2, strategies=("regrasp",))
     text = write_report(tmp_path / "s", belief_trial=99, resamples=200).read_text()
     assert "trial 99 has no logged belief" in text
-    assert "**Missing strategies:** single, regrasp_ig" in text
+    assert "Not part of this study: single, regrasp_ig" in text and "Missing strategies" not in text
+    store = TrialStore(tmp_path / "s")
+    store.write_meta(store.read_meta() | {"strategies": list(STRATEGIES)})
+    assert "**Missing strategies:** single, regrasp_ig" in write_report(tmp_path / "s", resamples=200).read_text()
 
 
 def test_default_belief_trial_is_the_first_ig_trial_with_two_iterations(tmp_path: Path) -> None:

@@ -87,6 +87,8 @@ def test_pairs_with_zero_iterations_are_excluded() -> None:
     pairs = paired_iterations(records)
     assert pairs.trials == (0,) and pairs.excluded == (1, 2)
     assert pairs.a.tolist() == [3.0] and pairs.b.tolist() == [1.0]
+    only_excluded = wilcoxon_iterations(_paired_records([0, 2], [1, 0]))
+    assert only_excluded.n == 0 and only_excluded.n_excluded == 2 and "excluded" in only_excluded.note
 
 
 def test_bootstrap_ratio_contains_the_point_estimate_and_is_seeded() -> None:

@@ -129,14 +129,25 @@ def _header(meta: Mapping[str, Any], meta_note: str, out_dir: Path) -> str:
     return "\n".join(lines + _parameters(meta))
 
 
-def _missing(records: Sequence[Record]) -> str:
+def _requested(meta: Mapping[str, Any]) -> tuple[str, ...]:
+    """The strategies the study asked for (meta.json), else all of :data:`STRATEGIES`."""
+    value = meta.get("strategies")
+    if isinstance(value, list) and value and all(isinstance(v, str) for v in value):
+        return tuple(value)
+    return STRATEGIES
+
+
+def _missing(records: Sequence[Record], requested: tuple[str, ...]) -> str:
     groups = by_strategy(records)
     lines = ["## Data", "", f"{len(records)} records, {len({int(r['trial']) for r in records})} trials, "
              f"strategies: {', '.join(f'{s} ({len(g)})' for s, g in groups.items()) or 'none'}."]
-    absent = [s for s in STRATEGIES if s not in groups]
+    absent = [s for s in requested if s not in groups]
     if absent:
         lines.append(f"- **Missing strategies:** {', '.join(absent)} — "
                      "their rows, tests and targets are not measured.")
+    unrequested = [s for s in STRATEGIES if s not in requested and s not in groups]
+    if unrequested:
+        lines.append(f"- Not part of this study: {', '.join(unrequested)} (their figures are not measured).")
     trials: dict[int, set[str]] = {}
     for record in records:
         trials.setdefault(int(record["trial"]), set()).add(str(record["strategy"]))
@@ -420,7 +431,7 @@ def write_report(out_dir: str | os.PathLike[str], *, belief_trial: int | None = 
     checks = target_checks(records, summaries, ratio)
     sections = [
         _header(meta, meta_note, out),
-        _missing(records),
+        _missing(records, _requested(meta)),
         _targets(checks),
         _aggregates(summaries),
         _paired(wilcoxon, ratio, cap),

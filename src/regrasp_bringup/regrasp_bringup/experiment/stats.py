@@ -144,6 +144,13 @@ def paired_iterations(records: Iterable[Record], *, a: str = "regrasp", b: str =
     )
 
 
+def _no_pairs_note(pairs: PairedIterations) -> str:
+    if pairs.excluded:
+        return (f"all {len(pairs.excluded)} trials with both {pairs.strategy_a} and {pairs.strategy_b} are excluded "
+                "(a side failed before its first plan)")
+    return f"no trial has both {pairs.strategy_a} and {pairs.strategy_b}"
+
+
 @dataclass(frozen=True)
 class WilcoxonResult:
     """Paired Wilcoxon signed-rank test of iterations, differences ``a − b`` per trial."""
@@ -182,7 +189,7 @@ def wilcoxon_iterations(records: Iterable[Record], *, a: str = "regrasp", b: str
     base = dict(strategy_a=a, strategy_b=b, n=n, n_nonzero=nonzero, n_excluded=len(pairs.excluded))
     if n == 0:
         return WilcoxonResult(**base, statistic=math.nan, p_value=math.nan, median_difference=math.nan,
-                              mean_difference=math.nan, note=f"no trial has both {a} and {b}")
+                              mean_difference=math.nan, note=_no_pairs_note(pairs))
     median_diff, mean_diff = float(np.median(diff)), float(np.mean(diff))
     if nonzero == 0:
         return WilcoxonResult(**base, statistic=0.0, p_value=1.0, median_difference=median_diff,
@@ -243,7 +250,7 @@ def iteration_ratio(
     base = dict(numerator=numerator, denominator=denominator, n=n, confidence=confidence, resamples=resamples)
     if n == 0:
         return RatioEstimate(**base, ratio=math.nan, low=math.nan, high=math.nan, method="none",
-                             note=f"no trial has both {numerator} and {denominator}")
+                             note=_no_pairs_note(pairs))
     ratio = float(_ratio_of_means(pairs.a, pairs.b))
     if n < 2:
         return RatioEstimate(**base, ratio=ratio, low=math.nan, high=math.nan, method="none",
