@@ -1,0 +1,247 @@
+"""perception_node in-process with the sim node (rclpy executors): the service, latched outputs,
+runtime parameters and bad input.
+
+Follows rclpy's test_executor.py pattern: a per-test-module Context and MultiThreadedExecutor,
+a client node, spin in a thread, deadlines on every wait.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseArray
+from rcl_interfaces.srv import SetParameters
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.parameter import Parameter
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import Float64MultiArray, Header
+
+from regrasp_common import conversions as cv
+from regrasp_common import names, qos
+from regrasp_common.core.se3 import Pose
+from regrasp_interfaces.srv import SamplePoses, SetupTrial
+from regrasp_perception.core.extrinsic import DEFAULT_CAMERA_QUAT_XYZW, DEFAULT_CAMERA_XYZ
+from regrasp_perception.node import PerceptionNode
+from regrasp_sim.node import SimNode
+
+FITS = 10
+
+
+class Harness:
+    def __init__(self, *, with_sim: bool, cloud_wait: float) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.nodes: list[Any] = []
+        self.sim = None
+        if with_sim:  # no idle frames: a cloud only after each setup_trial, so tests control the input
+            self.sim = SimNode(context=self.context, parameter_overrides=[Parameter("camera_rate", value=0.0)])
+            self.nodes.append(self.sim)
+        self.perception = PerceptionNode(context=self.context, parameter_overrides=[
+            Parameter("cloud_wait_timeout", value=cloud_wait), Parameter("num_fits", value=FITS)])
+        self.client = rclpy.create_node("perception_test_client", context=self.context)
+        self.nodes += [self.perception, self.client]
+        for node in self.nodes:
+            self.executor.add_node(node)
+        self.samples: list[PoseArray] = []
+        self.scores: list[Float64MultiArray] = []
+        self.status: list[DiagnosticArray] = []
+        self.clouds: list[PointCloud2] = []
+        self.client.create_subscription(PoseArray, names.POSE_SAMPLES, self.samples.append, qos.LATCHED)
+        self.client.create_subscription(Float64MultiArray, names.POSE_SAMPLE_SCORES, self.scores.append, qos.LATCHED)
+        self.client.create_subscription(DiagnosticArray, names.status_topic(names.PERCEPTION_NODE),
+                                        self.status.append, qos.LATCHED)
+        self.client.create_subscription(PointCloud2, names.DEPTH_POINTS, self.clouds.append, qos.SENSOR)
+        self.cloud_pub = self.client.create_publisher(PointCloud2, names.DEPTH_POINTS, qos.SENSOR)
+        self.sample_client = self.client.create_client(SamplePoses, names.PERCEPTION_SAMPLE)
+        self.param_client = self.client.create_client(SetParameters, f"/{names.PERCEPTION_NODE}/set_parameters")
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+
+    def wait_for(self, predicate: Any, timeout: float = 20.0, what: str = "condition") -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            time.sleep(0.02)
+        raise AssertionError(f"timed out waiting for {what}")
+
+    def result(self, future: Any, timeout: float = 60.0) -> Any:
+        self.wait_for(future.done, timeout, "a future")
+        return future.result()
+
+    def sample(self, min_stamp: Time | None = None, **fields: Any) -> SamplePoses.Response:
+        assert self.sample_client.wait_for_service(timeout_sec=10.0)
+        request = SamplePoses.Request(min_cloud_stamp=min_stamp or Time(), **fields)
+        return self.result(self.sample_client.call_async(request))
+
+    def set_params(self, *params: Parameter) -> Any:
+        assert self.param_client.wait_for_service(timeout_sec=10.0)
+        request = SetParameters.Request(parameters=[p.to_parameter_msg() for p in params])
+        return self.result(self.param_client.call_async(request)).results
+
+    def setup_trial(self, pose: Pose) -> Time:
+        client = self.client.create_client(SetupTrial, names.SIM_SETUP_TRIAL)
+        assert client.wait_for_service(timeout_sec=10.0)
+        count = len(self.clouds)
+        response = self.result(client.call_async(SetupTrial.Request(
+            object_name="mug", object_pose=cv.pose_to_ros(pose), depth_noise_std=0.001, seed=1)))
+        assert response.success, response.message
+        self.wait_for(lambda: len(self.clouds) > count, what="the set-up's depth cloud")
+        return self.clouds[-1].header.stamp
+
+    def last_status(self) -> DiagnosticStatus:
+        self.wait_for(lambda: self.status, what="a status")
+        return self.status[-1].status[0]
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        for node in self.nodes:
+            node.destroy_node()
+        self.context.try_shutdown()
+
+
+@pytest.fixture(scope="module")
+def harness() -> Iterator[Harness]:
+    h = Harness(with_sim=True, cloud_wait=3.0)
+    yield h
+    h.close()
+
+
+def _truth(x: float, y: float, yaw: float) -> Pose:
+    return Pose(np.array([x, y, 0.0]), np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)]))
+
+
+# First in the file: it runs before the module's sim harness exists, so no other
+# 'perception' node shares the domain (latched topics would cross the contexts).
+def test_missing_camera_info_and_missing_cloud_are_reported() -> None:
+    h = Harness(with_sim=False, cloud_wait=0.5)
+    try:
+        response = h.sample()
+        assert not response.success and "no depth cloud received" in response.message
+        cloud = _cloud(np.random.default_rng(1).normal([0, 0, 1.0], 0.1, size=(500, 3)), 5.0)
+        h.cloud_pub.publish(cloud)
+        response = h.sample(cv.time_to_ros(5.0))
+        assert not response.success and "no camera_info" in response.message
+        status = h.last_status()
+        assert status.level == DiagnosticStatus.ERROR and "camera_info" in status.message
+        assert not h.samples
+    finally:
+        h.close()
+
+
+def test_sample_service_fits_the_sim_cloud_and_latches(harness: Harness) -> None:
+    h = harness
+    truth = _truth(0.62, 0.03, 0.3)
+    stamp = h.setup_trial(truth)
+    response = h.sample(stamp, seed=7)
+    assert response.success, response.message
+    assert len(response.poses.poses) == FITS == len(response.scores)
+    assert response.poses.header.frame_id == names.WORLD_FRAME
+    scores = np.array(response.scores)
+    assert np.all((scores >= 0) & (scores <= 1)) and np.all(np.diff(scores) <= 0)
+    best = cv.pose_from_ros(response.poses.poses[0])
+    assert best.translation_distance(truth) < 0.01
+    assert response.cluster_points > 200 and response.fit_time > 0
+    h.wait_for(lambda: h.samples and len(h.samples[-1].poses) == FITS and h.scores, what="latched samples")
+    assert list(h.scores[-1].data) == list(response.scores)
+    assert cv.pose_from_ros(h.samples[-1].poses[0]).translation_distance(best) < 1e-9
+    status = h.last_status()
+    assert status.level == DiagnosticStatus.OK
+    assert {"fits", "cluster_points", "fit_time_s", "score_spread", "position_spread_m"} <= {v.key for v in status.values}
+    again = h.sample(stamp, num_fits=3, seed=7)  # a seeded request is repeatable
+    assert len(again.poses.poses) == 3
+
+
+def _cloud(points: np.ndarray, stamp_s: float, frame: str = names.CAMERA_OPTICAL_FRAME) -> PointCloud2:
+    return cv.points_to_ros(points, Header(stamp=cv.time_to_ros(stamp_s), frame_id=frame))
+
+
+def _fieldless(stamp_s: float) -> PointCloud2:
+    msg = _cloud(np.zeros((10, 3)), stamp_s)
+    msg.fields = [PointField(name="intensity", offset=0, datatype=PointField.FLOAT32, count=1)]
+    return msg
+
+
+@pytest.mark.parametrize("kind, reason", [
+    ("empty", "empty"),
+    ("nan", "no finite point"),
+    ("frame", "expected 'camera_depth_optical_frame'"),
+    ("fields", "lacks x, y, z"),
+])
+def test_bad_clouds_are_refused_and_nothing_is_published(harness: Harness, kind: str, reason: str) -> None:
+    h = harness
+    if h.perception._camera is None:  # camera_info comes with each set-up's frame
+        h.setup_trial(_truth(0.6, 0.0, 0.0))
+    h.wait_for(lambda: h.perception._camera is not None, what="camera_info")
+    stamp_s = 10_000.0 + time.monotonic() % 1000  # newer than any sim frame
+    msg = {"empty": lambda: _cloud(np.zeros((0, 3)), stamp_s),
+           "nan": lambda: _cloud(np.full((300, 3), np.nan), stamp_s),
+           "frame": lambda: _cloud(np.random.default_rng(0).normal(size=(300, 3)), stamp_s, frame="world"),
+           "fields": lambda: _fieldless(stamp_s)}[kind]()
+    published = len(h.samples)
+    h.cloud_pub.publish(msg)
+    response = h.sample(cv.time_to_ros(stamp_s))
+    assert not response.success
+    assert reason in response.message
+    assert len(response.poses.poses) == 0 and len(response.scores) == 0
+    status = h.last_status()
+    assert status.level == DiagnosticStatus.ERROR and reason in status.message
+    time.sleep(0.2)
+    assert len(h.samples) == published
+
+
+def test_no_object_above_the_table_is_refused(harness: Harness) -> None:
+    h = harness
+    stamp = h.setup_trial(_truth(3.0, 3.0, 0.0))  # off the table, out of view
+    published = len(h.samples)
+    response = h.sample(stamp)
+    assert not response.success and "no object above the table" in response.message
+    assert h.last_status().level == DiagnosticStatus.ERROR
+    assert len(h.samples) == published
+
+
+def test_stale_cloud_times_out_with_a_reason(harness: Harness) -> None:
+    response = harness.sample(cv.time_to_ros(1e9))
+    assert not response.success and "no depth cloud stamped at or after" in response.message
+
+
+def test_runtime_parameters_validate_and_take_effect(harness: Harness) -> None:
+    h = harness
+    bad = h.set_params(Parameter("camera_quat_xyzw", Parameter.Type.DOUBLE_ARRAY, [0.0, 0.0, 0.1, 0.1]))
+    assert not bad[0].successful and "norm" in bad[0].reason
+    bad = h.set_params(Parameter("camera_xyz", Parameter.Type.DOUBLE_ARRAY, [0.0, float("nan"), 0.0]))
+    assert not bad[0].successful and "finite" in bad[0].reason
+    assert not h.set_params(Parameter("object", Parameter.Type.STRING, "no_such_object"))[0].successful
+    assert h.perception._template.name == "mug"
+
+    truth = _truth(0.6, -0.02, 1.0)
+    stamp = h.setup_trial(truth)
+    offset = Pose(np.array([0.04, -0.02, 0.02]), Rotation.from_euler("z", 2.0, degrees=True).as_quat())
+    believed = offset @ Pose(np.array(DEFAULT_CAMERA_XYZ), np.array(DEFAULT_CAMERA_QUAT_XYZW))
+    try:
+        ok = h.set_params(Parameter("camera_xyz", Parameter.Type.DOUBLE_ARRAY, believed.position.tolist()),
+                          Parameter("camera_quat_xyzw", Parameter.Type.DOUBLE_ARRAY,
+                                    (2.0 * believed.quaternion).tolist()))  # normalised by the node
+        assert all(r.successful for r in ok)
+        response = h.sample(stamp, seed=3)
+        assert response.success, response.message
+        best = cv.pose_from_ros(response.poses.poses[0])
+        assert best.translation_distance(offset @ truth) < 0.01
+        assert best.translation_distance(truth) > 0.03
+    finally:
+        h.set_params(Parameter("camera_xyz", Parameter.Type.DOUBLE_ARRAY, list(DEFAULT_CAMERA_XYZ)),
+                     Parameter("camera_quat_xyzw", Parameter.Type.DOUBLE_ARRAY, list(DEFAULT_CAMERA_QUAT_XYZW)))
+    assert h.set_params(Parameter("object", Parameter.Type.STRING, "box"))[0].successful
+    assert h.perception._template.name == "box"
+    assert h.set_params(Parameter("object", Parameter.Type.STRING, "mug"))[0].successful
