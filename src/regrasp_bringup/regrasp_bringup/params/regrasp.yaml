@@ -18,6 +18,29 @@ sim:
 perception:
   ros__parameters:
     use_sim_time: true
+    object: mug
+    # Believed camera extrinsic (optical frame in world) = the sim's true mount;
+    # the orchestrator perturbs it per trial (set_parameters) to simulate miscalibration.
+    camera_xyz: [1.25, 0.45, 0.6]
+    camera_quat_xyzw: [0.4113424849960582, 0.7850752399900333, -0.41019733905736855, -0.21492410433014128]
+    num_fits: 50
+    cloud_wait_timeout: 5.0
+    voxel_size: 0.006
+    angle_bins: 15
+    max_bucket: 48
+    num_references: 120
+    references_per_fit: 20
+    clusters_per_fit: 2
+    upright_prior: true
+    max_tilt_deg: 25.0
+    workspace_min: [0.0, -0.8, -0.15]
+    workspace_max: [1.3, 0.8, 0.5]
+    plane_threshold: 0.004
+    min_height: 0.007
+    cluster_radius: 0.012
+    icp_iterations: 20
+    icp_max_distance: 0.015
+    inlier_threshold: 0.004
 belief:
   ros__parameters:
     use_sim_time: true
