@@ -53,7 +53,7 @@ belief:
     kernel_position_std: 0.02
     kernel_rotation_std: 0.05
     obs_eta: 1.0
-    obs_lambda: 100.0
+    obs_lambda: 200.0
     obs_d_max: 0.04
     obs_floor: 0.001
     obs_normal_test: false

@@ -101,18 +101,19 @@ class ObservationModel:
 
     Defaults (the paper gives none; docs/belief.md has the measurements): our distances
     are pad-to-surface (capsule phalanges of 9 mm radius), millimetres at a contact, so
-    the decay is set on that scale (λ = 100/m) instead of the authors' 1/m over 0.1 m,
+    the decay is set on that scale (λ = 200/m) instead of the authors' 1/m over 0.1 m,
     which is nearly flat over a hand's width and would make every reading uninformative.
     """
 
     eta: float = 1.0
     """Peak contact probability at the surface, in (0, 1]. 1: a torque guard fires on
-    every firm touch (0.9 and 200/m measured worse in the belief's seeded cases)."""
-    lam: float = 100.0
-    """Decay rate with distance [1/m]. 100/m: a pad 1 cm off reads contact with p ≈ 0.37·η."""
+    every firm touch (0.9 measured no better in the belief's seeded cases)."""
+    lam: float = 200.0
+    """Decay rate with distance [1/m]. 200/m: a link 5 mm off reads contact with p ≈ 0.37·η,
+    1 cm off 0.14·η (100/m and 50/m shrank the belief's error less; docs/belief.md)."""
     d_max: float = 0.04
-    """Distance beyond which a contact is impossible [m] (η·exp(−λ·d_max) ≈ 0.018: the
-    cut-off is almost continuous); well inside the fields' 0.12 m padding."""
+    """Distance beyond which a contact is impossible [m] (η·exp(−λ·d_max) ≈ 3e-4, below the
+    floor: the cut-off is continuous); well inside the fields' 0.12 m padding."""
     floor: float = 1e-3
     """Lower bound on p(y = 1) and on p(y = 0), so no single reading zeroes a hypothesis
     (one contradicted reading costs log(1e-3) ≈ −6.9)."""
