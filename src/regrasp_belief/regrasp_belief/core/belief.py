@@ -16,9 +16,9 @@ import logging
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
-from regrasp_common.core.contacts import SOURCE_ENVIRONMENT, TactileObservation
+from regrasp_common.core.contacts import TactileObservation
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.object_model import ObjectModel
 from regrasp_common.core.se3 import FloatArray, Pose
@@ -34,6 +34,7 @@ from regrasp_belief.core.likelihood import (
 from regrasp_belief.core.particles import ParticleSet, kernel_mode, perturb, resample, weighted_moments
 
 logger = logging.getLogger(__name__)
+BoolArray = NDArray[np.bool_]
 
 RESEED_ITERATIONS = 8
 """Projection steps that move re-seeded particles onto the contacts."""
@@ -207,7 +208,7 @@ class ParticleBelief:
 
     # -- update -------------------------------------------------------------------------
     def validate(self, observation: TactileObservation, stop_q: ArrayLike,
-                 swept_q: ArrayLike | None) -> tuple[tuple[str, ...], FloatArray, FloatArray, FloatArray]:
+                 swept_q: ArrayLike | None) -> tuple[tuple[str, ...], BoolArray, FloatArray, FloatArray]:
         """Checked (observed links, contact flags (L,), stop_q (21,), swept_q (M, 21))."""
         known = set(self.geometry.links)
         contact_links = [c.link for c in observation.contacts]
@@ -272,7 +273,7 @@ class ParticleBelief:
         return UpdateOutcome(True, reason, ess, resampled=resampled, max_log_likelihood=best,
                              swept_rejected=int(swept_hits))
 
-    def _log_likelihood(self, particles: ParticleSet, observed: tuple[str, ...], flags: FloatArray,
+    def _log_likelihood(self, particles: ParticleSet, observed: tuple[str, ...], flags: BoolArray,
                         q: FloatArray, path: FloatArray | None) -> tuple[FloatArray, int, bool]:
         """Log-likelihood (N,), swept-path hits, and whether some particle explains the
         reading (every contact within d_max of it, log-likelihood above the degeneracy bound)."""
@@ -297,7 +298,7 @@ class ParticleBelief:
         explained = explained and bool(np.max(ll) >= self.config.degeneracy_log_likelihood)
         return ll, hits, explained
 
-    def _recover(self, particles: ParticleSet, observed: tuple[str, ...], flags: FloatArray, q: FloatArray,
+    def _recover(self, particles: ParticleSet, observed: tuple[str, ...], flags: BoolArray, q: FloatArray,
                  path: FloatArray | None, best: float) -> UpdateOutcome:
         """Re-seed: shift every particle so the contacted links touch its surface; if that
         is still inconsistent, fall back to fresh kernels around the initial samples."""
