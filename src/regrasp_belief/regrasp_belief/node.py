@@ -18,6 +18,8 @@ from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rcl_interfaces.msg import SetParametersResult
 from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
@@ -48,6 +50,7 @@ class BeliefNode(Node):  # type: ignore[misc]
         self.object = load_object(self.p_object)
         self.belief = ParticleBelief(self.object, HandGeometry.build(robot, Kinematics(robot)), config=config,
                                      rng=np.random.default_rng(self.p_seed))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.status = StatusReporter(self)
         self._lock = threading.Lock()
         self._stamp_ns = -1
@@ -75,8 +78,9 @@ class BeliefNode(Node):  # type: ignore[misc]
     def _declare_parameters(self) -> BeliefConfig:
         d = BeliefConfig()
         obs = d.observation
-        self.p_object = declare(self, "object", "mug", "Shipped object name or a path to an object.yaml/mesh",
-                                read_only=True)
+        self.p_object = declare(self, "object", "mug",
+                                "Shipped object name or a path to an object.yaml/mesh; changing it "
+                                "resets the belief (uninitialised)")
         self.p_seed = declare(self, "seed", 0, "Seed of the belief's random generator", value_range=(0, 2**31 - 1),
                               read_only=True)
         values = {
@@ -130,6 +134,25 @@ class BeliefNode(Node):  # type: ignore[misc]
                                              "(off: unsigned torques also sense back/tip contacts)",
                                              read_only=True) else obs.normal_tolerance))
         return BeliefConfig(observation=observation, **values)
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Live change of ``object`` (the orchestrator sets it per trial): load, then reset."""
+        for parameter in parameters:
+            if parameter.name != "object" or parameter.value == self.object.name:
+                continue
+            try:
+                obj = load_object(str(parameter.value))
+            except RegraspError as exc:
+                self.status.error(f"rejected object {parameter.value!r}: {exc}")
+                return SetParametersResult(successful=False, reason=str(exc))
+            with self._lock:
+                self.belief = ParticleBelief(obj, self.belief.geometry, config=self.belief.config,
+                                             rng=self.belief.rng)
+                self.object = obj
+                self._publish()
+                self._last_outcome = f"object set to {obj.name!r}: reset"
+                self._report(self._last_outcome)
+        return SetParametersResult(successful=True)
 
     # -- publishing ---------------------------------------------------------------------
     def _next_stamp(self) -> Time:

@@ -198,3 +198,26 @@ def test_bad_input_is_reported_and_the_belief_is_unchanged(harness: Harness) -> 
     again = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(
         samples=cv.pose_array_to_ros([Pose(np.array([0.6, 0.0, 0.0]))], Header(frame_id=names.WORLD_FRAME))))
     assert again.success and _stamp_ns(again.belief_stamp) > stamp
+
+
+def test_object_parameter_can_change_per_trial(harness: Harness) -> None:
+    from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    h = harness
+    hypotheses = h.watch(names.BELIEF_HYPOTHESES, PoseArray, qos.LATCHED)
+
+    def set_object(name: str) -> Any:
+        value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=name)
+        return h.call(SetParameters, f"/{names.BELIEF_NODE}/set_parameters",
+                      SetParameters.Request(parameters=[ParameterMsg(name="object", value=value)])).results[0]
+
+    assert set_object("cylinder").successful
+    assert h.belief.object.name == "cylinder"
+    h.wait_for(lambda: hypotheses and not hypotheses[-1].poses, 5.0, "the reset (empty hypotheses)")
+    refused = set_object("no_such_object")
+    assert not refused.successful and h.belief.object.name == "cylinder"
+    init = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(
+        samples=cv.pose_array_to_ros([Pose(np.array([0.6, 0.0, 0.0]))], Header(frame_id=names.WORLD_FRAME))))
+    assert init.success
+    assert set_object("mug").successful and h.belief.object.name == "mug"
