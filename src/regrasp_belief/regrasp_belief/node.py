@@ -217,6 +217,11 @@ class BeliefNode(Node):  # type: ignore[misc]
     def _on_samples(self, msg: PoseArray) -> None:
         scores = self._scores if len(self._scores) == len(msg.poses) else []
         try:
+            # The orchestrator initialises through the service with the same samples that
+            # perception also publishes here: do not draw (and publish) a second belief.
+            if self.belief.same_samples(cv.pose_array_from_ros(msg), scores):
+                self.get_logger().debug("pose samples already used by the current belief: ignored")
+                return
             self._init_from(msg, scores)
         except (InvalidInputError, RegraspError) as exc:
             self.status.error(f"rejected pose samples on {names.POSE_SAMPLES}: {exc}")

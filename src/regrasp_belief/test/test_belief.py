@@ -159,6 +159,8 @@ def test_environment_contact_skips_and_bad_input_leaves_the_belief_unchanged(kin
     with pytest.raises(InvalidInputError, match="score"):
         belief.initialize([truth], [1.0, 2.0])
     belief.initialize([truth], [3.0])
+    assert belief.same_samples([truth], [3.0]) and belief.same_samples([truth])
+    assert not belief.same_samples([Pose(truth.position + 0.001, truth.quaternion)])
     before, version = belief.particles, belief.version
     table = SensedContact("index_link_2", np.zeros(3), np.array([0.0, 0.0, 1.0]), 1.0, 5.0, SOURCE_ENVIRONMENT)
     skipped = belief.update(TactileObservation((table,), geometry.links), q, None)

@@ -221,3 +221,20 @@ def test_object_parameter_can_change_per_trial(harness: Harness) -> None:
         samples=cv.pose_array_to_ros([Pose(np.array([0.6, 0.0, 0.0]))], Header(frame_id=names.WORLD_FRAME))))
     assert init.success
     assert set_object("mug").successful and h.belief.object.name == "mug"
+
+
+def test_pose_samples_topic_initialises_once_per_sample_set(harness: Harness) -> None:
+    h = harness
+    estimates = h.watch(names.BELIEF_ESTIMATE, PoseWithCovarianceStamped, qos.LATCHED)
+    publisher = h.client.create_publisher(PoseArray, names.POSE_SAMPLES, qos.LATCHED)
+    where = np.array([0.55, 0.05, 0.0])
+    msg = cv.pose_array_to_ros([Pose(where), Pose(where + 0.002)], Header(frame_id=names.WORLD_FRAME))
+    publisher.publish(msg)
+    h.wait_for(lambda: estimates and np.linalg.norm(
+        cv.pose_from_ros(estimates[-1].pose.pose).position - where) < 0.01, 10.0, "a belief from the topic")
+    stamp = _stamp_ns(estimates[-1].header.stamp)
+    count = len(estimates)
+    publisher.publish(msg)  # the same set again (as perception re-latching it): no second draw
+    time.sleep(0.5)
+    assert len(estimates) == count and _stamp_ns(estimates[-1].header.stamp) == stamp
+    h.client.destroy_publisher(publisher)

@@ -187,6 +187,20 @@ class ParticleBelief:
         self.version += 1
         return self.particles
 
+    def same_samples(self, samples: list[Pose], scores: ArrayLike | None = None) -> bool:
+        """Whether the last initialisation used exactly these samples and scores."""
+        if self._samples is None or not samples:
+            return False
+        positions, quaternions, weights = self._samples
+        try:
+            new_weights = self._sample_weights(len(samples), scores)
+        except InvalidInputError:
+            return False
+        return (len(samples) == len(weights)
+                and bool(np.array_equal(positions, np.array([s.position for s in samples])))
+                and bool(np.array_equal(quaternions, np.array([s.quaternion for s in samples])))
+                and bool(np.allclose(weights, new_weights)))
+
     @staticmethod
     def _sample_weights(count: int, scores: ArrayLike | None) -> FloatArray:
         s = np.asarray([] if scores is None else scores, dtype=np.float64).reshape(-1)
