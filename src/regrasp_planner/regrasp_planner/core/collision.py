@@ -96,14 +96,14 @@ class CollisionChecker:
         free = np.ones(n, dtype=bool)
         if object_pose is None:
             return free
-        local = object_pose.inverse().transform_points(centers.reshape(-1, 3)).reshape(centers.shape)
         radii = np.broadcast_to(self.spheres.radii, centers.shape[:2])
         reach = radii + self.object_margin
         # Only spheres that can touch the object's bounding sphere need a field lookup.
-        near = np.linalg.norm(local - self._object_center, axis=2) < reach + self._object_radius
+        center_world = object_pose.transform_points(self._object_center)
+        near = np.sum((centers - center_world) ** 2, axis=2) < (reach + self._object_radius) ** 2
         if np.any(near):
-            distance = self.obj.field.distance(local[near])
-            bad = distance <= reach[near]
+            local = object_pose.inverse().transform_points(centers[near])
+            bad = self.obj.field.distance(local) <= reach[near]
             rows = np.nonzero(near)[0][bad]
             free[rows] = False
         return free

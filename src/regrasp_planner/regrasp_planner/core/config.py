@@ -43,7 +43,7 @@ class PlannerConfig:
     roadmap_half_widths: tuple[float, ...] = (1.2, 0.9, 1.0, 0.9, 1.2, 1.0, 3.1416)
     """Half-widths per arm joint of the box around ``model.home`` the persistent samples fill [rad]
     (the reach region in front of the robot; clipped to the joint limits)."""
-    goal_region_nodes: int = 200
+    goal_region_nodes: int = 400
     """Per-plan arm samples: a third each around the backed-off pre-grasp and along the
     start-to-pre-grasp segment (σ = ``goal_region_sigma``), and a third along the final descent
     where the fingertips can feel the object (σ = ``informative_sigma``)."""
@@ -53,7 +53,7 @@ class PlannerConfig:
     """Last part of the straight descent into the pre-grasp kept fixed (the caging entry) [m]."""
     informative_sigma: float = 0.04
     """Standard deviation of the samples along the descent per arm joint [rad]."""
-    k_nearest: int = 12
+    k_nearest: int = 20
     """Neighbours connected per node (both roadmaps)."""
     tube_nodes: int = 250
     """Full 21-DoF samples in the tube around the arm path."""

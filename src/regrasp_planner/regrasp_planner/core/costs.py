@@ -12,8 +12,8 @@
 * ``h(x, p)``: expected contact of each fingertip pad (the distal pads of the five
   fingers) for the object at p (``ObservationModel.expected_contact`` on the object's
   distance field), and ``J̄(x) = 1/(k−1) Σ_{i≥2} exp(−‖h(x, p^i) − h(x, p^1)‖)``
-  (1 when k = 1: nothing to tell apart); an edge's J̄ is its mean over the edge's
-  densified samples (``edge_jbar``).
+  (1 when k = 1: nothing to tell apart); an edge's J̄ is its mean over the edge
+  densified at ``cost_resolution`` (``edge_jbar``).
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ from regrasp_common.core.se3 import FloatArray, invert_matrices
 from regrasp_common.core.tactile import HandPads, ObservationModel, build_hand_pads, pads_from_frames
 
 from regrasp_planner.core.belief import PlanningBelief
+from regrasp_planner.core.collision import densify
 from regrasp_planner.core.config import MODE_IG, MODE_PLAIN, PlannerConfig
 
 
@@ -110,10 +111,17 @@ class CostModel:
         positions, normals = pads_from_frames(frames, self.pads)  # (N, 5, 3)
         inverse = invert_matrices(belief.matrices())  # (k, 4, 4)
         rot, trans = inverse[:, :3, :3], inverse[:, :3, 3]
-        local = np.einsum("kij,npj->nkpi", rot, positions) + trans[None, :, None, :]
-        local_normals = np.einsum("kij,npj->nkpi", rot, normals)
-        distance, surface = self.obj.field.query(local)
-        return self.observation.expected_contact(distance, surface, local_normals)
+        # (N, 5, 3) x (k, 3, 3) -> (N, k, 5, 3), as BLAS products.
+        local = np.tensordot(positions, rot, axes=([2], [2])).transpose(0, 2, 1, 3) + trans[None, :, None, :]
+        local_normals = np.tensordot(normals, rot, axes=([2], [2])).transpose(0, 2, 1, 3)
+        # Distances first (one channel); normals only where a contact is possible at all.
+        distance = self.obj.field.distance(local)
+        h = np.zeros(distance.shape)
+        near = distance <= self.observation.d_max
+        if np.any(near):
+            d_near, surface = self.obj.field.query(local[near])
+            h[near] = self.observation.expected_contact(d_near, surface, local_normals[near])
+        return h
 
     def jbar(self, q: FloatArray, belief: PlanningBelief) -> FloatArray:
         """J̄(x) (N,); exactly 1 when k = 1."""
@@ -125,18 +133,16 @@ class CostModel:
         return np.mean(np.exp(-phi), axis=1)
 
     def edge_jbar(self, qa: FloatArray, qb: FloatArray, belief: PlanningBelief) -> FloatArray:
-        """J̄ of straight edges (E,): the mean of J̄ over the edge densified at ``cost_resolution``.
+        """J̄ of straight edges (E,): the mean of J̄ over each edge densified at ``cost_resolution``.
 
         The paper's h_t(x, x') is the sequence of expected readings from x to x'; averaging
-        J̄ over it (instead of taking J̄(x') alone) keeps a long edge from collecting the
+        J̄ along it (instead of taking J̄(x') alone) keeps a long edge from collecting the
         discount of an informative end point over its whole length.
         """
         if qa.shape[0] == 0:
             return np.zeros(0)
         if len(belief.hypotheses) < 2:
             return np.ones(qa.shape[0])
-        from regrasp_planner.core.collision import densify  # local: collision imports nothing from here
-
         samples, owner = densify(qa, qb, self.config.cost_resolution)
         values = self.jbar(samples, belief)
         return np.bincount(owner, weights=values, minlength=qa.shape[0]) / np.bincount(owner, minlength=qa.shape[0])

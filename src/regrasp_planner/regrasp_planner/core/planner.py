@@ -419,8 +419,12 @@ class GraspPlanner:
                     self.table_memo.set(x, y, bool(ok))
             return free
 
+        both_persistent = (sources < persistent) & (targets < persistent)
+        blocked = np.zeros(sources.size, dtype=bool)
+        blocked[both_persistent] = self.table_memo.blocked_mask(sources[both_persistent], targets[both_persistent])
         result = lazy_search(graph, cost, heuristic, start_id, goal_id, edge_check=check, known=known,
-                             remember=plan_memo.set, max_rounds=c.lazy_iterations, deadline=deadline)
+                             remember=plan_memo.set, max_rounds=c.lazy_iterations, deadline=deadline,
+                             blocked=blocked)
         if result.path is None:
             raise PlanningFailure(f"arm roadmap: {result.reason}")
         pick = rng.choice(sources.size, size=min(_MARKER_EDGES, sources.size), replace=False) if sources.size else []

@@ -61,11 +61,11 @@ def knn_graph(points: FloatArray, k: int, *, usable: NDArray[np.bool_] | None = 
         pairs.append(np.asarray(extra_pairs, dtype=np.int64).reshape(-1, 2))
     both = np.concatenate(pairs)
     both = both[both[:, 0] != both[:, 1]]
-    both = np.concatenate([both, both[:, ::-1]])
-    both = np.unique(both, axis=0)
+    keys = np.unique(np.concatenate([both[:, 0] * n + both[:, 1], both[:, 1] * n + both[:, 0]]))
+    src, dst = keys // n, keys % n
     indptr = np.zeros(n + 1, np.int64)
-    np.add.at(indptr, both[:, 0] + 1, 1)
-    return Graph(np.cumsum(indptr), both[:, 1].copy())
+    np.add.at(indptr, src + 1, 1)
+    return Graph(np.cumsum(indptr), dst.astype(np.int64))
 
 
 @dataclass
@@ -73,6 +73,15 @@ class EdgeMemo:
     """Memoised edge results keyed by (min, max) node keys: True free, False blocked."""
 
     results: dict[tuple[int, int], bool] = field(default_factory=dict)
+
+    def blocked_mask(self, sources: IntArray, targets: IntArray) -> NDArray[np.bool_]:
+        """(M,) which of the edges sources[i]-targets[i] are memoised as blocked (vectorised)."""
+        bad = np.array([key for key, ok in self.results.items() if not ok], dtype=np.int64).reshape(-1, 2)
+        if bad.shape[0] == 0 or sources.size == 0:
+            return np.zeros(sources.size, dtype=bool)
+        scale = int(max(bad.max(), sources.max(), targets.max())) + 1
+        lo, hi = np.minimum(sources, targets), np.maximum(sources, targets)
+        return np.isin(lo * scale + hi, bad[:, 0] * scale + bad[:, 1])
 
     @staticmethod
     def key(a: int, b: int) -> tuple[int, int]:
@@ -149,7 +158,7 @@ def astar(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: int, goa
 def lazy_search(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: int, goal: int, *,
                 edge_check: Callable[[IntArray, IntArray], NDArray[np.bool_]],
                 known: Callable[[int, int], bool | None], remember: Callable[[int, int, bool], None],
-                max_rounds: int, deadline: float) -> SearchResult:
+                max_rounds: int, deadline: float, blocked: NDArray[np.bool_] | None = None) -> SearchResult:
     """Lazy PRM query: A*, check the path's unknown edges in one batch, repeat.
 
     Args:
@@ -158,14 +167,11 @@ def lazy_search(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: in
         known: memo lookup of an edge (None = unknown); remember: store a result.
         max_rounds: largest number of A* rounds.
         deadline: ``time.monotonic()`` after which ``BudgetExceeded`` is raised.
+        blocked: (2E,) entries known to collide before the search (default none).
     """
     if not (0 <= start < graph.num_nodes and 0 <= goal < graph.num_nodes):
         raise InvalidInputError("start or goal is not a node of the graph")
-    sources = graph.sources()
-    blocked = np.zeros(graph.indices.size, dtype=bool)
-    for e, (a, b) in enumerate(zip(sources.tolist(), graph.indices.tolist())):
-        if known(a, b) is False:
-            blocked[e] = True
+    blocked = np.zeros(graph.indices.size, dtype=bool) if blocked is None else np.array(blocked, dtype=bool)
     expanded = checked = 0
     for round_index in range(1, max_rounds + 1):
         if time.monotonic() > deadline:
