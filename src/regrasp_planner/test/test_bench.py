@@ -1,0 +1,15 @@
+"""The planner benchmark runs in quick mode and reports every required figure."""
+
+from __future__ import annotations
+
+import math
+
+from regrasp_planner import bench
+
+
+def test_quick_bench_reports_finite_figures() -> None:
+    figures, notes = bench.bench(quick=True)
+    missing = [key for key in bench.REQUIRED_KEYS if key not in figures or not math.isfinite(figures[key])]
+    assert missing == []
+    assert figures["collision_free_fraction"] == 1.0
+    assert notes
