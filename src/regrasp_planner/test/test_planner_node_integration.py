@@ -1,0 +1,182 @@
+"""planner_node in-process with rclpy executors: belief topics, PlanGrasp, PlanRetreat, bad input.
+
+A per-test-module Context and MultiThreadedExecutor, a client node that plays the belief
+(latched hypotheses and estimate), and the sim node executing the planned approach to
+check that the sim accepts it (outcome not REJECTED).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
+from rclpy.action import ActionClient
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from std_msgs.msg import Header
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from regrasp_common import conversions as cv
+from regrasp_common import names, qos
+from regrasp_common.core.se3 import Pose
+from regrasp_common.core.trajectory import validate_trajectory
+from regrasp_interfaces.action import ExecuteTrajectory, PlanGrasp
+from regrasp_interfaces.srv import PlanRetreat, SetupTrial
+from regrasp_planner.bench import seeded_belief
+from regrasp_planner.node import PlannerNode
+from regrasp_sim.node import SimNode
+
+
+class Harness:
+    def __init__(self) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.executor = MultiThreadedExecutor(num_threads=6, context=self.context)
+        self.planner = PlannerNode(context=self.context, parameter_overrides=[])
+        self.sim = SimNode(context=self.context, parameter_overrides=[])
+        self.client = rclpy.create_node("planner_test_client", context=self.context)
+        for node in (self.planner, self.sim, self.client):
+            self.executor.add_node(node)
+        self.pub_hypotheses = self.client.create_publisher(PoseArray, names.BELIEF_HYPOTHESES, qos.LATCHED)
+        self.pub_estimate = self.client.create_publisher(PoseWithCovarianceStamped, names.BELIEF_ESTIMATE,
+                                                         qos.LATCHED)
+        self.plans = ActionClient(self.client, PlanGrasp, names.PLAN_GRASP)
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+
+    def watch(self, topic: str, msg_type: Any, profile: Any) -> list[Any]:
+        box: list[Any] = []
+        self.client.create_subscription(msg_type, topic, box.append, profile)
+        return box
+
+    def wait_for(self, predicate: Any, timeout: float = 30.0, what: str = "condition") -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            time.sleep(0.02)
+        raise AssertionError(f"timed out waiting for {what}")
+
+    def result(self, future: Any, timeout: float = 120.0) -> Any:
+        self.wait_for(future.done, timeout, "a future")
+        return future.result()
+
+    def plan(self, **fields: Any) -> PlanGrasp.Result:
+        assert self.plans.wait_for_server(timeout_sec=10.0)
+        handle = self.result(self.plans.send_goal_async(PlanGrasp.Goal(**fields)))
+        assert handle.accepted
+        return self.result(handle.get_result_async()).result
+
+    def publish_belief(self, hypotheses: list[Pose], covariance: np.ndarray, stamp: float) -> None:
+        header = Header(stamp=cv.time_to_ros(stamp), frame_id=names.WORLD_FRAME)
+        self.pub_estimate.publish(cv.pose_with_covariance_to_ros(hypotheses[0], covariance, header))
+        self.pub_hypotheses.publish(cv.pose_array_to_ros(hypotheses, header))
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        for node in (self.planner, self.sim, self.client):
+            node.destroy_node()
+        self.context.try_shutdown()
+
+
+@pytest.fixture(scope="module")
+def harness() -> Iterator[Harness]:
+    h = Harness()
+    yield h
+    h.close()
+
+
+def _start(h: Harness, q: np.ndarray | None = None) -> Any:
+    robot = h.planner.robot
+    return cv.joint_state_to_ros(robot.joint_names, robot.home if q is None else q)
+
+
+def test_status_and_refusals_without_a_belief(harness: Harness) -> None:
+    h = harness
+    status = h.watch(names.status_topic(names.PLANNER_NODE), DiagnosticArray, qos.LATCHED)
+    h.wait_for(lambda: status, what="planner status")
+    assert status[-1].status[0].name == names.PLANNER_NODE
+    result = h.plan(strategy="regrasp", start=_start(h), time_budget=0.3)
+    assert not result.success and "no belief yet" in result.message
+    result = h.plan(strategy="teleport", start=_start(h), time_budget=0.3)
+    assert not result.success and "unknown strategy" in result.message
+    short = cv.joint_state_to_ros(h.planner.robot.joint_names[:20], h.planner.robot.home[:20])
+    result = h.plan(strategy="regrasp", start=short, time_budget=0.3)
+    assert not result.success and "20 joints" in result.message
+    h.wait_for(lambda: any(s.status[0].level == DiagnosticStatus.ERROR for s in status), what="error status")
+
+
+def test_plan_grasp_with_a_belief_and_execute_in_the_sim(harness: Harness) -> None:
+    h = harness
+    robot = h.planner.robot
+    true, belief = seeded_belief(np.random.default_rng(4))
+    setup = h.client.create_client(SetupTrial, names.SIM_SETUP_TRIAL)
+    assert setup.wait_for_service(timeout_sec=10.0)
+    response = h.result(setup.call_async(SetupTrial.Request(object_name="mug", object_pose=cv.pose_to_ros(true),
+                                                            depth_noise_std=0.0, seed=1)))
+    assert response.success, response.message
+    trajectories = h.watch(names.PLANNER_TRAJECTORY, JointTrajectory, qos.LATCHED)
+    markers = h.watch(names.MARKERS, MarkerArray, 10)
+    covariance = np.diag(belief.covariance_diagonal)
+    h.publish_belief(list(belief.hypotheses), covariance, stamp=5.0)
+    for strategy in ("regrasp", "regrasp_ig", "single"):
+        result = h.plan(strategy=strategy, start=_start(h), time_budget=20.0,
+                        belief_min_stamp=cv.time_to_ros(5.0))
+        assert result.success, result.message
+        approach = cv.trajectory_from_ros(result.approach)
+        grasp = cv.trajectory_from_ros(result.grasp)
+        for trajectory, start in ((approach, robot.home), (grasp, approach.positions[-1])):
+            validate_trajectory(trajectory, joint_names=robot.joint_names, lower=robot.lower_limits,
+                                upper=robot.upper_limits, velocity_limits=robot.velocity_limits, start=start)
+        assert cv.pose_from_ros(result.target_pose) == belief.p1
+        costs = dict(zip(result.cost_names, result.cost_values))
+        assert {"total", "d_bound", "goal", "d_cfg", "mean_jbar", "nodes_expanded", "roadmap_nodes",
+                "path_length"} <= set(costs)
+        assert result.plan_time > 0
+    h.wait_for(lambda: trajectories and markers, what="latched trajectory and markers")
+    published = cv.trajectory_from_ros(trajectories[-1])
+    assert published.positions.shape[0] == approach.positions.shape[0] + grasp.positions.shape[0] - 1
+    assert any(m.ns == "planner" for m in markers[-1].markers)
+
+    action = ActionClient(h.client, ExecuteTrajectory, names.EXECUTE_TRAJECTORY)
+    assert action.wait_for_server(timeout_sec=10.0)
+    handle = h.result(action.send_goal_async(ExecuteTrajectory.Goal(trajectory=result.approach, guarded=True)))
+    assert handle.accepted
+    executed = h.result(handle.get_result_async(), timeout=180.0).result
+    assert executed.outcome in (ExecuteTrajectory.Result.OUTCOME_COMPLETED, ExecuteTrajectory.Result.OUTCOME_CONTACT), \
+        executed.message
+
+    retreat = h.client.create_client(PlanRetreat, names.PLAN_RETREAT)
+    assert retreat.wait_for_service(timeout_sec=10.0)
+    back = h.result(retreat.call_async(PlanRetreat.Request(start=executed.stop_state, lift_height=0.0)))
+    assert back.success, back.message
+    trajectory = cv.trajectory_from_ros(back.trajectory)
+    assert np.allclose(trajectory.positions[-1], robot.home)
+    refused = h.result(retreat.call_async(PlanRetreat.Request(start=cv.joint_state_to_ros(["x"], np.zeros(1)))))
+    assert not refused.success and "1 joints" in refused.message
+
+
+def test_stale_and_invalid_beliefs(harness: Harness) -> None:
+    h = harness
+    result = h.plan(strategy="regrasp", start=_start(h), time_budget=0.3, belief_min_stamp=cv.time_to_ros(99.0))
+    assert not result.success and "waiting for hypotheses" in result.message
+    bad = PoseArray(header=Header(stamp=cv.time_to_ros(6.0), frame_id=names.WORLD_FRAME))
+    bad.poses = [cv.pose_to_ros(Pose(np.array([0.6, 0.0, 0.0])))]
+    bad.poses[0].position.x = float("nan")
+    h.pub_hypotheses.publish(bad)
+    h.wait_for(lambda: h.planner._rejected is not None, what="the NaN hypotheses to be rejected")
+    result = h.plan(strategy="regrasp_ig", start=_start(h), time_budget=0.3)
+    assert not result.success and "invalid" in result.message
+    # The node keeps serving: a good belief plans again.
+    _, belief = seeded_belief(np.random.default_rng(9))
+    h.publish_belief(list(belief.hypotheses), np.diag(belief.covariance_diagonal), stamp=7.0)
+    result = h.plan(strategy="regrasp", start=_start(h), time_budget=20.0, belief_min_stamp=cv.time_to_ros(7.0))
+    assert result.success, result.message
