@@ -265,6 +265,11 @@ class PlannerNode(Node):  # type: ignore[misc]
         return response
 
 
+    def destroy_node(self) -> None:
+        self._action.destroy()
+        super().destroy_node()
+
+
 def main(argv: list[str] | None = None) -> None:
     ensure_loopback()
     rclpy.init(args=argv)
