@@ -132,3 +132,15 @@ def test_table_only_cloud_is_refused(render, templates) -> None:
     with pytest.raises(ValueError, match="no object above the table"):
         sample_poses(cloud, TRUE_EXTRINSIC, templates["box"], num_fits=2, config=SamplerConfig(),
                      rng=np.random.default_rng(0))
+
+
+def test_mug_without_the_upright_prior_six_dof(render, objects, perception_cache: Path) -> None:
+    template = build_template(objects["mug"], config=ModelConfig(drop_bottom=False), cache_dir=perception_cache)
+    truth = _yaw_pose(0.6, 0.05, 0.2)  # handle visible: the mug has no flip ambiguity then
+    cloud = render("mug", truth, NOISE)
+    view = DepthView.from_cloud(cloud, CAMERA.intrinsic_matrix(), CAMERA.width, CAMERA.height,
+                                TRUE_EXTRINSIC.matrix())
+    result = sample_poses(cloud, TRUE_EXTRINSIC, template, num_fits=12, config=SamplerConfig(upright=False),
+                          rng=np.random.default_rng(2), view=view)
+    translation, rotation = _errors(result, truth, Symmetry())
+    assert translation[0] < 0.01 and rotation[0] < 5.0
