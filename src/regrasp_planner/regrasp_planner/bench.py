@@ -107,6 +107,7 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
     paired = [a - b for a, b in zip(jbar[MODE_IG], jbar[MODE_PLAIN])]
     if paired:
         figures["jbar_ig_lower_fraction"] = float(np.mean(np.array(paired) < -1e-9))
+        figures["jbar_ig_higher_fraction"] = float(np.mean(np.array(paired) > 1e-9))
         figures["jbar_paired_mean_diff"] = float(np.mean(paired))
     notes.append(f"{trials} beliefs x 2 modes, {config.arm_nodes} roadmap samples, k={config.k}; "
                  "mean_jbar figures are medians over beliefs of the path mean of J-bar (lower = more informative)")

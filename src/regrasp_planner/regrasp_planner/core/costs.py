@@ -95,10 +95,16 @@ class CostModel:
     config: PlannerConfig
     observation: ObservationModel = field(default_factory=ObservationModel, kw_only=True)
     pads: HandPads = field(init=False, repr=False)
+    _center: FloatArray = field(init=False, repr=False)
+    _radius: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         pads = build_hand_pads(self.kin.model).subset(fingertip_pad_links(self.kin.model))
+        vertices = np.asarray(self.obj.mesh.vertices, dtype=np.float64)
+        center = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
         object.__setattr__(self, "pads", pads)
+        object.__setattr__(self, "_center", center)
+        object.__setattr__(self, "_radius", float(np.max(np.linalg.norm(vertices - center, axis=1))))
 
     # -- per configuration -------------------------------------------------------------
     def palm_poses(self, q: FloatArray) -> PalmPoses:
@@ -111,16 +117,25 @@ class CostModel:
         positions, normals = pads_from_frames(frames, self.pads)  # (N, 5, 3)
         inverse = invert_matrices(belief.matrices())  # (k, 4, 4)
         rot, trans = inverse[:, :3, :3], inverse[:, :3, 3]
-        # (N, 5, 3) x (k, 3, 3) -> (N, k, 5, 3), as BLAS products.
-        local = np.tensordot(positions, rot, axes=([2], [2])).transpose(0, 2, 1, 3) + trans[None, :, None, :]
-        local_normals = np.tensordot(normals, rot, axes=([2], [2])).transpose(0, 2, 1, 3)
+        n, k = positions.shape[0], inverse.shape[0]
+        h = np.zeros((n, k, positions.shape[1]))
+        # Only pads within d_max of a hypothesis' bounding sphere can read anything.
+        centres = np.einsum("kij,j->ki", belief.matrices()[:, :3, :3], self._center) + belief.matrices()[:, :3, 3]
+        gap2 = np.sum((positions[:, None, :, :] - centres[None, :, None, :]) ** 2, axis=3)
+        candidate = gap2 < (self._radius + self.observation.d_max) ** 2
+        if not np.any(candidate):
+            return h
+        rows, hyp, pad = np.nonzero(candidate)
+        local = np.einsum("mij,mj->mi", rot[hyp], positions[rows, pad]) + trans[hyp]
+        local_normals = np.einsum("mij,mj->mi", rot[hyp], normals[rows, pad])
         # Distances first (one channel); normals only where a contact is possible at all.
         distance = self.obj.field.distance(local)
-        h = np.zeros(distance.shape)
         near = distance <= self.observation.d_max
         if np.any(near):
             d_near, surface = self.obj.field.query(local[near])
-            h[near] = self.observation.expected_contact(d_near, surface, local_normals[near])
+            values = np.zeros(distance.shape)
+            values[near] = self.observation.expected_contact(d_near, surface, local_normals[near])
+            h[rows, hyp, pad] = values
         return h
 
     def jbar(self, q: FloatArray, belief: PlanningBelief) -> FloatArray:

@@ -54,6 +54,8 @@ _LIFT_STEPS = 10
 _GOAL_IK_ATTEMPTS = 4
 _TUBE_SPACING = 0.15  # [rad] spacing of the arm-path waypoints the tube is built around
 _MARKER_EDGES = 300
+_INFORMATIVE = 0.99
+"""An edge whose ends both have J̄ >= this is taken as uninformative (J̄ = 1, no samples along it)."""
 
 
 class PlanningFailure(Exception):
@@ -348,9 +350,9 @@ class GraspPlanner:
         jbar = np.ones(sources.size)
         if use_ig:
             assert belief is not None
-            # An edge between two ends that feel nothing under any hypothesis is taken as
+            # An edge between two ends that (almost) feel nothing under any hypothesis is taken as
             # uninformative; the others get J̄ averaged along them (both directions alike).
-            informative = np.isfinite(d_bound) & ((terms.jbar[sources] < 1.0) | (terms.jbar[targets] < 1.0))
+            informative = np.isfinite(d_bound) & (np.minimum(terms.jbar[sources], terms.jbar[targets]) < _INFORMATIVE)
             if np.any(informative):
                 lo = np.minimum(sources, targets)[informative]
                 hi = np.maximum(sources, targets)[informative]
