@@ -28,7 +28,7 @@ from regrasp_common import conversions as cv
 from regrasp_common import names, qos
 from regrasp_common.core.se3 import Pose
 from regrasp_common.core.trajectory import validate_trajectory
-from regrasp_interfaces.action import ExecuteTrajectory, PlanGrasp
+from regrasp_interfaces.action import CloseHand, ExecuteTrajectory, PlanGrasp
 from regrasp_interfaces.srv import PlanRetreat, SetupTrial
 from regrasp_planner.bench import seeded_belief
 from regrasp_planner.node import PlannerNode
@@ -180,3 +180,30 @@ def test_stale_and_invalid_beliefs(harness: Harness) -> None:
     h.publish_belief(list(belief.hypotheses), np.diag(belief.covariance_diagonal), stamp=7.0)
     result = h.plan(strategy="regrasp", start=_start(h), time_budget=20.0, belief_min_stamp=cv.time_to_ros(7.0))
     assert result.success, result.message
+
+
+def test_a_correct_belief_cages_without_contact_and_closes_in_force_closure(harness: Harness) -> None:
+    h = harness
+    robot = h.planner.robot
+    reset = h.client.create_client(SetupTrial, names.SIM_SETUP_TRIAL)
+    assert reset.wait_for_service(timeout_sec=10.0)
+    true = Pose(np.array([0.58, -0.06, 0.0]), np.array([0.0, 0.0, np.sin(0.4), np.cos(0.4)]))
+    response = h.result(reset.call_async(SetupTrial.Request(object_name="mug", object_pose=cv.pose_to_ros(true),
+                                                            depth_noise_std=0.0, seed=2)))
+    assert response.success, response.message
+    placed = cv.pose_from_ros(response.object_pose)
+    h.publish_belief([placed] * 5, np.zeros((6, 6)), stamp=20.0)
+    result = h.plan(strategy="regrasp_ig", start=_start(h), time_budget=20.0, belief_min_stamp=cv.time_to_ros(20.0))
+    assert result.success, result.message
+    action = ActionClient(h.client, ExecuteTrajectory, names.EXECUTE_TRAJECTORY)
+    assert action.wait_for_server(timeout_sec=10.0)
+    handle = h.result(action.send_goal_async(ExecuteTrajectory.Goal(trajectory=result.approach, guarded=True)))
+    executed = h.result(handle.get_result_async(), timeout=180.0).result
+    assert executed.outcome == ExecuteTrajectory.Result.OUTCOME_COMPLETED, executed.message
+    grasp = cv.trajectory_from_ros(result.grasp)
+    close = ActionClient(h.client, CloseHand, names.CLOSE_HAND)
+    assert close.wait_for_server(timeout_sec=10.0)
+    target = cv.joint_state_to_ros(robot.hand_joint_names, grasp.positions[-1, 7:])
+    handle = h.result(close.send_goal_async(CloseHand.Goal(target=target)))
+    closed = h.result(handle.get_result_async(), timeout=180.0).result
+    assert closed.success and closed.quality.force_closure, closed.message
