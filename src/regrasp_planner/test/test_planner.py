@@ -102,6 +102,7 @@ def test_bad_input_fails_with_a_reason(planner: GraspPlanner, robot: RobotModel)
         "unreachable": (robot.home, PlanningBelief.point(Pose(np.array([2.5, 0.0, 0.0]))), MODE_PLAIN, 10.0),
         "budget": (robot.home, belief, MODE_IG, 1e-4),
         "outside its limits": (np.where(np.arange(21) == 3, 3.0, robot.home), belief, MODE_PLAIN, 10.0),
+        "time budget must be positive": (robot.home, belief, MODE_PLAIN, float("nan")),
     }
     for reason, (start, b, mode, budget) in cases.items():
         result = planner.plan_grasp(start, b, mode, time_budget=budget)
@@ -148,3 +149,21 @@ def test_retreat_lifts_then_goes_home(planner: GraspPlanner, robot: RobotModel, 
     table, _ = verifier.path_clearance(trajectory.positions, belief.p1)
     assert table >= CLEARANCE
     assert not planner.plan_retreat(stop, belief, lift_height=5.0).success
+
+
+def test_retreat_from_a_table_contact_and_a_start_just_beyond_a_limit(
+        planner: GraspPlanner, robot: RobotModel, kin: Kinematics, mug: ObjectModel) -> None:
+    wrist = pregrasp_wrist_pose(Pose(np.array([0.6, 0.0, 0.0])), mug.grasp)
+    low = Pose(wrist.position - np.array([0.0, 0.0, 0.12]), wrist.quaternion)
+    hand = robot.hand_vector(mug.grasp.pregrasp_fingers)
+    touching = kin.solve_ik(low, rng=np.random.default_rng(0), hand_q=hand).require()
+    assert not planner.checker.configurations_free(touching[None], None)[0]
+    retreat = planner.plan_retreat(touching, None)
+    assert retreat.success, retreat.message
+    _validate(robot, retreat.approach, touching)
+    assert np.allclose(retreat.approach.positions[-1], robot.home)
+    beyond = robot.home.copy()
+    beyond[7] = robot.lower_limits[7] - 0.02  # a finger pressed 0.02 rad past its opening limit
+    plan = planner.plan_grasp(beyond, _beliefs(1, seed=3)[0], MODE_PLAIN, time_budget=30.0)
+    assert plan.success, plan.message
+    _validate(robot, plan.approach, beyond)

@@ -54,6 +54,8 @@ _LIFT_STEPS = 10
 _GOAL_IK_ATTEMPTS = 4
 _TUBE_SPACING = 0.15  # [rad] spacing of the arm-path waypoints the tube is built around
 _MARKER_EDGES = 300
+_START_LIMIT_SLACK = 0.04  # [rad] a measured start this far beyond a limit is clipped to it
+_MIN_LIFT = 0.05  # [m] a retreat lift cut short by IK still counts from this height
 _INFORMATIVE = 0.99
 """An edge whose ends both have J̄ >= this is taken as uninformative (J̄ = 1, no samples along it)."""
 
@@ -206,9 +208,13 @@ class GraspPlanner:
             rng = self._query_rng(q0, p1)
             lifted = self._lift(q0, lift, rng)
             # The hand may rest against the object where it stopped: the lift (moving away,
-            # upwards) is checked against the table only.
-            if not self.checker.path_free(lifted, None, resolution=self.config.resolution):
-                raise PlanningFailure("the straight lift collides with the table")
+            # upwards) is checked against the table only, and not at all while the start
+            # itself touches the table (an environment contact): rising is the way out.
+            if self.checker.configurations_free(q0[None], None)[0]:
+                if not self.checker.path_free(lifted, None, resolution=self.config.resolution):
+                    raise PlanningFailure("the straight lift collides with the table")
+            elif not self.checker.configurations_free(lifted[-1:], None)[0]:
+                raise PlanningFailure("the start touches the table and the lift does not clear it")
             top = lifted[-1]
             home = self.model.home.copy()
             if p1 is not None and not self.checker.configurations_free(top[None], p1)[0]:
@@ -245,12 +251,13 @@ class GraspPlanner:
             raise PlanningFailure(f"start must have {n} joint positions, got {q.size}")
         if not np.all(np.isfinite(q)):
             raise PlanningFailure("start has non-finite joint positions")
-        tolerance = 1e-3
-        outside = (q < self._lower - tolerance) | (q > self._upper + tolerance)
+        outside = (q < self._lower - _START_LIMIT_SLACK) | (q > self._upper + _START_LIMIT_SLACK)
         if np.any(outside):
             j = int(np.flatnonzero(outside)[0])
             raise PlanningFailure(f"start {self.model.joint_names[j]}={q[j]:.3f} rad is outside its limits")
-        return q
+        # A measured state a little beyond a limit (a finger pressed open) starts at the limit:
+        # within the sim's 0.05 rad start tolerance, and every waypoint stays within limits.
+        return np.clip(q, self._lower, self._upper)
 
     def _query_rng(self, q0: FloatArray, p1: Pose | None) -> np.random.Generator:
         """Per-query randomness: the same query gives the same plan (and both modes the same samples)."""
@@ -328,6 +335,9 @@ class GraspPlanner:
             result = self.kin.solve_ik(target, rng=rng, hand_q=q0[NUM_ARM_JOINTS:],
                                        seeds=chain[-1][None, :NUM_ARM_JOINTS], max_restarts=0)
             if not result.success or np.max(np.abs(result.q - chain[-1])) > 0.5:
+                if lift * (fraction - 1.0 / _LIFT_STEPS) >= _MIN_LIFT:
+                    _LOG.warning("lift cut at %.3f m: IK along the vertical line failed", lift * fraction)
+                    break
                 raise PlanningFailure(f"lift unreachable: IK along the vertical line failed at {fraction:.2f}")
             chain.append(result.q)
         return np.array(chain)
