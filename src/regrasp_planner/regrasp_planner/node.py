@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
@@ -80,7 +81,30 @@ class PlannerNode(Node):  # type: ignore[misc]
                                     callback_group=planning)
         self.create_service(PlanRetreat, names.PLAN_RETREAT, self._plan_retreat,
                             callback_group=MutuallyExclusiveCallbackGroup())
-        self.status.ok("ready: waiting for a belief", roadmap_samples=int(self.planner.roadmap_arm.shape[0]))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.status.ok("ready: waiting for a belief", roadmap_samples=int(self.planner.roadmap_arm.shape[0]),
+                       object=self.p_object)
+
+    def _on_set_parameters(self, parameters: list[Any]) -> SetParametersResult:
+        """Only ``object`` changes live (the others are read-only): load it, keep the roadmap."""
+        for parameter in parameters:
+            if parameter.name != "object":
+                continue
+            value = parameter.value
+            if not isinstance(value, str) or not value:
+                return SetParametersResult(successful=False, reason="object must be a non-empty string")
+            if value == self.planner.obj.name or value == self.p_object:
+                continue
+            try:
+                obj = load_object(value)
+                with self._plan_lock:
+                    self.planner = self.planner.for_object(obj)
+            except (InvalidInputError, RegraspError, OSError) as exc:
+                self.status.error(f"refused object {value!r}: {exc}")
+                return SetParametersResult(successful=False, reason=f"cannot plan for object {value!r}: {exc}")
+            self.p_object = value
+            self.status.ok(f"object set to {obj.name!r}", object=obj.name)
+        return SetParametersResult(successful=True)
 
     # -- parameters ---------------------------------------------------------------------
     def _declare_parameters(self) -> PlannerConfig:
@@ -89,7 +113,8 @@ class PlannerNode(Node):  # type: ignore[misc]
         def p(name: str, default: Any, description: str, value_range: tuple[float, float] | None = None) -> Any:
             return declare(self, name, default, description, value_range=value_range, read_only=True)
 
-        self.p_object = p("object", "mug", "Shipped object name or a path to an object.yaml/mesh")
+        self.p_object = declare(self, "object", "mug",
+                                "Shipped object name or a path to an object.yaml/mesh (settable: the roadmap is kept)")
         return PlannerConfig(
             alpha=p("alpha", d.alpha, "Weight of d_bound (times J-bar in regrasp_ig)", (1e-6, 1e3)),
             beta=p("beta", d.beta, "Weight of the goal distance d / d_A (A* heuristic)", (1e-6, 1e3)),

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
+from rclpy.parameter import Parameter
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
 from rclpy.action import ActionClient
@@ -207,3 +208,20 @@ def test_a_correct_belief_cages_without_contact_and_closes_in_force_closure(harn
     handle = h.result(close.send_goal_async(CloseHand.Goal(target=target)))
     closed = h.result(handle.get_result_async(), timeout=180.0).result
     assert closed.success and closed.quality.force_closure, closed.message
+
+
+def test_object_parameter_changes_live_and_keeps_the_roadmap(harness: Harness) -> None:
+    h = harness
+    samples = h.planner.planner.roadmap_arm
+    refused = h.planner.set_parameters([Parameter("object", value="no_such_object")])[0]
+    assert not refused.successful and "no_such_object" in refused.reason
+    assert h.planner.planner.obj.name == "mug"
+    assert h.planner.set_parameters([Parameter("object", value="box")])[0].successful
+    assert h.planner.planner.obj.name == "box" and h.planner.planner.roadmap_arm is samples
+    box = Pose(np.array([0.6, 0.05, 0.0]), np.array([0.0, 0.0, np.sin(0.2), np.cos(0.2)]))
+    h.publish_belief([box] * 3, np.zeros((6, 6)), stamp=30.0)
+    result = h.plan(strategy="regrasp", start=_start(h), time_budget=20.0, belief_min_stamp=cv.time_to_ros(30.0))
+    assert result.success, result.message
+    assert h.planner.set_parameters([Parameter("object", value="mug")])[0].successful
+    refused = h.planner.set_parameters([Parameter("alpha", value=2.0)])[0]
+    assert not refused.successful

@@ -128,6 +128,20 @@ class GraspPlanner:
         """Persistent: arm-links-vs-table results of edges between roadmap samples (by sample index)."""
         self.plans = 0
 
+    def for_object(self, obj: ObjectModel) -> GraspPlanner:
+        """A planner for another object in the same world: the roadmap samples and the
+        arm-vs-table edge results (which do not depend on the object) are shared."""
+        other = GraspPlanner.__new__(GraspPlanner)
+        if obj.grasp is None:
+            raise InvalidInputError(f"object {obj.name!r} has no grasp spec to plan for")
+        other.kin, other.obj, other.config, other.model = self.kin, obj, self.config, self.model
+        other.checker = CollisionChecker(self.kin, obj, table_margin=self.config.table_margin,
+                                         object_margin=self.config.object_margin)
+        other.costs = CostModel(self.kin, obj, self.config, observation=self.costs.observation)
+        other._lower, other._upper = self._lower, self._upper
+        other.roadmap_arm, other.table_memo, other.plans = self.roadmap_arm, self.table_memo, 0
+        return other
+
     # ------------------------------------------------------------------ public API
 
     def plan_grasp(self, start: FloatArray, belief: PlanningBelief, mode: str, *,
