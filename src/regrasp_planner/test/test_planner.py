@@ -162,8 +162,16 @@ def test_retreat_from_a_table_contact_and_a_start_just_beyond_a_limit(
     assert retreat.success, retreat.message
     _validate(robot, retreat.approach, touching)
     assert np.allclose(retreat.approach.positions[-1], robot.home)
-    beyond = robot.home.copy()
-    beyond[7] = robot.lower_limits[7] - 0.02  # a finger pressed 0.02 rad past its opening limit
-    plan = planner.plan_grasp(beyond, _beliefs(1, seed=3)[0], MODE_PLAIN, time_budget=30.0)
-    assert plan.success, plan.message
-    _validate(robot, plan.approach, beyond)
+    for past in (0.02, 0.08):  # a finger pushed past its opening limit
+        beyond = robot.home.copy()
+        beyond[7] = robot.lower_limits[7] - past
+        plan = planner.plan_grasp(beyond, _beliefs(1, seed=3)[0], MODE_PLAIN, time_budget=30.0)
+        assert plan.success, plan.message
+        _validate(robot, plan.approach, beyond)  # within limits; starts later than 0 s from the measured state
+        assert plan.approach.times[0] > 0 and plan.approach.positions[0, 7] == robot.lower_limits[7]
+        stop = touching.copy()
+        stop[7] = robot.lower_limits[7] - past
+        retreat = planner.plan_retreat(stop, None)
+        assert retreat.success, retreat.message
+        _validate(robot, retreat.approach, stop)
+        assert retreat.approach.times[0] > 0

@@ -54,7 +54,8 @@ _LIFT_STEPS = 10
 _GOAL_IK_ATTEMPTS = 4
 _TUBE_SPACING = 0.15  # [rad] spacing of the arm-path waypoints the tube is built around
 _MARKER_EDGES = 300
-_START_LIMIT_SLACK = 0.04  # [rad] a measured start this far beyond a limit is clipped to it
+_START_LIMIT_SLACK = 0.25  # [rad] a measured start this far beyond a limit is clipped to it
+_RETREAT_DELAY = 0.1  # [s] a retreat's first point: the controller starts from its current state
 _MIN_LIFT = 0.05  # [m] a retreat lift cut short by IK still counts from this height
 _INFORMATIVE = 0.99
 """An edge whose ends both have J̄ >= this is taken as uninformative (J̄ = 1, no samples along it)."""
@@ -183,9 +184,9 @@ class GraspPlanner:
             report("smoothing")
             path = self._smooth(tube.path, belief, p1, mode, rng, deadline)
             approach_q = np.concatenate([path, final[1:]])
-            approach = time_parameterize(approach_q, joint_names=self.model.joint_names,
-                                         velocity_limits=self.model.velocity_limits,
-                                         speed_scale=self.config.speed_scale)
+            approach = self._from_measured(time_parameterize(approach_q, joint_names=self.model.joint_names,
+                                                             velocity_limits=self.model.velocity_limits,
+                                                             speed_scale=self.config.speed_scale), start)
             closed = x_goal.copy()
             assert self.obj.grasp is not None
             closed[NUM_ARM_JOINTS:] = self.model.hand_vector(self.obj.grasp.closed_fingers, default=x_goal[NUM_ARM_JOINTS:])
@@ -244,9 +245,10 @@ class GraspPlanner:
                 tail = found.path[1:]
                 expanded = found.expanded
             waypoints = np.concatenate([lifted, tail])
-            trajectory = time_parameterize(waypoints, joint_names=self.model.joint_names,
-                                           velocity_limits=self.model.velocity_limits,
-                                           speed_scale=self.config.speed_scale)
+            trajectory = self._from_measured(time_parameterize(waypoints, joint_names=self.model.joint_names,
+                                                               velocity_limits=self.model.velocity_limits,
+                                                               speed_scale=self.config.speed_scale), start,
+                                             min_delay=_RETREAT_DELAY)
             elapsed = time.monotonic() - t0
             return PlanResult(True, f"retreat planned in {elapsed:.3f} s", approach=trajectory, plan_time=elapsed,
                               costs={"nodes_expanded": float(expanded), "waypoints": float(waypoints.shape[0])},
@@ -269,9 +271,25 @@ class GraspPlanner:
         if np.any(outside):
             j = int(np.flatnonzero(outside)[0])
             raise PlanningFailure(f"start {self.model.joint_names[j]}={q[j]:.3f} rad is outside its limits")
-        # A measured state a little beyond a limit (a finger pressed open) starts at the limit:
-        # within the sim's 0.05 rad start tolerance, and every waypoint stays within limits.
+        # A measured state a little beyond a limit (a finger pushed open) is planned from the
+        # limit; ``_from_measured`` delays the trajectory so the controller gets there first.
         return np.clip(q, self._lower, self._upper)
+
+    def _from_measured(self, trajectory: Trajectory, measured: FloatArray, *, min_delay: float = 0.0) -> Trajectory:
+        """``trajectory`` planned from the start clipped into the limits, made executable from ``measured``.
+
+        If the measured start lies within the limits the trajectory starts there at t = 0.
+        Otherwise (a finger pushed past its limit) every point is delayed by the time the
+        clipped joints need to get back inside, so the controller starts from the current
+        state (a first point later than 0 s, as ros2_control's trajectory controller).
+        """
+        q = np.asarray(measured, dtype=np.float64).reshape(-1)
+        gap = np.abs(q - trajectory.positions[0])
+        if np.max(gap) <= 1e-9 and min_delay <= 0.0:
+            return trajectory
+        speed = self.config.speed_scale * self.model.velocity_limits
+        delay = max(float(np.max(gap / speed)), 0.05, min_delay)
+        return Trajectory(trajectory.joint_names, trajectory.times + delay, trajectory.positions)
 
     def _query_rng(self, q0: FloatArray, p1: Pose | None) -> np.random.Generator:
         """Per-query randomness: the same query gives the same plan (and both modes the same samples)."""
