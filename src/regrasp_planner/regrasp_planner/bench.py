@@ -104,6 +104,9 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
         "roadmap_build_s": build,
     }
     figures["ig_plain_ratio"] = figures["ig_median_s"] / figures["plain_median_s"]
+    pairs = [a / b for a, b in zip(times[MODE_IG], times[MODE_PLAIN]) if b > 0]
+    if pairs:
+        figures["ig_plain_paired_ratio"] = float(np.median(pairs))  # per belief, robust to load drift
     paired = [a - b for a, b in zip(jbar[MODE_IG], jbar[MODE_PLAIN])]
     if paired:
         figures["jbar_ig_lower_fraction"] = float(np.mean(np.array(paired) < -1e-9))

@@ -97,8 +97,14 @@ class CostModel:
     pads: HandPads = field(init=False, repr=False)
     _center: FloatArray = field(init=False, repr=False)
     _radius: float = field(init=False, repr=False)
+    _reach: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        hand = self.kin.model.hand
+        # Farthest a pad can be from the palm frame origin: finger base + the whole finger.
+        base = float(np.linalg.norm([hand.finger_row_x, 1.5 * hand.finger_spacing, hand.palm_size[2]]))
+        reach = base + max(sum(hand.finger_lengths), sum(hand.thumb_lengths)) + 2 * hand.phalanx_radius
+        object.__setattr__(self, "_reach", reach)
         pads = build_hand_pads(self.kin.model).subset(fingertip_pad_links(self.kin.model))
         vertices = np.asarray(self.obj.mesh.vertices, dtype=np.float64)
         center = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
@@ -143,9 +149,19 @@ class CostModel:
         n = np.asarray(q).reshape(-1, self.kin.model.num_joints).shape[0]
         if len(belief.hypotheses) < 2:
             return np.ones(n)
-        h = self.expected_contacts(q, belief)
-        phi = np.linalg.norm(h[:, 1:] - h[:, :1], axis=2)
-        return np.mean(np.exp(-phi), axis=1)
+        q = np.asarray(q, dtype=np.float64).reshape(n, -1)
+        out = np.ones(n)
+        # A palm farther than the fingers reach from every hypothesis feels nothing: skip it.
+        palm = self.kin.link_poses(q, [PALM_LINK])[:, 0, :3, 3]
+        matrices = belief.matrices()
+        centres = np.einsum("kij,j->ki", matrices[:, :3, :3], self._center) + matrices[:, :3, 3]
+        limit = self._reach + self._radius + self.observation.d_max
+        near = np.any(np.sum((palm[:, None, :] - centres[None]) ** 2, axis=2) < limit ** 2, axis=1)
+        if np.any(near):
+            h = self.expected_contacts(q[near], belief)
+            phi = np.linalg.norm(h[:, 1:] - h[:, :1], axis=2)
+            out[near] = np.mean(np.exp(-phi), axis=1)
+        return out
 
     def edge_jbar(self, qa: FloatArray, qb: FloatArray, belief: PlanningBelief) -> FloatArray:
         """J̄ of straight edges (E,): the mean of J̄ over each edge densified at ``cost_resolution``.

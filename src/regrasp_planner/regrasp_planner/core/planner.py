@@ -502,16 +502,11 @@ class GraspPlanner:
         graph = knn_graph(q, c.k_nearest, usable=usable, extra_pairs=chain)
         sources, targets = graph.sources(), graph.indices
         cost, heuristic, _ = self._edge_costs(q, sources, targets, belief, mode, goal_palm)
-        # Consecutive waypoints lie on verified arm-roadmap edges; their chain may exceed the
-        # edge balls after densification only if the arm edge did, which A* never allows.
+        # Consecutive waypoints are pieces of verified arm-roadmap edges (collision-free, and
+        # inside the d_bound balls since their whole edge was), so the arm path survives here.
         memo = EdgeMemo()
         for a, b in chain.tolist():
             memo.set(a, b, True)
-        on_chain = np.abs(sources - targets) == 1
-        on_chain &= (sources < w) & (targets < w)
-        cost = np.where(on_chain & ~np.isfinite(cost), self.costs.edge_costs(
-            self.costs.psi(q[sources], q[targets], self.costs.palm_poses(q[sources]), self.costs.palm_poses(q[targets])),
-            np.ones(sources.size), np.zeros(sources.size), MODE_PLAIN), cost)
 
         def check(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             return self.checker.edges_free(q[a], q[b], p1, resolution=c.resolution)[0]
