@@ -175,3 +175,25 @@ def test_retreat_from_a_table_contact_and_a_start_just_beyond_a_limit(
         assert retreat.success, retreat.message
         _validate(robot, retreat.approach, stop)
         assert retreat.approach.times[0] > 0
+
+
+def test_retreat_goes_through_the_roadmap_when_the_direct_way_home_is_blocked(
+        kin: Kinematics, mug: ObjectModel, robot: RobotModel, verifier: PybulletVerifier) -> None:
+    planner = GraspPlanner(kin, mug, config=PlannerConfig(arm_nodes=600))
+    belief = PlanningBelief.point(Pose(np.array([0.6, 0.0, 0.0])))
+    stop = planner.plan_grasp(robot.home, belief, MODE_PLAIN, time_budget=30.0).approach.positions[-1]
+    real = planner.checker.path_free
+
+    def direct_home_blocked(path: np.ndarray, pose: Pose | None, *, resolution: float) -> bool:
+        if path.shape[0] == 2 and np.allclose(path[1], robot.home):
+            return False
+        return real(path, pose, resolution=resolution)
+
+    object.__setattr__(planner.checker, "path_free", direct_home_blocked)
+    retreat = planner.plan_retreat(stop, belief)
+    assert retreat.success, retreat.message
+    assert retreat.costs["nodes_expanded"] > 0 and retreat.approach.positions.shape[0] > 12
+    _validate(robot, retreat.approach, stop)
+    assert np.allclose(retreat.approach.positions[-1], robot.home)
+    table, near = verifier.path_clearance(retreat.approach.positions[11:], belief.p1)
+    assert table >= CLEARANCE and near >= CLEARANCE

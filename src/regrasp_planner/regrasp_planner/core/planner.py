@@ -87,7 +87,7 @@ class PlanResult:
     """(E, 2, 3) palm positions at the ends of a sample of arm-roadmap edges [m] (markers)."""
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Search:
     """One roadmap query's outcome."""
 
@@ -241,7 +241,7 @@ class GraspPlanner:
             else:
                 goal_palm = self.costs.palm_poses(home[None])
                 found = self._roadmap_search(top, home, None, p1, MODE_PLAIN, goal_palm, deadline, rng,
-                                             region=False)
+                                             region=True)
                 tail = found.path[1:]
                 expanded = found.expanded
             waypoints = np.concatenate([lifted, tail])
