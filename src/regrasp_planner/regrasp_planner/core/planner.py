@@ -15,9 +15,10 @@
    (``costs.CostModel``);
 3. tube (21-D): samples around the arm path in every joint, lazy A* again;
 4. shortcut smoothing that accepts a shortcut only if it is collision-free and does not
-   raise the path cost under the active mode (evaluated on the densified path);
-5. approach = smoothed path + the fixed final descent; grasp = fingers from the pre-grasp to the spec's
-   ``closed_fingers`` with the arm still; both time-parameterised within the velocity limits.
+   raise the path cost under the active mode (the search's own edge costs, J̄ along edges);
+5. approach = smoothed path + the fixed final descent; grasp = fingers from the pre-grasp
+   to the spec's ``closed_fingers`` with the arm still; both time-parameterised within the
+   velocity limits.
 
 ``GraspPlanner.plan_retreat``: lift the palm straight up (IK along the line, hand held),
 then go home, directly if that segment is free, else through the arm roadmap.
