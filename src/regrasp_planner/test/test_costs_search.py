@@ -144,3 +144,25 @@ def test_retreat_and_plan_refuse_bad_values(planner: GraspPlanner, robot: RobotM
     assert "21 joint" in planner.plan_retreat(robot.home[:7], None).message
     with pytest.raises(InvalidInputError):
         PlannerConfig(zeta=1.5)
+
+
+def test_expected_contacts_match_the_shared_observation_model(costs: CostModel, kin: Kinematics,
+                                                               mug: ObjectModel) -> None:
+    from regrasp_common.core.tactile import pads_from_frames
+
+    rng = np.random.default_rng(3)
+    hypotheses = tuple(Pose(np.array([0.6 + dx, dy, 0.0]), Rotation.from_euler("z", yaw).as_quat())
+                       for dx, dy, yaw in rng.normal(0.0, [0.02, 0.02, 0.3], size=(4, 3)))
+    belief = PlanningBelief(hypotheses, np.full(6, 1e-4))
+    q = np.tile(_pregrasp(kin, mug, hypotheses[0]), (300, 1))
+    q += rng.normal(0.0, 0.05, size=q.shape)
+    h = costs.expected_contacts(q, belief)
+    positions, normals = pads_from_frames(kin.link_poses(q, costs.pads.links), costs.pads)
+    for i, pose in enumerate(hypotheses):
+        inverse = pose.inverse()
+        local = inverse.transform_points(positions)
+        local_normals = normals @ inverse.rotation.as_matrix().T
+        distance, surface = mug.field.query(local)
+        reference = costs.observation.expected_contact(distance, surface, local_normals)
+        assert np.allclose(h[:, i], reference, atol=1e-12)
+    assert np.any(h > 0.1)

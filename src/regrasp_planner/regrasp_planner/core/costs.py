@@ -28,7 +28,7 @@ from regrasp_common.core.kinematics import NUM_ARM_JOINTS, Kinematics
 from regrasp_common.core.object_model import ObjectModel
 from regrasp_common.core.robot_model import PALM_LINK, RobotModel
 from regrasp_common.core.se3 import FloatArray, invert_matrices
-from regrasp_common.core.tactile import HandPads, ObservationModel, build_hand_pads, pads_from_frames
+from regrasp_common.core.tactile import HandPads, ObservationModel, build_hand_pads
 
 from regrasp_planner.core.belief import PlanningBelief
 from regrasp_planner.core.collision import densify
@@ -119,18 +119,32 @@ class CostModel:
 
     def expected_contacts(self, q: FloatArray, belief: PlanningBelief) -> FloatArray:
         """h(x, p^i): (N, k, 5) expected fingertip contact for configurations (N, 21)."""
-        frames = self.kin.link_poses(q, self.pads.links)
-        positions, normals = pads_from_frames(frames, self.pads)  # (N, 5, 3)
+        frames = self.kin.link_poses(q, self.pads.links)  # (N, 5, 4, 4)
+        n, pads = frames.shape[0], frames.shape[1]
+        rotation = frames[..., :3, :3]
+        # Pad centres and normals in world (as ``tactile.pads_from_frames``, with matmul).
+        positions = (rotation @ self.pads.offsets[:, :, None])[..., 0] + frames[..., :3, 3]
+        normals = (rotation @ self.pads.normals[:, :, None])[..., 0]
         inverse = invert_matrices(belief.matrices())  # (k, 4, 4)
         rot, trans = inverse[:, :3, :3], inverse[:, :3, 3]
-        n, k = positions.shape[0], inverse.shape[0]
-        h = np.zeros((n, k, positions.shape[1]))
-        # Only pads within d_max of a hypothesis' bounding sphere can read anything.
-        centres = np.einsum("kij,j->ki", belief.matrices()[:, :3, :3], self._center) + belief.matrices()[:, :3, 3]
-        gap2 = np.sum((positions[:, None, :, :] - centres[None, :, None, :]) ** 2, axis=3)
-        candidate = gap2 < (self._radius + self.observation.d_max) ** 2
-        if not np.any(candidate):
-            return h
+        k = inverse.shape[0]
+        # Object-frame coordinates for every hypothesis at once: (k, 3, 3) @ (3, N·5) -> (k, N·5, 3).
+        local = np.swapaxes(rot @ positions.reshape(-1, 3).T, 1, 2) + trans[:, None, :]
+        h = np.zeros((k, n * pads))
+        # Only pads within d_max of the object's bounding sphere can read anything.
+        candidate = np.sum((local - self._center) ** 2, axis=2) < (self._radius + self.observation.d_max) ** 2
+        if np.any(candidate):
+            hyp, flat = np.nonzero(candidate)
+            points = local[hyp, flat]
+            distance = self.obj.field.distance(points)
+            near = distance <= self.observation.d_max
+            if np.any(near):
+                d_near, surface = self.obj.field.query(points[near])
+                pad_normals = np.einsum("mij,mj->mi", rot[hyp[near]], normals.reshape(-1, 3)[flat[near]])
+                values = np.zeros(distance.shape)
+                values[near] = self.observation.expected_contact(d_near, surface, pad_normals)
+                h[hyp, flat] = values
+        return h.reshape(k, n, pads).transpose(1, 0, 2)
         rows, hyp, pad = np.nonzero(candidate)
         local = np.einsum("mij,mj->mi", rot[hyp], positions[rows, pad]) + trans[hyp]
         local_normals = np.einsum("mij,mj->mi", rot[hyp], normals[rows, pad])
