@@ -177,20 +177,30 @@ class CostModel:
             out[near] = np.mean(np.exp(-phi), axis=1)
         return out
 
-    def edge_jbar(self, qa: FloatArray, qb: FloatArray, belief: PlanningBelief) -> FloatArray:
+    def edge_jbar(self, qa: FloatArray, qb: FloatArray, belief: PlanningBelief, *,
+                  ends: tuple[FloatArray, FloatArray] | None = None) -> FloatArray:
         """J̄ of straight edges (E,): the mean of J̄ over each edge densified at ``cost_resolution``.
 
         The paper's h_t(x, x') is the sequence of expected readings from x to x'; averaging
         J̄ along it (instead of taking J̄(x') alone) keeps a long edge from collecting the
-        discount of an informative end point over its whole length.
+        discount of an informative end point over its whole length.  ``ends`` = (J̄(qa),
+        J̄(qb)) when already known (only the interior samples are then evaluated).
         """
         if qa.shape[0] == 0:
             return np.zeros(0)
         if len(belief.hypotheses) < 2:
             return np.ones(qa.shape[0])
         samples, owner = densify(qa, qb, self.config.cost_resolution)
-        values = self.jbar(samples, belief)
-        return np.bincount(owner, weights=values, minlength=qa.shape[0]) / np.bincount(owner, minlength=qa.shape[0])
+        counts = np.bincount(owner, minlength=qa.shape[0])
+        if ends is None:
+            return np.bincount(owner, weights=self.jbar(samples, belief), minlength=qa.shape[0]) / counts
+        first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        interior = np.ones(samples.shape[0], dtype=bool)
+        interior[first] = False
+        interior[first + counts - 1] = False
+        total = ends[0] + ends[1] + np.bincount(owner[interior], weights=self.jbar(samples[interior], belief),
+                                                minlength=qa.shape[0])
+        return total / counts
 
     def goal_distance(self, palm: PalmPoses, goal: PalmPoses, belief: PlanningBelief | None,
                       mode: str) -> FloatArray:

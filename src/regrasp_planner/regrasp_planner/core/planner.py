@@ -400,7 +400,8 @@ class GraspPlanner:
                 lo = np.minimum(sources, targets)[informative]
                 hi = np.maximum(sources, targets)[informative]
                 keys, first, inverse = np.unique(lo * q.shape[0] + hi, return_index=True, return_inverse=True)
-                values = self.costs.edge_jbar(q[lo[first]], q[hi[first]], belief)
+                a, b = lo[first], hi[first]
+                values = self.costs.edge_jbar(q[a], q[b], belief, ends=(terms.jbar[a], terms.jbar[b]))
                 jbar[informative] = values[inverse.reshape(-1)]
         cost = self.costs.edge_costs(d_bound, jbar, terms.d_cfg[targets], mode)
         return cost, self.config.beta * terms.goal, terms.palm
