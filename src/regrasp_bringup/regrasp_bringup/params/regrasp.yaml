@@ -79,10 +79,10 @@ planner:
     r: 1.2
     k: 5
     arm_nodes: 1000
-    goal_region_nodes: 200
+    goal_region_nodes: 400
     goal_region_sigma: 0.25
     informative_sigma: 0.04
-    k_nearest: 12
+    k_nearest: 20
     tube_nodes: 250
     tube_radius: 0.12
     tube_hand_sigma: 0.15
