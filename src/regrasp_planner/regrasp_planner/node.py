@@ -149,6 +149,13 @@ class PlannerNode(Node):  # type: ignore[misc]
             lift_height=p("lift_height", d.lift_height, "Default retreat lift [m]", (1e-3, 1.0)),
             speed_scale=p("speed_scale", d.speed_scale, "Fraction of the velocity limits used", (1e-3, 1.0)),
             table_margin=p("table_margin", d.table_margin, "Clearance from the table [m]", (0.0, 0.5)),
+            object_margin=p("object_margin", d.object_margin, "Clearance from the object at p1 [m]", (-0.05, 0.5)),
+            resolution=p("resolution", d.resolution, "Joint step of edge collision checks [rad]", (1e-3, 1.0)),
+            cost_resolution=p("cost_resolution", d.cost_resolution,
+                              "Joint step of J-bar samples along an edge [rad]", (1e-3, 3.0)),
+            limit_fraction=p("limit_fraction", d.limit_fraction,
+                             "d_cfg penalises this fraction of a joint range at each limit", (1e-3, 0.5)),
+            lazy_iterations=p("lazy_iterations", d.lazy_iterations, "Lazy PRM search rounds at most", (1, 100000)),
         )
 
     # -- belief -------------------------------------------------------------------------

@@ -94,6 +94,11 @@ planner:
     lift_height: 0.2
     speed_scale: 0.5
     table_margin: 0.01
+    object_margin: 0.0
+    resolution: 0.03
+    cost_resolution: 0.2
+    limit_fraction: 0.1
+    lazy_iterations: 200
 orchestrator:
   ros__parameters:
     use_sim_time: true
