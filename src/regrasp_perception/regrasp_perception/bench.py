@@ -75,14 +75,6 @@ def _view(cloud: np.ndarray, extrinsic: Pose) -> DepthView:
     return DepthView.from_cloud(cloud, CAMERA.intrinsic_matrix(), CAMERA.width, CAMERA.height, extrinsic.matrix())
 
 
-def _corrected_cloud(depth: np.ndarray) -> np.ndarray:
-    """Back-projection with the pixel-centre convention that matches pybullet's renderer
-    (found by fitting: u - w/2, v - h/2 + 1); the sim's cloud uses cx = (w - 1) / 2."""
-    v, u = np.nonzero(np.isfinite(depth))
-    z = depth[v, u].astype(np.float64)
-    return np.stack([(u - CAMERA.width / 2) * z / CAMERA.fx, (v - CAMERA.height / 2 + 1) * z / CAMERA.fy, z], axis=1)
-
-
 def _references(template: ObjectTemplate, cloud: np.ndarray, extrinsic: Pose, config: SamplerConfig,
                 view: DepthView, yaw_step_deg: float) -> tuple[Pose, Pose, float]:
     """Centroid ICP and brute-force yaw search (ICP from every ``yaw_step_deg``, best score); and
@@ -134,7 +126,7 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
         template = build_template(obj, config=ModelConfig())
         sim = HandSim(robot, obj, rng=np.random.default_rng(7))
         sim.depth_noise_std = NOISE
-        times, per_fit, best_err, all_rot, hidden, corrected = [], [], [], [], 0, []
+        times, per_fit, best_err, all_rot, hidden = [], [], [], [], 0
         try:
             for k, truth in enumerate(_truths(rng, trials, obj.rest_z)):
                 sim.place_object(truth)
@@ -156,11 +148,6 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
                 reference_errors["centroid_icp"].append(_error(plain, truth, symmetry))
                 reference_errors["yaw_search"].append(_error(searched, truth, symmetry))
                 search_times.append(search_s)
-                if name == "mug":
-                    fixed = _corrected_cloud(depth)
-                    redo = sample_poses(fixed, extrinsic, template, num_fits=num_fits, config=config,
-                                        rng=np.random.default_rng(k), view=_view(fixed, extrinsic))
-                    corrected.append(redo.fits[0].pose.translation_distance(truth))
         finally:
             sim.close()
         errors = np.array(best_err)
@@ -173,7 +160,6 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
         figures[f"{name}_all_fits_median_rotation_error_deg"] = float(np.median(all_rot))
         if name == "mug":
             figures["mug_handle_hidden_trials"] = float(hidden)
-            figures["mug_median_translation_error_pixel_corrected_m"] = float(np.median(corrected))
     for key in ("fits_50_s", "median_translation_error_m", "median_rotation_error_deg"):
         figures[key] = figures[f"mug_{key}"]
     for method, values in reference_errors.items():
@@ -189,8 +175,6 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
     notes.append("reference methods (same clouds, same scene extraction, planar ICP): centroid_icp = one ICP from "
                  f"the cluster centroid, yaw_search = {360 / yaw_step:.0f} ICPs over yaw, best score "
                  "(cv2.ppf_match_3d is absent)")
-    notes.append("mug_median_translation_error_pixel_corrected_m: the same fits on a cloud back-projected with "
-                 "pybullet's pixel centres; the difference is the sim cloud's half-pixel offset (docs/perception.md)")
     if quick:
         notes.append("QUICK: 1 trial, 5 fits (fits_50_s extrapolated), coarse table build: figures not meaningful")
     return figures, notes

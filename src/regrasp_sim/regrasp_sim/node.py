@@ -321,12 +321,14 @@ class SimNode(Node):  # type: ignore[misc]
             sim.reset_robot(self.robot.home)
             placed = sim.place_object(pose, free=request.free_object)
             self.epsilon_nominal = nominal_grasp_quality(sim, self.kinematics, mu=self.p_friction).epsilon
+            # Same stamp for the truth and the first cloud of this set-up: a client can ask
+            # perception for a cloud stamped at or after the truth it saw.
+            self._publish_truth()
             self._publish_camera(sim)
             return placed
 
         with self._motion_lock:
             placed = self._run_job(setup)
-        self._publish_truth()
         response.success = True
         response.message = f"object {obj.name!r} placed; nominal epsilon {self.epsilon_nominal:.4f}"
         response.object_pose = cv.pose_to_ros(placed)

@@ -50,13 +50,16 @@ class CameraConfig:
     def fx(self) -> float:
         return self.fy  # square pixels
 
+    # Principal point of pybullet's ER_TINY_RENDERER, measured (not the textbook (w-1)/2):
+    # with it the back-projected table lands on z = 0 to 0.01 mm and model fits on noise-free
+    # clouds are 0.05 mm off, against 2 mm and 2.4 mm with ((w-1)/2, (h-1)/2).
     @property
     def cx(self) -> float:
-        return (self.width - 1) / 2.0
+        return self.width / 2.0
 
     @property
     def cy(self) -> float:
-        return (self.height - 1) / 2.0
+        return self.height / 2.0 - 1.0
 
     def intrinsic_matrix(self) -> FloatArray:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
