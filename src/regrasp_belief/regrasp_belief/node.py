@@ -12,11 +12,9 @@ import threading
 from typing import Any
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rcl_interfaces.msg import SetParametersResult
@@ -35,7 +33,7 @@ from regrasp_common.core.object_model import load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
 from regrasp_common.core.tactile import ObservationModel
-from regrasp_common.ros_env import ensure_loopback
+from regrasp_common.ros_main import run_node
 from regrasp_common.ros_params import declare
 from regrasp_common.ros_status import StatusReporter
 from regrasp_interfaces.srv import InitBelief, UpdateBelief
@@ -273,21 +271,7 @@ class BeliefNode(Node):  # type: ignore[misc]
 
 
 def main(args: list[str] | None = None) -> None:
-    ensure_loopback()
-    rclpy.init(args=args)
-    node = None
-    executor = MultiThreadedExecutor(num_threads=2)
-    try:
-        node = BeliefNode()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(BeliefNode, args, num_threads=2)
 
 
 if __name__ == "__main__":

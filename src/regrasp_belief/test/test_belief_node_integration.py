@@ -6,19 +6,15 @@ The test reads the sim's ground truth to judge the belief; the belief never sees
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
 from rclpy.action import ActionClient
-from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
@@ -26,6 +22,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from regrasp_belief.node import BeliefNode
+from regrasp_common.testing import InProcessGraph
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
 from regrasp_common.core.grasping import straight_approach
@@ -38,45 +35,15 @@ from regrasp_interfaces.srv import InitBelief, SetupTrial, UpdateBelief
 from regrasp_sim.node import SimNode
 
 
-class Harness:
+class Harness(InProcessGraph):
     def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
-        self.sim = SimNode(context=self.context, parameter_overrides=[])
-        self.belief = BeliefNode(context=self.context, parameter_overrides=[
-            Parameter("num_particles", value=1000), Parameter("seed", value=5)])
-        self.client = rclpy.create_node("belief_test_client", context=self.context)
-        for node in (self.sim, self.belief, self.client):
-            self.executor.add_node(node)
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self._thread.start()
+        super().__init__(lambda context: [
+            SimNode(context=context, parameter_overrides=[]),
+            BeliefNode(context=context, parameter_overrides=[Parameter("num_particles", value=1000),
+                                                             Parameter("seed", value=5)])],
+            client_name="belief_test_client")
+        self.sim, self.belief = self.nodes
 
-    def watch(self, topic: str, msg_type: Any, profile: Any) -> list[Any]:
-        box: list[Any] = []
-        self.client.create_subscription(msg_type, topic, box.append, profile)
-        return box
-
-    def wait_for(self, predicate: Any, timeout: float = 20.0, what: str = "condition") -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return
-            time.sleep(0.02)
-        raise AssertionError(f"timed out waiting for {what}")
-
-    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 60.0) -> Any:
-        client = self.client.create_client(srv_type, name)
-        assert client.wait_for_service(timeout_sec=10.0), name
-        future = client.call_async(request)
-        self.wait_for(future.done, timeout, f"a reply from {name}")
-        return future.result()
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        for node in (self.sim, self.belief, self.client):
-            node.destroy_node()
-        self.context.try_shutdown()
 
 
 @pytest.fixture(scope="module")

@@ -26,13 +26,11 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseArray, PoseStamped, PoseWithCovarianceStamped
 from rcl_interfaces.srv import SetParameters
 from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -47,7 +45,7 @@ from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.object_model import load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
-from regrasp_common.ros_env import ensure_loopback
+from regrasp_common.ros_main import run_node
 from regrasp_common.ros_params import declare
 from regrasp_common.ros_status import StatusReporter
 from regrasp_interfaces.action import CloseHand, ExecuteTrajectory, PlanGrasp, RunTrial
@@ -609,21 +607,7 @@ def _json_default(value: Any) -> Any:
 
 
 def main(args: list[str] | None = None) -> None:
-    ensure_loopback()
-    rclpy.init(args=args)
-    node = None
-    executor = MultiThreadedExecutor(num_threads=4)
-    try:
-        node = OrchestratorNode()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(OrchestratorNode, args, num_threads=4)
 
 
 if __name__ == "__main__":

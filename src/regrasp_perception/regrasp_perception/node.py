@@ -12,10 +12,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from geometry_msgs.msg import PoseArray
@@ -26,7 +24,7 @@ from regrasp_common import conversions as cv
 from regrasp_common import names, qos
 from regrasp_common.core.errors import InvalidInputError, RegraspError
 from regrasp_common.core.object_model import load_object
-from regrasp_common.ros_env import ensure_loopback
+from regrasp_common.ros_main import run_node
 from regrasp_common.ros_params import declare
 from regrasp_common.ros_status import StatusReporter
 from regrasp_interfaces.srv import SamplePoses
@@ -266,22 +264,8 @@ class PerceptionNode(Node):  # type: ignore[misc]
         return response
 
 
-def main(argv: list[str] | None = None) -> None:
-    ensure_loopback()
-    rclpy.init(args=argv)
-    node = None
-    executor = MultiThreadedExecutor(num_threads=4)
-    try:
-        node = PerceptionNode()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> None:
+    run_node(PerceptionNode, args, num_threads=4)
 
 
 if __name__ == "__main__":

@@ -7,25 +7,23 @@ a client node, spin in a thread, deadlines on every wait.
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray
 from rcl_interfaces.srv import SetParameters
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Float64MultiArray, Header
 
+from regrasp_common.testing import InProcessGraph
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
 from regrasp_common.core.se3 import Pose
@@ -37,22 +35,19 @@ from regrasp_sim.node import SimNode
 FITS = 10
 
 
-class Harness:
+class Harness(InProcessGraph):
     def __init__(self, *, with_sim: bool, cloud_wait: float) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
-        self.nodes: list[Any] = []
-        self.sim = None
-        if with_sim:  # no idle frames: a cloud only after each setup_trial, so tests control the input
-            self.sim = SimNode(context=self.context, parameter_overrides=[Parameter("camera_rate", value=0.0)])
-            self.nodes.append(self.sim)
-        self.perception = PerceptionNode(context=self.context, parameter_overrides=[
-            Parameter("cloud_wait_timeout", value=cloud_wait), Parameter("num_fits", value=FITS)])
-        self.client = rclpy.create_node("perception_test_client", context=self.context)
-        self.nodes += [self.perception, self.client]
-        for node in self.nodes:
-            self.executor.add_node(node)
+        def make(context: Context) -> list[Any]:
+            nodes: list[Any] = []
+            if with_sim:  # no idle frames: a cloud only after each setup_trial, so tests control the input
+                nodes.append(SimNode(context=context, parameter_overrides=[Parameter("camera_rate", value=0.0)]))
+            nodes.append(PerceptionNode(context=context, parameter_overrides=[
+                Parameter("cloud_wait_timeout", value=cloud_wait), Parameter("num_fits", value=FITS)]))
+            return nodes
+
+        super().__init__(make, client_name="perception_test_client")
+        self.sim = self.nodes[0] if with_sim else None
+        self.perception = self.nodes[-1]
         self.samples: list[PoseArray] = []
         self.scores: list[Float64MultiArray] = []
         self.status: list[DiagnosticArray] = []
@@ -65,20 +60,6 @@ class Harness:
         self.cloud_pub = self.client.create_publisher(PointCloud2, names.DEPTH_POINTS, qos.SENSOR)
         self.sample_client = self.client.create_client(SamplePoses, names.PERCEPTION_SAMPLE)
         self.param_client = self.client.create_client(SetParameters, f"/{names.PERCEPTION_NODE}/set_parameters")
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self._thread.start()
-
-    def wait_for(self, predicate: Any, timeout: float = 20.0, what: str = "condition") -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return
-            time.sleep(0.02)
-        raise AssertionError(f"timed out waiting for {what}")
-
-    def result(self, future: Any, timeout: float = 60.0) -> Any:
-        self.wait_for(future.done, timeout, "a future")
-        return future.result()
 
     def sample(self, min_stamp: Time | None = None, **fields: Any) -> SamplePoses.Response:
         assert self.sample_client.wait_for_service(timeout_sec=10.0)
@@ -104,11 +85,6 @@ class Harness:
         self.wait_for(lambda: self.status, what="a status")
         return self.status[-1].status[0]
 
-    def close(self) -> None:
-        self.executor.shutdown()
-        for node in self.nodes:
-            node.destroy_node()
-        self.context.try_shutdown()
 
 
 @pytest.fixture(scope="module")

@@ -19,12 +19,10 @@ import time
 from typing import Any
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
@@ -37,7 +35,7 @@ from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.object_model import load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
-from regrasp_common.ros_env import ensure_loopback
+from regrasp_common.ros_main import run_node
 from regrasp_common.ros_params import declare
 from regrasp_common.ros_status import StatusReporter
 from regrasp_interfaces.action import PlanGrasp
@@ -302,22 +300,8 @@ class PlannerNode(Node):  # type: ignore[misc]
         super().destroy_node()
 
 
-def main(argv: list[str] | None = None) -> None:
-    ensure_loopback()
-    rclpy.init(args=argv)
-    node = None
-    executor = MultiThreadedExecutor(num_threads=4)
-    try:
-        node = PlannerNode()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> None:
+    run_node(PlannerNode, args, num_threads=4)
 
 
 if __name__ == "__main__":

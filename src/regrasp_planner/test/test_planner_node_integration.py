@@ -7,24 +7,20 @@ check that the sim accepts it (outcome not REJECTED).
 
 from __future__ import annotations
 
-import threading
-import time
 from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
 from rclpy.parameter import Parameter
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
 from rclpy.action import ActionClient
-from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
+from regrasp_common.testing import InProcessGraph
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
 from regrasp_common.core.se3 import Pose
@@ -36,39 +32,16 @@ from regrasp_planner.node import PlannerNode
 from regrasp_sim.node import SimNode
 
 
-class Harness:
+class Harness(InProcessGraph):
     def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=6, context=self.context)
-        self.planner = PlannerNode(context=self.context, parameter_overrides=[])
-        self.sim = SimNode(context=self.context, parameter_overrides=[])
-        self.client = rclpy.create_node("planner_test_client", context=self.context)
-        for node in (self.planner, self.sim, self.client):
-            self.executor.add_node(node)
+        super().__init__(lambda context: [PlannerNode(context=context, parameter_overrides=[]),
+                                          SimNode(context=context, parameter_overrides=[])],
+                         client_name="planner_test_client", num_threads=6)
+        self.planner, self.sim = self.nodes
         self.pub_hypotheses = self.client.create_publisher(PoseArray, names.BELIEF_HYPOTHESES, qos.LATCHED)
         self.pub_estimate = self.client.create_publisher(PoseWithCovarianceStamped, names.BELIEF_ESTIMATE,
                                                          qos.LATCHED)
         self.plans = ActionClient(self.client, PlanGrasp, names.PLAN_GRASP)
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self._thread.start()
-
-    def watch(self, topic: str, msg_type: Any, profile: Any) -> list[Any]:
-        box: list[Any] = []
-        self.client.create_subscription(msg_type, topic, box.append, profile)
-        return box
-
-    def wait_for(self, predicate: Any, timeout: float = 30.0, what: str = "condition") -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return
-            time.sleep(0.02)
-        raise AssertionError(f"timed out waiting for {what}")
-
-    def result(self, future: Any, timeout: float = 120.0) -> Any:
-        self.wait_for(future.done, timeout, "a future")
-        return future.result()
 
     def plan(self, **fields: Any) -> PlanGrasp.Result:
         assert self.plans.wait_for_server(timeout_sec=10.0)
@@ -81,11 +54,6 @@ class Harness:
         self.pub_estimate.publish(cv.pose_with_covariance_to_ros(hypotheses[0], covariance, header))
         self.pub_hypotheses.publish(cv.pose_array_to_ros(hypotheses, header))
 
-    def close(self) -> None:
-        self.executor.shutdown()
-        for node in (self.planner, self.sim, self.client):
-            node.destroy_node()
-        self.context.try_shutdown()
 
 
 @pytest.fixture(scope="module")

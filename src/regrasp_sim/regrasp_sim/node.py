@@ -8,10 +8,8 @@ from concurrent.futures import Future
 from typing import Any
 
 import numpy as np
-import rclpy
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from geometry_msgs.msg import PoseStamped
@@ -29,7 +27,7 @@ from regrasp_common.core.object_model import load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
 from regrasp_common.core.trajectory import Trajectory, validate_trajectory
-from regrasp_common.ros_env import ensure_loopback
+from regrasp_common.ros_main import run_node
 from regrasp_common.ros_params import declare
 from regrasp_common.ros_status import StatusReporter
 from regrasp_interfaces.action import CloseHand, ExecuteTrajectory
@@ -352,21 +350,7 @@ def _yaw_quaternion(yaw: float) -> np.ndarray:
 
 
 def main(args: list[str] | None = None) -> None:
-    ensure_loopback()
-    rclpy.init(args=args)
-    node = None
-    executor = MultiThreadedExecutor(num_threads=4)
-    try:
-        node = SimNode()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(SimNode, args, num_threads=4)
 
 
 if __name__ == "__main__":

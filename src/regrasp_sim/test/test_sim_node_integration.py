@@ -6,23 +6,19 @@ a client node, spin in a thread, deadlines on every wait.
 
 from __future__ import annotations
 
-import threading
 import time
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator
-from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.action import ActionClient
-from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from regrasp_common.testing import InProcessGraph
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
 from regrasp_common.core.grasping import straight_approach
@@ -37,42 +33,11 @@ from regrasp_sim.core.camera import CameraConfig
 from regrasp_sim.node import SimNode
 
 
-class Harness:
+class Harness(InProcessGraph):
     def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
-        self.sim = SimNode(context=self.context, parameter_overrides=[])
-        self.client = rclpy.create_node("test_client", context=self.context)
-        self.executor.add_node(self.sim)
-        self.executor.add_node(self.client)
-        self.messages: dict[str, list[Any]] = {}
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self._thread.start()
+        super().__init__(lambda context: [SimNode(context=context, parameter_overrides=[])])
+        self.sim = self.nodes[0]
 
-    def watch(self, topic: str, msg_type: Any, profile: Any) -> list[Any]:
-        box: list[Any] = []
-        self.messages[topic] = box
-        self.client.create_subscription(msg_type, topic, box.append, profile)
-        return box
-
-    def wait_for(self, predicate: Any, timeout: float = 20.0, what: str = "condition") -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return
-            time.sleep(0.02)
-        raise AssertionError(f"timed out waiting for {what}")
-
-    def result(self, future: Any, timeout: float = 120.0) -> Any:
-        self.wait_for(future.done, timeout, "a future")
-        return future.result()
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.sim.destroy_node()
-        self.client.destroy_node()
-        self.context.try_shutdown()
 
 
 @pytest.fixture(scope="module")
