@@ -50,6 +50,22 @@ def test_regrasp_ig_trial_through_the_whole_graph(tmp_path: Path, ros_domain: in
     assert later and min(later) < first["belief_linear_error_m"], [it["belief_linear_error_m"] for it in log]
 
 
+def _graph_processes(domain: int) -> list[int]:
+    """PIDs of regrasp node processes running on ``domain`` (read from /proc)."""
+    pids = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            cmdline = (proc / "cmdline").read_bytes()
+            environ = (proc / "environ").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"--ros-args" in cmdline and f"ROS_DOMAIN_ID={domain}".encode() in environ:
+            pids.append(int(proc.name))
+    return pids
+
+
 def _rows(out: Path) -> list[dict[str, str]]:
     path = out / "trials.csv"
     if not path.exists():
@@ -70,6 +86,10 @@ def test_killed_experiment_resumes_without_losing_or_duplicating_trials(tmp_path
     assert len(_rows(out)) >= 1, first.communicate(timeout=60)[0] if first.poll() is not None else "no trial in time"
     first.send_signal(signal.SIGKILL)  # no clean-up at all: the nodes die with it (PDEATHSIG)
     first.wait(timeout=30.0)
+    deadline = time.monotonic() + 30.0
+    while _graph_processes(ros_domain) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert not _graph_processes(ros_domain), "node processes outlived the killed experiment"
     stored = len(_rows(out))
     assert stored < 3, "the study finished before it could be killed"
     refused = subprocess.run(command, env=env, capture_output=True, text=True, timeout=120.0)

@@ -12,12 +12,13 @@ from collections.abc import Callable
 from typing import Any
 
 import rclpy
-from rclpy.action import ActionClient
 from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.task import Future
+
+from regrasp_common.action_client import LockedActionClient
 
 
 class CallTimeout(TimeoutError):
@@ -92,7 +93,7 @@ class GraphClient:
     def send_goal(self, action_type: Any, name: str, goal: Any, *, timeout: float = 120.0,
                   feedback: Callable[[Any], None] | None = None) -> tuple[bool, Any, int]:
         """Send a goal and wait for its result: (accepted, result, status)."""
-        client = ActionClient(self.node, action_type, name)
+        client = LockedActionClient(self.node, action_type, name)
         try:
             if not client.wait_for_server(timeout_sec=min(timeout, 30.0)):
                 raise CallTimeout(f"action {name} is not available")

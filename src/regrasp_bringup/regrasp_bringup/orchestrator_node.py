@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from geometry_msgs.msg import PoseArray, PoseStamped, PoseWithCovarianceStamped
 from rcl_interfaces.srv import SetParameters
-from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -40,6 +40,7 @@ from regrasp_bringup.core.episode import (IterationRecord, LoopConfig, Next, Tri
                                           pose_list, subsample)
 from regrasp_bringup.core.trials import TrialConfig, TrialSpec, generate_trial
 from regrasp_common import conversions as cv
+from regrasp_common.action_client import LockedActionClient
 from regrasp_common import names, qos
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.object_model import load_object
@@ -82,8 +83,12 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         self._latest: dict[str, Any] = {}
         self._episode: Episode | None = None
 
-        clients = ReentrantCallbackGroup()
-        self.clients_group = clients
+        # The timer that sends requests and every client that receives their answers share one
+        # mutually exclusive group: rclpy's action client drops a goal response that arrives
+        # while send_goal_async is still registering it on another thread ("Ignoring
+        # unexpected goal response", ros2/rclpy#1123; measured here: a trial timed out on it).
+        clients = MutuallyExclusiveCallbackGroup()
+        topics = ReentrantCallbackGroup()
         self.c_setup = self.create_client(SetupTrial, names.SIM_SETUP_TRIAL, callback_group=clients)
         self.c_reset_robot = self.create_client(Trigger, names.SIM_RESET_ROBOT, callback_group=clients)
         self.c_sample = self.create_client(SamplePoses, names.PERCEPTION_SAMPLE, callback_group=clients)
@@ -92,22 +97,22 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         self.c_retreat = self.create_client(PlanRetreat, names.PLAN_RETREAT, callback_group=clients)
         self.c_params = {node: self.create_client(SetParameters, f"/{node}/set_parameters", callback_group=clients)
                          for node in (names.PERCEPTION_NODE, names.BELIEF_NODE, names.PLANNER_NODE)}
-        self.a_plan = ActionClient(self, PlanGrasp, names.PLAN_GRASP, callback_group=clients)
-        self.a_execute = ActionClient(self, ExecuteTrajectory, names.EXECUTE_TRAJECTORY, callback_group=clients)
-        self.a_close = ActionClient(self, CloseHand, names.CLOSE_HAND, callback_group=clients)
+        self.a_plan = LockedActionClient(self, PlanGrasp, names.PLAN_GRASP, callback_group=clients)
+        self.a_execute = LockedActionClient(self, ExecuteTrajectory, names.EXECUTE_TRAJECTORY, callback_group=clients)
+        self.a_close = LockedActionClient(self, CloseHand, names.CLOSE_HAND, callback_group=clients)
 
         for topic, msg_type, profile in ((names.JOINT_STATES, JointState, qos.COMMANDS),
                                          (names.BELIEF_ESTIMATE, PoseWithCovarianceStamped, qos.LATCHED),
                                          (names.BELIEF_PARTICLES, PoseArray, qos.LATCHED),
                                          (names.BELIEF_HYPOTHESES, PoseArray, qos.LATCHED),
                                          (names.GROUND_TRUTH_OBJECT_POSE, PoseStamped, qos.LATCHED)):
-            self.create_subscription(msg_type, topic, self._store(topic), profile, callback_group=clients)
+            self.create_subscription(msg_type, topic, self._store(topic), profile, callback_group=topics)
 
         self._server = ActionServer(self, RunTrial, names.RUN_TRIAL, execute_callback=self._run_trial,
                                     goal_callback=self._accept_one, cancel_callback=lambda _g: CancelResponse.ACCEPT,
                                     callback_group=ReentrantCallbackGroup())
         # Wall clock: timeouts must fire even when the sim (and /clock) has stopped.
-        self._timer = self.create_timer(_TICK, self._tick, callback_group=MutuallyExclusiveCallbackGroup(),
+        self._timer = self.create_timer(_TICK, self._tick, callback_group=clients,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.status.ok("idle: waiting for a run_trial goal", state="IDLE")
 
@@ -191,7 +196,9 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         try:
             last_feedback = ""
             while not episode.done.wait(0.1):
-                if goal_handle.is_cancel_requested:
+                # Shutting down (SIGINT/SIGTERM): the timer no longer ticks, so end the trial here,
+                # or this callback would keep the executor from shutting down.
+                if goal_handle.is_cancel_requested or not self.context.ok():
                     episode.cancel()
                 state = f"{episode.iteration}:{episode.state}"
                 if state != last_feedback:
@@ -206,10 +213,15 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         result.iterations = int(record["iterations"])  # type: ignore[call-overload]
         result.failure_reason = episode.record.failure_reason
         result.record_json = json.dumps(record, default=_json_default)
-        if episode.canceled:
-            goal_handle.canceled()
-        else:
-            goal_handle.succeed()
+        try:
+            if episode.canceled and goal_handle.is_cancel_requested:
+                goal_handle.canceled()
+            elif episode.canceled:
+                goal_handle.abort()
+            else:
+                goal_handle.succeed()
+        except Exception as exc:  # shutting down: the goal handle may be gone with the context
+            self.get_logger().warning(f"could not finish the run_trial goal: {exc!r}")
         return result
 
     def _tick(self) -> None:
@@ -298,7 +310,7 @@ class Episode:
 
         self.wait_for(f"{what} service", client.service_is_ready, deadline, send)
 
-    def send_goal(self, what: str, client: ActionClient, goal: Any, timeout: float,
+    def send_goal(self, what: str, client: LockedActionClient, goal: Any, timeout: float,
                   on_done: Callable[[Any], None]) -> None:
         deadline = time.monotonic() + self.node.p_timeout_connect
 

@@ -55,7 +55,10 @@ _LIFT_STEPS = 10
 _GOAL_IK_ATTEMPTS = 4
 _TUBE_SPACING = 0.15  # [rad] spacing of the arm-path waypoints the tube is built around
 _MARKER_EDGES = 300
-_START_LIMIT_SLACK = 0.25  # [rad] a measured start this far beyond a limit is clipped to it
+_START_LIMIT_SLACK = 0.25  # [rad] a measured arm start this far beyond a limit is clipped to it
+# pybullet does not stop a position-controlled finger at its URDF limit when a contact pushes
+# it: measured after a failed grasp, fingers end up to ~0.4 rad past (1.996 vs 1.6 rad).
+_HAND_START_LIMIT_SLACK = 0.6  # [rad]
 _RETREAT_DELAY = 0.1  # [s] a retreat's first point: the controller starts from its current state
 _MIN_LIFT = 0.05  # [m] a retreat lift cut short by IK still counts from this height
 _INFORMATIVE = 0.99
@@ -268,7 +271,9 @@ class GraspPlanner:
             raise PlanningFailure(f"start must have {n} joint positions, got {q.size}")
         if not np.all(np.isfinite(q)):
             raise PlanningFailure("start has non-finite joint positions")
-        outside = (q < self._lower - _START_LIMIT_SLACK) | (q > self._upper + _START_LIMIT_SLACK)
+        slack = np.full(n, _START_LIMIT_SLACK)
+        slack[NUM_ARM_JOINTS:] = _HAND_START_LIMIT_SLACK
+        outside = (q < self._lower - slack) | (q > self._upper + slack)
         if np.any(outside):
             j = int(np.flatnonzero(outside)[0])
             raise PlanningFailure(f"start {self.model.joint_names[j]}={q[j]:.3f} rad is outside its limits")
