@@ -22,7 +22,8 @@ test: setup
 	$(VENV)/bin/python -m pytest
 
 bench: setup
-	$(VENV)/bin/regrasp bench sim --json out/bench/sim.json
+	for part in sim perception belief planner; do \
+		$(VENV)/bin/regrasp bench $$part --json out/bench/$$part.json || exit 1; done
 
 clean:
 	rm -rf $(VENV) build out

@@ -250,6 +250,7 @@ class Episode:
         self.plan: PlanGrasp.Result | None = None
         self.approach_path: Any = None
         self._pending: _Pending | None = None
+        self._truth_before: PoseStamped | None = None
         self._next: Callable[[], None] | None = self._set_parameters
         self._waiting: tuple[str, Callable[[], bool], float, Callable[[], None]] | None = None
 
@@ -373,6 +374,9 @@ class Episode:
 
     def _setup_sim(self) -> None:
         self.enter("SETUP", "placing the object")
+        # Paired trials place the object where the previous run left it: only a ground-truth
+        # message newer than this one belongs to this set-up (and its stamp to its cloud).
+        self._truth_before = self.node.latest(names.GROUND_TRUTH_OBJECT_POSE)
         pose = self.spec.object_pose(self.object_model.rest_z)
         request = SetupTrial.Request(object_name=self.spec.object_name, object_pose=cv.pose_to_ros(pose),
                                      depth_noise_std=self.spec.depth_noise_std, seed=self.spec.seed % (2**62),
@@ -388,9 +392,8 @@ class Episode:
         self.call("sim/setup_trial", self.node.c_setup, request, self.node.p_timeout_setup, done)
 
     def _truth_arrived(self) -> bool:
-        msg = self.node.latest(names.GROUND_TRUTH_OBJECT_POSE)
-        return (msg is not None and self.truth is not None
-                and np.allclose(cv.pose_from_ros(msg.pose).position, self.truth.position, atol=1e-6))
+        return self.truth is not None and truth_of_this_setup(
+            self.node.latest(names.GROUND_TRUTH_OBJECT_POSE), self._truth_before, self.truth)
 
     # -- SENSE / INIT_BELIEF ------------------------------------------------------------
     def _sense(self) -> None:
@@ -601,6 +604,17 @@ def _hand_target(trajectory: Any, index: int) -> JointState:
     point = trajectory.points[index]
     pairs = [(name, value) for name, value in zip(trajectory.joint_names, point.positions) if name in _HAND_JOINTS]
     return JointState(name=[n for n, _ in pairs], position=[float(v) for _, v in pairs])
+
+
+def truth_of_this_setup(msg: PoseStamped | None, before: PoseStamped | None, truth: Pose) -> bool:
+    """``msg`` is the sim's ground truth published by the set-up whose reply said ``truth``:
+    at the replied pose, and newer than ``before`` (the latest truth seen before the call)."""
+    if msg is None or not np.allclose(cv.pose_from_ros(msg.pose).position, truth.position, atol=1e-6):
+        return False
+    if before is None:
+        return True
+    new, old = msg.header.stamp, before.header.stamp
+    return (new.sec, new.nanosec) > (old.sec, old.nanosec)
 
 
 def _stamp_at_least(msg: Any, stamp: Any) -> bool:

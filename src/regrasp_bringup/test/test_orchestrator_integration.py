@@ -84,3 +84,31 @@ def test_a_nonsensical_goal_is_refused_with_a_clear_reason(harness: Harness) -> 
     assert accepted and result is not None and not result.success
     assert "unknown strategy 'greedy'" in result.failure_reason
     assert any(s.status and "unknown strategy" in s.status[0].message for s in harness.status)
+
+
+def test_only_a_newer_ground_truth_belongs_to_this_setup() -> None:
+    """Paired trials re-place the object where the previous run had it: the old truth message
+    (and the old cloud its stamp would admit) must not be taken for the new set-up's."""
+    import numpy as np
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import PoseStamped
+    from std_msgs.msg import Header
+
+    from regrasp_bringup.orchestrator_node import truth_of_this_setup
+    from regrasp_common import conversions as cv
+    from regrasp_common.core.se3 import Pose
+
+    truth = Pose(np.array([0.6, 0.02, 0.0]), np.array([0.0, 0.0, 0.0, 1.0]))
+
+    def message(sec: int, pose: Pose) -> PoseStamped:
+        msg = cv.pose_stamped_to_ros(pose, Header(frame_id=names.WORLD_FRAME))
+        msg.header.stamp = Time(sec=sec)
+        return msg
+
+    previous_run = message(100, truth)
+    elsewhere = Pose(np.array([0.5, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, 1.0]))
+    assert not truth_of_this_setup(previous_run, previous_run, truth)  # same pose, not newer
+    assert truth_of_this_setup(message(101, truth), previous_run, truth)
+    assert not truth_of_this_setup(message(102, elsewhere), previous_run, truth)
+    assert truth_of_this_setup(previous_run, None, truth)
+    assert not truth_of_this_setup(None, None, truth)
