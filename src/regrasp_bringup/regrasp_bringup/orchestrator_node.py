@@ -81,6 +81,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         self.status = StatusReporter(self)
         self._lock = threading.Lock()
         self._latest: dict[str, Any] = {}
+        self._counts: dict[str, int] = {}
         self._episode: Episode | None = None
 
         # The timer that sends requests and every client that receives their answers share one
@@ -167,7 +168,12 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         def store(msg: Any) -> None:
             with self._lock:
                 self._latest[topic] = msg
+                self._counts[topic] = self._counts.get(topic, 0) + 1
         return store
+
+    def count(self, topic: str) -> int:
+        with self._lock:
+            return self._counts.get(topic, 0)
 
     def latest(self, topic: str) -> Any:
         with self._lock:
@@ -432,8 +438,12 @@ class Episode:
         self.iteration += 1
         self.record.iteration_log.append(IterationRecord(iteration=self.iteration))
         self.enter("PLAN", "waiting for the belief")
-        self.wait_for("belief estimate", self._belief_current, time.monotonic() + self.node.p_timeout_belief,
-                      self._plan)
+        # The plan starts from /joint_states: take one published after the last motion ended
+        # (a stale one made the sim reject an approach 0.072 rad off, study trial 45).
+        states_needed = self.node.count(names.JOINT_STATES) + 2
+        self.wait_for("belief estimate and a fresh joint state",
+                      lambda: self._belief_current() and self.node.count(names.JOINT_STATES) >= states_needed,
+                      time.monotonic() + self.node.p_timeout_belief, self._plan)
 
     @property
     def current(self) -> IterationRecord:

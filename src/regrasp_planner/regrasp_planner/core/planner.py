@@ -59,7 +59,7 @@ _START_LIMIT_SLACK = 0.25  # [rad] a measured arm start this far beyond a limit 
 # pybullet does not stop a position-controlled finger at its URDF limit when a contact pushes
 # it: measured after a failed grasp, fingers end up to ~0.4 rad past (1.996 vs 1.6 rad).
 _HAND_START_LIMIT_SLACK = 0.6  # [rad]
-_RETREAT_DELAY = 0.1  # [s] a retreat's first point: the controller starts from its current state
+_START_DELAY = 0.1  # [s] first point of approaches and retreats: the controller starts from its current state
 _MIN_LIFT = 0.05  # [m] a retreat lift cut short by IK still counts from this height
 _INFORMATIVE = 0.99
 """An edge whose ends both have J̄ >= this is taken as uninformative (J̄ = 1, no samples along it)."""
@@ -190,7 +190,8 @@ class GraspPlanner:
             approach_q = np.concatenate([path, final[1:]])
             approach = self._from_measured(time_parameterize(approach_q, joint_names=self.model.joint_names,
                                                              velocity_limits=self.model.velocity_limits,
-                                                             speed_scale=self.config.speed_scale), start)
+                                                             speed_scale=self.config.speed_scale), start,
+                                             min_delay=_START_DELAY)
             closed = x_goal.copy()
             assert self.obj.grasp is not None
             closed[NUM_ARM_JOINTS:] = self.model.hand_vector(self.obj.grasp.closed_fingers, default=x_goal[NUM_ARM_JOINTS:])
@@ -252,7 +253,7 @@ class GraspPlanner:
             trajectory = self._from_measured(time_parameterize(waypoints, joint_names=self.model.joint_names,
                                                                velocity_limits=self.model.velocity_limits,
                                                                speed_scale=self.config.speed_scale), start,
-                                             min_delay=_RETREAT_DELAY)
+                                             min_delay=_START_DELAY)
             elapsed = time.monotonic() - t0
             return PlanResult(True, f"retreat planned in {elapsed:.3f} s", approach=trajectory, plan_time=elapsed,
                               costs={"nodes_expanded": float(expanded), "waypoints": float(waypoints.shape[0])},
