@@ -11,9 +11,28 @@ from collections.abc import Iterator
 
 import pytest
 
+from regrasp_common.core.kinematics import Kinematics
+from regrasp_common.core.object_model import ObjectModel, load_object
+from regrasp_common.core.robot_model import RobotModel, build_robot_model
 from regrasp_common.ros_env import DOMAIN_VAR, ensure_loopback
 
 ensure_loopback()
+
+
+@pytest.fixture(scope="session")
+def robot() -> RobotModel:
+    """The generated 21-DoF arm+hand (shared by every package's tests)."""
+    return build_robot_model()
+
+
+@pytest.fixture(scope="session")
+def kinematics(robot: RobotModel) -> Kinematics:
+    return Kinematics(robot)
+
+
+@pytest.fixture(scope="session")
+def mug() -> ObjectModel:
+    return load_object("mug")
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -9,23 +9,8 @@ import pytest
 
 from regrasp_belief.core.likelihood import HandGeometry
 from regrasp_common.core.kinematics import Kinematics
-from regrasp_common.core.object_model import ObjectModel, load_object
-from regrasp_common.core.robot_model import RobotModel, build_robot_model
-
-
-@pytest.fixture(scope="session")
-def robot() -> RobotModel:
-    return build_robot_model()
-
-
-@pytest.fixture(scope="session")
-def kinematics(robot: RobotModel) -> Kinematics:
-    return Kinematics(robot)
-
-
-@pytest.fixture(scope="session")
-def mug() -> ObjectModel:
-    return load_object("mug")
+from regrasp_common.core.object_model import ObjectModel
+from regrasp_common.core.robot_model import RobotModel
 
 
 @pytest.fixture(scope="session")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from regrasp_common.core.object_model import ObjectModel, load_object
-from regrasp_common.core.robot_model import RobotModel, build_robot_model
+from regrasp_common.core.robot_model import RobotModel
 from regrasp_common.core.se3 import Pose
 from regrasp_perception.core.model import ModelConfig, ObjectTemplate, build_template
 from regrasp_sim.core.world import HandSim
@@ -32,11 +32,6 @@ def objects() -> dict[str, ObjectModel]:
 def templates(objects: dict[str, ObjectModel], perception_cache: Path) -> dict[str, ObjectTemplate]:
     return {name: build_template(obj, config=ModelConfig(), cache_dir=perception_cache)
             for name, obj in objects.items()}
-
-
-@pytest.fixture(scope="session")
-def robot() -> RobotModel:
-    return build_robot_model()
 
 
 @pytest.fixture(scope="session")

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from regrasp_common.core.kinematics import Kinematics
-from regrasp_common.core.object_model import ObjectModel, load_object
-from regrasp_common.core.robot_model import RobotModel, build_robot_model
+from regrasp_common.core.object_model import ObjectModel
+from regrasp_common.core.robot_model import RobotModel
 
 from regrasp_planner.core.config import PlannerConfig
 from regrasp_planner.core.planner import GraspPlanner
@@ -17,18 +17,8 @@ from regrasp_planner.verify import PybulletVerifier
 
 
 @pytest.fixture(scope="session")
-def robot() -> RobotModel:
-    return build_robot_model()
-
-
-@pytest.fixture(scope="session")
-def kin(robot: RobotModel) -> Kinematics:
-    return Kinematics(robot)
-
-
-@pytest.fixture(scope="session")
-def mug() -> ObjectModel:
-    return load_object("mug")
+def kin(kinematics: Kinematics) -> Kinematics:
+    return kinematics
 
 
 @pytest.fixture(scope="session")

@@ -7,22 +7,11 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.object_model import load_object
-from regrasp_common.core.robot_model import RobotModel, build_robot_model
+from regrasp_common.core.robot_model import RobotModel
 from regrasp_sim.core.world import HandSim
 
 MUG_POSE_XY = (0.6, 0.05)
-
-
-@pytest.fixture(scope="session")
-def robot() -> RobotModel:
-    return build_robot_model()
-
-
-@pytest.fixture(scope="session")
-def kinematics(robot: RobotModel) -> Kinematics:
-    return Kinematics(robot)
 
 
 @pytest.fixture(scope="module")
