@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from regrasp_bringup.client import CallTimeout, GraphClient
-from regrasp_bringup.core.episode import STRATEGIES
+from regrasp_bringup.core.episode import STRATEGIES, TrialRecord
 from regrasp_bringup.core.trials import trial_seed
 from regrasp_bringup.experiment.records import TrialStore
 from regrasp_bringup.experiment.report import write_report
@@ -180,12 +180,9 @@ def run_one(client: GraphClient, *, trial: int, strategy: str, seed: int, max_it
 
 
 def _failed_record(trial: int, seed: int, strategy: str, reason: str, wall: float) -> dict[str, Any]:
-    return {"trial": trial, "seed": seed, "strategy": strategy, "object": "", "success": False, "iterations": 0,
-            "failure_reason": reason, "epsilon": math.nan, "epsilon_nominal": math.nan, "epsilon_min": math.nan,
-            "initial_linear_error_m": math.nan, "initial_angular_error": math.nan,
-            "initial_angular_error_deg": math.nan, "final_linear_error_m": math.nan,
-            "final_angular_error_deg": math.nan, "plan_time_mean_s": math.nan, "plan_time_max_s": math.nan,
-            "wall_time_s": wall, "true_pose": [], "params": {}, "iteration_log": []}
+    """The record of a trial the orchestrator could not run (same schema as its own)."""
+    return TrialRecord(trial=trial, seed=seed, strategy=strategy, object="", failure_reason=reason,
+                       wall_time_s=wall).as_dict()
 
 
 def format_record(record: dict[str, Any]) -> str:
