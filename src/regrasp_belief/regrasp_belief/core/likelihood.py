@@ -27,7 +27,7 @@ from regrasp_common.core.distance_field import DistanceField
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.link_spheres import LinkSpheres, build_link_spheres, sphere_centers_from_frames
-from regrasp_common.core.robot_model import THUMB_NAME, RobotModel
+from regrasp_common.core.robot_model import RobotModel
 from regrasp_common.core.tactile import HandPads, ObservationModel, build_hand_pads, pads_from_frames
 
 FloatArray = NDArray[np.float64]
@@ -54,9 +54,7 @@ def build_link_probes(model: RobotModel, *, per_link: int = PROBES_PER_LINK) -> 
     r = hand.phalanx_radius
     points = []
     for link in model.hand_links:
-        finger, index = link.rsplit("_link_", 1)
-        lengths = hand.thumb_lengths if finger == THUMB_NAME else hand.finger_lengths
-        length = lengths[int(index)]
+        length = model.phalanx_length(link)
         z = np.linspace(min(r, length / 2), max(length - r, length / 2), per_link)
         points.append(np.stack([np.zeros(per_link), np.zeros(per_link), z], axis=1))
     return LinkProbes(tuple(model.hand_links), np.array(points), r)

@@ -142,6 +142,14 @@ class RobotModel:
         """Links carried by a torque-sensed finger joint (one per hand joint)."""
         return tuple(j.child for j in self.movable_joints if j.name in self.hand_joint_names)
 
+    def phalanx_length(self, link: str) -> float:
+        """Length [m] of the phalanx ``link`` (``<finger>_link_<i>``, one of ``hand_links``)."""
+        if link not in self.hand_links:
+            raise ModelError(f"{link!r} is not a hand link; known: {self.hand_links}")
+        finger, index = link.rsplit("_link_", 1)
+        lengths = self.hand.thumb_lengths if finger == THUMB_NAME else self.hand.finger_lengths
+        return float(lengths[int(index)])
+
     def joint_of_link(self, link: str) -> str:
         for joint in self.joints:
             if joint.child == link:

@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike
 
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.kinematics import Kinematics
-from regrasp_common.core.robot_model import THUMB_NAME, RobotModel
+from regrasp_common.core.robot_model import RobotModel
 from regrasp_common.core.se3 import FloatArray
 
 PAD_FRACTION = 0.6
@@ -60,12 +60,10 @@ def build_hand_pads(model: RobotModel) -> HandPads:
     hand = model.hand
     offsets, normals, levers = [], [], []
     for link in model.hand_links:
-        finger, index = link.rsplit("_link_", 1)
-        lengths = hand.thumb_lengths if finger == THUMB_NAME else hand.finger_lengths
         spec = model.movable_joints[model.index_of(model.joint_of_link(link))]
         # Fingers turn about -y and close towards -x of their frame; the thumb the opposite.
         inward = np.array([-1.0, 0.0, 0.0]) if spec.axis[1] < 0 else np.array([1.0, 0.0, 0.0])
-        offset = np.array([0.0, 0.0, PAD_FRACTION * lengths[int(index)]]) + inward * hand.phalanx_radius
+        offset = np.array([0.0, 0.0, PAD_FRACTION * model.phalanx_length(link)]) + inward * hand.phalanx_radius
         offsets.append(offset)
         normals.append(inward)
         levers.append(float(np.linalg.norm(offset)))
