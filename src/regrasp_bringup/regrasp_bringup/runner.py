@@ -26,7 +26,7 @@ from regrasp_bringup.core.episode import STRATEGIES, TrialRecord
 from regrasp_bringup.core.trials import trial_seed
 from regrasp_bringup.experiment.records import TrialStore
 from regrasp_bringup.experiment.report import write_report
-from regrasp_bringup.graph import ALL_NODES, Graph, NodeDied
+from regrasp_bringup.graph import ALL_NODES, DEFAULT_PARAMS, Graph, NodeDied
 from regrasp_common import names
 from regrasp_interfaces.action import RunTrial
 
@@ -47,8 +47,6 @@ def study_meta(*, trials: int, strategies: Sequence[str], seed: int, max_iterati
 
 
 def _params_text(params_file: Path | None) -> str:
-    from regrasp_bringup.graph import DEFAULT_PARAMS
-
     return (params_file or DEFAULT_PARAMS).read_text()
 
 
