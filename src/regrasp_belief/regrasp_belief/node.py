@@ -197,13 +197,13 @@ class BeliefNode(Node):  # type: ignore[misc]
                        version=self.belief.version, last_update=self._last_outcome)
 
     # -- initialisation -----------------------------------------------------------------
-    def _init_from(self, msg: PoseArray, scores: list[float]) -> tuple[int, Time]:
+    def _init_from(self, msg: PoseArray, scores: list[float], seed: int = 0) -> tuple[int, Time]:
         """Re-initialise from samples; raises InvalidInputError (belief unchanged)."""
         if msg.header.frame_id and msg.header.frame_id != names.WORLD_FRAME:
             raise InvalidInputError(f"pose samples must be in {names.WORLD_FRAME!r}, got {msg.header.frame_id!r}")
         samples = cv.pose_array_from_ros(msg)
         with self._lock:
-            particles = self.belief.initialize(samples, scores)
+            particles = self.belief.initialize(samples, scores, seed=seed or None)
             stamp = self._publish()
             self._last_outcome = f"initialised from {len(samples)} samples"
             self._report(self._last_outcome)
@@ -226,7 +226,10 @@ class BeliefNode(Node):  # type: ignore[misc]
 
     def _initialize(self, request: InitBelief.Request, response: InitBelief.Response) -> InitBelief.Response:
         try:
-            response.num_particles, response.belief_stamp = self._init_from(request.samples, list(request.scores))
+            if request.seed < 0:
+                raise InvalidInputError(f"seed must be >= 0 (0 = the node's own stream), got {request.seed}")
+            response.num_particles, response.belief_stamp = self._init_from(request.samples, list(request.scores),
+                                                                            request.seed)
         except (InvalidInputError, RegraspError) as exc:
             self.status.error(f"rejected initialize: {exc}")
             response.success, response.message, response.belief_stamp = False, str(exc), self._current_stamp()

@@ -205,3 +205,25 @@ def test_pose_samples_topic_initialises_once_per_sample_set(harness: Harness) ->
     time.sleep(0.5)
     assert len(estimates) == count and _stamp_ns(estimates[-1].header.stamp) == stamp
     h.client.destroy_publisher(publisher)
+
+
+def test_a_seeded_initialisation_is_reproducible_whatever_ran_before(harness: Harness) -> None:
+    h = harness
+    particles = h.watch(names.BELIEF_PARTICLES, PoseArray, qos.LATCHED)
+    rng = np.random.default_rng(3)
+    samples = cv.pose_array_to_ros([Pose(np.array([0.6, 0.0, 0.0]) + rng.normal(0.0, 0.01, 3)) for _ in range(5)],
+                                   Header(frame_id=names.WORLD_FRAME))
+
+    def draw(seed: int) -> np.ndarray:
+        reply = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(samples=samples, seed=seed))
+        assert reply.success, reply.message
+        stamp = _stamp_ns(reply.belief_stamp)
+        h.wait_for(lambda: particles and _stamp_ns(particles[-1].header.stamp) == stamp, what="the particles")
+        return np.array([[p.position.x, p.position.y, p.position.z] for p in particles[-1].poses])
+
+    first = draw(42)
+    draw(0)  # the node's own stream moves on in between
+    assert np.array_equal(draw(42), first)
+    assert not np.array_equal(draw(43), first)
+    refused = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(samples=samples, seed=-1))
+    assert not refused.success and "seed" in refused.message

@@ -38,7 +38,7 @@ from std_srvs.srv import Trigger
 
 from regrasp_bringup.core.episode import (IterationRecord, LoopConfig, Next, TrialRecord, pose_errors,
                                           pose_list, subsample)
-from regrasp_bringup.core.trials import TrialConfig, TrialSpec, generate_trial
+from regrasp_bringup.core.trials import TrialConfig, TrialSpec, belief_seed, generate_trial
 from regrasp_common import conversions as cv
 from regrasp_common.action_client import LockedActionClient
 from regrasp_common import names, qos
@@ -417,7 +417,10 @@ class Episode:
 
     def _init_belief(self, samples: SamplePoses.Response) -> None:
         self.enter("INIT_BELIEF", f"{len(samples.poses.poses)} pose samples")
-        request = InitBelief.Request(samples=samples.poses, scores=list(samples.scores))
+        # The trial's own seed: paired strategies start from the same particles, and a trial's
+        # belief does not depend on which trials the node served before.
+        request = InitBelief.Request(samples=samples.poses, scores=list(samples.scores),
+                                     seed=belief_seed(self.spec.seed))
 
         def done(response: InitBelief.Response) -> None:
             self._fail_unless(response.success, f"belief init: {response.message}")

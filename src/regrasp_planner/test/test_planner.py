@@ -112,6 +112,25 @@ def test_bad_input_fails_with_a_reason(planner: GraspPlanner, robot: RobotModel)
     assert planner.plan_grasp(robot.home, belief, MODE_PLAIN, time_budget=30.0).success
 
 
+def test_an_unreachable_p1_falls_back_to_the_next_hypothesis(planner: GraspPlanner, robot: RobotModel,
+                                                              mug: ObjectModel) -> None:
+    belief = _beliefs(1, seed=5)[0]
+    reachable = belief.p1
+    sunk = Pose(reachable.position - np.array([0.0, 0.0, 0.08]), reachable.quaternion)  # pre-grasp in the table
+    assert not planner.plan_grasp(robot.home, PlanningBelief.point(sunk), MODE_PLAIN, time_budget=30.0).success
+    fallback = PlanningBelief((sunk, reachable), belief.covariance_diagonal)
+    result = planner.plan_grasp(robot.home, fallback, MODE_IG, time_budget=30.0)
+    assert result.success, result.message
+    assert result.target_pose is not None and result.target_pose.translation_distance(reachable) < 1e-9
+    assert result.costs["target_hypothesis"] == 1.0
+    end = Pose.from_matrix(planner.kin.link_poses(result.approach.positions[-1], [PALM_LINK])[0, 0])
+    assert end.translation_distance(pregrasp_wrist_pose(reachable, mug.grasp)) < 2e-3
+    # Nothing reachable: one reason per hypothesis.
+    nowhere = PlanningBelief((sunk, Pose(np.array([2.5, 0.0, 0.0]))), belief.covariance_diagonal)
+    failed = planner.plan_grasp(robot.home, nowhere, MODE_PLAIN, time_budget=30.0)
+    assert not failed.success and "p1:" in failed.message and "p2:" in failed.message
+
+
 def test_roadmap_and_table_results_are_reused(kin: Kinematics, mug: ObjectModel, robot: RobotModel) -> None:
     config = PlannerConfig(goal_region_nodes=3)  # few per-plan samples: the path must use the roadmap
     reused = GraspPlanner(kin, mug, config=config)

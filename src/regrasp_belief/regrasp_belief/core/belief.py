@@ -171,17 +171,21 @@ class ParticleBelief:
         self.version += 1
 
     # -- initialisation -----------------------------------------------------------------
-    def initialize(self, samples: list[Pose], scores: ArrayLike | None = None) -> ParticleSet:
+    def initialize(self, samples: list[Pose], scores: ArrayLike | None = None, *,
+                   seed: int | None = None) -> ParticleSet:
         """N particles from kernels around ``samples``, drawn in proportion to ``scores``.
 
         Scores (one per sample, higher is better; empty/None = equal) must be finite and
-        non-negative with a positive sum.
+        non-negative with a positive sum. A ``seed`` restarts the random generator (the draw
+        and every later update's), so a trial is reproducible whatever ran before it.
         """
         if not samples:
             raise InvalidInputError("need at least one pose sample")
         positions = np.array([s.position for s in samples])
         quaternions = np.array([s.quaternion for s in samples])
         weights = self._sample_weights(len(samples), scores)
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
         self._samples = (positions, quaternions, weights)
         self.particles = self._draw_from_samples(self.config.num_particles)
         self.version += 1

@@ -90,6 +90,12 @@ def trial_seed(study_seed: int, trial: int) -> int:
     return int(np.random.SeedSequence([study_seed, trial]).generate_state(1)[0])
 
 
+def belief_seed(seed: int) -> int:
+    """Seed a trial gives the belief (InitBelief.seed): derived from the trial's seed, never 0
+    (0 asks the node to continue its own stream)."""
+    return int(np.random.SeedSequence([seed, 1]).generate_state(1)[0]) or 1
+
+
 def generate_trial(trial: int, seed: int, camera_true: Pose, config: TrialConfig | None = None) -> TrialSpec:
     """Draw trial ``trial`` from ``seed`` (same seed → same trial)."""
     config = config or TrialConfig()

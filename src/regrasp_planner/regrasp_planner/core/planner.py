@@ -80,7 +80,7 @@ class PlanResult:
     grasp: Trajectory | None = None
     """Pre-grasp -> closing target (hand only moves); last point = the CloseHand target."""
     target_pose: Pose | None = None
-    """p1 the goal was computed for."""
+    """The hypothesis the goal was computed for (p1 unless its pre-grasp was unreachable)."""
     plan_time: float = 0.0
     """Wall time [s]."""
     costs: dict[str, float] = field(default_factory=dict)
@@ -156,7 +156,8 @@ class GraspPlanner:
 
         ``costs`` keys: total, d_bound, goal, d_cfg, mean_jbar, sum_jbar, nodes_expanded,
         roadmap_nodes, tube_nodes, edges_checked, lazy_rounds, path_length (joint space [rad]),
-        palm_path_length_m, waypoints, hypotheses.
+        palm_path_length_m, waypoints, hypotheses, target_hypothesis (0 = p1; the index in the
+        given belief of the hypothesis grasped when p1's pre-grasp was unreachable).
         """
         t0 = time.monotonic()
         budget = self.config.time_budget if not time_budget else float(time_budget)
@@ -168,13 +169,13 @@ class GraspPlanner:
                 raise PlanningFailure(f"time budget must be positive, got {budget}")
             q0 = self._checked_start(start)
             belief = belief.limited(self.config.k)
-            p1 = belief.p1
             deadline = t0 + budget
-            rng = self._query_rng(q0, p1)
-            if not self.checker.configurations_free(q0[None], p1)[0]:
+            rng = self._query_rng(q0, belief.p1)
+            if not self.checker.configurations_free(q0[None], belief.p1)[0]:
                 raise PlanningFailure("start configuration is in collision (table or object at p1)")
             report("goal")
-            x_goal, descent = self._goal(p1, q0, rng)
+            belief, target_index, x_goal, descent = self._reachable_target(belief, q0, rng)
+            p1 = belief.p1
             split = descent.shape[0] - 1 - self._final_steps()
             upper, final = descent[:split + 1], descent[split:]
             x_entry = upper[-1]
@@ -201,7 +202,8 @@ class GraspPlanner:
             costs, palm_path = self._statistics(approach_q, q0, belief, mode, goal_palm)
             costs.update(nodes_expanded=float(arm.expanded + tube.expanded), roadmap_nodes=float(arm.nodes),
                          tube_nodes=float(tube.nodes), edges_checked=float(arm.edges_checked + tube.edges_checked),
-                         lazy_rounds=float(arm.rounds + tube.rounds), hypotheses=float(len(belief.hypotheses)))
+                         lazy_rounds=float(arm.rounds + tube.rounds), hypotheses=float(len(belief.hypotheses)),
+                         target_hypothesis=float(target_index))
             elapsed = time.monotonic() - t0
             if elapsed > budget:
                 raise PlanningFailure(f"time budget exceeded ({elapsed:.2f} s > {budget:.2f} s)")
@@ -313,6 +315,32 @@ class GraspPlanner:
     def _check_time(deadline: float, phase: str) -> None:
         if time.monotonic() > deadline:
             raise BudgetExceeded(f"time budget exceeded after the {phase} phase")
+
+    def _reachable_target(self, belief: PlanningBelief, q0: FloatArray, rng: np.random.Generator,
+                          ) -> tuple[PlanningBelief, int, FloatArray, FloatArray]:
+        """The belief reordered so that its first hypothesis is the one grasped, with its goal and descent.
+
+        p1 is tried first; when its pre-grasp cannot be reached (a hypothesis tilted or sunk so
+        far that the hand would enter the table or the object itself), the next most likely
+        hypotheses are tried in order, so that one implausible mode does not end the trial.
+        The target must also leave the start free, as p1 does.
+        """
+        reasons = []
+        for index, target in enumerate(belief.hypotheses):
+            if index and not self.checker.configurations_free(q0[None], target)[0]:
+                reasons.append(f"p{index + 1}: start collides")
+                continue
+            try:
+                x_goal, descent = self._goal(target, q0, rng)
+            except (PlanningFailure, KinematicsError) as exc:
+                reasons.append(f"p{index + 1}: {exc}")
+                continue
+            others = belief.hypotheses[:index] + belief.hypotheses[index + 1:]
+            reordered = PlanningBelief((target,) + others, belief.covariance_diagonal, belief.stamp)
+            return reordered, index, x_goal, descent
+        if len(reasons) == 1:
+            raise PlanningFailure(reasons[0].split(": ", 1)[1])
+        raise PlanningFailure(f"no hypothesis has a reachable pre-grasp ({'; '.join(reasons)})")
 
     def _goal(self, p1: Pose, q0: FloatArray, rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
         """x̂_goal (21,) and the descent (T, 21) from x_pre down to it."""
