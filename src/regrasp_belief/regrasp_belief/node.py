@@ -114,6 +114,11 @@ class BeliefNode(Node):  # type: ignore[misc]
             "roughening_rotation_std": declare(self, "roughening_rotation_std", d.roughening_rotation_std,
                                                "Rotation noise after resampling [rad]", value_range=(0.0, 1.0),
                                                read_only=True),
+            "rest_on_table": declare(self, "rest_on_table", d.rest_on_table,
+                                     "Particles stand upright on the table (yaw only, z at the table); "
+                                     "off = full 6-D belief", read_only=True),
+            "table_height": declare(self, "table_height", d.table_height, "z of the table plane in world [m]",
+                                    value_range=(-2.0, 2.0), read_only=True),
             "degeneracy_log_likelihood": declare(self, "degeneracy_log_likelihood", d.degeneracy_log_likelihood,
                                                  "Re-seed when the best particle's log-likelihood is below this",
                                                  value_range=(-1000.0, -1e-3), read_only=True),

@@ -16,6 +16,7 @@ from regrasp_belief.core.particles import (
     low_variance_indices,
     mean_quaternion,
     resample,
+    rest_upright,
     weighted_moments,
 )
 from regrasp_belief.scenario import guarded_scenario
@@ -231,3 +232,27 @@ def test_quaternion_mean_of_a_tight_cluster_is_its_centre(seed: int) -> None:
     assert (Rotation.from_quat(mean).inv() * centre).magnitude() < 0.01
     _, _, covariance = weighted_moments(ParticleSet.uniform(np.zeros((50, 3)), quaternions))
     assert np.all(np.diag(covariance)[3:] < 0.01 ** 2 * 4)
+
+
+@given(st.floats(-np.pi, np.pi), st.floats(-0.4, 0.4), st.floats(-0.4, 0.4), st.floats(-0.05, 0.05))
+@settings(max_examples=50, deadline=None)
+def test_rest_upright_keeps_the_yaw_and_sets_the_height(yaw: float, roll: float, pitch: float, z: float) -> None:
+    tilted = Rotation.from_euler("z", yaw) * Rotation.from_euler("xy", [roll, pitch])
+    p, q = rest_upright(np.array([[0.6, 0.1, z]]), tilted.as_quat()[None], rest_z=0.01, table_height=0.02)
+    assert np.allclose(p, [[0.6, 0.1, 0.03]])
+    upright = Rotation.from_quat(q[0])
+    assert np.allclose(upright.apply([0.0, 0.0, 1.0]), [0.0, 0.0, 1.0], atol=1e-9)  # no tilt left
+    # The yaw of a small tilt's object is its twist about z: the x axis's heading survives.
+    heading = np.arctan2(*tilted.apply([1.0, 0.0, 0.0])[1::-1])
+    assert abs(np.angle(np.exp(1j * (np.arctan2(*upright.apply([1.0, 0.0, 0.0])[1::-1]) - heading)))) < \
+        abs(roll) + abs(pitch) + 1e-6
+
+
+def test_particles_stand_on_the_table_unless_the_full_6d_belief_is_asked_for(mug, geometry) -> None:
+    samples = [Pose(np.array([0.6, 0.0, 0.004]), Rotation.from_euler("xz", [0.05, 0.3]).as_quat())]
+    on_table = _belief(mug, geometry).initialize(samples)
+    assert np.allclose(on_table.positions[:, 2], mug.rest_z)
+    assert np.allclose(Rotation.from_quat(on_table.quaternions).apply([0.0, 0.0, 1.0])[:, 2], 1.0)
+    assert np.std(on_table.positions[:, 0]) > 0.01  # x, y and yaw still spread by the kernel
+    free = _belief(mug, geometry, rest_on_table=False).initialize(samples)
+    assert np.std(free.positions[:, 2]) > 0.01

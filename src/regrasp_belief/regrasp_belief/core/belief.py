@@ -31,7 +31,8 @@ from regrasp_belief.core.likelihood import (
     swept_penetration,
     validate_configuration,
 )
-from regrasp_belief.core.particles import ParticleSet, kernel_mode, perturb, resample, weighted_moments
+from regrasp_belief.core.particles import (ParticleSet, kernel_mode, perturb, resample, rest_upright,
+                                           weighted_moments)
 
 logger = logging.getLogger(__name__)
 BoolArray = NDArray[np.bool_]
@@ -80,6 +81,11 @@ class BeliefConfig:
     """[m]"""
     roughening_rotation_std: float = 0.02
     """[rad]"""
+    rest_on_table: bool = True
+    """Objects stand upright on the table: every particle keeps only its yaw and sits at the
+    table height (off = the full 6-D belief, roll, pitch and z included)."""
+    table_height: float = 0.0
+    """z of the table plane in the world frame [m] (the planner's table is at z = 0 too)."""
     degeneracy_log_likelihood: float = -12.0
     """Re-seed when the best particle's log-likelihood is below this (it contradicts
     about two readings at the floor probability of 1e-3), or when some contact is
@@ -222,7 +228,15 @@ class ParticleBelief:
         index = self.rng.choice(len(weights), size=count, p=weights)
         p, q = perturb(positions[index], quaternions[index], position_std=self.config.kernel_position_std,
                        rotation_std=self.config.kernel_rotation_std, rng=self.rng)
-        return ParticleSet.uniform(p, q)
+        return self._on_table(ParticleSet.uniform(p, q))
+
+    def _on_table(self, particles: ParticleSet) -> ParticleSet:
+        """``particles`` standing upright on the table (weights kept), when ``rest_on_table``."""
+        if not self.config.rest_on_table:
+            return particles
+        p, q = rest_upright(particles.positions, particles.quaternions, rest_z=self.object.rest_z,
+                            table_height=self.config.table_height)
+        return ParticleSet(p, q, particles.log_weights)
 
     # -- update -------------------------------------------------------------------------
     def validate(self, observation: TactileObservation, stop_q: ArrayLike,
@@ -280,8 +294,8 @@ class ParticleBelief:
         ess = posterior.effective_sample_size
         resampled = ess < cfg.resample_threshold * posterior.size
         if resampled:
-            posterior = resample(posterior, position_std=cfg.roughening_position_std,
-                                 rotation_std=cfg.roughening_rotation_std, rng=self.rng)
+            posterior = self._on_table(resample(posterior, position_std=cfg.roughening_position_std,
+                                                rotation_std=cfg.roughening_rotation_std, rng=self.rng))
         self.particles = posterior
         self.version += 1
         contacts = int(flags.sum())
@@ -337,7 +351,7 @@ class ParticleBelief:
                 positions = positions + np.mean(d[:, :, None] * normals, axis=1)
             p, quat = perturb(positions, particles.quaternions, position_std=cfg.roughening_position_std,
                               rotation_std=cfg.roughening_rotation_std, rng=self.rng)
-            candidates.insert(0, ParticleSet.uniform(p, quat))
+            candidates.insert(0, self._on_table(ParticleSet.uniform(p, quat)))
         if self._samples is not None:
             candidates.append(self._draw_from_samples(particles.size))
         chosen, ll, how = None, None, "kept (no consistent re-seed found)"
@@ -354,8 +368,8 @@ class ParticleBelief:
         posterior = chosen.reweighted(ll)
         ess = posterior.effective_sample_size
         if ess < cfg.resample_threshold * posterior.size:
-            posterior = resample(posterior, position_std=cfg.roughening_position_std,
-                                 rotation_std=cfg.roughening_rotation_std, rng=self.rng)
+            posterior = self._on_table(resample(posterior, position_std=cfg.roughening_position_std,
+                                                rotation_std=cfg.roughening_rotation_std, rng=self.rng))
         self.particles = posterior
         self.version += 1
         logger.warning("belief degenerate (best log-likelihood %.1f): re-seeded, %s", best, how)

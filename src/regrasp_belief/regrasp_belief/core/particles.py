@@ -104,6 +104,25 @@ def perturb(positions: FloatArray, quaternions: FloatArray, *, position_std: flo
     return new_positions, canonical(new_quaternions)
 
 
+def rest_upright(positions: FloatArray, quaternions: FloatArray, *, rest_z: float,
+                 table_height: float) -> tuple[FloatArray, FloatArray]:
+    """Poses (N, 3), (N, 4) moved to the nearest upright pose standing on the table plane.
+
+    The rotation keeps only its twist about the world z axis (swing-twist decomposition:
+    the yaw is kept, roll and pitch go), and z becomes ``table_height + rest_z``: an object
+    that stands on a table can be neither tilted nor sunk into it nor floating.
+    """
+    q = np.array(quaternions, dtype=np.float64)
+    twist = np.zeros_like(q)
+    twist[:, 2], twist[:, 3] = q[:, 2], q[:, 3]
+    norm = np.linalg.norm(twist, axis=1, keepdims=True)
+    # A rotation by pi about a horizontal axis has no defined twist: keep identity yaw.
+    twist = np.where(norm > 1e-9, twist / np.maximum(norm, 1e-12), np.array([0.0, 0.0, 0.0, 1.0]))
+    p = np.array(positions, dtype=np.float64)
+    p[:, 2] = table_height + rest_z
+    return p, canonical(twist)
+
+
 def low_variance_indices(weights: ArrayLike, count: int, rng: np.random.Generator) -> IntArray:
     """Systematic (low-variance) resampling: ``count`` indices drawn by ``weights`` (N,)."""
     w = np.asarray(weights, dtype=np.float64)

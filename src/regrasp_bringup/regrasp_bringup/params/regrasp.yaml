@@ -64,6 +64,9 @@ belief:
     resample_threshold: 0.5
     roughening_position_std: 0.003
     roughening_rotation_std: 0.02
+    # Objects stand upright on the table (z = 0): particles keep their yaw only (docs/belief.md).
+    rest_on_table: true
+    table_height: 0.0
     degeneracy_log_likelihood: -12.0
 planner:
   ros__parameters:
