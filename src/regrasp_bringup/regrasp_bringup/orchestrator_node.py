@@ -141,7 +141,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         self.p_camera_quat = d("camera_true_quat_xyzw", camera.quaternion.tolist(),
                                "true optical-frame orientation of the sim camera (evaluator's knowledge)")
         self.p_num_fits = d("num_fits", 50, "pose samples requested from perception", value_range=(1, 1000))
-        self.p_record_particles = d("record_particles", 200, "particles kept per iteration in the record",
+        self.p_record_particles = d("record_particles", 100, "particles kept per iteration in the record",
                                     value_range=(0, 10000))
         self.p_plan_budget = d("plan_time_budget", 10.0, "planner time budget per plan [s]", value_range=(0.1, 600.0))
         self.p_timeout_setup = d("timeout_setup", 120.0, "sim set-up call timeout [s, wall]", value_range=(1.0, 3600.0))
@@ -487,6 +487,7 @@ class Episode:
             it.plan_time_s, it.plan_success, it.plan_message = result.plan_time, result.success, result.message
             costs = dict(zip(result.cost_names, result.cost_values))
             it.mean_jbar = float(costs.get("mean_jbar", math.nan))
+            it.target_hypothesis = int(costs.get("target_hypothesis", 0))
             self._fail_unless(result.success, f"plan_failed: {result.message}")
             self.plan = result
             self._approach()

@@ -195,7 +195,9 @@ def format_record(record: dict[str, Any]) -> str:
         lines.append(
             f"  it {it['iteration']}: belief error {_cm(it['belief_linear_error_m'])} / "
             f"{_deg(it['belief_angular_error_deg'])}; plan {it['plan_time_s']:.2f} s "
-            f"(mean J {it['mean_jbar']:.3f}); approach {it['approach_outcome']}; contacts {contacts}"
+            f"(mean J {it['mean_jbar']:.3f})"
+            + (f" on p{it['target_hypothesis'] + 1} (p1 unreachable)" if it.get("target_hypothesis") else "")
+            + f"; approach {it['approach_outcome']}; contacts {contacts}"
             + (f"; grasp eps {it['epsilon']:.4f} fc={it['force_closure']}" if it["grasp_closed"] else "")
             + (f"; belief updated (ESS {it['ess']:.0f})" if it["belief_updated"] else "")
             + (f"; retreat {it['retreat']}" if it["retreat"] else ""))

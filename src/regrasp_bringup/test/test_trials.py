@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from regrasp_bringup.core.episode import IterationRecord, LoopConfig, Next, TrialRecord, pose_errors
-from regrasp_bringup.core.trials import TrialConfig, generate_trial, trial_seed
+from regrasp_bringup.core.trials import TrialConfig, belief_seed, generate_trial, trial_seed
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.se3 import Pose
 from regrasp_common.core.symmetry import Symmetry
@@ -86,3 +86,20 @@ def test_record_counts_planned_attempts_and_summarises_plan_times() -> None:
     assert out["iterations"] == 2
     assert out["plan_time_mean_s"] == pytest.approx(0.4) and out["plan_time_max_s"] == pytest.approx(0.6)
     assert isinstance(out["iteration_log"], list) and out["iteration_log"][0]["iteration"] == 1
+
+
+def test_belief_seed_is_stable_non_zero_and_not_the_trial_seed() -> None:
+    seeds = [trial_seed(2013, t) for t in range(200)]
+    derived = [belief_seed(s) for s in seeds]
+    assert all(d != 0 for d in derived) and len(set(derived)) == 200
+    assert derived == [belief_seed(s) for s in seeds] and not set(derived) & set(seeds)
+    assert all(0 < d < 2**63 for d in derived)  # fits InitBelief.seed (int64)
+
+
+def test_recorded_particles_are_a_rounded_ordered_subset() -> None:
+    from regrasp_bringup.core.episode import RECORD_DECIMALS, subsample
+    rows = [[i + 0.123456789, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0] for i in range(50)]
+    kept = subsample(rows, 10, np.random.default_rng(0))
+    assert len(kept) == 10 and [r[0] for r in kept] == sorted(r[0] for r in kept)
+    assert all(r[0] == round(r[0], RECORD_DECIMALS) and abs(r[0] % 1 - 0.12346) < 1e-9 for r in kept)
+    assert len(subsample(rows[:5], 10, np.random.default_rng(0))) == 5

@@ -94,6 +94,8 @@ class IterationRecord:
     plan_success: bool = False
     plan_message: str = ""
     mean_jbar: float = math.nan
+    target_hypothesis: int = 0
+    """Hypothesis the plan grasped (0 = p1; higher when p1's pre-grasp was unreachable)."""
     approach_outcome: str = "none"
     contacts: list[str] = field(default_factory=list)
     environment_contact: bool = False
@@ -143,9 +145,15 @@ class TrialRecord:
         return out
 
 
+RECORD_DECIMALS = 5
+"""Decimals of the particle poses kept in a record (10 µm, 1e-5 of a quaternion component):
+far below the belief's spread, and it keeps records.jsonl about half the size."""
+
+
 def subsample(rows: list[list[float]], count: int, rng: np.random.Generator) -> list[list[float]]:
-    """At most ``count`` of ``rows`` (for plotting the belief), in their original order."""
-    if len(rows) <= count:
-        return rows
-    keep = np.sort(rng.choice(len(rows), size=count, replace=False))
-    return [rows[i] for i in keep]
+    """At most ``count`` of ``rows`` (for plotting the belief), in their original order, rounded
+    to ``RECORD_DECIMALS``."""
+    if len(rows) > count:
+        keep = np.sort(rng.choice(len(rows), size=count, replace=False))
+        rows = [rows[i] for i in keep]
+    return [[round(float(v), RECORD_DECIMALS) for v in row] for row in rows]

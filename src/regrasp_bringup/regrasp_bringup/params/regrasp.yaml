@@ -120,7 +120,7 @@ orchestrator:
     induced_error_range: [0.04, 0.07]
     camera_rotation_range_deg: [0.5, 2.0]
     num_fits: 50
-    record_particles: 200
+    record_particles: 100
     plan_time_budget: 10.0
     timeout_setup: 120.0
     timeout_sense: 60.0
