@@ -319,6 +319,11 @@ class SimNode(Node):  # type: ignore[misc]
             sim.reset_robot(self.robot.home)
             placed = sim.place_object(pose, free=request.free_object)
             self.epsilon_nominal = nominal_grasp_quality(sim, self.kinematics, mu=self.p_friction).epsilon
+            # One step first: the quality check rewinds the clock, so without it this set-up's
+            # stamp could equal that of the idle frame published just before (the previous
+            # trial's scene), and a client asking for a cloud stamped at or after the truth
+            # could be handed that stale frame (seen in a study: hand on the mug in view).
+            sim.step()
             # Same stamp for the truth and the first cloud of this set-up: a client can ask
             # perception for a cloud stamped at or after the truth it saw.
             self._publish_truth()

@@ -178,3 +178,26 @@ def test_bad_trajectory_is_rejected_and_the_robot_does_not_move(harness: Harness
                            for msg in statuses for s in msg.status), what="an error on /sim/status")
     after = _current_q(h, joints)
     assert np.allclose(before, after, atol=1e-3)
+
+
+def test_each_setup_is_stamped_after_everything_published_before_it(harness: Harness) -> None:
+    # A client asks perception for a cloud stamped at or after the set-up's truth: an earlier
+    # frame (the previous trial's scene) must never carry that stamp.
+    from geometry_msgs.msg import PoseStamped
+
+    h = harness
+    joints = h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+    clouds = h.watch(names.DEPTH_POINTS, PointCloud2, qos.SENSOR)
+    truths = h.watch(names.GROUND_TRUTH_OBJECT_POSE, PoseStamped, qos.LATCHED)
+
+    def ns(msg) -> int:
+        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+    for attempt in range(5):
+        count = len(joints)
+        h.wait_for(lambda: len(joints) > count, what="an idle joint state")
+        before = max([ns(m) for m in joints] + [ns(m) for m in clouds])
+        seen = len(truths)
+        _setup(h, 0.6, 0.02 * attempt)
+        h.wait_for(lambda: len(truths) > seen, what="the set-up's ground truth")
+        assert ns(truths[-1]) > before, (attempt, ns(truths[-1]), before)
