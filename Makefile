@@ -22,7 +22,7 @@ test: setup
 	$(VENV)/bin/python -m pytest
 
 bench: setup
-	for part in sim perception belief planner; do \
+	for part in sim perception belief planner grasp; do \
 		$(VENV)/bin/regrasp bench $$part --json out/bench/$$part.json || exit 1; done
 
 clean:

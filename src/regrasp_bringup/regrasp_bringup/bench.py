@@ -40,6 +40,7 @@ BENCH_PARTS: dict[str, str] = {
     "perception": "regrasp_perception.bench",
     "belief": "regrasp_belief.bench",
     "planner": "regrasp_planner.bench",
+    "grasp": "regrasp_sim.bench",
 }
 """``regrasp bench <part>`` → the module that measures it. Each module exposes
 ``REQUIRED_KEYS: tuple[str, ...]`` (figures that must be finite and positive) and

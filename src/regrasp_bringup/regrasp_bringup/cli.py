@@ -9,7 +9,7 @@ from pathlib import Path
 from regrasp_bringup.core.episode import STRATEGIES
 from regrasp_common.ros_env import ensure_loopback
 
-BENCH_PARTS = ("sim", "perception", "belief", "planner")
+BENCH_PARTS = ("sim", "perception", "belief", "planner", "grasp")
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -1,0 +1,43 @@
+"""The grasp-capture probe: an exact belief succeeds, a 6 cm error does not; the bench writes its figures."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from regrasp_common.core.kinematics import Kinematics
+from regrasp_common.core.se3 import Pose
+from regrasp_sim.core.tolerance import Attempt, AttemptOutcome, single_attempts, success_by_error
+from regrasp_sim.core.world import HandSim
+
+
+def test_exact_belief_succeeds_and_a_far_one_does_not(world: HandSim, kinematics: Kinematics) -> None:
+    truth = Pose.from_xyz_rpy((0.6, 0.0, world.object_model.rest_z), (0.0, 0.0, 0.6))
+    nominal, attempts = single_attempts(world, kinematics, truth, [(0.0, 0.0, 0.0), (0.06, 0.0, 0.0)])
+    assert nominal > 0
+    assert attempts[0].outcome is AttemptOutcome.SUCCESS and attempts[0].epsilon >= 0.5 * nominal
+    assert attempts[1].outcome in (AttemptOutcome.CONTACT, AttemptOutcome.WEAK)
+    assert math.isclose(attempts[1].position_error, 0.06)
+
+
+def test_success_by_error_bands() -> None:
+    attempts = [Attempt((0.005, 0.0, 0.0), AttemptOutcome.SUCCESS, 0.07),
+                Attempt((0.0, 0.015, 0.0), AttemptOutcome.WEAK, 0.01),
+                Attempt((0.0, 0.012, 0.0), AttemptOutcome.SUCCESS, 0.05)]
+    assert success_by_error(attempts, (0.0, 0.01, 0.02, 0.03)) == [(0.0, 0.01, 1, 1), (0.01, 0.02, 1, 2),
+                                                                     (0.02, 0.03, 0, 0)]
+
+
+def test_bench_grasp_quick(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from regrasp_bringup.bench import run_bench
+
+    monkeypatch.setenv("REGRASP_BENCH_QUICK", "1")
+    path = tmp_path / "grasp.json"
+    assert run_bench("grasp", json_path=path) == 0
+    figures = json.loads(path.read_text())
+    assert figures["grasp_attempts"] == 6.0
+    assert sum(figures[f"grasp_{o.value}"] for o in AttemptOutcome) == 6.0
+    assert 0.0 <= figures["grasp_tolerance_m"] <= 0.07
