@@ -7,6 +7,8 @@
    pre-grasp x_pre (``approach_offset`` up the palm axis) down to x̂_goal is solved by IK
    along the line and checked against p1; its last ``final_descent`` metres are the
    fixed caging entry, its upper part (x_pre ... x_entry) joins the roadmap as a chain;
+   when p1 has no such goal, p2 ... pk are tried in order and the first reachable one
+   is planned for (put first in the belief, so the costs are about the pose grasped);
 2. arm roadmap (7-D): the persistent uniform samples (their arm-vs-table results are kept)
    plus per-plan samples around x_pre, along the corridor from the start and along the
    descent (where fingertips can feel the object, so the IG cost has somewhere to go),
