@@ -62,8 +62,9 @@ class BeliefConfig:
     """N."""
     num_hypotheses: int = 5
     """k (p1 plus k - 1 drawn)."""
-    kernel_position_std: float = 0.02
-    """Std of the kernel around each perception sample, per axis [m]."""
+    kernel_position_std: float = 0.04
+    """Std of the kernel around each perception sample, per axis [m]: wide enough to hold the
+    perception bias a miscalibrated camera causes (4-7 cm here; docs/belief.md)."""
     kernel_rotation_std: float = 0.05
     """Std of the kernel's world-frame rotation vector, per axis [rad]."""
     observation: ObservationModel = field(default_factory=belief_observation_model)

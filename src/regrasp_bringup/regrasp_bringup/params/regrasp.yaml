@@ -50,7 +50,9 @@ belief:
     num_particles: 1000
     # k = 5, the authors' implementation's value (p1 = mode + 4 drawn).
     num_hypotheses: 5
-    kernel_position_std: 0.02
+    # Wide enough to hold perception's bias under the trial's camera miscalibration (4-7 cm);
+    # 2 cm took ~1 more attempt per trial (ablation, docs/results/README.md).
+    kernel_position_std: 0.04
     kernel_rotation_std: 0.05
     obs_eta: 1.0
     obs_lambda: 200.0
