@@ -1,4 +1,4 @@
-"""The ``regrasp`` command: ``graph``, ``demo``, ``experiment``, ``report`` and ``bench``."""
+"""The ``regrasp`` command: ``graph``, ``demo``, ``experiment``, ``report``, ``compare`` and ``bench``."""
 
 from __future__ import annotations
 
@@ -44,6 +44,10 @@ def _parser() -> argparse.ArgumentParser:
     report.add_argument("dir", type=Path)
 
     bench = sub.add_parser("bench", help="benchmarks that print figures and ratios")
+    compare = sub.add_parser("compare", help="several studies side by side (a Markdown table)")
+    compare.add_argument("dirs", type=Path, nargs="+", help="study directories; the first is the reference")
+    compare.add_argument("--out", type=Path, default=None, help="also write the table to this file")
+
     bench.add_argument("part", choices=list(BENCH_PARTS))
     bench.add_argument("--json", type=Path, default=None, help="also write the figures as one flat JSON object")
     return parser
@@ -74,6 +78,21 @@ def main(argv: list[str] | None = None) -> int:
         from regrasp_bringup.experiment.report import write_report
 
         print(f"wrote {write_report(args.dir)}")
+        return 0
+    if args.command == "compare":
+        from regrasp_bringup.experiment.compare import compare_table
+
+        from regrasp_common.core.errors import RegraspError
+
+        try:
+            table = compare_table(args.dirs)
+        except RegraspError as exc:
+            print(f"regrasp compare: {exc}", file=sys.stderr)
+            return 2
+        print(table)
+        if args.out is not None:
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(table + "\n")
         return 0
     if args.command == "bench":
         from regrasp_bringup.bench import run_bench

@@ -1,0 +1,83 @@
+"""``regrasp compare DIR [DIR ...]``: several studies side by side (ablations, seeds, objects).
+
+One Markdown table row per study from its ``summary.json`` (written by ``regrasp report``;
+nothing is rebuilt or written in the study directories): trials, per-strategy success with
+its Wilson CI and the mean iterations of the successful trials, the paired IG/plain
+iteration ratio with its bootstrap CI and the Wilcoxon p-value, and the parameters that
+differ from the first study's (from each ``meta.json``), so a table says what was changed.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from regrasp_bringup.experiment.records import TrialStore
+from regrasp_bringup.experiment.report import SUMMARY_FILE
+from regrasp_common.core.errors import RegraspError
+
+def _summary(directory: Path) -> dict[str, Any]:
+    summary = directory / SUMMARY_FILE
+    if not summary.exists():
+        raise RegraspError(f"{directory}: no {SUMMARY_FILE}; build it with `regrasp report {directory}`")
+    return json.loads(summary.read_text())
+
+
+def flat_params(params_text: str) -> dict[str, Any]:
+    """``node.parameter`` -> value of a ROS 2 params YAML (``{}`` when it does not parse)."""
+    try:
+        tree = yaml.safe_load(params_text) or {}
+    except yaml.YAMLError:
+        return {}
+    flat: dict[str, Any] = {}
+    for node, body in tree.items() if isinstance(tree, Mapping) else ():
+        for name, value in ((body or {}).get("ros__parameters") or {}).items():
+            flat[f"{node}.{name}"] = value
+    return flat
+
+
+def _params(directory: Path) -> dict[str, Any]:
+    meta = TrialStore(directory, readonly=True).read_meta() or {}
+    return flat_params(str(meta.get("params", "")))
+
+
+def _changed(params: Mapping[str, Any], reference: Mapping[str, Any]) -> str:
+    keys = sorted(k for k in set(params) | set(reference) if params.get(k) != reference.get(k))
+    return ", ".join(f"{k} = {params.get(k, '—')}" for k in keys) or "—"
+
+
+def _success(s: Mapping[str, Any]) -> str:
+    low, high = s["success_ci"]
+    mean = s.get("mean_iterations_success")
+    iterations = f"{mean:.2f}" if isinstance(mean, (int, float)) and mean == mean else "—"
+    return f"{s['successes']}/{s['n']} [{100 * low:.0f}, {100 * high:.0f}] · {iterations}"
+
+
+def compare_table(directories: Sequence[Path]) -> str:
+    """The Markdown table (header, separator, one row per directory)."""
+    if not directories:
+        raise RegraspError("compare needs at least one study directory")
+    summaries = [_summary(Path(d)) for d in directories]
+    params = [_params(Path(d)) for d in directories]
+    strategies = sorted({name for s in summaries for name in s["strategies"]})
+    header = (["study", "trials"] + [f"{name}: success [95 % CI] · mean iterations (successes)" for name in strategies]
+              + ["IG/plain iterations [95 % CI]", "Wilcoxon p", f"parameters changed from {Path(directories[0]).name}"])
+    rows = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for directory, summary, p in zip(directories, summaries, params):
+        per = summary["strategies"]
+        trials = max((s["n"] for s in per.values()), default=0)
+        cells = [Path(directory).name, str(trials)]
+        cells += [_success(per[name]) if name in per else "—" for name in strategies]
+        ratio = summary.get("iteration_ratio") or {}
+        cells.append(f"{ratio['ratio']:.2f} [{ratio['low']:.2f}, {ratio['high']:.2f}] (n = {ratio['n']})"
+                     if ratio.get("ratio") == ratio.get("ratio") and "low" in ratio and ratio.get("n") else "—")
+        test = summary.get("wilcoxon_iterations") or {}
+        cells.append(f"{test['p_value']:.2f}" if isinstance(test.get("p_value"), float)
+                     and test["p_value"] == test["p_value"] else "—")
+        cells.append(_changed(p, params[0]) if directory != directories[0] else "(reference)")
+        rows.append("| " + " | ".join(cells) + " |")
+    return "\n".join(rows)

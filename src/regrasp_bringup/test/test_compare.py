@@ -1,0 +1,51 @@
+"""``regrasp compare``: one row per study with its figures and what its parameters changed."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from regrasp_bringup.cli import main
+from regrasp_bringup.experiment.compare import compare_table, flat_params
+from regrasp_bringup.experiment.records import TrialStore, synthetic_record
+from regrasp_bringup.experiment.report import write_report
+
+PARAMS = "belief:\n  ros__parameters:\n    num_particles: 1000\nplanner:\n  ros__parameters:\n    k: {k}\n"
+
+
+def _study(path: Path, k: int, success: float) -> Path:
+    rng = np.random.default_rng(k)
+    store = TrialStore(path)
+    store.write_meta({"trials": 12, "strategies": ["regrasp", "regrasp_ig"], "seed": 1, "max_iterations": 10,
+                      "params": PARAMS.format(k=k), "commit": "0123abc", "command": "regrasp experiment"})
+    for trial in range(12):
+        for strategy in ("regrasp", "regrasp_ig"):
+            store.append(synthetic_record(trial, strategy, rng, per_attempt_success=success))
+    write_report(path)
+    return path
+
+
+def test_table_has_a_row_per_study_with_its_figures_and_changed_parameters(tmp_path: Path) -> None:
+    reference, other = _study(tmp_path / "reference", 5, 0.5), _study(tmp_path / "k10", 10, 0.7)
+    lines = compare_table([reference, other]).splitlines()
+    assert len(lines) == 4 and lines[0].startswith("| study | trials |")
+    summary = json.loads((other / "summary.json").read_text())
+    ig = summary["strategies"]["regrasp_ig"]
+    row = lines[3]
+    assert row.startswith("| k10 | 12 |") and f"{ig['successes']}/12" in row
+    assert f"{summary['iteration_ratio']['ratio']:.2f}" in row and "planner.k = 10" in row
+    assert "(reference)" in lines[2]
+
+
+def test_missing_summary_is_one_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "empty").mkdir()
+    assert main(["compare", str(tmp_path / "empty")]) == 2
+    assert "regrasp report" in capsys.readouterr().err
+
+
+def test_flat_params_of_a_ros_params_file() -> None:
+    assert flat_params(PARAMS.format(k=3)) == {"belief.num_particles": 1000, "planner.k": 3}
+    assert flat_params(": not yaml [") == {}
