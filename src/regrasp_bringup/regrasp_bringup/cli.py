@@ -42,6 +42,9 @@ def _parser() -> argparse.ArgumentParser:
 
     report = sub.add_parser("report", help="rebuild DIR/report.md and its plots from DIR/trials.csv")
     report.add_argument("dir", type=Path)
+    report.add_argument("--archive", action="store_true",
+                        help="also write DIR/records_slim.jsonl.gz (particles kept for the belief plot's "
+                             "trial only): the records in a form small enough to commit")
 
     bench = sub.add_parser("bench", help="benchmarks that print figures and ratios")
     compare = sub.add_parser("compare", help="several studies side by side (a Markdown table)")
@@ -78,6 +81,12 @@ def main(argv: list[str] | None = None) -> int:
         from regrasp_bringup.experiment.report import write_report
 
         print(f"wrote {write_report(args.dir)}")
+        if args.archive:
+            from regrasp_bringup.experiment.plots import default_belief_trial
+            from regrasp_bringup.experiment.records import TrialStore, write_archive
+
+            trial = default_belief_trial(TrialStore(args.dir, readonly=True).records())
+            print(f"wrote {write_archive(args.dir, keep_particles_of=trial)}")
         return 0
     if args.command == "compare":
         from regrasp_bringup.experiment.compare import compare_table

@@ -290,3 +290,27 @@ def test_kill_9_while_appending_leaves_a_consistent_resumable_store(tmp_path: Pa
     store.append(synthetic_record(len(done), "regrasp", np.random.default_rng(1)))
     assert _csv_keys(tmp_path / CSV_FILE) == _jsonl_keys(tmp_path / RECORDS_FILE)
     assert len(TrialStore(tmp_path).records()) == len(done) + 1
+
+
+def test_archive_keeps_every_record_and_one_trials_particles(tmp_path: Path) -> None:
+    import gzip
+
+    from regrasp_bringup.experiment.records import ARCHIVE_FILE, write_archive
+
+    rng = np.random.default_rng(4)
+    store = TrialStore(tmp_path)
+    for trial in range(3):
+        for strategy in ("regrasp", "regrasp_ig"):
+            store.append(synthetic_record(trial, strategy, rng, per_attempt_success=0.4))
+    path = write_archive(tmp_path, keep_particles_of=1)
+    assert path.name == ARCHIVE_FILE
+    archived = [json.loads(line) for line in gzip.open(path, "rt")]
+    assert [(r["trial"], r["strategy"]) for r in archived] == [(r["trial"], r["strategy"]) for r in store.records()]
+    kept = {r["trial"] for r in archived for it in r["iteration_log"] if it["particles"]}
+    assert kept == {1}
+    # Without records.jsonl a read-only store (the report) reads the archive; a writable one does not.
+    full = {(r["trial"], r["strategy"]): r["iterations"] for r in store.records()}
+    (tmp_path / "records.jsonl").unlink()
+    readonly = TrialStore(tmp_path, readonly=True).records()
+    assert {(r["trial"], r["strategy"]): r["iterations"] for r in readonly} == full
+    assert all(r.get("iteration_log") for r in readonly)

@@ -31,6 +31,7 @@ without touching the files (for reports written while a study is still running).
 from __future__ import annotations
 
 import csv
+import gzip
 import io
 import json
 import logging
@@ -53,6 +54,9 @@ from regrasp_common.core.errors import InvalidInputError, RegraspError
 logger = logging.getLogger(__name__)
 
 RECORDS_FILE = "records.jsonl"
+ARCHIVE_FILE = "records_slim.jsonl.gz"
+"""Committable form of ``records.jsonl`` (:func:`write_archive`): every record, particles kept
+for one trial only, gzip'ed; a read-only store falls back to it when ``records.jsonl`` is absent."""
 CSV_FILE = "trials.csv"
 META_FILE = "meta.json"
 
@@ -275,7 +279,7 @@ def _split_lines(path: Path) -> tuple[list[bytes], bytes]:
     """Complete lines (without newline) and the torn tail after the last newline."""
     if not path.exists():
         return [], b""
-    data = path.read_bytes()
+    data = gzip.decompress(path.read_bytes()) if path.suffix == ".gz" else path.read_bytes()
     parts = data.split(b"\n")
     return parts[:-1], parts[-1]
 
@@ -383,7 +387,9 @@ class TrialStore:
             self.out_dir.mkdir(parents=True, exist_ok=True)
         loaded = _Loaded()
         _load_csv(self.csv_path, loaded)
-        _load_jsonl(self.jsonl_path, loaded)
+        archive = self.out_dir / ARCHIVE_FILE
+        _load_jsonl(archive if readonly and not self.jsonl_path.exists() and archive.exists() else self.jsonl_path,
+                    loaded)
         _reconcile(loaded, self.jsonl_path)
         self._rows = loaded.rows
         self._records = loaded.records
@@ -575,3 +581,26 @@ def synthetic_record(trial: int, strategy: str, rng: np.random.Generator, *, max
                    "depth_noise_std": 0.002, "camera_offset_m": offset.tolist(), "camera_rotation_deg": 1.0},
         "iteration_log": log,
     }
+
+
+def write_archive(out_dir: str | os.PathLike[str], *, keep_particles_of: int | None) -> Path:
+    """Write ``ARCHIVE_FILE`` next to the study's records: every record, with the recorded
+    particles removed except for trial ``keep_particles_of`` (the belief plot's).
+
+    Returns its path. The full ``records.jsonl`` stays as it is.
+    """
+    store = TrialStore(out_dir, readonly=True)
+    lines = []
+    for record in store.records():
+        if record.get("trial") != keep_particles_of:
+            record = dict(record)
+            log = record.get("iteration_log")
+            if isinstance(log, list):
+                record["iteration_log"] = [{**it, "particles": []} if isinstance(it, dict) else it for it in log]
+        lines.append(TrialStore._json_line(record))
+    path = Path(out_dir) / ARCHIVE_FILE
+    tmp = path.with_suffix(".tmp")
+    with gzip.open(tmp, "wt", encoding="utf-8") as handle:
+        handle.writelines(lines)
+    os.replace(tmp, path)
+    return path
