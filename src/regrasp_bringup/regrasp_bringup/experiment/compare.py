@@ -16,7 +16,7 @@ from typing import Any
 
 import yaml
 
-from regrasp_bringup.experiment.records import TrialStore
+from regrasp_bringup.experiment.records import META_FILE
 from regrasp_bringup.experiment.report import SUMMARY_FILE
 from regrasp_common.core.errors import RegraspError
 
@@ -41,8 +41,12 @@ def flat_params(params_text: str) -> dict[str, Any]:
 
 
 def _params(directory: Path) -> dict[str, Any]:
-    meta = TrialStore(directory, readonly=True).read_meta() or {}
-    return flat_params(str(meta.get("params", "")))
+    path = directory / META_FILE
+    try:
+        meta = json.loads(path.read_text()) if path.exists() else {}
+    except ValueError as exc:
+        raise RegraspError(f"{path} is not valid JSON: {exc}") from exc
+    return flat_params(str(meta.get("params", ""))) if isinstance(meta, dict) else {}
 
 
 def _changed(params: Mapping[str, Any], reference: Mapping[str, Any]) -> str:
