@@ -503,6 +503,7 @@ class Episode:
             it = self.current
             outcome = _OUTCOMES.get(result.outcome, f"unknown({result.outcome})")
             it.approach_outcome = outcome
+            it.approach_fraction = float(result.fraction_executed)
             self.approach_path = result.executed_path
             if result.outcome == ExecuteTrajectory.Result.OUTCOME_COMPLETED:
                 self._grasp()

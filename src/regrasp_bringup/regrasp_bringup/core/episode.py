@@ -97,6 +97,8 @@ class IterationRecord:
     target_hypothesis: int = 0
     """Hypothesis the plan grasped (0 = p1; higher when p1's pre-grasp was unreachable)."""
     approach_outcome: str = "none"
+    approach_fraction: float = math.nan
+    """Fraction of the approach's duration executed before it stopped (1 = completed)."""
     contacts: list[str] = field(default_factory=list)
     environment_contact: bool = False
     grasp_closed: bool = False
