@@ -43,9 +43,9 @@ def test_regrasp_ig_trial_through_the_whole_graph(tmp_path: Path, ros_domain: in
     assert len(first["particles"]) > 0 and len(first["p1"]) == 7 and first["plan_time_s"] > 0.0
     for it in log:  # where the approach stopped: all of it when it completed, part of it on a contact
         if it["approach_outcome"] == "completed":
-            assert it["approach_fraction"] == 1.0
+            assert it["approach_fraction"] == 1.0 and it["approach_remaining_m"] < 0.01
         elif it["approach_outcome"] == "contact":
-            assert 0.0 < it["approach_fraction"] < 1.0
+            assert 0.0 < it["approach_fraction"] < 1.0 and 0.0 < it["approach_remaining_m"] < 1.0
     if record["success"] and record["iterations"] == 1:
         assert first["force_closure"] and first["epsilon"] >= record["epsilon_min"]
         return

@@ -44,7 +44,8 @@ from regrasp_common.action_client import LockedActionClient
 from regrasp_common import names, qos
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.object_model import load_object
-from regrasp_common.core.robot_model import build_robot_model
+from regrasp_common.core.kinematics import Kinematics
+from regrasp_common.core.robot_model import PALM_LINK, build_robot_model
 from regrasp_common.core.se3 import Pose
 from regrasp_common.ros_main import run_node
 from regrasp_common.ros_params import declare
@@ -504,6 +505,7 @@ class Episode:
             outcome = _OUTCOMES.get(result.outcome, f"unknown({result.outcome})")
             it.approach_outcome = outcome
             it.approach_fraction = float(result.fraction_executed)
+            it.approach_remaining_m = _palm_gap(result.stop_state, self.plan.approach)
             self.approach_path = result.executed_path
             if result.outcome == ExecuteTrajectory.Result.OUTCOME_COMPLETED:
                 self._grasp()
@@ -609,7 +611,23 @@ class Episode:
         self.call("sim/reset_robot", self.node.c_reset_robot, Trigger.Request(), self.node.p_timeout_setup, done)
 
 
-_HAND_JOINTS = frozenset(build_robot_model().hand_joint_names)
+_ROBOT = build_robot_model()
+_HAND_JOINTS = frozenset(_ROBOT.hand_joint_names)
+_KINEMATICS = Kinematics(_ROBOT)
+
+
+def _palm_gap(stop_state: Any, approach: Any) -> float:
+    """Palm distance [m] from where the approach stopped to its planned end (the pre-grasp);
+    NaN when either configuration is unusable. Tells a contact on the final caging descent
+    (a few cm) from one on the way there."""
+    try:
+        stop = cv.joint_positions_from_ros(stop_state, _ROBOT.joint_names)
+        end = dict(zip(approach.joint_names, approach.points[-1].positions))
+        planned = np.array([end[name] for name in _ROBOT.joint_names])
+    except (InvalidInputError, KeyError, IndexError):
+        return math.nan
+    palms = _KINEMATICS.link_poses(np.stack([stop, planned]), [PALM_LINK])[:, 0]
+    return float(np.linalg.norm(palms[0, :3, 3] - palms[1, :3, 3]))
 
 
 def _hand_target(trajectory: Any, index: int) -> JointState:
