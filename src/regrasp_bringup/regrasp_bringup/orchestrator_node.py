@@ -622,9 +622,8 @@ def _palm_gap(stop_state: Any, approach: Any) -> float:
     (a few cm) from one on the way there."""
     try:
         stop = cv.joint_positions_from_ros(stop_state, _ROBOT.joint_names)
-        end = dict(zip(approach.joint_names, approach.points[-1].positions))
-        planned = np.array([end[name] for name in _ROBOT.joint_names])
-    except (InvalidInputError, KeyError, IndexError):
+        planned = cv.trajectory_from_ros(approach).reordered(_ROBOT.joint_names).positions[-1]
+    except (InvalidInputError, IndexError):
         return math.nan
     palms = _KINEMATICS.link_poses(np.stack([stop, planned]), [PALM_LINK])[:, 0]
     return float(np.linalg.norm(palms[0, :3, 3] - palms[1, :3, 3]))

@@ -101,7 +101,7 @@ class IterationRecord:
     """Fraction of the approach's duration executed before it stopped (1 = completed)."""
     approach_remaining_m: float = math.nan
     """Palm distance from where the approach stopped to the planned pre-grasp [m] (≈ 0 when
-    completed; under the grasp spec's final descent, 3 cm, the contact came on the caging entry)."""
+    completed; under the planner's ``final_descent``, 3 cm, the contact came on the caging entry)."""
     contacts: list[str] = field(default_factory=list)
     environment_contact: bool = False
     grasp_closed: bool = False
