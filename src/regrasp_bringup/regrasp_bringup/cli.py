@@ -6,10 +6,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from regrasp_bringup.bench import BENCH_PARTS
 from regrasp_bringup.core.episode import STRATEGIES
 from regrasp_common.ros_env import ensure_loopback
 
-BENCH_PARTS = ("sim", "perception", "belief", "planner", "grasp")
 
 
 def _parser() -> argparse.ArgumentParser:

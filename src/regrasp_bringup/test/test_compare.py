@@ -49,3 +49,14 @@ def test_missing_summary_is_one_clear_error(tmp_path: Path, capsys: pytest.Captu
 def test_flat_params_of_a_ros_params_file() -> None:
     assert flat_params(PARAMS.format(k=3)) == {"belief.num_particles": 1000, "planner.k": 3}
     assert flat_params(": not yaml [") == {}
+
+
+def test_a_study_without_a_ratio_shows_dashes(tmp_path: Path) -> None:
+    reference = _study(tmp_path / "reference", 5, 0.5)
+    summary_path = reference / "summary.json"
+    summary = json.loads(summary_path.read_text())
+    summary["iteration_ratio"].update(ratio=None, low=None, high=None)  # NaN is written as null
+    summary["wilcoxon_iterations"]["p_value"] = None
+    summary_path.write_text(json.dumps(summary))
+    row = compare_table([reference]).splitlines()[2]
+    assert "| — | — | (reference) |" in row  # ratio and p-value cells

@@ -10,6 +10,7 @@ differ from the first study's (from each ``meta.json``), so a table says what wa
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -54,10 +55,15 @@ def _changed(params: Mapping[str, Any], reference: Mapping[str, Any]) -> str:
     return ", ".join(f"{k} = {params.get(k, '—')}" for k in keys) or "—"
 
 
+def _finite(value: Any) -> bool:
+    """A number the summary holds (NaN is written as null, so it arrives as None)."""
+    return isinstance(value, (int, float)) and math.isfinite(value)
+
+
 def _success(s: Mapping[str, Any]) -> str:
     low, high = s["success_ci"]
     mean = s.get("mean_iterations_success")
-    iterations = f"{mean:.2f}" if isinstance(mean, (int, float)) and mean == mean else "—"
+    iterations = f"{mean:.2f}" if _finite(mean) else "—"
     return f"{s['successes']}/{s['n']} [{100 * low:.0f}, {100 * high:.0f}] · {iterations}"
 
 
@@ -77,11 +83,11 @@ def compare_table(directories: Sequence[Path]) -> str:
         cells = [Path(directory).name, str(trials)]
         cells += [_success(per[name]) if name in per else "—" for name in strategies]
         ratio = summary.get("iteration_ratio") or {}
-        cells.append(f"{ratio['ratio']:.2f} [{ratio['low']:.2f}, {ratio['high']:.2f}] (n = {ratio['n']})"
-                     if ratio.get("ratio") == ratio.get("ratio") and "low" in ratio and ratio.get("n") else "—")
-        test = summary.get("wilcoxon_iterations") or {}
-        cells.append(f"{test['p_value']:.2f}" if isinstance(test.get("p_value"), float)
-                     and test["p_value"] == test["p_value"] else "—")
+        bounds = [ratio.get(key) for key in ("ratio", "low", "high")]
+        cells.append(f"{bounds[0]:.2f} [{bounds[1]:.2f}, {bounds[2]:.2f}] (n = {ratio['n']})"
+                     if all(_finite(v) for v in bounds) else "—")
+        p_value = (summary.get("wilcoxon_iterations") or {}).get("p_value")
+        cells.append(f"{p_value:.2f}" if _finite(p_value) else "—")
         cells.append(_changed(p, params[0]) if directory != directories[0] else "(reference)")
         rows.append("| " + " | ".join(cells) + " |")
     return "\n".join(rows)
