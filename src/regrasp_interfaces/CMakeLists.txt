@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Contact.msg"
   "msg/ContactArray.msg"
   "msg/GraspQuality.msg"
+  "msg/PoseWeights.msg"
   "srv/SetupTrial.srv"
   "srv/SamplePoses.srv"
   "srv/UpdateBelief.srv"
