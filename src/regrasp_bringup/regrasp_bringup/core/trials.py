@@ -26,6 +26,8 @@ from regrasp_common.core.se3 import FloatArray, Pose
 class TrialConfig:
     """Ranges the generator draws from (uniformly) [m, rad]."""
 
+    regime: str = "miscalibrated"
+    """Name of the regime these ranges describe (recorded with every trial; see ``REGIMES``)."""
     object_name: str = "mug"
     x_range: tuple[float, float] = (0.55, 0.65)
     y_range: tuple[float, float] = (-0.08, 0.08)
@@ -49,6 +51,14 @@ class TrialConfig:
 
 
 @dataclass(frozen=True)
+class Occluder:
+    """A static box in the scene: centre pose in world and full extents [m]."""
+
+    pose: Pose
+    size: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
 class TrialSpec:
     """One trial: the truth for the sim, the belief-side miscalibration for perception."""
 
@@ -68,6 +78,12 @@ class TrialSpec:
     """Angle of the believed rotation about the camera centre [deg]."""
     induced_error: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0))
     """Object-position error the miscalibration alone causes [m] (before fitting error)."""
+    regime: str = "miscalibrated"
+    """The regime the trial was drawn from."""
+    occluders: tuple[Occluder, ...] = ()
+    """Static boxes placed for this trial (SetupTrial.occluder_poses / occluder_sizes)."""
+    depth_dropout: float = 0.0
+    """Fraction of depth pixels lost (SetupTrial.depth_dropout)."""
 
     def object_pose(self, rest_z: float) -> Pose:
         half = 0.5 * self.object_yaw
@@ -78,10 +94,28 @@ class TrialSpec:
         """Flat description for records (JSON-friendly)."""
         out = asdict(self)
         out.pop("camera_believed")
+        out["occluders"] = [{"position": o.pose.position.tolist(), "quaternion_xyzw": o.pose.quaternion.tolist(),
+                             "size": list(o.size)} for o in self.occluders]
         out["camera_believed_xyz"] = self.camera_believed.position.tolist()
         out["camera_believed_quat_xyzw"] = self.camera_believed.quaternion.tolist()
         out["induced_error_m"] = float(np.linalg.norm(self.induced_error))
         return out
+
+
+REGIMES: tuple[str, ...] = ("miscalibrated",)
+"""Known regimes; ``regime_config`` gives each one's generator ranges."""
+DEFAULT_REGIME = "miscalibrated"
+
+
+def regime_config(name: str, *, object_name: str = "mug") -> TrialConfig:
+    """The generator ranges of regime ``name`` for ``object_name``.
+
+    ``miscalibrated``: a clean cloud and a camera extrinsic error that biases every fit by
+    4-7 cm (one cluster, off the truth).
+    """
+    if name == "miscalibrated":
+        return TrialConfig(regime=name, object_name=object_name)
+    raise InvalidInputError(f"unknown trial regime {name!r}; known: {', '.join(REGIMES)}")
 
 
 def trial_seed(study_seed: int, trial: int) -> int:
@@ -116,7 +150,7 @@ def generate_trial(trial: int, seed: int, camera_true: Pose, config: TrialConfig
     magnitude = float(rng.uniform(*config.induced_error_range))
     shift = _shift_for_error(from_rotation, direction, magnitude)
     believed = Pose(c + shift, (rotation * Rotation.from_quat(camera_true.quaternion.copy())).as_quat())
-    return TrialSpec(trial=trial, seed=seed, object_name=config.object_name, object_xy=(x, y), object_yaw=yaw,
+    return TrialSpec(trial=trial, seed=seed, regime=config.regime, object_name=config.object_name, object_xy=(x, y), object_yaw=yaw,
                      depth_noise_std=config.depth_noise_std, camera_believed=believed,
                      camera_shift=tuple(float(v) for v in shift),  # type: ignore[arg-type]
                      camera_rotation_deg=math.degrees(angle),
