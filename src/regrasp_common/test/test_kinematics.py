@@ -123,8 +123,15 @@ def test_pad_normals_face_the_grasp(model) -> None:
     palm = kin.link_poses(q, ["hand_palm"])[0, 0]
     tips = kin.fingertip_poses(q)[0]
     normals_in_palm = np.einsum("ji,kj->ki", palm[:3, :3], tips[:, :3, 2])
-    for name, normal in zip(model.fingertip_links, normals_in_palm):
-        expected = [1.0, 0.0, 0.0] if name == "thumb_tip" else [-1.0, 0.0, 0.0]
+    # The thumb pad faces +x; a finger pad faces -x turned by its root's splay yaw about the
+    # palm z, i.e. towards the thumb and the row's centre line.
+    for index, (name, normal) in enumerate(zip(model.fingertip_links, normals_in_palm)):
+        if name == "thumb_tip":
+            expected = [1.0, 0.0, 0.0]
+        else:
+            yaw = model.hand.finger_yaw(index)
+            expected = [-np.cos(yaw), -np.sin(yaw), 0.0]
+            assert np.sign(normal[1]) == -np.sign(model.hand.finger_root_y(index)) or model.hand.finger_splay == 0
         np.testing.assert_allclose(normal, expected, atol=1e-9)
 
 

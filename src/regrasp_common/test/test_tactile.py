@@ -7,7 +7,7 @@ import pytest
 
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.kinematics import Kinematics
-from regrasp_common.core.robot_model import build_robot_model
+from regrasp_common.core.robot_model import FINGER_NAMES, build_robot_model
 from regrasp_common.core.tactile import ObservationModel, build_hand_pads, pad_poses
 
 
@@ -24,12 +24,16 @@ def test_pads_cover_every_hand_link_and_point_into_the_grasp(model) -> None:
     positions, normals = pad_poses(kin, q, pads)
     palm = kin.link_poses(q, ["hand_palm"])[0, 0]
     # At zero finger angles the finger pads face the thumb side and the thumb pads the fingers:
-    # pad normals of fingers and thumb point towards each other along the palm's x axis.
-    palm_x = palm[:3, 0]
-    along = normals[0] @ palm_x
-    thumb_rows = [i for i, link in enumerate(pads.links) if link.startswith("thumb")]
-    finger_rows = [i for i in range(14) if i not in thumb_rows]
-    assert np.all(along[finger_rows] < -0.99) and np.all(along[thumb_rows] > 0.99)
+    # thumb pads along the palm's +x, finger pads along -x turned by the finger's splay yaw.
+    in_palm = normals[0] @ palm[:3, :3]
+    for row, link in enumerate(pads.links):
+        finger = link.rsplit("_link_", 1)[0]
+        if finger == "thumb":
+            expected = np.array([1.0, 0.0, 0.0])
+        else:
+            yaw = model.hand.finger_yaw(FINGER_NAMES.index(finger))
+            expected = np.array([-np.cos(yaw), -np.sin(yaw), 0.0])
+        np.testing.assert_allclose(in_palm[row], expected, atol=1e-9)
     assert np.allclose(np.linalg.norm(normals, axis=-1), 1.0)
     assert np.all(np.linalg.norm(positions[0] - palm[:3, 3], axis=-1) < 0.25)
 

@@ -10,7 +10,10 @@ import pytest
 
 from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.se3 import Pose
-from regrasp_sim.core.tolerance import Attempt, AttemptOutcome, single_attempts, success_by_error
+import numpy as np
+
+from regrasp_sim.bench import tolerance_of
+from regrasp_sim.core.tolerance import Attempt, AttemptOutcome, band_offsets, single_attempts, success_by_error
 from regrasp_sim.core.world import HandSim
 
 
@@ -31,6 +34,22 @@ def test_success_by_error_bands() -> None:
                                                                      (0.02, 0.03, 0, 0)]
 
 
+def test_band_offsets_fill_each_band_in_order() -> None:
+    edges = (0.0, 0.01, 0.03)
+    offsets = band_offsets(edges, 5, 0.2, np.random.default_rng(1))
+    errors = [math.hypot(dx, dy) for dx, dy, _ in offsets]
+    assert len(offsets) == 10
+    assert all(0.0 <= e < 0.01 for e in errors[:5]) and all(0.01 <= e < 0.03 for e in errors[5:])
+    assert offsets == band_offsets(edges, 5, 0.2, np.random.default_rng(1))
+
+
+def test_tolerance_stops_at_the_first_band_under_half() -> None:
+    rows = [(0.0, 0.01, 10, 10), (0.01, 0.02, 5, 10), (0.02, 0.03, 4, 10), (0.03, 0.04, 9, 10)]
+    assert tolerance_of(rows) == 0.02
+    assert tolerance_of([(0.0, 0.01, 4, 10), (0.01, 0.02, 10, 10)]) == 0.0
+    assert tolerance_of([(0.0, 0.01, 3, 3), (0.01, 0.02, 0, 0)]) == 0.01  # an empty band ends it
+
+
 def test_bench_grasp_quick(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from regrasp_bringup.bench import run_bench
 
@@ -41,3 +60,4 @@ def test_bench_grasp_quick(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> N
     assert figures["grasp_attempts"] == 6.0
     assert sum(figures[f"grasp_{o.value}"] for o in AttemptOutcome) == 6.0
     assert 0.0 <= figures["grasp_tolerance_m"] <= 0.07
+    assert all(0.0 <= figures[f"grasp_success_{a}_{b}cm"] <= 1.0 for a, b in ((0, 1), (1, 2), (2, 3), (5, 7)))

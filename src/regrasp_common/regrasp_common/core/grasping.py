@@ -10,8 +10,9 @@ import numpy as np
 
 from regrasp_common.core.errors import KinematicsError
 from regrasp_common.core.kinematics import IKResult, Kinematics
-from regrasp_common.core.object_model import GraspSpec
-from regrasp_common.core.robot_model import PALM_LINK
+from regrasp_common.core.link_spheres import LinkSpheres, sphere_centers
+from regrasp_common.core.object_model import GraspSpec, ObjectModel
+from regrasp_common.core.robot_model import FINGER_NAMES, PALM_LINK, THUMB_NAME
 from regrasp_common.core.se3 import FloatArray, Pose
 
 
@@ -56,3 +57,23 @@ def straight_approach(kin: Kinematics, start_q: FloatArray, object_pose: Pose, g
             raise KinematicsError(f"approach line broken at {fraction:.2f}: {result.position_error:.4f} m")
         waypoints.append(result.q)
     return np.array(waypoints)
+
+
+def hand_clearances(kin: Kinematics, spheres: LinkSpheres, obj: ObjectModel, object_pose: Pose,
+                    q: FloatArray) -> dict[str, float]:
+    """Smallest clearance [m] between the object at ``object_pose`` and each finger (its
+    phalanges' covering spheres) and the palm at configuration ``q`` (21,).
+
+    Keys: the finger names of ``FINGER_NAMES`` and ``THUMB_NAME``, and ``PALM_LINK``.
+    Negative: the sphere model penetrates the object (the spheres bulge out of the capsules
+    by at most their ``max_error``, so this is conservative).
+    """
+    names = kin.model.link_names
+    centers = sphere_centers(kin, np.asarray(q, dtype=np.float64)[None], spheres)[0]
+    gaps = obj.field.distance(object_pose.inverse().transform_points(centers)) - spheres.radii
+    out: dict[str, float] = {}
+    for part in FINGER_NAMES + (THUMB_NAME, PALM_LINK):
+        mask = np.array([names[i] == PALM_LINK if part == PALM_LINK else names[i].startswith(f"{part}_link_")
+                         for i in spheres.link_indices])
+        out[part] = float(np.min(gaps[mask])) if np.any(mask) else float("inf")
+    return out

@@ -46,20 +46,33 @@ class HandGeometry:
 
     flange_offset: float = 0.045
     """Palm frame origin along the flange's z axis."""
-    palm_size: tuple[float, float, float] = (0.06, 0.09, 0.08)
+    palm_size: tuple[float, float, float] = (0.12, 0.13, 0.08)
     """Palm box (x thickness, y width, z length); it spans z in [0, length]."""
     palm_mass: float = 0.4
-    finger_row_x: float = 0.03
-    finger_spacing: float = 0.023
+    finger_row_x: float = 0.06
+    finger_spacing: float = 0.04
+    finger_splay: float = 0.5
+    """Yaw [rad] about the palm z of the outer fingers' roots (inner ones in proportion to
+    their y): positive turns each finger's closing plane towards the row's centre line,
+    so the row closes around an object rather than in parallel planes."""
     finger_lengths: tuple[float, float, float] = (0.05, 0.04, 0.03)
     thumb_lengths: tuple[float, float] = (0.05, 0.045)
     phalanx_radius: float = 0.009
     phalanx_mass: float = 0.03
-    joint_lower: float = -0.6
+    joint_lower: float = -1.0
     joint_upper: float = 1.6
     joint_velocity: float = 2.0
     joint_effort: float = 3.0
     """Finger motor force limit [N m]; also bounds the torque a contact can cause."""
+
+    def finger_root_y(self, index: int) -> float:
+        """Palm y [m] of finger ``index`` (``FINGER_NAMES`` order) at its root."""
+        return (index - 1.5) * self.finger_spacing
+
+    def finger_yaw(self, index: int) -> float:
+        """Yaw [rad] of finger ``index``'s root frame about the palm z (see ``finger_splay``)."""
+        outer = 1.5 * self.finger_spacing
+        return self.finger_splay * self.finger_root_y(index) / outer if outer > 0 else 0.0
 
 
 @dataclass(frozen=True)
@@ -312,22 +325,24 @@ def _hand_elements(hand: HandGeometry) -> tuple[list[JointSpec], list[ET.Element
               rgba="0.25 0.25 0.3 1"))
 
     radius = hand.phalanx_radius
-    row = [(name, hand.finger_row_x, (i - 1.5) * hand.finger_spacing, hand.finger_lengths, -1.0)
+    # A finger closes towards -x of its frame: yawing a finger at y > 0 by +splay turns
+    # that direction towards -y, i.e. towards the centre line.
+    row = [(name, hand.finger_row_x, hand.finger_root_y(i), hand.finger_yaw(i), hand.finger_lengths, -1.0)
            for i, name in enumerate(FINGER_NAMES)]
-    row.append((THUMB_NAME, -hand.finger_row_x, 0.0, hand.thumb_lengths, 1.0))
-    for name, x, y, lengths, axis_sign in row:
-        parent, origin_z, xy = PALM_LINK, pz, (x, y)
+    row.append((THUMB_NAME, -hand.finger_row_x, 0.0, 0.0, hand.thumb_lengths, 1.0))
+    for name, x, y, yaw, lengths, axis_sign in row:
+        parent, origin_z, xy, rpy = PALM_LINK, pz, (x, y), (0.0, 0.0, yaw)
         for index, length in enumerate(lengths):
             child = f"{name}_link_{index}"
             # A capsule's cylinder part is ``length`` long: keep the tip sphere inside the phalanx.
             cyl = max(length - 2 * radius, 1e-3)
             add(JointSpec(f"{name}_joint_{index}", parent, child, "revolute",
-                          Pose.from_xyz_rpy((xy[0], xy[1], origin_z)), np.array([0.0, axis_sign, 0.0]),
+                          Pose.from_xyz_rpy((xy[0], xy[1], origin_z), rpy), np.array([0.0, axis_sign, 0.0]),
                           hand.joint_lower, hand.joint_upper, hand.joint_velocity, hand.joint_effort),
-                (0, 0, 0),
+                rpy,
                 _link(child, mass=hand.phalanx_mass, capsule=(radius, cyl),
                       center=(0, 0, length / 2), rgba="0.8 0.6 0.4 1"))
-            parent, origin_z, xy = child, length, (0.0, 0.0)
+            parent, origin_z, xy, rpy = child, length, (0.0, 0.0), (0.0, 0.0, 0.0)
         # Pad normal: fingers push towards -x of their link frame, the thumb towards +x.
         tip_rpy = (0.0, -math.pi / 2 if axis_sign < 0 else math.pi / 2, 0.0)
         add(JointSpec(f"{name}_tip_joint", parent, f"{name}_tip", "fixed",

@@ -56,6 +56,19 @@ def random_offsets(count: int, max_error: float, yaw_std: float, rng: np.random.
     return [(float(r * np.cos(a)), float(r * np.sin(a)), float(w)) for r, a, w in zip(radius, heading, yaw)]
 
 
+def band_offsets(edges: tuple[float, ...], per_band: int, yaw_std: float, rng: np.random.Generator,
+                 ) -> list[tuple[float, float, float]]:
+    """``per_band`` offsets in each position-error band [edges[i], edges[i+1]) [m] (error uniform
+    in the band, direction uniform) with a Gaussian yaw error [rad], band after band."""
+    offsets = []
+    for low, high in zip(edges[:-1], edges[1:]):
+        radius = rng.uniform(low, high, per_band)
+        heading = rng.uniform(-np.pi, np.pi, per_band)
+        yaw = rng.normal(0.0, yaw_std, per_band)
+        offsets += [(float(r * np.cos(a)), float(r * np.sin(a)), float(w)) for r, a, w in zip(radius, heading, yaw)]
+    return offsets
+
+
 def single_attempts(sim: HandSim, kinematics: Kinematics, truth: Pose, offsets: list[tuple[float, float, float]],
                     *, mu: float = 0.5, epsilon_fraction: float = 0.5, speed_scale: float = 0.5,
                     ) -> tuple[float, list[Attempt]]:

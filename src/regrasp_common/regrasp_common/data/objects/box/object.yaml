@@ -14,23 +14,23 @@ symmetry:
 grasp:
   description: "top grasp around the upper half of the box"
   pregrasp_wrist:  # palm frame in the object frame
-    position: [0.0, 0.0, 0.27]
+    position: [0.0, 0.0, 0.25]
     quaternion_xyzw: [0.0, 1.0, 0.0, 0.0]
   pregrasp_fingers:  # open, caging: fingers clear the object by a few mm
-    index_joint_0: -0.55
-    index_joint_1: 0.2
-    index_joint_2: 0.2
-    middle_joint_0: -0.55
-    middle_joint_1: 0.2
-    middle_joint_2: 0.2
-    ring_joint_0: -0.55
-    ring_joint_1: 0.2
-    ring_joint_2: 0.2
-    little_joint_0: -0.55
-    little_joint_1: 0.2
-    little_joint_2: 0.2
-    thumb_joint_0: -0.55
-    thumb_joint_1: 0.2
+    index_joint_0: -0.7
+    index_joint_1: 0.7
+    index_joint_2: 0.1
+    middle_joint_0: -0.7
+    middle_joint_1: 0.7
+    middle_joint_2: 0.1
+    ring_joint_0: -0.7
+    ring_joint_1: 0.7
+    ring_joint_2: 0.1
+    little_joint_0: -0.7
+    little_joint_1: 0.7
+    little_joint_2: 0.1
+    thumb_joint_0: -0.7
+    thumb_joint_1: 0.7
   closed_fingers:  # closing targets; each finger stops where it meets the object
     index_joint_0: 0.8
     index_joint_1: 1.3

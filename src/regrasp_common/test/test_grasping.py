@@ -1,0 +1,58 @@
+"""The grasp specs with the generated hand: a caging pre-grasp that clears object and table."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from regrasp_common.core.grasping import hand_clearances, solve_pregrasp
+from regrasp_common.core.kinematics import Kinematics
+from regrasp_common.core.link_spheres import build_link_spheres, sphere_centers
+from regrasp_common.core.object_model import load_object
+from regrasp_common.core.robot_model import FINGER_NAMES, PALM_LINK, THUMB_NAME, build_robot_model
+from regrasp_common.core.se3 import Pose
+
+
+@pytest.fixture(scope="module")
+def model():
+    return build_robot_model()
+
+
+@pytest.fixture(scope="module")
+def kin(model):
+    return Kinematics(model)
+
+
+@pytest.fixture(scope="module")
+def spheres(model):
+    return build_link_spheres(model)
+
+
+@pytest.mark.parametrize("name", ["mug", "box", "cylinder"])
+def test_pregrasp_cages_the_object_with_clearance(model, kin, spheres, name: str) -> None:
+    obj = load_object(name)
+    assert obj.grasp is not None
+    truth = Pose.from_xyz_rpy((0.6, 0.0, obj.rest_z), (0.0, 0.0, 0.6))
+    ik = solve_pregrasp(kin, truth, obj.grasp, rng=np.random.default_rng(0), seeds=model.home[None, :7])
+    assert ik.success
+    gaps = hand_clearances(kin, spheres, obj, truth, ik.q)
+    assert set(gaps) == set(FINGER_NAMES) | {THUMB_NAME, PALM_LINK}
+    # Every finger and the palm clear the object (conservative sphere model) by a few mm.
+    assert min(gaps.values()) > 0.005, gaps
+    # The fingers surround it: every finger's closest point is within its reach of the surface.
+    assert max(gaps[f] for f in FINGER_NAMES + (THUMB_NAME,)) < 0.06, gaps
+    # No hand sphere comes within the planner's table margin (1 cm) of the table top.
+    centers = sphere_centers(kin, ik.q, spheres)[0]
+    hand = np.array([model.link_names[i] in model.hand_links for i in spheres.link_indices])
+    assert np.min(centers[hand, 2] - spheres.radii[hand]) > 0.01
+
+
+def test_clearance_is_negative_inside_the_object(model, kin, spheres) -> None:
+    obj = load_object("mug")
+    assert obj.grasp is not None
+    truth = Pose.from_xyz_rpy((0.6, 0.0, obj.rest_z), (0.0, 0.0, 0.0))
+    ik = solve_pregrasp(kin, truth, obj.grasp, rng=np.random.default_rng(0), seeds=model.home[None, :7])
+    # The same configuration with the object 10 cm higher: the palm sits inside the cup.
+    raised = Pose(truth.position + np.array([0.0, 0.0, 0.1]), truth.quaternion)
+    gaps = hand_clearances(kin, spheres, obj, raised, ik.q)
+    assert gaps[PALM_LINK] < 0.0
