@@ -100,7 +100,9 @@ def test_guarded_move_into_the_object_stops_with_contacts(harness: Harness) -> N
     truth = _setup(h, 0.6, 0.0)
     obj = load_object("mug")
     assert obj.grasp is not None
-    believed = Pose(truth.position - truth.rotation.apply([0.03, 0.0, 0.0]), truth.quaternion)
+    # 5 cm off towards the object's -x: the thumb comes down on the rim (the caging pre-shape
+    # clears 3 cm offsets; see test_world.py and ``regrasp bench grasp``).
+    believed = Pose(truth.position - truth.rotation.apply([0.05, 0.0, 0.0]), truth.quaternion)
     kin = Kinematics(h.sim.robot)
     waypoints = straight_approach(kin, _current_q(h, joints), believed, obj.grasp, rng=np.random.default_rng(0))
     trajectory = time_parameterize(waypoints, joint_names=h.sim.robot.joint_names,

@@ -105,9 +105,10 @@ def test_grasp_at_true_pose_has_force_closure_and_sensed_links_match_truth(
 def test_guarded_approach_stops_on_the_links_that_hit_the_displaced_object(
         world: HandSim, kinematics: Kinematics, rng: np.random.Generator) -> None:
     truth = _place(world, 0.6, 0.05, yaw=0.2)
-    # The robot believes the mug is 3 cm off along the object's x axis: the thumb side
-    # (object +x) comes down onto the rim.
-    believed = Pose(truth.position - truth.rotation.apply([0.03, 0.0, 0.0]), truth.quaternion)
+    # The robot believes the mug is 5 cm off along the object's x axis: the thumb side
+    # (object +x) comes down onto the rim. (The caging pre-shape clears 3 cm offsets, see
+    # ``regrasp bench grasp``; at 5 cm the thumb's root is 1 cm from the cup's axis.)
+    believed = Pose(truth.position - truth.rotation.apply([0.05, 0.0, 0.0]), truth.quaternion)
     result = execute_trajectory(world, _approach(world, kinematics, believed, rng))
     assert result.outcome == Outcome.CONTACT, result.message
     sensed = {c.link for c in result.contacts}

@@ -9,14 +9,17 @@ symmetry:
   axis: [0.0, 0.0, 1.0]
   order: 4
 # Top grasp: the palm comes straight down the object's z axis (palm z = -z), finger
-# row on the object's -x side, thumb on +x, finger row along y (a mug's handle lies
-# beyond the row's span). Values checked in the sim: see test_world.py.
+# row on the object's -x side, thumb on +x, finger row along y (a mug's handle points
+# along +y, between the row and the thumb). The palm stops 3 cm above the top; the open pre-shape cages
+# the object so that a straight descent clears belief errors up to ~3 cm, and the closing
+# presses the distal pads on the sides (docs/grasp.md). Checked: test_grasping.py
+# (clearances), test_world.py (closure, sensed links), `regrasp bench grasp` (tolerance).
 grasp:
   description: "top grasp around the upper half of the box"
   pregrasp_wrist:  # palm frame in the object frame
     position: [0.0, 0.0, 0.25]
     quaternion_xyzw: [0.0, 1.0, 0.0, 0.0]
-  pregrasp_fingers:  # open, caging: fingers clear the object by a few mm
+  pregrasp_fingers:  # open, caging: root opened, middle joint back to about vertical
     index_joint_0: -0.7
     index_joint_1: 0.7
     index_joint_2: 0.1
@@ -31,19 +34,21 @@ grasp:
     little_joint_2: 0.1
     thumb_joint_0: -0.7
     thumb_joint_1: 0.7
-  closed_fingers:  # closing targets; each finger stops where it meets the object
-    index_joint_0: 0.8
+  closed_fingers:  # closing targets; each finger stops where it meets the object (the distal
+    # joint closes less than the middle one, so the pad, not the tip, meets the side and the
+    # distal joint's torque senses it)
+    index_joint_0: 0.6
     index_joint_1: 1.3
-    index_joint_2: 1.2
-    middle_joint_0: 0.8
+    index_joint_2: 0.6
+    middle_joint_0: 0.6
     middle_joint_1: 1.3
-    middle_joint_2: 1.2
-    ring_joint_0: 0.8
+    middle_joint_2: 0.6
+    ring_joint_0: 0.6
     ring_joint_1: 1.3
-    ring_joint_2: 1.2
-    little_joint_0: 0.8
+    ring_joint_2: 0.6
+    little_joint_0: 0.6
     little_joint_1: 1.3
-    little_joint_2: 1.2
-    thumb_joint_0: 0.9
+    little_joint_2: 0.6
+    thumb_joint_0: 0.7
     thumb_joint_1: 1.3
   approach_offset: 0.10  # [m] back-off along the palm's approach axis
