@@ -6,8 +6,12 @@ phalanges on one edge of the palm and a two-phalanx thumb on the opposite edge:
 * palm frame: ``z`` is the approach axis (out of the flange); the finger row sits at
   ``x = +finger_row_x`` along ``y`` and the thumb at ``x = -finger_row_x``, so an object
   is grasped between the row and the thumb, in front of the palm's ``z`` face.
-* every finger joint turns about ``y``; positive angles close the hand (finger tips move
-  towards the thumb, the thumb tip towards the fingers), negative angles open it.
+* every finger joint turns about its frame's ``y``; positive angles close the hand (finger
+  tips move towards the thumb, the thumb tip towards the fingers), negative angles open it.
+  Each finger's root frame is turned about the palm ``z`` (``finger_splay``) so that the
+  row closes around the object, towards the thumb and the row's centre line.
+* the dimensions are chosen so that the top grasp forgives ~3 cm of belief error (a wide
+  caging aperture; see docs/grasp.md and ``regrasp bench grasp``).
 * each finger and the thumb end in a ``<finger>_tip`` frame at the tip of the distal
   phalanx whose ``z`` axis is the inward pad normal (the direction a pad pushes).
 
@@ -46,7 +50,7 @@ class HandGeometry:
 
     flange_offset: float = 0.045
     """Palm frame origin along the flange's z axis."""
-    palm_size: tuple[float, float, float] = (0.12, 0.13, 0.08)
+    palm_size: tuple[float, float, float] = (0.12, 0.13, 0.04)
     """Palm box (x thickness, y width, z length); it spans z in [0, length]."""
     palm_mass: float = 0.4
     finger_row_x: float = 0.06

@@ -12,12 +12,12 @@ symmetry:
 # row on the object's -x side, thumb on +x, finger row along y (a mug's handle points
 # along +y, between the row and the thumb). The palm stops 3 cm above the top; the open pre-shape cages
 # the object so that a straight descent clears belief errors up to ~3 cm, and the closing
-# presses the distal pads on the sides (docs/grasp.md). Checked: test_grasping.py
+# presses the distal phalanges on the sides (docs/grasp.md). Checked: test_grasping.py
 # (clearances), test_world.py (closure, sensed links), `regrasp bench grasp` (tolerance).
 grasp:
   description: "top grasp around the upper half of the box"
   pregrasp_wrist:  # palm frame in the object frame
-    position: [0.0, 0.0, 0.25]
+    position: [0.0, 0.0, 0.21]
     quaternion_xyzw: [0.0, 1.0, 0.0, 0.0]
   pregrasp_fingers:  # open, caging: root opened, middle joint back to about vertical
     index_joint_0: -0.7
@@ -35,17 +35,19 @@ grasp:
     thumb_joint_0: -0.7
     thumb_joint_1: 0.7
   closed_fingers:  # closing targets; each finger stops where it meets the object (the distal
-    # joint closes less than the middle one, so the pad, not the tip, meets the side and the
-    # distal joint's torque senses it)
+    # joint closes less than the middle one, so the distal phalanx meets the side across,
+    # loading its own joint; a tip poking the side end-on loads only the proximal joints and
+    # torque sensing would name the middle phalanx; the box's inner fingers, square to its face, close
+    # their distal joint less still)
     index_joint_0: 0.6
     index_joint_1: 1.3
     index_joint_2: 0.6
     middle_joint_0: 0.6
     middle_joint_1: 1.3
-    middle_joint_2: 0.6
+    middle_joint_2: 0.3
     ring_joint_0: 0.6
     ring_joint_1: 1.3
-    ring_joint_2: 0.6
+    ring_joint_2: 0.3
     little_joint_0: 0.6
     little_joint_1: 1.3
     little_joint_2: 0.6
