@@ -47,7 +47,10 @@ def test_jbar_is_one_far_away_or_with_one_hypothesis_and_lower_at_the_object(
     assert h.shape == (2, 4, 5) and np.all((h >= 0) & (h <= 1))
     jbar = costs.jbar(q, belief)
     assert jbar[0] == 1.0  # the home pose feels nothing under any hypothesis
-    assert 0.0 < jbar[1] < 0.9
+    # Lower at the pre-grasp, where the pads are near the displaced hypotheses' surfaces. The
+    # caging pre-shape keeps the pads 1.7-4 cm off p1's surface (docs/grasp.md), farther than
+    # the old hand's 4-16 mm, so hypotheses 3-4 cm away are felt less: J-bar 0.935 here.
+    assert 0.0 < jbar[1] < 0.95
     assert np.all(costs.jbar(q, belief.limited(1)) == 1.0)
     assert np.all(costs.jbar(q, PlanningBelief((p1,) * 4, np.zeros(6))) == 1.0)
     # Edge J-bar is the mean along the edge, between its end values here.
