@@ -1,8 +1,9 @@
-"""The re-grasp loop's decisions and its record, without ROS (DESIGN.md §1 step 5, §5).
+"""The re-grasp loop's rules and its record, without ROS (DESIGN.md §1 step 5, §5).
 
-The orchestrator node does the talking; this module decides what an outcome means
-(success, re-plan, give up) and builds the per-trial record the experiment stores
-(schema in ``docs/experiment.md``).
+``LoopConfig`` decides what an outcome means (success, re-plan, give up);
+``TrialRecord``/``IterationRecord`` are the per-trial record the experiment stores (schema in
+``docs/experiment.md``). The state machine that applies them, step by step, is
+``core.episode_machine``; the orchestrator node only does its I/O.
 """
 
 from __future__ import annotations
@@ -121,6 +122,8 @@ class TrialRecord:
     seed: int
     strategy: str
     object: str
+    regime: str = ""
+    """The trial regime the spec was drawn from (``core.trials.REGIMES``; "" = unknown)."""
     params: dict[str, object] = field(default_factory=dict)
     true_pose: list[float] = field(default_factory=list)
     success: bool = False
