@@ -24,7 +24,9 @@ from regrasp_bringup.experiment.records import (
     DuplicateRecordError,
     StoreError,
     TrialStore,
+    WALL_TIME_FIELDS,
     meta_differences,
+    record_differences,
     record_to_row,
     synthetic_record,
 )
@@ -268,6 +270,29 @@ while True:
     store.append(synthetic_record(trial, "regrasp", rng))
     trial += 1
 """
+
+
+def test_record_differences_name_every_field_but_the_wall_times() -> None:
+    import copy
+
+    first = synthetic_record(0, "regrasp_ig", np.random.default_rng(1))
+    first["iteration_log"][0]["contacts"] = ["index_distal"]
+    second = copy.deepcopy(first)
+    assert record_differences(first, second) == []
+    second["wall_time_s"] += 1.0
+    second["plan_time_max_s"] += 1.0
+    for it in second["iteration_log"]:
+        it["plan_time_s"] += 0.5
+    assert record_differences(first, second) == []  # only wall times differ
+    assert "iteration_log.0.plan_time_s" in " ".join(record_differences(first, second, ignore=()))
+    second["iteration_log"][0]["contacts"] = ["thumb_distal"]
+    second["iteration_log"][0]["particles"][3][1] += 1e-9
+    second["epsilon"] = float("nan")
+    diffs = record_differences(first, second)
+    assert len(diffs) == 3 and diffs[0].startswith("epsilon: stored")
+    assert any(d.startswith("iteration_log.0.contacts.0:") for d in diffs)
+    assert any(d.startswith("iteration_log.0.particles.3.1:") for d in diffs)
+    assert set(WALL_TIME_FIELDS) >= {"wall_time_s", "iteration_log.*.plan_time_s"}
 
 
 def test_kill_9_while_appending_leaves_a_consistent_resumable_store(tmp_path: Path) -> None:

@@ -31,6 +31,7 @@ without touching the files (for reports written while a study is still running).
 from __future__ import annotations
 
 import csv
+import fnmatch
 import gzip
 import io
 import json
@@ -66,7 +67,7 @@ Key = tuple[int, str]
 
 _INT_COLUMNS: tuple[str, ...] = ("trial", "seed", "iterations")
 _BOOL_COLUMNS: tuple[str, ...] = ("success",)
-_STR_COLUMNS: tuple[str, ...] = ("strategy", "object", "failure_reason")
+_STR_COLUMNS: tuple[str, ...] = ("strategy", "object", "regime", "failure_reason")
 _FLOAT_COLUMNS: tuple[str, ...] = (
     "epsilon",
     "epsilon_nominal",
@@ -87,6 +88,7 @@ CSV_COLUMNS: tuple[str, ...] = (
     "seed",
     "strategy",
     "object",
+    "regime",
     "success",
     "iterations",
     *_FLOAT_COLUMNS,
@@ -97,6 +99,11 @@ finite and ε_nominal > 0); the rest are copied from the record (NaN / "" when a
 
 DEFAULT_META_IGNORE: tuple[str, ...] = ("command", "argv", "commit", "date", "started", "resumed")
 """Keys of ``meta.json`` that :func:`meta_differences` does not compare by default."""
+
+WALL_TIME_FIELDS: tuple[str, ...] = ("wall_time_s", "plan_time_mean_s", "plan_time_max_s",
+                                     "iteration_log.*.plan_time_s")
+"""The fields of a record measured in wall time (dotted paths, ``*`` = any list index): the
+only ones :func:`record_differences` skips, so a seeded trial must reproduce all the others."""
 
 _STRATEGY_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
@@ -167,6 +174,7 @@ def record_to_row(record: Mapping[str, Any]) -> dict[str, Any]:
         "seed": _as_int(record, "seed"),
         "strategy": strategy,
         "object": _one_line(str(record.get("object", ""))),
+        "regime": _one_line(str(record.get("regime", "") or "")),
         "success": bool(success),
         "iterations": _as_int(record, "iterations"),
         "failure_reason": _one_line(str(record.get("failure_reason", "") or "")),
@@ -484,12 +492,13 @@ def _same(a: Any, b: Any) -> bool:
 
 
 def _differences(stored: Any, current: Any, prefix: str, ignore: tuple[str, ...]) -> list[str]:
+    """Leaf differences; ``ignore`` holds dotted paths (``fnmatch`` patterns, ``*`` = any index)."""
     if isinstance(stored, dict) and isinstance(current, dict):
         out: list[str] = []
         for name in sorted(set(stored) | set(current)):
-            if name in ignore and not prefix:
-                continue
             path = f"{prefix}{name}"
+            if any(fnmatch.fnmatchcase(path, pattern) for pattern in ignore):
+                continue
             if name not in stored:
                 out.append(f"{path}: not in the stored study (now {current[name]!r})")
             elif name not in current:
@@ -513,6 +522,14 @@ def meta_differences(
     lists, NaN equals NaN); top-level keys in ``ignore`` are skipped.
     """
     return _differences(_normalise(dict(stored)), _normalise(dict(current)), "", ignore)
+
+
+def record_differences(first: Mapping[str, Any], second: Mapping[str, Any], *,
+                       ignore: tuple[str, ...] = WALL_TIME_FIELDS) -> list[str]:
+    """Every field (leaf by leaf: iteration logs, contacts, plans, belief numbers) in which two
+    records of the same trial differ, skipping ``ignore`` (default: the wall-time fields);
+    ``[]`` if they are identical. Floats are compared exactly (NaN equals NaN)."""
+    return _differences(_normalise(dict(first)), _normalise(dict(second)), "", ignore)
 
 
 def _synthetic_iteration(number: int, truth: FloatArray, mean: FloatArray, final: bool, success: bool,
@@ -565,7 +582,7 @@ def synthetic_record(trial: int, strategy: str, rng: np.random.Generator, *, max
     plan_times = [entry["plan_time_s"] for entry in log]
     epsilon = log[-1]["epsilon"] if success else math.nan
     return {
-        "trial": trial, "seed": 1000 + trial, "strategy": strategy, "object": "mug",
+        "trial": trial, "seed": 1000 + trial, "strategy": strategy, "object": "mug", "regime": "miscalibrated",
         "success": success, "iterations": attempts,
         "failure_reason": "" if success else ("single_attempt_failed" if cap == 1 else "max_iterations"),
         "epsilon": epsilon, "epsilon_nominal": 0.00692, "epsilon_min": 0.00346,
