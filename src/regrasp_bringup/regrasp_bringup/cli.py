@@ -8,6 +8,7 @@ from pathlib import Path
 
 from regrasp_bringup.bench import BENCH_PARTS
 from regrasp_bringup.core.episode import STRATEGIES
+from regrasp_bringup.core.trials import DEFAULT_REGIME, REGIMES
 from regrasp_common.ros_env import ensure_loopback
 
 
@@ -35,6 +36,9 @@ def _parser() -> argparse.ArgumentParser:
     experiment.add_argument("--out", type=Path, required=True, help="study directory (trials.csv, report.md, ...)")
     experiment.add_argument("--resume", action="store_true", help="continue the study stored in --out")
     experiment.add_argument("--max-iterations", type=int, default=10)
+    experiment.add_argument("--regime", default=DEFAULT_REGIME,
+                            help=f"trial regime, from {', '.join(REGIMES)} (default: {DEFAULT_REGIME}); stored in "
+                                 "meta.json, checked on --resume")
     experiment.add_argument("--params", type=Path, default=None, help="ROS 2 params YAML (default: bundled)")
     experiment.add_argument("--attach", type=int, default=None, metavar="DOMAIN",
                             help="use a graph already running on ROS_DOMAIN_ID=DOMAIN instead of starting one")
@@ -76,7 +80,8 @@ def main(argv: list[str] | None = None) -> int:
         strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
         return run_experiment(trials=args.trials, strategies=strategies, seed=args.seed, out=args.out,
                               resume=args.resume, max_iterations=args.max_iterations, params_file=args.params,
-                              attach_domain=args.attach, verbose=args.verbose, command=["regrasp", *sys.argv[1:]])
+                              attach_domain=args.attach, verbose=args.verbose, command=["regrasp", *sys.argv[1:]],
+                              regime=args.regime)
     if args.command == "report":
         from regrasp_bringup.experiment.report import write_report
 

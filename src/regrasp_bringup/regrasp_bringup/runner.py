@@ -23,12 +23,16 @@ from typing import Any
 
 from regrasp_bringup.client import CallTimeout, GraphClient
 from regrasp_bringup.core.episode import STRATEGIES, TrialRecord
-from regrasp_bringup.core.trials import trial_seed
+from regrasp_bringup.core.trials import DEFAULT_REGIME, regime_config, trial_seed
 from regrasp_bringup.experiment.records import TrialStore
 from regrasp_bringup.experiment.report import write_report
 from regrasp_bringup.graph import ALL_NODES, DEFAULT_PARAMS, Graph, NodeDied
 from regrasp_common import names
+from regrasp_common.core.errors import InvalidInputError
 from regrasp_interfaces.action import RunTrial
+
+LEGACY_REGIME = "miscalibrated"
+"""The regime of a stored study whose meta.json predates regimes (they all ran this one)."""
 
 TRIAL_TIMEOUT = 900.0
 """[s] wall per trial: a stuck trial is recorded as a timeout instead of hanging the study."""
@@ -39,8 +43,9 @@ class StudyMismatch(RuntimeError):
 
 
 def study_meta(*, trials: int, strategies: Sequence[str], seed: int, max_iterations: int,
-               params_file: Path | None, command: list[str]) -> dict[str, Any]:
+               params_file: Path | None, command: list[str], regime: str = DEFAULT_REGIME) -> dict[str, Any]:
     return {"trials": trials, "strategies": list(strategies), "seed": seed, "max_iterations": max_iterations,
+            "regime": regime,
             "params_file": str(params_file) if params_file else "bundled regrasp.yaml",
             "params": _params_text(params_file), "commit": _git_commit(), "command": " ".join(command),
             "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
@@ -69,7 +74,8 @@ def _check_resume(store: TrialStore, meta: dict[str, Any], resume: bool) -> None
         raise StudyMismatch(f"{store.out_dir} already holds a study; pass --resume to continue it "
                             f"or choose another --out")
     if previous is not None:
-        keys = ("seed", "strategies", "max_iterations", "params")
+        keys = ("seed", "strategies", "max_iterations", "params", "regime")
+        previous = {"regime": LEGACY_REGIME, **previous}
         changed = [k for k in keys if previous.get(k) != meta.get(k)]
         if changed:
             raise StudyMismatch(f"cannot resume {store.out_dir}: {', '.join(changed)} differ from the stored study")
@@ -78,14 +84,19 @@ def _check_resume(store: TrialStore, meta: dict[str, Any], resume: bool) -> None
 def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Path, resume: bool = False,
                    max_iterations: int = 10, params_file: Path | None = None, attach_domain: int | None = None,
                    log_dir: Path | None = None, progress: bool = True, verbose: bool = False,
-                   command: list[str] | None = None) -> int:
+                   command: list[str] | None = None, regime: str = DEFAULT_REGIME) -> int:
     unknown = [s for s in strategies if s not in STRATEGIES]
     if unknown or not strategies:
         print(f"unknown strategies {unknown}; choose from {', '.join(STRATEGIES)}", file=sys.stderr)
         return 2
+    try:
+        regime_config(regime)
+    except InvalidInputError as exc:
+        print(f"[experiment] {exc}", file=sys.stderr)
+        return 2
     store = TrialStore(out)
     meta = study_meta(trials=trials, strategies=strategies, seed=seed, max_iterations=max_iterations,
-                      params_file=params_file, command=command or sys.argv)
+                      params_file=params_file, command=command or sys.argv, regime=regime)
     try:
         _check_resume(store, meta, resume)
     except StudyMismatch as exc:
@@ -109,7 +120,7 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
             domain = attach_domain if graph is None else graph.domain
             with GraphClient("regrasp_experiment", domain=domain) as client:
                 _run_all(client, graph, store, todo, seed=seed, max_iterations=max_iterations,
-                         progress=progress, verbose=verbose)
+                         progress=progress, verbose=verbose, regime=regime)
         except KeyboardInterrupt:
             print(f"\n[experiment] interrupted; {len(store.done())} results are safe in {out}/ "
                   f"(continue with --resume)", flush=True)
@@ -140,7 +151,7 @@ def _interrupt_on_sigterm() -> Any:
 
 
 def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: list[tuple[int, str]], *,
-             seed: int, max_iterations: int, progress: bool, verbose: bool) -> None:
+             seed: int, max_iterations: int, progress: bool, verbose: bool, regime: str = DEFAULT_REGIME) -> None:
     from tqdm import tqdm
 
     bar = tqdm(total=len(todo), unit="trial", disable=not progress, dynamic_ncols=True)
@@ -148,7 +159,7 @@ def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: 
         for trial, strategy in todo:
             bar.set_description(f"trial {trial} {strategy}")
             record = run_one(client, trial=trial, strategy=strategy, seed=trial_seed(seed, trial),
-                             max_iterations=max_iterations)
+                             max_iterations=max_iterations, regime=regime)
             if graph is not None:
                 graph.check_alive()
             store.append(record)
@@ -160,26 +171,32 @@ def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: 
         bar.close()
 
 
-def run_one(client: GraphClient, *, trial: int, strategy: str, seed: int, max_iterations: int) -> dict[str, Any]:
-    """One trial through the orchestrator's action; the record with its trial number."""
-    goal = RunTrial.Goal(seed=seed, strategy=strategy, max_iterations=max_iterations)
+def run_one(client: GraphClient, *, trial: int, strategy: str, seed: int, max_iterations: int,
+            regime: str = "") -> dict[str, Any]:
+    """One trial through the orchestrator's action; the record with its trial number.
+    ``regime`` "" = the orchestrator's ``regime`` parameter."""
+    goal = RunTrial.Goal(seed=seed, strategy=strategy, max_iterations=max_iterations, regime=regime)
     started = time.monotonic()
+
+    def failed(reason: str) -> dict[str, Any]:
+        return _failed_record(trial, seed, strategy, reason, time.monotonic() - started, regime)
+
     try:
         accepted, result, _ = client.send_goal(RunTrial, names.RUN_TRIAL, goal, timeout=TRIAL_TIMEOUT)
     except CallTimeout as exc:
-        return _failed_record(trial, seed, strategy, f"timeout: {exc}", time.monotonic() - started)
+        return failed(f"timeout: {exc}")
     if not accepted:
-        return _failed_record(trial, seed, strategy, "orchestrator refused the goal", time.monotonic() - started)
+        return failed("orchestrator refused the goal")
     if not result.record_json:
-        return _failed_record(trial, seed, strategy, result.failure_reason or "no record", time.monotonic() - started)
+        return failed(result.failure_reason or "no record")
     record: dict[str, Any] = json.loads(result.record_json)
     record["trial"] = trial
     return record
 
 
-def _failed_record(trial: int, seed: int, strategy: str, reason: str, wall: float) -> dict[str, Any]:
+def _failed_record(trial: int, seed: int, strategy: str, reason: str, wall: float, regime: str) -> dict[str, Any]:
     """The record of a trial the orchestrator could not run (same schema as its own)."""
-    return TrialRecord(trial=trial, seed=seed, strategy=strategy, object="", failure_reason=reason,
+    return TrialRecord(trial=trial, seed=seed, strategy=strategy, regime=regime, object="", failure_reason=reason,
                        wall_time_s=wall).as_dict()
 
 

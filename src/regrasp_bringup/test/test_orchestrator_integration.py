@@ -9,7 +9,7 @@ from collections.abc import Iterator
 
 import pytest
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.action import ActionClient
 from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor
@@ -79,11 +79,32 @@ def test_missing_nodes_time_out_with_a_reason_and_the_node_keeps_serving(harness
     assert any(s.status and "DONE" in s.status[0].message for s in harness.status)
 
 
-def test_a_nonsensical_goal_is_refused_with_a_clear_reason(harness: Harness) -> None:
-    accepted, result = harness.run(RunTrial.Goal(seed=1, strategy="greedy", max_iterations=1))
+@pytest.mark.parametrize("goal, reason", [
+    (RunTrial.Goal(seed=1, strategy="greedy", max_iterations=1), "unknown strategy 'greedy'"),
+    (RunTrial.Goal(seed=1, strategy="regrasp", regime="foggy"), "unknown trial regime 'foggy'"),
+    (RunTrial.Goal(seed=-5, strategy="regrasp"), "seed must be >= 0, got -5"),
+    (RunTrial.Goal(seed=1, strategy="regrasp", max_iterations=1000), "max_iterations must be in [1, 100]"),
+])
+def test_a_nonsensical_goal_is_refused_with_a_clear_reason(harness: Harness, goal: RunTrial.Goal,
+                                                           reason: str) -> None:
+    accepted, result = harness.run(goal)
     assert accepted and result is not None and not result.success
-    assert "unknown strategy 'greedy'" in result.failure_reason
-    assert any(s.status and "unknown strategy" in s.status[0].message for s in harness.status)
+    assert result.failure_reason.startswith("invalid goal: ") and reason in result.failure_reason
+    assert "\n" not in result.failure_reason and result.record_json == ""
+    deadline = time.monotonic() + 5.0
+    while not any(s.status and s.status[0].level == DiagnosticStatus.ERROR and reason in s.status[0].message
+                  for s in harness.status):
+        assert time.monotonic() < deadline, "no error on the status topic"
+        time.sleep(0.02)
+
+
+def test_an_idle_orchestrator_runs_no_timer(harness: Harness) -> None:
+    """Event-driven: no polling timer while idle, and none left behind by a trial."""
+    assert list(harness.node.timers) == []
+    accepted, result = harness.run(RunTrial.Goal(seed=3, strategy="regrasp", regime="miscalibrated"))
+    assert accepted and result is not None and result.failure_reason.startswith("timeout: ")
+    assert json.loads(result.record_json)["regime"] == "miscalibrated"
+    assert list(harness.node.timers) == []
 
 
 def test_only_a_newer_ground_truth_belongs_to_this_setup() -> None:

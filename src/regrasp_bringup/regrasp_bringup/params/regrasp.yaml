@@ -113,14 +113,11 @@ orchestrator:
     # same grasp executed at the true pose (the sim computes it on every set-up).
     epsilon_min_fraction: 0.5
     object: mug
-    object_x_range: [0.55, 0.65]
-    object_y_range: [-0.08, 0.08]
-    object_yaw_range: [-3.141592653589793, 3.141592653589793]
-    depth_noise_std: 0.001
-    # The camera miscalibration perception is given makes the object's estimate err by this much [m]
-    # (DESIGN.md §5: the regime of the paper's Table I, 4-7 cm).
-    induced_error_range: [0.04, 0.07]
-    camera_rotation_range_deg: [0.5, 2.0]
+    # Trial regime of a goal that names none (core/trials.py REGIMES; docs/experiment.md). The
+    # regime sets the generator's ranges; object_x_range, object_y_range, object_yaw_range,
+    # depth_noise_std, induced_error_range and camera_rotation_range_deg replace the regime's
+    # value only when set here (their default, NaN, means "the regime's").
+    regime: miscalibrated
     num_fits: 50
     record_particles: 100
     plan_time_budget: 10.0
