@@ -3,13 +3,17 @@
 <package format="3">
   <name>regrasp_bringup</name>
   <version>0.1.0</version>
-  <description>Graph start script, the regrasp command line and benchmarks (later the orchestrator) of regrasp.</description>
+  <description>Graph start script, the regrasp command line and benchmarks and the orchestrator node of regrasp.</description>
   <maintainer email="regrasp@example.org">regrasp developers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>regrasp_common</exec_depend>
+  <!-- The graph script starts every node package's node; the benchmarks import them. -->
   <exec_depend>regrasp_sim</exec_depend>
+  <exec_depend>regrasp_perception</exec_depend>
+  <exec_depend>regrasp_belief</exec_depend>
+  <exec_depend>regrasp_planner</exec_depend>
   <exec_depend>regrasp_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -18,6 +22,9 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
 

@@ -22,11 +22,13 @@ from __future__ import annotations
 import json
 import math
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseArray, PoseStamped, PoseWithCovarianceStamped
 from rcl_interfaces.srv import SetParameters
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -562,16 +564,12 @@ def _stamp_ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def _time_msg(ns: int) -> Any:
-    from builtin_interfaces.msg import Time
-
+def _time_msg(ns: int) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 def _cancel_state_reached(goal_handle: Any, attempts: int = 100) -> bool:
     """rclpy moves a goal to CANCELING just after the cancel callback returns: wait for it (≤ 1 s)."""
-    import time
-
     for _ in range(attempts):
         if goal_handle.is_cancel_requested:
             return True
