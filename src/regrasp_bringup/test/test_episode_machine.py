@@ -14,7 +14,6 @@ from regrasp_bringup.core import episode_machine as em
 from regrasp_bringup.core.trials import DEFAULT_REGIME, TrialConfig, generate_trial
 from regrasp_common.core.camera_mount import CameraMount
 from regrasp_common.core.errors import InvalidInputError
-from regrasp_common.core.object_model import load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
 
@@ -22,11 +21,6 @@ CAMERA = CameraMount().optical_pose()
 HOME = build_robot_model().home
 ENV = em.Contact(link="palm", environment=True)
 FINGER = em.Contact(link="index_distal", environment=False)
-
-
-@pytest.fixture(scope="module")
-def mug() -> Any:
-    return load_object("mug")
 
 
 def make_machine(mug: Any, *, strategy: str = "regrasp_ig", max_iterations: int = 10,

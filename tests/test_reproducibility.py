@@ -1,0 +1,52 @@
+"""Issue #12 point 3: a seeded trial gives the same record whether it runs first or after others.
+
+Five (seed, strategy) trials run through the real multi-process graph twice, each time in a
+fresh graph and in opposite orders, so each trial has other predecessors (trial 0 runs
+first once and last once). Their records must agree field by field — every iteration's
+contacts, plan, belief numbers, the final ε — except the wall-time fields
+(``records.WALL_TIME_FIELDS``, the one list of them).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from regrasp_bringup.client import GraphClient
+from regrasp_bringup.core.trials import trial_seed
+from regrasp_bringup.experiment.records import WALL_TIME_FIELDS, record_differences
+from regrasp_bringup.graph import ALL_NODES, Graph
+from regrasp_bringup.runner import run_one
+
+STUDY_SEED = 2027
+TRIALS: tuple[tuple[int, str], ...] = ((0, "regrasp_ig"), (1, "regrasp"), (2, "single"), (3, "regrasp_ig"),
+                                       (4, "regrasp"))
+MAX_ITERATIONS = 3
+
+
+def _run(order: list[tuple[int, str]], domain: int, log_dir: Path) -> dict[int, dict[str, Any]]:
+    records = {}
+    with Graph(list(ALL_NODES), domain=domain, log_dir=log_dir) as graph:
+        graph.wait_ready(timeout=240.0)
+        with GraphClient("test_reproducibility_client", domain=domain) as client:
+            for trial, strategy in order:
+                records[trial] = run_one(client, trial=trial, strategy=strategy, seed=trial_seed(STUDY_SEED, trial),
+                                         max_iterations=MAX_ITERATIONS)
+        graph.check_alive()
+    return records
+
+
+@pytest.mark.timeout(2400)
+def test_a_seeded_trial_is_reproducible_whatever_ran_before(tmp_path: Path, ros_domain: int) -> None:
+    forward = _run(list(TRIALS), ros_domain, tmp_path / "forward")
+    backward = _run(list(reversed(TRIALS)), ros_domain, tmp_path / "backward")
+    for records in (forward, backward):  # the comparison is about trials that ran, not set-up failures
+        for trial, record in records.items():
+            assert record["iterations"] >= 1, f"trial {trial}: {record['failure_reason']}"
+    differences = {trial: record_differences(forward[trial], backward[trial]) for trial, _ in TRIALS}
+    report = "\n".join(f"trial {trial} ({strategy}): " + "; ".join(differences[trial][:8])
+                       + (f" … {len(differences[trial])} fields" if len(differences[trial]) > 8 else "")
+                       for trial, strategy in TRIALS if differences[trial])
+    assert not report, f"records differ beyond the wall-time fields {WALL_TIME_FIELDS}:\n{report}"
