@@ -254,8 +254,10 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         try:
             if machine.canceled and trial.cancel_wanted and _cancel_state_reached(goal_handle):
                 goal_handle.canceled()
+            elif machine.canceled:
+                goal_handle.abort()
             else:
-                goal_handle.succeed() if not machine.canceled else goal_handle.abort()
+                goal_handle.succeed()
         except Exception as exc:  # shutting down: the goal handle may be gone with the context
             self.get_logger().warning(f"could not finish the run_trial goal: {exc!r}")
         return result
@@ -394,7 +396,12 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         trial = self._trial
         if trial is None or trial.topic_wait is None:
             return
-        reply = trial.topic_wait()
+        try:
+            reply = trial.topic_wait()
+        except RegraspError as exc:  # a malformed message on a waited-for topic
+            trial.machine.fail(f"internal error in {trial.machine.state}: {exc!r}")
+            self._settle(trial, None)
+            return
         if reply is not None:
             trial.topic_wait = None
             self._guarded(trial, lambda: trial.machine.advance(reply))
