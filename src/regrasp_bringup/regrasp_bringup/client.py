@@ -7,7 +7,6 @@ background thread, so it never touches the global context nor another node's exe
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -39,6 +38,7 @@ class GraphClient:
         self._latest: dict[str, Any] = {}
         self._counts: dict[str, int] = {}
         self._lock = threading.Lock()
+        self._arrived = threading.Condition(self._lock)
         self._thread.start()
 
     def _spin(self) -> None:
@@ -51,9 +51,10 @@ class GraphClient:
     def watch(self, topic: str, msg_type: Any, qos: QoSProfile | int = 10,
               callback: Callable[[Any], None] | None = None) -> None:
         def store(msg: Any) -> None:
-            with self._lock:
+            with self._arrived:
                 self._latest[topic] = msg
                 self._counts[topic] = self._counts.get(topic, 0) + 1
+                self._arrived.notify_all()
             if callback is not None:
                 callback(msg)
 
@@ -64,14 +65,12 @@ class GraphClient:
             return self._counts.get(topic, 0)
 
     def latest(self, topic: str, *, timeout: float = 10.0, newer_than: int = 0) -> Any:
-        """The latest message on a watched topic, waiting for message number > newer_than."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            with self._lock:
-                if self._counts.get(topic, 0) > newer_than:
-                    return self._latest[topic]
-            time.sleep(0.02)
-        raise CallTimeout(f"no message on {topic} within {timeout:.1f} s")
+        """The latest message on a watched topic, waiting (woken by each arrival) for message
+        number > newer_than."""
+        with self._arrived:
+            if not self._arrived.wait_for(lambda: self._counts.get(topic, 0) > newer_than, timeout):
+                raise CallTimeout(f"no message on {topic} within {timeout:.1f} s")
+            return self._latest[topic]
 
     # -- calls --------------------------------------------------------------------------
     def _wait(self, future: Future, timeout: float, what: str) -> Any:
