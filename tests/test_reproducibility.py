@@ -42,11 +42,16 @@ def _run(order: list[tuple[int, str]], domain: int, log_dir: Path) -> dict[int, 
 def test_a_seeded_trial_is_reproducible_whatever_ran_before(tmp_path: Path, ros_domain: int) -> None:
     forward = _run(list(TRIALS), ros_domain, tmp_path / "forward")
     backward = _run(list(reversed(TRIALS)), ros_domain, tmp_path / "backward")
-    for records in (forward, backward):  # the comparison is about trials that ran, not set-up failures
-        for trial, record in records.items():
-            assert record["iterations"] >= 1, f"trial {trial}: {record['failure_reason']}"
-    differences = {trial: record_differences(forward[trial], backward[trial]) for trial, _ in TRIALS}
-    report = "\n".join(f"trial {trial} ({strategy}): " + "; ".join(differences[trial][:8])
-                       + (f" … {len(differences[trial])} fields" if len(differences[trial]) > 8 else "")
-                       for trial, strategy in TRIALS if differences[trial])
-    assert not report, f"records differ beyond the wall-time fields {WALL_TIME_FIELDS}:\n{report}"
+    problems = []
+    for trial, strategy in TRIALS:
+        # A trial that failed before its first plan (a set-up or sensing failure) is not a
+        # reproduction of the loop: name it instead of listing every field it lacks.
+        broken = [f"{run}: {records[trial]['failure_reason']}" for run, records in
+                  (("first graph", forward), ("second graph", backward)) if records[trial]["iterations"] < 1]
+        if broken:
+            problems.append(f"trial {trial} ({strategy}) did not reach a plan — " + "; ".join(broken))
+            continue
+        diffs = record_differences(forward[trial], backward[trial])
+        if diffs:
+            problems.append(f"trial {trial} ({strategy}): {len(diffs)} fields differ: " + "; ".join(diffs[:8]))
+    assert not problems, f"records differ beyond the wall-time fields {WALL_TIME_FIELDS}:\n" + "\n".join(problems)
