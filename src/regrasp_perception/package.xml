@@ -21,8 +21,6 @@
   <exec_depend>python3-opencv</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <!-- regrasp_sim: only tests (rendered clouds) and its benchmark; the node itself never imports it. -->
-  <test_depend>regrasp_sim</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
