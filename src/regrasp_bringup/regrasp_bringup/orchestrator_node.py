@@ -61,6 +61,7 @@ _OUTCOMES = {v: k[len("OUTCOME_"):].lower() for k, v in vars(ExecuteTrajectory.R
 _CONNECT_RETRY = 0.05  # [s, steady] while a server is missing
 _GOAL_RESPONSE_TIMEOUT = 30.0  # [s, steady] for an action server to accept a goal
 _SAFETY_WAKE = 5.0  # [s] the run_trial callback re-checks shutdown this often while a trial runs
+_BELIEF_TOPICS = (names.BELIEF_ESTIMATE, names.BELIEF_PARTICLES, names.BELIEF_HYPOTHESES)
 _ROBOT = build_robot_model()
 _HAND_JOINTS = frozenset(_ROBOT.hand_joint_names)
 
@@ -86,6 +87,10 @@ class _Trial:
     topic_wait: Callable[[], Any] | None = None
     """For a topic wait: returns the reply once the topics satisfy it, else None."""
     truth_before: PoseStamped | None = None
+    belief_before: dict[str, Any] = field(default_factory=dict)
+    """The belief messages held before the last init/update that changed the belief: a wait
+    for the new belief takes none of them, whatever their stamps (the belief's sim clock
+    may not have moved)."""
 
 
 class OrchestratorNode(Node):  # type: ignore[misc]
@@ -441,10 +446,16 @@ class OrchestratorNode(Node):  # type: ignore[misc]
             case em.InitBelief():
                 msg = InitBelief.Request(samples=request.samples, scores=list(request.scores), rms=list(request.rms),
                                          seed=request.seed)
-                self._call(trial, request, self.c_init, msg, lambda r: em.InitReply(
-                    success=r.success, message=r.message, belief_stamp_ns=_stamp_ns(r.belief_stamp)))
+                before = self._belief_messages()
+
+                def initialised(r: InitBelief.Response) -> em.InitReply:
+                    trial.belief_before = before
+                    return em.InitReply(success=r.success, message=r.message,
+                                        belief_stamp_ns=_stamp_ns(r.belief_stamp))
+
+                self._call(trial, request, self.c_init, msg, initialised)
             case em.AwaitBelief():
-                self._wait_topics(trial, request, lambda: self._belief_reply(request.min_stamp_ns))
+                self._wait_topics(trial, request, lambda: self._belief_reply(trial, request.min_stamp_ns))
             case em.PlanGrasp():
                 start = request.start_state if request.start_state is not None else _home_state()
                 goal = PlanGrasp.Goal(strategy=request.mode, start=start, time_budget=request.time_budget_s,
@@ -461,9 +472,15 @@ class OrchestratorNode(Node):  # type: ignore[misc]
                 msg = UpdateBelief.Request(contacts=request.contacts, stop_state=request.stop_state)
                 if request.executed_path is not None:
                     msg.executed_path = request.executed_path
-                self._call(trial, request, self.c_update, msg, lambda r: em.UpdateReply(
-                    success=r.success, message=r.message, updated=r.updated, ess=r.effective_sample_size,
-                    belief_stamp_ns=_stamp_ns(r.belief_stamp)))
+                before = self._belief_messages()
+
+                def updated(r: UpdateBelief.Response) -> em.UpdateReply:
+                    if r.updated:
+                        trial.belief_before = before
+                    return em.UpdateReply(success=r.success, message=r.message, updated=r.updated,
+                                          ess=r.effective_sample_size, belief_stamp_ns=_stamp_ns(r.belief_stamp))
+
+                self._call(trial, request, self.c_update, msg, updated)
             case em.PlanRetreat():
                 msg = PlanRetreat.Request(start=request.start_state, lift_height=request.lift_height)
                 self._call(trial, request, self.c_retreat, msg, lambda r: em.RetreatPlanReply(
@@ -480,10 +497,15 @@ class OrchestratorNode(Node):  # type: ignore[misc]
             return None
         return em.TruthReply(stamp_ns=_stamp_ns(msg.header.stamp))
 
-    def _belief_reply(self, min_stamp_ns: int) -> em.BeliefReply | None:
-        topics = (names.BELIEF_ESTIMATE, names.BELIEF_PARTICLES, names.BELIEF_HYPOTHESES)
-        msgs = [self._latest.get(t) for t in topics]
-        if any(m is None or _stamp_ns(m.header.stamp) < min_stamp_ns for m in msgs):
+    def _belief_messages(self) -> dict[str, Any]:
+        return {topic: self._latest.get(topic) for topic in _BELIEF_TOPICS}
+
+    def _belief_reply(self, trial: _Trial, min_stamp_ns: int) -> em.BeliefReply | None:
+        """The belief published after the last init/update that changed it, once all three
+        topics have it."""
+        msgs = [self._latest.get(t) for t in _BELIEF_TOPICS]
+        if any(m is None or m is trial.belief_before.get(t) or _stamp_ns(m.header.stamp) < min_stamp_ns
+               for t, m in zip(_BELIEF_TOPICS, msgs)):
             return None
         estimate, particles, hypotheses = msgs
         return em.BeliefReply(estimate=cv.pose_from_ros(estimate.pose.pose),
