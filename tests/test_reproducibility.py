@@ -9,6 +9,7 @@ contacts, plan, belief numbers, the final ε — except the wall-time fields
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,8 @@ def _run(order: list[tuple[int, str]], domain: int, log_dir: Path) -> dict[int, 
 def test_a_seeded_trial_is_reproducible_whatever_ran_before(tmp_path: Path, ros_domain: int) -> None:
     forward = _run(list(TRIALS), ros_domain, tmp_path / "forward")
     backward = _run(list(reversed(TRIALS)), ros_domain, tmp_path / "backward")
+    for name, records in (("forward", forward), ("backward", backward)):  # kept for a look at a failure
+        (tmp_path / f"records_{name}.json").write_text(json.dumps(records, indent=1))
     problems = []
     for trial, strategy in TRIALS:
         # A trial that failed before its first plan (a set-up or sensing failure) is not a
