@@ -283,7 +283,12 @@ def test_record_differences_name_every_field_but_the_wall_times() -> None:
     second["plan_time_max_s"] += 1.0
     for it in second["iteration_log"]:
         it["plan_time_s"] += 0.5
+    first["iteration_log"][0]["plan_message"] = "planned (regrasp_ig) in 1.083 s"
+    second["iteration_log"][0]["plan_message"] = "planned (regrasp_ig) in 0.881 s"
     assert record_differences(first, second) == []  # only wall times differ
+    second["iteration_log"][0]["plan_message"] = "planned (regrasp) in 0.881 s"
+    assert [d.split(":")[0] for d in record_differences(first, second)] == ["iteration_log.0.plan_message"]
+    second["iteration_log"][0]["plan_message"] = first["iteration_log"][0]["plan_message"]
     assert "iteration_log.0.plan_time_s" in " ".join(record_differences(first, second, ignore=()))
     second["iteration_log"][0]["contacts"] = ["thumb_distal"]
     second["iteration_log"][0]["particles"][3][1] += 1e-9

@@ -105,6 +105,10 @@ WALL_TIME_FIELDS: tuple[str, ...] = ("wall_time_s", "plan_time_mean_s", "plan_ti
 """The fields of a record measured in wall time (dotted paths, ``*`` = any list index): the
 only ones :func:`record_differences` skips, so a seeded trial must reproduce all the others."""
 
+WALL_TIME_TEXT: dict[str, re.Pattern[str]] = {"iteration_log.*.plan_message": re.compile(r"\d+(?:\.\d+)? s\b")}
+"""Text fields that quote a wall time (the planner's "planned (regrasp_ig) in 1.083 s"): compared
+with each match of the pattern masked, the rest of the text must agree."""
+
 _STRATEGY_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 
@@ -491,23 +495,32 @@ def _same(a: Any, b: Any) -> bool:
     return bool(a == b)
 
 
-def _differences(stored: Any, current: Any, prefix: str, ignore: tuple[str, ...]) -> list[str]:
-    """Leaf differences; ``ignore`` holds dotted paths (``fnmatch`` patterns, ``*`` = any index)."""
+def _differences(stored: Any, current: Any, prefix: str, ignore: tuple[str, ...],
+                 masks: Mapping[str, re.Pattern[str]] | None = None) -> list[str]:
+    """Leaf differences; ``ignore`` holds dotted paths (``fnmatch`` patterns, ``*`` = any index),
+    ``masks`` text fields (same patterns) compared with the regex's matches masked."""
     if isinstance(stored, dict) and isinstance(current, dict):
         out: list[str] = []
         for name in sorted(set(stored) | set(current)):
             path = f"{prefix}{name}"
             if any(fnmatch.fnmatchcase(path, pattern) for pattern in ignore):
                 continue
+            mask = next((regex for pattern, regex in (masks or {}).items() if fnmatch.fnmatchcase(path, pattern)),
+                        None)
+            if mask is not None and isinstance(stored.get(name), str) and isinstance(current.get(name), str):
+                if mask.sub("…", stored[name]) != mask.sub("…", current[name]):
+                    out.append(f"{path}: stored {stored[name]!r}, now {current[name]!r}")
+                continue
             if name not in stored:
                 out.append(f"{path}: not in the stored study (now {current[name]!r})")
             elif name not in current:
                 out.append(f"{path}: missing now (stored {stored[name]!r})")
             else:
-                out.extend(_differences(stored[name], current[name], f"{path}.", ignore))
+                out.extend(_differences(stored[name], current[name], f"{path}.", ignore, masks))
         return out
     if isinstance(stored, list) and isinstance(current, list) and len(stored) == len(current):
-        return [d for i, (a, b) in enumerate(zip(stored, current)) for d in _differences(a, b, f"{prefix}{i}.", ignore)]
+        return [d for i, (a, b) in enumerate(zip(stored, current))
+                for d in _differences(a, b, f"{prefix}{i}.", ignore, masks)]
     if _same(stored, current):
         return []
     return [f"{prefix.rstrip('.')}: stored {stored!r}, now {current!r}"]
@@ -525,11 +538,13 @@ def meta_differences(
 
 
 def record_differences(first: Mapping[str, Any], second: Mapping[str, Any], *,
-                       ignore: tuple[str, ...] = WALL_TIME_FIELDS) -> list[str]:
+                       ignore: tuple[str, ...] = WALL_TIME_FIELDS,
+                       masks: Mapping[str, re.Pattern[str]] = WALL_TIME_TEXT) -> list[str]:
     """Every field (leaf by leaf: iteration logs, contacts, plans, belief numbers) in which two
-    records of the same trial differ, skipping ``ignore`` (default: the wall-time fields);
-    ``[]`` if they are identical. Floats are compared exactly (NaN equals NaN)."""
-    return _differences(_normalise(dict(first)), _normalise(dict(second)), "", ignore)
+    records of the same trial differ, skipping ``ignore`` and masking the wall times quoted in
+    ``masks`` (default: :data:`WALL_TIME_FIELDS`, :data:`WALL_TIME_TEXT`); ``[]`` if they are
+    identical. Floats are compared exactly (NaN equals NaN)."""
+    return _differences(_normalise(dict(first)), _normalise(dict(second)), "", ignore, masks)
 
 
 def _synthetic_iteration(number: int, truth: FloatArray, mean: FloatArray, final: bool, success: bool,
