@@ -4,7 +4,13 @@ Five (seed, strategy) trials run through the real multi-process graph twice, eac
 fresh graph and in opposite orders, so each trial has other predecessors (trial 0 runs
 first once and last once). Their records must agree field by field — every iteration's
 contacts, plan, belief numbers, the final ε — except the wall-time fields
-(``records.WALL_TIME_FIELDS``, the one list of them).
+(``records.WALL_TIME_FIELDS``, the one list of them, and the plan time the planner's message
+quotes, ``records.WALL_TIME_TEXT``).
+
+It needs the lockstep sim (branch h-lean: the world steps only inside jobs, every set-up
+rebuilds it, one reliable depth frame per set-up): with a sim that steps in real time while
+idle, measured states differ from run to run (docs/orchestrator.md). Until that sim is merged
+the test is an expected failure (strict: it fails loudly once the marker is stale).
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from regrasp_bringup.core.trials import trial_seed
 from regrasp_bringup.experiment.records import WALL_TIME_FIELDS, record_differences
 from regrasp_bringup.graph import ALL_NODES, Graph
 from regrasp_bringup.runner import run_one
+from regrasp_common import qos
 
 STUDY_SEED = 2027
 TRIALS: tuple[tuple[int, str], ...] = ((0, "regrasp_ig"), (1, "regrasp"), (2, "single"), (3, "regrasp_ig"),
@@ -39,6 +46,12 @@ def _run(order: list[tuple[int, str]], domain: int, log_dir: Path) -> dict[int, 
     return records
 
 
+LOCKSTEP_SIM = hasattr(qos, "FRAMES")
+"""The lockstep sim comes with its reliable, latched depth-frame profile ``qos.FRAMES``."""
+
+
+@pytest.mark.xfail(not LOCKSTEP_SIM, strict=True,
+                   reason="needs the lockstep sim of branch h-lean (merged: passes, 5 trials x 2 orders identical)")
 @pytest.mark.timeout(2400)
 def test_a_seeded_trial_is_reproducible_whatever_ran_before(tmp_path: Path, ros_domain: int) -> None:
     forward = _run(list(TRIALS), ros_domain, tmp_path / "forward")
