@@ -1,4 +1,4 @@
-"""The ``regrasp`` command: ``graph``, ``demo``, ``experiment``, ``report``, ``compare`` and ``bench``."""
+"""The ``regrasp`` command: ``graph``, ``demo``, ``experiment``, ``report``, ``merge``, ``compare`` and ``bench``."""
 
 from __future__ import annotations
 
@@ -39,12 +39,21 @@ def _parser() -> argparse.ArgumentParser:
     experiment.add_argument("--attach", type=int, default=None, metavar="DOMAIN",
                             help="use a graph already running on ROS_DOMAIN_ID=DOMAIN instead of starting one")
     experiment.add_argument("--verbose", action="store_true", help="print each trial's iteration log")
+    experiment.add_argument("--workers", type=int, default=1, metavar="N",
+                            help="run N graphs side by side, each on its own ROS domain (default: 1)")
+    experiment.add_argument("--shard", default=None, metavar="I/N",
+                            help="run only slice I of N (0 ≤ I < N: the trials t with t %% N == I); "
+                                 "join the slices with `regrasp merge`")
 
     report = sub.add_parser("report", help="rebuild DIR/report.md and its plots from DIR/trials.csv")
     report.add_argument("dir", type=Path)
     report.add_argument("--archive", action="store_true",
                         help="also write DIR/records_slim.jsonl.gz (particles kept for the belief plot's "
                              "trial only): the records in a form small enough to commit")
+
+    merge = sub.add_parser("merge", help="join the shard directories of one study into OUT and write its report")
+    merge.add_argument("out", type=Path, help="directory of the whole study (new, or an earlier merge of it)")
+    merge.add_argument("dirs", type=Path, nargs="+", help="shard directories (regrasp experiment --shard I/N)")
 
     bench = sub.add_parser("bench", help="benchmarks that print figures and ratios")
     compare = sub.add_parser("compare", help="several studies side by side (a Markdown table)")
@@ -73,10 +82,35 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "experiment":
         from regrasp_bringup.runner import run_experiment
 
+        from regrasp_bringup.experiment.shards import Shard
+        from regrasp_common.core.errors import InvalidInputError
+
         strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
+        try:
+            shard = Shard.parse(args.shard) if args.shard is not None else None
+        except InvalidInputError as exc:
+            print(f"regrasp experiment: {exc}", file=sys.stderr)
+            return 2
         return run_experiment(trials=args.trials, strategies=strategies, seed=args.seed, out=args.out,
                               resume=args.resume, max_iterations=args.max_iterations, params_file=args.params,
-                              attach_domain=args.attach, verbose=args.verbose, command=["regrasp", *sys.argv[1:]])
+                              attach_domain=args.attach, verbose=args.verbose, command=["regrasp", *sys.argv[1:]],
+                              workers=args.workers, shard=shard)
+    if args.command == "merge":
+        from regrasp_bringup.experiment.report import write_report
+        from regrasp_bringup.experiment.shards import merge_shards
+        from regrasp_common.core.errors import RegraspError
+
+        try:
+            merged = merge_shards(args.out, args.dirs, command=" ".join(["regrasp", "merge", str(args.out),
+                                                                         *map(str, args.dirs)]))
+        except RegraspError as exc:
+            print(f"regrasp merge: {exc}", file=sys.stderr)
+            return 2
+        missing = f"; missing shards {', '.join(map(str, merged.missing))} (a partial study)" if merged.missing else ""
+        print(f"merged {len(merged.present)} of {merged.count} shards, {merged.records} records -> {merged.out_dir}/"
+              f"{missing}")
+        print(f"wrote {write_report(merged.out_dir)}")
+        return 0
     if args.command == "report":
         from regrasp_bringup.experiment.report import write_report
 

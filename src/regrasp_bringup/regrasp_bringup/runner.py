@@ -6,12 +6,17 @@ finished record to the study directory at once (``TrialStore``: fsync'ed CSV + J
 Ctrl-C, a crash or ``kill -9`` loses at most the trial in flight; ``--resume`` skips what
 is stored. Strategies run interleaved per trial (trial 0 with every strategy, then trial
 1, …), so a study cut short is still paired.
+
+``--workers N`` runs N graphs side by side (``regrasp_bringup.workers``; the runner stays
+the only writer of the store) and ``--shard I/N`` runs the trials of one slice of the study
+(``experiment/shards.py``; ``regrasp merge`` joins the slices).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -24,26 +29,28 @@ from typing import Any
 from regrasp_bringup.client import CallTimeout, GraphClient
 from regrasp_bringup.core.episode import STRATEGIES, TrialRecord
 from regrasp_bringup.core.trials import trial_seed
-from regrasp_bringup.experiment.records import TrialStore
+from regrasp_bringup.experiment.records import StoreError, TrialStore
 from regrasp_bringup.experiment.report import write_report
-from regrasp_bringup.graph import ALL_NODES, DEFAULT_PARAMS, Graph, NodeDied
+from regrasp_bringup.experiment.shards import RESUME_KEYS, Shard, StudyMismatch, differences, study_id
+from regrasp_bringup.graph import DEFAULT_PARAMS, Graph, NodeDied
 from regrasp_common import names
+from regrasp_common.ros_env import DOMAIN_VAR
 from regrasp_interfaces.action import RunTrial
 
 TRIAL_TIMEOUT = 900.0
 """[s] wall per trial: a stuck trial is recorded as a timeout instead of hanging the study."""
 
 
-class StudyMismatch(RuntimeError):
-    """--resume on a directory whose study had other parameters."""
-
-
 def study_meta(*, trials: int, strategies: Sequence[str], seed: int, max_iterations: int,
-               params_file: Path | None, command: list[str]) -> dict[str, Any]:
-    return {"trials": trials, "strategies": list(strategies), "seed": seed, "max_iterations": max_iterations,
+               params_file: Path | None, command: list[str], shard: Shard | None = None,
+               workers: int = 1) -> dict[str, Any]:
+    meta = {"trials": trials, "strategies": list(strategies), "seed": seed, "max_iterations": max_iterations,
             "params_file": str(params_file) if params_file else "bundled regrasp.yaml",
             "params": _params_text(params_file), "commit": _git_commit(), "command": " ".join(command),
-            "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+            "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "shard": shard.as_dict() if shard is not None else None, "workers": workers}
+    meta["study_id"] = study_id(meta)
+    return meta
 
 
 def _params_text(params_file: Path | None) -> str:
@@ -61,68 +68,109 @@ def _git_commit() -> str:
         return "unknown"
 
 
-def _check_resume(store: TrialStore, meta: dict[str, Any], resume: bool) -> None:
+def _check_resume(out: Path, meta: dict[str, Any], resume: bool) -> dict[str, Any] | None:
+    """The stored meta of the study in ``out`` (``None`` for a new study); raises StudyMismatch
+    or StoreError when ``out`` cannot be used. Reads only (a refusal writes nothing)."""
+    if not out.exists():
+        return None
+    if not out.is_dir():
+        raise StudyMismatch(f"--out {out} is not a directory")
+    store = TrialStore(out, readonly=True)
     previous = store.read_meta()
     if not store.done() and previous is None:
-        return
+        return None
     if not resume:
-        raise StudyMismatch(f"{store.out_dir} already holds a study; pass --resume to continue it "
-                            f"or choose another --out")
+        raise StudyMismatch(f"{out} already holds a study; pass --resume to continue it or choose another --out")
     if previous is not None:
-        keys = ("seed", "strategies", "max_iterations", "params")
-        changed = [k for k in keys if previous.get(k) != meta.get(k)]
+        changed = differences(previous, meta, RESUME_KEYS)
         if changed:
-            raise StudyMismatch(f"cannot resume {store.out_dir}: {', '.join(changed)} differ from the stored study")
+            raise StudyMismatch(f"cannot resume {out}: the stored study differs in {'; '.join(changed)} "
+                                "(stored vs now)")
+    return previous
+
+
+def _resumed_meta(previous: dict[str, Any] | None, meta: dict[str, Any]) -> dict[str, Any]:
+    """The meta to store: ``meta`` for a new study, else the stored one with this run added."""
+    if previous is None:
+        return meta
+    updated = dict(previous)
+    stored_trials = previous.get("trials")
+    updated["trials"] = max(meta["trials"], stored_trials) if isinstance(stored_trials, int) else meta["trials"]
+    updated["workers"] = meta["workers"]
+    updated["shard"] = meta["shard"]
+    updated["resumed"] = [*previous.get("resumed", []), {"at": meta["started"], "command": meta["command"]}]
+    updated["study_id"] = study_id(updated)
+    return updated
 
 
 def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Path, resume: bool = False,
                    max_iterations: int = 10, params_file: Path | None = None, attach_domain: int | None = None,
                    log_dir: Path | None = None, progress: bool = True, verbose: bool = False,
-                   command: list[str] | None = None) -> int:
+                   command: list[str] | None = None, workers: int = 1, shard: Shard | None = None) -> int:
+    """The study: refused with one line and nothing written (exit 2) on bad input, 0 when every
+    (trial, strategy) of it (of ``shard``) is stored, 1 if the graphs failed, 130 if interrupted."""
+    from regrasp_bringup.workers import NotEnoughDomains, WorkersFailed, reserve_domains, run_workers
+
     unknown = [s for s in strategies if s not in STRATEGIES]
     if unknown or not strategies:
         print(f"unknown strategies {unknown}; choose from {', '.join(STRATEGIES)}", file=sys.stderr)
         return 2
-    store = TrialStore(out)
+    if workers < 1:
+        print(f"[experiment] --workers must be ≥ 1, got {workers}", file=sys.stderr)
+        return 2
+    if attach_domain is not None and workers != 1:
+        print(f"[experiment] --attach uses the one graph running on domain {attach_domain}: "
+              f"it takes no --workers {workers}", file=sys.stderr)
+        return 2
     meta = study_meta(trials=trials, strategies=strategies, seed=seed, max_iterations=max_iterations,
-                      params_file=params_file, command=command or sys.argv)
+                      params_file=params_file, command=command or sys.argv, shard=shard, workers=workers)
     try:
-        _check_resume(store, meta, resume)
-    except StudyMismatch as exc:
+        previous = _check_resume(out, meta, resume)
+    except (StudyMismatch, StoreError) as exc:
         print(f"[experiment] {exc}", file=sys.stderr)
         return 2
-    if store.read_meta() is None:
-        store.write_meta(meta)
-    todo = [(t, s) for t in range(trials) for s in strategies if (t, s) not in store.done()]
-    print(f"[experiment] {trials} trials x {len(strategies)} strategies -> {out}/ "
-          f"({trials * len(strategies) - len(todo)} stored, {len(todo)} to run)", flush=True)
-    if todo:
-        previous_handler = _interrupt_on_sigterm()
-        graph = None if attach_domain is not None else Graph(list(ALL_NODES), params_file=params_file,
-                                                              log_dir=log_dir or out / "logs")
+    reservation = None
+    if attach_domain is None:
+        preset = os.environ.get(DOMAIN_VAR, "")
         try:
-            if graph is not None:
-                graph.start()
-                print(f"[experiment] graph starting (ROS_DOMAIN_ID={graph.domain}, loopback only); logs in "
-                      f"{graph.log_dir}/", flush=True)
-                graph.wait_ready(timeout=180.0)
-            domain = attach_domain if graph is None else graph.domain
-            with GraphClient("regrasp_experiment", domain=domain) as client:
-                _run_all(client, graph, store, todo, seed=seed, max_iterations=max_iterations,
-                         progress=progress, verbose=verbose)
-        except KeyboardInterrupt:
-            print(f"\n[experiment] interrupted; {len(store.done())} results are safe in {out}/ "
-                  f"(continue with --resume)", flush=True)
-            return 130
-        except (NodeDied, TimeoutError, CallTimeout) as exc:
-            print(f"[experiment] stopped: {exc}; stored results are in {out}/ (continue with --resume)",
-                  file=sys.stderr, flush=True)
-            return 1
-        finally:
-            if graph is not None:
-                graph.stop()
-            if previous_handler is not None:
-                signal.signal(signal.SIGTERM, previous_handler)
+            reservation = reserve_domains(workers, preset=int(preset) if preset.isdigit() else None)
+        except NotEnoughDomains as exc:
+            print(f"[experiment] {exc}", file=sys.stderr)
+            return 2
+    try:
+        store = TrialStore(out)
+        store.write_meta(_resumed_meta(previous, meta))
+        trial_numbers = shard.trials(trials) if shard is not None else list(range(trials))
+        todo = [(t, s) for t in trial_numbers for s in strategies if (t, s) not in store.done()]
+        what = f"shard {shard}: {len(trial_numbers)} of {trials}" if shard is not None else f"{trials}"
+        print(f"[experiment] {what} trials x {len(strategies)} strategies -> {out}/ "
+              f"({len(trial_numbers) * len(strategies) - len(todo)} stored, {len(todo)} to run"
+              f"{f' on {workers} workers' if attach_domain is None else ''})", flush=True)
+        if todo:
+            previous_handler = _interrupt_on_sigterm()
+            try:
+                if reservation is not None:
+                    run_workers(store, todo, study_seed=seed, max_iterations=max_iterations,
+                                domains=reservation.domains, params_file=params_file, log_dir=log_dir or out / "logs",
+                                progress=progress, verbose=verbose)
+                else:
+                    with GraphClient("regrasp_experiment", domain=attach_domain) as client:
+                        _run_all(client, None, store, todo, seed=seed, max_iterations=max_iterations,
+                                 progress=progress, verbose=verbose)
+            except KeyboardInterrupt:
+                print(f"\n[experiment] interrupted; {len(store.done())} results are safe in {out}/ "
+                      f"(continue with --resume)", flush=True)
+                return 130
+            except (WorkersFailed, NodeDied, TimeoutError, CallTimeout) as exc:
+                print(f"[experiment] stopped: {exc}; stored results are in {out}/ (continue with --resume)",
+                      file=sys.stderr, flush=True)
+                return 1
+            finally:
+                if previous_handler is not None:
+                    signal.signal(signal.SIGTERM, previous_handler)
+    finally:
+        if reservation is not None:
+            reservation.close()
     report = write_report(out)
     print(f"[experiment] report: {report}", flush=True)
     return 0

@@ -366,6 +366,14 @@ def _reconcile(loaded: _Loaded, jsonl_path: Path) -> None:
             logger.warning(f"{jsonl_path}: trial {key[0]} {key[1]} has a CSV row but no full record: scalars only")
 
 
+def record_order(key: Key) -> tuple[int, int, str]:
+    """Sort key of a (trial, strategy): by trial, then in :data:`STRATEGIES` order — the order of
+    :meth:`TrialStore.records`, whatever order (or how many workers) the records were appended in."""
+    trial, strategy = key
+    rank = STRATEGIES.index(strategy) if strategy in STRATEGIES else len(STRATEGIES)
+    return trial, rank, strategy
+
+
 class TrialStore:
     """The records of one study directory (see the module docstring for the guarantees).
 
@@ -446,12 +454,7 @@ class TrialStore:
             return [dict(row) for _, row in self._sorted_rows()]
 
     def _sorted_rows(self) -> list[tuple[Key, dict[str, Any]]]:
-        def order(item: tuple[Key, dict[str, Any]]) -> tuple[int, int, str]:
-            (trial, strategy), _ = item
-            rank = STRATEGIES.index(strategy) if strategy in STRATEGIES else len(STRATEGIES)
-            return trial, rank, strategy
-
-        return sorted(self._rows.items(), key=order)
+        return sorted(self._rows.items(), key=lambda item: record_order(item[0]))
 
     def write_meta(self, meta: Mapping[str, Any]) -> None:
         """Write ``meta.json`` atomically (command line, commit, parameters, …)."""
@@ -471,6 +474,28 @@ class TrialStore:
         if not isinstance(meta, dict):
             raise StoreError(f"{self.meta_path} does not hold a JSON object")
         return meta
+
+
+def write_records(out_dir: str | os.PathLike[str], records: Iterable[Mapping[str, Any]]) -> None:
+    """Replace the records of ``out_dir`` by ``records``, written in :func:`record_order` (for
+    ``regrasp merge``): each record is checked first (InvalidInputError, DuplicateRecordError),
+    then ``records.jsonl`` and ``trials.csv`` are each rewritten atomically."""
+    by_key: dict[Key, tuple[dict[str, Any], Mapping[str, Any]]] = {}
+    for record in records:
+        row = record_to_row(record)
+        key: Key = (row["trial"], row["strategy"])
+        if key in by_key:
+            raise DuplicateRecordError(f"trial {key[0]} strategy {key[1]} is given twice")
+        by_key[key] = (row, record)
+    ordered = [by_key[key] for key in sorted(by_key, key=record_order)]
+    try:
+        jsonl = "".join(TrialStore._json_line(record) for _, record in ordered)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"a record is not JSON-serialisable: {exc}") from exc
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / RECORDS_FILE, jsonl)
+    atomic_write_text(out / CSV_FILE, _csv_line(CSV_COLUMNS) + "".join(_row_line(row) for row, _ in ordered))
 
 
 def _normalise(value: Any) -> Any:

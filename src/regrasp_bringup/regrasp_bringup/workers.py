@@ -1,0 +1,433 @@
+"""``regrasp experiment --workers N``: N whole graphs side by side, one writer.
+
+Runner side (:func:`run_workers`): the runner reserves N ROS domain IDs
+(:func:`reserve_domains`), starts N *worker* processes (``python -m regrasp_bringup.workers``),
+hands each idle worker the next trial with the strategies it still needs
+(:class:`~regrasp_bringup.core.schedule.Schedule`), and appends every record a worker
+sends back to the study's :class:`~regrasp_bringup.experiment.records.TrialStore` itself —
+the runner is the only process that writes the store, so appends stay serial and
+``fsync``'ed exactly as with one graph.
+
+Worker side (:func:`worker_main`): a worker starts its own graph (every node its own
+process, ``ROS_DOMAIN_ID`` = its domain, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``),
+waits until it is up, and runs the trials it is sent through its own ``GraphClient``,
+watching its nodes while a trial runs.
+
+Protocol: one JSON object per line. Runner → worker (stdin): ``{"run": [[trial,
+strategy, seed], ...], "max_iterations": M}``, ``{"stop": true}``. Worker → runner (a
+duplicate of its stdout; its fd 1 is redirected to its log): ``{"event": "ready",
+"domain": D}``, ``{"event": "record", "record": {...}}``, ``{"event": "died", "reason":
+"..."}``.
+
+A worker *dies* when one of its nodes exits, its graph does not come up, it exits or is
+killed, or it sends nothing for :data:`SILENCE_S` while it has a trial (then the runner
+kills it). The trial in flight is not stored: it runs again on the next idle worker, and
+after :data:`MAX_ATTEMPTS` losses it is recorded as failed to run (``failure_reason``
+``worker_died: …``, 0 iterations); the dead worker is replaced by a fresh one on the same
+domain, up to :data:`MAX_CONSECUTIVE_FAILURES` deaths in a row without a record in between,
+after which its slot is retired. Workers die with the runner (PDEATHSIG), and their nodes
+with them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import queue
+import random
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from regrasp_bringup.core.schedule import Key, Schedule
+from regrasp_bringup.core.trials import trial_seed
+from regrasp_bringup.experiment.records import DuplicateRecordError, TrialStore
+from regrasp_bringup.graph import _die_with_parent
+from regrasp_bringup.runner import TRIAL_TIMEOUT, _failed_record, format_record, run_one
+from regrasp_common.ros_env import DOMAIN_VAR, _domain_ports_free, ensure_loopback
+
+MAX_ATTEMPTS = 2
+"""A (trial, strategy) lost with its worker this many times is recorded as failed to run."""
+MAX_CONSECUTIVE_FAILURES = 3
+"""A worker slot whose worker died this many times in a row (no record in between) is retired."""
+READY_TIMEOUT_S = 240.0
+"""[s] a worker's graph must be up within this (else the worker is dead)."""
+DOMAIN_PORT_BASE = 32768
+"""domain_coordinator's convention (launch_testing, our tests): domain D is held by whoever
+has bound TCP port 32768 + D."""
+DOMAIN_CANDIDATES = range(1, 101)
+"""ROS_DOMAIN_IDs the runner may pick (as :func:`regrasp_common.ros_env.pick_free_domain`)."""
+
+
+SILENCE_S = TRIAL_TIMEOUT + 120.0
+"""[s] a worker with a trial in flight that sends nothing this long is killed (its trial has its
+own TRIAL_TIMEOUT, so this only catches a worker that hangs)."""
+
+
+class NotEnoughDomains(RuntimeError):
+    """Fewer free ROS domain IDs than workers."""
+
+
+class WorkersFailed(RuntimeError):
+    """Every worker slot was retired with work left."""
+
+
+@dataclass
+class DomainReservation:
+    """ROS domain IDs held for a study: one bound TCP port ``DOMAIN_PORT_BASE + D`` on
+    127.0.0.1 per domain, so a concurrent study or test on this machine does not pick it."""
+
+    domains: list[int]
+    _sockets: list[socket.socket] = field(default_factory=list)
+
+    def close(self) -> None:
+        for sock in self._sockets:
+            sock.close()
+        self._sockets.clear()
+
+    def __enter__(self) -> DomainReservation:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+
+def reserve_domains(count: int, *, preset: int | None = None, candidates: Sequence[int] = DOMAIN_CANDIDATES,
+                    rng: random.Random | None = None) -> DomainReservation:
+    """``count`` distinct free domains; the first is ``preset`` if given (the user's
+    ROS_DOMAIN_ID, taken as it is). Raises NotEnoughDomains (nothing held) if too few are free."""
+    if count < 1:
+        raise ValueError(f"--workers must be ≥ 1, got {count}")
+    chosen = [preset] if preset is not None else []
+    sockets: list[socket.socket] = []
+    pool = [d for d in candidates if d != preset]
+    (rng or random.SystemRandom()).shuffle(pool)
+    for domain in pool:
+        if len(chosen) == count:
+            break
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        try:
+            sock.bind(("127.0.0.1", DOMAIN_PORT_BASE + domain))
+        except OSError:
+            sock.close()
+            continue
+        if not _domain_ports_free(domain):
+            sock.close()
+            continue
+        sockets.append(sock)
+        chosen.append(domain)
+    if len(chosen) < count:
+        for sock in sockets:
+            sock.close()
+        free = len(chosen)
+        raise NotEnoughDomains(f"--workers {count} needs {count} free ROS domain IDs, only {free} of "
+                               f"{min(candidates)}..{max(candidates)} are free on this machine")
+    return DomainReservation(chosen, sockets)
+
+
+# --------------------------------------------------------------------------------------
+# Runner side
+# --------------------------------------------------------------------------------------
+@dataclass
+class _Slot:
+    index: int
+    domain: int
+    generation: int = 0
+    process: subprocess.Popen[str] | None = None
+    ready: bool = False
+    failures: int = 0
+    retired: bool = False
+    last_heard: float = 0.0
+    reason: str = ""
+    unit_started: float = 0.0
+
+
+class WorkerPool:
+    """The worker processes of a study and the thread that reads each one's messages."""
+
+    def __init__(self, domains: Sequence[int], *, params_file: Path | None, log_dir: Path) -> None:
+        self.slots = [_Slot(i, d) for i, d in enumerate(domains)]
+        self.params_file = params_file
+        self.log_dir = log_dir
+        self.events: queue.Queue[tuple[int, int, dict[str, Any] | None]] = queue.Queue()
+
+    def node_log_dir(self, slot: _Slot) -> Path:
+        suffix = "" if slot.generation == 0 else f"-restart{slot.generation}"
+        return self.log_dir / f"worker{slot.index}{suffix}"
+
+    def start(self, slot: _Slot) -> None:
+        env = dict(os.environ)
+        ensure_loopback(env)
+        env[DOMAIN_VAR] = str(slot.domain)
+        command = [sys.executable, "-m", "regrasp_bringup.workers", "--index", str(slot.index),
+                   "--domain", str(slot.domain), "--log-dir", str(self.node_log_dir(slot))]
+        if self.params_file is not None:
+            command += ["--params", str(self.params_file)]
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        with open(self.log_dir / f"worker{slot.index}.log", "ab") as log:
+            # Own session (Ctrl-C reaches the runner, which stops the workers); dies with the runner.
+            slot.process = subprocess.Popen(command, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                            stderr=log, text=True, start_new_session=True,
+                                            preexec_fn=_die_with_parent)
+        slot.ready, slot.reason, slot.last_heard = False, "", time.monotonic()
+        threading.Thread(target=self._read, args=(slot.index, slot.generation, slot.process),
+                         daemon=True).start()
+
+    def _read(self, index: int, generation: int, process: subprocess.Popen[str]) -> None:
+        assert process.stdout is not None
+        for line in process.stdout:
+            try:
+                message = json.loads(line)
+            except ValueError:
+                continue
+            if isinstance(message, dict):
+                self.events.put((index, generation, message))
+        process.wait()
+        self.events.put((index, generation, None))
+
+    def send(self, slot: _Slot, message: dict[str, Any]) -> bool:
+        process = slot.process
+        if process is None or process.stdin is None:
+            return False
+        try:
+            process.stdin.write(json.dumps(message) + "\n")
+            process.stdin.flush()
+        except (BrokenPipeError, OSError, ValueError):
+            return False
+        return True
+
+    def kill(self, slot: _Slot) -> None:
+        if slot.process is not None and slot.process.poll() is None:
+            slot.process.kill()
+
+    def stop_all(self, *, interrupt: bool, timeout: float = 30.0) -> None:
+        """Ask every worker to stop its graph (stdin closed; SIGTERM if ``interrupt``), then kill."""
+        alive = [s.process for s in self.slots if s.process is not None and s.process.poll() is None]
+        for process in alive:
+            try:
+                if interrupt:
+                    process.terminate()
+                elif process.stdin is not None:
+                    process.stdin.write(json.dumps({"stop": True}) + "\n")
+                    process.stdin.close()
+            except (BrokenPipeError, OSError, ValueError):
+                pass
+        for sig_timeout, escalate in ((timeout, signal.SIGTERM), (5.0, signal.SIGKILL), (5.0, None)):
+            deadline = time.monotonic() + sig_timeout
+            for process in alive:
+                try:
+                    process.wait(timeout=max(deadline - time.monotonic(), 0.01))
+                except subprocess.TimeoutExpired:
+                    pass
+            alive = [p for p in alive if p.poll() is None]
+            if not alive or escalate is None:
+                break
+            for process in alive:
+                process.send_signal(escalate)
+
+
+def run_workers(store: TrialStore, todo: Sequence[Key], *, study_seed: int, max_iterations: int,
+                domains: Sequence[int], params_file: Path | None, log_dir: Path, progress: bool = True,
+                verbose: bool = False) -> None:
+    """Run ``todo`` on one worker per domain, appending each record to ``store`` as it arrives.
+
+    Returns when every pair is stored (run, or recorded as failed to run); raises
+    KeyboardInterrupt (Ctrl-C/SIGTERM, workers stopped) or WorkersFailed (every slot retired).
+    """
+    from tqdm import tqdm
+
+    schedule = Schedule(todo, max_attempts=MAX_ATTEMPTS)
+    pool = WorkerPool(domains, params_file=params_file, log_dir=log_dir)
+    bar = tqdm(total=len(todo), unit="trial", disable=not progress, dynamic_ncols=True)
+    interrupted = True
+
+    def describe() -> None:
+        up = sum(s.ready for s in pool.slots)
+        bar.set_description(f"{len(schedule.busy())} of {len(pool.slots)} workers busy ({up} up)")
+
+    def died(slot: _Slot, reason: str) -> None:
+        pool.kill(slot)
+        again, given_up = schedule.lost(slot.index)
+        for trial, strategy in given_up:
+            store.append(_failed_record(trial, trial_seed(study_seed, trial), strategy,
+                                        f"worker_died: {reason} (lost {MAX_ATTEMPTS} times, not run again)",
+                                        math.nan))
+            bar.update(1)
+        lost = ", ".join(f"trial {t} {s}" for t, s in again + given_up) or "no trial in flight"
+        slot.failures += 1
+        slot.ready = False
+        retire = slot.failures >= MAX_CONSECUTIVE_FAILURES
+        bar.write(f"[experiment] worker {slot.index} (ROS_DOMAIN_ID={slot.domain}) died: {reason}; {lost}"
+                  + (" (runs again)" if again else "") + (f"; recorded as failed to run: "
+                  f"{', '.join(f'trial {t} {s}' for t, s in given_up)}" if given_up else "")
+                  + (f"; slot retired after {slot.failures} deaths in a row" if retire else "; restarting it")
+                  + f" (logs: {pool.node_log_dir(slot)}/, {log_dir}/worker{slot.index}.log)")
+        if retire:
+            slot.retired = True
+        else:
+            slot.generation += 1
+            pool.start(slot)
+
+    try:
+        for slot in pool.slots:
+            pool.start(slot)
+        describe()
+        while not schedule.done:
+            for slot in pool.slots:
+                if slot.ready and not slot.retired and not schedule.running(slot.index):
+                    unit = schedule.next_unit(slot.index)
+                    if unit is None:
+                        continue
+                    slot.unit_started = slot.last_heard = time.monotonic()
+                    message = {"run": [[t, s, trial_seed(study_seed, t)] for t, s in unit],
+                               "max_iterations": max_iterations}
+                    if not pool.send(slot, message):
+                        pool.kill(slot)  # its reader reports the exit; the unit is requeued then
+            describe()
+            if all(s.retired for s in pool.slots):
+                raise WorkersFailed(f"every worker died {MAX_CONSECUTIVE_FAILURES} times in a row "
+                                    f"(last: {pool.slots[-1].reason or 'see the logs'}); logs in {log_dir}/")
+            try:
+                index, generation, message = pool.events.get(timeout=1.0)
+            except queue.Empty:
+                now = time.monotonic()
+                for slot in pool.slots:
+                    limit = SILENCE_S if schedule.running(slot.index) else READY_TIMEOUT_S + 60.0
+                    waiting = schedule.running(slot.index) or not slot.ready
+                    if not slot.retired and waiting and now - slot.last_heard > limit:
+                        slot.reason = f"no answer for {now - slot.last_heard:.0f} s (killed)"
+                        pool.kill(slot)
+                continue
+            slot = pool.slots[index]
+            if generation != slot.generation or slot.retired:
+                continue
+            slot.last_heard = time.monotonic()
+            if message is None:
+                code = slot.process.returncode if slot.process is not None else None
+                died(slot, slot.reason or f"worker process exited with code {code}")
+            elif message.get("event") == "ready":
+                slot.ready = True
+                bar.write(f"[experiment] worker {slot.index} up (ROS_DOMAIN_ID={slot.domain}, loopback only); "
+                          f"logs in {pool.node_log_dir(slot)}/")
+            elif message.get("event") == "died":
+                slot.reason = str(message.get("reason", ""))
+            elif message.get("event") == "record":
+                record = message["record"]
+                key = (int(record["trial"]), str(record["strategy"]))
+                try:
+                    schedule.finished(slot.index, key)
+                    store.append(record)
+                except (ValueError, DuplicateRecordError) as exc:
+                    bar.write(f"[experiment] worker {slot.index}: record ignored ({exc})")
+                    continue
+                slot.failures = 0
+                if verbose:
+                    bar.write(format_record(record))
+                bar.set_postfix_str(f"last: trial {key[0]} {key[1]} "
+                                    f"{'ok' if record['success'] else 'fail'} in {record['iterations']} it")
+                bar.update(1)
+        interrupted = False
+    finally:
+        bar.close()
+        pool.stop_all(interrupt=interrupted)
+
+
+# --------------------------------------------------------------------------------------
+# Worker side
+# --------------------------------------------------------------------------------------
+def _run_watched(graph: Any, client: Any, *, trial: int, strategy: str, seed: int,
+                 max_iterations: int) -> dict[str, Any]:
+    """One trial on this worker's graph; raises NodeDied as soon as a node exits meanwhile."""
+    result: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            result["record"] = run_one(client, trial=trial, strategy=strategy, seed=seed,
+                                       max_iterations=max_iterations)
+        except BaseException as exc:  # re-raised in the main thread
+            result["error"] = exc
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    while thread.is_alive():
+        graph.check_alive()
+        thread.join(timeout=0.2)
+    graph.check_alive()
+    if "error" in result:
+        raise result["error"]
+    return result["record"]
+
+
+def worker_main(argv: list[str] | None = None) -> int:
+    """``python -m regrasp_bringup.workers``: one graph, trials from stdin, records to the runner."""
+    parser = argparse.ArgumentParser(prog="regrasp_bringup.workers", description=worker_main.__doc__)
+    parser.add_argument("--index", type=int, required=True)
+    parser.add_argument("--domain", type=int, required=True)
+    parser.add_argument("--log-dir", type=Path, required=True)
+    parser.add_argument("--params", type=Path, default=None)
+    args = parser.parse_args(argv)
+    channel: IO[str] = os.fdopen(os.dup(1), "w", buffering=1)
+    os.dup2(2, 1)  # stray prints go to the worker's log, never into the protocol
+    ensure_loopback()
+    os.environ[DOMAIN_VAR] = str(args.domain)
+
+    def interrupt(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)
+
+    def send(message: dict[str, Any]) -> None:
+        channel.write(json.dumps(message) + "\n")
+        channel.flush()
+
+    from regrasp_bringup.client import CallTimeout, GraphClient
+    from regrasp_bringup.graph import ALL_NODES, Graph, NodeDied
+
+    graph = Graph(list(ALL_NODES), params_file=args.params, domain=args.domain, log_dir=args.log_dir)
+    code = 0
+    try:
+        graph.start()
+        graph.wait_ready(timeout=READY_TIMEOUT_S)
+        client = GraphClient(f"regrasp_worker{args.index}", domain=args.domain)
+        send({"event": "ready", "domain": args.domain})
+        while True:
+            line = sys.stdin.readline()
+            if not line:
+                break
+            message = json.loads(line)
+            if message.get("stop"):
+                break
+            for trial, strategy, seed in message.get("run", []):
+                record = _run_watched(graph, client, trial=int(trial), strategy=str(strategy), seed=int(seed),
+                                      max_iterations=int(message.get("max_iterations", 10)))
+                send({"event": "record", "record": record})
+    except (NodeDied, TimeoutError, CallTimeout) as exc:
+        code = 1
+        print(f"[worker {args.index}] {exc}", file=sys.stderr, flush=True)
+        try:
+            send({"event": "died", "reason": str(exc)})
+        except OSError:
+            pass
+    except KeyboardInterrupt:
+        code = 130
+    except (BrokenPipeError, OSError) as exc:
+        code = 1
+        print(f"[worker {args.index}] runner gone: {exc}", file=sys.stderr, flush=True)
+    finally:
+        graph.stop()
+        sys.stderr.flush()
+    # A trial thread may still wait on a dead graph: leave without joining it.
+    os._exit(code)
+
+
+if __name__ == "__main__":
+    sys.exit(worker_main())
