@@ -270,7 +270,7 @@ def run_workers(store: TrialStore, todo: Sequence[Key], *, study_seed: int, max_
                   + (" (runs again)" if again else "") + (f"; recorded as failed to run: "
                   f"{', '.join(f'trial {t} {s}' for t, s in given_up)}" if given_up else "")
                   + (f"; slot retired after {slot.failures} deaths in a row" if retire else "; restarting it")
-                  + f" (logs: {pool.node_log_dir(slot)}/, {log_dir}/worker{slot.index}.log)")
+                  + f" (worker log {log_dir}/worker{slot.index}.log)")
         if retire:
             slot.retired = True
         else:
