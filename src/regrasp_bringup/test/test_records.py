@@ -51,7 +51,8 @@ def _jsonl_keys(path: Path) -> list[tuple[int, str]]:
 
 
 def test_experiment_modules_are_pure() -> None:
-    files = [EXPERIMENT_DIR / name for name in ("__init__.py", "records.py", "stats.py", "report.py", "plots.py")]
+    files = [EXPERIMENT_DIR / name for name in ("__init__.py", "records.py", "stats.py", "report.py", "plots.py",
+                                             "shards.py", "compare.py")]
     assert all(f.is_file() for f in files)
     assert [f.name for f in files if FORBIDDEN.search(f.read_text())] == []
 
