@@ -43,6 +43,7 @@ import subprocess
 import sys
 import threading
 import time
+import traceback
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,6 +54,7 @@ from regrasp_bringup.core.trials import trial_seed
 from regrasp_bringup.experiment.records import DuplicateRecordError, TrialStore
 from regrasp_bringup.graph import _die_with_parent
 from regrasp_bringup.runner import TRIAL_TIMEOUT, _failed_record, format_record, run_one
+from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.ros_env import DOMAIN_VAR, _domain_ports_free, ensure_loopback
 
 MAX_ATTEMPTS = 2
@@ -148,7 +150,6 @@ class _Slot:
     retired: bool = False
     last_heard: float = 0.0
     reason: str = ""
-    unit_started: float = 0.0
 
 
 class WorkerPool:
@@ -249,13 +250,19 @@ def run_workers(store: TrialStore, todo: Sequence[Key], *, study_seed: int, max_
     pool = WorkerPool(domains, params_file=params_file, log_dir=log_dir)
     bar = tqdm(total=len(todo), unit="trial", disable=not progress, dynamic_ncols=True)
     interrupted = True
+    shown = [""]
+    last_reason = [""]
 
     def describe() -> None:
         up = sum(s.ready for s in pool.slots)
-        bar.set_description(f"{len(schedule.busy())} of {len(pool.slots)} workers busy ({up} up)")
+        text = f"{len(schedule.busy())} of {len(pool.slots)} workers busy ({up} up)"
+        if text != shown[0]:
+            shown[0] = text
+            bar.set_description(text)
 
     def died(slot: _Slot, reason: str) -> None:
         pool.kill(slot)
+        last_reason[0] = reason
         again, given_up = schedule.lost(slot.index)
         for trial, strategy in given_up:
             store.append(_failed_record(trial, trial_seed(study_seed, trial), strategy,
@@ -287,7 +294,7 @@ def run_workers(store: TrialStore, todo: Sequence[Key], *, study_seed: int, max_
                     unit = schedule.next_unit(slot.index)
                     if unit is None:
                         continue
-                    slot.unit_started = slot.last_heard = time.monotonic()
+                    slot.last_heard = time.monotonic()
                     message = {"run": [[t, s, trial_seed(study_seed, t)] for t, s in unit],
                                "max_iterations": max_iterations}
                     if not pool.send(slot, message):
@@ -295,7 +302,7 @@ def run_workers(store: TrialStore, todo: Sequence[Key], *, study_seed: int, max_
             describe()
             if all(s.retired for s in pool.slots):
                 raise WorkersFailed(f"every worker died {MAX_CONSECUTIVE_FAILURES} times in a row "
-                                    f"(last: {pool.slots[-1].reason or 'see the logs'}); logs in {log_dir}/")
+                                    f"(last: {last_reason[0] or 'see the logs'}); logs in {log_dir}/")
             try:
                 index, generation, message = pool.events.get(timeout=1.0)
             except queue.Empty:
@@ -321,14 +328,25 @@ def run_workers(store: TrialStore, todo: Sequence[Key], *, study_seed: int, max_
             elif message.get("event") == "died":
                 slot.reason = str(message.get("reason", ""))
             elif message.get("event") == "record":
-                record = message["record"]
-                key = (int(record["trial"]), str(record["strategy"]))
+                record = message.get("record")
                 try:
-                    schedule.finished(slot.index, key)
-                    store.append(record)
-                except (ValueError, DuplicateRecordError) as exc:
-                    bar.write(f"[experiment] worker {slot.index}: record ignored ({exc})")
+                    key = (int(record["trial"]), str(record["strategy"]))  # type: ignore[index]
+                except (KeyError, TypeError, ValueError):
+                    bar.write(f"[experiment] worker {slot.index}: a message without a record's trial and "
+                              "strategy, ignored")
                     continue
+                if key not in schedule.running(slot.index):
+                    bar.write(f"[experiment] worker {slot.index}: trial {key[0]} {key[1]} was not its own, ignored")
+                    continue
+                try:
+                    store.append(record)
+                except InvalidInputError as exc:  # stored as failed to run: the pair still ends once
+                    record = _failed_record(key[0], trial_seed(study_seed, key[0]), key[1],
+                                            f"invalid record from worker {slot.index}: {exc}", math.nan)
+                    store.append(record)
+                except DuplicateRecordError:
+                    pass
+                schedule.finished(slot.index, key)
                 slot.failures = 0
                 if verbose:
                     bar.write(format_record(record))
@@ -422,6 +440,13 @@ def worker_main(argv: list[str] | None = None) -> int:
     except (BrokenPipeError, OSError) as exc:
         code = 1
         print(f"[worker {args.index}] runner gone: {exc}", file=sys.stderr, flush=True)
+    except Exception as exc:  # anything else: the runner gets the reason, the graph is stopped
+        code = 1
+        traceback.print_exc()
+        try:
+            send({"event": "died", "reason": f"worker error {type(exc).__name__}: {exc}"})
+        except OSError:
+            pass
     finally:
         graph.stop()
         sys.stderr.flush()

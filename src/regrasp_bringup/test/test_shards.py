@@ -103,6 +103,8 @@ def test_a_missing_shard_gives_a_partial_study_that_says_so(tmp_path: Path) -> N
     assert result.missing == (1,)
     assert {r["trial"] for r in TrialStore(tmp_path / "merged").records()} == {0, 2, 3, 5, 6}
     assert json.loads((tmp_path / "merged" / META_FILE).read_text())["shards"]["missing"] == [1]
+    assert "**Missing shards:** 1 of 3" in write_report(tmp_path / "merged", resamples=100).read_text()
+    assert "This directory is shard 1/3" in write_report(dirs[1], resamples=100).read_text()
 
 
 def _refused(out: Path, dirs: list[Path], words: str) -> None:

@@ -137,10 +137,17 @@ def _requested(meta: Mapping[str, Any]) -> tuple[str, ...]:
     return STRATEGIES
 
 
-def _missing(records: Sequence[Record], requested: tuple[str, ...]) -> str:
+def _missing(records: Sequence[Record], requested: tuple[str, ...], meta: Mapping[str, Any] | None = None) -> str:
     groups = by_strategy(records)
     lines = ["## Data", "", f"{len(records)} records, {len({int(r['trial']) for r in records})} trials, "
              f"strategies: {', '.join(f'{s} ({len(g)})' for s, g in groups.items()) or 'none'}."]
+    shard, shards = (meta or {}).get("shard"), (meta or {}).get("shards")
+    if isinstance(shard, Mapping):
+        lines.append(f"- This directory is shard {shard.get('index')}/{shard.get('count')} of its study (the trials t "
+                     f"with t % {shard.get('count')} == {shard.get('index')}); `regrasp merge` joins the shards.")
+    if isinstance(shards, Mapping) and shards.get("missing"):
+        lines.append(f"- **Missing shards:** {', '.join(map(str, shards['missing']))} of {shards.get('count')} — "
+                     "their trials are not in this merge.")
     absent = [s for s in requested if s not in groups]
     if absent:
         lines.append(f"- **Missing strategies:** {', '.join(absent)} — "
@@ -431,7 +438,7 @@ def write_report(out_dir: str | os.PathLike[str], *, belief_trial: int | None = 
     checks = target_checks(records, summaries, ratio)
     sections = [
         _header(meta, meta_note, out),
-        _missing(records, _requested(meta)),
+        _missing(records, _requested(meta), meta),
         _targets(checks),
         _aggregates(summaries),
         _paired(wilcoxon, ratio, cap),
