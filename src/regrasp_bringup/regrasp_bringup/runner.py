@@ -150,7 +150,7 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
             previous_handler = _interrupt_on_sigterm()
             try:
                 if reservation is not None:
-                    run_workers(store, todo, study_seed=seed, max_iterations=max_iterations,
+                    run_workers(store, todo, study_seed=seed, goal={"max_iterations": max_iterations},
                                 domains=reservation.domains, params_file=params_file, log_dir=log_dir or out / "logs",
                                 progress=progress, verbose=verbose)
                 else:

@@ -14,7 +14,9 @@ waits until it is up, and runs the trials it is sent through its own ``GraphClie
 watching its nodes while a trial runs.
 
 Protocol: one JSON object per line. Runner → worker (stdin): ``{"run": [[trial,
-strategy, seed], ...], "max_iterations": M}``, ``{"stop": true}``. Worker → runner (a
+strategy, seed], ...], "goal": {...}}`` (``goal``: the keyword arguments of
+:func:`~regrasp_bringup.runner.run_one` besides trial, strategy and seed, e.g.
+``max_iterations``), ``{"stop": true}``. Worker → runner (a
 duplicate of its stdout; its fd 1 is redirected to its log): ``{"event": "ready",
 "domain": D}``, ``{"event": "record", "record": {...}}``, ``{"event": "died", "reason":
 "..."}``.
@@ -44,7 +46,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -236,10 +238,13 @@ class WorkerPool:
                 process.send_signal(escalate)
 
 
-def run_workers(store: TrialStore, todo: Sequence[Key], *, study_seed: int, max_iterations: int,
+def run_workers(store: TrialStore, todo: Sequence[Key], *, study_seed: int, goal: Mapping[str, Any],
                 domains: Sequence[int], params_file: Path | None, log_dir: Path, progress: bool = True,
                 verbose: bool = False) -> None:
     """Run ``todo`` on one worker per domain, appending each record to ``store`` as it arrives.
+
+    ``goal``: JSON-able keyword arguments of every :func:`~regrasp_bringup.runner.run_one`
+    call besides trial, strategy and seed (``{"max_iterations": 10}``).
 
     Returns when every pair is stored (run, or recorded as failed to run); raises
     KeyboardInterrupt (Ctrl-C/SIGTERM, workers stopped) or WorkersFailed (every slot retired).
@@ -295,8 +300,7 @@ def run_workers(store: TrialStore, todo: Sequence[Key], *, study_seed: int, max_
                     if unit is None:
                         continue
                     slot.last_heard = time.monotonic()
-                    message = {"run": [[t, s, trial_seed(study_seed, t)] for t, s in unit],
-                               "max_iterations": max_iterations}
+                    message = {"run": [[t, s, trial_seed(study_seed, t)] for t, s in unit], "goal": dict(goal)}
                     if not pool.send(slot, message):
                         pool.kill(slot)  # its reader reports the exit; the unit is requeued then
             describe()
@@ -363,14 +367,13 @@ def run_workers(store: TrialStore, todo: Sequence[Key], *, study_seed: int, max_
 # Worker side
 # --------------------------------------------------------------------------------------
 def _run_watched(graph: Any, client: Any, *, trial: int, strategy: str, seed: int,
-                 max_iterations: int) -> dict[str, Any]:
+                 goal: Mapping[str, Any]) -> dict[str, Any]:
     """One trial on this worker's graph; raises NodeDied as soon as a node exits meanwhile."""
     result: dict[str, Any] = {}
 
     def target() -> None:
         try:
-            result["record"] = run_one(client, trial=trial, strategy=strategy, seed=seed,
-                                       max_iterations=max_iterations)
+            result["record"] = run_one(client, trial=trial, strategy=strategy, seed=seed, **goal)
         except BaseException as exc:  # re-raised in the main thread
             result["error"] = exc
 
@@ -426,7 +429,7 @@ def worker_main(argv: list[str] | None = None) -> int:
                 break
             for trial, strategy, seed in message.get("run", []):
                 record = _run_watched(graph, client, trial=int(trial), strategy=str(strategy), seed=int(seed),
-                                      max_iterations=int(message.get("max_iterations", 10)))
+                                      goal=message.get("goal", {}))
                 send({"event": "record", "record": record})
     except (NodeDied, TimeoutError, CallTimeout) as exc:
         code = 1
