@@ -142,16 +142,18 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
         store.write_meta(_resumed_meta(previous, meta))
         trial_numbers = shard.trials(trials) if shard is not None else list(range(trials))
         todo = [(t, s) for t in trial_numbers for s in strategies if (t, s) not in store.done()]
+        # No more graphs than trials left to run (a worker runs whole trials).
+        domains = reservation.domains[:max(1, len({t for t, _ in todo}))] if reservation is not None else []
         what = f"shard {shard}: {len(trial_numbers)} of {trials}" if shard is not None else f"{trials}"
         print(f"[experiment] {what} trials x {len(strategies)} strategies -> {out}/ "
               f"({len(trial_numbers) * len(strategies) - len(todo)} stored, {len(todo)} to run"
-              f"{f' on {workers} workers' if attach_domain is None else ''})", flush=True)
+              f"{f' on {len(domains)} workers' if attach_domain is None else ''})", flush=True)
         if todo:
             previous_handler = _interrupt_on_sigterm()
             try:
                 if reservation is not None:
                     run_workers(store, todo, study_seed=seed, goal={"max_iterations": max_iterations},
-                                domains=reservation.domains, params_file=params_file, log_dir=log_dir or out / "logs",
+                                domains=domains, params_file=params_file, log_dir=log_dir or out / "logs",
                                 progress=progress, verbose=verbose)
                 else:
                     with GraphClient("regrasp_experiment", domain=attach_domain) as client:
