@@ -147,7 +147,7 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
         what = f"shard {shard}: {len(trial_numbers)} of {trials}" if shard is not None else f"{trials}"
         print(f"[experiment] {what} trials x {len(strategies)} strategies -> {out}/ "
               f"({len(trial_numbers) * len(strategies) - len(todo)} stored, {len(todo)} to run"
-              f"{f' on {len(domains)} workers' if attach_domain is None else ''})", flush=True)
+              f"{f' on {len(domains)} worker' + 's' * (len(domains) > 1) if attach_domain is None else ''})", flush=True)
         if todo:
             previous_handler = _interrupt_on_sigterm()
             try:
