@@ -199,10 +199,6 @@ class OrchestratorNode(Node):  # type: ignore[misc]
                 self._check_topic_wait()
         return store
 
-    def latest(self, topic: str) -> Any:
-        with self._lock:
-            return self._latest.get(topic)
-
     # -- the action ---------------------------------------------------------------------
     def _accept_one(self, _goal: Any) -> GoalResponse:
         return GoalResponse.REJECT if self._trial is not None else GoalResponse.ACCEPT
