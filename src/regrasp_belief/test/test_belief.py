@@ -40,13 +40,16 @@ def _pregrasp_q(kinematics, mug, pose: Pose) -> np.ndarray:
 
 
 def test_posterior_error_shrinks_on_real_sim_contacts(world, kinematics, mug, geometry) -> None:
+    # The scenario's samples sit 2-5 cm off the truth and spread 5 mm, as a miscalibrated
+    # camera's fits do; a calibration prior of 4 cm puts the truth inside the belief (the
+    # fits alone cannot: their spread does not show the bias), so the contacts can pull it.
     rng = np.random.default_rng(7)
     ratios = []
     for _ in range(20):
         scenario = guarded_scenario(world, kinematics, rng)
         if not scenario.touched:
             continue
-        belief = _belief(mug, geometry, seed=len(ratios))
+        belief = _belief(mug, geometry, seed=len(ratios), calibration_position_std=0.04)
         belief.initialize(scenario.samples)
         prior, _ = pose_error(belief.estimate().mean, scenario.truth, mug)
         outcome = belief.update(scenario.observation, scenario.stop_q, scenario.path_q)
@@ -144,7 +147,7 @@ def test_degenerate_reading_reseeds_onto_the_contacts_without_nan(world, kinemat
     _, gaps, _ = contact_log_likelihood(geometry, mug.field, belief.config.observation, scenario.stop_q, touched,
                                         np.ones(len(touched), dtype=bool), particles.positions,
                                         particles.rotations().as_matrix())
-    # From 25 cm to about a centimetre: the re-seed keeps the 4 cm kernel's spread along the
+    # From 25 cm to about a centimetre: the re-seed keeps the kernel's spread along the
     # surface, where the curved mug leaves a gap of a few mm to 1.5 cm.
     assert np.median(np.abs(gaps)) < 0.015
     error, _ = pose_error(belief.estimate().mean, scenario.truth, mug)
@@ -255,6 +258,6 @@ def test_particles_stand_on_the_table_unless_the_full_6d_belief_is_asked_for(mug
     on_table = _belief(mug, geometry).initialize(samples)
     assert np.allclose(on_table.positions[:, 2], mug.rest_z)
     assert np.allclose(Rotation.from_quat(on_table.quaternions).apply([0.0, 0.0, 1.0])[:, 2], 1.0)
-    assert np.std(on_table.positions[:, 0]) > 0.01  # x, y and yaw still spread by the kernel
+    assert np.std(on_table.positions[:, 0]) > 0.001  # x, y and yaw still spread by the kernel floor
     free = _belief(mug, geometry, rest_on_table=False).initialize(samples)
-    assert np.std(free.positions[:, 2]) > 0.01
+    assert np.std(free.positions[:, 2]) > 0.001

@@ -1,13 +1,14 @@
 """The particle belief over the object's pose (Zito et al. 2013, §III-B), ROS-free.
 
-``ParticleBelief`` holds N weighted SE(3) particles. ``initialize`` puts a Gaussian
-kernel around each perception sample; ``update`` multiplies in the tactile likelihood
+``ParticleBelief`` holds N weighted SE(3) particles. ``initialize`` draws them from the
+perception fits, each perturbed by a kernel shaped by the fits' own within-cluster spread
+and residuals (``core.kernel``); ``update`` multiplies in the tactile likelihood
 (contacts and no-contacts of every observed link, plus the swept-path evidence), and
 resamples (low-variance, with roughening) when the effective sample size falls below
 ``resample_threshold * N``; when every particle contradicts the reading, the belief is
-re-seeded around the contact-consistent region instead (``recovered``). ``hypotheses``
-gives p1 = the kernel-density mode and p2..pk drawn from the belief; ``estimate`` the
-mean and 6x6 covariance.
+re-seeded around the contact-consistent region instead (``recovered``). ``modes`` gives
+the belief's mean-shift modes (``core.modes``: p1 = the heaviest, topped up with draws),
+``hypotheses`` their poses; ``estimate`` the mean and 6x6 covariance.
 """
 
 from __future__ import annotations
@@ -31,18 +32,16 @@ from regrasp_belief.core.likelihood import (
     swept_penetration,
     validate_configuration,
 )
-from regrasp_belief.core.particles import (ParticleSet, kernel_mode, perturb, resample, rest_upright,
-                                           weighted_moments)
+from regrasp_belief.core.kernel import FitKernels, fit_kernels
+from regrasp_belief.core.modes import Mode, ModeConfig
+from regrasp_belief.core.modes import hypotheses as mode_hypotheses
+from regrasp_belief.core.particles import ParticleSet, perturb, resample, rest_upright, weighted_moments
 
 logger = logging.getLogger(__name__)
 BoolArray = NDArray[np.bool_]
 
 RESEED_ITERATIONS = 8
 """Projection steps that move re-seeded particles onto the contacts."""
-MODE_POSITION_BANDWIDTH = 0.01
-"""Kernel bandwidth of the mode (p1) search, position [m]."""
-MODE_ROTATION_BANDWIDTH = 0.05
-"""Kernel bandwidth of the mode (p1) search, rotation [rad]."""
 
 
 def belief_observation_model() -> ObservationModel:
@@ -61,12 +60,23 @@ class BeliefConfig:
     num_particles: int = 1000
     """N."""
     num_hypotheses: int = 5
-    """k (p1 plus k - 1 drawn)."""
-    kernel_position_std: float = 0.04
-    """Std of the kernel around each perception sample, per axis [m]: wide enough to hold the
-    perception bias a miscalibrated camera causes (4-7 cm here; docs/belief.md)."""
-    kernel_rotation_std: float = 0.05
-    """Std of the kernel's world-frame rotation vector, per axis [rad]."""
+    """k: the k heaviest modes (p1 first), topped up with draws when there are fewer."""
+    kernel_scale: float = 1.0
+    """Multiplier of the kernel's share of the fits' within-cluster covariance: 1 = Silverman's
+    rule (the particles spread as the fits do); the authors' code perturbs by the full sample
+    covariance, about 1.7 here (core/kernel.py)."""
+    kernel_position_floor: float = 0.002
+    """Smallest kernel std per axis [m], added in quadrature with the fit's residual rms (a
+    degenerate, all-identical fit set still gives a belief of a few millimetres)."""
+    kernel_rotation_floor: float = 0.02
+    """Smallest kernel std of the rotation vector per axis [rad], added in quadrature with
+    rms / object radius."""
+    calibration_position_std: float = 0.0
+    """Std per axis [m] of a position error the fits cannot show (a camera extrinsic error
+    biases every fit alike), added to every kernel; 0 = the fits alone (default). It is a
+    prior on the sensor, not on the fits: set it from the camera's calibration accuracy."""
+    modes: ModeConfig = field(default_factory=ModeConfig)
+    """Mean-shift settings of the modes (and of the clustering of the fits)."""
     observation: ObservationModel = field(default_factory=belief_observation_model)
     use_no_contact_evidence: bool = True
     """Observed links that reported no contact count as evidence (the paper); off = contacts only."""
@@ -96,7 +106,9 @@ class BeliefConfig:
         checks = [
             (self.num_particles >= 10, "num_particles >= 10"),
             (1 <= self.num_hypotheses <= self.num_particles, "1 <= num_hypotheses <= num_particles"),
-            (self.kernel_position_std > 0 and self.kernel_rotation_std > 0, "positive kernel stds"),
+            (self.kernel_scale >= 0, "kernel_scale >= 0"),
+            (self.kernel_position_floor > 0 and self.kernel_rotation_floor > 0, "positive kernel floors"),
+            (self.calibration_position_std >= 0, "calibration_position_std >= 0"),
             (self.swept_margin >= 0, "swept_margin >= 0"),
             (self.swept_log_penalty <= 0, "swept_log_penalty <= 0"),
             (0.0 <= self.resample_threshold <= 1.0, "0 <= resample_threshold <= 1"),
@@ -163,10 +175,13 @@ class ParticleBelief:
         self.particles: ParticleSet | None = None
         self.version = 0
         """Bumped on every change of the particles."""
-        self._samples: tuple[FloatArray, FloatArray, FloatArray] | None = None
+        self._samples: tuple[FloatArray, FloatArray, FloatArray, FloatArray | None] | None = None
+        self._kernels: FitKernels | None = None
         vertices = np.asarray(obj.mesh.vertices, dtype=np.float64)
         self.object_box = np.stack([vertices.min(axis=0), vertices.max(axis=0)])
         """(2, 3) object-frame bounds of the mesh [m]."""
+        self.object_radius = float(np.max(np.linalg.norm(vertices, axis=1)))
+        """Largest distance of a mesh vertex from the object origin [m] (turns rms into angles)."""
 
     @property
     def initialized(self) -> bool:
@@ -175,42 +190,80 @@ class ParticleBelief:
     def reset(self) -> None:
         self.particles = None
         self._samples = None
+        self._kernels = None
         self.version += 1
 
     # -- initialisation -----------------------------------------------------------------
-    def initialize(self, samples: list[Pose], scores: ArrayLike | None = None, *,
+    def initialize(self, samples: list[Pose], scores: ArrayLike | None = None, *, rms: ArrayLike | None = None,
                    seed: int | None = None) -> ParticleSet:
-        """N particles from kernels around ``samples``, drawn in proportion to ``scores``.
+        """N particles drawn from the fit ``samples`` in proportion to ``scores``, each
+        perturbed by a kernel shaped by the fits (``core.kernel``: within-cluster covariance,
+        Silverman's factor, floors from ``rms``).
 
         Scores (one per sample, higher is better; empty/None = equal) must be finite and
-        non-negative with a positive sum. A ``seed`` restarts the random generator (the draw
-        and every later update's), so a trial is reproducible whatever ran before it.
+        non-negative with a positive sum; ``rms`` (one per sample [m], empty/None = unknown)
+        finite and non-negative. With ``rest_on_table`` the samples are first stood upright on
+        the table. A ``seed`` restarts the random generator (the draw and every later
+        update's), so a trial is reproducible whatever ran before it. Raises
+        InvalidInputError (belief unchanged) for bad input.
         """
-        if not samples:
-            raise InvalidInputError("need at least one pose sample")
-        positions = np.array([s.position for s in samples])
-        quaternions = np.array([s.quaternion for s in samples])
+        positions, quaternions = self._check_samples(samples)
         weights = self._sample_weights(len(samples), scores)
+        residuals = self._sample_rms(len(samples), rms)
         if seed is not None:
             self.rng = np.random.default_rng(seed)
-        self._samples = (positions, quaternions, weights)
-        self.particles = self._draw_from_samples(self.config.num_particles)
+        if self.config.rest_on_table:
+            positions, quaternions = rest_upright(positions, quaternions, rest_z=self.object.rest_z,
+                                                  table_height=self.config.table_height)
+        cfg = self.config
+        kernels = fit_kernels(positions, quaternions, weights, residuals, symmetry=self.object.symmetry,
+                              upright=cfg.rest_on_table, modes=cfg.modes, scale=cfg.kernel_scale,
+                              position_floor=float(np.hypot(cfg.kernel_position_floor,
+                                                            cfg.calibration_position_std)),
+                              rotation_floor=cfg.kernel_rotation_floor,
+                              radius=self.object_radius, rng=self.rng)
+        self._kernels = kernels
+        self._samples = (np.array([s.position for s in samples]), np.array([s.quaternion for s in samples]),
+                         weights, residuals)
+        self.particles = self._draw_from_samples(cfg.num_particles)
         self.version += 1
         return self.particles
 
-    def same_samples(self, samples: list[Pose], scores: ArrayLike | None = None) -> bool:
-        """Whether the last initialisation used exactly these samples and scores."""
+    @property
+    def kernels(self) -> FitKernels | None:
+        """The kernels of the last initialisation (None before one)."""
+        return self._kernels
+
+    @staticmethod
+    def _check_samples(samples: list[Pose]) -> tuple[FloatArray, FloatArray]:
+        if not samples:
+            raise InvalidInputError("need at least one pose sample")
+        positions = np.array([np.asarray(s.position, dtype=np.float64) for s in samples])
+        quaternions = np.array([np.asarray(s.quaternion, dtype=np.float64) for s in samples])
+        bad = np.flatnonzero(~np.all(np.isfinite(positions), axis=1) | ~np.all(np.isfinite(quaternions), axis=1)
+                             | (np.linalg.norm(np.nan_to_num(quaternions), axis=1) < 1e-9))
+        if bad.size:
+            raise InvalidInputError(f"pose sample {int(bad[0])} (of {len(samples)}) has a non-finite position or "
+                                    "a zero/non-finite quaternion")
+        return positions, quaternions / np.linalg.norm(quaternions, axis=1, keepdims=True)
+
+    def same_samples(self, samples: list[Pose], scores: ArrayLike | None = None,
+                     rms: ArrayLike | None = None) -> bool:
+        """Whether the last initialisation used exactly these samples, scores and residuals."""
         if self._samples is None or not samples:
             return False
-        positions, quaternions, weights = self._samples
+        positions, quaternions, weights, residuals = self._samples
         try:
             new_weights = self._sample_weights(len(samples), scores)
+            new_rms = self._sample_rms(len(samples), rms)
         except InvalidInputError:
             return False
         return (len(samples) == len(weights)
                 and bool(np.array_equal(positions, np.array([s.position for s in samples])))
                 and bool(np.array_equal(quaternions, np.array([s.quaternion for s in samples])))
-                and bool(np.allclose(weights, new_weights)))
+                and bool(np.allclose(weights, new_weights))
+                and ((residuals is None and new_rms is None)
+                     or (residuals is not None and new_rms is not None and bool(np.allclose(residuals, new_rms)))))
 
     @staticmethod
     def _sample_weights(count: int, scores: ArrayLike | None) -> FloatArray:
@@ -223,12 +276,20 @@ class ParticleBelief:
             raise InvalidInputError("scores must be finite, non-negative, with a positive sum")
         return np.asarray(s / s.sum())
 
+    @staticmethod
+    def _sample_rms(count: int, rms: ArrayLike | None) -> FloatArray | None:
+        r = np.asarray([] if rms is None else rms, dtype=np.float64).reshape(-1)
+        if r.size == 0:
+            return None
+        if r.shape != (count,):
+            raise InvalidInputError(f"need one rms per sample ({count}), got {r.size}")
+        if not np.all(np.isfinite(r)) or np.any(r < 0):
+            raise InvalidInputError("rms residuals must be finite and non-negative [m]")
+        return r
+
     def _draw_from_samples(self, count: int) -> ParticleSet:
-        assert self._samples is not None
-        positions, quaternions, weights = self._samples
-        index = self.rng.choice(len(weights), size=count, p=weights)
-        p, q = perturb(positions[index], quaternions[index], position_std=self.config.kernel_position_std,
-                       rotation_std=self.config.kernel_rotation_std, rng=self.rng)
+        assert self._kernels is not None
+        p, q = self._kernels.draw(count, self.rng)
         return self._on_table(ParticleSet.uniform(p, q))
 
     def _on_table(self, particles: ParticleSet) -> ParticleSet:
@@ -290,7 +351,8 @@ class ParticleBelief:
                                                           path if use_path else None)
         best = float(np.max(ll))
         if not explained:
-            return self._recover(particles, observed, flags, q, path if use_path else None, best)
+            why = self._rejection_reason(particles, observed, flags, q, best, swept_hits)
+            return self._recover(particles, observed, flags, q, path if use_path else None, best, why)
         posterior = particles.reweighted(ll)
         ess = posterior.effective_sample_size
         resampled = ess < cfg.resample_threshold * posterior.size
@@ -331,10 +393,33 @@ class ParticleBelief:
         explained = explained and bool(np.max(ll) >= self.config.degeneracy_log_likelihood)
         return ll, hits, explained
 
+    def _rejection_reason(self, particles: ParticleSet, observed: tuple[str, ...], flags: BoolArray,
+                          q: FloatArray, best: float, swept_hits: int) -> str:
+        """Why no particle explains a reading: the contacts no particle's surface comes near,
+        the share the swept path passes through, and the best log-likelihood."""
+        cfg = self.config
+        parts: list[str] = []
+        contact = np.asarray(flags, dtype=bool)
+        if contact.any():
+            _, gaps, _ = contact_log_likelihood(self.geometry, self.object.field, cfg.observation, q, observed,
+                                                contact, particles.positions, particles.rotations().as_matrix())
+            masks, reading_contact = reading_groups(self.geometry.probes, observed, contact)
+            nearest = np.min(gaps, axis=0)
+            for r in np.flatnonzero(reading_contact & (nearest > cfg.observation.d_max)):
+                links = [self.geometry.probes.links[i] for i in np.flatnonzero(masks[r])]
+                parts.append(f"the contact on {links[0]} is {nearest[r]:.3f} m from the nearest particle's "
+                             f"surface (d_max {cfg.observation.d_max:.3f} m)")
+        if swept_hits:
+            parts.append(f"the swept path passes through {swept_hits} of {particles.size} particles")
+        parts.append(f"best log-likelihood {best:.1f} (bound {cfg.degeneracy_log_likelihood:.1f})")
+        return "; ".join(parts)
+
     def _recover(self, particles: ParticleSet, observed: tuple[str, ...], flags: BoolArray, q: FloatArray,
-                 path: FloatArray | None, best: float) -> UpdateOutcome:
+                 path: FloatArray | None, best: float, why: str = "") -> UpdateOutcome:
         """Re-seed: shift every particle so the contacted links touch its surface; if that
-        is still inconsistent, fall back to fresh kernels around the initial samples."""
+        is still inconsistent, fall back to fresh kernels around the initial samples; if
+        neither explains the reading, keep the particles with equal weights. The outcome's
+        reason says which (``why`` = what rejected every particle)."""
         cfg = self.config
         candidates = [particles]
         contact = np.asarray(flags, dtype=bool)
@@ -353,10 +438,12 @@ class ParticleBelief:
             p, quat = perturb(positions, particles.quaternions, position_std=cfg.roughening_position_std,
                               rotation_std=cfg.roughening_rotation_std, rng=self.rng)
             candidates.insert(0, self._on_table(ParticleSet.uniform(p, quat)))
-        if self._samples is not None:
+        if self._kernels is not None:
             candidates.append(self._draw_from_samples(particles.size))
-        chosen, ll, how = None, None, "kept (no consistent re-seed found)"
-        labels = ["shifted onto the contacts", "redrawn from the pose samples"]
+        chosen, ll = None, None
+        how = "no re-seed explained it either: the particles are kept, their weights reset to equal"
+        labels = ["re-seeded: the particles were shifted onto the contacts",
+                  "re-seeded: the particles were redrawn from the pose samples' kernels"]
         labels = labels if contact.any() else labels[1:]
         for candidate, label in zip([c for c in candidates if c is not particles], labels):
             candidate_ll, _, candidate_explained = self._log_likelihood(candidate, observed, flags, q, path)
@@ -373,10 +460,9 @@ class ParticleBelief:
                                                 rotation_std=cfg.roughening_rotation_std, rng=self.rng))
         self.particles = posterior
         self.version += 1
-        logger.warning("belief degenerate (best log-likelihood %.1f): re-seeded, %s", best, how)
-        return UpdateOutcome(True, f"no particle explained the reading (best log-likelihood {best:.1f}); "
-                             f"re-seeded: {how}", ess, resampled=True, recovered=True,
-                             max_log_likelihood=best)
+        reason = f"every particle was rejected by the reading ({why or f'best log-likelihood {best:.1f}'}); {how}"
+        logger.warning("belief degenerate: %s", reason)
+        return UpdateOutcome(True, reason, ess, resampled=True, recovered=True, max_log_likelihood=best)
 
     # -- outputs ------------------------------------------------------------------------
     def _require(self) -> ParticleSet:
@@ -388,23 +474,17 @@ class ParticleBelief:
         mean_p, mean_q, covariance = weighted_moments(self._require())
         return Estimate(Pose(mean_p, mean_q), covariance)
 
-    def hypotheses(self, k: int | None = None) -> list[Pose]:
-        """p1 = the kernel-density mode, then k - 1 particles drawn by weight (distinct when possible)."""
+    def modes(self, k: int | None = None) -> list[Mode]:
+        """k hypotheses (default ``num_hypotheses``): the belief's mean-shift modes, heaviest
+        first, topped up with draws (``drawn``) when there are fewer modes than k (``core.modes``;
+        upright coordinates when ``rest_on_table``, modulo the object's symmetry)."""
         particles = self._require()
         count = self.config.num_hypotheses if k is None else int(k)
         if count < 1:
             raise InvalidInputError(f"need k >= 1, got {count}")
-        mode = kernel_mode(particles, position_bandwidth=MODE_POSITION_BANDWIDTH,
-                           rotation_bandwidth=MODE_ROTATION_BANDWIDTH, rng=self.rng)
-        weights = particles.weights.copy()
-        weights[mode] = 0.0
-        rest = count - 1
-        drawn: list[int] = []
-        if rest > 0 and weights.sum() > 0:
-            available = int(np.count_nonzero(weights))
-            drawn = list(self.rng.choice(particles.size, size=min(rest, available), replace=False,
-                                         p=weights / weights.sum()))
-            while len(drawn) < rest:  # fewer distinct particles than hypotheses: repeat by weight
-                drawn.append(int(self.rng.choice(particles.size, p=particles.weights)))
-        index = [mode, *drawn]
-        return [Pose(particles.positions[i], particles.quaternions[i]) for i in index]
+        return mode_hypotheses(particles, count, symmetry=self.object.symmetry, upright=self.config.rest_on_table,
+                               config=self.config.modes, rng=self.rng)
+
+    def hypotheses(self, k: int | None = None) -> list[Pose]:
+        """The poses of ``modes(k)``: p1 (the heaviest mode) first."""
+        return [mode.pose for mode in self.modes(k)]
