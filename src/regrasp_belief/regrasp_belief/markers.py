@@ -9,17 +9,19 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from regrasp_belief.core.belief import Estimate
+from regrasp_belief.core.modes import Mode
 from regrasp_belief.core.particles import ParticleSet
 from regrasp_common import conversions as cv
-from regrasp_common.core.se3 import Pose
 
 NAMESPACE = "belief"
 
 
-def belief_markers(particles: ParticleSet | None, hypotheses: list[Pose], estimate: Estimate | None,
+def belief_markers(particles: ParticleSet | None, modes: list[Mode], estimate: Estimate | None,
                    mesh_path: str, header: Header) -> MarkerArray:
-    """Particles as points, the mean as a spread-sized sphere, hypotheses as arrows, the
-    object mesh at p1; an uninitialised belief clears the namespace."""
+    """Particles as points, the mean as a spread-sized sphere, the hypotheses as arrows
+    (modes red, p1 brightest, length growing with the mode's weight; top-up draws grey)
+    with a "p<i> <weight>" label, the object mesh at p1; an uninitialised belief clears
+    the namespace."""
     clear = Marker(header=header, ns=NAMESPACE, id=0, action=Marker.DELETEALL)
     if particles is None or estimate is None:
         return MarkerArray(markers=[clear])
@@ -32,13 +34,21 @@ def belief_markers(particles: ParticleSet | None, hypotheses: list[Pose], estima
                   pose=cv.pose_to_ros(estimate.mean), scale=Vector3(x=spread, y=spread, z=spread),
                   color=ColorRGBA(r=1.0, g=0.8, b=0.1, a=0.3))
     markers = [clear, points, mean]
-    for i, hypothesis in enumerate(hypotheses):
+    for i, mode in enumerate(modes):
+        color = (ColorRGBA(r=0.6, g=0.6, b=0.6, a=0.8) if mode.drawn
+                 else ColorRGBA(r=1.0 if i == 0 else 0.7, g=0.2, b=0.2, a=1.0))
+        length = 0.03 + 0.05 * min(max(mode.weight, 0.0), 1.0)
         markers.append(Marker(header=header, ns=NAMESPACE, id=10 + i, type=Marker.ARROW, action=Marker.ADD,
-                              pose=cv.pose_to_ros(hypothesis), scale=Vector3(x=0.05, y=0.004, z=0.004),
-                              color=ColorRGBA(r=1.0 if i == 0 else 0.4, g=0.2, b=0.2, a=1.0)))
-    if hypotheses and mesh_path:
+                              pose=cv.pose_to_ros(mode.pose), scale=Vector3(x=length, y=0.004, z=0.004),
+                              color=color))
+        label = Marker(header=header, ns=NAMESPACE, id=100 + i, type=Marker.TEXT_VIEW_FACING, action=Marker.ADD,
+                       pose=cv.pose_to_ros(mode.pose), scale=Vector3(x=0.0, y=0.0, z=0.012), color=color,
+                       text=f"p{i + 1} {mode.weight:.2f}" + (" drawn" if mode.drawn else ""))
+        label.pose.position.z += 0.12
+        markers.append(label)
+    if modes and mesh_path:
         markers.append(Marker(header=header, ns=NAMESPACE, id=3, type=Marker.MESH_RESOURCE, action=Marker.ADD,
-                              pose=cv.pose_to_ros(hypotheses[0]), scale=Vector3(x=1.0, y=1.0, z=1.0),
+                              pose=cv.pose_to_ros(modes[0].pose), scale=Vector3(x=1.0, y=1.0, z=1.0),
                               color=ColorRGBA(r=0.9, g=0.3, b=0.3, a=0.5),
                               mesh_resource=Path(mesh_path).resolve().as_uri()))
     return MarkerArray(markers=markers)

@@ -2,8 +2,9 @@
 
 Initialised from pose samples (``/perception/pose_samples`` or ``/belief/initialize``),
 updated by ``/belief/update`` with one tactile observation, reset by ``/belief/reset``;
-publishes the particles, hypotheses (poses[0] = p1), estimate and markers, latched, all
-with one stamp per belief version (strictly increasing).
+publishes the particles, hypotheses (the belief's modes, poses[0] = p1) with each mode's
+weight, estimate and markers, latched, all with one stamp per belief version (strictly
+increasing).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from visualization_msgs.msg import MarkerArray
 
 from regrasp_belief.core.belief import BeliefConfig, ParticleBelief, UpdateOutcome
 from regrasp_belief.core.likelihood import HandGeometry
+from regrasp_belief.core.modes import Mode, ModeConfig
 from regrasp_belief.markers import belief_markers
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
@@ -36,6 +38,7 @@ from regrasp_common.core.tactile import ObservationModel
 from regrasp_common.ros_main import run_node
 from regrasp_common.ros_params import declare
 from regrasp_common.ros_status import StatusReporter
+from regrasp_interfaces.msg import PoseWeights
 from regrasp_interfaces.srv import InitBelief, UpdateBelief
 
 
@@ -54,9 +57,11 @@ class BeliefNode(Node):  # type: ignore[misc]
         self._stamp_ns = -1
         self._scores: list[float] = []
         self._last_outcome = "none"
+        self._modes: list[Mode] = []
 
         self._pub_particles = self.create_publisher(PoseArray, names.BELIEF_PARTICLES, qos.LATCHED)
         self._pub_hypotheses = self.create_publisher(PoseArray, names.BELIEF_HYPOTHESES, qos.LATCHED)
+        self._pub_weights = self.create_publisher(PoseWeights, names.BELIEF_HYPOTHESIS_WEIGHTS, qos.LATCHED)
         self._pub_estimate = self.create_publisher(PoseWithCovarianceStamped, names.BELIEF_ESTIMATE, qos.LATCHED)
         self._pub_markers = self.create_publisher(MarkerArray, names.MARKERS, qos.LATCHED)
         group = MutuallyExclusiveCallbackGroup()  # one belief: every change in one queue
@@ -85,14 +90,21 @@ class BeliefNode(Node):  # type: ignore[misc]
             "num_particles": declare(self, "num_particles", d.num_particles, "Particles N",
                                      value_range=(10, 100_000), read_only=True),
             "num_hypotheses": declare(self, "num_hypotheses", d.num_hypotheses,
-                                      "Hypotheses k published (p1 = mode, then k-1 drawn)", value_range=(1, 100),
-                                      read_only=True),
-            "kernel_position_std": declare(self, "kernel_position_std", d.kernel_position_std,
-                                           "Kernel std around each pose sample, per axis [m]",
-                                           value_range=(1e-4, 0.5), read_only=True),
-            "kernel_rotation_std": declare(self, "kernel_rotation_std", d.kernel_rotation_std,
-                                           "Kernel std of the rotation vector, per axis [rad]",
-                                           value_range=(1e-4, 3.0), read_only=True),
+                                      "Hypotheses k published: the k heaviest modes (p1 first), topped up "
+                                      "with draws", value_range=(1, 100), read_only=True),
+            "kernel_scale": declare(self, "kernel_scale", d.kernel_scale,
+                                    "Multiplier of the kernel's share of the fits' within-cluster covariance "
+                                    "(1 = Silverman's rule)", value_range=(0.0, 10.0), read_only=True),
+            "kernel_position_floor": declare(self, "kernel_position_floor", d.kernel_position_floor,
+                                             "Smallest kernel std per axis, in quadrature with the fit's rms [m]",
+                                             value_range=(1e-4, 0.1), read_only=True),
+            "kernel_rotation_floor": declare(self, "kernel_rotation_floor", d.kernel_rotation_floor,
+                                             "Smallest kernel std of the rotation vector per axis [rad]",
+                                             value_range=(1e-4, 1.0), read_only=True),
+            "calibration_position_std": declare(self, "calibration_position_std", d.calibration_position_std,
+                                                "Std per axis of a position error the fits cannot show "
+                                                "(camera extrinsic), added to every kernel; 0 = fits alone [m]",
+                                                value_range=(0.0, 0.2), read_only=True),
             "use_no_contact_evidence": declare(self, "use_no_contact_evidence", d.use_no_contact_evidence,
                                                "Observed links without contact count as evidence",
                                                read_only=True),
@@ -136,7 +148,17 @@ class BeliefNode(Node):  # type: ignore[misc]
                                              "Require the pad normal to oppose the surface normal "
                                              "(off: unsigned torques also sense back/tip contacts)",
                                              read_only=True) else obs.normal_tolerance))
-        return BeliefConfig(observation=observation, **values)
+        modes = ModeConfig(
+            position_bandwidth=declare(self, "mode_position_bandwidth", d.modes.position_bandwidth,
+                                       "Mean-shift bandwidth of the modes, position [m]", value_range=(1e-3, 0.2),
+                                       read_only=True),
+            rotation_bandwidth=declare(self, "mode_rotation_bandwidth", d.modes.rotation_bandwidth,
+                                       "Mean-shift bandwidth of the modes, rotation [rad]", value_range=(1e-3, 3.0),
+                                       read_only=True),
+            min_mass=declare(self, "mode_min_mass", d.modes.min_mass,
+                             "Modes lighter than this particle mass are dropped", value_range=(0.0, 0.5),
+                             read_only=True))
+        return BeliefConfig(observation=observation, modes=modes, **values)
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Live change of ``object`` (the orchestrator sets it per trial): load, then reset."""
@@ -174,19 +196,20 @@ class BeliefNode(Node):  # type: ignore[misc]
         header = Header(stamp=stamp, frame_id=names.WORLD_FRAME)
         particles = self.belief.particles
         if particles is None:
-            hypotheses: list[Pose] = []
+            modes: list[Mode] = []
             estimate = None
             self._pub_particles.publish(PoseArray(header=header))
             self._pub_hypotheses.publish(PoseArray(header=header))
         else:
-            hypotheses = self.belief.hypotheses()
+            modes = self.belief.modes()
             estimate = self.belief.estimate()
             poses = [Pose(p, q) for p, q in zip(particles.positions, particles.quaternions)]
             self._pub_particles.publish(cv.pose_array_to_ros(poses, header))
-            self._pub_hypotheses.publish(cv.pose_array_to_ros(hypotheses, header))
+            self._pub_hypotheses.publish(cv.pose_array_to_ros([m.pose for m in modes], header))
             self._pub_estimate.publish(cv.pose_with_covariance_to_ros(estimate.mean, estimate.covariance, header))
-        self._pub_markers.publish(belief_markers(particles, hypotheses, estimate, self.object.visual_mesh_path,
-                                                 header))
+        self._pub_weights.publish(PoseWeights(header=header, weights=[float(m.weight) for m in modes]))
+        self._modes = modes
+        self._pub_markers.publish(belief_markers(particles, modes, estimate, self.object.visual_mesh_path, header))
         return stamp
 
     def _report(self, message: str) -> None:
@@ -195,22 +218,38 @@ class BeliefNode(Node):  # type: ignore[misc]
             self.status.ok(message, initialized=False, num_particles=0, last_update=self._last_outcome)
             return
         estimate = self.belief.estimate()
-        self.status.ok(message, initialized=True, num_particles=particles.size,
+        modes = sum(1 for m in self._modes if not m.drawn)
+        self.status.ok(message, initialized=True, num_particles=particles.size, modes=modes,
+                       p1_weight=round(self._modes[0].weight, 3) if self._modes else 0.0,
                        effective_sample_size=round(particles.effective_sample_size, 1),
                        spread_m=round(estimate.position_spread, 4),
                        spread_deg=round(float(np.degrees(estimate.rotation_spread)), 2),
                        version=self.belief.version, last_update=self._last_outcome)
 
     # -- initialisation -----------------------------------------------------------------
-    def _init_from(self, msg: PoseArray, scores: list[float], seed: int = 0) -> tuple[int, Time]:
-        """Re-initialise from samples; raises InvalidInputError (belief unchanged)."""
+    @staticmethod
+    def _samples_from(msg: PoseArray) -> list[Pose]:
+        """The samples of ``msg``; raises InvalidInputError naming the first bad one."""
         if msg.header.frame_id and msg.header.frame_id != names.WORLD_FRAME:
             raise InvalidInputError(f"pose samples must be in {names.WORLD_FRAME!r}, got {msg.header.frame_id!r}")
-        samples = cv.pose_array_from_ros(msg)
+        samples = []
+        for i, pose in enumerate(msg.poses):
+            try:
+                samples.append(cv.pose_from_ros(pose))
+            except InvalidInputError as exc:
+                raise InvalidInputError(f"pose sample {i} (of {len(msg.poses)}): {exc}") from exc
+        return samples
+
+    def _init_from(self, msg: PoseArray, scores: list[float], rms: list[float] | None = None,
+                   seed: int = 0) -> tuple[int, Time]:
+        """Re-initialise from samples; raises InvalidInputError (belief unchanged)."""
+        samples = self._samples_from(msg)
         with self._lock:
-            particles = self.belief.initialize(samples, scores, seed=seed or None)
+            particles = self.belief.initialize(samples, scores, rms=rms or None, seed=seed or None)
             stamp = self._publish()
-            self._last_outcome = f"initialised from {len(samples)} samples"
+            clusters = self.belief.kernels.clusters if self.belief.kernels is not None else 0
+            self._last_outcome = (f"initialised from {len(samples)} samples ({clusters} cluster(s) of fits, "
+                                  f"{sum(1 for m in self._modes if not m.drawn)} mode(s))")
             self._report(self._last_outcome)
         return particles.size, stamp
 
@@ -222,7 +261,7 @@ class BeliefNode(Node):  # type: ignore[misc]
         try:
             # The orchestrator initialises through the service with the same samples that
             # perception also publishes here: do not draw (and publish) a second belief.
-            if self.belief.same_samples(cv.pose_array_from_ros(msg), scores):
+            if self.belief.same_samples(self._samples_from(msg), scores):
                 self.get_logger().debug("pose samples already used by the current belief: ignored")
                 return
             self._init_from(msg, scores)
@@ -233,13 +272,13 @@ class BeliefNode(Node):  # type: ignore[misc]
         try:
             if request.seed < 0:
                 raise InvalidInputError(f"seed must be >= 0 (0 = the node's own stream), got {request.seed}")
-            response.num_particles, response.belief_stamp = self._init_from(request.samples, list(request.scores),
-                                                                            request.seed)
+            response.num_particles, response.belief_stamp = self._init_from(
+                request.samples, list(request.scores), list(request.rms), request.seed)
         except (InvalidInputError, RegraspError) as exc:
             self.status.error(f"rejected initialize: {exc}")
             response.success, response.message, response.belief_stamp = False, str(exc), self._current_stamp()
             return response
-        response.success, response.message = True, f"initialised {response.num_particles} particles"
+        response.success, response.message = True, f"initialised {response.num_particles} particles: {self._last_outcome}"
         return response
 
     # -- update -------------------------------------------------------------------------
@@ -256,7 +295,10 @@ class BeliefNode(Node):  # type: ignore[misc]
                 if outcome.updated:
                     response.belief_stamp = self._publish()
                 self._last_outcome = outcome.reason
-                self._report(outcome.reason)
+                if outcome.recovered:  # one clear line: what rejected every particle, and what was done
+                    self.status.warn(f"belief re-seeded: {outcome.reason}")
+                else:
+                    self._report(outcome.reason)
         except (InvalidInputError, RegraspError) as exc:
             self.status.error(f"rejected update: {exc}")
             response.success, response.message, response.updated = False, str(exc), False
@@ -264,8 +306,6 @@ class BeliefNode(Node):  # type: ignore[misc]
         response.success, response.message, response.updated = True, outcome.reason, outcome.updated
         response.effective_sample_size = float(outcome.effective_sample_size)
         response.recovered = outcome.recovered
-        if outcome.recovered:
-            self.status.warn(f"belief re-seeded: {outcome.reason}")
         return response
 
     def _reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

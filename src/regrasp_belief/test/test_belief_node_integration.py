@@ -73,10 +73,11 @@ def test_guarded_contact_moves_the_estimate_toward_the_truth(harness: Harness) -
         seed=1))
     assert truth_msg.success, truth_msg.message
     truth = cv.pose_from_ros(truth_msg.object_pose)
-    # Perception got it 3 cm wrong along the object's x axis (the thumb comes down on the rim).
+    # Perception got it 3 cm wrong along the object's x axis (the thumb comes down on the rim),
+    # and its fits spread 2 cm (an ambiguous cloud), so the belief they shape holds the truth.
     believed = Pose(truth.position - truth.rotation.apply([0.03, 0.0, 0.0]), truth.quaternion)
     rng = np.random.default_rng(0)
-    samples = [Pose(believed.position + rng.normal(0.0, 0.004, 3), believed.quaternion) for _ in range(10)]
+    samples = [Pose(believed.position + rng.normal(0.0, 0.02, 3), believed.quaternion) for _ in range(10)]
     init = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(
         samples=cv.pose_array_to_ros(samples, Header(frame_id=names.WORLD_FRAME)), scores=[1.0] * 10))
     assert init.success and init.num_particles == 1000, init.message
@@ -227,3 +228,59 @@ def test_a_seeded_initialisation_is_reproducible_whatever_ran_before(harness: Ha
     assert not np.array_equal(draw(43), first)
     refused = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(samples=samples, seed=-1))
     assert not refused.success and "seed" in refused.message
+
+
+def test_hypothesis_weights_share_the_hypotheses_stamp_and_two_fit_clusters_give_two_modes(harness: Harness) -> None:
+    from regrasp_interfaces.msg import PoseWeights
+
+    h = harness
+    hypotheses = h.watch(names.BELIEF_HYPOTHESES, PoseArray, qos.LATCHED)
+    weights = h.watch(names.BELIEF_HYPOTHESIS_WEIGHTS, PoseWeights, qos.LATCHED)
+    rng = np.random.default_rng(4)
+    a, b = np.array([0.58, -0.03, 0.0]), np.array([0.64, 0.05, 0.0])
+    samples = ([Pose(a + rng.normal(0.0, 0.002, 3)) for _ in range(30)]
+               + [Pose(b + rng.normal(0.0, 0.002, 3)) for _ in range(20)])
+    reply = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(
+        samples=cv.pose_array_to_ros(samples, Header(frame_id=names.WORLD_FRAME)), rms=[0.001] * 50, seed=9))
+    assert reply.success, reply.message
+    stamp = _stamp_ns(reply.belief_stamp)
+    h.wait_for(lambda: weights and _stamp_ns(weights[-1].header.stamp) == stamp, what="the hypothesis weights")
+    h.wait_for(lambda: hypotheses and _stamp_ns(hypotheses[-1].header.stamp) == stamp, what="the hypotheses")
+    w = list(weights[-1].weights)
+    poses = [cv.pose_from_ros(p) for p in hypotheses[-1].poses]
+    assert len(w) == len(poses) == 5 and sum(w) <= 1.0 + 1e-9
+    # p1 is the heavier cluster (30 of 50 fits), p2 the other one.
+    assert np.linalg.norm(poses[0].position - a) < 0.01 and np.linalg.norm(poses[1].position - b) < 0.01
+    assert 0.5 < w[0] < 0.7 and 0.3 < w[1] < 0.5
+
+
+def test_bad_samples_get_one_clear_error_and_a_fully_rejected_reading_is_reported(harness: Harness) -> None:
+    h = harness
+    status = h.watch(names.status_topic(names.BELIEF_NODE), DiagnosticArray, qos.LATCHED)
+    header = Header(frame_id=names.WORLD_FRAME)
+    good = [Pose(np.array([0.6, 0.0, 0.0])), Pose(np.array([0.601, 0.0, 0.0]))]
+    nan_pose = cv.pose_array_to_ros(good, header)
+    nan_pose.poses[1].position.x = float("nan")
+    zero_quaternion = cv.pose_array_to_ros(good, header)
+    zero_quaternion.poses[0].orientation.w = 0.0
+    cases = [(InitBelief.Request(samples=nan_pose), "pose sample 1"),
+             (InitBelief.Request(samples=zero_quaternion), "pose sample 0"),
+             (InitBelief.Request(samples=cv.pose_array_to_ros(good, header), rms=[0.001]), "rms"),
+             (InitBelief.Request(samples=cv.pose_array_to_ros(good, header), rms=[0.001, float("nan")]), "rms")]
+    for request, match in cases:
+        reply = h.call(InitBelief, names.BELIEF_INIT, request)
+        assert not reply.success and match in reply.message, reply.message
+    h.wait_for(lambda: sum(1 for m in status for s in m.status
+                           if s.level == DiagnosticStatus.ERROR and "rejected initialize" in s.message) >= 4,
+               5.0, "four error statuses")
+    init = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(samples=cv.pose_array_to_ros(good, header)))
+    assert init.success, init.message
+    # A contact on the thumb with the arm at home: no particle's surface comes near it.
+    home = JointState(name=list(h.sim.robot.joint_names), position=[float(v) for v in h.sim.robot.home])
+    reply = h.call(UpdateBelief, names.BELIEF_UPDATE, UpdateBelief.Request(
+        contacts=ContactArray(contacts=[Contact(link_name="thumb_link_1")], observed_links=["thumb_link_1"]),
+        stop_state=home))
+    assert reply.success and reply.updated and reply.recovered, reply.message
+    assert "every particle was rejected" in reply.message and "thumb_link_1" in reply.message, reply.message
+    h.wait_for(lambda: any(s.level == DiagnosticStatus.WARN and reply.message in s.message
+                           for m in status for s in m.status), 5.0, "the re-seed warning")

@@ -1,4 +1,4 @@
-"""Weighted particle sets over SE(3): sampling, resampling, averaging, modes.
+"""Weighted particle sets over SE(3): sampling, resampling, averaging (modes: ``core.modes``).
 
 A particle is an object pose in world: a position (3,) [m] and a unit quaternion (4,)
 xyzw. Weights live in log space, normalised so that ``logsumexp(log_weights) == 0``.
@@ -162,38 +162,3 @@ def weighted_moments(particles: ParticleSet) -> tuple[FloatArray, FloatArray, Fl
     deviation[:, 3:] = (particles.rotations() * Rotation.from_quat(mean_q).inv()).as_rotvec()
     covariance = np.einsum("n,ni,nj->ij", w, deviation, deviation)
     return mean_p, mean_q, 0.5 * (covariance + covariance.T)
-
-
-def pose_distance_sq(p_a: FloatArray, q_a: FloatArray, p_b: FloatArray, q_b: FloatArray, *,
-                     position_scale: float, rotation_scale: float) -> FloatArray:
-    """Scaled squared pose distances (A, B): |dp|^2 / ps^2 + angle^2 / rs^2."""
-    dp = np.sum((p_a[:, None, :] - p_b[None, :, :]) ** 2, axis=-1)
-    dot = np.clip(np.abs(q_a @ q_b.T), 0.0, 1.0)
-    angle = 2.0 * np.arccos(dot)
-    return np.asarray(dp / position_scale ** 2 + angle ** 2 / rotation_scale ** 2)
-
-
-def kernel_mode(particles: ParticleSet, *, position_bandwidth: float, rotation_bandwidth: float,
-                max_candidates: int = 200, rng: np.random.Generator) -> int:
-    """Index of the particle with the highest weighted kernel density (the belief's mode).
-
-    Candidates are the heaviest ``max_candidates`` particles (random ones among equal
-    weights); the density at each is sum_j w_j exp(-d^2 / 2) over all particles, in
-    chunks so memory stays bounded.
-    """
-    w = particles.weights
-    n = particles.size
-    if n <= max_candidates:
-        candidates = np.arange(n)
-    else:
-        jitter = rng.uniform(0.0, 1e-12, size=n)  # breaks ties between equal weights at random
-        candidates = np.argsort(-(w + jitter * w.max()))[:max_candidates]
-    density = np.zeros(len(candidates))
-    chunk = max(1, 2_000_000 // max(len(candidates), 1))
-    for start in range(0, n, chunk):
-        stop = min(n, start + chunk)
-        d2 = pose_distance_sq(particles.positions[candidates], particles.quaternions[candidates],
-                              particles.positions[start:stop], particles.quaternions[start:stop],
-                              position_scale=position_bandwidth, rotation_scale=rotation_bandwidth)
-        density += np.exp(-0.5 * d2) @ w[start:stop]
-    return int(candidates[int(np.argmax(density))])

@@ -48,12 +48,20 @@ belief:
     seed: 0
     # N >= 500 as in the paper; 1000 fits the 50 ms update budget (docs/belief.md).
     num_particles: 1000
-    # k = 5, the authors' implementation's value (p1 = mode + 4 drawn).
+    # k = 5, the authors' implementation's value: the 5 heaviest mean-shift modes (p1 first),
+    # topped up with draws when there are fewer (docs/belief.md).
     num_hypotheses: 5
-    # Wide enough to hold perception's bias under the trial's camera miscalibration (4-7 cm);
-    # 2 cm took ~1 more attempt per trial (ablation, docs/results/README.md).
-    kernel_position_std: 0.04
-    kernel_rotation_std: 0.05
+    # Kernels from the fits' own within-cluster covariance (Silverman factor x kernel_scale)
+    # plus floors in quadrature with each fit's rms; no hand-set width (docs/belief.md).
+    kernel_scale: 1.0
+    kernel_position_floor: 0.002
+    kernel_rotation_floor: 0.02
+    # A camera-extrinsic error biases every fit alike, so the fits cannot show it; 0 = the
+    # fits alone. (The old fixed 4 cm kernel corresponds to about 0.04 here.)
+    calibration_position_std: 0.0
+    mode_position_bandwidth: 0.015
+    mode_rotation_bandwidth: 0.25
+    mode_min_mass: 0.01
     obs_eta: 1.0
     obs_lambda: 200.0
     obs_d_max: 0.04
