@@ -9,29 +9,82 @@
   2-5 cm and a few degrees off, scripted guarded approach, torque contacts) of
   posterior / prior mean position error; ``posterior_improved_fraction`` the share of
   cases whose error shrank. Only cases whose approach stopped on a contact count (the
-  orchestrator updates on an unexpected contact).
+  orchestrator updates on an unexpected contact). These cases' samples spread 5 mm about a
+  pose 2-5 cm off, as a miscalibrated camera's fits; the fits cannot show that bias, so
+  the belief here is initialised with ``calibration_position_std`` = 4 cm (the figure
+  measures the update, not the initialisation).
+* ``hypotheses_ms_n1000`` (wall) and ``modes_cpu_ms_n1000`` (CPU time): ``modes()`` on a
+  1000-particle belief with two clusters of fits; ``initialize_cpu_ms_n1000``: one
+  ``initialize`` from 50 fits.
+
+**Evidence** (``evidence``), per regime of ``regrasp_bringup.core.trials.REGIMES``, over
+seeded trials of the trial generator: the sim renders the true scene (``HandSim``,
+depth noise, the spec's occluders and depth dropout), perception's core fits it
+(``sample_poses``, 50 fits, the believed miscalibrated extrinsic), the belief is
+initialised from the fits, scores and residuals; the truth is read for evaluation only:
+
+* ``truth_in_support_<regime>``: share of trials in which some initial particle is within
+  1 cm and 10 degrees (modulo the object's symmetry) of the truth;
+* ``initial_error_median_m_<regime>``: median belief-mean position error;
+* ``p1_error_median_m_<regime>``: median error of p1;
+* ``modes_median_<regime>``: median count of (non-drawn) modes among the k hypotheses;
+* ``hypothesis_separation_median_m_<regime>``: median over trials of the median pairwise
+  position distance of the k hypotheses;
+* ``fit_spread_median_m_<regime>``: median RMS distance of the fits from their mean;
+* ``trials_<regime>``, ``perception_failures_<regime>``.
+
+``python -m regrasp_belief.bench --plots DIR`` (the evidence only) or
+``REGRASP_BELIEF_PLOTS=DIR regrasp bench belief`` also draws a few initial beliefs per regime.
 """
 
 from __future__ import annotations
 
+import argparse
+import os
 import time
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from regrasp_belief.core.belief import BeliefConfig, ParticleBelief, pose_error
 from regrasp_belief.core.likelihood import HandGeometry
+from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.contacts import SOURCE_OBJECT, SensedContact, TactileObservation
 from regrasp_common.core.grasping import straight_approach
 from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.object_model import load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
+from regrasp_common.core.symmetry import symmetric_rotation_error
+
+EVIDENCE_KEYS: tuple[str, ...] = ("truth_in_support", "initial_error_median_m", "p1_error_median_m",
+                                  "modes_median", "hypothesis_separation_median_m", "fit_spread_median_m")
+"""Per-regime evidence figures, written as ``<key>_<regime>``."""
+PLOTS_ENV = "REGRASP_BELIEF_PLOTS"
+"""Set to a directory to have ``regrasp bench belief`` also draw the initial beliefs there."""
+BENCH_SEED = 2026
+"""Study seed of the evidence trials (trial t uses ``trial_seed(BENCH_SEED, t)``)."""
+SUPPORT_DISTANCE = 0.01
+"""A particle 'holds' the truth within this [m] ..."""
+SUPPORT_ANGLE_DEG = 10.0
+"""... and this [deg], modulo the object's symmetry."""
+
+
+def _regimes() -> tuple[str, ...]:
+    from regrasp_bringup.core.trials import REGIMES
+
+    return tuple(REGIMES)
+
 
 REQUIRED_KEYS: tuple[str, ...] = (
     "update_ms_n100", "update_ms_n1000", "update_ms_n5000", "update_ms_n1000_5links",
     "update_ms_n1000_no_path", "hypotheses_ms_n1000", "posterior_error_reduction",
-    "posterior_improved_fraction",
+    "posterior_improved_fraction", "modes_cpu_ms_n1000", "initialize_cpu_ms_n1000",
+    *(f"{key}_{regime}" for regime in _regimes() for key in EVIDENCE_KEYS),
 )
+"""Figures ``regrasp bench belief --json`` always writes (finite, >= 0; a share may be 0)."""
 
 
 def _median_ms(fn: object, repeats: int) -> float:
@@ -43,7 +96,27 @@ def _median_ms(fn: object, repeats: int) -> float:
     return 1000.0 * float(np.median(times))
 
 
-def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
+def _cpu_ms(fn: object, repeats: int) -> float:
+    """Median CPU time (process_time) of ``fn()`` [ms]."""
+    times = []
+    for _ in range(repeats):
+        start = time.process_time()
+        fn()  # type: ignore[operator]
+        times.append(time.process_time() - start)
+    return 1000.0 * float(np.median(times))
+
+
+def two_cluster_fits(rng: np.random.Generator) -> list[Pose]:
+    """50 synthetic upright fits in two clusters (30 + 20), 4 cm and 100 degrees apart."""
+    out = []
+    for centre, yaw, count in ((np.array([0.6, 0.0, 0.0]), 0.3, 30), (np.array([0.63, 0.03, 0.0]), 2.0, 20)):
+        for _ in range(count):
+            out.append(Pose(centre + np.array([*rng.normal(0.0, 0.003, 2), 0.0]),
+                            Rotation.from_euler("z", yaw + rng.normal(0.0, 0.05)).as_quat()))
+    return out
+
+
+def bench(*, quick: bool, plot_dir: Path | None = None) -> tuple[dict[str, float], list[str]]:
     robot = build_robot_model()
     kin = Kinematics(robot)
     obj = load_object("mug")
@@ -81,8 +154,12 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
     figures["update_ms_n1000_5links"] = timed(1000, distal, path)
     figures["update_ms_n1000_no_path"] = timed(1000, all_links, None)
     belief = ParticleBelief(obj, geometry, config=BeliefConfig(), rng=np.random.default_rng(2))
-    belief.initialize([believed])
+    fits = two_cluster_fits(np.random.default_rng(4))
+    belief.initialize(fits, rms=[0.001] * len(fits))
     figures["hypotheses_ms_n1000"] = _median_ms(belief.hypotheses, repeats)
+    figures["modes_cpu_ms_n1000"] = _cpu_ms(belief.modes, 3 * repeats)
+    figures["initialize_cpu_ms_n1000"] = _cpu_ms(lambda: belief.initialize(fits, rms=[0.001] * len(fits)),
+                                                 repeats)
 
     ratios = _error_ratios(robot, kin, obj, geometry, cases=2 if quick else 15)
     figures["posterior_error_reduction"] = float(np.median(ratios))
@@ -92,9 +169,192 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
         f"update: 14 observed links (1 contact) + a {len(path)}-configuration swept path; "
         f"medians of {repeats} runs; target N=1000 <= 50 ms",
         f"posterior_error_reduction: median posterior/prior mean position error over {len(ratios)} "
-        "seeded sim cases that stopped on a contact (mug, belief 2-5 cm off)",
+        "seeded sim cases that stopped on a contact (mug, belief 2-5 cm off, calibration prior 4 cm)",
+        "modes_cpu_ms_n1000 / initialize_cpu_ms_n1000: CPU time (process_time), target modes <= 10 ms",
     ]
+    if plot_dir is None and os.environ.get(PLOTS_ENV):
+        plot_dir = Path(os.environ[PLOTS_ENV])
+    evidence_figures, evidence_notes = evidence(robot, geometry, trials=2 if quick else 30,
+                                                num_fits=5 if quick else 50, plot_dir=plot_dir)
+    figures.update(evidence_figures)
+    notes += evidence_notes
     return figures, notes
+
+
+def apply_trial_scene(sim: Any, spec: Any) -> None:
+    """Put a trial's occluders and depth dropout into ``sim`` (a ``HandSim``).
+
+    HOOK: written against the SetupTrial fields (``spec.occluders``, ``spec.depth_dropout``).
+    A sim exposing ``set_occluders(occluders)`` and a ``depth_dropout`` attribute gets them;
+    a spec that needs them on a sim without that API raises NotImplementedError naming the
+    regime, rather than silently benchmarking a clean scene. A spec with neither is a no-op.
+    """
+    occluders = tuple(getattr(spec, "occluders", ()) or ())
+    dropout = float(getattr(spec, "depth_dropout", 0.0) or 0.0)
+    has_api = hasattr(sim, "set_occluders") and hasattr(sim, "depth_dropout")
+    if has_api:
+        sim.set_occluders(occluders)
+        sim.depth_dropout = dropout
+        return
+    if occluders or dropout > 0.0:
+        raise NotImplementedError(
+            f"regime {getattr(spec, 'regime', '?')!r} needs {len(occluders)} occluder(s) and depth dropout "
+            f"{dropout:.2f}, but HandSim has no set_occluders()/depth_dropout API yet")
+
+
+def _pairwise_median(points: np.ndarray) -> float:
+    if len(points) < 2:
+        return 0.0
+    d = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    return float(np.median(d[np.triu_indices(len(points), 1)]))
+
+
+def evidence(robot: Any, geometry: HandGeometry, *, trials: int, num_fits: int,
+             plot_dir: Path | None = None, plots_per_regime: int = 3) -> tuple[dict[str, float], list[str]]:
+    """The per-regime evidence figures of the module docstring (sim render -> fits -> initialize)."""
+    from regrasp_bringup.core.trials import belief_seed, generate_trial, regime_config, trial_seed
+    from regrasp_perception.core.icp import DepthView
+    from regrasp_perception.core.model import ModelConfig, build_template
+    from regrasp_perception.core.sampler import SamplerConfig, sample_poses
+    from regrasp_sim.core.camera import CameraConfig
+    from regrasp_sim.core.world import HandSim
+
+    camera = CameraConfig()
+    camera_true = camera.optical_pose()
+    figures: dict[str, float] = {}
+    notes: list[str] = []
+    templates: dict[str, Any] = {}
+    for regime in _regimes():
+        config = regime_config(regime)
+        obj = load_object(config.object_name)
+        if obj.name not in templates:
+            templates[obj.name] = build_template(obj, config=ModelConfig())
+        template = templates[obj.name]
+        sim = HandSim(robot, obj, rng=np.random.default_rng(BENCH_SEED))
+        rows: list[dict[str, float]] = []
+        failures = 0
+        shown: list[tuple[Any, Pose, list[Pose], ParticleBelief]] = []
+        try:
+            for t in range(trials):
+                spec = generate_trial(t, trial_seed(BENCH_SEED, t), camera_true, config)
+                truth = spec.object_pose(obj.rest_z)
+                sim.depth_noise_std = spec.depth_noise_std
+                sim.rng = np.random.default_rng(spec.seed)
+                sim.reset_robot(robot.home)
+                sim.place_object(truth, free=False)
+                apply_trial_scene(sim, spec)
+                cloud = np.asarray(sim.depth_points(sim.render_depth()), dtype=np.float64)
+                believed = spec.camera_believed
+                view = DepthView.from_cloud(cloud, camera.intrinsic_matrix(), camera.width, camera.height,
+                                            believed.matrix())
+                try:
+                    result = sample_poses(cloud, believed, template, num_fits=num_fits, config=SamplerConfig(),
+                                          rng=np.random.default_rng(spec.seed), view=view)
+                except InvalidInputError:
+                    failures += 1
+                    continue
+                samples = [f.pose for f in result.fits]
+                belief = ParticleBelief(obj, geometry, config=BeliefConfig(),
+                                        rng=np.random.default_rng(belief_seed(spec.seed)))
+                particles = belief.initialize(samples, [f.score for f in result.fits], rms=[f.rms for f in result.fits])
+                modes = belief.modes()
+                linear = np.linalg.norm(particles.positions - truth.position, axis=1)
+                angular = np.degrees(symmetric_rotation_error(particles.quaternions, truth.quaternion, obj.symmetry))
+                rows.append({
+                    "truth_in_support": float(np.any((linear <= SUPPORT_DISTANCE) & (angular <= SUPPORT_ANGLE_DEG))),
+                    "initial_error_median_m": pose_error(belief.estimate().mean, truth, obj)[0],
+                    "p1_error_median_m": pose_error(modes[0].pose, truth, obj)[0],
+                    "modes_median": float(sum(1 for m in modes if not m.drawn)),
+                    "hypothesis_separation_median_m": _pairwise_median(np.array([m.pose.position for m in modes])),
+                    "fit_spread_median_m": result.position_spread(),
+                })
+                if len(shown) < plots_per_regime:
+                    shown.append((spec, truth, samples, belief))
+        finally:
+            sim.close()
+        for key in EVIDENCE_KEYS:
+            values = [row[key] for row in rows]
+            figures[f"{key}_{regime}"] = (float(np.mean(values)) if key == "truth_in_support" else
+                                          float(np.median(values))) if values else float("nan")
+        figures[f"trials_{regime}"] = float(len(rows))
+        figures[f"perception_failures_{regime}"] = float(failures)
+        notes.append(f"evidence {regime}: {len(rows)} trials (+{failures} without a fit), {num_fits} fits each, "
+                     f"truth in support {figures[f'truth_in_support_{regime}']:.2f} (1 cm, 10 deg)")
+        if plot_dir is not None and shown:
+            path = plot_initial_beliefs(shown, regime, Path(plot_dir))
+            notes.append(f"plot: {path}")
+    return figures, notes
+
+
+def plot_initial_beliefs(shown: list[tuple[Any, Pose, list[Pose], ParticleBelief]], regime: str,
+                         directory: Path) -> Path:
+    """x-y and yaw of a few initial beliefs (particles, fits, modes, truth) into one PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    directory.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(2, len(shown), figsize=(4.2 * len(shown), 7.5), squeeze=False)
+    for column, (spec, truth, samples, belief) in enumerate(shown):
+        particles = belief.particles
+        assert particles is not None
+        modes = belief.modes()
+        yaw = np.degrees(2.0 * np.arctan2(particles.quaternions[:, 2], particles.quaternions[:, 3]))
+        fit_yaw = np.degrees([2.0 * np.arctan2(s.quaternion[2], s.quaternion[3]) for s in samples])
+        true_yaw = float(np.degrees(2.0 * np.arctan2(truth.quaternion[2], truth.quaternion[3])))
+        ax = axes[0, column]
+        ax.scatter(particles.positions[:, 0], particles.positions[:, 1], s=2, alpha=0.3, label="particles")
+        ax.scatter([s.position[0] for s in samples], [s.position[1] for s in samples], marker="x", s=18,
+                   color="k", label="fits")
+        for i, mode in enumerate(modes):
+            ax.scatter(*mode.pose.position[:2], s=80, facecolors="none",
+                       edgecolors="grey" if mode.drawn else "red", linewidths=1.5,
+                       label=("p1" if i == 0 else None))
+        ax.scatter(*truth.position[:2], marker="*", s=160, color="gold", edgecolors="k", label="truth")
+        ax.set_title(f"{regime} trial {spec.trial}: {sum(not m.drawn for m in modes)} mode(s)", fontsize=9)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_aspect("equal", adjustable="datalim")
+        if column == 0:
+            ax.legend(fontsize=7, loc="best")
+        ax = axes[1, column]
+        ax.hist(yaw, bins=72, range=(-180, 180), alpha=0.6, label="particles")
+        ax.hist(fit_yaw, bins=72, range=(-180, 180), histtype="step", color="k", label="fits")
+        ax.axvline(true_yaw, color="gold", linewidth=2, label="truth")
+        for mode in modes:
+            if not mode.drawn:
+                ax.axvline(np.degrees(2.0 * np.arctan2(mode.pose.quaternion[2], mode.pose.quaternion[3])),
+                           color="red", linestyle="--", linewidth=1)
+        ax.set_xlabel("yaw [deg]")
+        if column == 0:
+            ax.legend(fontsize=7)
+    fig.suptitle(f"initial beliefs, regime {regime} (python -m regrasp_belief.bench --plots {directory})",
+                 fontsize=10)
+    fig.tight_layout()
+    path = directory / f"belief_initial_{regime}.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description="The belief's evidence figures, with plots of initial beliefs")
+    parser.add_argument("--plots", type=Path, default=Path("docs/figures"), help="directory of the PNGs")
+    parser.add_argument("--trials", type=int, default=30, help="trials per regime")
+    parser.add_argument("--fits", type=int, default=50, help="fits per trial")
+    args = parser.parse_args(argv)
+    robot = build_robot_model()
+    geometry = HandGeometry.build(robot, Kinematics(robot))
+    figures, notes = evidence(robot, geometry, trials=args.trials, num_fits=args.fits, plot_dir=args.plots)
+    for key in sorted(figures):
+        print(f"{key:45s} {figures[key]:.4f}")
+    for note in notes:
+        print(f"note: {note}")
+
+
+if __name__ == "__main__":
+    main()
 
 
 def _error_ratios(robot: object, kin: Kinematics, obj: object, geometry: HandGeometry, *, cases: int) -> list[float]:
@@ -109,8 +369,8 @@ def _error_ratios(robot: object, kin: Kinematics, obj: object, geometry: HandGeo
             scenario = guarded_scenario(sim, kin, rng)
             if not scenario.touched:
                 continue
-            belief = ParticleBelief(obj, geometry, config=BeliefConfig(),  # type: ignore[arg-type]
-                                    rng=np.random.default_rng(attempt))
+            belief = ParticleBelief(obj, geometry, config=BeliefConfig(calibration_position_std=0.04),
+                                    rng=np.random.default_rng(attempt))  # type: ignore[arg-type]
             belief.initialize(scenario.samples)
             prior, _ = pose_error(belief.estimate().mean, scenario.truth, obj)  # type: ignore[arg-type]
             belief.update(scenario.observation, scenario.stop_q, scenario.path_q)
