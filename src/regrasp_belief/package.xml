@@ -20,7 +20,17 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
 
+  <!-- The benchmark (regrasp bench belief) and scenario.py render scenes and fit them:
+       regrasp_sim and regrasp_perception's cores; matplotlib draws its plots. -->
+  <exec_depend>regrasp_sim</exec_depend>
+  <exec_depend>regrasp_perception</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
+  <!-- The benchmark's trial generator (regrasp_bringup.core.trials), imported lazily: the
+       regrasp CLI that runs the bench lives in regrasp_bringup, which imports this package,
+       so an exec_depend would be a cycle. -->
+  <test_depend>regrasp_bringup</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

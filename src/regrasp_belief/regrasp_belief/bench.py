@@ -50,6 +50,7 @@ from scipy.spatial.transform import Rotation
 
 from regrasp_belief.core.belief import BeliefConfig, ParticleBelief, pose_error
 from regrasp_belief.core.likelihood import HandGeometry
+from regrasp_belief.core.particles import ParticleSet, perturb, rest_upright
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.contacts import SOURCE_OBJECT, SensedContact, TactileObservation
 from regrasp_common.core.grasping import straight_approach
@@ -140,8 +141,11 @@ def bench(*, quick: bool, plot_dir: Path | None = None) -> tuple[dict[str, float
 
     def timed(n: int, observation: TactileObservation, swept: np.ndarray | None) -> float:
         belief = ParticleBelief(obj, geometry, config=BeliefConfig(num_particles=n), rng=np.random.default_rng(1))
-        belief.initialize([believed])
-        start = belief.particles
+        # The docstring's particle cloud (2 cm, 0.05 rad), set directly: the update is measured.
+        p, q = perturb(np.tile(believed.position, (n, 1)), np.tile(believed.quaternion, (n, 1)),
+                       position_std=0.02, rotation_std=0.05, rng=np.random.default_rng(1))
+        p, q = rest_upright(p, q, rest_z=obj.rest_z, table_height=0.0)
+        start = ParticleSet.uniform(p, q)
 
         def run() -> None:
             belief.particles = start
@@ -184,16 +188,18 @@ def bench(*, quick: bool, plot_dir: Path | None = None) -> tuple[dict[str, float
 def apply_trial_scene(sim: Any, spec: Any) -> None:
     """Put a trial's occluders and depth dropout into ``sim`` (a ``HandSim``).
 
-    HOOK: written against the SetupTrial fields (``spec.occluders``, ``spec.depth_dropout``).
-    A sim exposing ``set_occluders(occluders)`` and a ``depth_dropout`` attribute gets them;
-    a spec that needs them on a sim without that API raises NotImplementedError naming the
-    regime, rather than silently benchmarking a clean scene. A spec with neither is a no-op.
+    Written against the HandSim API of the perception helper's branch (h-perception:
+    ``set_occluders([(pose, size), ...])`` and the ``depth_dropout`` attribute), which was
+    not on main when this was written. A sim with that API gets the spec's occluders
+    (none clears them) and dropout; a spec that needs them on a sim without it raises
+    NotImplementedError naming the regime, rather than silently benchmarking a clean
+    scene. A spec with neither is a no-op on any sim.
     """
     occluders = tuple(getattr(spec, "occluders", ()) or ())
     dropout = float(getattr(spec, "depth_dropout", 0.0) or 0.0)
     has_api = hasattr(sim, "set_occluders") and hasattr(sim, "depth_dropout")
     if has_api:
-        sim.set_occluders(occluders)
+        sim.set_occluders([(o.pose, tuple(o.size)) for o in occluders])
         sim.depth_dropout = dropout
         return
     if occluders or dropout > 0.0:

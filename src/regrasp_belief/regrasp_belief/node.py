@@ -278,7 +278,8 @@ class BeliefNode(Node):  # type: ignore[misc]
             self.status.error(f"rejected initialize: {exc}")
             response.success, response.message, response.belief_stamp = False, str(exc), self._current_stamp()
             return response
-        response.success, response.message = True, f"initialised {response.num_particles} particles: {self._last_outcome}"
+        response.success = True
+        response.message = f"initialised {response.num_particles} particles: {self._last_outcome}"
         return response
 
     # -- update -------------------------------------------------------------------------

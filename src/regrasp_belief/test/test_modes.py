@@ -13,6 +13,7 @@ from regrasp_belief.core.belief import BeliefConfig, ParticleBelief
 from regrasp_belief.core.kernel import silverman_factor
 from regrasp_belief.core.modes import ModeConfig, hypotheses, mean_shift, twist_yaw
 from regrasp_belief.core.particles import ParticleSet
+from regrasp_bringup.core.trials import Occluder
 from regrasp_common.core.contacts import SensedContact, TactileObservation
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.object_model import load_object
@@ -190,10 +191,13 @@ def test_a_reading_that_rejects_every_particle_says_why(robot, mug, geometry) ->
 def test_the_trial_scene_hook_applies_or_refuses_occluders_and_dropout() -> None:
     clean = SimpleNamespace(regime="miscalibrated", occluders=(), depth_dropout=0.0)
     apply_trial_scene(SimpleNamespace(), clean)  # nothing to apply: no-op on any sim
-    occluded = SimpleNamespace(regime="ambiguous", occluders=("box",), depth_dropout=0.2)
+    box = Occluder(Pose(np.array([0.5, 0.1, 0.1])), (0.04, 0.3, 0.2))
+    occluded = SimpleNamespace(regime="ambiguous", occluders=(box,), depth_dropout=0.2)
     with pytest.raises(NotImplementedError, match="ambiguous"):
         apply_trial_scene(SimpleNamespace(), occluded)
     calls: list[object] = []
     sim = SimpleNamespace(set_occluders=calls.append, depth_dropout=0.0)
     apply_trial_scene(sim, occluded)
-    assert calls == [("box",)] and sim.depth_dropout == 0.2
+    assert calls == [[(box.pose, (0.04, 0.3, 0.2))]] and sim.depth_dropout == 0.2
+    apply_trial_scene(sim, clean)  # the next, clean trial clears them
+    assert calls[-1] == [] and sim.depth_dropout == 0.0

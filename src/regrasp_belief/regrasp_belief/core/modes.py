@@ -11,9 +11,11 @@ Coordinates (``PoseSpace``):
   between the symmetry axes, as ``regrasp_common.core.symmetry``).
 
 Distance between poses: ``d^2 = |dp|^2 / h_p^2 + angle^2 / h_r^2`` with the position
-and rotation bandwidths ``h_p`` [m], ``h_r`` [rad]. Mean-shift (Gaussian kernel
-``w_j exp(-d^2 / 2)``) runs from up to ``max_seeds`` seeds drawn by weight (low-variance
-draw: heavy regions get more seeds), converged seeds closer than ``merge_distance``
+and rotation bandwidths ``h_p`` [m], ``h_r`` [rad] (the rotation term as a chord that
+equals angle^2 / h_r^2 for small angles, see ``PoseSpace``). Mean-shift (kernel
+``w_j exp(-d^2 / 2)``; the density is estimated from a low-variance draw of at most
+``max_reference`` particles, whose counts are their weights) runs from up to
+``max_seeds`` seeds drawn by weight (heavy regions get more), converged seeds closer than ``merge_distance``
 merge into one centre (the densest first), and every particle goes to its nearest
 centre if it is within ``assign_distance`` (else it belongs to no mode). A mode's weight
 is the mass of its particles, so the weights sum to at most 1; modes lighter than
