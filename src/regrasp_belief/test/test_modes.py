@@ -201,3 +201,12 @@ def test_the_trial_scene_hook_applies_or_refuses_occluders_and_dropout() -> None
     assert calls == [[(box.pose, (0.04, 0.3, 0.2))]] and sim.depth_dropout == 0.2
     apply_trial_scene(sim, clean)  # the next, clean trial clears them
     assert calls[-1] == [] and sim.depth_dropout == 0.0
+
+
+def test_the_samples_topic_without_residuals_matches_a_service_initialisation_with_them(mug, geometry) -> None:
+    samples = [Pose(np.array([0.6, 0.0, 0.0])), Pose(np.array([0.602, 0.0, 0.0]))]
+    belief = _belief(mug, geometry)
+    belief.initialize(samples, [1.0, 2.0], rms=[0.001, 0.002])
+    assert belief.same_samples(samples, [1.0, 2.0])  # the topic has no rms: the same set
+    assert belief.same_samples(samples, [1.0, 2.0], rms=[0.001, 0.002])
+    assert not belief.same_samples(samples, [1.0, 2.0], rms=[0.001, 0.003])

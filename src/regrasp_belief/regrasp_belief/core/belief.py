@@ -249,7 +249,8 @@ class ParticleBelief:
 
     def same_samples(self, samples: list[Pose], scores: ArrayLike | None = None,
                      rms: ArrayLike | None = None) -> bool:
-        """Whether the last initialisation used exactly these samples, scores and residuals."""
+        """Whether the last initialisation used exactly these samples and scores (and these
+        residuals, when given: the samples topic carries none, the service does)."""
         if self._samples is None or not samples:
             return False
         positions, quaternions, weights, residuals = self._samples
@@ -262,8 +263,8 @@ class ParticleBelief:
                 and bool(np.array_equal(positions, np.array([s.position for s in samples])))
                 and bool(np.array_equal(quaternions, np.array([s.quaternion for s in samples])))
                 and bool(np.allclose(weights, new_weights))
-                and ((residuals is None and new_rms is None)
-                     or (residuals is not None and new_rms is not None and bool(np.allclose(residuals, new_rms)))))
+                and (new_rms is None
+                     or (residuals is not None and bool(np.allclose(residuals, new_rms)))))
 
     @staticmethod
     def _sample_weights(count: int, scores: ArrayLike | None) -> FloatArray:
