@@ -29,7 +29,8 @@ initialised from the fits, scores and residuals; the truth is read for evaluatio
 * ``p1_error_median_m_<regime>``: median error of p1;
 * ``modes_median_<regime>``: median count of (non-drawn) modes among the k hypotheses;
 * ``hypothesis_separation_median_m_<regime>``: median over trials of the median pairwise
-  position distance of the k hypotheses;
+  position distance of the k hypotheses; ``hypothesis_yaw_separation_median_deg_<regime>``
+  the same for their rotation distance (modulo symmetry);
 * ``fit_spread_median_m_<regime>``: median RMS distance of the fits from their mean;
 * ``trials_<regime>``, ``perception_failures_<regime>``.
 
@@ -61,7 +62,8 @@ from regrasp_common.core.se3 import Pose
 from regrasp_common.core.symmetry import symmetric_rotation_error
 
 EVIDENCE_KEYS: tuple[str, ...] = ("truth_in_support", "initial_error_median_m", "p1_error_median_m",
-                                  "modes_median", "hypothesis_separation_median_m", "fit_spread_median_m")
+                                  "modes_median", "hypothesis_separation_median_m",
+                                  "hypothesis_yaw_separation_median_deg", "fit_spread_median_m")
 """Per-regime evidence figures, written as ``<key>_<regime>``."""
 PLOTS_ENV = "REGRASP_BELIEF_PLOTS"
 """Set to a directory to have ``regrasp bench belief`` also draw the initial beliefs there."""
@@ -83,9 +85,10 @@ REQUIRED_KEYS: tuple[str, ...] = (
     "update_ms_n100", "update_ms_n1000", "update_ms_n5000", "update_ms_n1000_5links",
     "update_ms_n1000_no_path", "hypotheses_ms_n1000", "posterior_error_reduction",
     "posterior_improved_fraction", "modes_cpu_ms_n1000", "initialize_cpu_ms_n1000",
-    *(f"{key}_{regime}" for regime in _regimes() for key in EVIDENCE_KEYS),
+    *(f"{key}_{regime}" for regime in _regimes() for key in EVIDENCE_KEYS if key != "truth_in_support"),
 )
-"""Figures ``regrasp bench belief --json`` always writes (finite, >= 0; a share may be 0)."""
+"""Figures ``regrasp bench belief --json`` always writes (finite and positive);
+``truth_in_support_<regime>`` is written too, but may honestly be 0."""
 
 
 def _median_ms(fn: object, repeats: int) -> float:
@@ -215,6 +218,14 @@ def _pairwise_median(points: np.ndarray) -> float:
     return float(np.median(d[np.triu_indices(len(points), 1)]))
 
 
+def _pairwise_angle_median(quaternions: np.ndarray, obj: Any) -> float:
+    """Median pairwise rotation distance [deg] modulo the object's symmetry."""
+    if len(quaternions) < 2:
+        return 0.0
+    i, j = np.triu_indices(len(quaternions), 1)
+    return float(np.degrees(np.median(symmetric_rotation_error(quaternions[i], quaternions[j], obj.symmetry))))
+
+
 def evidence(robot: Any, geometry: HandGeometry, *, trials: int, num_fits: int,
              plot_dir: Path | None = None, plots_per_regime: int = 3) -> tuple[dict[str, float], list[str]]:
     """The per-regime evidence figures of the module docstring (sim render -> fits -> initialize)."""
@@ -272,6 +283,8 @@ def evidence(robot: Any, geometry: HandGeometry, *, trials: int, num_fits: int,
                     "p1_error_median_m": pose_error(modes[0].pose, truth, obj)[0],
                     "modes_median": float(sum(1 for m in modes if not m.drawn)),
                     "hypothesis_separation_median_m": _pairwise_median(np.array([m.pose.position for m in modes])),
+                    "hypothesis_yaw_separation_median_deg": _pairwise_angle_median(
+                        np.array([m.pose.quaternion for m in modes]), obj),
                     "fit_spread_median_m": result.position_spread(),
                 })
                 if len(shown) < plots_per_regime:

@@ -62,9 +62,17 @@ def test_residuals_widen_the_kernel_and_identical_fits_still_give_a_belief(mug, 
     floor_only = _belief(mug, geometry).initialize(same)
     assert np.all(np.isfinite(floor_only.positions))
     assert np.mean(np.std(floor_only.positions[:, :2], axis=0)) == pytest.approx(0.002, rel=0.15)
-    noisy = _belief(mug, geometry).initialize(same, rms=[0.006] * 20)
-    expected = np.hypot(0.002, 0.006)
-    assert np.mean(np.std(noisy.positions[:, :2], axis=0)) == pytest.approx(expected, rel=0.15)
+    # A residual every fit shares (the depth noise) is in the fits' spread already: only a
+    # fit's excess residual over the best fit widens its kernel.
+    shared = _belief(mug, geometry)
+    shared.initialize(same, rms=[0.006] * 20)
+    assert shared.kernels is not None and np.allclose(shared.kernels.covariances[:, 0, 0], 0.002 ** 2)
+    mixed = _belief(mug, geometry)
+    mixed.initialize(same, rms=[0.001] * 10 + [0.006] * 10)
+    assert mixed.kernels is not None
+    assert np.allclose(mixed.kernels.covariances[:10, 0, 0], 0.002 ** 2)
+    assert np.allclose(mixed.kernels.covariances[10:, 0, 0], 0.002 ** 2 + 0.006 ** 2 - 0.001 ** 2)
+    assert np.all(mixed.kernels.covariances[10:, 5, 5] > mixed.kernels.covariances[:10, 5, 5])
     with pytest.raises(InvalidInputError, match="one rms per sample"):
         _belief(mug, geometry).initialize(same, rms=[0.001])
     with pytest.raises(InvalidInputError, match="rms"):

@@ -20,10 +20,13 @@ fits in several clusters give several modes instead of one blob bridging them:
    Silverman's factor ``h_c = (4 / (d + 2))^(1 / (d + 4)) n_c^(-1 / (d + 4))`` (d free
    pose coordinates, n_c the cluster's effective count), so the particles' spread is the
    fits' spread (a kernel density estimate of it), not wider; and the floors
-   ``s_p,i^2 = floor_p^2 + rms_i^2``, ``s_r,i^2 = floor_r^2 + (rms_i / radius)^2`` from the
-   fit's residual ``rms_i`` [m] (a fit with residual r is consistent with shifts of about
-   r, and turns of about r over the object's radius). The floors keep a degenerate set
-   (all fits identical) a usable belief of a few millimetres.
+   ``s_p,i^2 = floor_p^2 + e_i^2``, ``s_r,i^2 = floor_r^2 + (e_i / radius)^2`` with the fit's
+   excess residual ``e_i^2 = rms_i^2 - min_j rms_j^2`` [m]: the residual every fit shares
+   (the depth noise) is already in the independent fits' spread, so only what a fit
+   leaves unexplained beyond the best fit widens its kernel (a fit that explains the
+   cloud worse is consistent with shifts of about that excess, and turns of about it over
+   the object's radius). The floors keep a degenerate set (all fits identical) a usable
+   belief of a few millimetres.
 
 Drawing: fit i with probability proportional to its score, then ``p = p_i + delta_p``,
 ``q = exp(delta_r) q_i`` with ``delta ~ N(0, kernel_i)``.
@@ -31,7 +34,7 @@ Drawing: fit i with probability proportional to its score, then ``p = p_i + delt
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -122,8 +125,7 @@ def fit_kernels(positions: FloatArray, quaternions: FloatArray, weights: FloatAr
     log_w = np.where(weights > 0, np.log(np.maximum(weights, 1e-300)), -np.inf)
     fits = ParticleSet(positions, quaternions, log_w)
     clusters = mean_shift(fits, symmetry=symmetry, upright=upright,
-                          config=ModeConfig(**{**modes.__dict__, "min_mass": 0.0, "max_seeds": max(count, 1),
-                                               "max_reference": max(count, 1)}), rng=rng)
+                          config=replace(modes, min_mass=0.0, max_seeds=count, max_reference=count), rng=rng)
     labels = clusters.labels.copy()
     lonely = np.flatnonzero(labels < 0)
     labels[lonely] = labels.max() + 1 + np.arange(lonely.size)
@@ -152,8 +154,9 @@ def fit_kernels(positions: FloatArray, quaternions: FloatArray, weights: FloatAr
     factors = np.array([silverman_factor(dims, n) for n in effective])
     kernels = (scale * factors[labels])[:, None, None] ** 2 * covariance[labels]
     floor = np.zeros((count, 6, 6))
-    sp = position_floor ** 2 + rms ** 2
-    sr = rotation_floor ** 2 + (rms / radius) ** 2
+    excess = rms ** 2 - np.min(rms) ** 2
+    sp = position_floor ** 2 + excess
+    sr = rotation_floor ** 2 + excess / radius ** 2
     floor[:, [0, 1, 2], [0, 1, 2]] = sp[:, None]
     floor[:, [3, 4, 5], [3, 4, 5]] = sr[:, None]
     kernels = 0.5 * (kernels + np.swapaxes(kernels, 1, 2)) + floor
