@@ -20,17 +20,15 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
 
-  <!-- The benchmark (regrasp bench belief) and scenario.py render scenes and fit them:
-       regrasp_sim and regrasp_perception's cores; matplotlib draws its plots. -->
-  <exec_depend>regrasp_sim</exec_depend>
-  <exec_depend>regrasp_perception</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
-
   <test_depend>python3-pytest</test_depend>
-  <!-- The benchmark's trial generator (regrasp_bringup.core.trials), imported lazily: the
-       regrasp CLI that runs the bench lives in regrasp_bringup, which imports this package,
-       so an exec_depend would be a cycle. -->
+  <!-- Tests, scenario.py and the benchmark (regrasp bench belief) only; the node never imports
+       them: regrasp_sim renders scenes, regrasp_perception's core fits them, regrasp_bringup's
+       trial generator draws them (imported lazily; regrasp_bringup's CLI runs the bench and
+       imports this package, so an exec_depend would be a cycle), matplotlib plots them. -->
+  <test_depend>regrasp_sim</test_depend>
+  <test_depend>regrasp_perception</test_depend>
   <test_depend>regrasp_bringup</test_depend>
+  <test_depend>python3-matplotlib</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
