@@ -64,13 +64,14 @@ class BeliefConfig:
     kernel_scale: float = 1.0
     """Multiplier of the kernel's share of the fits' within-cluster covariance: 1 = Silverman's
     rule (the particles spread as the fits do); the authors' code perturbs by the full sample
-    covariance, about 1.7 here (core/kernel.py)."""
+    covariance, about 1.4 here (1 / h for 50 upright fits; core/kernel.py)."""
     kernel_position_floor: float = 0.002
-    """Smallest kernel std per axis [m], added in quadrature with the fit's residual rms (a
-    degenerate, all-identical fit set still gives a belief of a few millimetres)."""
+    """Smallest kernel std per axis [m], added in quadrature with the fit's excess residual over
+    the best fit's rms (a degenerate, all-identical fit set still gives a belief of a few
+    millimetres)."""
     kernel_rotation_floor: float = 0.02
-    """Smallest kernel std of the rotation vector per axis [rad], added in quadrature with
-    rms / object radius."""
+    """Smallest kernel std of the rotation vector per axis [rad], added in quadrature with the
+    excess residual / object radius."""
     calibration_position_std: float = 0.0
     """Std per axis [m] of a position error the fits cannot show (a camera extrinsic error
     biases every fit alike), added to every kernel; 0 = the fits alone (default). It is a

@@ -52,7 +52,7 @@ belief:
     # topped up with draws when there are fewer (docs/belief.md).
     num_hypotheses: 5
     # Kernels from the fits' own within-cluster covariance (Silverman factor x kernel_scale)
-    # plus floors in quadrature with each fit's rms; no hand-set width (docs/belief.md).
+    # plus floors in quadrature with each fit's excess rms; no hand-set width (docs/belief.md).
     kernel_scale: 1.0
     kernel_position_floor: 0.002
     kernel_rotation_floor: 0.02
