@@ -96,7 +96,7 @@ class BeliefNode(Node):  # type: ignore[misc]
                                     "Multiplier of the kernel's share of the fits' within-cluster covariance "
                                     "(1 = Silverman's rule)", value_range=(0.0, 10.0), read_only=True),
             "kernel_position_floor": declare(self, "kernel_position_floor", d.kernel_position_floor,
-                                             "Smallest kernel std per axis, in quadrature with the fit's excess rms [m]",
+                                             "Smallest kernel std per axis (plus the fit's excess rms) [m]",
                                              value_range=(1e-4, 0.1), read_only=True),
             "kernel_rotation_floor": declare(self, "kernel_rotation_floor", d.kernel_rotation_floor,
                                              "Smallest kernel std of the rotation vector per axis [rad]",
