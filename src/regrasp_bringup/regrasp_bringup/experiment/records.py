@@ -31,6 +31,7 @@ without touching the files (for reports written while a study is still running).
 from __future__ import annotations
 
 import csv
+import fnmatch
 import gzip
 import io
 import json
@@ -66,7 +67,7 @@ Key = tuple[int, str]
 
 _INT_COLUMNS: tuple[str, ...] = ("trial", "seed", "iterations")
 _BOOL_COLUMNS: tuple[str, ...] = ("success",)
-_STR_COLUMNS: tuple[str, ...] = ("strategy", "object", "failure_reason")
+_STR_COLUMNS: tuple[str, ...] = ("strategy", "object", "regime", "failure_reason")
 _FLOAT_COLUMNS: tuple[str, ...] = (
     "epsilon",
     "epsilon_nominal",
@@ -87,6 +88,7 @@ CSV_COLUMNS: tuple[str, ...] = (
     "seed",
     "strategy",
     "object",
+    "regime",
     "success",
     "iterations",
     *_FLOAT_COLUMNS,
@@ -97,6 +99,15 @@ finite and ε_nominal > 0); the rest are copied from the record (NaN / "" when a
 
 DEFAULT_META_IGNORE: tuple[str, ...] = ("command", "argv", "commit", "date", "started", "resumed")
 """Keys of ``meta.json`` that :func:`meta_differences` does not compare by default."""
+
+WALL_TIME_FIELDS: tuple[str, ...] = ("wall_time_s", "plan_time_mean_s", "plan_time_max_s",
+                                     "iteration_log.*.plan_time_s")
+"""The fields of a record measured in wall time (dotted paths, ``*`` = any list index): the
+only ones :func:`record_differences` skips, so a seeded trial must reproduce all the others."""
+
+WALL_TIME_TEXT: dict[str, re.Pattern[str]] = {"iteration_log.*.plan_message": re.compile(r"\d+(?:\.\d+)? s\b")}
+"""Text fields that quote a wall time (the planner's "planned (regrasp_ig) in 1.083 s"): compared
+with each match of the pattern masked, the rest of the text must agree."""
 
 _STRATEGY_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
@@ -167,6 +178,7 @@ def record_to_row(record: Mapping[str, Any]) -> dict[str, Any]:
         "seed": _as_int(record, "seed"),
         "strategy": strategy,
         "object": _one_line(str(record.get("object", ""))),
+        "regime": _one_line(str(record.get("regime", "") or "")),
         "success": bool(success),
         "iterations": _as_int(record, "iterations"),
         "failure_reason": _one_line(str(record.get("failure_reason", "") or "")),
@@ -508,22 +520,32 @@ def _same(a: Any, b: Any) -> bool:
     return bool(a == b)
 
 
-def _differences(stored: Any, current: Any, prefix: str, ignore: tuple[str, ...]) -> list[str]:
+def _differences(stored: Any, current: Any, prefix: str, ignore: tuple[str, ...],
+                 masks: Mapping[str, re.Pattern[str]] | None = None) -> list[str]:
+    """Leaf differences; ``ignore`` holds dotted paths (``fnmatch`` patterns, ``*`` = any index),
+    ``masks`` text fields (same patterns) compared with the regex's matches masked."""
     if isinstance(stored, dict) and isinstance(current, dict):
         out: list[str] = []
         for name in sorted(set(stored) | set(current)):
-            if name in ignore and not prefix:
-                continue
             path = f"{prefix}{name}"
+            if any(fnmatch.fnmatchcase(path, pattern) for pattern in ignore):
+                continue
+            mask = next((regex for pattern, regex in (masks or {}).items() if fnmatch.fnmatchcase(path, pattern)),
+                        None)
+            if mask is not None and isinstance(stored.get(name), str) and isinstance(current.get(name), str):
+                if mask.sub("…", stored[name]) != mask.sub("…", current[name]):
+                    out.append(f"{path}: stored {stored[name]!r}, now {current[name]!r}")
+                continue
             if name not in stored:
                 out.append(f"{path}: not in the stored study (now {current[name]!r})")
             elif name not in current:
                 out.append(f"{path}: missing now (stored {stored[name]!r})")
             else:
-                out.extend(_differences(stored[name], current[name], f"{path}.", ignore))
+                out.extend(_differences(stored[name], current[name], f"{path}.", ignore, masks))
         return out
     if isinstance(stored, list) and isinstance(current, list) and len(stored) == len(current):
-        return [d for i, (a, b) in enumerate(zip(stored, current)) for d in _differences(a, b, f"{prefix}{i}.", ignore)]
+        return [d for i, (a, b) in enumerate(zip(stored, current))
+                for d in _differences(a, b, f"{prefix}{i}.", ignore, masks)]
     if _same(stored, current):
         return []
     return [f"{prefix.rstrip('.')}: stored {stored!r}, now {current!r}"]
@@ -538,6 +560,16 @@ def meta_differences(
     lists, NaN equals NaN); top-level keys in ``ignore`` are skipped.
     """
     return _differences(_normalise(dict(stored)), _normalise(dict(current)), "", ignore)
+
+
+def record_differences(first: Mapping[str, Any], second: Mapping[str, Any], *,
+                       ignore: tuple[str, ...] = WALL_TIME_FIELDS,
+                       masks: Mapping[str, re.Pattern[str]] = WALL_TIME_TEXT) -> list[str]:
+    """Every field (leaf by leaf: iteration logs, contacts, plans, belief numbers) in which two
+    records of the same trial differ, skipping ``ignore`` and masking the wall times quoted in
+    ``masks`` (default: :data:`WALL_TIME_FIELDS`, :data:`WALL_TIME_TEXT`); ``[]`` if they are
+    identical. Floats are compared exactly (NaN equals NaN)."""
+    return _differences(_normalise(dict(first)), _normalise(dict(second)), "", ignore, masks)
 
 
 def _synthetic_iteration(number: int, truth: FloatArray, mean: FloatArray, final: bool, success: bool,
@@ -590,7 +622,7 @@ def synthetic_record(trial: int, strategy: str, rng: np.random.Generator, *, max
     plan_times = [entry["plan_time_s"] for entry in log]
     epsilon = log[-1]["epsilon"] if success else math.nan
     return {
-        "trial": trial, "seed": 1000 + trial, "strategy": strategy, "object": "mug",
+        "trial": trial, "seed": 1000 + trial, "strategy": strategy, "object": "mug", "regime": "miscalibrated",
         "success": success, "iterations": attempts,
         "failure_reason": "" if success else ("single_attempt_failed" if cap == 1 else "max_iterations"),
         "epsilon": epsilon, "epsilon_nominal": 0.00692, "epsilon_min": 0.00346,
