@@ -1,15 +1,26 @@
-"""``sim_node``: the pybullet world as a ROS 2 node (DESIGN.md §4)."""
+"""``sim_node``: the pybullet world as a ROS 2 node (DESIGN.md §4).
+
+Time is lockstep: simulated time advances only while the sim executes something (a
+trajectory, a closing, the settle step of a set-up or a reset), as fast as the CPU allows;
+idle, the world is at rest and the node sleeps on its executor. While executing it
+publishes ``/clock`` and the joint states/contacts at rates of *sim* time; at the end of
+every job that moved time it publishes them once more, stamped with the job's end, before
+the reply. A subscriber that joins later gets the latest state, clock and depth frame
+once (publisher ``matched`` events), never a periodic stream. So a job's result is a
+function of the world and the request alone: the same set-up and the same trajectory
+give the same joint states and contacts, bit for bit.
+"""
 
 from __future__ import annotations
 
 import threading
-import time
 from concurrent.futures import Future
 from typing import Any
 
 import numpy as np
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from geometry_msgs.msg import PoseStamped
@@ -57,21 +68,35 @@ class SimNode(Node):  # type: ignore[misc]
         self.epsilon_nominal = float("nan")
         self.status = StatusReporter(self)
 
-        self._pub_clock = self.create_publisher(Clock, names.CLOCK, qos.CLOCK)
+        # Latest message of each stream, re-sent once to a subscriber that joins later.
+        self._latest: dict[str, Any] = {}
+        self._latest_lock = threading.Lock()
+
+        def publisher(msg_type: Any, topic: str, profile: Any) -> Any:
+            events = PublisherEventCallbacks(matched=lambda info: self._on_matched(topic, info))
+            return self.create_publisher(msg_type, topic, profile, event_callbacks=events)
+
+        self._pub_clock = publisher(Clock, names.CLOCK, qos.CLOCK)
         self._pub_description = self.create_publisher(String, names.ROBOT_DESCRIPTION, qos.LATCHED)
-        self._pub_joints = self.create_publisher(JointState, names.JOINT_STATES, qos.COMMANDS)
-        self._pub_depth = self.create_publisher(Image, names.DEPTH_IMAGE, qos.SENSOR)
-        self._pub_info = self.create_publisher(CameraInfo, names.DEPTH_CAMERA_INFO, qos.SENSOR)
-        self._pub_points = self.create_publisher(PointCloud2, names.DEPTH_POINTS, qos.SENSOR)
-        self._pub_contacts = self.create_publisher(ContactArray, names.HAND_CONTACTS, qos.COMMANDS)
+        self._pub_joints = publisher(JointState, names.JOINT_STATES, qos.COMMANDS)
+        self._pub_depth = publisher(Image, names.DEPTH_IMAGE, qos.SENSOR)
+        self._pub_info = publisher(CameraInfo, names.DEPTH_CAMERA_INFO, qos.SENSOR)
+        self._pub_points = publisher(PointCloud2, names.DEPTH_POINTS, qos.SENSOR)
+        self._pub_contacts = publisher(ContactArray, names.HAND_CONTACTS, qos.COMMANDS)
         self._pub_truth = self.create_publisher(PoseStamped, names.GROUND_TRUTH_OBJECT_POSE, qos.LATCHED)
+        self._streams = {names.CLOCK: self._pub_clock, names.JOINT_STATES: self._pub_joints,
+                            names.DEPTH_IMAGE: self._pub_depth, names.DEPTH_CAMERA_INFO: self._pub_info,
+                            names.DEPTH_POINTS: self._pub_points, names.HAND_CONTACTS: self._pub_contacts}
         self._pub_description.publish(String(data=robot.urdf_for_ros()))
 
-        self._last_clock_wall = 0.0
-        self._last_state_sim = -1.0
-        self._last_state_wall = 0.0
-        self._last_camera_wall = 0.0
+        self._last_clock_sim = -np.inf
+        self._last_state_sim = -np.inf
+        self._last_camera_sim = -np.inf
         self.sim.on_step = self._on_step
+        # The initial state and frame (the worker is not running yet: this thread owns the world).
+        self._publish_clock(self.sim)
+        self._publish_state(self.sim)
+        self._publish_camera(self.sim)
 
         commands = MutuallyExclusiveCallbackGroup()
         reentrant = ReentrantCallbackGroup()
@@ -89,7 +114,7 @@ class SimNode(Node):  # type: ignore[misc]
         self.create_service(Trigger, names.SIM_RESET_ROBOT, self._reset_robot, callback_group=reentrant)
         self._motion_lock = threading.Lock()
 
-        self.worker = SimWorker(self.sim, idle_real_time_factor=self.p_idle_rtf, on_idle=self._on_idle)
+        self.worker = SimWorker(self.sim, after_job=self._after_job)
         self.worker.start()
         self._publish_truth()
         self.status.ok("ready", object=obj.name, joints=robot.num_joints)
@@ -113,13 +138,15 @@ class SimNode(Node):  # type: ignore[misc]
                                    value_range=(0.001, 10.0), read_only=True)
         self.p_grasp_effort = declare(self, "grasp_effort", 1.5, "Finger motor torque limit when closing [N m]",
                                       value_range=(0.05, 3.0), read_only=True)
-        self.p_camera_rate = declare(self, "camera_rate", 1.0, "Depth frames per wall second when idle [Hz]",
-                                     value_range=(0.0, 30.0))
-        self.p_state_rate = declare(self, "joint_state_rate", 50.0, "Joint states per sim second [Hz]",
+        self.p_camera_rate = declare(self, "camera_rate", 0.0,
+                                     "Depth frames per sim second while executing [Hz]; 0 = one frame per "
+                                     "set-up only (and the latest to a new subscriber)", value_range=(0.0, 30.0))
+        self.p_state_rate = declare(self, "joint_state_rate", 50.0,
+                                    "Joint states and contacts per sim second while executing [Hz]",
                                     value_range=(1.0, 1000.0))
-        self.p_idle_rtf = declare(self, "idle_real_time_factor", 1.0,
-                                  "Sim speed when no motion runs (motions run as fast as the CPU allows)",
-                                  value_range=(0.1, 100.0), read_only=True)
+        self.p_clock_rate = declare(self, "clock_rate", 10.0,
+                                    "/clock messages per sim second while executing [Hz] (and one at the end "
+                                    "of every job that moved time)", value_range=(1.0, 1000.0))
         self.p_friction = declare(self, "grasp_friction", 0.5, "Friction coefficient of the grasp-quality metric",
                                   value_range=(0.01, 2.0))
 
@@ -128,38 +155,62 @@ class SimNode(Node):  # type: ignore[misc]
         return Header(stamp=cv.time_to_ros(self.sim.time if stamp is None else stamp), frame_id=frame)
 
     def _on_step(self, sim: HandSim) -> None:
+        """After every physics step of a job: streams at rates of sim time (deterministic counts)."""
         if not self.context.ok():  # shutting down: the world may still step once more
             return
-        wall = time.monotonic()
-        if wall - self._last_clock_wall >= 0.002:  # <= 500 Hz of /clock, whatever the sim speed
-            self._pub_clock.publish(Clock(clock=cv.time_to_ros(sim.time)))
-            self._last_clock_wall = wall
-        if sim.time - self._last_state_sim >= 1.0 / self.p_state_rate and wall - self._last_state_wall >= 0.005:
+        eps = 0.5 * sim.config.time_step
+        if sim.time - self._last_clock_sim >= 1.0 / self.p_clock_rate - eps:
+            self._publish_clock(sim)
+        if sim.time - self._last_state_sim >= 1.0 / self.p_state_rate - eps:
             self._publish_state(sim)
-            self._last_state_sim, self._last_state_wall = sim.time, wall
+        if self.p_camera_rate > 0 and sim.time - self._last_camera_sim >= 1.0 / self.p_camera_rate - eps:
+            self._publish_camera(sim)
+
+    def _after_job(self, sim: HandSim, time_before: float) -> None:
+        """After every job (worker thread, before its reply): if it moved time, the clock and
+        the state at its end, once."""
+        if not self.context.ok() or sim.time == time_before:
+            return
+        if self._last_clock_sim != sim.time:
+            self._publish_clock(sim)
+        if self._last_state_sim != sim.time:
+            self._publish_state(sim)
+
+    def _send(self, topic: str, msg: Any) -> None:
+        with self._latest_lock:
+            self._latest[topic] = msg
+        self._streams[topic].publish(msg)
+
+    def _on_matched(self, topic: str, info: Any) -> None:
+        """A new subscriber: hand it the latest message of the stream (the world is at rest)."""
+        if info.current_count_change <= 0:
+            return
+        with self._latest_lock:
+            msg = self._latest.get(topic)
+        if msg is not None:
+            self._streams[topic].publish(msg)
+
+    def _publish_clock(self, sim: HandSim) -> None:
+        self._send(names.CLOCK, Clock(clock=cv.time_to_ros(sim.time)))
+        self._last_clock_sim = sim.time
 
     def _publish_state(self, sim: HandSim) -> None:
         header = self._header()
-        self._pub_joints.publish(cv.joint_state_to_ros(
+        self._send(names.JOINT_STATES, cv.joint_state_to_ros(
             self.robot.joint_names, sim.joint_positions, sim.joint_velocities, sim.measured_torque, header))
         observation = TactileObservation(tuple(sim.sensed_contacts()), self.robot.hand_links, sim.time)
-        self._pub_contacts.publish(cv.contacts_to_ros(observation, header))
-
-    def _on_idle(self, sim: HandSim) -> None:
-        if not self.context.ok():
-            return
-        wall = time.monotonic()
-        if self.p_camera_rate > 0 and wall - self._last_camera_wall >= 1.0 / self.p_camera_rate:
-            self._publish_camera(sim)
-            self._last_camera_wall = wall
+        self._send(names.HAND_CONTACTS, cv.contacts_to_ros(observation, header))
+        self._last_state_sim = sim.time
 
     def _publish_camera(self, sim: HandSim) -> None:
         depth = sim.render_depth()
         header = self._header(names.CAMERA_OPTICAL_FRAME)
         camera = sim.config.camera
-        self._pub_depth.publish(cv.depth_image_to_ros(depth, header))
-        self._pub_info.publish(cv.camera_info_to_ros(camera.width, camera.height, camera.intrinsic_matrix(), header))
-        self._pub_points.publish(cv.points_to_ros(sim.depth_points(depth), header))
+        self._send(names.DEPTH_IMAGE, cv.depth_image_to_ros(depth, header))
+        self._send(names.DEPTH_CAMERA_INFO,
+                   cv.camera_info_to_ros(camera.width, camera.height, camera.intrinsic_matrix(), header))
+        self._send(names.DEPTH_POINTS, cv.points_to_ros(sim.depth_points(depth), header))
+        self._last_camera_sim = sim.time
 
     def _publish_truth(self) -> None:
         self._pub_truth.publish(cv.pose_stamped_to_ros(self.sim.object_pose, self._header()))
@@ -339,8 +390,12 @@ class SimNode(Node):  # type: ignore[misc]
         return response
 
     def _reset_robot(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        def reset(sim: HandSim) -> None:
+            sim.reset_robot(self.robot.home)
+            sim.step()  # settle step: the reset is stamped after everything before it
+
         with self._motion_lock:
-            self._run_job(lambda sim: sim.reset_robot(self.robot.home))
+            self._run_job(reset)
         response.success, response.message = True, "robot reset to home"
         return response
 

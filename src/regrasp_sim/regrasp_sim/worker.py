@@ -1,7 +1,12 @@
-"""The thread that owns the pybullet world: runs queued jobs, else steps in real time.
+"""The thread that owns the pybullet world: runs queued jobs, one at a time, and nothing else.
 
 pybullet clients are not thread-safe, so every call into ``HandSim`` happens here.
 ROS callbacks submit closures with ``submit()`` and wait on the returned Future.
+
+Simulated time is lockstep: the world steps only inside a job (a trajectory, a closing, a
+set-up's settle step), so with no job queued the thread sleeps on the queue and neither
+physics nor ``/clock`` moves. What a job does to the world is a function of the world and
+the job alone, never of wall time or CPU speed.
 """
 
 from __future__ import annotations
@@ -9,7 +14,6 @@ from __future__ import annotations
 import logging
 import queue
 import threading
-import time
 from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any, TypeVar
@@ -21,15 +25,17 @@ _log = logging.getLogger(__name__)
 
 
 class SimWorker:
-    def __init__(self, sim: HandSim, *, idle_real_time_factor: float = 1.0,
-                 on_idle: Callable[[HandSim], None] | None = None) -> None:
+    def __init__(self, sim: HandSim, *, after_job: Callable[[HandSim, float], None] | None = None) -> None:
+        """``after_job(sim, time_before)`` runs on this thread after every job (also a failed
+        one) and before its Future is resolved, with the sim time [s] the job started at: the
+        node publishes the new state there."""
         self.sim = sim
-        self.idle_real_time_factor = idle_real_time_factor
-        self._on_idle = on_idle
+        self._after_job = after_job
         self._jobs: queue.Queue[tuple[Callable[[HandSim], Any], Future[Any]] | None] = queue.Queue()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="sim-worker", daemon=True)
         self.busy = False
+        self.jobs_done = 0
 
     def start(self) -> None:
         self._thread.start()
@@ -45,40 +51,31 @@ class SimWorker:
         self._thread.join(timeout=5.0)
 
     def _run(self) -> None:
-        last = time.monotonic()
         while not self._stop.is_set():
-            try:
-                item = self._jobs.get(timeout=1.0 / 120.0)
-            except queue.Empty:
-                item = None
-            if item is not None:
-                job, future = item
-                if future.set_running_or_notify_cancel():
-                    self.busy = True
-                    try:
-                        future.set_result(job(self.sim))
-                    except BaseException as exc:  # the caller gets every failure
-                        future.set_exception(exc)
-                    finally:
-                        self.busy = False
-                last = time.monotonic()
+            item = self._jobs.get()  # blocks: an idle world is at rest
+            if item is None:
+                break
+            job, future = item
+            if not future.set_running_or_notify_cancel():
                 continue
-            # Idle: keep physics and /clock moving at real-time pace (times the factor), so
-            # nodes that wait on sim time do not time out in a racing clock.
-            now = time.monotonic()
-            steps = int((now - last) * self.idle_real_time_factor / self.sim.config.time_step)
-            if steps > 0:
+            self.busy = True
+            before = self.sim.time
+            result: Any = None
+            error: BaseException | None = None
+            try:
+                result = job(self.sim)
+            except BaseException as exc:  # the caller gets every failure
+                error = exc
+            # The new state goes out before the reply, so a client that has the reply can
+            # find the state stamped with the job's end.
+            if self._after_job is not None and not self._stop.is_set():
                 try:
-                    self.sim.step(min(steps, 240))
-                except Exception:  # a publisher failing at shutdown must not kill the thread loudly
-                    if self._stop.is_set():
-                        break
-                    _log.exception("idle step failed")
-                last += steps * self.sim.config.time_step / self.idle_real_time_factor
-                if now - last > 1.0:
-                    last = now
-            if self._on_idle is not None:
-                try:
-                    self._on_idle(self.sim)
-                except Exception:  # an idle publisher must not kill the world
-                    _log.exception("idle callback failed")
+                    self._after_job(self.sim, before)
+                except Exception:  # a publisher failing (e.g. at shutdown) must not kill the world
+                    _log.exception("after-job callback failed")
+            self.busy = False
+            self.jobs_done += 1
+            if error is not None:
+                future.set_exception(error)
+            else:
+                future.set_result(result)

@@ -1,4 +1,4 @@
-"""sim_node in-process with rclpy executors: topics, guarded moves, bad input.
+"""sim_node in-process with rclpy executors: topics, guarded moves, bad input, lockstep time.
 
 Follows rclpy's test_executor.py pattern: a per-test Context and MultiThreadedExecutor,
 a client node, spin in a thread, deadlines on every wait.
@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.action import ActionClient
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -27,7 +28,7 @@ from regrasp_common.core.object_model import load_object
 from regrasp_common.core.se3 import Pose
 from regrasp_common.core.trajectory import time_parameterize
 from regrasp_interfaces.action import CloseHand, ExecuteTrajectory
-from regrasp_interfaces.msg import Contact
+from regrasp_interfaces.msg import Contact, ContactArray
 from regrasp_interfaces.srv import SetupTrial
 from regrasp_sim.core.camera import CameraConfig
 from regrasp_sim.node import SimNode
@@ -57,9 +58,20 @@ def _setup(h: Harness, x: float, y: float, yaw: float = 0.0) -> Pose:
     return cv.pose_from_ros(response.object_pose)
 
 
+def _ns(msg: object) -> int:
+    stamp = msg.clock if isinstance(msg, Clock) else msg.header.stamp  # type: ignore[attr-defined]
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _sim_now_ns(h: Harness) -> int:
+    stamp = cv.time_to_ros(h.sim.sim.time)
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
 def _current_q(h: Harness, joint_states: list[JointState]) -> np.ndarray:
-    count = len(joint_states)
-    h.wait_for(lambda: len(joint_states) > count + 1, what="fresh joint states")
+    """q of the joint state stamped with the sim's current time (published at the last job's end)."""
+    now = _sim_now_ns(h)
+    h.wait_for(lambda: joint_states and _ns(joint_states[-1]) >= now, what="the joint state of the last job's end")
     return cv.joint_positions_from_ros(joint_states[-1], h.sim.robot.joint_names)
 
 
@@ -77,7 +89,9 @@ def test_description_joint_states_and_cloud(harness: Harness) -> None:
     joints = h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
     clouds = h.watch(names.DEPTH_POINTS, PointCloud2, qos.SENSOR)
     truth = _setup(h, 0.6, 0.08)
-    h.wait_for(lambda: description and len(joints) > 2 and clouds, what="description, joint states and a cloud")
+    now = _sim_now_ns(h)
+    h.wait_for(lambda: description and joints and _ns(joints[-1]) >= now and clouds and _ns(clouds[-1]) >= now,
+               what="description, and a joint state and a cloud of the set-up")
     root = ET.fromstring(description[-1].data)
     revolute = [j.get("name") for j in root.findall("joint") if j.get("type") == "revolute"]
     assert len(revolute) == 21
@@ -150,8 +164,8 @@ def test_bad_trajectory_is_rejected_and_the_robot_does_not_move(harness: Harness
     joints = h.messages.get(names.JOINT_STATES) or h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
     statuses = h.watch(names.status_topic(names.SIM_NODE), DiagnosticArray, qos.LATCHED)
     _setup(h, 0.6, 0.3)  # robot home, at rest, nothing in the hand
-    time.sleep(0.5)
     before = _current_q(h, joints)
+    time_before = h.sim.sim.time
     robot = h.sim.robot
     cases = {
         "unknown joints": JointTrajectory(joint_names=["elbow"], points=[JointTrajectoryPoint(positions=[0.0])]),
@@ -178,6 +192,7 @@ def test_bad_trajectory_is_rejected_and_the_robot_does_not_move(harness: Harness
                            for msg in statuses for s in msg.status), what="an error on /sim/status")
     after = _current_q(h, joints)
     assert np.allclose(before, after, atol=1e-3)
+    assert h.sim.sim.time == time_before  # nothing executed: simulated time did not move
 
 
 def test_each_setup_is_stamped_after_everything_published_before_it(harness: Harness) -> None:
@@ -188,16 +203,105 @@ def test_each_setup_is_stamped_after_everything_published_before_it(harness: Har
     h = harness
     joints = h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
     clouds = h.watch(names.DEPTH_POINTS, PointCloud2, qos.SENSOR)
+    clocks = h.watch(names.CLOCK, Clock, qos.CLOCK)
     truths = h.watch(names.GROUND_TRUTH_OBJECT_POSE, PoseStamped, qos.LATCHED)
-
-    def ns(msg) -> int:
-        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    h.wait_for(lambda: joints and clouds and clocks and truths, what="the latest state, frame, clock and truth")
 
     for attempt in range(5):
-        count = len(joints)
-        h.wait_for(lambda: len(joints) > count, what="an idle joint state")
-        before = max([ns(m) for m in joints] + [ns(m) for m in clouds])
+        before = max(_ns(m) for m in [*joints, *clouds, *clocks, *truths])
         seen = len(truths)
         _setup(h, 0.6, 0.02 * attempt)
         h.wait_for(lambda: len(truths) > seen, what="the set-up's ground truth")
-        assert ns(truths[-1]) > before, (attempt, ns(truths[-1]), before)
+        stamp = _ns(truths[-1])
+        assert stamp > before, (attempt, stamp, before)
+        # ... and the set-up publishes its own cloud, joint state and clock, with that stamp.
+        h.wait_for(lambda: _ns(clouds[-1]) == stamp and _ns(joints[-1]) == stamp and _ns(clocks[-1]) == stamp,
+                   what="the set-up's cloud, joint state and clock")
+
+
+# -- lockstep time ----------------------------------------------------------------------
+
+def _hand_wave(h: Harness, start: np.ndarray, duration: float) -> JointTrajectory:
+    """An unguarded move of the fingers and the wrist, out and back, lasting ``duration`` [s]."""
+    robot = h.sim.robot
+    out = start.copy()
+    out[6] += 0.3
+    out[7:] = np.clip(start[7:] + 0.4, robot.lower_limits[7:], robot.upper_limits[7:])
+    points = [JointTrajectoryPoint(positions=list(q), time_from_start=cv.duration_to_ros(t))
+              for q, t in ((out, duration / 2), (start, duration))]
+    return JointTrajectory(joint_names=list(robot.joint_names), points=points)
+
+
+def test_idle_sim_publishes_nothing_and_time_advances_by_the_executed_duration(harness: Harness) -> None:
+    h = harness
+    clocks = h.watch(names.CLOCK, Clock, qos.CLOCK)
+    joints = h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+    _setup(h, 0.6, 0.1)
+    start = _current_q(h, joints)
+    now = _sim_now_ns(h)
+    h.wait_for(lambda: clocks and _ns(clocks[-1]) == now, what="the set-up's clock")
+    # Idle: no clock, no joint states, however long we look.
+    idle_clocks, idle_joints = len(clocks), len(joints)
+    time.sleep(1.0)
+    assert len(clocks) == idle_clocks and len(joints) == idle_joints
+
+    t0 = h.sim.sim.time
+    duration = 0.5
+    result = _execute(h, _hand_wave(h, start, duration), guarded=False)
+    assert result.outcome == ExecuteTrajectory.Result.OUTCOME_COMPLETED, result.message
+    dt = h.sim.sim.config.time_step
+    settle = 0.25  # ExecutionOptions.settle_time: the final point is held this long
+    elapsed = h.sim.sim.time - t0
+    assert abs(elapsed - (duration + settle)) <= dt + 1e-9, elapsed
+    # The clock ends exactly at the job's end, with the last joint state and the result's stamp.
+    end = _sim_now_ns(h)
+    assert _ns(result.stop_state) == end
+    h.wait_for(lambda: _ns(clocks[-1]) == end and _ns(joints[-1]) == end, what="the clock and state at the end")
+    during = [_ns(c) for c in clocks[idle_clocks:]]
+    assert during == sorted(during) and len(during) >= 2
+    # ... and then nothing again.
+    after_clocks, after_joints = len(clocks), len(joints)
+    time.sleep(0.5)
+    assert len(clocks) == after_clocks and len(joints) == after_joints
+
+
+def test_the_same_setup_and_trajectory_give_bit_identical_states_and_contacts(harness: Harness) -> None:
+    h = harness
+    joints = h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+    contacts = h.watch(names.HAND_CONTACTS, ContactArray, qos.COMMANDS)
+    obj = load_object("mug")
+    assert obj.grasp is not None
+    kin = Kinematics(h.sim.robot)
+
+    def run() -> tuple[ExecuteTrajectory.Result, list[JointState], list[ContactArray]]:
+        truth = _setup(h, 0.6, 0.0)
+        start = _current_q(h, joints)
+        first_joint, first_contact = len(joints), len(contacts)
+        believed = Pose(truth.position - truth.rotation.apply([0.03, 0.0, 0.0]), truth.quaternion)
+        waypoints = straight_approach(kin, start, believed, obj.grasp, rng=np.random.default_rng(0))
+        trajectory = time_parameterize(waypoints, joint_names=h.sim.robot.joint_names,
+                                       velocity_limits=h.sim.robot.velocity_limits, speed_scale=0.4)
+        result = _execute(h, cv.trajectory_to_ros(trajectory))
+        end = _sim_now_ns(h)
+        h.wait_for(lambda: _ns(joints[-1]) == end and _ns(contacts[-1]) == end, what="the state at the end")
+        return result, joints[first_joint:], contacts[first_contact:]
+
+    first, second = run(), run()
+    result_a, joints_a, contacts_a = first
+    result_b, joints_b, contacts_b = second
+    assert result_a.outcome == ExecuteTrajectory.Result.OUTCOME_CONTACT, result_a.message
+    assert result_a.outcome == result_b.outcome and result_a.fraction_executed == result_b.fraction_executed
+    assert len(joints_a) == len(joints_b) > 10
+
+    def stream(states: list[JointState]) -> np.ndarray:
+        return np.array([list(m.position) + list(m.velocity) + list(m.effort) for m in states])
+
+    assert np.array_equal(stream(joints_a), stream(joints_b))  # bit for bit, not allclose
+    assert np.array_equal(np.array(result_a.stop_state.position), np.array(result_b.stop_state.position))
+
+    def felt(arrays: list[ContactArray]) -> list[tuple[object, ...]]:
+        return [(c.link_name, c.position.x, c.position.y, c.position.z, c.torque_residual, c.source)
+                for msg in arrays for c in msg.contacts]
+
+    assert felt(contacts_a) == felt(contacts_b) and felt([result_a.contacts]) == felt([result_b.contacts])
+    assert felt([result_a.contacts])
