@@ -254,6 +254,8 @@ class Episode:
         self.started = time.monotonic()
         self.truth: Pose | None = None
         self.belief_stamp: Any = None
+        self.state_stamp: Any = None
+        """Sim time at the end of the sim's last job (lockstep: its final /joint_states has this stamp)."""
         self.plan: PlanGrasp.Result | None = None
         self.approach_path: Any = None
         self._pending: _Pending | None = None
@@ -406,6 +408,7 @@ class Episode:
     def _sense(self) -> None:
         self.enter("SENSE", "fitting the object to the depth cloud")
         stamp = self.node.latest(names.GROUND_TRUTH_OBJECT_POSE).header.stamp
+        self.state_stamp = stamp
         request = SamplePoses.Request(num_fits=self.node.p_num_fits, seed=self.spec.seed % (2**62) or 1,
                                       min_cloud_stamp=stamp)
 
@@ -442,12 +445,15 @@ class Episode:
         self.iteration += 1
         self.record.iteration_log.append(IterationRecord(iteration=self.iteration))
         self.enter("PLAN", "waiting for the belief")
-        # The plan starts from /joint_states: take one published after the last motion ended
-        # (a stale one made the sim reject an approach 0.072 rad off, study trial 45).
-        states_needed = self.node.count(names.JOINT_STATES) + 2
+        # The plan starts from /joint_states: take the one the sim published at the end of its
+        # last job (lockstep: stamped with that job's end; a stale one made the sim reject an
+        # approach 0.072 rad off, study trial 45).
         self.wait_for("belief estimate and a fresh joint state",
-                      lambda: self._belief_current() and self.node.count(names.JOINT_STATES) >= states_needed,
+                      lambda: self._belief_current() and self._state_current(),
                       time.monotonic() + self.node.p_timeout_belief, self._plan)
+
+    def _state_current(self) -> bool:
+        return self.state_stamp is None or _stamp_at_least(self.node.latest(names.JOINT_STATES), self.state_stamp)
 
     @property
     def current(self) -> IterationRecord:
@@ -501,6 +507,7 @@ class Episode:
         goal = ExecuteTrajectory.Goal(trajectory=self.plan.approach, guarded=True)
 
         def done(result: ExecuteTrajectory.Result) -> None:
+            self.state_stamp = result.stop_state.header.stamp
             it = self.current
             outcome = _OUTCOMES.get(result.outcome, f"unknown({result.outcome})")
             it.approach_outcome = outcome
@@ -527,6 +534,7 @@ class Episode:
         goal = CloseHand.Goal(target=target)
 
         def done(result: CloseHand.Result) -> None:
+            self.state_stamp = result.final_state.header.stamp
             it = self.current
             quality = result.quality
             it.grasp_closed = result.success
@@ -574,7 +582,9 @@ class Episode:
 
         def opened(result: CloseHand.Result) -> None:
             self._fail_unless(result.success, f"open hand: {result.message}")
-            self._plan_retreat()
+            self.state_stamp = result.final_state.header.stamp
+            self.wait_for("the joint state after opening", self._state_current,
+                          time.monotonic() + self.node.p_timeout_belief, self._plan_retreat)
 
         self.send_goal("open hand", self.node.a_close, goal, self.node.p_timeout_motion, opened)
 
@@ -590,6 +600,7 @@ class Episode:
             self.send_goal("execute retreat", self.node.a_execute, goal, self.node.p_timeout_motion, executed)
 
         def executed(result: ExecuteTrajectory.Result) -> None:
+            self.state_stamp = result.stop_state.header.stamp
             if result.outcome != ExecuteTrajectory.Result.OUTCOME_COMPLETED:
                 self._reset_robot(f"retreat {_OUTCOMES.get(result.outcome)}: {result.message}")
                 return
@@ -603,12 +614,20 @@ class Episode:
         (recorded, so a study can count how often it happened)."""
         self.node.get_logger().warning(f"{why}; resetting the robot home")
         self.current.retreat = f"reset ({why})"
+        after = self.state_stamp  # the end of the sim's last job (the open or the retreat)
 
         def done(response: Trigger.Response) -> None:
             self._fail_unless(response.success, f"reset robot: {response.message}")
-            self._begin_iteration()
+            # The reset's settle step publishes one joint state, stamped after that job's end.
+            self.wait_for("the joint state after the reset",
+                          lambda: _stamp_newer(self.node.latest(names.JOINT_STATES), after),
+                          time.monotonic() + self.node.p_timeout_belief, self._after_reset)
 
         self.call("sim/reset_robot", self.node.c_reset_robot, Trigger.Request(), self.node.p_timeout_setup, done)
+
+    def _after_reset(self) -> None:
+        self.state_stamp = self.node.latest(names.JOINT_STATES).header.stamp
+        self._begin_iteration()
 
 
 _ROBOT = build_robot_model()
@@ -654,6 +673,12 @@ def _stamp_at_least(msg: Any, stamp: Any) -> bool:
         return False
     have = msg.header.stamp
     return (have.sec, have.nanosec) >= (stamp.sec, stamp.nanosec)
+
+
+def _stamp_newer(msg: Any, stamp: Any) -> bool:
+    if msg is None:
+        return False
+    return stamp is None or (msg.header.stamp.sec, msg.header.stamp.nanosec) > (stamp.sec, stamp.nanosec)
 
 
 def _json_default(value: Any) -> Any:

@@ -42,12 +42,16 @@ def scripted_grasp(client: GraphClient, *, object_name: str, seed: int) -> dict[
     request = SetupTrial.Request(object_name=object_name, object_pose=cv.pose_to_ros(pose),
                                  depth_noise_std=0.001, seed=seed, free_object=False)
     t0 = time.monotonic()
+    before = _stamp(client.latest(names.JOINT_STATES, timeout=20.0))
     setup = client.call(SetupTrial, names.SIM_SETUP_TRIAL, request, timeout=120.0)
     if not setup.success:
         raise RuntimeError(f"setup_trial failed: {setup.message}")
     true_pose = cv.pose_from_ros(setup.object_pose)
-    count = client.count(names.JOINT_STATES)
-    state = client.latest(names.JOINT_STATES, newer_than=count, timeout=10.0)
+    # Lockstep sim: the set-up's settle step publishes one joint state, newer than any before.
+    state = client.latest(names.JOINT_STATES, timeout=10.0)
+    while _stamp(state) <= before and time.monotonic() < t0 + 30.0:
+        time.sleep(0.02)
+        state = client.latest(names.JOINT_STATES, timeout=10.0)
     start = cv.joint_positions_from_ros(state, robot.joint_names)
     waypoints = straight_approach(kin, start, true_pose, obj.grasp, rng=rng)
     approach = time_parameterize(waypoints, joint_names=robot.joint_names,
@@ -70,3 +74,7 @@ def scripted_grasp(client: GraphClient, *, object_name: str, seed: int) -> dict[
                        epsilon_nominal=closed.quality.epsilon_nominal)
     summary["wall_time_s"] = time.monotonic() - t0
     return summary
+
+
+def _stamp(msg: JointState) -> tuple[int, int]:
+    return (msg.header.stamp.sec, msg.header.stamp.nanosec)

@@ -69,7 +69,7 @@ class PerceptionNode(Node):  # type: ignore[misc]
         self._cloud_ready = threading.Condition()
         self._cloud: PointCloud2 | None = None
         self._camera: _Camera | None = None
-        self._rng = np.random.default_rng()
+        self._rng = np.random.default_rng(0)  # seed-0 requests continue this stream (reproducible per run)
         self._model_config = ModelConfig(voxel_size=self.p_voxel_size, angle_bins=self.p_angle_bins,
                                          max_bucket=self.p_max_bucket, drop_bottom=self.p_values["upright_prior"])
         self._extrinsic = extrinsic_from_params(self.p_camera_xyz, self.p_camera_quat)
@@ -203,7 +203,7 @@ class PerceptionNode(Node):  # type: ignore[misc]
                     raise InvalidInputError(
                         f"no depth cloud stamped at or after {min_stamp:.3f} s within {timeout:.1f} s "
                         f"(latest: {cv.time_from_ros(cloud.header.stamp):.3f} s)")
-                self._cloud_ready.wait(min(remaining, 0.1))
+                self._cloud_ready.wait(remaining)  # woken by each new cloud; steady-clock deadline
 
     # -- the service --------------------------------------------------------------------
     def _sample(self, request: SamplePoses.Request, response: SamplePoses.Response) -> SamplePoses.Response:

@@ -45,8 +45,6 @@ from regrasp_planner.core.belief import PlanningBelief, covariance_from_hypothes
 from regrasp_planner.core.config import STRATEGY_MODES, PlannerConfig
 from regrasp_planner.core.planner import GraspPlanner, PlanResult, joined
 
-_WAIT_STEP = 0.02  # [s] wall, polling for a fresh belief
-
 
 class PlannerNode(Node):  # type: ignore[misc]
     def __init__(self, **kwargs: Any) -> None:
@@ -59,6 +57,9 @@ class PlannerNode(Node):  # type: ignore[misc]
         self.planner = GraspPlanner(self.kinematics, load_object(self.p_object), config=self.config)
         self._plan_lock = threading.Lock()
         self._belief_lock = threading.Lock()
+        self._belief_changed = threading.Condition(self._belief_lock)
+        """Notified on every hypotheses/estimate message: ``_belief`` waits on it, never polls."""
+        self.context.on_shutdown(self._wake_belief_waiters)
         self._hypotheses: list[Pose] | None = None
         self._hypotheses_stamp = -1.0
         self._covariance: np.ndarray | None = None
@@ -168,12 +169,14 @@ class PlannerNode(Node):  # type: ignore[misc]
         except InvalidInputError as exc:
             with self._belief_lock:
                 self._rejected = str(exc)
+                self._belief_changed.notify_all()
             self.status.error(f"rejected {names.BELIEF_HYPOTHESES}: {exc}")
             return
         with self._belief_lock:
             self._hypotheses = poses
             self._hypotheses_stamp = stamp
             self._rejected = None
+            self._belief_changed.notify_all()
         self.status.ok(f"belief: {len(poses)} hypotheses", hypotheses=len(poses), belief_stamp=stamp)
 
     def _on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
@@ -187,24 +190,34 @@ class PlannerNode(Node):  # type: ignore[misc]
             return
         with self._belief_lock:
             self._covariance = diagonal
+            self._belief_changed.notify_all()
+
+    def _wake_belief_waiters(self) -> None:
+        with self._belief_changed:
+            self._belief_changed.notify_all()
 
     def _belief(self, min_stamp: float, deadline: float) -> PlanningBelief:
-        """The latest belief (stamped >= ``min_stamp`` if > 0), waiting until ``deadline`` (wall)."""
-        while True:
-            with self._belief_lock:
+        """The latest belief (stamped >= ``min_stamp`` if > 0), waiting until ``deadline`` (steady clock).
+
+        Event-driven: the wait sleeps on ``_belief_changed`` (notified by the subscriptions);
+        the deadline is a failure limit only.
+        """
+        with self._belief_changed:
+            while True:
                 hypotheses, stamp = self._hypotheses, self._hypotheses_stamp
                 covariance, rejected = self._covariance, self._rejected
-            fresh = hypotheses is not None and (min_stamp <= 0 or stamp >= min_stamp)
-            if fresh and rejected is None:
-                break
-            if time.monotonic() > deadline or not self.context.ok():
-                if rejected is not None:
-                    raise InvalidInputError(f"the latest {names.BELIEF_HYPOTHESES} was invalid: {rejected}")
-                if hypotheses is None:
-                    raise InvalidInputError(f"no belief yet (nothing on {names.BELIEF_HYPOTHESES})")
-                raise InvalidInputError(f"time budget exceeded waiting for hypotheses stamped >= {min_stamp:.3f} s "
-                                        f"(latest {stamp:.3f} s)")
-            time.sleep(_WAIT_STEP)
+                fresh = hypotheses is not None and (min_stamp <= 0 or stamp >= min_stamp)
+                if fresh and rejected is None:
+                    break
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or not self.context.ok():
+                    if rejected is not None:
+                        raise InvalidInputError(f"the latest {names.BELIEF_HYPOTHESES} was invalid: {rejected}")
+                    if hypotheses is None:
+                        raise InvalidInputError(f"no belief yet (nothing on {names.BELIEF_HYPOTHESES})")
+                    raise InvalidInputError(f"time budget exceeded waiting for hypotheses stamped >= "
+                                            f"{min_stamp:.3f} s (latest {stamp:.3f} s)")
+                self._belief_changed.wait(remaining)
         assert hypotheses is not None
         if covariance is None:
             covariance = covariance_from_hypotheses(hypotheses)

@@ -582,12 +582,15 @@ class GraspPlanner:
         """Random shortcuts, each accepted only if collision-free and not costlier under ``mode``.
 
         Candidates are drawn and evaluated in batches; per batch, non-overlapping winners are
-        applied, largest saving first.
+        applied, largest saving first. All ``smoothing_iterations`` are always drawn: the
+        deadline is a failure limit (``BudgetExceeded``), never a cut-off that would return a
+        less smoothed path on a slower CPU.
         """
         current = np.asarray(path, dtype=np.float64)
         edge_cost = self.edge_costs_between(current[:-1], current[1:], belief, mode)
         remaining = self.config.smoothing_iterations
-        while remaining > 0 and current.shape[0] >= 3 and time.monotonic() <= deadline:
+        while remaining > 0 and current.shape[0] >= 3:
+            self._check_time(deadline, "smoothing")
             batch = min(remaining, 15)
             remaining -= batch
             n = current.shape[0]
