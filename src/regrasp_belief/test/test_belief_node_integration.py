@@ -86,8 +86,9 @@ def test_guarded_contact_moves_the_estimate_toward_the_truth(harness: Harness) -
     assert len(hypotheses[-1].poses) == 5 and len(particles[-1].poses) == 1000 and markers
     prior = np.linalg.norm(cv.pose_from_ros(estimates[-1].pose.pose).position - truth.position)
 
-    count = len(joints)
-    h.wait_for(lambda: len(joints) > count + 1, what="joint states")
+    # Lockstep sim: idle it publishes nothing; the set-up's state is stamped with the sim's time.
+    now = _stamp_ns(cv.time_to_ros(h.sim.sim.time))
+    h.wait_for(lambda: joints and _stamp_ns(joints[-1].header.stamp) >= now, what="the set-up's joint state")
     q = cv.joint_positions_from_ros(joints[-1], h.sim.robot.joint_names)
     kin = Kinematics(h.sim.robot)
     waypoints = straight_approach(kin, q, cv.pose_with_covariance_from_ros(estimates[-1])[0],

@@ -41,6 +41,7 @@ BENCH_PARTS: dict[str, str] = {
     "belief": "regrasp_belief.bench",
     "planner": "regrasp_planner.bench",
     "grasp": "regrasp_sim.bench",
+    "graph": "regrasp_bringup.bench_graph",
 }
 """``regrasp bench <part>`` → the module that measures it. Each module exposes
 ``REQUIRED_KEYS: tuple[str, ...]`` (figures that must be finite and positive) and

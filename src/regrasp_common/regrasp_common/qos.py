@@ -10,5 +10,10 @@ COMMANDS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=Rel
 """Commands and state streams that must not drop: trajectories, joint states, contacts."""
 SENSOR = qos_profile_sensor_data
 """Best-effort camera streams; a RELIABLE subscriber would not match them."""
+FRAMES = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""The lockstep sim's depth streams: one frame per set-up, so it must not be dropped (a
+best-effort ~1 MB cloud is, on a loaded machine) and a late subscriber gets the latest.
+``SENSOR`` subscribers match it too (best effort to them); perception subscribes with both."""
 CLOCK = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
 """/clock as rclpy's time source subscribes it (best effort)."""

@@ -80,9 +80,12 @@ class PerceptionNode(Node):  # type: ignore[misc]
         self._pub_samples = self.create_publisher(PoseArray, names.POSE_SAMPLES, qos.LATCHED)
         self._pub_scores = self.create_publisher(Float64MultiArray, names.POSE_SAMPLE_SCORES, qos.LATCHED)
         sensors = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(PointCloud2, names.DEPTH_POINTS, self._on_cloud, qos.SENSOR, callback_group=sensors)
-        self.create_subscription(CameraInfo, names.DEPTH_CAMERA_INFO, self._on_camera_info, qos.SENSOR,
-                                 callback_group=sensors)
+        # Reliable + latched matches the lockstep sim's one frame per set-up (never dropped);
+        # best effort matches any camera driver. The sim's frame arrives on both: kept once.
+        for profile in (qos.FRAMES, qos.SENSOR):
+            self.create_subscription(PointCloud2, names.DEPTH_POINTS, self._on_cloud, profile, callback_group=sensors)
+            self.create_subscription(CameraInfo, names.DEPTH_CAMERA_INFO, self._on_camera_info, profile,
+                                     callback_group=sensors)
         self.create_service(SamplePoses, names.PERCEPTION_SAMPLE, self._sample,
                             callback_group=MutuallyExclusiveCallbackGroup())
         self.status.ok("ready", object=self._template.name, surflets=self._template.points.shape[0],

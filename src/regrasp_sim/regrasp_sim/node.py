@@ -79,9 +79,9 @@ class SimNode(Node):  # type: ignore[misc]
         self._pub_clock = publisher(Clock, names.CLOCK, qos.CLOCK)
         self._pub_description = self.create_publisher(String, names.ROBOT_DESCRIPTION, qos.LATCHED)
         self._pub_joints = publisher(JointState, names.JOINT_STATES, qos.COMMANDS)
-        self._pub_depth = publisher(Image, names.DEPTH_IMAGE, qos.SENSOR)
-        self._pub_info = publisher(CameraInfo, names.DEPTH_CAMERA_INFO, qos.SENSOR)
-        self._pub_points = publisher(PointCloud2, names.DEPTH_POINTS, qos.SENSOR)
+        self._pub_depth = publisher(Image, names.DEPTH_IMAGE, qos.FRAMES)
+        self._pub_info = publisher(CameraInfo, names.DEPTH_CAMERA_INFO, qos.FRAMES)
+        self._pub_points = publisher(PointCloud2, names.DEPTH_POINTS, qos.FRAMES)
         self._pub_contacts = publisher(ContactArray, names.HAND_CONTACTS, qos.COMMANDS)
         self._pub_truth = self.create_publisher(PoseStamped, names.GROUND_TRUTH_OBJECT_POSE, qos.LATCHED)
         self._streams = {names.CLOCK: self._pub_clock, names.JOINT_STATES: self._pub_joints,
@@ -364,6 +364,7 @@ class SimNode(Node):  # type: ignore[misc]
             return response
 
         def setup(sim: HandSim) -> Pose:
+            sim.rebuild(with_object=False)  # lockstep determinism: a fresh world, whatever ran before (issue #12)
             sim.object_model = obj
             sim.depth_noise_std = request.depth_noise_std
             sim.rng = np.random.default_rng(request.seed)

@@ -157,3 +157,42 @@ def test_pregrasp_wrist_is_above_the_object(world: HandSim) -> None:
     ik = solve_pregrasp(Kinematics(world.robot), truth, world.object_model.grasp,
                         rng=np.random.default_rng(0))
     assert ik.success
+
+
+def test_a_rebuilt_world_repeats_a_fresh_one_bit_for_bit(robot) -> None:
+    """Lockstep determinism: set-up (rebuild + place + nominal epsilon + settle step) and the
+    same guarded approach give identical results in a fresh world and after another trial."""
+    kin = Kinematics(robot)
+    pose = Pose(np.array([0.61, 0.03, 0.0]), Rotation.from_euler("z", 0.8).as_quat())
+
+    def setup(sim: HandSim) -> float:
+        sim.rebuild(with_object=False)
+        sim.reset_robot(robot.home)
+        sim.place_object(Pose(pose.position + [0, 0, sim.object_model.rest_z], pose.quaternion))
+        epsilon = nominal_grasp_quality(sim, kin, mu=0.5).epsilon
+        sim.step()
+        return epsilon
+
+    def attempt(sim: HandSim) -> tuple[float, object]:
+        epsilon = setup(sim)
+        truth = sim.true_object_pose()
+        believed = Pose(truth.position - truth.rotation.apply([0.03, 0.0, 0.0]), truth.quaternion)
+        result = execute_trajectory(sim, _approach(sim, kin, believed, np.random.default_rng(0)))
+        return epsilon, result
+
+    fresh, used = HandSim(robot, load_object("mug")), HandSim(robot, load_object("mug"))
+    try:
+        # Another trial first in ``used``: elsewhere, a contact, a closing on the object.
+        _place(used, 0.58, -0.06, 1.9)
+        used.step(50)
+        execute_trajectory(used, _approach(used, kin, used.true_object_pose(), np.random.default_rng(1)))
+        close_hand(used, robot.hand_vector(used.object_model.grasp.closed_fingers))
+        (eps_a, a), (eps_b, b) = attempt(fresh), attempt(used)
+    finally:
+        fresh.close()
+        used.close()
+    assert a.outcome == Outcome.CONTACT, a.message
+    assert eps_a == eps_b and a.outcome == b.outcome and a.message == b.message
+    assert np.array_equal(a.stop_q, b.stop_q) and np.array_equal(a.path.positions, b.path.positions)
+    assert [(c.link, c.torque_residual, tuple(c.position)) for c in a.contacts] == \
+        [(c.link, c.torque_residual, tuple(c.position)) for c in b.contacts]

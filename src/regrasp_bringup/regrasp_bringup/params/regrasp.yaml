@@ -11,9 +11,10 @@ sim:
     seed: 0
     hand_torque_threshold: 0.15
     grasp_effort: 1.5
-    camera_rate: 1.0
+    # Lockstep time: the sim steps only while it executes; these rates are per SIM second.
+    camera_rate: 0.0        # depth frames while executing (0: one per set-up)
     joint_state_rate: 50.0
-    idle_real_time_factor: 1.0
+    clock_rate: 10.0
     grasp_friction: 0.5
 perception:
   ros__parameters:

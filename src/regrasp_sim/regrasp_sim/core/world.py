@@ -86,24 +86,42 @@ class HandSim:
         self.client_id = p.connect(p.DIRECT)
         self._tmp = tempfile.TemporaryDirectory(prefix="regrasp_sim_")
         self.time = 0.0
+        self.object_pose = Pose(np.array([0.6, 0.0, obj.rest_z]))
+        self.free_object = self.config.free_object
+        self.depth_noise_std = self.config.depth_noise_std
+        self.on_step: Callable[[HandSim], None] | None = None
+        """Called after every ``step()`` (the node publishes /clock and state from it)."""
+        self._build()
+
+    def _build(self, *, with_object: bool = True) -> None:
+        """Gravity, time step, table, robot (home, at rest) and object, in this order."""
         p.setGravity(0, 0, self.config.gravity, physicsClientId=self.client_id)
         p.setTimeStep(self.config.time_step, physicsClientId=self.client_id)
         self.table_id = self._create_table()
         self.robot_id = self._load_robot()
         self.object_id = -1
-        self.object_pose = Pose(np.array([0.6, 0.0, obj.rest_z]))
-        self.free_object = self.config.free_object
-        self.depth_noise_std = self.config.depth_noise_std
-        self._spawn_object()
+        if with_object:
+            self._spawn_object()
         self._positions = np.zeros(self.robot.num_joints)
         self._velocity = np.zeros(self.robot.num_joints)
         self.measured_torque = np.zeros(self.robot.num_joints)
         self.residual = np.zeros(self.robot.num_joints)
         self.target = self.robot.home.copy()
         self.efforts = self.robot.effort_limits.copy()
-        self.on_step: Callable[[HandSim], None] | None = None
-        """Called after every ``step()`` (the node publishes /clock and state from it)."""
         self.reset_robot(self.robot.home)
+
+    def rebuild(self, *, with_object: bool = True) -> None:
+        """A fresh physics world with the same bodies, created in the same order; the clock,
+        the object (model, pose, free flag) and the noise settings are kept. Without
+        ``with_object`` the object is left out until the next ``place_object`` (a set-up).
+
+        pybullet keeps state across steps that a teleport does not reset (contact and pair
+        caches, warm-starting), so a world that has run a trial is not bit-identical to a new
+        one in the same configuration. A set-up that rebuilds makes everything after it a
+        function of the set-up and the requests alone (~0.1 s CPU).
+        """
+        p.resetSimulation(physicsClientId=self.client_id)
+        self._build(with_object=with_object)
 
     # -- construction -------------------------------------------------------------------
     def _create_table(self) -> int:
