@@ -46,14 +46,17 @@ _VOLATILE_KEYS = frozenset({"wall_time_s", "plan_time_s", "plan_time_mean_s", "p
 def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
     from regrasp_bringup.client import GraphClient
     from regrasp_bringup.graph import ALL_NODES, Graph
+    from regrasp_common.ros_env import isolated_domain
 
     figures: dict[str, float] = {"nproc": float(os.cpu_count() or 0), "quick": float(quick)}
     notes: list[str] = []
     idle_window = 2.0 if quick else 12.0
     settle = 1.0 if quick else 5.0
     repeats = 1 if quick else 3
-    with tempfile.TemporaryDirectory(prefix="regrasp_bench_graph_") as tmp:
-        graph = Graph(list(ALL_NODES), log_dir=Path(tmp) / "logs")
+    # A domain held through domain_coordinator (as the tests do): another graph or test on
+    # the machine must not talk to this one.
+    with tempfile.TemporaryDirectory(prefix="regrasp_bench_graph_") as tmp, isolated_domain() as domain:
+        graph = Graph(list(ALL_NODES), log_dir=Path(tmp) / "logs", domain=domain)
         started = time.perf_counter()
         graph.start()
         try:
