@@ -69,7 +69,7 @@ class PerceptionNode(Node):  # type: ignore[misc]
         self._cloud_ready = threading.Condition()
         self._cloud: PointCloud2 | None = None
         self._camera: _Camera | None = None
-        self._rng = np.random.default_rng()
+        self._rng = np.random.default_rng(0)  # seed-0 requests continue this stream (reproducible per run)
         self._model_config = ModelConfig(voxel_size=self.p_voxel_size, angle_bins=self.p_angle_bins,
                                          max_bucket=self.p_max_bucket, drop_bottom=self.p_values["upright_prior"])
         self._extrinsic = extrinsic_from_params(self.p_camera_xyz, self.p_camera_quat)
@@ -80,9 +80,12 @@ class PerceptionNode(Node):  # type: ignore[misc]
         self._pub_samples = self.create_publisher(PoseArray, names.POSE_SAMPLES, qos.LATCHED)
         self._pub_scores = self.create_publisher(Float64MultiArray, names.POSE_SAMPLE_SCORES, qos.LATCHED)
         sensors = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(PointCloud2, names.DEPTH_POINTS, self._on_cloud, qos.SENSOR, callback_group=sensors)
-        self.create_subscription(CameraInfo, names.DEPTH_CAMERA_INFO, self._on_camera_info, qos.SENSOR,
-                                 callback_group=sensors)
+        # Reliable + latched matches the lockstep sim's one frame per set-up (never dropped);
+        # best effort matches any camera driver. The sim's frame arrives on both: kept once.
+        for profile in (qos.FRAMES, qos.SENSOR):
+            self.create_subscription(PointCloud2, names.DEPTH_POINTS, self._on_cloud, profile, callback_group=sensors)
+            self.create_subscription(CameraInfo, names.DEPTH_CAMERA_INFO, self._on_camera_info, profile,
+                                     callback_group=sensors)
         self.create_service(SamplePoses, names.PERCEPTION_SAMPLE, self._sample,
                             callback_group=MutuallyExclusiveCallbackGroup())
         self.status.ok("ready", object=self._template.name, surflets=self._template.points.shape[0],
@@ -203,7 +206,7 @@ class PerceptionNode(Node):  # type: ignore[misc]
                     raise InvalidInputError(
                         f"no depth cloud stamped at or after {min_stamp:.3f} s within {timeout:.1f} s "
                         f"(latest: {cv.time_from_ros(cloud.header.stamp):.3f} s)")
-                self._cloud_ready.wait(min(remaining, 0.1))
+                self._cloud_ready.wait(remaining)  # woken by each new cloud; steady-clock deadline
 
     # -- the service --------------------------------------------------------------------
     def _sample(self, request: SamplePoses.Request, response: SamplePoses.Response) -> SamplePoses.Response:
