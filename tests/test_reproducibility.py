@@ -26,7 +26,6 @@ from regrasp_bringup.core.trials import trial_seed
 from regrasp_bringup.experiment.records import WALL_TIME_FIELDS, record_differences
 from regrasp_bringup.graph import ALL_NODES, Graph
 from regrasp_bringup.runner import run_one
-from regrasp_common import qos
 
 STUDY_SEED = 2027
 TRIALS: tuple[tuple[int, str], ...] = ((0, "regrasp_ig"), (1, "regrasp"), (2, "single"), (3, "regrasp_ig"),
@@ -46,12 +45,6 @@ def _run(order: list[tuple[int, str]], domain: int, log_dir: Path) -> dict[int, 
     return records
 
 
-LOCKSTEP_SIM = hasattr(qos, "FRAMES")
-"""The lockstep sim comes with its reliable, latched depth-frame profile ``qos.FRAMES``."""
-
-
-@pytest.mark.xfail(not LOCKSTEP_SIM, strict=True,
-                   reason="needs the lockstep sim of branch h-lean (merged: passes, 5 trials x 2 orders identical)")
 @pytest.mark.timeout(2400)
 def test_a_seeded_trial_is_reproducible_whatever_ran_before(tmp_path: Path, ros_domain: int) -> None:
     forward = _run(list(TRIALS), ros_domain, tmp_path / "forward")
