@@ -24,7 +24,9 @@ from regrasp_bringup.experiment.records import (
     DuplicateRecordError,
     StoreError,
     TrialStore,
+    WALL_TIME_FIELDS,
     meta_differences,
+    record_differences,
     record_to_row,
     synthetic_record,
 )
@@ -51,7 +53,8 @@ def _jsonl_keys(path: Path) -> list[tuple[int, str]]:
 
 
 def test_experiment_modules_are_pure() -> None:
-    files = [EXPERIMENT_DIR / name for name in ("__init__.py", "records.py", "stats.py", "report.py", "plots.py")]
+    files = [EXPERIMENT_DIR / name for name in ("__init__.py", "records.py", "stats.py", "report.py", "plots.py",
+                                             "shards.py", "compare.py")]
     assert all(f.is_file() for f in files)
     assert [f.name for f in files if FORBIDDEN.search(f.read_text())] == []
 
@@ -268,6 +271,34 @@ while True:
     store.append(synthetic_record(trial, "regrasp", rng))
     trial += 1
 """
+
+
+def test_record_differences_name_every_field_but_the_wall_times() -> None:
+    import copy
+
+    first = synthetic_record(0, "regrasp_ig", np.random.default_rng(1))
+    first["iteration_log"][0]["contacts"] = ["index_distal"]
+    second = copy.deepcopy(first)
+    assert record_differences(first, second) == []
+    second["wall_time_s"] += 1.0
+    second["plan_time_max_s"] += 1.0
+    for it in second["iteration_log"]:
+        it["plan_time_s"] += 0.5
+    first["iteration_log"][0]["plan_message"] = "planned (regrasp_ig) in 1.083 s"
+    second["iteration_log"][0]["plan_message"] = "planned (regrasp_ig) in 0.881 s"
+    assert record_differences(first, second) == []  # only wall times differ
+    second["iteration_log"][0]["plan_message"] = "planned (regrasp) in 0.881 s"
+    assert [d.split(":")[0] for d in record_differences(first, second)] == ["iteration_log.0.plan_message"]
+    second["iteration_log"][0]["plan_message"] = first["iteration_log"][0]["plan_message"]
+    assert "iteration_log.0.plan_time_s" in " ".join(record_differences(first, second, ignore=()))
+    second["iteration_log"][0]["contacts"] = ["thumb_distal"]
+    second["iteration_log"][0]["particles"][3][1] += 1e-9
+    second["epsilon"] = float("nan")
+    diffs = record_differences(first, second)
+    assert len(diffs) == 3 and diffs[0].startswith("epsilon: stored")
+    assert any(d.startswith("iteration_log.0.contacts.0:") for d in diffs)
+    assert any(d.startswith("iteration_log.0.particles.3.1:") for d in diffs)
+    assert set(WALL_TIME_FIELDS) >= {"wall_time_s", "iteration_log.*.plan_time_s"}
 
 
 def test_kill_9_while_appending_leaves_a_consistent_resumable_store(tmp_path: Path) -> None:
