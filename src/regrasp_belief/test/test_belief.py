@@ -40,13 +40,14 @@ def _pregrasp_q(kinematics, mug, pose: Pose) -> np.ndarray:
 
 
 def test_posterior_error_shrinks_on_real_sim_contacts(world, kinematics, mug, geometry) -> None:
-    # The scenario's samples sit 2-5 cm off the truth and spread 5 mm, as a miscalibrated
+    # The scenario's samples sit 4-6 cm off the truth (the caging hand's descent clears
+    # ~3 cm, docs/grasp.md, so nearer ones rarely touch) and spread 5 mm, as a miscalibrated
     # camera's fits do; a calibration prior of 4 cm puts the truth inside the belief (the
     # fits alone cannot: their spread does not show the bias), so the contacts can pull it.
     rng = np.random.default_rng(7)
     ratios = []
-    for _ in range(20):
-        scenario = guarded_scenario(world, kinematics, rng)
+    for _ in range(50):
+        scenario = guarded_scenario(world, kinematics, rng, offset_range=(0.04, 0.06))
         if not scenario.touched:
             continue
         belief = _belief(mug, geometry, seed=len(ratios), calibration_position_std=0.04)
@@ -66,10 +67,10 @@ def test_posterior_error_shrinks_on_real_sim_contacts(world, kinematics, mug, ge
 def test_no_contact_evidence_removes_penetrating_particles(kinematics, mug, geometry) -> None:
     truth = _truth()
     q = _pregrasp_q(kinematics, mug, truth)  # fingers cage the mug without touching it
-    # Half the particles at the truth, half shifted 2.5 cm along the palm's x axis, where
-    # the fingers (or thumb) cut into the mug.
+    # Half the particles at the truth, half shifted 5 cm along the palm's x axis, where
+    # the fingers (or thumb) cut into the mug (the caging pre-shape clears ~3 cm).
     palm_x = kinematics.link_poses(q, ["hand_palm"])[0, 0, :3, 0]
-    shifted = Pose(truth.position + 0.025 * palm_x, truth.quaternion)
+    shifted = Pose(truth.position + 0.05 * palm_x, truth.quaternion)
     positions = np.array([truth.position] * 50 + [shifted.position] * 50)
     belief = _belief(mug, geometry, resample_threshold=0.0)
     belief.particles = ParticleSet.uniform(positions, np.tile(truth.quaternion, (100, 1)))

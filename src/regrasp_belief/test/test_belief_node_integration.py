@@ -73,11 +73,12 @@ def test_guarded_contact_moves_the_estimate_toward_the_truth(harness: Harness) -
         seed=1))
     assert truth_msg.success, truth_msg.message
     truth = cv.pose_from_ros(truth_msg.object_pose)
-    # Perception got it 3 cm wrong along the object's x axis (the thumb comes down on the rim),
-    # and its fits spread 2 cm (an ambiguous cloud), so the belief they shape holds the truth.
-    believed = Pose(truth.position - truth.rotation.apply([0.03, 0.0, 0.0]), truth.quaternion)
+    # Perception got it 5 cm wrong along the object's x axis (the thumb comes down on the rim;
+    # the caging hand clears 3 cm, docs/grasp.md), and its fits spread 3 cm (an ambiguous
+    # cloud), so the belief they shape holds the truth.
+    believed = Pose(truth.position - truth.rotation.apply([0.05, 0.0, 0.0]), truth.quaternion)
     rng = np.random.default_rng(0)
-    samples = [Pose(believed.position + rng.normal(0.0, 0.02, 3), believed.quaternion) for _ in range(10)]
+    samples = [Pose(believed.position + rng.normal(0.0, 0.03, 3), believed.quaternion) for _ in range(10)]
     init = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(
         samples=cv.pose_array_to_ros(samples, Header(frame_id=names.WORLD_FRAME)), scores=[1.0] * 10))
     assert init.success and init.num_particles == 1000, init.message

@@ -279,7 +279,8 @@ def test_the_same_setup_and_trajectory_give_bit_identical_states_and_contacts(ha
         truth = _setup(h, 0.6, 0.0)
         start = _current_q(h, joints)
         first_joint, first_contact = len(joints), len(contacts)
-        believed = Pose(truth.position - truth.rotation.apply([0.03, 0.0, 0.0]), truth.quaternion)
+        # 5 cm off: the thumb meets the rim (the caging hand clears 3 cm).
+        believed = Pose(truth.position - truth.rotation.apply([0.05, 0.0, 0.0]), truth.quaternion)
         waypoints = straight_approach(kin, start, believed, obj.grasp, rng=np.random.default_rng(0))
         trajectory = time_parameterize(waypoints, joint_names=h.sim.robot.joint_names,
                                        velocity_limits=h.sim.robot.velocity_limits, speed_scale=0.4)

@@ -177,7 +177,9 @@ def test_a_rebuilt_world_repeats_a_fresh_one_bit_for_bit(robot) -> None:
     def attempt(sim: HandSim) -> tuple[float, object]:
         epsilon = setup(sim)
         truth = sim.true_object_pose()
-        believed = Pose(truth.position - truth.rotation.apply([0.03, 0.0, 0.0]), truth.quaternion)
+        # 5 cm off: the approach stops on a contact (the caging hand clears 3 cm), so the
+        # contact readings are compared too.
+        believed = Pose(truth.position - truth.rotation.apply([0.05, 0.0, 0.0]), truth.quaternion)
         result = execute_trajectory(sim, _approach(sim, kin, believed, np.random.default_rng(0)))
         return epsilon, result
 
@@ -193,6 +195,7 @@ def test_a_rebuilt_world_repeats_a_fresh_one_bit_for_bit(robot) -> None:
         fresh.close()
         used.close()
     assert a.outcome == Outcome.CONTACT, a.message
+    assert a.outcome == Outcome.CONTACT and a.contacts
     assert eps_a == eps_b and a.outcome == b.outcome and a.message == b.message
     assert np.array_equal(a.stop_q, b.stop_q) and np.array_equal(a.path.positions, b.path.positions)
     assert [(c.link, c.torque_residual, tuple(c.position)) for c in a.contacts] == \
