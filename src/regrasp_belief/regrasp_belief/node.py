@@ -32,9 +32,8 @@ from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.object_model import load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
-from regrasp_common.core.tactile import ObservationModel
 from regrasp_common.ros_main import run_node
-from regrasp_common.ros_params import declare
+from regrasp_common.ros_params import declare, declare_observation_model
 from regrasp_common.ros_status import StatusReporter
 from regrasp_interfaces.srv import InitBelief, UpdateBelief
 
@@ -46,10 +45,13 @@ class BeliefNode(Node):  # type: ignore[misc]
         robot = build_robot_model()
         self.robot = robot
         self.object = load_object(self.p_object)
-        self.belief = ParticleBelief(self.object, HandGeometry.build(robot, Kinematics(robot)), config=config,
-                                     rng=np.random.default_rng(self.p_seed))
+        geometry = HandGeometry.build(robot, Kinematics(robot), observation=config.observation)
+        self.belief = ParticleBelief(self.object, geometry, config=config, rng=np.random.default_rng(self.p_seed))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.status = StatusReporter(self)
+        # The planner refuses to plan when its observation model's digest differs from this one.
+        self.observation_digest = config.observation.digest(geometry.probes)
+        self.status.update(observation_digest=self.observation_digest)
         self._lock = threading.Lock()
         self._stamp_ns = -1
         self._scores: list[float] = []
@@ -75,7 +77,6 @@ class BeliefNode(Node):  # type: ignore[misc]
     # -- parameters ---------------------------------------------------------------------
     def _declare_parameters(self) -> BeliefConfig:
         d = BeliefConfig()
-        obs = d.observation
         self.p_object = declare(self, "object", "mug",
                                 "Shipped object name or a path to an object.yaml/mesh; changing it "
                                 "resets the belief (uninitialised)")
@@ -123,19 +124,7 @@ class BeliefNode(Node):  # type: ignore[misc]
                                                  "Re-seed when the best particle's log-likelihood is below this",
                                                  value_range=(-1000.0, -1e-3), read_only=True),
         }
-        observation = ObservationModel(
-            eta=declare(self, "obs_eta", obs.eta, "Observation model: contact probability at the surface",
-                        value_range=(1e-3, 1.0), read_only=True),
-            lam=declare(self, "obs_lambda", obs.lam, "Observation model: decay with distance [1/m]",
-                        value_range=(0.0, 10_000.0), read_only=True),
-            d_max=declare(self, "obs_d_max", obs.d_max, "Observation model: no contact beyond [m]",
-                          value_range=(1e-3, 0.1), read_only=True),
-            floor=declare(self, "obs_floor", obs.floor, "Observation model: probability floor",
-                          value_range=(0.0, 0.49), read_only=True),
-            normal_tolerance=(0.0 if declare(self, "obs_normal_test", False,
-                                             "Require the pad normal to oppose the surface normal "
-                                             "(off: unsigned torques also sense back/tip contacts)",
-                                             read_only=True) else obs.normal_tolerance))
+        observation = declare_observation_model(self, build_robot_model())
         return BeliefConfig(observation=observation, **values)
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:

@@ -169,7 +169,7 @@ def test_environment_contact_skips_and_bad_input_leaves_the_belief_unchanged(kin
     skipped = belief.update(TactileObservation((table,), geometry.links), q, None)
     assert not skipped.updated and "environment" in skipped.reason
     bad_inputs = [
-        (TactileObservation((), ("hand_palm",)), q, None, "unknown links"),
+        (TactileObservation((), ("lbr_iiwa_link_3",)), q, None, "unknown links"),
         (TactileObservation((SensedContact("thumb_link_1", np.array([np.nan, 0.0, 0.0]), np.zeros(3), 1.0, 1.0),),
                             geometry.links), q, None, "non-finite"),
         (TactileObservation((), geometry.links), q[:20], None, "21 finite"),

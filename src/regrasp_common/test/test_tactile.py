@@ -44,7 +44,7 @@ def test_subset_and_unknown_link(model) -> None:
 
 
 def test_observation_model_matches_the_paper() -> None:
-    model = ObservationModel(eta=0.9, lam=50.0, d_max=0.05, floor=1e-3)
+    model = ObservationModel(eta=0.9, lam=50.0, d_max=0.05, floor=1e-3, normal_test=True)
     up, down = np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -1.0])
     d = np.array([0.0, 0.01, 0.049, 0.051, -0.002])
     h = model.expected_contact(d, up, down)
@@ -67,10 +67,33 @@ def test_observation_model_rejects_nonsense() -> None:
         ObservationModel(d_max=-0.1)
 
 
-def test_normal_test_can_be_disabled() -> None:
+def test_normal_test_is_off_by_default_and_zero_pads_pass_it() -> None:
     up = np.array([0.0, 0.0, 1.0])
-    strict = ObservationModel()
-    lenient = ObservationModel(normal_tolerance=2.0)
+    strict = ObservationModel(normal_test=True)
+    lenient = ObservationModel()
     assert strict.expected_contact(0.0, up, up) == 0.0
+    assert strict.expected_contact(0.0, up, np.zeros(3)) == pytest.approx(strict.eta)  # an arm link: any side
     assert lenient.expected_contact(0.0, up, up) == pytest.approx(lenient.eta)
-    assert lenient.expected_contact(0.05, up, up) == 0.0  # beyond d_max either way
+    assert lenient.expected_contact(0.05) == 0.0  # beyond d_max either way
+    with pytest.raises(InvalidInputError, match="normal test"):
+        strict.expected_contact(0.0)
+
+
+def test_probes_cover_phalanges_palm_and_wrist_from_the_robot_model(model) -> None:
+    from regrasp_common.core.link_spheres import build_link_spheres
+    from regrasp_common.core.observation import SENSED_ARM_LINKS, build_link_probes
+
+    probes = build_link_probes(model, ObservationModel())
+    assert probes.links == model.hand_links + SENSED_ARM_LINKS
+    palm = probes.index("hand_palm")
+    cover = build_link_spheres(model, max_error=0.015, links=("hand_palm",))
+    assert np.allclose(probes.centers[probes.owner == palm], cover.centers)
+    thumb = probes.index("thumb_link_1")
+    z = probes.centers[probes.owner == thumb][:, 2]
+    r = model.hand.phalanx_radius
+    assert z.min() == pytest.approx(r) and z.max() == pytest.approx(model.phalanx_length("thumb_link_1") - r)
+    assert probes.chains[thumb] == ("thumb", 1) and probes.chains[palm] is None
+    sub = probes.subset(("hand_palm", "index_link_2"))
+    assert sub.links == ("hand_palm", "index_link_2") and np.all(np.diff(sub.owner) >= 0)
+    with pytest.raises(InvalidInputError, match="not sensed"):
+        build_link_probes(model, ObservationModel(links=("lbr_iiwa_link_2",)))

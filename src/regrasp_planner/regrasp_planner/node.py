@@ -19,6 +19,7 @@ import time
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -36,7 +37,7 @@ from regrasp_common.core.object_model import load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
 from regrasp_common.ros_main import run_node
-from regrasp_common.ros_params import declare
+from regrasp_common.ros_params import declare, declare_observation_model
 from regrasp_common.ros_status import StatusReporter
 from regrasp_interfaces.action import PlanGrasp
 from regrasp_interfaces.srv import PlanRetreat
@@ -56,7 +57,12 @@ class PlannerNode(Node):  # type: ignore[misc]
         self.kinematics = Kinematics(self.robot)
         self.status = StatusReporter(self)
         self.status.ok("starting: building the roadmap")
-        self.planner = GraspPlanner(self.kinematics, load_object(self.p_object), config=self.config)
+        self.planner = GraspPlanner(self.kinematics, load_object(self.p_object), config=self.config,
+                                    observation=self.observation)
+        # One observation model in the graph: the belief publishes its digest in its status.
+        self.observation_digest = self.observation.digest(self.planner.costs.probes)
+        self.status.update(observation_digest=self.observation_digest)
+        self._belief_digest: str | None = None
         self._plan_lock = threading.Lock()
         self._belief_lock = threading.Lock()
         self._hypotheses: list[Pose] | None = None
@@ -66,6 +72,8 @@ class PlannerNode(Node):  # type: ignore[misc]
         """Why the latest hypotheses message was refused (None if it was accepted)."""
 
         latched = ReentrantCallbackGroup()
+        self.create_subscription(DiagnosticArray, names.status_topic(names.BELIEF_NODE), self._on_belief_status,
+                                 qos.LATCHED, callback_group=latched)
         self.create_subscription(PoseArray, names.BELIEF_HYPOTHESES, self._on_hypotheses, qos.LATCHED,
                                  callback_group=latched)
         self.create_subscription(PoseWithCovarianceStamped, names.BELIEF_ESTIMATE, self._on_estimate, qos.LATCHED,
@@ -113,6 +121,7 @@ class PlannerNode(Node):  # type: ignore[misc]
 
         self.p_object = declare(self, "object", "mug",
                                 "Shipped object name or a path to an object.yaml/mesh (settable: the roadmap is kept)")
+        self.observation = declare_observation_model(self, build_robot_model())
         return PlannerConfig(
             alpha=p("alpha", d.alpha, "Weight of d_bound (times J-bar in regrasp_ig)", (1e-6, 1e3)),
             beta=p("beta", d.beta, "Weight of the goal distance d / d_A (A* heuristic)", (1e-6, 1e3)),
@@ -157,6 +166,21 @@ class PlannerNode(Node):  # type: ignore[misc]
         )
 
     # -- belief -------------------------------------------------------------------------
+    def _on_belief_status(self, msg: DiagnosticArray) -> None:
+        """Keep the belief's observation-model digest (checked before every plan)."""
+        for status in msg.status:
+            for value in status.values:
+                if value.key == "observation_digest":
+                    self._belief_digest = value.value
+
+    def _check_observation_model(self) -> None:
+        """Raise when the belief's observation model is not the planner's (unknown = accepted)."""
+        theirs = self._belief_digest
+        if theirs is not None and theirs != self.observation_digest:
+            raise InvalidInputError(
+                f"the belief's observation model (digest {theirs}) differs from the planner's "
+                f"({self.observation_digest}): give both nodes the same obs_* parameters (params/regrasp.yaml '/**')")
+
     def _on_hypotheses(self, msg: PoseArray) -> None:
         stamp = cv.time_from_ros(msg.header.stamp)
         try:
@@ -222,6 +246,7 @@ class PlannerNode(Node):  # type: ignore[misc]
                 budget = float(request.time_budget) if request.time_budget > 0 else self.config.time_budget
                 if not np.isfinite(budget):
                     raise InvalidInputError("time_budget must be finite")
+                self._check_observation_model()
                 start = self._start(request.start)
                 belief = self._belief(cv.time_from_ros(request.belief_min_stamp), t0 + budget)
             except InvalidInputError as exc:

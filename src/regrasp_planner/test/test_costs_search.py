@@ -44,7 +44,7 @@ def test_jbar_is_one_far_away_or_with_one_hypothesis_and_lower_at_the_object(
     at_object = _pregrasp(kin, mug, p1)
     q = np.stack([robot.home, at_object])
     h = costs.expected_contacts(q, belief)
-    assert h.shape == (2, 4, 5) and np.all((h >= 0) & (h <= 1))
+    assert h.shape == (2, 4, len(costs.probes.links)) and np.all((h >= 0) & (h <= 1))
     jbar = costs.jbar(q, belief)
     assert jbar[0] == 1.0  # the home pose feels nothing under any hypothesis
     assert 0.0 < jbar[1] < 0.9
@@ -146,10 +146,9 @@ def test_retreat_and_plan_refuse_bad_values(planner: GraspPlanner, robot: RobotM
         PlannerConfig(zeta=1.5)
 
 
-def test_expected_contacts_match_the_shared_observation_model(costs: CostModel, kin: Kinematics,
-                                                               mug: ObjectModel) -> None:
-    from regrasp_common.core.tactile import pads_from_frames
-
+def test_expected_contacts_follow_the_paper_on_every_observed_link(costs: CostModel, kin: Kinematics,
+                                                                   mug: ObjectModel) -> None:
+    """h per observed link from first principles: smallest probe distance, then η·exp(−λ·d) up to d_max."""
     rng = np.random.default_rng(3)
     hypotheses = tuple(Pose(np.array([0.6 + dx, dy, 0.0]), Rotation.from_euler("z", yaw).as_quat())
                        for dx, dy, yaw in rng.normal(0.0, [0.02, 0.02, 0.3], size=(4, 3)))
@@ -157,14 +156,16 @@ def test_expected_contacts_match_the_shared_observation_model(costs: CostModel, 
     q = np.tile(_pregrasp(kin, mug, hypotheses[0]), (300, 1))
     q += rng.normal(0.0, 0.05, size=q.shape)
     h = costs.expected_contacts(q, belief)
-    positions, normals = pads_from_frames(kin.link_poses(q, costs.pads.links), costs.pads)
+    probes, model = costs.probes, costs.observation
+    assert "hand_palm" in probes.links and set(kin.model.hand_links) <= set(probes.links)
+    frames = kin.link_poses(q, probes.links)[:, probes.owner]  # (N, P, 4, 4)
+    world = np.einsum("npij,pj->npi", frames[..., :3, :3], probes.centers) + frames[..., :3, 3]
     for i, pose in enumerate(hypotheses):
-        inverse = pose.inverse()
-        local = inverse.transform_points(positions)
-        local_normals = normals @ inverse.rotation.as_matrix().T
-        distance, surface = mug.field.query(local)
-        reference = costs.observation.expected_contact(distance, surface, local_normals)
-        assert np.allclose(h[:, i], reference, atol=1e-12)
+        distance = mug.field.distance(pose.inverse().transform_points(world.reshape(-1, 3))).reshape(world.shape[:2])
+        per_link = np.stack([np.min(distance[:, probes.owner == j] - probes.radii[probes.owner == j], axis=1)
+                             for j in range(len(probes.links))], axis=1)
+        reference = np.where(per_link <= model.d_max, model.eta * np.exp(-model.lam * np.maximum(per_link, 0.0)), 0.0)
+        assert np.allclose(h[:, i], reference, atol=1e-9)
     assert np.any(h > 0.1)
 
 

@@ -18,12 +18,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from regrasp_common.core.contacts import TactileObservation
+from regrasp_common.core.contacts import SOURCE_ENVIRONMENT, TactileObservation
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.object_model import ObjectModel
 from regrasp_common.core.se3 import FloatArray, Pose
 from regrasp_common.core.symmetry import symmetric_rotation_error
-from regrasp_common.core.tactile import ObservationModel
+from regrasp_common.core.observation import ObservationModel, object_bounds
 from regrasp_belief.core.likelihood import (
     HandGeometry,
     contact_log_likelihood,
@@ -46,12 +46,9 @@ MODE_ROTATION_BANDWIDTH = 0.05
 
 
 def belief_observation_model() -> ObservationModel:
-    """The belief's default observation model: the shared defaults, normal test off.
-
-    Torque residuals are unsigned, so a phalanx that hits the object with its back or
-    tip is reported like a pad contact; a strict normal test would reject the true pose.
-    """
-    return ObservationModel(normal_tolerance=2.0)
+    """The belief's default observation model: the shared one (``regrasp_common.core.observation``),
+    whose normal test is off by default since torque residuals are unsigned."""
+    return ObservationModel()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -164,8 +161,7 @@ class ParticleBelief:
         self.version = 0
         """Bumped on every change of the particles."""
         self._samples: tuple[FloatArray, FloatArray, FloatArray] | None = None
-        vertices = np.asarray(obj.mesh.vertices, dtype=np.float64)
-        self.object_box = np.stack([vertices.min(axis=0), vertices.max(axis=0)])
+        self.object_box = object_bounds(obj.mesh.vertices)
         """(2, 3) object-frame bounds of the mesh [m]."""
 
     @property
@@ -247,7 +243,7 @@ class ParticleBelief:
         contact_links = [c.link for c in observation.contacts]
         unknown = sorted((set(contact_links) | set(observation.observed_links)) - known)
         if unknown:
-            raise InvalidInputError(f"unknown links {unknown}: not torque-sensed hand links")
+            raise InvalidInputError(f"unknown links {unknown}: not observed links of the belief's model")
         for c in observation.contacts:
             if not (np.all(np.isfinite(c.position)) and np.all(np.isfinite(c.normal))):
                 raise InvalidInputError(f"contact on {c.link!r} has a non-finite position or normal")
@@ -275,7 +271,8 @@ class ParticleBelief:
         observed, flags, q, path = self.validate(observation, stop_q, swept_q)
         particles = self.particles
         if observation.touched_environment:
-            return UpdateOutcome(False, "contact with the environment: belief update skipped",
+            links = ", ".join(c.link for c in observation.contacts if c.source == SOURCE_ENVIRONMENT)
+            return UpdateOutcome(False, f"contact of {links} with the environment: belief update skipped",
                                  particles.effective_sample_size)
         cfg = self.config
         if not cfg.use_no_contact_evidence:
@@ -316,7 +313,8 @@ class ParticleBelief:
         if observed:
             contact = np.asarray(flags, dtype=bool)
             part, gaps, _ = contact_log_likelihood(self.geometry, self.object.field, self.config.observation, q,
-                                                   observed, contact, particles.positions, rotations)
+                                                   observed, contact, particles.positions, rotations,
+                                                   object_box=self.object_box)
             ll += part
             _, reading_contact = reading_groups(self.geometry.probes, observed, contact)
             explained = bool(np.all(np.any(gaps[:, reading_contact] <= self.config.observation.d_max, axis=0)))
@@ -348,7 +346,7 @@ class ParticleBelief:
                 # the field's normals are coarse, and several contacts pull different ways).
                 _, d, normals = contact_log_likelihood(self.geometry, self.object.field, cfg.observation, q,
                                                        touched, np.ones(len(touched), dtype=bool), positions,
-                                                       rotations, need_normals=True)
+                                                       rotations, object_box=self.object_box, need_normals=True)
                 positions = positions + np.mean(d[:, :, None] * normals, axis=1)
             p, quat = perturb(positions, particles.quaternions, position_std=cfg.roughening_position_std,
                               rotation_std=cfg.roughening_rotation_std, rng=self.rng)

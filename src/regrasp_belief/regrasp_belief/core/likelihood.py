@@ -1,24 +1,24 @@
 """Tactile and swept-path log-likelihoods of object poses, vectorised over particles.
 
-Contact evidence (the paper's model, ``regrasp_common.core.tactile.ObservationModel``):
-for each observed link j, ``d_j`` is the signed distance from the link's capsule surface
-to the object (the smallest ``field(axis point) - radius`` over a few points on the
-capsule axis, so a touch on the tip or side of a phalanx counts, not only at its pad
-centre) and the surface normal is the field's normal at that point; the pad normal is
-the link's pad normal. ``log p(y_j | x, p)`` comes from the observation model, summed
-over the observed links (contacts *and* links that reported none).
+Contact evidence (the paper's model, the one shared with the planner:
+``regrasp_common.core.observation``): for each observed link j (phalanges, palm, last
+arm links), ``d_j`` is the signed distance from the link's probe spheres to the object
+(``evaluate_links``: the smallest ``field(probe) - radius``, so a touch on the tip or
+side of a phalanx counts, not only at its pad centre) and the surface normal is the
+field's normal there. ``log p(y_j | x, p)`` comes from the observation model, summed
+over the readings (contacts *and* links that reported none; ``reading_groups``).
 
 Swept-path evidence: the executed motion was free until it stopped, so any pose in
 which a hand sphere (``regrasp_common.core.link_spheres``) penetrates the object deeper
 than ``margin`` at any sampled configuration of the path is (almost) impossible: its
-log-likelihood gets ``penalty`` (negative) once.
+log-likelihood gets ``penalty`` (negative) once (``swept_penetration``).
 
 All geometry is transformed into each particle's object frame: ``x_obj = R^T (x - t)``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field as dataclass_field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,101 +27,101 @@ from regrasp_common.core.distance_field import DistanceField
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.link_spheres import LinkSpheres, build_link_spheres, sphere_centers_from_frames
-from regrasp_common.core.robot_model import RobotModel
-from regrasp_common.core.tactile import HandPads, ObservationModel, build_hand_pads, pads_from_frames
+from regrasp_common.core.observation import (LinkProbes, ObservationModel, build_link_probes, evaluate_links)
+from regrasp_common.core.robot_model import PALM_LINK, RobotModel
 
 FloatArray = NDArray[np.float64]
 
-PROBES_PER_LINK = 3
-"""Points on each phalanx's capsule axis at which the link's distance is sampled."""
-
-
-@dataclass(frozen=True)
-class LinkProbes:
-    """Capsule-axis sample points of the torque-sensed hand links, in their link frames."""
-
-    links: tuple[str, ...]
-    """Link names (``model.hand_links`` order)."""
-    points: FloatArray
-    """(L, P, 3) points on each capsule's axis [m]."""
-    radius: float
-    """Capsule radius [m]; surface distance = field(point) - radius."""
-
-
-def build_link_probes(model: RobotModel, *, per_link: int = PROBES_PER_LINK) -> LinkProbes:
-    """Probes along every hand link's capsule axis, from ``z = r`` to ``z = length - r``."""
-    hand = model.hand
-    r = hand.phalanx_radius
-    points = []
-    for link in model.hand_links:
-        length = model.phalanx_length(link)
-        z = np.linspace(min(r, length / 2), max(length - r, length / 2), per_link)
-        points.append(np.stack([np.zeros(per_link), np.zeros(per_link), z], axis=1))
-    return LinkProbes(tuple(model.hand_links), np.array(points), r)
+SWEPT_PROBES_PER_LINK = 3
+"""Spheres on each phalanx's capsule axis in the swept-path test."""
 
 
 @dataclass(frozen=True)
 class HandGeometry:
-    """Everything the likelihoods need of the robot: kinematics, pads, probes, spheres."""
+    """Everything the likelihoods need of the robot: kinematics, the observed links' probes, spheres."""
 
     kinematics: Kinematics
-    pads: HandPads
+    observation: ObservationModel
+    """The model the probes were built for (``contact_log_likelihood`` checks it)."""
     probes: LinkProbes
+    """Probes of the observed links (``observation.build_link_probes``)."""
     spheres: LinkSpheres
     """Swept-path spheres: the palm's cover plus one sphere of the capsule radius at each
-    phalanx probe (exact on the axis, slightly inside the capsule between probes, so
-    they never over-report penetration there)."""
+    of ``SWEPT_PROBES_PER_LINK`` points on every phalanx axis (exact on the axis, slightly
+    inside the capsule between them, so they never over-report penetration there)."""
+    _subsets: dict[tuple[str, ...], LinkProbes] = dataclass_field(default_factory=dict, repr=False,
+                                                                  compare=False)
 
     @classmethod
     def build(cls, model: RobotModel, kinematics: Kinematics | None = None, *,
-              palm_error: float = 0.015) -> HandGeometry:
+              observation: ObservationModel | None = None, palm_error: float = 0.015) -> HandGeometry:
         kin = kinematics if kinematics is not None else Kinematics(model)
-        probes = build_link_probes(model)
-        palm = build_link_spheres(model, max_error=palm_error, links=("hand_palm",))
+        obs = observation if observation is not None else ObservationModel()
+        r = model.hand.phalanx_radius
+        palm = build_link_spheres(model, max_error=palm_error, links=(PALM_LINK,))
         index = {name: i for i, name in enumerate(model.link_names)}
-        per = probes.points.shape[1]
-        link_ids = np.concatenate([palm.link_indices] + [np.full(per, index[link]) for link in probes.links])
-        centers = np.concatenate([palm.centers, probes.points.reshape(-1, 3)])
-        radii = np.concatenate([palm.radii, np.full(len(probes.links) * per, probes.radius)])
-        order = np.argsort(link_ids, kind="stable")
-        spheres = LinkSpheres(link_ids[order].astype(np.int64), centers[order], radii[order])
-        return cls(kin, build_hand_pads(model), probes, spheres)
+        link_ids, centers = [palm.link_indices], [palm.centers]
+        for link in model.hand_links:
+            length = model.phalanx_length(link)
+            z = np.linspace(min(r, length / 2), max(length - r, length / 2), SWEPT_PROBES_PER_LINK)
+            centers.append(np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=1))
+            link_ids.append(np.full(len(z), index[link]))
+        ids = np.concatenate(link_ids)
+        radii = np.concatenate([palm.radii, np.full(len(ids) - palm.count, r)])
+        order = np.argsort(ids, kind="stable")
+        spheres = LinkSpheres(ids[order].astype(np.int64), np.concatenate(centers)[order], radii[order])
+        return cls(kin, obs, build_link_probes(model, obs), spheres)
 
     @property
     def links(self) -> tuple[str, ...]:
-        return self.pads.links
+        """The observed links."""
+        return self.probes.links
+
+    def probes_of(self, links: tuple[str, ...]) -> LinkProbes:
+        """``probes.subset(links)``, memoised."""
+        sub = self._subsets.get(links)
+        if sub is None:
+            sub = self._subsets[links] = self.probes.subset(links)
+        return sub
 
 
-def _to_object_frames(points: FloatArray, positions: FloatArray, rotations: FloatArray) -> FloatArray:
-    """World points (K, 3) into every particle's object frame -> (N, K, 3)."""
-    return np.einsum("nji,nkj->nki", rotations, points[None, :, :] - positions[:, None, :])
+def pose_matrices(positions: FloatArray, rotations: FloatArray) -> FloatArray:
+    """(N, 4, 4) world transforms from positions (N, 3) and rotation matrices (N, 3, 3)."""
+    out = np.zeros((positions.shape[0], 4, 4))
+    out[:, :3, :3] = rotations
+    out[:, :3, 3] = positions
+    out[:, 3, 3] = 1.0
+    return out
 
 
 def reading_groups(probes: LinkProbes, observed: tuple[str, ...],
                    contact: NDArray[np.bool_]) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
     """Which links each reading is about: masks (R, L) over ``probes.links`` and flags (R,).
 
-    A joint's torque residual is caused by a contact anywhere distal of the joint, and a
-    finger reports its most distal joint over threshold; so a contact on link k of a
-    finger is evidence that link k *or a link distal to it* touches (the closest of
-    them counts). The other links of a finger that reported a contact carry no separate
-    evidence (their joints are loaded by it, or their residual may stay below threshold
-    with a short lever). On a finger without a contact, each observed link is a
-    no-contact reading of its own.
+    A finger joint's torque residual is caused by a contact anywhere distal of the
+    joint, and a finger reports its most distal joint over threshold; so a contact on
+    phalanx k of a finger is evidence that phalanx k *or one distal to it* touches (the
+    closest of them counts). The other phalanges of a finger that reported a contact
+    carry no separate evidence (their joints are loaded by it, or their residual may stay
+    below threshold with a short lever). On a finger without a contact, each observed
+    phalanx is a no-contact reading of its own. The palm and the arm links (localised
+    from the arm's torques) are one reading each.
     """
-    fingers = [link.rsplit("_link_", 1) for link in probes.links]
-    index = {link: i for i, link in enumerate(probes.links)}
-    touched = {link.rsplit("_link_", 1)[0] for link, c in zip(observed, contact) if c}
+    chains = [probes.chains[probes.index(link)] for link in observed]
+    touched = {chain[0] for chain, c in zip(chains, contact) if c and chain is not None}
     masks, flags = [], []
-    for link, c in zip(observed, contact):
-        finger, k = link.rsplit("_link_", 1)
+    for link, chain, c in zip(observed, chains, contact):
         mask = np.zeros(len(probes.links), dtype=bool)
-        if c:
-            mask[[i for i, (f, j) in enumerate(fingers) if f == finger and int(j) >= int(k)]] = True
-        elif finger in touched:
+        if chain is None:
+            mask[probes.index(link)] = True
+        elif c:
+            finger, k = chain
+            mask[[i for i, other in enumerate(probes.chains)
+                  if other is not None and other[0] == finger and other[1] >= k]] = True
+        elif chain[0] in touched:
             continue
         else:
-            mask[index[link]] = True
+            mask[probes.index(link)] = True
         masks.append(mask)
         flags.append(bool(c))
     return (np.array(masks, dtype=bool).reshape(-1, len(probes.links)), np.array(flags, dtype=bool))
@@ -129,53 +129,42 @@ def reading_groups(probes: LinkProbes, observed: tuple[str, ...],
 
 def contact_log_likelihood(geometry: HandGeometry, field: DistanceField, model: ObservationModel,
                            stop_q: FloatArray, observed: tuple[str, ...], contact: NDArray[np.bool_],
-                           positions: FloatArray, rotations: FloatArray, *,
+                           positions: FloatArray, rotations: FloatArray, *, object_box: FloatArray | None = None,
                            need_normals: bool = False) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Log-likelihood (N,) of one tactile reading per particle.
 
     Args:
         stop_q: (21,) configuration where the robot stopped [rad].
-        observed: names of the observed links (each a hand link).
+        observed: names of the observed links (each one of ``geometry.links``).
         contact: (L,) whether each observed link reported a contact.
         positions, rotations: (N, 3) and (N, 3, 3) particle poses in world.
-        need_normals: also return surface normals when the model's normal test is off.
+        object_box: (2, 3) object-frame bounds of the object's mesh [m], to skip the
+            lookups of far probes (None: every probe is looked up).
+        need_normals: also return surface normals when the model's normal test is off, and
+            every distance (no pruning: re-seeding moves particles by far distances too).
 
     Returns:
         log-likelihood (N,), per reading of ``reading_groups`` the surface distance
         (N, R) [m] of its closest link and the world surface normal (N, R, 3) there
         (for re-seeding; zeros when not needed).
     """
+    if model != geometry.observation:
+        raise InvalidInputError("the hand geometry's probes were built for another observation model")
     masks, flags = reading_groups(geometry.probes, observed, contact)
     n = positions.shape[0]
     if masks.shape[0] == 0:
         return np.zeros(n), np.zeros((n, 0)), np.zeros((n, 0, 3))
     used = np.flatnonzero(masks.any(axis=0))
     links = tuple(geometry.probes.links[i] for i in used)
-    frames = geometry.kinematics.link_poses(stop_q, links)[0]  # (U, 4, 4)
-    _, pad_normals = pads_from_frames(frames[None], geometry.pads.subset(links))
-    probes = geometry.probes.points[used]  # (U, P, 3)
-    world = np.einsum("lij,lpj->lpi", frames[:, :3, :3], probes) + frames[:, None, :3, 3]
-    count, per = len(links), probes.shape[1]
-    local = _to_object_frames(world.reshape(-1, 3), positions, rotations)
-    with_normals = need_normals or model.normal_tolerance <= 1.0
-    if with_normals:
-        dist, normals = field.query(local)
-        normals = normals.reshape(n, count * per, 3)
-    else:  # the normal test cannot fail: distances alone (a quarter of the lookups)
-        dist = field.distance(local)
-    dist = dist.reshape(n, count * per) - geometry.probes.radius
-    member = np.repeat(masks[:, used], per, axis=1)  # (R, U * P)
-    masked = np.where(member[None, :, :], dist[:, None, :], np.inf)  # (N, R, U * P)
+    frames = geometry.kinematics.link_poses(stop_q, links)  # (1, U, 4, 4)
+    readings = evaluate_links(model, geometry.probes_of(links), field, None if need_normals else object_box,
+                              frames, pose_matrices(positions, rotations), with_normals=need_normals)
+    member = masks[:, used]  # (R, U)
+    masked = np.where(member[None, :, :], readings.distance[0][:, None, :], np.inf)  # (N, R, U)
     best = np.argmin(masked, axis=2)  # (N, R)
     d = np.take_along_axis(masked, best[..., None], axis=2)[..., 0]
-    pad_of_probe = np.repeat(pad_normals[0], per, axis=0)  # (U * P, 3)
-    if with_normals:
-        n_obj = np.take_along_axis(normals[:, None, :, :], best[..., None, None], axis=2)[:, :, 0]
-        n_world = np.einsum("nij,nrj->nri", rotations, n_obj)
-        pads = pad_of_probe[best]  # (N, R, 3)
-    else:
-        n_world = np.zeros((n, masks.shape[0], 3))
-        pads = -n_world
+    n_world = np.take_along_axis(readings.surface_normal[0][:, None, :, :], best[..., None, None], axis=2)[:, :, 0]
+    pads = readings.pad_normal[0][best]  # (N, R, 3)
     ll = model.log_likelihood(flags[None, :], d, n_world, pads)
     return np.asarray(ll.sum(axis=1)), np.asarray(d), np.asarray(n_world)
 

@@ -1,5 +1,24 @@
 # Parameters of every regrasp node, in the ROS 2 params-file format.
 # Loaded by `regrasp graph --params FILE` (default: this file) via --ros-args --params-file.
+# The tactile observation model: ONE block for every node. The belief (likelihood) and the
+# planner (expected contacts h of the IG cost) declare these obs_* parameters through
+# regrasp_common.ros_params.declare_observation_model; other nodes ignore them. Each of the
+# two publishes the model's digest in its status (key observation_digest) and the planner
+# refuses to plan when the belief's digest differs (docs/belief.md, "One observation model").
+/**:
+  ros__parameters:
+    obs_eta: 1.0
+    obs_lambda: 200.0
+    obs_d_max: 0.04
+    obs_floor: 0.001
+    # Off: torque residuals are unsigned, a phalanx's back or tip contact reads like a pad's.
+    obs_normal_test: false
+    obs_normal_tolerance: 0.0
+    # obs_links (observed links) is left at its default, derived from the robot model: every
+    # phalanx, hand_palm, lbr_iiwa_link_7 and lbr_iiwa_link_6 (the arm's joint torques
+    # localise contacts on the last three). List names here to observe fewer.
+    obs_probes_per_link: 3
+    obs_probe_error: 0.015
 sim:
   ros__parameters:
     object: mug
@@ -54,11 +73,6 @@ belief:
     # 2 cm took ~1 more attempt per trial (ablation, docs/results/README.md).
     kernel_position_std: 0.04
     kernel_rotation_std: 0.05
-    obs_eta: 1.0
-    obs_lambda: 200.0
-    obs_d_max: 0.04
-    obs_floor: 0.001
-    obs_normal_test: false
     use_no_contact_evidence: true
     use_swept_path: true
     swept_margin: 0.005

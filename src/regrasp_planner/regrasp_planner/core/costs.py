@@ -9,9 +9,9 @@
 * ``d``: d_SE3 from the palm to the goal palm; ``d_A``: the same split into a
   translational and a rotational part, each a Mahalanobis norm with the diagonal
   covariance A normalised to unit mean (so an isotropic A gives exactly ``d``);
-* ``h(x, p)``: expected contact of each fingertip pad (the distal pads of the five
-  fingers) for the object at p (``ObservationModel.expected_contact`` on the object's
-  distance field), and ``J̄(x) = 1/(k−1) Σ_{i≥2} exp(−‖h(x, p^i) − h(x, p^1)‖)``
+* ``h(x, p)``: expected contact of every observed link (phalanges, palm, last arm
+  links) for the object at p: ``regrasp_common.core.observation.evaluate_links``, the
+  very function and parameters the belief's likelihood uses, and ``J̄(x) = 1/(k−1) Σ_{i≥2} exp(−‖h(x, p^i) − h(x, p^1)‖)``
   (1 when k = 1: nothing to tell apart); an edge's J̄ is its mean over the edge
   densified at ``cost_resolution`` (``edge_jbar``).
 """
@@ -27,12 +27,17 @@ from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.kinematics import NUM_ARM_JOINTS, Kinematics
 from regrasp_common.core.object_model import ObjectModel
 from regrasp_common.core.robot_model import PALM_LINK, RobotModel
-from regrasp_common.core.se3 import FloatArray, invert_matrices
-from regrasp_common.core.tactile import HandPads, ObservationModel, build_hand_pads
+from regrasp_common.core.se3 import FloatArray
+from regrasp_common.core.observation import (LinkProbes, ObservationModel, build_link_probes, evaluate_links,
+                                                object_bounds)
 
 from regrasp_planner.core.belief import PlanningBelief
 from regrasp_planner.core.collision import densify
 from regrasp_planner.core.config import MODE_IG, MODE_PLAIN, PlannerConfig
+
+
+H_CHUNK = 512
+"""Configurations per ``evaluate_links`` call in ``expected_contacts`` (bounds the memory)."""
 
 
 def fingertip_pad_links(model: RobotModel) -> tuple[str, ...]:
@@ -94,7 +99,9 @@ class CostModel:
     obj: ObjectModel
     config: PlannerConfig
     observation: ObservationModel = field(default_factory=ObservationModel, kw_only=True)
-    pads: HandPads = field(init=False, repr=False)
+    probes: LinkProbes = field(init=False, repr=False)
+    """Probes of the observation model's links (h has one entry per link)."""
+    _box: FloatArray = field(init=False, repr=False)
     _center: FloatArray = field(init=False, repr=False)
     _radius: float = field(init=False, repr=False)
     _reach: float = field(init=False, repr=False)
@@ -104,11 +111,22 @@ class CostModel:
         # Farthest a pad can be from the palm frame origin: finger base + the whole finger.
         base = float(np.linalg.norm([hand.finger_row_x, 1.5 * hand.finger_spacing, hand.palm_size[2]]))
         reach = base + max(sum(hand.finger_lengths), sum(hand.thumb_lengths)) + 2 * hand.phalanx_radius
+        probes = build_link_probes(self.kin.model, self.observation)
+        rigid = [i for i, link in enumerate(probes.links) if link not in self.kin.model.hand_links]
+        if rigid:
+            # The palm and links 7/6 keep their distance to the palm origin (on joint 7's axis).
+            home = self.kin.model.home
+            palm = self.kin.link_poses(home, [PALM_LINK])[0, 0, :3, 3]
+            frames = self.kin.link_poses(home, [probes.links[i] for i in rigid])[0]
+            for row, i in enumerate(rigid):
+                mine = probes.owner == i
+                points = probes.centers[mine] @ frames[row, :3, :3].T + frames[row, :3, 3]
+                reach = max(reach, float(np.max(np.linalg.norm(points - palm, axis=1) + probes.radii[mine])))
         object.__setattr__(self, "_reach", reach)
-        pads = build_hand_pads(self.kin.model).subset(fingertip_pad_links(self.kin.model))
         vertices = np.asarray(self.obj.mesh.vertices, dtype=np.float64)
         center = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
-        object.__setattr__(self, "pads", pads)
+        object.__setattr__(self, "probes", probes)
+        object.__setattr__(self, "_box", object_bounds(vertices))
         object.__setattr__(self, "_center", center)
         object.__setattr__(self, "_radius", float(np.max(np.linalg.norm(vertices - center, axis=1))))
 
@@ -118,45 +136,19 @@ class CostModel:
         return PalmPoses(frames[:, :3, 3].copy(), Rotation.from_matrix(frames[:, :3, :3]).as_quat())
 
     def expected_contacts(self, q: FloatArray, belief: PlanningBelief) -> FloatArray:
-        """h(x, p^i): (N, k, 5) expected fingertip contact for configurations (N, 21)."""
-        frames = self.kin.link_poses(q, self.pads.links)  # (N, 5, 4, 4)
-        n, pads = frames.shape[0], frames.shape[1]
-        rotation = frames[..., :3, :3]
-        # Pad centres and normals in world (as ``tactile.pads_from_frames``, with matmul).
-        positions = (rotation @ self.pads.offsets[:, :, None])[..., 0] + frames[..., :3, 3]
-        normals = (rotation @ self.pads.normals[:, :, None])[..., 0]
-        inverse = invert_matrices(belief.matrices())  # (k, 4, 4)
-        rot, trans = inverse[:, :3, :3], inverse[:, :3, 3]
-        k = inverse.shape[0]
-        # Object-frame coordinates for every hypothesis at once: (k, 3, 3) @ (3, N·5) -> (k, N·5, 3).
-        local = np.swapaxes(rot @ positions.reshape(-1, 3).T, 1, 2) + trans[:, None, :]
-        h = np.zeros((k, n * pads))
-        # Only pads within d_max of the object's bounding sphere can read anything.
-        candidate = np.sum((local - self._center) ** 2, axis=2) < (self._radius + self.observation.d_max) ** 2
-        if np.any(candidate):
-            hyp, flat = np.nonzero(candidate)
-            points = local[hyp, flat]
-            distance = self.obj.field.distance(points)
-            near = distance <= self.observation.d_max
-            if np.any(near):
-                d_near, surface = self.obj.field.query(points[near])
-                pad_normals = np.einsum("mij,mj->mi", rot[hyp[near]], normals.reshape(-1, 3)[flat[near]])
-                values = np.zeros(distance.shape)
-                values[near] = self.observation.expected_contact(d_near, surface, pad_normals)
-                h[hyp, flat] = values
-        return h.reshape(k, n, pads).transpose(1, 0, 2)
-        rows, hyp, pad = np.nonzero(candidate)
-        local = np.einsum("mij,mj->mi", rot[hyp], positions[rows, pad]) + trans[hyp]
-        local_normals = np.einsum("mij,mj->mi", rot[hyp], normals[rows, pad])
-        # Distances first (one channel); normals only where a contact is possible at all.
-        distance = self.obj.field.distance(local)
-        near = distance <= self.observation.d_max
-        if np.any(near):
-            d_near, surface = self.obj.field.query(local[near])
-            values = np.zeros(distance.shape)
-            values[near] = self.observation.expected_contact(d_near, surface, local_normals[near])
-            h[rows, hyp, pad] = values
-        return h
+        """h(x, p^i): (N, k, L) expected contact of every observed link for configurations (N, 21).
+
+        ``evaluate_links`` with the belief's model: the same numbers as the belief's
+        likelihood for the same link poses. Evaluated in chunks of ``H_CHUNK`` configurations.
+        """
+        q = np.asarray(q, dtype=np.float64).reshape(-1, self.kin.model.num_joints)
+        poses = belief.matrices()
+        out = np.zeros((q.shape[0], poses.shape[0], len(self.probes.links)))
+        for start in range(0, q.shape[0], H_CHUNK):
+            frames = self.kin.link_poses(q[start:start + H_CHUNK], self.probes.links)
+            out[start:start + H_CHUNK] = evaluate_links(self.observation, self.probes, self.obj.field, self._box,
+                                                        frames, poses).expected
+        return out
 
     def jbar(self, q: FloatArray, belief: PlanningBelief) -> FloatArray:
         """J̄(x) (N,); exactly 1 when k = 1."""

@@ -42,7 +42,7 @@ from regrasp_common.core.kinematics import NUM_ARM_JOINTS, Kinematics
 from regrasp_common.core.object_model import ObjectModel
 from regrasp_common.core.robot_model import PALM_LINK
 from regrasp_common.core.se3 import FloatArray, Pose
-from regrasp_common.core.tactile import ObservationModel
+from regrasp_common.core.observation import ObservationModel
 from regrasp_common.core.trajectory import Trajectory, time_parameterize
 
 from regrasp_planner.core.belief import PlanningBelief

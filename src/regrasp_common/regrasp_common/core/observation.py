@@ -1,0 +1,313 @@
+"""The one tactile observation model of the belief and the planner (Zito et al. 2013, h).
+
+Both the belief's likelihood (``regrasp_belief.core.likelihood``) and the planner's
+expected contacts (``regrasp_planner.core.costs``) call ``evaluate_links`` with one
+``ObservationModel``; the nodes declare its parameters once
+(``regrasp_common.ros_params.declare_observation_model``) and publish its ``digest()``
+in their status, so a graph whose belief and planner disagree is refused.
+
+Observed links and their probes: every torque-sensed link carries probe spheres in its
+link frame; a link's signed distance to the object is the smallest
+``field(probe centre) - probe radius`` over its probes.
+
+* hand phalanges (the finger joints' torques): ``probes_per_link`` points on the capsule
+  axis, of the capsule radius, from ``z = r`` to ``z = length - r``;
+* the palm and the last arm links (the arm's joint torques, ``SENSED_ARM_LINKS``): the
+  conservative sphere cover of their collision geometry (``link_spheres``), whose
+  spheres bulge at most ``probe_error`` beyond it.
+
+For a link at distance ``d``, ``h = η·exp(−λ·max(d, 0))`` when ``d ≤ d_max`` and (with
+the normal test on) the link's pad normal opposes the surface normal, else 0;
+``p(contact) = clip(h, floor, 1 − floor)``. The palm's pad normal is its front face
+(+z, towards the grasped object); arm links have none (any side counts).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from regrasp_common.core.distance_field import DistanceField
+from regrasp_common.core.errors import InvalidInputError
+from regrasp_common.core.link_spheres import build_link_spheres
+from regrasp_common.core.robot_model import PALM_LINK, RobotModel
+from regrasp_common.core.se3 import FloatArray
+
+SENSED_ARM_LINKS: tuple[str, ...] = (PALM_LINK, "lbr_iiwa_link_7", "lbr_iiwa_link_6")
+"""Links whose contacts the arm's joint-torque residuals detect (the palm is rigidly fixed
+to link 7; link 6 is the last link before the wrist's roll joint)."""
+
+PRUNE_SLACK = 0.01
+"""Probes farther than d_max + radius + this [m] from the object's box skip the field
+lookup (h = 0 there): covers the field's interpolation error far from the surface."""
+
+
+def sensed_links(model: RobotModel) -> tuple[str, ...]:
+    """Every link a contact can be sensed on: the hand's phalanges, then ``SENSED_ARM_LINKS``."""
+    return tuple(model.hand_links) + SENSED_ARM_LINKS
+
+
+@dataclass(frozen=True, kw_only=True)
+class ObservationModel:
+    """Parameters of p(y = 1 | x, p) per observed link (see the module docstring).
+
+    Defaults (the paper gives none; docs/belief.md has the measurements): our distances
+    are link-surface-to-object (capsule phalanges of 9 mm radius), millimetres at a
+    contact, so the decay is set on that scale (λ = 200/m) instead of the authors' 1/m
+    over 0.1 m, which is nearly flat over a hand's width.
+    """
+
+    eta: float = 1.0
+    """Peak contact probability at the surface, in (0, 1]. 1: a torque guard fires on
+    every firm touch (0.9 measured no better in the belief's seeded cases)."""
+    lam: float = 200.0
+    """Decay rate with distance [1/m]. 200/m: a link 5 mm off reads contact with p ≈ 0.37·η,
+    1 cm off 0.14·η (100/m and 50/m shrank the belief's error less; docs/belief.md)."""
+    d_max: float = 0.04
+    """Distance beyond which a contact is impossible [m] (η·exp(−λ·d_max) ≈ 3e-4, below the
+    floor: the cut-off is continuous); well inside the fields' 0.12 m padding."""
+    floor: float = 1e-3
+    """Lower bound on p(y = 1) and on p(y = 0), so no single reading zeroes a hypothesis
+    (one contradicted reading costs log(1e-3) ≈ −6.9)."""
+    normal_test: bool = False
+    """Require the link's pad normal to oppose the surface normal (the paper's fingertip
+    test). Off by default: unsigned torque residuals also report contacts on a phalanx's
+    back or tip, and a strict test would reject the true pose."""
+    normal_tolerance: float = 0.0
+    """With the normal test on, opposing means dot(pad normal, surface normal) < this."""
+    links: tuple[str, ...] = ()
+    """Observed links (each a ``sensed_links`` entry); empty = every sensed link."""
+    probes_per_link: int = 3
+    """Probe points on each phalanx's capsule axis."""
+    probe_error: float = 0.015
+    """Outward error of the palm's and arm links' probe spheres [m] (their sphere cover)."""
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.eta <= 1.0 and self.lam >= 0.0 and self.d_max > 0.0 and 0.0 <= self.floor < 0.5):
+            raise InvalidInputError(
+                f"observation model: need 0 < eta <= 1, lam >= 0, d_max > 0, 0 <= floor < 0.5; got {self}")
+        if self.probes_per_link < 1 or not (np.isfinite(self.probe_error) and self.probe_error > 0):
+            raise InvalidInputError(f"observation model: need probes_per_link >= 1 and probe_error > 0, "
+                                    f"got {self.probes_per_link}, {self.probe_error}")
+        if len(set(self.links)) != len(self.links):
+            raise InvalidInputError(f"observation model: links listed twice in {self.links}")
+        object.__setattr__(self, "links", tuple(str(link) for link in self.links))
+
+    # -- identity -----------------------------------------------------------------------
+    def parameters(self) -> dict[str, object]:
+        """Every parameter by name (JSON-serialisable)."""
+        values = asdict(self)
+        values["links"] = list(self.links)
+        return values
+
+    def digest(self, probes: LinkProbes | None = None) -> str:
+        """12 hex digits identifying the parameters (and, given the ``probes`` built for
+        them, the robot geometry they probe: a hand model change shows too)."""
+        payload: dict[str, object] = {"parameters": self.parameters()}
+        if probes is not None:
+            payload["probes"] = [list(probes.links), np.round(probes.centers, 6).tolist(),
+                                 np.round(probes.radii, 6).tolist()]
+        text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+    def observed_links(self, robot: RobotModel) -> tuple[str, ...]:
+        """The observed links in ``sensed_links`` order; raises for links that are not sensed."""
+        sensed = sensed_links(robot)
+        if not self.links:
+            return sensed
+        unknown = sorted(set(self.links) - set(sensed))
+        if unknown:
+            raise InvalidInputError(f"observation model: links {unknown} are not sensed; known: {sensed}")
+        return tuple(link for link in sensed if link in self.links)
+
+    # -- the paper's h ------------------------------------------------------------------
+    def expected_contact(self, distances: ArrayLike, surface_normals: ArrayLike | None = None,
+                         pad_normals: ArrayLike | None = None) -> FloatArray:
+        """h: η·exp(−λ·d) where d ≤ d_max (and, with the normal test, the normals oppose), else 0.
+
+        Penetrating links (d < 0) count as touching (d clipped to 0). Shapes broadcast:
+        distances (...), normals (..., 3); a zero pad normal passes the normal test.
+        """
+        d = np.asarray(distances, dtype=np.float64)
+        value = np.where(d <= self.d_max, self.eta * np.exp(-self.lam * np.maximum(d, 0.0)), 0.0)
+        if not self.normal_test:
+            return value
+        if surface_normals is None or pad_normals is None:
+            raise InvalidInputError("observation model: the normal test needs surface and pad normals")
+        pads = np.asarray(pad_normals, dtype=np.float64)
+        dot = np.einsum("...i,...i->...", pads, np.asarray(surface_normals, dtype=np.float64))
+        opposing = (dot < self.normal_tolerance) | ~np.any(pads != 0.0, axis=-1)
+        return np.where(opposing, value, 0.0)
+
+    def probability(self, expected: ArrayLike) -> FloatArray:
+        """p(y = 1) from the expected contact h: h clipped to [floor, 1 − floor]."""
+        return np.clip(np.asarray(expected, dtype=np.float64), self.floor, 1.0 - self.floor)
+
+    def contact_probability(self, distances: ArrayLike, surface_normals: ArrayLike | None = None,
+                            pad_normals: ArrayLike | None = None) -> FloatArray:
+        """p(y = 1) at the given distances (and normals)."""
+        return self.probability(self.expected_contact(distances, surface_normals, pad_normals))
+
+    def log_likelihood(self, contact: ArrayLike, distances: ArrayLike, surface_normals: ArrayLike | None = None,
+                       pad_normals: ArrayLike | None = None) -> FloatArray:
+        """log p(y | x, p): ``contact`` (bool, broadcastable to distances) is y."""
+        p_contact = self.contact_probability(distances, surface_normals, pad_normals)
+        return np.where(np.asarray(contact, dtype=bool), np.log(p_contact), np.log1p(-p_contact))
+
+
+@dataclass(frozen=True)
+class LinkProbes:
+    """Probe spheres of the observed links, in their link frames, grouped by link."""
+
+    links: tuple[str, ...]
+    """Observed link names (L)."""
+    centers: FloatArray
+    """(P, 3) probe centres in their link frames [m], grouped by link in ``links`` order."""
+    radii: FloatArray
+    """(P,) probe radii [m]."""
+    owner: NDArray[np.int64]
+    """(P,) index into ``links`` of each probe (non-decreasing)."""
+    pad_normals: FloatArray
+    """(L, 3) outward pad normal of each link in its frame (zero: no preferred side)."""
+    chains: tuple[tuple[str, int] | None, ...]
+    """Per link: (finger, phalanx index from the palm) for hand phalanges, None otherwise."""
+
+    @property
+    def starts(self) -> NDArray[np.int64]:
+        """(L,) index of each link's first probe."""
+        return np.searchsorted(self.owner, np.arange(len(self.links))).astype(np.int64)
+
+    def index(self, link: str) -> int:
+        try:
+            return self.links.index(link)
+        except ValueError as exc:
+            raise InvalidInputError(f"{link!r} is not an observed link; known: {self.links}") from exc
+
+    def subset(self, links: tuple[str, ...] | list[str]) -> LinkProbes:
+        """The probes of ``links`` (each must be observed), in that order."""
+        rows = [self.index(link) for link in links]
+        picked = [np.flatnonzero(self.owner == row) for row in rows]
+        order = np.concatenate(picked) if picked else np.zeros(0, dtype=np.int64)
+        owner = np.concatenate([np.full(len(p), i) for i, p in enumerate(picked)]) if picked \
+            else np.zeros(0, dtype=np.int64)
+        return LinkProbes(tuple(links), self.centers[order], self.radii[order], owner.astype(np.int64),
+                          self.pad_normals[rows], tuple(self.chains[r] for r in rows))
+
+
+def build_link_probes(robot: RobotModel, model: ObservationModel) -> LinkProbes:
+    """Probes of ``model.observed_links(robot)`` (see the module docstring), from the robot's geometry."""
+    links = model.observed_links(robot)
+    r = robot.hand.phalanx_radius
+    centers, radii, owner, normals, chains = [], [], [], [], []
+    for row, link in enumerate(links):
+        if link in robot.hand_links:
+            length = robot.phalanx_length(link)
+            z = np.linspace(min(r, length / 2), max(length - r, length / 2), model.probes_per_link)
+            c = np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=1)
+            rad = np.full(len(z), r)
+            spec = robot.movable_joints[robot.index_of(robot.joint_of_link(link))]
+            # Fingers turn about -y and close towards -x of their frame; the thumb the opposite.
+            normals.append(np.array([-1.0, 0.0, 0.0]) if spec.axis[1] < 0 else np.array([1.0, 0.0, 0.0]))
+            finger, index = link.rsplit("_link_", 1)
+            chains.append((finger, int(index)))
+        else:
+            cover = build_link_spheres(robot, max_error=model.probe_error, links=(link,))
+            if cover.count == 0:
+                raise InvalidInputError(f"observation model: link {link!r} has no collision geometry to probe")
+            c, rad = np.asarray(cover.centers), np.asarray(cover.radii)
+            normals.append(np.array([0.0, 0.0, 1.0]) if link == PALM_LINK else np.zeros(3))
+            chains.append(None)
+        centers.append(c)
+        radii.append(rad)
+        owner.append(np.full(len(rad), row, dtype=np.int64))
+    return LinkProbes(links, np.concatenate(centers), np.concatenate(radii), np.concatenate(owner),
+                      np.array(normals).reshape(-1, 3), tuple(chains))
+
+
+@dataclass(frozen=True)
+class LinkReadings:
+    """What ``evaluate_links`` found for C robot configurations × K object poses × L links."""
+
+    distance: FloatArray
+    """(C, K, L) signed distance of each link's surface (closest probe) to the object [m];
+    +inf (given an object box) where no probe is within d_max + radius + PRUNE_SLACK of the object's box."""
+    surface_normal: FloatArray
+    """(C, K, L, 3) world outward surface normal at the closest probe (zeros when not
+    computed or pruned)."""
+    pad_normal: FloatArray
+    """(C, L, 3) world pad normals of the links."""
+    expected: FloatArray
+    """(C, K, L) the paper's h."""
+
+
+def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceField,
+                   object_box: ArrayLike | None, link_frames: ArrayLike, object_poses: ArrayLike, *,
+                   with_normals: bool = False) -> LinkReadings:
+    """Distances, normals and expected contacts of every probed link against every object pose.
+
+    Args:
+        probes: the links' probes (``build_link_probes``, or a ``subset``).
+        field: the object's distance field (object frame).
+        object_box: (2, 3) object-frame bounds of the object's mesh [m]: probes far from it
+            skip the field lookup (distance +inf, h = 0 there either way); None = every
+            distance is looked up.
+        link_frames: (C, L, 4, 4) world transforms of ``probes.links``.
+        object_poses: (K, 4, 4) world transforms of the object hypotheses.
+        with_normals: also look up surface normals (always done with the normal test on).
+
+    Returns:
+        ``LinkReadings``; the same inputs give the same numbers in every caller.
+    """
+    frames = np.asarray(link_frames, dtype=np.float64)
+    poses = np.asarray(object_poses, dtype=np.float64)
+    count = len(probes.links)
+    if frames.ndim != 4 or frames.shape[1:] != (count, 4, 4):
+        raise InvalidInputError(f"link_frames must be (C, {count}, 4, 4), got {frames.shape}")
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+        raise InvalidInputError(f"object_poses must be (K, 4, 4), got {poses.shape}")
+    c, k, p = frames.shape[0], poses.shape[0], probes.radii.shape[0]
+    normals_needed = with_normals or model.normal_test
+    # Probe centres in world (C, P, 3), then in every object frame (C, K, P, 3): R^T (x - t).
+    own = frames[:, probes.owner]  # (C, P, 4, 4)
+    world = np.einsum("cpij,pj->cpi", own[..., :3, :3], probes.centers) + own[..., :3, 3]
+    rot, trans = poses[:, :3, :3], poses[:, :3, 3]
+    local = np.einsum("kji,ckpj->ckpi", rot, world[:, None, :, :] - trans[None, :, None, :])
+    if object_box is None:
+        near = np.ones((c, k, p), dtype=bool)
+    else:
+        box = np.asarray(object_box, dtype=np.float64)
+        center, half = 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
+        reach = half + (probes.radii + model.d_max + PRUNE_SLACK)[:, None]  # (P, 3)
+        near = np.all(np.abs(local - center) <= reach, axis=-1)  # (C, K, P)
+    dist = np.full((c, k, p), np.inf)
+    normal_obj = np.zeros((c, k, p, 3))
+    if np.any(near):
+        points = local[near]
+        if normals_needed:
+            d_near, n_near = field.query(points)
+            normal_obj[near] = n_near
+        else:
+            d_near = field.distance(points)
+        dist[near] = d_near - np.broadcast_to(probes.radii, (c, k, p))[near]
+    starts = probes.starts
+    link_distance = np.minimum.reduceat(dist, starts, axis=2) if p else np.zeros((c, k, count))
+    pad_world = np.einsum("clij,lj->cli", frames[..., :3, :3], probes.pad_normals)
+    surface = np.zeros((c, k, count, 3))
+    if normals_needed:
+        stops = np.append(starts[1:], p)
+        for row, (start, stop) in enumerate(zip(starts, stops)):
+            best = start + np.argmin(dist[:, :, start:stop], axis=2)  # (C, K)
+            picked = np.take_along_axis(normal_obj, best[:, :, None, None], axis=2)[:, :, 0]  # (C, K, 3)
+            surface[:, :, row] = np.einsum("kij,ckj->cki", rot, picked)
+    expected = model.expected_contact(link_distance, surface, pad_world[:, None, :, :])
+    return LinkReadings(link_distance, surface, pad_world, np.asarray(expected))
+
+
+def object_bounds(vertices: ArrayLike) -> FloatArray:
+    """(2, 3) axis-aligned bounds (min, max) of an object's mesh vertices in its frame [m]."""
+    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    return np.stack([v.min(axis=0), v.max(axis=0)])

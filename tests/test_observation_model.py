@@ -1,0 +1,71 @@
+"""One observation model: the planner's expected contacts are the belief's likelihood (no ROS).
+
+Both packages call ``regrasp_common.core.observation.evaluate_links`` with one
+``ObservationModel``; here the planner's h(x, p) for configurations near the pre-grasp is
+turned into p(contact) and compared, link by link, with the belief's log-likelihood of a
+one-link reading at the same configuration and object pose: the same numbers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from regrasp_belief.core.likelihood import HandGeometry, contact_log_likelihood
+from regrasp_common.core.grasping import pregrasp_wrist_pose
+from regrasp_common.core.kinematics import Kinematics
+from regrasp_common.core.object_model import ObjectModel, load_object
+from regrasp_common.core.observation import ObservationModel, object_bounds
+from regrasp_common.core.se3 import Pose
+from regrasp_planner.core.belief import PlanningBelief
+from regrasp_planner.core.config import PlannerConfig
+from regrasp_planner.core.costs import CostModel
+
+
+@pytest.fixture(scope="module")
+def mug() -> ObjectModel:
+    return load_object("mug")
+
+
+@pytest.mark.parametrize("model", [ObservationModel(), ObservationModel(eta=0.8, lam=120.0, d_max=0.03,
+                                                                        normal_test=True, normal_tolerance=0.2)])
+def test_planner_prediction_equals_belief_likelihood_per_link(kinematics: Kinematics, mug: ObjectModel,
+                                                              model: ObservationModel) -> None:
+    assert mug.grasp is not None
+    rng = np.random.default_rng(5)
+    pose = Pose(np.array([0.6, 0.02, 0.0]), np.array([0.0, 0.0, np.sin(0.2), np.cos(0.2)]))
+    hand = kinematics.model.hand_vector(mug.grasp.pregrasp_fingers)
+    base = kinematics.solve_ik(pregrasp_wrist_pose(pose, mug.grasp), rng=rng, hand_q=hand).require()
+    costs = CostModel(kinematics, mug, PlannerConfig(), observation=model)
+    geometry = HandGeometry.build(kinematics.model, kinematics, observation=model)
+    assert costs.probes.links == geometry.links
+    assert {"hand_palm", "lbr_iiwa_link_7", "lbr_iiwa_link_6"} <= set(geometry.links)
+    assert model.digest(costs.probes) == model.digest(geometry.probes)
+    box = object_bounds(mug.mesh.vertices)
+    compared = 0
+    for q in base + rng.normal(0.0, 0.03, size=(6, base.size)) * (np.arange(base.size) < 7):
+        h = costs.expected_contacts(q[None], PlanningBelief.point(pose))[0, 0]  # (L,)
+        predicted = model.probability(h)
+        for j, link in enumerate(geometry.links):
+            chain = geometry.probes.chains[j]
+            # A contact on a finger's proximal phalanx is evidence about the distal ones too
+            # (reading_groups): compare those links as no-contact readings, the others as contacts.
+            distal = chain is None or not any(c is not None and c[0] == chain[0] and c[1] > chain[1]
+                                              for c in geometry.probes.chains)
+            ll, _, _ = contact_log_likelihood(geometry, mug.field, model, q, (link,), np.array([distal]),
+                                              pose.position[None], pose.rotation.as_matrix()[None],
+                                              object_box=box)
+            expected = np.log(predicted[j]) if distal else np.log1p(-predicted[j])
+            assert ll[0] == pytest.approx(expected, rel=0.0, abs=1e-12), link
+            compared += 1
+        assert np.any(h > 0.05)  # near the pre-grasp some links do expect a contact
+    assert compared == 6 * len(geometry.links)
+
+
+def test_digest_changes_with_any_parameter(kinematics: Kinematics) -> None:
+    base = ObservationModel()
+    variants = [ObservationModel(lam=150.0), ObservationModel(normal_test=True), ObservationModel(floor=0.01),
+                ObservationModel(links=("index_link_2", "hand_palm")), ObservationModel(probes_per_link=4)]
+    digests = {model.digest() for model in variants} | {base.digest()}
+    assert len(digests) == len(variants) + 1
+    assert base.digest() == ObservationModel().digest()
