@@ -142,7 +142,7 @@ class SimNode(Node):  # type: ignore[misc]
         header = self._header()
         self._pub_joints.publish(cv.joint_state_to_ros(
             self.robot.joint_names, sim.joint_positions, sim.joint_velocities, sim.measured_torque, header))
-        observation = TactileObservation(tuple(sim.sensed_contacts()), self.robot.hand_links, sim.time)
+        observation = TactileObservation(tuple(sim.sensed_contacts()), sim.sensed_links, sim.time)
         self._pub_contacts.publish(cv.contacts_to_ros(observation, header))
 
     def _on_idle(self, sim: HandSim) -> None:
@@ -199,9 +199,9 @@ class SimNode(Node):  # type: ignore[misc]
         with self._motion_lock:
             try:
                 trajectory = self._validated(request.trajectory)
-                unknown = sorted(set(request.guarded_links) - set(self.robot.hand_links))
+                unknown = sorted(set(request.guarded_links) - set(self.sim.sensed_links))
                 if unknown:
-                    raise InvalidInputError(f"guarded_links {unknown} are not torque-sensed hand links")
+                    raise InvalidInputError(f"guarded_links {unknown} are not torque-sensed links")
             except InvalidInputError as exc:
                 self.status.error(f"rejected trajectory: {exc}")
                 goal_handle.abort()

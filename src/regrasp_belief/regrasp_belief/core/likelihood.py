@@ -159,104 +159,143 @@ def contact_log_likelihood(geometry: HandGeometry, field: DistanceField, model: 
     frames = geometry.kinematics.link_poses(stop_q, links)  # (1, U, 4, 4)
     readings = evaluate_links(model, geometry.probes_of(links), field, None if need_normals else object_box,
                               frames, pose_matrices(positions, rotations), with_normals=need_normals)
+    # Each reading's distance: the smallest over its member links (gathered, then reduced).
     member = masks[:, used]  # (R, U)
-    masked = np.where(member[None, :, :], readings.distance[0][:, None, :], np.inf)  # (N, R, U)
-    best = np.argmin(masked, axis=2)  # (N, R)
-    d = np.take_along_axis(masked, best[..., None], axis=2)[..., 0]
-    n_world = np.take_along_axis(readings.surface_normal[0][:, None, :, :], best[..., None, None], axis=2)[:, :, 0]
-    pads = readings.pad_normal[0][best]  # (N, R, 3)
-    ll = model.log_likelihood(flags[None, :], d, n_world, pads)
+    reading, column = np.nonzero(member)
+    starts = np.searchsorted(reading, np.arange(member.shape[0]))
+    gathered = readings.distance[0][:, column]  # (N, M)
+    d = np.minimum.reduceat(gathered, starts, axis=1)  # (N, R)
+    if need_normals or model.normal_test:
+        stops = np.append(starts[1:], column.size)
+        best = np.empty(d.shape, dtype=np.int64)
+        for r, (start, stop) in enumerate(zip(starts, stops)):
+            best[:, r] = column[start + np.argmin(gathered[:, start:stop], axis=1)] if stop - start > 1 \
+                else column[start]
+        n_world = readings.surface_normal[0][np.arange(n)[:, None], best]  # (N, R, 3)
+        ll = model.log_likelihood(flags[None, :], d, n_world, readings.pad_normal[0][best])
+    else:
+        n_world = np.zeros((n, member.shape[0], 3))
+        ll = model.log_likelihood(flags[None, :], d)
     return np.asarray(ll.sum(axis=1)), np.asarray(d), np.asarray(n_world)
 
 
+SWEPT_STOP_BAND = 0.01
+"""Path samples whose hand spheres are all within this of the final sample's [m] are the
+contact itself (the guarded stop's debounce, the press, the spheres' bulge): not free."""
+SWEPT_PATH_STEP = 0.003
+"""Path samples are kept when some hand sphere moved at least this far [m] since the
+last kept one: a dropped sample's spheres lie within it of a kept one's."""
+SWEPT_LATE_SAMPLES = 3
+"""The last kept path samples tested first (the hand is at the object there)."""
+SWEPT_CELL = 0.015
+"""Cell size [m] the swept spheres are grouped by for the per-particle coarse test."""
+
+
+def swept_samples(centers: FloatArray, *, stop_band: float = SWEPT_STOP_BAND,
+                  step: float = SWEPT_PATH_STEP) -> NDArray[np.int64]:
+    """Indices of the path samples the swept test uses, from sphere centres (M, S, 3) [m].
+
+    Samples at the stop (within ``stop_band`` of the last one) are dropped, and of the
+    rest a sample is kept when some sphere moved ``step`` or more since the last kept
+    one (so a dropped sample's spheres lie within ``step`` of a kept sample's).
+    """
+    moved_from_stop = np.max(np.linalg.norm(centers - centers[-1], axis=2), axis=1)
+    candidates = np.flatnonzero(moved_from_stop >= stop_band)
+    kept: list[int] = []
+    for index in candidates:
+        if not kept or np.max(np.linalg.norm(centers[index] - centers[kept[-1]], axis=1)) >= step:
+            kept.append(int(index))
+    return np.array(kept, dtype=np.int64)
+
+
 def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: FloatArray, *, margin: float,
-                      object_box: FloatArray, positions: FloatArray,
-                      rotations: FloatArray) -> NDArray[np.bool_]:
-    """Whether any hand sphere at any path configuration penetrates each particle's object (N,).
+                      object_box: FloatArray, positions: FloatArray, rotations: FloatArray,
+                      stop_band: float = SWEPT_STOP_BAND, step: float = SWEPT_PATH_STEP) -> NDArray[np.bool_]:
+    """Whether any hand sphere at any path sample penetrates each particle's object (N,).
 
     Args:
-        path_q: (M, 21) configurations of the executed path [rad].
-        margin: penetration depth tolerated [m] (sphere-cover bulge, field error, the
-            contact itself at the end of the path).
-        object_box: (2, 3) axis-aligned bounds of the object in its frame [m];
-            sphere/particle pairs that cannot touch it are skipped without a field query.
+        path_q: (M, 21) configurations of the executed path [rad]; the samples used are
+            ``swept_samples`` (the stop itself and near-duplicates are left out).
+        margin: penetration depth tolerated [m] (sphere-cover bulge, field error).
+        object_box: (2, 3) axis-aligned bounds of the object in its frame [m]:
+            sphere/particle pairs outside it (grown by the radius) skip the field query.
+
+    Exact up to the sample choice: spheres are pruned against every particle's bounding
+    ball at once, then per (particle, cell of ``SWEPT_CELL``) by the cell's bounding ball
+    against the particle's object box, then per (particle, sphere) by the box; only the
+    pairs left query the field.
     """
+    n = positions.shape[0]
+    hit = np.zeros(n, dtype=bool)
     if path_q.shape[0] == 0:
-        return np.zeros(positions.shape[0], dtype=bool)
-    centers = sphere_centers_from_frames(geometry.kinematics.forward(path_q), geometry.spheres)
-    radii = np.tile(geometry.spheres.radii, path_q.shape[0])
-    centers = centers.reshape(-1, 3)
+        return hit
+    all_centers = sphere_centers_from_frames(geometry.kinematics.forward(path_q), geometry.spheres)  # (M, S, 3)
+    samples = swept_samples(all_centers, stop_band=stop_band, step=step)
+    if samples.size == 0:
+        return hit
+    centers = all_centers[samples].reshape(-1, 3)
+    radii = np.tile(geometry.spheres.radii, samples.size)
+    late = np.repeat(np.arange(samples.size) >= samples.size - SWEPT_LATE_SAMPLES, geometry.spheres.count)
     box_center = 0.5 * (object_box[0] + object_box[1])
     box_half = 0.5 * (object_box[1] - object_box[0])
-    box_radius = float(np.linalg.norm(box_half) + np.linalg.norm(box_center))
-    hit = np.zeros(positions.shape[0], dtype=bool)
-    everyone, _, _ = _near_spheres(centers, radii, positions, rotations, box_center, box_half, box_radius)
-    if not np.any(everyone):
+    # Every particle's object lies in a ball of ``bound`` around its box centre; these
+    # centres lie in an axis-aligned box: spheres farther from it cannot touch any.
+    bound = float(np.linalg.norm(box_half))
+    object_centers = positions + rotations @ box_center
+    low, high = object_centers.min(axis=0), object_centers.max(axis=0)
+    gap = np.linalg.norm(np.maximum(np.maximum(low - centers, centers - high), 0.0), axis=1)
+    near = gap <= bound + radii - margin
+    centers, radii, late = centers[near], radii[near], late[near]
+    if centers.shape[0] == 0:
         return hit
-    centers, radii = centers[everyone], radii[everyone]
-    # Particles in cells of SWEPT_CLUSTER_CELL: per cell, spheres far from every member's
-    # object box are dropped in one cheap test, then the members test the rest.
-    cells = np.floor(positions / SWEPT_CLUSTER_CELL).astype(np.int64)
-    _, labels = np.unique(cells, axis=0, return_inverse=True)
-    order = np.argsort(labels.reshape(-1), kind="stable")
-    bounds = np.flatnonzero(np.diff(labels.reshape(-1)[order])) + 1
-    for members in np.split(order, bounds):
-        hit[members] = _swept_cluster(field, centers, radii, positions[members], rotations[members],
-                                      box_center, box_half, box_radius, margin)
+    # Spheres in cells of SWEPT_CELL, each cell bounded by one ball: a (particle, cell)
+    # pair whose ball misses the particle's object box (grown by -margin) is skipped whole.
+    cells = np.floor(centers / SWEPT_CELL).astype(np.int64)
+    cells -= cells.min(axis=0)
+    span = cells.max(axis=0) + 1
+    _, group = np.unique((cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2], return_inverse=True)
+    group = group.reshape(-1)
+    order = np.argsort(group, kind="stable")
+    centers, radii, group, late = centers[order], radii[order], group[order], late[order]
+    count = int(group[-1]) + 1
+    starts = np.searchsorted(group, np.arange(count))
+    sizes = np.diff(np.append(starts, group.size))
+    ball_center = np.add.reduceat(centers, starts, axis=0) / sizes[:, None]
+    ball_radius = np.maximum.reduceat(np.linalg.norm(centers - ball_center[group], axis=1) + radii, starts)
+    local_ball = np.matmul(ball_center[None, :, :] - positions[:, None, :], rotations)  # (N, G, 3)
+    reach = box_half[None, :] + (ball_radius - margin)[:, None]  # (G, 3)
+    close = np.abs(local_ball - box_center) <= reach
+    particle, cell = np.nonzero(close[..., 0] & close[..., 1] & close[..., 2])
+    if particle.size == 0:
+        return hit
+    # Every sphere of every passing cell for its particle, then the exact box and field tests.
+    repeat = sizes[cell]
+    particle = np.repeat(particle, repeat)
+    first = np.repeat(starts[cell] - np.cumsum(repeat) + repeat, repeat)
+    sphere = first + np.arange(particle.size)
+    # The hand's last samples first (most penetrating particles are found there), then the
+    # earlier ones for the particles not hit yet.
+    first_pass = late[sphere]
+    for pass_pairs in (first_pass, ~first_pass):
+        pairs = pass_pairs & ~hit[particle]
+        _strike(field, centers, radii, positions, rotations, box_center, box_half, margin,
+                particle[pairs], sphere[pairs], hit)
     return hit
 
 
-def _near_spheres(centers: FloatArray, radii: FloatArray, positions: FloatArray, rotations: FloatArray,
-                  box_center: FloatArray, box_half: FloatArray,
-                  box_radius: float) -> tuple[NDArray[np.bool_], FloatArray, float]:
-    """Spheres (K,) that may touch the object box of some particle: in the frame of a
-    reference particle, every particle's box lies within the reference box grown by
-    ``grow``, the particles' largest offset (position + rotation angle x ``box_radius``).
-
-    Returns the mask, the sphere centres in the reference frame (K, 3) and ``grow`` [m].
-    """
-    ref = int(np.argmin(np.linalg.norm(positions - positions.mean(axis=0), axis=1)))
-    offset = np.linalg.norm(positions - positions[ref], axis=1)
-    cos = (np.einsum("ij,nij->n", rotations[ref], rotations) - 1.0) / 2.0
-    grow = float(np.max(offset + np.arccos(np.clip(cos, -1.0, 1.0)) * box_radius))
-    in_ref = (centers - positions[ref]) @ rotations[ref]
-    near = np.all(np.abs(in_ref - box_center) <= box_half + (radii + grow)[:, None], axis=1)
-    return np.asarray(near), in_ref, grow
-
-
-SWEPT_CLUSTER_CELL = 0.045
-"""Cell size [m] of the particle clusters of the swept-path test."""
-
-
-def _swept_cluster(field: DistanceField, centers: FloatArray, radii: FloatArray, positions: FloatArray,
-                   rotations: FloatArray, box_center: FloatArray, box_half: FloatArray, box_radius: float,
-                   margin: float) -> NDArray[np.bool_]:
-    """``swept_penetration`` for one cluster of nearby particles (n,)."""
-    hit = np.zeros(positions.shape[0], dtype=bool)
-    near, in_ref, grow = _near_spheres(centers, radii, positions, rotations, box_center, box_half, box_radius)
-    if not np.any(near):
-        return hit
-    # The field is 1-Lipschitz and every member's frame differs from the reference one
-    # by at most ``grow`` at these points: a sphere farther than that from the reference
-    # surface cannot penetrate any member.
-    near[near] = field.distance(in_ref[near]) - radii[near] + margin < grow
-    if not np.any(near):
-        return hit
-    centers, radii = centers[near], radii[near]
-    # Fine: each near sphere in each member's frame, kept when inside the object's box
-    # grown by its radius; only those query the field. float32 here: the (n, K, 3)
-    # stage is memory-bound, and 1e-7 relative error is far below the field's accuracy.
-    local = np.matmul(centers.astype(np.float32)[None, :, :] - positions[:, None, :].astype(np.float32),
-                      rotations.astype(np.float32))  # (n, K, 3) = R^T (c - t)
-    reach = (box_half + radii[:, None]).astype(np.float32)
-    gap = np.abs(local - box_center.astype(np.float32))
-    inside = (gap[..., 0] <= reach[:, 0]) & (gap[..., 1] <= reach[:, 1]) & (gap[..., 2] <= reach[:, 2])
-    particle, sphere = np.nonzero(inside)
-    if len(particle) == 0:
-        return hit
-    penetrating = field.distance(local[particle, sphere].astype(np.float64)) - radii[sphere] < -margin
-    hit[particle[penetrating]] = True
-    return hit
+def _strike(field: DistanceField, centers: FloatArray, radii: FloatArray, positions: FloatArray,
+            rotations: FloatArray, box_center: FloatArray, box_half: FloatArray, margin: float,
+            particle: NDArray[np.int64], sphere: NDArray[np.int64], hit: NDArray[np.bool_]) -> None:
+    """Mark in ``hit`` the particles whose paired sphere penetrates their object deeper than ``margin``."""
+    if particle.size == 0:
+        return
+    local = np.einsum("mji,mj->mi", rotations[particle], centers[sphere] - positions[particle])
+    gap = np.abs(local - box_center) <= box_half + (radii[sphere] - margin)[:, None]
+    inside = gap[:, 0] & gap[:, 1] & gap[:, 2]
+    if not np.any(inside):
+        return
+    depth = field.distance(local[inside]) - radii[sphere[inside]]
+    hit[particle[inside][depth < -margin]] = True
 
 
 def validate_configuration(q: FloatArray, num_joints: int, what: str) -> FloatArray:

@@ -41,9 +41,9 @@ SENSED_ARM_LINKS: tuple[str, ...] = (PALM_LINK, "lbr_iiwa_link_7", "lbr_iiwa_lin
 """Links whose contacts the arm's joint-torque residuals detect (the palm is rigidly fixed
 to link 7; link 6 is the last link before the wrist's roll joint)."""
 
-PRUNE_SLACK = 0.01
+PRUNE_SLACK = 0.005
 """Probes farther than d_max + radius + this [m] from the object's box skip the field
-lookup (h = 0 there): covers the field's interpolation error far from the surface."""
+lookup (h = 0 there): covers the field's error (about 1 mm; notes/perf-primitives.md)."""
 
 
 def sensed_links(model: RobotModel) -> tuple[str, ...]:
@@ -271,38 +271,42 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
         raise InvalidInputError(f"object_poses must be (K, 4, 4), got {poses.shape}")
     c, k, p = frames.shape[0], poses.shape[0], probes.radii.shape[0]
     normals_needed = with_normals or model.normal_test
-    # Probe centres in world (C, P, 3), then in every object frame (C, K, P, 3): R^T (x - t).
+    # Probe centres in world (C, P, 3), then in every object frame (C, K, P, 3): R^T (x - t),
+    # as row vectors (x - t) @ R (one batched matmul).
     own = frames[:, probes.owner]  # (C, P, 4, 4)
-    world = np.einsum("cpij,pj->cpi", own[..., :3, :3], probes.centers) + own[..., :3, 3]
+    world = (own[..., :3, :3] @ probes.centers[:, :, None])[..., 0] + own[..., :3, 3]
     rot, trans = poses[:, :3, :3], poses[:, :3, 3]
-    local = np.einsum("kji,ckpj->ckpi", rot, world[:, None, :, :] - trans[None, :, None, :])
+    local = (world[:, None, :, :] - trans[None, :, None, :]) @ rot[None]
     if object_box is None:
         near = np.ones((c, k, p), dtype=bool)
     else:
         box = np.asarray(object_box, dtype=np.float64)
         center, half = 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
         reach = half + (probes.radii + model.d_max + PRUNE_SLACK)[:, None]  # (P, 3)
-        near = np.all(np.abs(local - center) <= reach, axis=-1)  # (C, K, P)
-    dist = np.full((c, k, p), np.inf)
-    normal_obj = np.zeros((c, k, p, 3))
-    if np.any(near):
-        points = local[near]
-        if normals_needed:
-            d_near, n_near = field.query(points)
-            normal_obj[near] = n_near
-        else:
-            d_near = field.distance(points)
-        dist[near] = d_near - np.broadcast_to(probes.radii, (c, k, p))[near]
+        near = np.abs(local[..., 0] - center[0]) <= reach[:, 0]  # (C, K, P)
+        near &= np.abs(local[..., 1] - center[1]) <= reach[:, 1]
+        near &= np.abs(local[..., 2] - center[2]) <= reach[:, 2]
+    flat = np.flatnonzero(near)  # into (C, K, P)
+    dist = np.full(c * k * p, np.inf)
+    points = local.reshape(-1, 3)[flat]
+    normal_obj = np.zeros((c * k * p, 3)) if normals_needed else None
+    if normal_obj is not None:
+        d_near, normal_obj[flat] = field.query(points)
+    else:
+        d_near = field.distance(points)
+    dist[flat] = d_near - probes.radii[flat % p]
+    dist = dist.reshape(c, k, p)
     starts = probes.starts
     link_distance = np.minimum.reduceat(dist, starts, axis=2) if p else np.zeros((c, k, count))
-    pad_world = np.einsum("clij,lj->cli", frames[..., :3, :3], probes.pad_normals)
+    pad_world = (frames[..., :3, :3] @ probes.pad_normals[:, :, None])[..., 0]
     surface = np.zeros((c, k, count, 3))
-    if normals_needed:
+    if normal_obj is not None:
+        normal_obj = normal_obj.reshape(c, k, p, 3)
         stops = np.append(starts[1:], p)
         for row, (start, stop) in enumerate(zip(starts, stops)):
             best = start + np.argmin(dist[:, :, start:stop], axis=2)  # (C, K)
             picked = np.take_along_axis(normal_obj, best[:, :, None, None], axis=2)[:, :, 0]  # (C, K, 3)
-            surface[:, :, row] = np.einsum("kij,ckj->cki", rot, picked)
+            surface[:, :, row] = (rot[None] @ picked[..., None])[..., 0]
     expected = model.expected_contact(link_distance, surface, pad_world[:, None, :, :])
     return LinkReadings(link_distance, surface, pad_world, np.asarray(expected))
 

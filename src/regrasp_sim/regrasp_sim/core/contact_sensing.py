@@ -6,6 +6,13 @@ the measured motion (inverse dynamics, no contact). A contact force on a phalanx
 its own joint and every joint proximal to it, so the contact is put on the *most distal*
 joint of the finger whose residual exceeds its threshold. Two simultaneous contacts on
 one finger are reported as the distal one (documented limitation).
+
+The palm and the last arm links have no joint of their own between them and the hand:
+a contact there shows in the arm's seven residuals only. When an arm residual exceeds
+its threshold, ``fit_point_contact`` finds the candidate point (on the palm, link 7,
+link 6, or a flagged finger's pad) whose single contact force best explains the signed
+residual vector; a finger candidate means the fingers' contacts explain it, an arm-link
+candidate becomes a contact on that link.
 """
 
 from __future__ import annotations
@@ -13,7 +20,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
+from regrasp_common.core.observation import LinkProbes
 from regrasp_common.core.se3 import FloatArray
 
 
@@ -34,6 +43,12 @@ class LinkContact:
     joint_index: int
     residual: float
     """[N m]"""
+    point: FloatArray | None = None
+    """Localised contact point in world [m] (arm-torque contacts; None: the link's pad)."""
+    normal: FloatArray | None = None
+    """Outward surface normal at ``point`` (world)."""
+    force: float = 0.0
+    """Estimated contact force [N] (arm-torque contacts; 0: from the residual and lever)."""
 
 
 def detect_link_contacts(residuals: FloatArray, thresholds: FloatArray,
@@ -56,3 +71,101 @@ def detect_link_contacts(residuals: FloatArray, thresholds: FloatArray,
                     contacts.append(LinkContact(link, joint, float(residuals[joint])))
                 break
     return contacts
+
+
+# ----------------------------------------------------------------- palm and wrist (arm torques)
+
+
+@dataclass(frozen=True)
+class SurfacePoints:
+    """Candidate contact points on the arm-sensed links, in their link frames."""
+
+    links: tuple[str, ...]
+    points: FloatArray
+    """(Q, 3) points on the surface of each link's probe-sphere union [m]."""
+    normals: FloatArray
+    """(Q, 3) outward unit normals there."""
+    owner: NDArray[np.int64]
+    """(Q,) index into ``links``."""
+
+
+def surface_points(probes: LinkProbes) -> SurfacePoints:
+    """Points on the union of each link's probe spheres (26 directions per sphere; points
+    inside another sphere of the same link are dropped), with their outward normals."""
+    grid = np.array([(x, y, z) for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1) if (x, y, z) != (0, 0, 0)],
+                    dtype=np.float64)
+    directions = grid / np.linalg.norm(grid, axis=1, keepdims=True)
+    points, normals, owner = [], [], []
+    for row in range(len(probes.links)):
+        mine = probes.owner == row
+        centers, radii = probes.centers[mine], probes.radii[mine]
+        candidates = (centers[:, None, :] + radii[:, None, None] * directions[None]).reshape(-1, 3)
+        outward = np.tile(directions, (len(radii), 1))
+        source = np.repeat(np.arange(len(radii)), len(directions))
+        gap = np.linalg.norm(candidates[:, None, :] - centers[None], axis=2) - radii[None]  # (q, s)
+        gap[np.arange(len(source)), source] = np.inf
+        keep = np.all(gap >= -1e-9, axis=1)
+        points.append(candidates[keep])
+        normals.append(outward[keep])
+        owner.append(np.full(int(keep.sum()), row, dtype=np.int64))
+    return SurfacePoints(probes.links, np.concatenate(points), np.concatenate(normals), np.concatenate(owner))
+
+
+def point_jacobians(link_jacobians: FloatArray, origins: FloatArray, points: FloatArray) -> FloatArray:
+    """Linear Jacobians (Q, 3, J) of world points rigidly attached to links.
+
+    Args:
+        link_jacobians: (Q, 6, J) geometric Jacobians of each point's link frame origin
+            (rows 0-2 linear, 3-5 angular, world frame).
+        origins: (Q, 3) world positions of those link frame origins [m].
+        points: (Q, 3) world points [m].
+    """
+    linear, angular = link_jacobians[:, :3], link_jacobians[:, 3:]
+    lever = points - origins  # v_p = v_o + w x (p - o) = v_o - (p - o) x w
+    return linear - np.cross(lever[:, :, None], angular, axisa=1, axisb=1, axisc=1)
+
+
+@dataclass(frozen=True)
+class WrenchFit:
+    """The candidate point whose single contact force best explains the arm's residual."""
+
+    index: int
+    """Row of the chosen candidate."""
+    force: FloatArray
+    """(3,) estimated external force on the robot there, world [N]."""
+    error: float
+    """||J^T F + r|| of the fit [N m] (0: explained exactly)."""
+    explained: float
+    """1 − error / ||r||: share of the residual the contact explains."""
+
+
+MIN_INWARD_COSINE = 0.5
+"""A candidate counts only if its fitted force points into the robot's surface there
+within 60° (cos ≥ 0.5): the world pushes, it cannot pull."""
+
+
+def fit_point_contact(residual: FloatArray, jacobians: FloatArray, normals: FloatArray) -> WrenchFit:
+    """Isolate one contact from a signed joint-torque residual (a contact particle filter's
+    measurement model, over a fixed set of candidate points).
+
+    The residual is ``r = tau_measured − tau_model = −J_p^T F`` for an external force F at
+    the contact point p; for each candidate the least-squares F is solved and the
+    candidate with the smallest misfit ``||J_p^T F + r||`` among those whose force pushes
+    into the surface (``MIN_INWARD_COSINE``) is chosen (the smallest misfit overall when
+    none pushes).
+
+    Args:
+        residual: (J,) signed residual [N m].
+        jacobians: (Q, 3, J) linear Jacobians of the candidate points.
+        normals: (Q, 3) outward surface normals at the candidates (world).
+    """
+    r = np.asarray(residual, dtype=np.float64)
+    gram = jacobians @ np.swapaxes(jacobians, 1, 2) + 1e-9 * np.eye(3)  # (Q, 3, 3)
+    force = -np.linalg.solve(gram, (jacobians @ r)[..., None])[..., 0]  # (Q, 3)
+    misfit = np.linalg.norm(np.einsum("qij,qi->qj", jacobians, force) + r, axis=1)
+    size = np.linalg.norm(force, axis=1)
+    inward = -np.einsum("qi,qi->q", force, normals) >= MIN_INWARD_COSINE * np.maximum(size, 1e-12)
+    score = np.where(inward, misfit, np.inf) if np.any(inward) else misfit
+    best = int(np.argmin(score))
+    total = float(np.linalg.norm(r))
+    return WrenchFit(best, force[best], float(misfit[best]), 1.0 - float(misfit[best]) / max(total, 1e-12))

@@ -42,7 +42,7 @@ class ExecutionResult:
 class ExecutionOptions:
     guarded: bool = True
     watched_links: frozenset[str] | None = None
-    """Guarded links (None: every torque-sensed hand link)."""
+    """Guarded links (None: every sensed link, ``HandSim.sensed_links``: phalanges, palm, links 7/6)."""
     threshold_scale: float = 1.0
     settle_time: float = 0.25
     """Time to hold the final point before reporting completion [s]."""
@@ -95,8 +95,8 @@ def execute_trajectory(sim: HandSim, trajectory: Trajectory, *, options: Executi
     end = duration + options.settle_time
     thresholds_backup = sim.thresholds
     sim.thresholds = sim.thresholds * (options.threshold_scale if options.threshold_scale > 0 else 1.0)
-    watched = options.watched_links if options.watched_links is not None else frozenset(sim.robot.hand_links)
-    observed = tuple(link for link in sim.robot.hand_links if link in watched) if options.guarded else ()
+    watched = options.watched_links if options.watched_links is not None else frozenset(sim.sensed_links)
+    observed = tuple(link for link in sim.sensed_links if link in watched) if options.guarded else ()
     recorder = _Recorder(options.record_period)
     recorder.record(0.0, start_q, force=True)
     over_count = 0
@@ -187,7 +187,7 @@ def close_hand(sim: HandSim, hand_target: FloatArray, *, speed: float = 1.0, eff
         sim.step()
     contacts = tuple(sim.sensed_contacts())
     quality = evaluate_grasp(sim, mu=mu)
-    return CloseResult(contacts, sim.joint_positions, quality, sim.robot.hand_links)
+    return CloseResult(contacts, sim.joint_positions, quality, sim.sensed_links)
 
 
 def evaluate_grasp(sim: HandSim, *, mu: float = 0.5, metric: str = "L1") -> GraspQuality:

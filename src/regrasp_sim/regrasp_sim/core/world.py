@@ -18,13 +18,21 @@ import pybullet as p
 
 from regrasp_common.core.contacts import SOURCE_ENVIRONMENT, SOURCE_OBJECT, SOURCE_UNKNOWN, SensedContact
 from regrasp_common.core.errors import InvalidInputError
+from regrasp_common.core.kinematics import NUM_ARM_JOINTS, Kinematics
 from regrasp_common.core.object_model import ObjectModel
+from regrasp_common.core.observation import SENSED_ARM_LINKS, ObservationModel, build_link_probes
 from regrasp_common.core.robot_model import FINGER_NAMES, THUMB_NAME, RobotModel
 from regrasp_common.core.se3 import FloatArray, Pose
 from regrasp_common.core.tactile import build_hand_pads
 from regrasp_sim.core.camera import CameraConfig, depth_to_points, render_depth
-from regrasp_sim.core.contact_sensing import FingerChain, LinkContact, detect_link_contacts
+from regrasp_sim.core.contact_sensing import (FingerChain, LinkContact, detect_link_contacts, fit_point_contact,
+                                              point_jacobians, surface_points)
 
+
+
+ARM_TORQUE_THRESHOLDS: tuple[float, ...] = (9.5, 2.5, 5.0, 4.5, 1.0, 1.0, 3.0)
+"""Per arm joint [N m]: twice the largest residual of free-motion runs
+(``python -m regrasp_sim.core.residual_sizing``, docs/sim.md), rounded up."""
 
 
 @dataclass(frozen=True)
@@ -49,6 +57,9 @@ class SimConfig:
     hand_torque_threshold: float = 0.15
     """Residual above which a finger joint reports contact [N m]; sized from free-motion
     runs (see ``regrasp bench sim``), where residuals stay far below it."""
+    arm_torque_thresholds: tuple[float, ...] = ARM_TORQUE_THRESHOLDS
+    """Residual of each arm joint above which a palm/wrist contact is looked for [N m]
+    (``ARM_TORQUE_THRESHOLDS``)."""
     arm_position_gain: float = 0.3
     hand_position_gain: float = 0.3
     grasp_effort: float = 1.5
@@ -99,6 +110,9 @@ class HandSim:
         self._velocity = np.zeros(self.robot.num_joints)
         self.measured_torque = np.zeros(self.robot.num_joints)
         self.residual = np.zeros(self.robot.num_joints)
+        self.signed_residual = np.zeros(self.robot.num_joints)
+        """measured − model torque (21,) [N m]; ``residual`` is its magnitude."""
+        self._init_arm_sensing()
         self.target = self.robot.home.copy()
         self.efforts = self.robot.effort_limits.copy()
         self.on_step: Callable[[HandSim], None] | None = None
@@ -190,6 +204,7 @@ class HandSim:
         self._positions = q.copy()
         self._velocity[:] = 0.0
         self.residual[:] = 0.0
+        self.signed_residual[:] = 0.0
         self._apply_motors(np.zeros_like(q))
 
     def place_object(self, pose: Pose, *, free: bool | None = None) -> Pose:
@@ -245,17 +260,81 @@ class HandSim:
         self._positions, self._velocity = q, velocity
         expected = p.calculateInverseDynamics(self.robot_id, q.tolist(), velocity.tolist(),
                                               acceleration.tolist(), physicsClientId=self.client_id)
-        self.residual = np.abs(self.measured_torque - np.asarray(expected))
+        self.signed_residual = self.measured_torque - np.asarray(expected)
+        self.residual = np.abs(self.signed_residual)
 
     # -- contacts -----------------------------------------------------------------------
+    def _init_arm_sensing(self) -> None:
+        """Candidate contact points on every sensed link (the surfaces of the observation
+        model's probe spheres, from the robot model's geometry) and the arm thresholds."""
+        self.kinematics = Kinematics(self.robot, base_pose=self.config.robot_base)
+        self._surface = surface_points(build_link_probes(self.robot, ObservationModel()))
+        self._arm_links = tuple(link for link in self._surface.links if link in SENSED_ARM_LINKS)
+        thresholds = np.asarray(self.config.arm_torque_thresholds, dtype=np.float64)
+        if thresholds.shape != (NUM_ARM_JOINTS,) or not np.all(thresholds > 0):
+            raise InvalidInputError(f"arm_torque_thresholds must be {NUM_ARM_JOINTS} positive values [N m], "
+                                    f"got {self.config.arm_torque_thresholds}")
+        self.thresholds[:NUM_ARM_JOINTS] = thresholds
+
+    @property
+    def sensed_links(self) -> tuple[str, ...]:
+        """Links a contact is reported on: the phalanges, then the palm and links 7/6."""
+        return tuple(self.robot.hand_links) + self._arm_links
+
     def link_contacts(self, watched: frozenset[str] | None = None) -> list[LinkContact]:
-        return detect_link_contacts(self.residual, self.thresholds, self.fingers, watched)
+        """Torque-detected contacts: per finger its most distal joint over threshold, plus one
+        palm/wrist contact when an arm residual is over threshold and a point on the palm or
+        links 7/6 explains it better than any point of the flagged fingers."""
+        fingers = detect_link_contacts(self.residual, self.thresholds, self.fingers, None)
+        contacts = [c for c in fingers if watched is None or c.link in watched]
+        arm = slice(0, NUM_ARM_JOINTS)
+        if not np.any(self.residual[arm] > self.thresholds[arm]):
+            return contacts
+        wrist = self._arm_contact(fingers)
+        if wrist is not None and (watched is None or wrist.link in watched):
+            contacts.append(wrist)
+        return contacts
+
+    def _arm_contact(self, fingers: list[LinkContact]) -> LinkContact | None:
+        """The palm/wrist contact the arm's residual shows, or None if the fingers explain it.
+
+        Candidates: the surface points of the palm and links 7/6, and of each flagged
+        phalanx and the phalanges distal to it (a finger contact loads the arm too)."""
+        surface = self._surface
+        flagged = set()
+        for contact in fingers:
+            finger, index = contact.link.rsplit("_link_", 1)
+            flagged |= {link for link in surface.links
+                        if link.startswith(f"{finger}_link_") and int(link.rsplit("_", 1)[1]) >= int(index)}
+        rows = [i for i, link in enumerate(surface.links) if link in self._arm_links or link in flagged]
+        links = tuple(surface.links[i] for i in rows)
+        pick = np.isin(surface.owner, rows)
+        owner = np.searchsorted(rows, surface.owner[pick])  # into ``links``
+        q = self._positions
+        frames = self.kinematics.link_poses(q, links)[0]  # (A, 4, 4)
+        jac = np.array([self.kinematics.jacobian(q, link) for link in links])  # (A, 6, 7)
+        rot = frames[owner, :3, :3]
+        points = np.einsum("qij,qj->qi", rot, surface.points[pick]) + frames[owner, :3, 3]
+        normals = np.einsum("qij,qj->qi", rot, surface.normals[pick])
+        arm = slice(0, NUM_ARM_JOINTS)
+        fit = fit_point_contact(self.signed_residual[arm],
+                                point_jacobians(jac[owner], frames[owner, :3, 3], points), normals)
+        link = links[owner[fit.index]]
+        if link not in self._arm_links:
+            return None
+        joint = int(np.argmax(self.residual[arm] / self.thresholds[arm]))
+        return LinkContact(link, joint, float(self.residual[joint]), points[fit.index].copy(),
+                           normals[fit.index].copy(), float(np.linalg.norm(fit.force)))
 
     def sensed_contacts(self, watched: frozenset[str] | None = None) -> list[SensedContact]:
         """Torque-detected contacts, localised with the robot's kinematics; the object-or-
         environment flag is the one ground-truth bit the robot is allowed (the paper's)."""
         out = []
         for contact in self.link_contacts(watched):
+            if contact.point is not None and contact.normal is not None:
+                out.append(SensedContact(contact.link, contact.point, contact.normal, contact.residual,
+                                         contact.force, self._classify_arm(contact.link)))
+                continue
             position, normal, lever = self._pad_point(contact.link)
             out.append(SensedContact(contact.link, position, normal, contact.residual,
                                      contact.residual / max(lever, 1e-3), self._classify(contact.link)))
@@ -270,15 +349,29 @@ class HandSim:
         return (origin + rotation @ self._pads.offsets[row], rotation @ self._pads.normals[row],
                 float(self._pads.levers[row]))
 
+    def _touches(self, other: int, link: int | None = None) -> bool:
+        """Whether pybullet has a contact between the robot (one link, or any) and ``other``."""
+        if link is None:
+            return bool(p.getContactPoints(self.robot_id, other, physicsClientId=self.client_id))
+        return bool(p.getContactPoints(self.robot_id, other, link, -1, physicsClientId=self.client_id))
+
     def _classify(self, link: str) -> int:
         index = self._link_index[link]
-        touching_object = p.getContactPoints(self.robot_id, self.object_id, index, -1,
-                                             physicsClientId=self.client_id)
-        if touching_object:
+        if self._touches(self.object_id, index):
             return SOURCE_OBJECT
-        touching_table = p.getContactPoints(self.robot_id, self.table_id, index, -1,
-                                            physicsClientId=self.client_id)
-        return SOURCE_ENVIRONMENT if touching_table else SOURCE_UNKNOWN
+        return SOURCE_ENVIRONMENT if self._touches(self.table_id, index) else SOURCE_UNKNOWN
+
+    def _classify_arm(self, link: str) -> int:
+        """A palm/wrist contact: the object if the link touches it; the environment if any
+        robot link touches the table (an arm collision with the table loads the same
+        joints); the object if another of the palm/wrist links touches it; else unknown."""
+        if self._touches(self.object_id, self._link_index[link]):
+            return SOURCE_OBJECT
+        if self._touches(self.table_id):
+            return SOURCE_ENVIRONMENT
+        if any(self._touches(self.object_id, self._link_index[other]) for other in self._arm_links):
+            return SOURCE_OBJECT
+        return SOURCE_UNKNOWN
 
     def truth_contacts(self) -> list[TruthContact]:
         """pybullet's contact list between the robot and object/table (evaluation, tests)."""
