@@ -69,3 +69,45 @@ def test_digest_changes_with_any_parameter(kinematics: Kinematics) -> None:
     digests = {model.digest() for model in variants} | {base.digest()}
     assert len(digests) == len(variants) + 1
     assert base.digest() == ObservationModel().digest()
+
+
+def test_belief_and_planner_nodes_check_one_model_at_start_up() -> None:
+    """Both nodes publish the digest of the model they declared; the planner refuses a different one."""
+    from rclpy.action import ActionClient
+    from rclpy.parameter import Parameter
+
+    from regrasp_belief.node import BeliefNode
+    from regrasp_common import conversions as cv
+    from regrasp_common import names
+    from regrasp_common.testing import InProcessGraph
+    from regrasp_interfaces.action import PlanGrasp
+    from regrasp_planner.node import PlannerNode
+
+    def graph(belief_lambda: float) -> InProcessGraph:
+        return InProcessGraph(lambda context: [
+            BeliefNode(context=context, parameter_overrides=[Parameter("obs_lambda", value=belief_lambda)]),
+            PlannerNode(context=context, parameter_overrides=[Parameter("arm_nodes", value=50),
+                                                              Parameter("obs_lambda", value=200.0)])],
+            client_name="observation_test_client")
+
+    same = graph(200.0)
+    try:
+        belief, planner = same.nodes
+        same.wait_for(lambda: planner._belief_digest is not None, what="the belief's digest at the planner")
+        assert planner._belief_digest == belief.observation_digest == planner.observation_digest
+    finally:
+        same.close()
+    other = graph(150.0)
+    try:
+        belief, planner = other.nodes
+        other.wait_for(lambda: planner._belief_digest is not None, what="the belief's digest at the planner")
+        assert belief.observation_digest != planner.observation_digest
+        plans = ActionClient(other.client, PlanGrasp, names.PLAN_GRASP)
+        assert plans.wait_for_server(timeout_sec=10.0)
+        start = cv.joint_state_to_ros(planner.robot.joint_names, planner.robot.home)
+        handle = other.result(plans.send_goal_async(PlanGrasp.Goal(strategy="regrasp_ig", start=start,
+                                                                   time_budget=1.0)))
+        result = other.result(handle.get_result_async()).result
+        assert not result.success and "observation model" in result.message
+    finally:
+        other.close()

@@ -193,3 +193,27 @@ def test_object_parameter_changes_live_and_keeps_the_roadmap(harness: Harness) -
     assert h.planner.set_parameters([Parameter("object", value="mug")])[0].successful
     refused = h.planner.set_parameters([Parameter("alpha", value=2.0)])[0]
     assert not refused.successful
+
+
+def test_a_belief_with_another_observation_model_is_refused(harness: Harness) -> None:
+    from diagnostic_msgs.msg import KeyValue
+
+    h = harness
+    publisher = h.client.create_publisher(DiagnosticArray, names.status_topic(names.BELIEF_NODE), qos.LATCHED)
+
+    def belief_status(digest: str) -> None:
+        publisher.publish(DiagnosticArray(status=[DiagnosticStatus(
+            name=names.BELIEF_NODE, message="ready", values=[KeyValue(key="observation_digest", value=digest)])]))
+
+    ours = h.planner.observation_digest
+    assert len(ours) == 12
+    _, belief = seeded_belief(np.random.default_rng(9))
+    h.publish_belief(list(belief.hypotheses), np.diag(belief.covariance_diagonal), stamp=11.0)
+    belief_status("0123456789ab")
+    h.wait_for(lambda: h.planner._belief_digest == "0123456789ab", what="the belief's digest")
+    result = h.plan(strategy="regrasp_ig", start=_start(h), time_budget=20.0, belief_min_stamp=cv.time_to_ros(11.0))
+    assert not result.success and "observation model" in result.message and ours in result.message
+    belief_status(ours)
+    h.wait_for(lambda: h.planner._belief_digest == ours, what="the matching digest")
+    result = h.plan(strategy="regrasp_ig", start=_start(h), time_budget=20.0, belief_min_stamp=cv.time_to_ros(11.0))
+    assert result.success, result.message

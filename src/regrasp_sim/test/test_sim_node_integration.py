@@ -110,9 +110,51 @@ def test_guarded_move_into_the_object_stops_with_contacts(harness: Harness) -> N
     links = {c.link_name for c in result.contacts.contacts}
     assert links and all(link.startswith("thumb") for link in links)
     assert all(c.source == Contact.SOURCE_OBJECT for c in result.contacts.contacts)
-    assert set(result.contacts.observed_links) == set(h.sim.robot.hand_links)
+    assert set(result.contacts.observed_links) == set(h.sim.sim.sensed_links)  # phalanges, palm, links 7/6
     assert len(result.executed_path.points) > 5
     assert 0.0 < result.fraction_executed < 1.0
+
+
+def test_guarded_move_that_lands_the_palm_on_the_object_reports_the_palm(harness: Harness, tmp_path) -> None:
+    """The palm has no joint of its own: the arm's torque residuals localise the contact there."""
+    import trimesh
+
+    from regrasp_common.core.observation import SENSED_ARM_LINKS
+    from regrasp_interfaces.msg import ContactArray
+
+    h = harness
+    joints = h.messages.get(names.JOINT_STATES) or h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+    contacts = h.watch(names.HAND_CONTACTS, ContactArray, qos.COMMANDS)
+    height = 0.15  # a thin post: the open fingers pass beside it and the palm lands on top
+    post = trimesh.creation.box(extents=(0.02, 0.02, height))
+    post.apply_translation((0.0, 0.0, height / 2))
+    post.export(tmp_path / "post.obj")
+    client = h.client.create_client(SetupTrial, names.SIM_SETUP_TRIAL)
+    assert client.wait_for_service(timeout_sec=10.0)
+    response = h.result(client.call_async(SetupTrial.Request(
+        object_name=str(tmp_path / "post.obj"), object_pose=cv.pose_to_ros(Pose(np.array([0.6, 0.0, 0.0]))),
+        depth_noise_std=0.0, seed=1)))
+    assert response.success, response.message
+    robot = h.sim.robot
+    kin = Kinematics(robot)
+    hand = np.full(len(robot.hand_joint_names), robot.hand.joint_lower + 0.05)
+    waypoints = [_current_q(h, joints)]
+    for above in np.linspace(0.08, -0.02, 6):
+        target = Pose(np.array([0.6, 0.0, height + robot.hand.palm_size[2] + above]), np.array([0.0, 1.0, 0.0, 0.0]))
+        waypoints.append(kin.solve_ik(target, rng=np.random.default_rng(0), hand_q=hand,
+                                      seeds=waypoints[-1][None, :7]).require())
+    trajectory = time_parameterize(np.array(waypoints), joint_names=robot.joint_names,
+                                   velocity_limits=robot.velocity_limits, speed_scale=0.3)
+    result = _execute(h, cv.trajectory_to_ros(trajectory))
+    assert result.outcome == ExecuteTrajectory.Result.OUTCOME_CONTACT, result.message
+    assert "hand_palm" in result.message
+    assert [c.link_name for c in result.contacts.contacts] == ["hand_palm"]
+    assert result.contacts.contacts[0].source == Contact.SOURCE_OBJECT
+    assert set(SENSED_ARM_LINKS) <= set(result.contacts.observed_links)
+    # The held palm keeps pressing: /hand/contacts reports it too, with the palm observed.
+    h.wait_for(lambda: any("hand_palm" in [c.link_name for c in msg.contacts] for msg in contacts),
+               what="a palm contact on /hand/contacts")
+    assert all(set(SENSED_ARM_LINKS) <= set(msg.observed_links) for msg in contacts)
 
 
 def test_grasp_at_the_true_pose_reports_force_closure(harness: Harness) -> None:
