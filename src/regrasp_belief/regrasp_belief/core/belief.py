@@ -306,7 +306,8 @@ class ParticleBelief:
     def _log_likelihood(self, particles: ParticleSet, observed: tuple[str, ...], flags: BoolArray,
                         q: FloatArray, path: FloatArray | None) -> tuple[FloatArray, int, bool]:
         """Log-likelihood (N,), swept-path hits, and whether some particle explains the
-        reading (every contact within d_max of it, log-likelihood above the degeneracy bound)."""
+        reading (every contact within the model's informative distance of it, where p(contact)
+        is above the floor; log-likelihood above the degeneracy bound)."""
         rotations = particles.rotations().as_matrix()
         ll = np.zeros(particles.size)
         explained = True
@@ -317,12 +318,14 @@ class ParticleBelief:
                                                    object_box=self.object_box)
             ll += part
             _, reading_contact = reading_groups(self.geometry.probes, observed, contact)
-            explained = bool(np.all(np.any(gaps[:, reading_contact] <= self.config.observation.d_max, axis=0)))
+            explained = bool(np.all(np.any(gaps[:, reading_contact] <= self.config.observation.informative_distance,
+                                           axis=0)))
         hits = 0
         if path is not None:
             hit = swept_penetration(self.geometry, self.object.field, path, margin=self.config.swept_margin,
                                     object_box=self.object_box, positions=particles.positions,
-                                    rotations=rotations)
+                                    rotations=rotations,
+                                    contact_links=tuple(link for link, f in zip(observed, flags) if f))
             ll += np.where(hit, self.config.swept_log_penalty, 0.0)
             hits = int(hit.sum())
         ll = np.where(np.isnan(ll), -np.inf, ll)

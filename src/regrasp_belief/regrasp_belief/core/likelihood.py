@@ -146,7 +146,8 @@ def contact_log_likelihood(geometry: HandGeometry, field: DistanceField, model: 
     Returns:
         log-likelihood (N,), per reading of ``reading_groups`` the surface distance
         (N, R) [m] of its closest link and the world surface normal (N, R, 3) there
-        (for re-seeding; zeros when not needed).
+        (for re-seeding; zeros when not needed). With ``object_box`` given, distances
+        beyond ``model.informative_distance`` may read +inf.
     """
     if model != geometry.observation:
         raise InvalidInputError("the hand geometry's probes were built for another observation model")
@@ -157,8 +158,10 @@ def contact_log_likelihood(geometry: HandGeometry, field: DistanceField, model: 
     used = np.flatnonzero(masks.any(axis=0))
     links = tuple(geometry.probes.links[i] for i in used)
     frames = geometry.kinematics.link_poses(stop_q, links)  # (1, U, 4, 4)
+    # Only p matters here: probes beyond the informative distance read the floor either way.
     readings = evaluate_links(model, geometry.probes_of(links), field, None if need_normals else object_box,
-                              frames, pose_matrices(positions, rotations), with_normals=need_normals)
+                              frames, pose_matrices(positions, rotations), with_normals=need_normals,
+                              reach=model.informative_distance)
     # Each reading's distance: the smallest over its member links (gathered, then reduced).
     member = masks[:, used]  # (R, U)
     reading, column = np.nonzero(member)
@@ -180,8 +183,9 @@ def contact_log_likelihood(geometry: HandGeometry, field: DistanceField, model: 
 
 
 SWEPT_STOP_BAND = 0.01
-"""Path samples whose hand spheres are all within this of the final sample's [m] are the
-contact itself (the guarded stop's debounce, the press, the spheres' bulge): not free."""
+"""Path samples whose hand spheres are all within this of the final sample's [m] are at
+the contact (the guarded stop's debounce, the press): the spheres of the links that
+reported the contact are not tested there (the palm's cover bulges up to 9 mm)."""
 SWEPT_PATH_STEP = 0.003
 """Path samples are kept when some hand sphere moved at least this far [m] since the
 last kept one: a dropped sample's spheres lie within it of a kept one's."""
@@ -189,36 +193,35 @@ SWEPT_LATE_SAMPLES = 3
 """The last kept path samples tested first (the hand is at the object there)."""
 SWEPT_CELL = 0.015
 """Cell size [m] the swept spheres are grouped by for the per-particle coarse test."""
+PAD32 = 1e-5
+"""Slack [m] of the float32 coarse test (positions of ~1 m carry ~1e-7 m of rounding)."""
 
 
-def swept_samples(centers: FloatArray, *, stop_band: float = SWEPT_STOP_BAND,
-                  step: float = SWEPT_PATH_STEP) -> NDArray[np.int64]:
-    """Indices of the path samples the swept test uses, from sphere centres (M, S, 3) [m].
-
-    Samples at the stop (within ``stop_band`` of the last one) are dropped, and of the
-    rest a sample is kept when some sphere moved ``step`` or more since the last kept
-    one (so a dropped sample's spheres lie within ``step`` of a kept sample's).
-    """
-    moved_from_stop = np.max(np.linalg.norm(centers - centers[-1], axis=2), axis=1)
-    candidates = np.flatnonzero(moved_from_stop >= stop_band)
-    kept: list[int] = []
-    for index in candidates:
-        if not kept or np.max(np.linalg.norm(centers[index] - centers[kept[-1]], axis=1)) >= step:
-            kept.append(int(index))
+def swept_samples(centers: FloatArray, *, step: float = SWEPT_PATH_STEP) -> NDArray[np.int64]:
+    """Indices of the path samples the swept test uses, from sphere centres (M, S, 3) [m]:
+    the first, then each sample where some sphere moved ``step`` or more since the last
+    kept one (so a dropped sample's spheres lie within ``step`` of a kept sample's)."""
+    kept = [0]
+    for index in range(1, centers.shape[0]):
+        if np.max(np.linalg.norm(centers[index] - centers[kept[-1]], axis=1)) >= step:
+            kept.append(index)
     return np.array(kept, dtype=np.int64)
 
 
 def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: FloatArray, *, margin: float,
                       object_box: FloatArray, positions: FloatArray, rotations: FloatArray,
-                      stop_band: float = SWEPT_STOP_BAND, step: float = SWEPT_PATH_STEP) -> NDArray[np.bool_]:
+                      contact_links: tuple[str, ...] = (), stop_band: float = SWEPT_STOP_BAND,
+                      step: float = SWEPT_PATH_STEP) -> NDArray[np.bool_]:
     """Whether any hand sphere at any path sample penetrates each particle's object (N,).
 
     Args:
         path_q: (M, 21) configurations of the executed path [rad]; the samples used are
-            ``swept_samples`` (the stop itself and near-duplicates are left out).
+            ``swept_samples`` (near-duplicates left out).
         margin: penetration depth tolerated [m] (sphere-cover bulge, field error).
         object_box: (2, 3) axis-aligned bounds of the object in its frame [m]:
             sphere/particle pairs outside it (grown by the radius) skip the field query.
+        contact_links: links that reported the contact the motion stopped on: their
+            spheres are skipped in the samples within ``stop_band`` of the stop.
 
     Exact up to the sample choice: spheres are pruned against every particle's bounding
     ball at once, then per (particle, cell of ``SWEPT_CELL``) by the cell's bounding ball
@@ -230,12 +233,15 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     if path_q.shape[0] == 0:
         return hit
     all_centers = sphere_centers_from_frames(geometry.kinematics.forward(path_q), geometry.spheres)  # (M, S, 3)
-    samples = swept_samples(all_centers, stop_band=stop_band, step=step)
-    if samples.size == 0:
-        return hit
-    centers = all_centers[samples].reshape(-1, 3)
-    radii = np.tile(geometry.spheres.radii, samples.size)
-    late = np.repeat(np.arange(samples.size) >= samples.size - SWEPT_LATE_SAMPLES, geometry.spheres.count)
+    samples = swept_samples(all_centers, step=step)
+    at_stop = np.max(np.linalg.norm(all_centers[samples] - all_centers[-1], axis=2), axis=1) < stop_band
+    names = geometry.kinematics.model.link_names
+    touched = np.isin(geometry.spheres.link_indices, [names.index(link) for link in contact_links if link in names])
+    keep = ~(at_stop[:, None] & touched[None, :]).reshape(-1)
+    count = geometry.spheres.count
+    centers = all_centers[samples].reshape(-1, 3)[keep]
+    radii = np.tile(geometry.spheres.radii, samples.size)[keep]
+    late = np.repeat(np.arange(samples.size) >= samples.size - SWEPT_LATE_SAMPLES, count)[keep]
     box_center = 0.5 * (object_box[0] + object_box[1])
     box_half = 0.5 * (object_box[1] - object_box[0])
     # Every particle's object lies in a ball of ``bound`` around its box centre; these
@@ -262,9 +268,12 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     sizes = np.diff(np.append(starts, group.size))
     ball_center = np.add.reduceat(centers, starts, axis=0) / sizes[:, None]
     ball_radius = np.maximum.reduceat(np.linalg.norm(centers - ball_center[group], axis=1) + radii, starts)
-    local_ball = np.matmul(ball_center[None, :, :] - positions[:, None, :], rotations)  # (N, G, 3)
-    reach = box_half[None, :] + (ball_radius - margin)[:, None]  # (G, 3)
-    close = np.abs(local_ball - box_center) <= reach
+    # float32 in the coarse stages: memory-bound, and 1e-7 relative error is far below the
+    # field's accuracy (the balls are conservative by PAD32 more).
+    local_ball = np.matmul(ball_center[None, :, :].astype(np.float32) - positions[:, None, :].astype(np.float32),
+                           rotations.astype(np.float32))  # (N, G, 3)
+    reach = (box_half[None, :] + (ball_radius - margin + PAD32)[:, None]).astype(np.float32)  # (G, 3)
+    close = np.abs(local_ball - box_center.astype(np.float32)) <= reach
     particle, cell = np.nonzero(close[..., 0] & close[..., 1] & close[..., 2])
     if particle.size == 0:
         return hit

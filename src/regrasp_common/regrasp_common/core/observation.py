@@ -124,6 +124,16 @@ class ObservationModel:
             raise InvalidInputError(f"observation model: links {unknown} are not sensed; known: {sensed}")
         return tuple(link for link in sensed if link in self.links)
 
+    @property
+    def informative_distance(self) -> float:
+        """Largest distance [m] at which p(contact) exceeds the floor: min(d_max, ln(η/floor)/λ).
+
+        Beyond it p(y = 1) is exactly the floor, so a caller that needs only p (the
+        belief) may prune lookups there and still get the same numbers."""
+        if self.floor > 0.0 and self.lam > 0.0:
+            return float(min(self.d_max, np.log(self.eta / self.floor) / self.lam))
+        return self.d_max
+
     # -- the paper's h ------------------------------------------------------------------
     def expected_contact(self, distances: ArrayLike, surface_normals: ArrayLike | None = None,
                          pad_normals: ArrayLike | None = None) -> FloatArray:
@@ -246,7 +256,7 @@ class LinkReadings:
 
 def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceField,
                    object_box: ArrayLike | None, link_frames: ArrayLike, object_poses: ArrayLike, *,
-                   with_normals: bool = False) -> LinkReadings:
+                   with_normals: bool = False, reach: float | None = None) -> LinkReadings:
     """Distances, normals and expected contacts of every probed link against every object pose.
 
     Args:
@@ -258,6 +268,9 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
         link_frames: (C, L, 4, 4) world transforms of ``probes.links``.
         object_poses: (K, 4, 4) world transforms of the object hypotheses.
         with_normals: also look up surface normals (always done with the normal test on).
+        reach: prune probes farther than this (+ radius + PRUNE_SLACK) from the box [m];
+            default d_max, which keeps h exact; ``model.informative_distance`` keeps
+            p = ``model.probability(h)`` exact (h may read 0 instead of < floor).
 
     Returns:
         ``LinkReadings``; the same inputs give the same numbers in every caller.
@@ -282,10 +295,11 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
     else:
         box = np.asarray(object_box, dtype=np.float64)
         center, half = 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
-        reach = half + (probes.radii + model.d_max + PRUNE_SLACK)[:, None]  # (P, 3)
-        near = np.abs(local[..., 0] - center[0]) <= reach[:, 0]  # (C, K, P)
-        near &= np.abs(local[..., 1] - center[1]) <= reach[:, 1]
-        near &= np.abs(local[..., 2] - center[2]) <= reach[:, 2]
+        cut = model.d_max if reach is None else min(float(reach), model.d_max)
+        grown = half + (probes.radii + cut + PRUNE_SLACK)[:, None]  # (P, 3)
+        near = np.abs(local[..., 0] - center[0]) <= grown[:, 0]  # (C, K, P)
+        near &= np.abs(local[..., 1] - center[1]) <= grown[:, 1]
+        near &= np.abs(local[..., 2] - center[2]) <= grown[:, 2]
     flat = np.flatnonzero(near)  # into (C, K, P)
     dist = np.full(c * k * p, np.inf)
     points = local.reshape(-1, 3)[flat]
