@@ -165,7 +165,9 @@ def test_expected_contacts_follow_the_paper_on_every_observed_link(costs: CostMo
         per_link = np.stack([np.min(distance[:, probes.owner == j] - probes.radii[probes.owner == j], axis=1)
                              for j in range(len(probes.links))], axis=1)
         reference = np.where(per_link <= model.d_max, model.eta * np.exp(-model.lam * np.maximum(per_link, 0.0)), 0.0)
-        assert np.allclose(h[:, i], reference, atol=1e-9)
+        # Beyond the informative distance h is below the floor and may read 0 (pruned lookups).
+        assert np.allclose(h[:, i], reference, atol=model.floor)
+        assert np.allclose(model.probability(h[:, i]), model.probability(reference), atol=1e-9)
     assert np.any(h > 0.1)
 
 

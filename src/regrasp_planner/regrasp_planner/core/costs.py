@@ -147,7 +147,8 @@ class CostModel:
         for start in range(0, q.shape[0], H_CHUNK):
             frames = self.kin.link_poses(q[start:start + H_CHUNK], self.probes.links)
             out[start:start + H_CHUNK] = evaluate_links(self.observation, self.probes, self.obj.field, self._box,
-                                                        frames, poses).expected
+                                                        frames, poses, reach=self.observation.informative_distance
+                                                        ).expected
         return out
 
     def jbar(self, q: FloatArray, belief: PlanningBelief) -> FloatArray:

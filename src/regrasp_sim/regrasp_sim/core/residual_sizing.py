@@ -6,7 +6,7 @@ move, then a straight palm descent) and tracks it at a random speed scale with t
 guards off, recording every step's torque residual. A threshold must sit well above the
 free-motion maxima (model error, finite-difference accelerations, motion onset) and far
 below a contact's residual (tens to hundreds of N m on the arm within a step or two; see
-docs/sim.md). ``ARM_TORQUE_THRESHOLDS`` in ``world.py`` is ``SAFETY`` times the maxima
+docs/sensing.md). ``ARM_TORQUE_THRESHOLDS`` in ``world.py`` is ``SAFETY`` times the maxima
 printed here, rounded up to 0.5 N m.
 """
 

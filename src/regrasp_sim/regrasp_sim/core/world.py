@@ -32,7 +32,7 @@ from regrasp_sim.core.contact_sensing import (FingerChain, LinkContact, detect_l
 
 ARM_TORQUE_THRESHOLDS: tuple[float, ...] = (9.5, 2.5, 5.0, 4.5, 1.0, 1.0, 3.0)
 """Per arm joint [N m]: twice the largest residual of free-motion runs
-(``python -m regrasp_sim.core.residual_sizing``, docs/sim.md), rounded up."""
+(``python -m regrasp_sim.core.residual_sizing``, docs/sensing.md), rounded up."""
 
 
 @dataclass(frozen=True)
