@@ -43,7 +43,7 @@ def test_palm_contact_on_a_post_pulls_the_belief_under_the_palm(robot, kinematic
         sim.close()
     assert result.outcome == Outcome.CONTACT and [c.link for c in result.contacts] == ["hand_palm"], result.message
     geometry = HandGeometry.build(robot, kinematics)
-    belief = ParticleBelief(post, geometry, config=BeliefConfig(num_particles=500, kernel_position_std=0.03),
+    belief = ParticleBelief(post, geometry, config=BeliefConfig(num_particles=500, calibration_position_std=0.03),
                             rng=np.random.default_rng(4))
     belief.initialize([believed])
     prior, _ = pose_error(belief.estimate().mean, truth, post)
@@ -53,7 +53,7 @@ def test_palm_contact_on_a_post_pulls_the_belief_under_the_palm(robot, kinematic
     posterior, _ = pose_error(belief.estimate().mean, truth, post)
     assert posterior < 0.5 * prior, (prior, posterior)
     # Without the palm reading (what the belief got before: no contact anywhere) it cannot tell.
-    blind = ParticleBelief(post, geometry, config=BeliefConfig(num_particles=500, kernel_position_std=0.03),
+    blind = ParticleBelief(post, geometry, config=BeliefConfig(num_particles=500, calibration_position_std=0.03),
                            rng=np.random.default_rng(4))
     blind.initialize([believed])
     hand_only = tuple(link for link in result.observed_links if link in robot.hand_links)

@@ -413,7 +413,8 @@ class ParticleBelief:
             for r in np.flatnonzero(reading_contact & (nearest > reach)):
                 links = [self.geometry.probes.links[i] for i in np.flatnonzero(masks[r])]
                 parts.append(f"the contact on {links[0]} is {nearest[r]:.3f} m from the nearest particle's "
-                             f"surface (p(contact) is the floor beyond {reach:.3f} m)")
+                             f"surface (p(contact) is the floor beyond {reach:.3f} m; d_max "
+                             f"{cfg.observation.d_max:.3f} m)")
         if swept_hits:
             parts.append(f"the swept path passes through {swept_hits} of {particles.size} particles")
         parts.append(f"best log-likelihood {best:.1f} (bound {cfg.degeneracy_log_likelihood:.1f})")
