@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from scipy.spatial.transform import Rotation
 
 from regrasp_common.core.contacts import SOURCE_ENVIRONMENT, SOURCE_OBJECT, TactileObservation
 from regrasp_common.core.kinematics import Kinematics
