@@ -6,6 +6,8 @@ current gate and if the normals agree (the mug's wall is 5 mm thick: its inner a
 surfaces differ by their normals, not by distance). Each step solves the linearised
 ``n . (s - (q + w x q + t)) = 0`` in the object frame by damped least squares; the planar
 mode keeps only ``w_z, t_x, t_y`` (the object stays on its support plane, upright).
+``refine_batch`` runs many such ICPs at once, each on its own scene points (one KD-tree
+query per iteration for all of them).
 """
 
 from __future__ import annotations
@@ -13,11 +15,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.se3 import FloatArray
 from regrasp_perception.core.model import ObjectTemplate
+
+IntArray = NDArray[np.int64]
 
 
 @dataclass(frozen=True)
@@ -68,6 +73,16 @@ class DepthView:
         return cls(depth=depth, intrinsics=np.asarray(intrinsics, dtype=np.float64), world_to_camera=inverse,
                    margin=margin)
 
+    def border_points(self, world_points: FloatArray, margin_px: int = 2) -> int:
+        """How many of ``world_points`` (N, 3) project within ``margin_px`` of the image border."""
+        p = world_points @ self.world_to_camera[:3, :3].T + self.world_to_camera[:3, 3]
+        p = p[p[:, 2] > 1e-6]
+        u = self.intrinsics[0, 0] * p[:, 0] / p[:, 2] + self.intrinsics[0, 2]
+        v = self.intrinsics[1, 1] * p[:, 1] / p[:, 2] + self.intrinsics[1, 2]
+        h, w = self.depth.shape
+        near = (u < margin_px) | (v < margin_px) | (u > w - 1 - margin_px) | (v > h - 1 - margin_px)
+        return int(near.sum())
+
     def see_through_fraction(self, model_points: FloatArray, model_normals: FloatArray, pose: FloatArray) -> float:
         """Fraction of the posed model's camera-facing points (object frame (M, 3)) in the
         image with a valid depth that lie more than ``margin`` in front of the observed
@@ -105,12 +120,20 @@ class IcpResult:
         return self.inlier_fraction * (1.0 - self.see_through)
 
 
-def _correspond(template: ObjectTemplate, pose: FloatArray, points: FloatArray, normals: FloatArray,
-                gate: float, agreement: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    rot, pos = pose[:3, :3], pose[:3, 3]
-    local = (points - pos) @ rot
-    local_normals = normals @ rot
-    dist, index = template.tree.query(local, k=1, distance_upper_bound=gate)
+def _correspond(template: ObjectTemplate, poses: FloatArray, points: FloatArray, normals: FloatArray,
+                owner: IntArray, gate: float, agreement: float, *, exact: bool = True
+                ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """Scene points (P, 3) in their owner's object frame (``poses[owner]``), their nearest dense
+    model samples and normals (the kept ones), and the mask of kept points. ``exact`` False
+    uses the template's lookup grid (``ObjectTemplate.nearest_approx``)."""
+    rot, pos = poses[owner, :3, :3], poses[owner, :3, 3]
+    local = np.einsum("pji,pj->pi", rot, points - pos)
+    local_normals = np.einsum("pji,pj->pi", rot, normals)
+    if exact:
+        dist, index = template.tree.query(local, k=1, distance_upper_bound=gate)
+    else:
+        dist, index = template.nearest_approx(local)
+        dist = np.where(dist <= gate, dist, np.inf)
     found = np.isfinite(dist)
     index = np.where(found, index, 0)
     model_normals = template.dense_normals[index]
@@ -118,38 +141,84 @@ def _correspond(template: ObjectTemplate, pose: FloatArray, points: FloatArray, 
     return local[ok], template.dense_points[index[ok]], model_normals[ok], ok
 
 
+def _segment_sums(values: FloatArray, owner: IntArray, count: int) -> FloatArray:
+    """Per-owner sums (count, ...) of ``values`` (K, ...) (rows of any owner order)."""
+    flat = values.reshape(values.shape[0], -1)
+    out = np.stack([np.bincount(owner, weights=flat[:, c], minlength=count) for c in range(flat.shape[1])], axis=1)
+    return out.reshape((count,) + values.shape[1:])
+
+
+def refine_batch(template: ObjectTemplate, poses: FloatArray, points: FloatArray, normals: FloatArray,
+                 owner: IntArray, *, planar: bool, config: IcpConfig,
+                 view: DepthView | None = None) -> list[IcpResult]:
+    """Refine B poses (B, 4, 4) at once, pose b on the scene surflets ``points[owner == b]``
+    (with ``normals``): B independent ICPs, vectorised (one KD-tree query per iteration)."""
+    current = np.array(poses, dtype=np.float64).reshape(-1, 4, 4)
+    count = current.shape[0]
+    owner = np.asarray(owner, dtype=np.int64)
+    columns = [2, 3, 4] if planar else [0, 1, 2, 3, 4, 5]
+    active = np.ones(count, dtype=bool)
+    eye = np.eye(len(columns))
+    for it in range(config.iterations):
+        if not np.any(active):
+            break
+        ratio = it / max(config.iterations - 1, 1)
+        gate = config.max_distance * (config.min_distance / config.max_distance) ** ratio
+        rows = active[owner]
+        s, q, n, ok = _correspond(template, current, points[rows], normals[rows], owner[rows], gate,
+                                  config.normal_agreement, exact=False)
+        who = owner[rows][ok]
+        found = np.bincount(who, minlength=count)
+        active &= found >= 6
+        jac = np.concatenate([np.cross(q, n), n], axis=1)[:, columns]
+        residual = np.sum(n * (s - q), axis=1)
+        h = _segment_sums(jac[:, :, None] * jac[:, None, :], who, count)
+        g = _segment_sums(jac * residual[:, None], who, count)
+        trace = np.maximum(np.trace(h, axis1=1, axis2=2), 1e-12)
+        h += config.damping * trace[:, None, None] * eye
+        solved = np.linalg.solve(h[active], g[active][:, :, None])[:, :, 0]
+        delta = np.zeros((int(active.sum()), 6))
+        delta[:, columns] = solved
+        step = np.tile(np.eye(4), (delta.shape[0], 1, 1))
+        step[:, :3, :3] = Rotation.from_rotvec(delta[:, :3]).as_matrix()
+        step[:, :3, 3] = delta[:, 3:]
+        current[active] = current[active] @ step
+        still = (np.linalg.norm(delta[:, :3], axis=1) >= 1e-5) | (np.linalg.norm(delta[:, 3:], axis=1) >= 1e-6)
+        active[np.flatnonzero(active)] = still
+    return score_batch(template, current, points, normals, owner, config=config, view=view)
+
+
 def refine(template: ObjectTemplate, pose: FloatArray, points: FloatArray, normals: FloatArray, *,
            planar: bool, config: IcpConfig, view: DepthView | None = None) -> IcpResult:
     """Refine ``pose`` (4, 4) so the model fits the scene surflets (N, 3) + normals (N, 3)."""
-    current = np.array(pose, dtype=np.float64)
-    columns = [2, 3, 4] if planar else [0, 1, 2, 3, 4, 5]
-    for it in range(config.iterations):
-        ratio = it / max(config.iterations - 1, 1)
-        gate = config.max_distance * (config.min_distance / config.max_distance) ** ratio
-        s, q, n, _ = _correspond(template, current, points, normals, gate, config.normal_agreement)
-        if s.shape[0] < 6:
-            break
-        jac = np.concatenate([np.cross(q, n), n], axis=1)[:, columns]
-        residual = np.sum(n * (s - q), axis=1)
-        h = jac.T @ jac
-        h += config.damping * np.eye(len(columns)) * max(float(np.trace(h)), 1e-12)
-        delta = np.zeros(6)
-        delta[columns] = np.linalg.solve(h, jac.T @ residual)
-        step = np.eye(4)
-        step[:3, :3] = Rotation.from_rotvec(delta[:3]).as_matrix()
-        step[:3, 3] = delta[3:]
-        current = current @ step
-        if np.linalg.norm(delta[:3]) < 1e-5 and np.linalg.norm(delta[3:]) < 1e-6:
-            break
-    return score(template, current, points, normals, config=config, view=view)
+    owner = np.zeros(points.shape[0], dtype=np.int64)
+    return refine_batch(template, np.asarray(pose)[None], points, normals, owner, planar=planar, config=config,
+                        view=view)[0]
+
+
+def score_batch(template: ObjectTemplate, poses: FloatArray, points: FloatArray, normals: FloatArray,
+                owner: IntArray, *, config: IcpConfig, view: DepthView | None = None) -> list[IcpResult]:
+    """Inlier fraction and RMS of each pose's scene surflets (``owner``) against the posed model,
+    and the free-space check against ``view`` (the model's sparse ``points``/``normals`` samples)."""
+    count = poses.shape[0]
+    s, q, n, ok = _correspond(template, poses, points, normals, owner, config.inlier_threshold,
+                              config.normal_agreement)
+    who = owner[ok]
+    inliers = np.bincount(who, minlength=count)
+    total = np.bincount(owner, minlength=count)
+    squared = np.bincount(who, weights=np.sum(n * (s - q), axis=1) ** 2, minlength=count)
+    out = []
+    for b in range(count):
+        fraction = float(inliers[b]) / max(int(total[b]), 1)
+        rms = float(np.sqrt(squared[b] / inliers[b])) if inliers[b] else float("inf")
+        see_through = 0.0 if view is None else view.see_through_fraction(template.points, template.normals,
+                                                                         poses[b])
+        out.append(IcpResult(pose=poses[b].copy(), inlier_fraction=fraction, see_through=see_through, rms=rms))
+    return out
 
 
 def score(template: ObjectTemplate, pose: FloatArray, points: FloatArray, normals: FloatArray, *,
           config: IcpConfig, view: DepthView | None = None) -> IcpResult:
-    """Inlier fraction and RMS of the scene surflets against the posed model, and the
-    free-space check against ``view`` (the model's sparse ``points``/``normals`` samples)."""
-    s, q, n, ok = _correspond(template, pose, points, normals, config.inlier_threshold, config.normal_agreement)
-    fraction = float(ok.sum()) / max(points.shape[0], 1)
-    rms = float(np.sqrt(np.mean(np.sum(n * (s - q), axis=1) ** 2))) if s.shape[0] else float("inf")
-    see_through = 0.0 if view is None else view.see_through_fraction(template.points, template.normals, pose)
-    return IcpResult(pose=pose, inlier_fraction=fraction, see_through=see_through, rms=rms)
+    """``score_batch`` of one pose (4, 4) on all of ``points``."""
+    owner = np.zeros(points.shape[0], dtype=np.int64)
+    return score_batch(template, np.asarray(pose)[None], points, normals, owner, config=config, view=view)[0]

@@ -6,8 +6,9 @@ part of the model). A mesh made of overlapping closed pieces (the mug's collisio
 a user's mesh) has faces inside the solid: when the visual mesh is the collision mesh,
 samples whose signed distance is below ``-interior_tolerance`` are dropped.
 
-The model cloud and the pair table are built once per (mesh bytes, parameters) and cached
-as ``.npz`` in ``<regrasp cache>/perception``.
+The model cloud, the pair table and the nearest-sample lookup grid of ICP are built once
+per (mesh bytes, parameters, format version) and cached as ``.npz`` in
+``<regrasp cache>/perception``.
 """
 
 from __future__ import annotations
@@ -32,9 +33,13 @@ from regrasp_perception.core.ppf import PairTable, PpfQuantisation
 from regrasp_perception.core.scene import voxel_downsample
 
 logger = logging.getLogger(__name__)
-MODEL_FORMAT_VERSION = 1
+MODEL_FORMAT_VERSION = 2
 _DENSE_SAMPLES = 40000
 _INTERIOR_TOLERANCE = 0.0015
+GRID_CELL = 0.002
+"""Cell of the nearest-sample lookup grid [m]."""
+GRID_MARGIN = 0.03
+"""The grid reaches this far beyond the model's samples [m] (wider than any ICP gate)."""
 
 
 @dataclass(frozen=True)
@@ -86,6 +91,25 @@ class ObjectTemplate:
     """Axis of a nearly symmetric body (the mug's cup), object frame, or None."""
     tree: cKDTree
     """KD-tree over ``dense_points``."""
+    grid_origin: FloatArray
+    """Lower corner (3,) of the lookup grid, object frame [m]."""
+    grid_index: NDArray[np.int32]
+    """Index of the dense sample nearest each grid cell's centre (X, Y, Z), cell ``GRID_CELL``."""
+
+    def nearest_approx(self, local: FloatArray) -> tuple[FloatArray, NDArray[np.int64]]:
+        """Distance [m] and index (N,) of a dense sample near each object-frame point (N, 3): the
+        one nearest the point's grid cell centre (at most a half cell diagonal, 1.7 mm, farther
+        than the nearest), exact KD-tree answers for points outside the grid. Used by ICP's
+        iterations; the final score uses the exact tree."""
+        cell = np.floor((local - self.grid_origin) / GRID_CELL).astype(np.int64)
+        shape = np.array(self.grid_index.shape)
+        inside = np.all((cell >= 0) & (cell < shape), axis=1)
+        index = np.empty(local.shape[0], dtype=np.int64)
+        c = cell[inside]
+        index[inside] = self.grid_index[c[:, 0], c[:, 1], c[:, 2]]
+        if not np.all(inside):
+            index[~inside] = self.tree.query(local[~inside], k=1)[1]
+        return np.linalg.norm(local - self.dense_points[index], axis=1), index
 
 
 def _surface_samples(obj: ObjectModel, rng: np.random.Generator) -> tuple[Path, FloatArray, FloatArray]:
@@ -133,6 +157,7 @@ def build_template(obj: ObjectModel, *, config: ModelConfig, cache_dir: Path | N
                             angle_bins=config.angle_bins, alpha_bins=config.alpha_bins,
                             max_distance=diameter)
     cache_file = _cache_file(source, config, cache)
+    tree = cKDTree(dense)
     table: PairTable | None = None
     if cache_file.is_file():
         try:
@@ -140,6 +165,7 @@ def build_template(obj: ObjectModel, *, config: ModelConfig, cache_dir: Path | N
                 points, normals = data["points"], data["normals"]
                 table = PairTable(keys=data["keys"], reference=data["reference"], alpha=data["alpha"],
                                   quantisation=quant)
+                grid_origin, grid_index = data["grid_origin"], data["grid_index"]
         except (OSError, KeyError, ValueError) as error:
             logger.warning("ignoring a bad cached pair table %s: %s", cache_file, error)
             table = None
@@ -150,12 +176,25 @@ def build_template(obj: ObjectModel, *, config: ModelConfig, cache_dir: Path | N
             points, normals = points[facing_up], normals[facing_up]
         table = PairTable.build(points, normals, quant, max_bucket=config.max_bucket,
                                 rng=np.random.default_rng(7))
+        grid_origin, grid_index = _lookup_grid(tree)
         _save(cache_file, points=points, normals=normals, keys=table.keys, reference=table.reference,
-              alpha=table.alpha)
+              alpha=table.alpha, grid_origin=grid_origin, grid_index=grid_index)
     logger.info("%s template: %d surflets, %d pairs", obj.name, points.shape[0], len(table))
     return ObjectTemplate(name=obj.name, points=points, normals=normals, dense_points=dense,
                           dense_normals=dense_normals, table=table, diameter=diameter, rest_z=obj.rest_z,
-                          symmetry=obj.symmetry, body_axis=obj.body_axis, tree=cKDTree(dense))
+                          symmetry=obj.symmetry, body_axis=obj.body_axis, tree=tree,
+                          grid_origin=grid_origin, grid_index=grid_index)
+
+
+def _lookup_grid(tree: cKDTree) -> tuple[FloatArray, NDArray[np.int32]]:
+    """The dense sample nearest each cell centre of a ``GRID_CELL`` grid over the samples' box
+    grown by ``GRID_MARGIN``."""
+    lo = tree.mins - GRID_MARGIN
+    shape = np.ceil((tree.maxes + GRID_MARGIN - lo) / GRID_CELL).astype(np.int64)
+    axes = [lo[k] + (np.arange(shape[k]) + 0.5) * GRID_CELL for k in range(3)]
+    centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    _, index = tree.query(centres, k=1)
+    return np.asarray(lo, dtype=np.float64), index.astype(np.int32).reshape(tuple(shape))
 
 
 def _save(path: Path, **arrays: NDArray[np.generic]) -> None:

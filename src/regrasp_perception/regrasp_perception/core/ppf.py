@@ -165,21 +165,32 @@ class VoteCandidates:
 
 def vote(table: PairTable, model_points: FloatArray, model_normals: FloatArray, scene_points: FloatArray,
          scene_normals: FloatArray, reference_index: IntArray, *, peaks: int = 2,
-         chunk: int = 16) -> VoteCandidates:
-    """Hough voting for each scene reference point (indices into the scene), vectorised per chunk."""
+         segments: IntArray | None = None, chunk: int = 16) -> VoteCandidates:
+    """Hough voting for each scene reference point (indices into the scene), vectorised per chunk.
+
+    ``segments`` (R, 2) gives each reference the ``[start, stop)`` range of scene points it
+    pairs with (several independent scenes stacked in one array, one per fit); None pairs
+    every reference with the whole scene.
+    """
     q = table.quantisation
     m = model_points.shape[0]
-    n_scene = scene_points.shape[0]
     bins = q.alpha_bins
+    if segments is None:
+        segments = np.tile(np.array([0, scene_points.shape[0]], dtype=np.int64), (reference_index.size, 1))
+    segments = np.asarray(segments, dtype=np.int64)
+    if segments.shape != (reference_index.size, 2):
+        raise InvalidInputError(f"segments must have shape ({reference_index.size}, 2), got {segments.shape}")
     model_aligned = align_to_x(model_points, model_normals)
     scene_aligned = align_to_x(scene_points[reference_index], scene_normals[reference_index])
-    poses = np.zeros((reference_index.size, peaks, 4, 4))
+    poses = np.tile(np.eye(4), (reference_index.size, peaks, 1, 1))
     votes = np.zeros((reference_index.size, peaks))
     for start in range(0, reference_index.size, chunk):
         local = np.arange(start, min(start + chunk, reference_index.size))
         r = reference_index[local]
-        rr_local = np.repeat(np.arange(local.size), n_scene)
-        rr, ii = np.repeat(r, n_scene), np.tile(np.arange(n_scene), local.size)
+        lengths = segments[local, 1] - segments[local, 0]
+        rr_local = np.repeat(np.arange(local.size), lengths)
+        ii = np.repeat(segments[local, 0] - np.cumsum(lengths) + lengths, lengths) + np.arange(int(lengths.sum()))
+        rr = r[rr_local]
         off = rr != ii
         rr_local, rr, ii = rr_local[off], rr[off], ii[off]
         keys, valid = feature_keys(pair_features(scene_points[rr], scene_normals[rr], scene_points[ii],
@@ -199,8 +210,12 @@ def vote(table: PairTable, model_points: FloatArray, model_normals: FloatArray, 
         theta_bin = np.floor((np.mod(theta + np.pi, 2 * np.pi)) / (2 * np.pi) * bins).astype(np.int64) % bins
         cell = (rr_local[pair_of_match] * m + table.reference[match]) * bins + theta_bin
         acc = np.bincount(cell, minlength=local.size * m * bins).reshape(local.size, m * bins)
-        top = np.argpartition(acc, -peaks, axis=1)[:, -peaks:]
-        top_votes = np.take_along_axis(acc, top, axis=1).astype(np.float64)
+        rows = np.arange(local.size)
+        top = np.zeros((local.size, peaks), dtype=np.int64)
+        for k in range(peaks):  # argmax per peak: far faster than argpartition for a few peaks
+            top[:, k] = np.argmax(acc, axis=1)
+            votes[local, k] = acc[rows, top[:, k]]
+            acc[rows, top[:, k]] = -1
         model_ref, theta_idx = np.divmod(top, bins)
         theta_c = -np.pi + (theta_idx + 0.5) * (2 * np.pi / bins)
         cos, sin = np.cos(-theta_c), np.sin(-theta_c)
@@ -208,7 +223,7 @@ def vote(table: PairTable, model_points: FloatArray, model_normals: FloatArray, 
         rx[..., 1, 1], rx[..., 1, 2], rx[..., 2, 1], rx[..., 2, 2] = cos, -sin, sin, cos
         ts_inv = _invert(scene_aligned[local])
         poses[local] = ts_inv[:, None] @ rx @ model_aligned[model_ref]
-        votes[local] = top_votes
+    votes = np.maximum(votes, 0.0)
     return VoteCandidates(poses=poses, votes=votes)
 
 

@@ -1,11 +1,23 @@
-"""Stochastic pose sampling: many independent surflet-pair fits of the model to one cloud.
+"""Stochastic pose sampling: ``num_fits`` independent surflet-pair fits of the model to one cloud.
 
-Per request: extract the object cluster (``scene``), then vote once for a random pool of
-``num_references`` scene reference surflets (each reference's accumulator is independent
-of the others, so voting once and drawing from the pool is the same as voting per fit).
-Each fit draws its own random ``references_per_fit`` of them, clusters their pose
-candidates (rotation distance modulo the object's symmetry), takes the cluster with the
-most votes, and refines it with point-to-plane ICP. Score = ICP inlier fraction.
+Per request the object's cluster is extracted once (``scene``: believed-world transform,
+table plane, Euclidean clusters, camera-facing normals). Then every fit is its own model
+fit, as in the authors' ``createQuery`` + ``maximum()`` repeated ``kernels`` times:
+
+1. its own scene: a random ``fit_fraction`` of the cluster points, voxel-downsampled on a
+   grid with its own random offset (so no two fits see the same surflets);
+2. its own ``references_per_fit`` reference surflets, drawn from that scene and voted
+   against that scene only (``ppf.vote`` with one segment per fit);
+3. its own pose clustering of those candidates (rotation distance modulo the object's
+   symmetry) and point-to-plane ICP of its ``clusters_per_fit`` heaviest clusters on its
+   own scene; the best-scoring one is the fit. Score = ICP inlier fraction times the
+   share of the model the camera did not see through.
+
+Nothing is shared between fits but the cluster and the table plane, and no noise is
+added: the fits' spread is the cloud's own ambiguity (a hidden mug handle leaves the yaw
+open, a sparse, noisy or occluded view moves translation, a box's faces give its
+symmetric flips). All fits' voting runs in one vectorised call and all their ICPs in one
+batched ICP (``icp.refine_batch``).
 
 Upright prior (``upright``, default on): objects stand on the table, so candidates tilted
 more than ``max_tilt_deg`` from the fitted table normal are discarded, the rest are
@@ -27,22 +39,27 @@ from scipy.spatial.transform import Rotation
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.se3 import FloatArray, Pose
 from regrasp_common.core.symmetry import symmetric_rotation_error
-from regrasp_perception.core.icp import DepthView, IcpConfig, IcpResult, refine
+from regrasp_perception.core.icp import DepthView, IcpConfig, IcpResult, refine_batch
 from regrasp_perception.core.model import ObjectTemplate
 from regrasp_perception.core.ppf import vote
-from regrasp_perception.core.scene import ObjectCluster, Plane, SceneConfig, extract_object
+from regrasp_perception.core.scene import ObjectCluster, Plane, SceneConfig, SceneError, extract_object
 
 logger = logging.getLogger(__name__)
+IntArray = NDArray[np.int64]
+BORDER_MARGIN_PX = 2
+"""A cluster point this close to the image border [px] means the object may be cut off."""
+BORDER_MIN_POINTS = 5
+"""Cluster points near the border that make the object count as cut."""
 
 
 @dataclass(frozen=True)
 class SamplerConfig:
     """Knobs of the fits."""
 
-    num_references: int = 120
-    """Scene reference surflets voted per request (the pool fits draw from)."""
-    references_per_fit: int = 20
-    """Reference surflets of one fit."""
+    fit_fraction: float = 0.5
+    """Fraction of the cluster points each fit draws (its own random subsample)."""
+    references_per_fit: int = 8
+    """Reference surflets of one fit, drawn from its own subsample."""
     peaks: int = 2
     """Pose candidates kept per reference."""
     upright: bool = True
@@ -55,16 +72,14 @@ class SamplerConfig:
     """Pose-clustering rotation threshold, modulo symmetry [deg]."""
     clusters_per_fit: int = 2
     """Heaviest pose clusters of a fit refined by ICP; the best-scoring one is the fit."""
-    reuse_distance: float = 0.001
-    """ICP starts closer than this [m] (and 1 deg) to an earlier start reuse its result."""
     scene: SceneConfig = field(default_factory=SceneConfig)
     icp: IcpConfig = field(default_factory=IcpConfig)
 
     def __post_init__(self) -> None:
-        if self.num_references < 1 or self.references_per_fit < 1 or self.peaks < 1:
-            raise InvalidInputError("num_references, references_per_fit and peaks must be >= 1")
-        if self.clusters_per_fit < 1 or self.reuse_distance < 0:
-            raise InvalidInputError("clusters_per_fit >= 1 and reuse_distance >= 0")
+        if self.references_per_fit < 1 or self.peaks < 1 or self.clusters_per_fit < 1:
+            raise InvalidInputError("references_per_fit, peaks and clusters_per_fit must be >= 1")
+        if not 0.0 < self.fit_fraction <= 1.0:
+            raise InvalidInputError(f"fit_fraction must be in (0, 1], got {self.fit_fraction}")
         if not 0.0 < self.max_tilt_deg <= 180.0 or self.cluster_distance <= 0 or self.cluster_angle_deg <= 0:
             raise InvalidInputError("max_tilt_deg in (0, 180], cluster thresholds > 0")
 
@@ -87,7 +102,9 @@ class SampleResult:
     """Fits sorted by score, best first."""
     cluster: ObjectCluster
     timings: dict[str, float]
-    """Wall time per stage [s]: scene, vote, fits, total."""
+    """Wall time per stage [s]: scene (cluster), vote (subsamples + voting), fits (clustering + ICP), total."""
+    failed: int = 0
+    """Fits that found no candidate or no inlier (left out of ``fits``)."""
 
     @property
     def scores(self) -> FloatArray:
@@ -151,18 +168,29 @@ def _best_clusters(poses: FloatArray, votes: FloatArray, template: ObjectTemplat
     return out
 
 
-def _refine_cached(template: ObjectTemplate, initial: FloatArray, points: FloatArray, normals: FloatArray,
-                   config: SamplerConfig, view: DepthView | None,
-                   memo: list[tuple[FloatArray, IcpResult]]) -> IcpResult:
-    """ICP from ``initial``, or the result of an earlier start within ``reuse_distance`` and 1 deg
-    (ICP maps such starts to the same optimum; this only saves time)."""
-    for start, result in memo:
-        if (np.linalg.norm(start[:3, 3] - initial[:3, 3]) <= config.reuse_distance
-                and np.trace(start[:3, :3].T @ initial[:3, :3]) >= 1.0 + 2.0 * np.cos(np.radians(1.0))):
-            return result
-    result = refine(template, initial, points, normals, planar=config.upright, config=config.icp, view=view)
-    memo.append((initial, result))
-    return result
+def _fit_scenes(cluster: ObjectCluster, num_fits: int, fraction: float, voxel: float,
+                rng: np.random.Generator) -> tuple[FloatArray, FloatArray, IntArray]:
+    """Each fit's own scene: a random ``fraction`` of the cluster points, voxel-averaged on a
+    grid shifted by a random offset. Returns the stacked surflets (S, 3), normals (S, 3) and
+    each fit's ``[start, stop)`` rows (num_fits, 2)."""
+    n = cluster.points.shape[0]
+    fit, point = np.nonzero(rng.random((num_fits, n)) < fraction)
+    offsets = rng.uniform(0.0, voxel, size=(num_fits, 3))
+    cells = np.floor((cluster.points[point] + offsets[fit]) / voxel).astype(np.int64)
+    keys = np.concatenate([fit[:, None], cells], axis=1)
+    unique, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    sums = np.stack([np.bincount(inverse, weights=cluster.points[point, c], minlength=counts.size)
+                     for c in range(3)], axis=1)
+    nsums = np.stack([np.bincount(inverse, weights=cluster.normals[point, c], minlength=counts.size)
+                      for c in range(3)], axis=1)
+    norms = np.linalg.norm(nsums, axis=1)
+    keep = norms > 1e-6
+    owner = unique[keep, 0]
+    points, normals = sums[keep] / counts[keep, None], nsums[keep] / norms[keep, None]
+    stops = np.searchsorted(owner, np.arange(num_fits), side="right")
+    starts = np.searchsorted(owner, np.arange(num_fits), side="left")
+    return points, normals, np.stack([starts, stops], axis=1)
 
 
 def sample_poses(points_camera: NDArray[np.floating], extrinsic: Pose, template: ObjectTemplate, *,
@@ -171,52 +199,70 @@ def sample_poses(points_camera: NDArray[np.floating], extrinsic: Pose, template:
     """``num_fits`` independent fits of ``template`` to a depth cloud (optical frame, (N, 3)).
 
     ``view`` (the depth image rebuilt from the same cloud) enables the free-space check of
-    the scores; without it the score is the inlier fraction alone.
+    the scores and the image-border check; without it the score is the inlier fraction alone.
+    A fit that finds no candidate or no inlier fails and is left out (``SampleResult.failed``).
 
-    Raises ``SceneError`` (an ``InvalidInputError``) when the cloud shows no object, and
-    ``InvalidInputError`` when no fit succeeds.
+    Raises ``SceneError`` (an ``InvalidInputError``) when the cloud shows no object or the
+    object is cut by the image border, and ``InvalidInputError`` when every fit fails.
     """
     if num_fits < 1:
         raise InvalidInputError(f"num_fits must be >= 1, got {num_fits}")
     t0 = time.perf_counter()
     cluster = extract_object(points_camera, extrinsic, model_diameter=template.diameter, config=config.scene,
                              rng=rng)
+    if view is not None:
+        cut = view.border_points(cluster.points, BORDER_MARGIN_PX)
+        if cut >= BORDER_MIN_POINTS:
+            raise SceneError(f"the object cluster is cut by the image border ({cut} of {cluster.points.shape[0]} "
+                             f"points within {BORDER_MARGIN_PX} px of it): the camera sees only part of it")
     t1 = time.perf_counter()
-    scene_p, scene_n = cluster.sampled_points, cluster.sampled_normals
-    count = min(config.num_references, scene_p.shape[0])
-    references = rng.choice(scene_p.shape[0], size=count, replace=False)
+    scene_p, scene_n, segments = _fit_scenes(cluster, num_fits, config.fit_fraction, config.scene.voxel_size, rng)
+    sizes = segments[:, 1] - segments[:, 0]
+    per_fit = np.minimum(config.references_per_fit, sizes)
+    references = np.concatenate([segments[f, 0] + rng.choice(sizes[f], size=per_fit[f], replace=False)
+                                 for f in range(num_fits)]).astype(np.int64)
+    reference_fit = np.repeat(np.arange(num_fits), per_fit)
     candidates = vote(template.table, template.points, template.normals, scene_p, scene_n, references,
-                      peaks=config.peaks)
+                      peaks=config.peaks, segments=segments[reference_fit])
     poses = candidates.poses.reshape(-1, 4, 4)
     votes = candidates.votes.reshape(-1)
-    owner = np.repeat(np.arange(count), config.peaks)
+    candidate_fit = np.repeat(reference_fit, config.peaks)
     usable = votes > 0
     if config.upright:
         poses, upright = _snap_upright(poses, cluster.plane, template.rest_z, np.radians(config.max_tilt_deg))
         usable &= upright
-    if not np.any(usable):
-        raise InvalidInputError("no pose candidate: the cluster does not look like the model"
-                                + (" standing upright" if config.upright else ""))
     t2 = time.perf_counter()
-    fits: list[PoseFit] = []
-    memo: list[tuple[FloatArray, IcpResult]] = []
-    per_fit = min(config.references_per_fit, count)
-    for _ in range(num_fits):
-        chosen = np.zeros(count, dtype=bool)
-        chosen[rng.choice(count, size=per_fit, replace=False)] = True
-        mask = usable & chosen[owner]
+    starts: list[FloatArray] = []
+    start_votes: list[float] = []
+    start_fit: list[int] = []
+    for f in range(num_fits):
+        mask = usable & (candidate_fit == f)
         if not np.any(mask):
-            mask = usable
-        best: tuple[IcpResult, float] | None = None
+            continue
         for initial, cluster_votes in _best_clusters(poses[mask], votes[mask], template, config):
-            result = _refine_cached(template, initial, scene_p, scene_n, config, view, memo)
-            if best is None or result.score > best[0].score:
-                best = (result, cluster_votes)
-        assert best is not None
-        fits.append(PoseFit(pose=Pose.from_matrix(best[0].pose), score=best[0].score, votes=best[1],
-                            rms=best[0].rms))
+            starts.append(initial)
+            start_votes.append(cluster_votes)
+            start_fit.append(f)
+    if not starts:
+        raise InvalidInputError(f"all {num_fits} fits failed: no pose candidate, the cluster of "
+                                f"{cluster.points.shape[0]} points does not look like the model"
+                                + (" standing upright" if config.upright else ""))
+    rows = [np.arange(*segments[f]) for f in start_fit]
+    icp_owner = np.repeat(np.arange(len(starts)), [r.size for r in rows])
+    icp_rows = np.concatenate(rows)
+    results = refine_batch(template, np.array(starts), scene_p[icp_rows], scene_n[icp_rows], icp_owner,
+                           planar=config.upright, config=config.icp, view=view)
+    best: dict[int, tuple[IcpResult, float]] = {}
+    for f, result, cluster_votes in zip(start_fit, results, start_votes):
+        if f not in best or result.score > best[f][0].score:
+            best[f] = (result, cluster_votes)
+    fits = [PoseFit(pose=Pose.from_matrix(r.pose), score=r.score, votes=v, rms=r.rms)
+            for r, v in best.values() if r.score > 0 and np.isfinite(r.rms)]
+    if not fits:
+        raise InvalidInputError(f"all {num_fits} fits failed: no fit has an inlier within "
+                                f"{config.icp.inlier_threshold * 1000:.1f} mm of the cluster")
     t3 = time.perf_counter()
-    fits.sort(key=lambda f: -f.score)
+    fits.sort(key=lambda fit: -fit.score)
     timings = {"scene": t1 - t0, "vote": t2 - t1, "fits": t3 - t2, "total": t3 - t0}
     logger.debug("sampled %d fits in %.3f s", num_fits, timings["total"])
-    return SampleResult(fits=tuple(fits), cluster=cluster, timings=timings)
+    return SampleResult(fits=tuple(fits), cluster=cluster, timings=timings, failed=num_fits - len(fits))

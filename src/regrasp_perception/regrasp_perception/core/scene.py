@@ -100,6 +100,8 @@ class ObjectCluster:
 
     points: FloatArray
     """All cluster points (N, 3) [m]."""
+    normals: FloatArray
+    """Unit normals (N, 3) at ``points``, oriented towards the camera."""
     sampled_points: FloatArray
     """Voxel-downsampled points (M, 3) [m] (the matcher's scene)."""
     sampled_normals: FloatArray
@@ -249,5 +251,5 @@ def extract_object(points_camera: NDArray[np.floating], extrinsic: Pose, *, mode
     camera = np.asarray(extrinsic.position, dtype=np.float64)
     normals = estimate_normals(cluster, camera, config.normal_neighbours)
     sampled, sampled_normals = voxel_downsample(cluster, normals, config.voxel_size)
-    return ObjectCluster(points=cluster, sampled_points=sampled, sampled_normals=sampled_normals, plane=plane,
+    return ObjectCluster(points=cluster, normals=normals, sampled_points=sampled, sampled_normals=sampled_normals, plane=plane,
                          camera_position=camera, valid_points=valid, clusters=int(labels.max()) + 1)
