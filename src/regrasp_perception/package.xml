@@ -10,6 +10,9 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>regrasp_common</exec_depend>
   <exec_depend>regrasp_interfaces</exec_depend>
+  <!-- the benchmark (regrasp bench perception) renders clouds with the sim and draws trials -->
+  <exec_depend>regrasp_sim</exec_depend>
+  <exec_depend>regrasp_bringup</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

@@ -4,9 +4,19 @@ Per object (mug, box, cylinder), random upright poses in the reachable region, t
 camera and depth noise (1 mm): time of a 50-fit request (cloud -> samples, including the
 scene extraction and voting), time per fit, and the errors of the best-scoring fit,
 modulo the object's symmetry (the mug's cup symmetry when its handle is hidden), with a
-calibrated camera. Then a miscalibrated camera (5 cm, 2 deg), the same clouds fitted
-by two reference methods (plain ICP from the cluster centroid, and a brute-force search
-over 36 yaws with ICP from each, best score), and the pair-table build time.
+calibrated camera, and how independent the fits are (``distinct_fit_fraction``: fits
+whose pose no other fit shares to 1 um / 1 urad). Then a miscalibrated camera (5 cm,
+2 deg), the same clouds fitted by two reference methods (plain ICP from the cluster
+centroid, and a brute-force search over 36 yaws with ICP from each, best score), and the
+pair-table build time.
+
+Per trial regime (``regrasp_bringup.core.trials.REGIMES``): mug trials drawn by
+``generate_trial`` + ``regime_config``, rendered by a ``HandSim`` with the trial's noise,
+dropout and occluders, fitted with the trial's believed extrinsic: the spread of the
+fits' positions (``fit_spread_m_<regime>``), the distance of their mean to the truth
+(``fit_error_m_<regime>``) and the fraction of trials where some fit lies within 1 cm and
+10 deg (modulo symmetry) of the truth (``truth_near_fit_fraction_<regime>``). The bench
+reads the truth: it is evaluation.
 
 OpenCV's ``ppf_match_3d`` is not in the installed opencv-python-headless (5.1), so it is
 not a reference here; ``../shared/notes/perf-primitives.md`` has its figures measured
@@ -28,8 +38,9 @@ from regrasp_common.core.se3 import Pose
 from regrasp_common.core.symmetry import Symmetry, symmetric_rotation_error
 from regrasp_perception.core.icp import DepthView, IcpConfig, refine
 from regrasp_perception.core.model import ModelConfig, ObjectTemplate, build_template
-from regrasp_perception.core.sampler import SamplerConfig, sample_poses
+from regrasp_perception.core.sampler import SampleResult, SamplerConfig, sample_poses
 from regrasp_perception.core.scene import extract_object
+from regrasp_bringup.core.trials import REGIMES, generate_trial, regime_config, trial_seed
 from regrasp_sim.core.camera import CameraConfig
 from regrasp_sim.core.world import HandSim
 
@@ -41,8 +52,19 @@ REQUIRED_KEYS: tuple[str, ...] = (
                                                        "p90_rotation_error_deg")),
     "miscalibrated_induced_error_m", "miscalibrated_truth_error_m",
     "centroid_icp_median_translation_error_m", "yaw_search_median_translation_error_m", "mug_table_build_s",
+    "distinct_fit_fraction", "mug_fits_50_cpu_s",
+    *(f"{key}_{regime}" for regime in REGIMES for key in ("fit_spread_m", "fit_error_m", "truth_near_fit_fraction",
+                                                          "fit_yaw_spread_deg")),
 )
-"""Figures ``regrasp bench perception --json`` always writes (finite and positive)."""
+"""Figures ``regrasp bench perception --json`` always writes (finite; positive but the
+``truth_near_fit_fraction_*``, which may be 0)."""
+NEAR_TRANSLATION = 0.01
+"""A fit this close to the truth [m] (and ``NEAR_ROTATION_DEG``) holds it (the proxy for the belief's support)."""
+NEAR_ROTATION_DEG = 10.0
+DISTINCT_TRANSLATION = 1e-6
+"""Two fits closer than this [m] and ``DISTINCT_ROTATION`` [rad] are one result."""
+DISTINCT_ROTATION = 1e-6
+REGIME_STUDY_SEED = 2026
 
 CAMERA = CameraConfig()
 NOISE = 0.001
@@ -126,19 +148,22 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
         template = build_template(obj, config=ModelConfig())
         sim = HandSim(robot, obj, rng=np.random.default_rng(7))
         sim.depth_noise_std = NOISE
-        times, per_fit, best_err, all_rot, hidden = [], [], [], [], 0
+        times, cpu_times, per_fit, best_err, all_rot, hidden, distinct = [], [], [], [], [], 0, []
         try:
             for k, truth in enumerate(_truths(rng, trials, obj.rest_z)):
                 sim.place_object(truth)
                 depth = sim.render_depth()
                 cloud = np.asarray(sim.depth_points(depth), dtype=np.float64)
-                began = time.perf_counter()
+                began, began_cpu = time.perf_counter(), time.process_time()
                 result = sample_poses(cloud, extrinsic, template, num_fits=num_fits, config=config,
                                       rng=np.random.default_rng(k), view=_view(cloud, extrinsic))
-                elapsed = time.perf_counter() - began
-                # quick runs fewer fits: extrapolate only the per-fit part to 50 fits
-                times.append(elapsed + result.timings["fits"] * (50.0 / num_fits - 1.0))
-                per_fit.append(result.timings["fits"] / num_fits)
+                elapsed, cpu = time.perf_counter() - began, time.process_time() - began_cpu
+                # quick runs fewer fits: extrapolate only the per-fit part (voting and ICP) to 50 fits
+                fitting = result.timings["vote"] + result.timings["fits"]
+                times.append(elapsed + fitting * (50.0 / num_fits - 1.0))
+                cpu_times.append(cpu * (1.0 + (fitting / max(elapsed, 1e-9)) * (50.0 / num_fits - 1.0)))
+                per_fit.append(fitting / num_fits)
+                distinct.append(distinct_fraction(result))
                 symmetry = _symmetry(obj, result.cluster.points, truth)
                 hidden += int(symmetry is not obj.symmetry)
                 best_err.append(_error(result.fits[0].pose, truth, symmetry))
@@ -160,6 +185,8 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
         figures[f"{name}_all_fits_median_rotation_error_deg"] = float(np.median(all_rot))
         if name == "mug":
             figures["mug_handle_hidden_trials"] = float(hidden)
+            figures["mug_fits_50_cpu_s"] = float(np.median(cpu_times))
+            figures["distinct_fit_fraction"] = float(np.mean(distinct))
     for key in ("fits_50_s", "median_translation_error_m", "median_rotation_error_deg"):
         figures[key] = figures[f"mug_{key}"]
     for method, values in reference_errors.items():
@@ -169,12 +196,18 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
         figures[f"{method}_p90_rotation_error_deg"] = float(np.percentile(errors[:, 1], 90))
     figures["yaw_search_s"] = float(np.median(search_times))
     figures.update(_miscalibrated(robot, trials, num_fits, rng))
+    for regime in REGIMES:
+        figures.update(regime_figures(robot, regime, trials=trials, num_fits=num_fits))
     notes.append(f"{trials} trials per object, {num_fits} fits per request, depth noise {NOISE * 1000:.0f} mm; "
                  "errors are the best-scoring fit's, modulo symmetry (the mug's cup when its handle is hidden: "
                  f"{int(figures['mug_handle_hidden_trials'])} of {trials} mug trials)")
     notes.append("reference methods (same clouds, same scene extraction, planar ICP): centroid_icp = one ICP from "
                  f"the cluster centroid, yaw_search = {360 / yaw_step:.0f} ICPs over yaw, best score "
                  "(cv2.ppf_match_3d is absent)")
+    notes.append(f"regimes ({', '.join(REGIMES)}): {trials} mug trials each from generate_trial(regime_config), "
+                 f"study seed {REGIME_STUDY_SEED}; truth_near = some fit within {NEAR_TRANSLATION * 100:.0f} cm and "
+                 f"{NEAR_ROTATION_DEG:.0f} deg of the truth (mug: no symmetry)")
+    notes.append("timings: *_s are wall time, *_cpu_s process CPU time; on a shared machine compare CPU times")
     if quick:
         notes.append("QUICK: 1 trial, 5 fits (fits_50_s extrapolated), coarse table build: figures not meaningful")
     return figures, notes
@@ -215,3 +248,60 @@ def _miscalibrated(robot: object, trials: int, num_fits: int, rng: np.random.Gen
 
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
+
+
+def distinct_fraction(result: SampleResult) -> float:
+    """Fraction of the fits whose result no other fit shares (every other differs by more than
+    ``DISTINCT_TRANSLATION`` or ``DISTINCT_ROTATION``)."""
+    positions = np.array([f.pose.position for f in result.fits])
+    quats = np.array([f.pose.quaternion for f in result.fits])
+    if positions.shape[0] < 2:
+        return 1.0
+    moved = np.linalg.norm(positions[:, None] - positions[None], axis=2)
+    turned = symmetric_rotation_error(quats[:, None, :], quats[None, :, :], Symmetry())
+    same = (moved <= DISTINCT_TRANSLATION) & (turned <= DISTINCT_ROTATION)
+    np.fill_diagonal(same, False)
+    return float(np.mean(~np.any(same, axis=1)))
+
+
+def regime_figures(robot: object, regime: str, *, trials: int, num_fits: int) -> dict[str, float]:
+    """Mug trials of ``regime``: spread of the fits' positions, error of their mean, and how
+    often some fit holds the truth (within ``NEAR_TRANSLATION`` and ``NEAR_ROTATION_DEG``)."""
+    config = regime_config(regime, object_name="mug")
+    obj = load_object("mug")
+    template = build_template(obj, config=ModelConfig())
+    sim = HandSim(robot, obj)  # type: ignore[arg-type]
+    spreads, errors, near, yaw_spreads, failures = [], [], [], [], 0
+    try:
+        for k in range(trials):
+            spec = generate_trial(k, trial_seed(REGIME_STUDY_SEED, k), CAMERA.optical_pose(), config)
+            truth = spec.object_pose(obj.rest_z)
+            sim.rng = np.random.default_rng(spec.seed)
+            sim.depth_noise_std, sim.depth_dropout = spec.depth_noise_std, spec.depth_dropout
+            sim.set_occluders([(o.pose, o.size) for o in spec.occluders])
+            sim.place_object(truth)
+            cloud = np.asarray(sim.depth_points(sim.render_depth()), dtype=np.float64)
+            try:
+                result = sample_poses(cloud, spec.camera_believed, template, num_fits=num_fits,
+                                      config=SamplerConfig(), rng=np.random.default_rng(k),
+                                      view=_view(cloud, spec.camera_believed))
+            except ValueError:  # InvalidInputError: no object found, or every fit failed
+                failures += 1
+                near.append(False)
+                continue
+            positions = np.array([f.pose.position for f in result.fits])
+            quats = np.array([f.pose.quaternion for f in result.fits])
+            to_truth = np.linalg.norm(positions - truth.position, axis=1)
+            turned = np.degrees(symmetric_rotation_error(quats, truth.quaternion, obj.symmetry))
+            spreads.append(result.position_spread())
+            errors.append(float(np.linalg.norm(positions.mean(axis=0) - truth.position)))
+            near.append(bool(np.any((to_truth < NEAR_TRANSLATION) & (turned < NEAR_ROTATION_DEG))))
+            yaw_spreads.append(float(np.degrees(result.rotation_spread(template))))
+    finally:
+        sim.close()
+    nan = float("nan")
+    return {f"fit_spread_m_{regime}": float(np.median(spreads)) if spreads else nan,
+            f"fit_error_m_{regime}": float(np.median(errors)) if errors else nan,
+            f"truth_near_fit_fraction_{regime}": float(np.mean(near)),
+            f"fit_yaw_spread_deg_{regime}": float(np.median(yaw_spreads)) if yaw_spreads else nan,
+            f"failed_trials_{regime}": float(failures)}

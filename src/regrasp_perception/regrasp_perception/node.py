@@ -35,7 +35,7 @@ from regrasp_perception.core.sampler import SamplerConfig, sample_poses
 from regrasp_perception.core.scene import SceneConfig
 
 MAX_FITS = 1000
-_SAMPLER_PARAMS = ("num_references", "references_per_fit", "clusters_per_fit", "upright_prior", "max_tilt_deg",
+_SAMPLER_PARAMS = ("fit_fraction", "references_per_fit", "clusters_per_fit", "upright_prior", "max_tilt_deg",
                    "workspace_min", "workspace_max", "plane_threshold", "min_height", "cluster_radius",
                    "icp_iterations", "icp_max_distance", "inlier_threshold")
 
@@ -55,7 +55,7 @@ def sampler_config(values: dict[str, Any], voxel_size: float) -> SamplerConfig:
     icp = IcpConfig(iterations=values["icp_iterations"], max_distance=values["icp_max_distance"],
                     min_distance=min(values["icp_max_distance"], max(values["inlier_threshold"], 0.005)),
                     inlier_threshold=values["inlier_threshold"])
-    return SamplerConfig(num_references=values["num_references"], references_per_fit=values["references_per_fit"],
+    return SamplerConfig(fit_fraction=values["fit_fraction"], references_per_fit=values["references_per_fit"],
                          clusters_per_fit=values["clusters_per_fit"], upright=values["upright_prior"],
                          max_tilt_deg=values["max_tilt_deg"], scene=scene, icp=icp)
 
@@ -112,16 +112,18 @@ class PerceptionNode(Node):  # type: ignore[misc]
                                     value_range=(0, 100000), read_only=True)
         d = declare
         self.p_values: dict[str, Any] = {
-            "num_references": d(self, "num_references", 120, "Scene reference surflets voted per request",
-                                value_range=(1, 2000)),
-            "references_per_fit": d(self, "references_per_fit", 20, "Reference surflets drawn by each fit",
+            "fit_fraction": d(self, "fit_fraction", 0.5,
+                              "Fraction of the object cluster's points each independent fit draws",
+                              value_range=(0.05, 1.0)),
+            "references_per_fit": d(self, "references_per_fit", 8,
+                                    "Reference surflets each fit draws from its own subsample",
                                     value_range=(1, 2000)),
             "clusters_per_fit": d(self, "clusters_per_fit", 2, "Pose clusters of a fit refined by ICP",
                                   value_range=(1, 10)),
             "upright_prior": d(self, "upright_prior", True,
                                "Objects stand upright on the fitted table: planar (x, y, yaw) fits"),
             "max_tilt_deg": d(self, "max_tilt_deg", 25.0, "Largest candidate tilt from the table normal [deg]",
-                              value_range=(1.0, 180.0)),
+                              value_range=(0.01, 180.0)),
             "workspace_min": list(d(self, "workspace_min", [0.0, -0.8, -0.15],
                                     "Crop box lower corner in the believed world [m]")),
             "workspace_max": list(d(self, "workspace_max", [1.3, 0.8, 0.5],
@@ -236,16 +238,19 @@ class PerceptionNode(Node):  # type: ignore[misc]
         response.success = True
         response.poses = cv.pose_array_to_ros(poses, header)
         response.scores = scores
+        response.rms = [float(fit.rms) for fit in result.fits]
         response.cluster_points = int(result.cluster.points.shape[0])
         response.fit_time = time.perf_counter() - started
         response.message = (f"{len(poses)} fits of {template.name!r} on {response.cluster_points} cluster points "
-                            f"in {response.fit_time:.2f} s; best score {scores[0]:.3f}")
+                            f"in {response.fit_time:.2f} s; best score {scores[0]:.3f}"
+                            + (f"; {result.failed} of {num_fits} fits failed" if result.failed else ""))
         self._pub_scores.publish(Float64MultiArray(data=scores))  # scores first: subscribers pair them with poses
         self._pub_samples.publish(response.poses)
         best = result.fits[0].pose.position
         self.status.ok(response.message, fits=len(poses), cluster_points=response.cluster_points,
                        fit_time_s=round(response.fit_time, 3), best_score=round(scores[0], 4),
-                       score_spread=round(scores[0] - scores[-1], 4),
+                       score_spread=round(scores[0] - scores[-1], 4), failed_fits=result.failed,
+                       median_rms_m=round(float(np.median(response.rms)), 5),
                        position_spread_m=round(result.position_spread(), 4),
                        rotation_spread_deg=round(float(np.degrees(result.rotation_spread(template))), 2),
                        best_position=[round(float(v), 4) for v in best],
@@ -259,6 +264,7 @@ class PerceptionNode(Node):  # type: ignore[misc]
         response.message = reason
         response.poses = PoseArray(header=Header(frame_id=names.WORLD_FRAME))
         response.scores = []
+        response.rms = []
         response.cluster_points = 0
         response.fit_time = time.perf_counter() - started
         return response

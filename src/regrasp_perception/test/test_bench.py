@@ -9,7 +9,11 @@ from regrasp_perception import bench
 
 def test_quick_bench_has_every_required_key() -> None:
     figures, notes = bench.bench(quick=True)
-    missing = [k for k in bench.REQUIRED_KEYS if not (k in figures and math.isfinite(figures[k]) and figures[k] > 0)]
+    def ok(key: str) -> bool:
+        value = figures.get(key, float("nan"))
+        return math.isfinite(value) and (value >= 0 if key.startswith("truth_near_fit_fraction_") else value > 0)
+
+    missing = [k for k in bench.REQUIRED_KEYS if not ok(k)]
     assert missing == []
     assert all(math.isfinite(v) for v in figures.values())
     assert figures["quick"] == 1.0 and notes

@@ -303,6 +303,9 @@ class SimNode(Node):  # type: ignore[misc]
             pose = cv.pose_from_ros(request.object_pose)
             if not 0.0 <= request.depth_noise_std <= 0.05:
                 raise InvalidInputError(f"depth_noise_std {request.depth_noise_std} is outside [0, 0.05] m")
+            if not 0.0 <= request.depth_dropout <= MAX_DEPTH_DROPOUT:
+                raise InvalidInputError(f"depth_dropout {request.depth_dropout} is outside [0, {MAX_DEPTH_DROPOUT}]")
+            occluders = _occluders_from_request(request)
             if request.object_name and request.object_name != self.sim.object_model.name:
                 obj = load_object(request.object_name)
             else:
@@ -315,7 +318,9 @@ class SimNode(Node):  # type: ignore[misc]
         def setup(sim: HandSim) -> Pose:
             sim.object_model = obj
             sim.depth_noise_std = request.depth_noise_std
+            sim.depth_dropout = request.depth_dropout
             sim.rng = np.random.default_rng(request.seed)
+            sim.set_occluders(occluders)  # this set-up's occluders; the previous ones are removed
             sim.reset_robot(self.robot.home)
             placed = sim.place_object(pose, free=request.free_object)
             self.epsilon_nominal = nominal_grasp_quality(sim, self.kinematics, mu=self.p_friction).epsilon
@@ -348,6 +353,29 @@ class SimNode(Node):  # type: ignore[misc]
         self.worker.stop()
         self.sim.close()
         super().destroy_node()
+
+
+MAX_DEPTH_DROPOUT = 0.95
+MAX_OCCLUDER_EXTENT = 2.0
+"""Largest occluder edge SetupTrial accepts [m]."""
+
+
+def _occluders_from_request(request: SetupTrial.Request) -> list[tuple[Pose, tuple[float, float, float]]]:
+    """The request's occluders as (pose, full extents); one InvalidInputError naming the bad one."""
+    if len(request.occluder_poses) != len(request.occluder_sizes):
+        raise InvalidInputError(f"{len(request.occluder_poses)} occluder_poses but {len(request.occluder_sizes)} "
+                                "occluder_sizes: they must pair up")
+    out = []
+    for k, (pose_msg, size_msg) in enumerate(zip(request.occluder_poses, request.occluder_sizes)):
+        size = (float(size_msg.x), float(size_msg.y), float(size_msg.z))
+        if not all(np.isfinite(v) and 0.0 < v <= MAX_OCCLUDER_EXTENT for v in size):
+            raise InvalidInputError(f"occluder {k}: size {size} must be finite extents in (0, {MAX_OCCLUDER_EXTENT}] m")
+        try:
+            pose = cv.pose_from_ros(pose_msg)
+        except InvalidInputError as exc:
+            raise InvalidInputError(f"occluder {k}: bad pose: {exc}") from exc
+        out.append((pose, size))
+    return out
 
 
 def _yaw_quaternion(yaw: float) -> np.ndarray:

@@ -8,6 +8,24 @@ placed by perception at ``R_δ (x − c) + c + t`` (camera centre ``c``, believe
 and the direction of ``t``, then scales ``t`` so that this induced error at the true object
 position has the drawn magnitude: the initial belief errs by 4–7 cm and a few degrees, the
 regime of the paper's Table I.
+
+Regimes (``REGIMES``, ``regime_config``; docs/perception.md has their measured figures):
+
+- ``miscalibrated``: a clean view (1 mm depth noise) and the 4-7 cm miscalibration above.
+  The fits agree with one another and are all off by the induced error: one biased cluster.
+- ``ambiguous`` (``DEFAULT_REGIME``): the cloud itself is ambiguous, as the paper's partial
+  real-camera cloud: 40 % of the depth pixels lost and 3 mm depth noise, a static box
+  (``Occluder``, 4 x 30 cm, standing on the table 14-17 cm from the object towards the
+  camera, covering one side of it, left or right, up to 5-8 cm: about half the cup's
+  width, the other side's foot in view), the mug's handle turned away from
+  the camera (yaw within 55 deg of ``HANDLE_AWAY_YAW``) and a small miscalibration
+  (0-8 mm, 0.1-0.4 deg). The independent fits then spread with the view's ambiguity:
+  measured (``regrasp bench perception``), the mug's yaw over ~170 deg and its position
+  by well under 1 cm, so the fits' mean errs by about the miscalibration (~5 mm), not
+  the paper's 4-7 cm: this cloud's translation is not ambiguous enough for that, and
+  a larger miscalibration would move every fit away from the truth together.
+  The occluder is 30 cm wide so perception's size test rejects it as the object, and it
+  stands on the camera's side of the object, away from the arm's approach.
 """
 
 from __future__ import annotations
@@ -40,9 +58,32 @@ class TrialConfig:
     """Angle of the believed camera rotation about its centre [deg]."""
     horizontal_shift: bool = True
     """Shift the believed camera only horizontally (the table height is then still right)."""
+    depth_dropout: float = 0.0
+    """Fraction of depth pixels the sim loses (no reading), in [0, 0.95)."""
+    occluders: int = 0
+    """Static box occluders standing on the table between the camera and the object (0 or 1)."""
+    occluder_distance_range: tuple[float, float] = (0.14, 0.17)
+    """Horizontal distance from the object's axis to the occluder's centre, towards the camera [m]."""
+    occluder_edge_range: tuple[float, float] = (-0.01, 0.015)
+    """Where the occluder's inner edge, seen from the camera, crosses the object: offset from
+    the object's axis across the line of sight [m] (> 0: past the axis; the side, left or
+    right, is drawn)."""
+    occluder_hidden_height_range: tuple[float, float] = (0.05, 0.08)
+    """The occluder's top is set so that it hides the object's axis up to this height [m]."""
+    occluder_thickness: float = 0.04
+    """Occluder extent along the line of sight [m]."""
+    occluder_width: float = 0.30
+    """Occluder extent across the line of sight [m] (wider than 1.5 model diameters, so the
+    scene extraction's size test tells it from the object)."""
 
     def __post_init__(self) -> None:
-        for name in ("x_range", "y_range", "yaw_range", "induced_error_range", "camera_rotation_range_deg"):
+        if not 0.0 <= self.depth_dropout < 0.95 or self.occluders not in (0, 1):
+            raise InvalidInputError(f"depth_dropout must be in [0, 0.95) and occluders 0 or 1, got "
+                                    f"{self.depth_dropout} and {self.occluders}")
+        if not (self.occluder_thickness > 0 and self.occluder_width > 0):
+            raise InvalidInputError("occluder_thickness and occluder_width must be > 0")
+        for name in ("x_range", "y_range", "yaw_range", "induced_error_range", "camera_rotation_range_deg",
+                     "occluder_distance_range", "occluder_edge_range", "occluder_hidden_height_range"):
             low, high = getattr(self, name)
             if not (math.isfinite(low) and math.isfinite(high) and low <= high):
                 raise InvalidInputError(f"{name} must be a finite (low, high) with low <= high, got {(low, high)}")
@@ -102,19 +143,32 @@ class TrialSpec:
         return out
 
 
-REGIMES: tuple[str, ...] = ("miscalibrated",)
+REGIMES: tuple[str, ...] = ("miscalibrated", "ambiguous")
 """Known regimes; ``regime_config`` gives each one's generator ranges."""
-DEFAULT_REGIME = "miscalibrated"
+DEFAULT_REGIME = "ambiguous"
+HANDLE_AWAY_YAW = 2.18
+"""Mug yaw [rad] whose handle (object +y) points away from the default camera (from the
+objects' region, the camera lies at azimuth ~ +35 deg)."""
 
 
 def regime_config(name: str, *, object_name: str = "mug") -> TrialConfig:
     """The generator ranges of regime ``name`` for ``object_name``.
 
-    ``miscalibrated``: a clean cloud and a camera extrinsic error that biases every fit by
-    4-7 cm (one cluster, off the truth).
+    ``miscalibrated``: a clean cloud (1 mm noise) and a camera extrinsic error that biases
+    every fit by 4-7 cm (one cluster, off the truth); any yaw.
+
+    ``ambiguous``: the cloud itself is ambiguous: a sparse, noisy view (40 % of the depth
+    pixels lost, 3 mm noise), one side of the object hidden up to 5-8 cm by a box
+    standing between it and the camera, the mug's handle turned away from the camera (yaw within
+    55 deg of ``HANDLE_AWAY_YAW``), and a small miscalibration (below 8 mm at the object).
     """
     if name == "miscalibrated":
         return TrialConfig(regime=name, object_name=object_name)
+    if name == "ambiguous":
+        return TrialConfig(regime=name, object_name=object_name, depth_noise_std=0.003, depth_dropout=0.4,
+                           occluders=1, yaw_range=(HANDLE_AWAY_YAW - math.radians(55.0),
+                                                   HANDLE_AWAY_YAW + math.radians(55.0)),
+                           induced_error_range=(0.0, 0.008), camera_rotation_range_deg=(0.1, 0.4))
     raise InvalidInputError(f"unknown trial regime {name!r}; known: {', '.join(REGIMES)}")
 
 
@@ -150,11 +204,33 @@ def generate_trial(trial: int, seed: int, camera_true: Pose, config: TrialConfig
     magnitude = float(rng.uniform(*config.induced_error_range))
     shift = _shift_for_error(from_rotation, direction, magnitude)
     believed = Pose(c + shift, (rotation * Rotation.from_quat(camera_true.quaternion.copy())).as_quat())
-    return TrialSpec(trial=trial, seed=seed, regime=config.regime, object_name=config.object_name, object_xy=(x, y), object_yaw=yaw,
-                     depth_noise_std=config.depth_noise_std, camera_believed=believed,
+    occluders = tuple(_occluder(rng, config, np.array([x, y]), c) for _ in range(config.occluders))
+    return TrialSpec(trial=trial, seed=seed, regime=config.regime, object_name=config.object_name, object_xy=(x, y),
+                     object_yaw=yaw, depth_noise_std=config.depth_noise_std, camera_believed=believed,
                      camera_shift=tuple(float(v) for v in shift),  # type: ignore[arg-type]
                      camera_rotation_deg=math.degrees(angle),
-                     induced_error=tuple(float(v) for v in from_rotation + shift))  # type: ignore[arg-type]
+                     induced_error=tuple(float(v) for v in from_rotation + shift),  # type: ignore[arg-type]
+                     occluders=occluders, depth_dropout=config.depth_dropout)
+
+
+def _occluder(rng: np.random.Generator, config: TrialConfig, object_xy: FloatArray, camera: FloatArray) -> Occluder:
+    """A box on the table between the object and the (true) camera, across the line of sight,
+    covering one side (drawn) of the object up to the drawn height; the other side's foot
+    stays in view (perception's object must stand on the table)."""
+    toward = _unit(np.append(camera[:2] - object_xy, 0.0))[:2]
+    across = np.array([-toward[1], toward[0]]) * (1.0 if rng.random() < 0.5 else -1.0)
+    distance = float(rng.uniform(*config.occluder_distance_range))
+    reach = float(np.linalg.norm(camera[:2] - object_xy))
+    near_face = distance + 0.5 * config.occluder_thickness
+    # the sight line through the edge at `near_face` meets the object's axis plane at `edge`
+    edge = float(rng.uniform(*config.occluder_edge_range)) * (reach - near_face) / reach
+    centre = object_xy + distance * toward + (0.5 * config.occluder_width - edge) * across
+    hidden = float(rng.uniform(*config.occluder_hidden_height_range))
+    # the ray from the camera to the axis point at height `hidden` grazes the occluder's near top edge
+    top = hidden + (camera[2] - hidden) * near_face / reach
+    yaw = math.atan2(toward[1], toward[0])
+    pose = Pose(np.array([centre[0], centre[1], 0.5 * top]), np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]))
+    return Occluder(pose=pose, size=(float(config.occluder_thickness), float(config.occluder_width), float(top)))
 
 
 def _shift_for_error(from_rotation: FloatArray, direction: FloatArray, magnitude: float) -> FloatArray:

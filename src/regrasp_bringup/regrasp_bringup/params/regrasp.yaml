@@ -28,8 +28,8 @@ perception:
     voxel_size: 0.006
     angle_bins: 15
     max_bucket: 48
-    num_references: 120
-    references_per_fit: 20
+    fit_fraction: 0.5
+    references_per_fit: 8
     clusters_per_fit: 2
     upright_prior: true
     max_tilt_deg: 25.0

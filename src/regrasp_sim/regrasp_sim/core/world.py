@@ -8,7 +8,7 @@ Physics runs at ``time_step``; ``step()`` advances it and refreshes the sensed s
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -66,7 +66,7 @@ class TruthContact:
 
     robot_link: str
     other: str
-    """"object" or "table"."""
+    """"object", "table" or "occluder"."""
     position: FloatArray
     normal_into_other: FloatArray
     """Unit normal pointing into the other body (the push direction), shape (3,)."""
@@ -94,6 +94,10 @@ class HandSim:
         self.object_pose = Pose(np.array([0.6, 0.0, obj.rest_z]))
         self.free_object = self.config.free_object
         self.depth_noise_std = self.config.depth_noise_std
+        self.depth_dropout = 0.0
+        """Fraction of depth pixels lost per frame (no reading, NaN), drawn from ``rng``."""
+        self.occluder_ids: list[int] = []
+        """Static box occluders of the current set-up (scenery: contacts with them are environment)."""
         self._spawn_object()
         self._positions = np.zeros(self.robot.num_joints)
         self._velocity = np.zeros(self.robot.num_joints)
@@ -167,6 +171,27 @@ class HandSim:
                                                physicsClientId=self.client_id))
         p.changeDynamics(self.object_id, -1, lateralFriction=self.config.object_friction,
                          physicsClientId=self.client_id)
+
+    def set_occluders(self, boxes: Sequence[tuple[Pose, tuple[float, float, float]]]) -> None:
+        """Replace the occluders by static boxes, each (centre pose in world, full extents [m])."""
+        for body in self.occluder_ids:
+            p.removeBody(body, physicsClientId=self.client_id)
+        self.occluder_ids = []
+        for pose, size in boxes:
+            half = [0.5 * float(v) for v in size]
+            if len(half) != 3 or not all(np.isfinite(v) and v > 0 for v in half):
+                raise InvalidInputError(f"occluder size must be 3 positive finite extents [m], got {size}")
+            shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self.client_id)
+            visual = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[0.4, 0.4, 0.4, 1],
+                                         physicsClientId=self.client_id)
+            body = p.createMultiBody(0, shape, visual, pose.position.tolist(), pose.quaternion.tolist(),
+                                     physicsClientId=self.client_id)
+            self.occluder_ids.append(int(body))
+
+    @property
+    def environment_ids(self) -> tuple[int, ...]:
+        """Bodies a contact with is an environment contact: the table and the occluders."""
+        return (self.table_id, *self.occluder_ids)
 
     # -- state --------------------------------------------------------------------------
     @property
@@ -276,14 +301,17 @@ class HandSim:
                                              physicsClientId=self.client_id)
         if touching_object:
             return SOURCE_OBJECT
-        touching_table = p.getContactPoints(self.robot_id, self.table_id, index, -1,
-                                            physicsClientId=self.client_id)
-        return SOURCE_ENVIRONMENT if touching_table else SOURCE_UNKNOWN
+        touching_environment = any(p.getContactPoints(self.robot_id, body, index, -1,
+                                                      physicsClientId=self.client_id)
+                                   for body in self.environment_ids)
+        return SOURCE_ENVIRONMENT if touching_environment else SOURCE_UNKNOWN
 
     def truth_contacts(self) -> list[TruthContact]:
-        """pybullet's contact list between the robot and object/table (evaluation, tests)."""
+        """pybullet's contact list between the robot and object/table/occluders (evaluation, tests)."""
         out = []
-        for other_id, name in ((self.object_id, "object"), (self.table_id, "table")):
+        bodies = [(self.object_id, "object"), (self.table_id, "table")]
+        bodies += [(body, "occluder") for body in self.occluder_ids]
+        for other_id, name in bodies:
             for c in p.getContactPoints(self.robot_id, other_id, physicsClientId=self.client_id):
                 # contactNormalOnB points from B (other) towards A (robot): negate to push into B.
                 out.append(TruthContact(self._link_names_by_index[c[3]], name, np.array(c[6]),
@@ -292,10 +320,13 @@ class HandSim:
 
     # -- camera -------------------------------------------------------------------------
     def render_depth(self) -> np.ndarray:
-        """Depth image [m] (H, W) float32 with the trial's Gaussian noise; NaN = no return."""
+        """Depth image [m] (H, W) float32 with the trial's Gaussian noise and its dropout (a lost
+        pixel is no reading, NaN); NaN = no return."""
         depth = render_depth(self.config.camera, self.client_id)
         if self.depth_noise_std > 0:
             depth = depth + self.rng.normal(0.0, self.depth_noise_std, depth.shape).astype(np.float32)
+        if self.depth_dropout > 0:
+            depth[self.rng.random(depth.shape) < self.depth_dropout] = np.nan
         return depth
 
     def depth_points(self, depth: np.ndarray) -> np.ndarray:
