@@ -103,3 +103,50 @@ def test_recorded_particles_are_a_rounded_ordered_subset() -> None:
     assert len(kept) == 10 and [r[0] for r in kept] == sorted(r[0] for r in kept)
     assert all(r[0] == round(r[0], RECORD_DECIMALS) and abs(r[0] % 1 - 0.12346) < 1e-9 for r in kept)
     assert len(subsample(rows[:5], 10, np.random.default_rng(0))) == 5
+
+
+def test_regimes_are_seeded_and_unknown_ones_refused() -> None:
+    from regrasp_bringup.core.trials import DEFAULT_REGIME, REGIMES, regime_config
+
+    assert DEFAULT_REGIME in REGIMES and {"miscalibrated", "ambiguous"} <= set(REGIMES)
+    for regime in REGIMES:
+        config = regime_config(regime, object_name="box")
+        assert config.regime == regime and config.object_name == "box"
+        a, b = generate_trial(2, 99, CAMERA, config), generate_trial(2, 99, CAMERA, config)
+        assert a.params() == b.params() and a.regime == regime
+        assert a.params() != generate_trial(2, 100, CAMERA, config).params()
+    with pytest.raises(InvalidInputError, match="unknown trial regime 'foggy'; known: miscalibrated, ambiguous"):
+        regime_config("foggy")
+    with pytest.raises(InvalidInputError):
+        TrialConfig(depth_dropout=0.99)
+
+
+def test_miscalibrated_regime_is_the_clean_view_of_before() -> None:
+    from regrasp_bringup.core.trials import regime_config
+
+    spec = generate_trial(0, 7, CAMERA, regime_config("miscalibrated"))
+    assert spec.occluders == () and spec.depth_dropout == 0.0
+    assert spec.params()["induced_error_m"] >= 0.04
+    old = generate_trial(0, 7, CAMERA, TrialConfig())
+    assert old.object_xy == spec.object_xy and old.induced_error == spec.induced_error
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_ambiguous_regime_puts_an_occluder_between_camera_and_object(seed: int) -> None:
+    from regrasp_bringup.core.trials import regime_config
+
+    config = regime_config("ambiguous")
+    spec = generate_trial(0, seed, CAMERA, config)
+    assert spec.depth_dropout > 0 and spec.depth_noise_std > 0.001 and len(spec.occluders) == 1
+    assert np.linalg.norm(spec.induced_error) <= config.induced_error_range[1] + 1e-9
+    box = spec.occluders[0]
+    obj, cam = np.array(spec.object_xy), CAMERA.position[:2]
+    centre = box.pose.position[:2]
+    along = float((centre - obj) @ (cam - obj) / np.linalg.norm(cam - obj))
+    assert 0.12 < along < 0.2  # on the camera's side of the object, clear of its handle (8 cm)
+    assert box.pose.position[2] == pytest.approx(box.size[2] / 2)  # stands on the table
+    assert box.size[1] > 1.5 * 0.178  # wider than 1.5 mug diameters: never taken for the object
+    # the box's inner edge crosses the line of sight near the object's axis: one side hidden
+    across = np.array([-(cam - obj)[1], (cam - obj)[0]]) / np.linalg.norm(cam - obj)
+    inner = abs(float((centre - obj) @ across)) - box.size[1] / 2
+    assert abs(inner) < 0.02

@@ -71,12 +71,16 @@ class Harness(InProcessGraph):
         request = SetParameters.Request(parameters=[p.to_parameter_msg() for p in params])
         return self.result(self.param_client.call_async(request)).results
 
-    def setup_trial(self, pose: Pose) -> Time:
+    def setup_trial_response(self, pose: Pose, **fields: Any) -> SetupTrial.Response:
         client = self.client.create_client(SetupTrial, names.SIM_SETUP_TRIAL)
         assert client.wait_for_service(timeout_sec=10.0)
+        fields.setdefault("depth_noise_std", 0.001)
+        return self.result(client.call_async(SetupTrial.Request(
+            object_name="mug", object_pose=cv.pose_to_ros(pose), seed=1, **fields)))
+
+    def setup_trial(self, pose: Pose, **fields: Any) -> Time:
         count = len(self.clouds)
-        response = self.result(client.call_async(SetupTrial.Request(
-            object_name="mug", object_pose=cv.pose_to_ros(pose), depth_noise_std=0.001, seed=1)))
+        response = self.setup_trial_response(pose, **fields)
         assert response.success, response.message
         self.wait_for(lambda: len(self.clouds) > count, what="the set-up's depth cloud")
         return self.clouds[-1].header.stamp
@@ -129,6 +133,7 @@ def test_sample_service_fits_the_sim_cloud_and_latches(harness: Harness) -> None
     best = cv.pose_from_ros(response.poses.poses[0])
     assert best.translation_distance(truth) < 0.01
     assert response.cluster_points > 200 and response.fit_time > 0
+    assert len(response.rms) == FITS and all(0 < r < 0.004 for r in response.rms)  # inlier RMS < the threshold
     h.wait_for(lambda: h.samples and len(h.samples[-1].poses) == FITS and h.scores, what="latched samples")
     assert list(h.scores[-1].data) == list(response.scores)
     assert cv.pose_from_ros(h.samples[-1].poses[0]).translation_distance(best) < 1e-9
@@ -221,3 +226,60 @@ def test_runtime_parameters_validate_and_take_effect(harness: Harness) -> None:
     assert h.set_params(Parameter("object", Parameter.Type.STRING, "box"))[0].successful
     assert h.perception._template.name == "box"
     assert h.set_params(Parameter("object", Parameter.Type.STRING, "mug"))[0].successful
+
+
+def test_object_cut_by_the_image_border_is_refused(harness: Harness) -> None:
+    h = harness
+    stamp = h.setup_trial(_truth(0.868, -0.503, 0.0))  # the table point imaged at pixel (3, 120)
+    response = h.sample(stamp)
+    assert not response.success and "cut by the image border" in response.message
+    status = h.last_status()
+    assert status.level == DiagnosticStatus.ERROR and "cut by the image border" in status.message
+
+
+def test_all_fits_failing_is_one_clear_reason(harness: Harness) -> None:
+    h = harness
+    stamp = h.setup_trial(_truth(0.6, 0.0, 0.3))
+    assert h.set_params(Parameter("max_tilt_deg", Parameter.Type.DOUBLE, 0.01))[0].successful
+    try:
+        response = h.sample(stamp)
+        assert not response.success and f"all {FITS} fits failed" in response.message
+        assert len(response.rms) == 0
+        status = h.last_status()
+        assert status.level == DiagnosticStatus.ERROR and "fits failed" in status.message
+    finally:
+        assert h.set_params(Parameter("max_tilt_deg", Parameter.Type.DOUBLE, 25.0))[0].successful
+
+
+def _occluder_points(cloud: PointCloud2, centre: np.ndarray, size: np.ndarray) -> int:
+    world = Pose(np.array(DEFAULT_CAMERA_XYZ), np.array(DEFAULT_CAMERA_QUAT_XYZW)).transform_points(
+        cv.points_from_ros(cloud).astype(np.float64))
+    inside = np.all(np.abs(world - centre) <= size / 2 + 0.005, axis=1) & (world[:, 2] > 0.01)
+    return int(inside.sum())
+
+
+def test_occluder_of_a_setup_is_seen_not_fitted_and_gone_at_the_next(harness: Harness) -> None:
+    from geometry_msgs.msg import Vector3
+
+    from regrasp_bringup.core.trials import generate_trial, regime_config
+
+    h = harness
+    spec = generate_trial(0, 11, Pose(np.array(DEFAULT_CAMERA_XYZ), np.array(DEFAULT_CAMERA_QUAT_XYZW)),
+                          regime_config("ambiguous"))
+    truth, box = spec.object_pose(0.0), spec.occluders[0]
+    centre, size = box.pose.position, np.array(box.size)
+    stamp = h.setup_trial(truth, occluder_poses=[cv.pose_to_ros(box.pose)],
+                          occluder_sizes=[Vector3(x=float(size[0]), y=float(size[1]), z=float(size[2]))],
+                          depth_dropout=spec.depth_dropout)
+    assert _occluder_points(h.clouds[-1], centre, np.array([0.3, 0.3, size[2]])) > 300
+    response = h.sample(stamp, seed=2)
+    assert response.success, response.message
+    positions = np.array([cv.pose_from_ros(p).position for p in response.poses.poses])
+    assert np.median(np.linalg.norm(positions - truth.position, axis=1)) < 0.01  # the mug, not the box
+    stamp = h.setup_trial(truth)
+    assert _occluder_points(h.clouds[-1], centre, np.array([0.3, 0.3, size[2]])) == 0
+    bad = h.setup_trial_response(truth, occluder_poses=[cv.pose_to_ros(box.pose)],
+                                 occluder_sizes=[Vector3(x=0.04, y=float("nan"), z=0.1)])
+    assert not bad.success and "occluder 0: size" in bad.message
+    bad = h.setup_trial_response(truth, depth_dropout=1.5)
+    assert not bad.success and "depth_dropout" in bad.message

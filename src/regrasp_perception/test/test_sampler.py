@@ -144,3 +144,35 @@ def test_mug_without_the_upright_prior_six_dof(render, objects, perception_cache
                           rng=np.random.default_rng(2), view=view)
     translation, rotation = _errors(result, truth, Symmetry())
     assert translation[0] < 0.01 and rotation[0] < 5.0
+
+
+def test_fits_are_independent_on_a_noisy_cloud(render, templates) -> None:
+    truth = _yaw_pose(0.6, 0.02, 0.4)
+    result, _ = _sample(render, templates["mug"], truth, fits=50, seed=4)
+    assert len(result.fits) + result.failed == 50
+    positions = np.array([f.pose.position for f in result.fits])
+    quats = np.array([f.pose.quaternion for f in result.fits])
+    moved = np.linalg.norm(positions[:, None] - positions[None], axis=2)
+    turned = symmetric_rotation_error(quats[:, None, :], quats[None, :, :], Symmetry())
+    same = (moved <= 1e-6) & (turned <= 1e-6)
+    np.fill_diagonal(same, False)
+    assert not np.any(same), f"{int(same.sum()) // 2} pairs of fits share one result"
+    assert np.all(np.isfinite([f.rms for f in result.fits])) and all(f.rms > 0 for f in result.fits)
+    translation, _ = _errors(result, truth, Symmetry())
+    assert np.median(translation) < 0.005  # independent, yet they agree where the cloud is clear
+
+
+def test_every_fit_failing_is_one_clear_error(render, templates) -> None:
+    cloud = render("mug", _yaw_pose(0.6, 0.0, 0.3), NOISE)
+    with pytest.raises(ValueError, match="all 6 fits failed: no pose candidate"):
+        sample_poses(cloud, TRUE_EXTRINSIC, templates["mug"], num_fits=6, config=SamplerConfig(max_tilt_deg=0.01),
+                     rng=np.random.default_rng(0))
+
+
+def test_object_cut_by_the_image_border_is_refused(render, templates) -> None:
+    at_left_edge = _yaw_pose(0.868, -0.503, 0.0)  # the table point imaged at pixel (3, 120)
+    cloud = render("mug", at_left_edge, NOISE)
+    view = DepthView.from_cloud(cloud, CAMERA.intrinsic_matrix(), CAMERA.width, CAMERA.height, TRUE_EXTRINSIC.matrix())
+    with pytest.raises(ValueError, match="cut by the image border"):
+        sample_poses(cloud, TRUE_EXTRINSIC, templates["mug"], num_fits=4, config=SamplerConfig(),
+                     rng=np.random.default_rng(0), view=view)

@@ -33,13 +33,16 @@ from regrasp_perception.core.ppf import PairTable, PpfQuantisation
 from regrasp_perception.core.scene import voxel_downsample
 
 logger = logging.getLogger(__name__)
-MODEL_FORMAT_VERSION = 2
+MODEL_FORMAT_VERSION = 3
 _DENSE_SAMPLES = 40000
 _INTERIOR_TOLERANCE = 0.0015
 GRID_CELL = 0.002
 """Cell of the nearest-sample lookup grid [m]."""
 GRID_MARGIN = 0.03
 """The grid reaches this far beyond the model's samples [m] (wider than any ICP gate)."""
+GRID_REACH = 0.02
+"""Cells with no sample this close [m] store none (their points are past any ICP gate; the
+KD-tree answers them)."""
 
 
 @dataclass(frozen=True)
@@ -99,16 +102,18 @@ class ObjectTemplate:
     def nearest_approx(self, local: FloatArray) -> tuple[FloatArray, NDArray[np.int64]]:
         """Distance [m] and index (N,) of a dense sample near each object-frame point (N, 3): the
         one nearest the point's grid cell centre (at most a half cell diagonal, 1.7 mm, farther
-        than the nearest), exact KD-tree answers for points outside the grid. Used by ICP's
+        than the nearest), exact KD-tree answers for points outside the grid or in cells
+        farther than ``GRID_REACH`` from the surface. Used by ICP's
         iterations; the final score uses the exact tree."""
         cell = np.floor((local - self.grid_origin) / GRID_CELL).astype(np.int64)
         shape = np.array(self.grid_index.shape)
         inside = np.all((cell >= 0) & (cell < shape), axis=1)
-        index = np.empty(local.shape[0], dtype=np.int64)
+        index = np.full(local.shape[0], -1, dtype=np.int64)
         c = cell[inside]
         index[inside] = self.grid_index[c[:, 0], c[:, 1], c[:, 2]]
-        if not np.all(inside):
-            index[~inside] = self.tree.query(local[~inside], k=1)[1]
+        missing = index < 0
+        if np.any(missing):
+            index[missing] = self.tree.query(local[missing], k=1)[1]
         return np.linalg.norm(local - self.dense_points[index], axis=1), index
 
 
@@ -193,7 +198,8 @@ def _lookup_grid(tree: cKDTree) -> tuple[FloatArray, NDArray[np.int32]]:
     shape = np.ceil((tree.maxes + GRID_MARGIN - lo) / GRID_CELL).astype(np.int64)
     axes = [lo[k] + (np.arange(shape[k]) + 0.5) * GRID_CELL for k in range(3)]
     centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    _, index = tree.query(centres, k=1)
+    _, index = tree.query(centres, k=1, distance_upper_bound=GRID_REACH)
+    index[index >= tree.n] = -1  # no sample within GRID_REACH: such points fall back to the tree
     return np.asarray(lo, dtype=np.float64), index.astype(np.int32).reshape(tuple(shape))
 
 
