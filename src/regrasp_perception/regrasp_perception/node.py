@@ -118,7 +118,7 @@ class PerceptionNode(Node):  # type: ignore[misc]
             "references_per_fit": d(self, "references_per_fit", 8,
                                     "Reference surflets each fit draws from its own subsample",
                                     value_range=(1, 2000)),
-            "clusters_per_fit": d(self, "clusters_per_fit", 2, "Pose clusters of a fit refined by ICP",
+            "clusters_per_fit": d(self, "clusters_per_fit", 3, "Pose clusters of a fit refined by ICP",
                                   value_range=(1, 10)),
             "upright_prior": d(self, "upright_prior", True,
                                "Objects stand upright on the fitted table: planar (x, y, yaw) fits"),

@@ -30,7 +30,7 @@ perception:
     max_bucket: 48
     fit_fraction: 0.5
     references_per_fit: 8
-    clusters_per_fit: 2
+    clusters_per_fit: 3
     upright_prior: true
     max_tilt_deg: 25.0
     workspace_min: [0.0, -0.8, -0.15]

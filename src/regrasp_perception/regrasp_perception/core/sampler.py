@@ -70,7 +70,7 @@ class SamplerConfig:
     """Pose-clustering translation threshold [m]."""
     cluster_angle_deg: float = 20.0
     """Pose-clustering rotation threshold, modulo symmetry [deg]."""
-    clusters_per_fit: int = 2
+    clusters_per_fit: int = 3
     """Heaviest pose clusters of a fit refined by ICP; the best-scoring one is the fit."""
     scene: SceneConfig = field(default_factory=SceneConfig)
     icp: IcpConfig = field(default_factory=IcpConfig)
