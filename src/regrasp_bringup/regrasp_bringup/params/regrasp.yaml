@@ -11,9 +11,10 @@ sim:
     seed: 0
     hand_torque_threshold: 0.15
     grasp_effort: 1.5
-    camera_rate: 1.0
+    # Lockstep time: the sim steps only while it executes; these rates are per SIM second.
+    camera_rate: 0.0        # depth frames while executing (0: one per set-up)
     joint_state_rate: 50.0
-    idle_real_time_factor: 1.0
+    clock_rate: 10.0
     grasp_friction: 0.5
 perception:
   ros__parameters:
@@ -48,12 +49,20 @@ belief:
     seed: 0
     # N >= 500 as in the paper; 1000 fits the 50 ms update budget (docs/belief.md).
     num_particles: 1000
-    # k = 5, the authors' implementation's value (p1 = mode + 4 drawn).
+    # k = 5, the authors' implementation's value: the 5 heaviest mean-shift modes (p1 first),
+    # topped up with draws when there are fewer (docs/belief.md).
     num_hypotheses: 5
-    # Wide enough to hold perception's bias under the trial's camera miscalibration (4-7 cm);
-    # 2 cm took ~1 more attempt per trial (ablation, docs/results/README.md).
-    kernel_position_std: 0.04
-    kernel_rotation_std: 0.05
+    # Kernels from the fits' own within-cluster covariance (Silverman factor x kernel_scale)
+    # plus floors in quadrature with each fit's excess rms; no hand-set width (docs/belief.md).
+    kernel_scale: 1.0
+    kernel_position_floor: 0.002
+    kernel_rotation_floor: 0.02
+    # A camera-extrinsic error biases every fit alike, so the fits cannot show it; 0 = the
+    # fits alone. (The old fixed 4 cm kernel corresponds to about 0.04 here.)
+    calibration_position_std: 0.0
+    mode_position_bandwidth: 0.015
+    mode_rotation_bandwidth: 0.25
+    mode_min_mass: 0.01
     obs_eta: 1.0
     obs_lambda: 200.0
     obs_d_max: 0.04
@@ -113,14 +122,11 @@ orchestrator:
     # same grasp executed at the true pose (the sim computes it on every set-up).
     epsilon_min_fraction: 0.5
     object: mug
-    object_x_range: [0.55, 0.65]
-    object_y_range: [-0.08, 0.08]
-    object_yaw_range: [-3.141592653589793, 3.141592653589793]
-    depth_noise_std: 0.001
-    # The camera miscalibration perception is given makes the object's estimate err by this much [m]
-    # (DESIGN.md §5: the regime of the paper's Table I, 4-7 cm).
-    induced_error_range: [0.04, 0.07]
-    camera_rotation_range_deg: [0.5, 2.0]
+    # Trial regime of a goal that names none (core/trials.py REGIMES; docs/experiment.md). The
+    # regime sets the generator's ranges; object_x_range, object_y_range, object_yaw_range,
+    # depth_noise_std, induced_error_range and camera_rotation_range_deg replace the regime's
+    # value only when set here (their default, NaN, means "the regime's").
+    regime: miscalibrated
     num_fits: 50
     record_particles: 100
     plan_time_budget: 10.0
