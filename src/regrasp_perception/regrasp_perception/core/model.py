@@ -148,7 +148,7 @@ def _surface_samples(obj: ObjectModel, rng: np.random.Generator) -> tuple[Path, 
 def _cache_file(source: Path, config: ModelConfig, cache: Path) -> Path:
     digest = hashlib.sha256(source.read_bytes())
     digest.update(repr(sorted(asdict(config).items())).encode())
-    digest.update(f"|v{MODEL_FORMAT_VERSION}".encode())
+    digest.update(f"|v{MODEL_FORMAT_VERSION}|grid {GRID_CELL} {GRID_MARGIN} {GRID_REACH}|n {_DENSE_SAMPLES}".encode())
     return cache / f"ppf-{source.stem}-{digest.hexdigest()[:20]}.npz"
 
 
