@@ -24,6 +24,10 @@
   <exec_depend>python3-opencv</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- Benchmark and tests only: the regime clouds come from the sim's renderer and the trial
+       generator (regrasp_bringup starts this package's node, so an exec_depend would be a cycle). -->
+  <test_depend>regrasp_sim</test_depend>
+  <test_depend>regrasp_bringup</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
