@@ -30,9 +30,10 @@ sim:
     seed: 0
     hand_torque_threshold: 0.15
     grasp_effort: 1.5
-    camera_rate: 1.0
+    # Lockstep time: the sim steps only while it executes; these rates are per SIM second.
+    camera_rate: 0.0        # depth frames while executing (0: one per set-up)
     joint_state_rate: 50.0
-    idle_real_time_factor: 1.0
+    clock_rate: 10.0
     grasp_friction: 0.5
 perception:
   ros__parameters:
@@ -47,9 +48,9 @@ perception:
     voxel_size: 0.006
     angle_bins: 15
     max_bucket: 48
-    num_references: 120
-    references_per_fit: 20
-    clusters_per_fit: 2
+    fit_fraction: 0.5
+    references_per_fit: 8
+    clusters_per_fit: 3
     upright_prior: true
     max_tilt_deg: 25.0
     workspace_min: [0.0, -0.8, -0.15]
@@ -135,14 +136,11 @@ orchestrator:
     # same grasp executed at the true pose (the sim computes it on every set-up).
     epsilon_min_fraction: 0.5
     object: mug
-    object_x_range: [0.55, 0.65]
-    object_y_range: [-0.08, 0.08]
-    object_yaw_range: [-3.141592653589793, 3.141592653589793]
-    depth_noise_std: 0.001
-    # The camera miscalibration perception is given makes the object's estimate err by this much [m]
-    # (DESIGN.md §5: the regime of the paper's Table I, 4-7 cm).
-    induced_error_range: [0.04, 0.07]
-    camera_rotation_range_deg: [0.5, 2.0]
+    # Trial regime of a goal that names none (core/trials.py REGIMES; docs/experiment.md). The
+    # regime sets the generator's ranges; object_x_range, object_y_range, object_yaw_range,
+    # depth_noise_std, induced_error_range and camera_rotation_range_deg replace the regime's
+    # value only when set here (their default, NaN, means "the regime's").
+    regime: miscalibrated
     num_fits: 50
     record_particles: 100
     plan_time_budget: 10.0

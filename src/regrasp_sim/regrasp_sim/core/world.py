@@ -8,7 +8,7 @@ Physics runs at ``time_step``; ``step()`` advances it and refreshes the sensed s
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -77,7 +77,7 @@ class TruthContact:
 
     robot_link: str
     other: str
-    """"object" or "table"."""
+    """"object", "table" or "occluder"."""
     position: FloatArray
     normal_into_other: FloatArray
     """Unit normal pointing into the other body (the push direction), shape (3,)."""
@@ -97,15 +97,27 @@ class HandSim:
         self.client_id = p.connect(p.DIRECT)
         self._tmp = tempfile.TemporaryDirectory(prefix="regrasp_sim_")
         self.time = 0.0
+        self.object_pose = Pose(np.array([0.6, 0.0, obj.rest_z]))
+        self.free_object = self.config.free_object
+        self.depth_noise_std = self.config.depth_noise_std
+        self.depth_dropout = 0.0
+        """Fraction of depth pixels lost per frame (no reading, NaN), drawn from ``rng``."""
+        self.occluder_ids: list[int] = []
+        """Static box occluders of the current set-up (scenery: contacts with them are environment)."""
+        self.on_step: Callable[[HandSim], None] | None = None
+        """Called after every ``step()`` (the node publishes /clock and state from it)."""
+        self._build()
+
+    def _build(self, *, with_object: bool = True) -> None:
+        """Gravity, time step, table, robot (home, at rest) and object, in this order."""
         p.setGravity(0, 0, self.config.gravity, physicsClientId=self.client_id)
         p.setTimeStep(self.config.time_step, physicsClientId=self.client_id)
         self.table_id = self._create_table()
         self.robot_id = self._load_robot()
         self.object_id = -1
-        self.object_pose = Pose(np.array([0.6, 0.0, obj.rest_z]))
-        self.free_object = self.config.free_object
-        self.depth_noise_std = self.config.depth_noise_std
-        self._spawn_object()
+        self.occluder_ids = []  # a fresh world has none; the set-up places its own
+        if with_object:
+            self._spawn_object()
         self._positions = np.zeros(self.robot.num_joints)
         self._velocity = np.zeros(self.robot.num_joints)
         self.measured_torque = np.zeros(self.robot.num_joints)
@@ -115,9 +127,20 @@ class HandSim:
         self._init_arm_sensing()
         self.target = self.robot.home.copy()
         self.efforts = self.robot.effort_limits.copy()
-        self.on_step: Callable[[HandSim], None] | None = None
-        """Called after every ``step()`` (the node publishes /clock and state from it)."""
         self.reset_robot(self.robot.home)
+
+    def rebuild(self, *, with_object: bool = True) -> None:
+        """A fresh physics world with the same bodies, created in the same order; the clock,
+        the object (model, pose, free flag) and the noise settings are kept. Without
+        ``with_object`` the object is left out until the next ``place_object`` (a set-up).
+
+        pybullet keeps state across steps that a teleport does not reset (contact and pair
+        caches, warm-starting), so a world that has run a trial is not bit-identical to a new
+        one in the same configuration. A set-up that rebuilds makes everything after it a
+        function of the set-up and the requests alone (~0.1 s CPU).
+        """
+        p.resetSimulation(physicsClientId=self.client_id)
+        self._build(with_object=with_object)
 
     # -- construction -------------------------------------------------------------------
     def _create_table(self) -> int:
@@ -181,6 +204,27 @@ class HandSim:
                                                physicsClientId=self.client_id))
         p.changeDynamics(self.object_id, -1, lateralFriction=self.config.object_friction,
                          physicsClientId=self.client_id)
+
+    def set_occluders(self, boxes: Sequence[tuple[Pose, tuple[float, float, float]]]) -> None:
+        """Replace the occluders by static boxes, each (centre pose in world, full extents [m])."""
+        for body in self.occluder_ids:
+            p.removeBody(body, physicsClientId=self.client_id)
+        self.occluder_ids = []
+        for pose, size in boxes:
+            half = [0.5 * float(v) for v in size]
+            if len(half) != 3 or not all(np.isfinite(v) and v > 0 for v in half):
+                raise InvalidInputError(f"occluder size must be 3 positive finite extents [m], got {size}")
+            shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self.client_id)
+            visual = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[0.4, 0.4, 0.4, 1],
+                                         physicsClientId=self.client_id)
+            body = p.createMultiBody(0, shape, visual, pose.position.tolist(), pose.quaternion.tolist(),
+                                     physicsClientId=self.client_id)
+            self.occluder_ids.append(int(body))
+
+    @property
+    def environment_ids(self) -> tuple[int, ...]:
+        """Bodies a contact with is an environment contact: the table and the occluders."""
+        return (self.table_id, *self.occluder_ids)
 
     # -- state --------------------------------------------------------------------------
     @property
@@ -359,24 +403,27 @@ class HandSim:
         index = self._link_index[link]
         if self._touches(self.object_id, index):
             return SOURCE_OBJECT
-        return SOURCE_ENVIRONMENT if self._touches(self.table_id, index) else SOURCE_UNKNOWN
+        touching_environment = any(self._touches(body, index) for body in self.environment_ids)
+        return SOURCE_ENVIRONMENT if touching_environment else SOURCE_UNKNOWN
 
     def _classify_arm(self, link: str) -> int:
         """A palm/wrist contact: the object if the link touches it; the environment if any
-        robot link touches the table (an arm collision with the table loads the same
+        robot link touches the table or an occluder (an arm collision there loads the same
         joints); the object if another of the palm/wrist links touches it; else unknown."""
         if self._touches(self.object_id, self._link_index[link]):
             return SOURCE_OBJECT
-        if self._touches(self.table_id):
+        if any(self._touches(body) for body in self.environment_ids):
             return SOURCE_ENVIRONMENT
         if any(self._touches(self.object_id, self._link_index[other]) for other in self._arm_links):
             return SOURCE_OBJECT
         return SOURCE_UNKNOWN
 
     def truth_contacts(self) -> list[TruthContact]:
-        """pybullet's contact list between the robot and object/table (evaluation, tests)."""
+        """pybullet's contact list between the robot and object/table/occluders (evaluation, tests)."""
         out = []
-        for other_id, name in ((self.object_id, "object"), (self.table_id, "table")):
+        bodies = [(self.object_id, "object"), (self.table_id, "table")]
+        bodies += [(body, "occluder") for body in self.occluder_ids]
+        for other_id, name in bodies:
             for c in p.getContactPoints(self.robot_id, other_id, physicsClientId=self.client_id):
                 # contactNormalOnB points from B (other) towards A (robot): negate to push into B.
                 out.append(TruthContact(self._link_names_by_index[c[3]], name, np.array(c[6]),
@@ -385,10 +432,13 @@ class HandSim:
 
     # -- camera -------------------------------------------------------------------------
     def render_depth(self) -> np.ndarray:
-        """Depth image [m] (H, W) float32 with the trial's Gaussian noise; NaN = no return."""
+        """Depth image [m] (H, W) float32 with the trial's Gaussian noise and its dropout (a lost
+        pixel is no reading, NaN); NaN = no return."""
         depth = render_depth(self.config.camera, self.client_id)
         if self.depth_noise_std > 0:
             depth = depth + self.rng.normal(0.0, self.depth_noise_std, depth.shape).astype(np.float32)
+        if self.depth_dropout > 0:
+            depth[self.rng.random(depth.shape) < self.depth_dropout] = np.nan
         return depth
 
     def depth_points(self, depth: np.ndarray) -> np.ndarray:
