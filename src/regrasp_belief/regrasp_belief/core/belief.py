@@ -19,12 +19,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from regrasp_common.core.contacts import TactileObservation
+from regrasp_common.core.contacts import SOURCE_ENVIRONMENT, TactileObservation
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.object_model import ObjectModel
 from regrasp_common.core.se3 import FloatArray, Pose
 from regrasp_common.core.symmetry import symmetric_rotation_error
-from regrasp_common.core.tactile import ObservationModel
+from regrasp_common.core.observation import ObservationModel, object_bounds
 from regrasp_belief.core.likelihood import (
     HandGeometry,
     contact_log_likelihood,
@@ -45,12 +45,9 @@ RESEED_ITERATIONS = 8
 
 
 def belief_observation_model() -> ObservationModel:
-    """The belief's default observation model: the shared defaults, normal test off.
-
-    Torque residuals are unsigned, so a phalanx that hits the object with its back or
-    tip is reported like a pad contact; a strict normal test would reject the true pose.
-    """
-    return ObservationModel(normal_tolerance=2.0)
+    """The belief's default observation model: the shared one (``regrasp_common.core.observation``),
+    whose normal test is off by default since torque residuals are unsigned."""
+    return ObservationModel()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -179,7 +176,7 @@ class ParticleBelief:
         self._samples: tuple[FloatArray, FloatArray, FloatArray, FloatArray | None] | None = None
         self._kernels: FitKernels | None = None
         vertices = np.asarray(obj.mesh.vertices, dtype=np.float64)
-        self.object_box = np.stack([vertices.min(axis=0), vertices.max(axis=0)])
+        self.object_box = object_bounds(vertices)
         """(2, 3) object-frame bounds of the mesh [m]."""
         self.object_radius = float(np.max(np.linalg.norm(vertices, axis=1)))
         """Largest distance of a mesh vertex from the object origin [m] (turns rms into angles)."""
@@ -310,7 +307,7 @@ class ParticleBelief:
         contact_links = [c.link for c in observation.contacts]
         unknown = sorted((set(contact_links) | set(observation.observed_links)) - known)
         if unknown:
-            raise InvalidInputError(f"unknown links {unknown}: not torque-sensed hand links")
+            raise InvalidInputError(f"unknown links {unknown}: not observed links of the belief's model")
         for c in observation.contacts:
             if not (np.all(np.isfinite(c.position)) and np.all(np.isfinite(c.normal))):
                 raise InvalidInputError(f"contact on {c.link!r} has a non-finite position or normal")
@@ -338,7 +335,8 @@ class ParticleBelief:
         observed, flags, q, path = self.validate(observation, stop_q, swept_q)
         particles = self.particles
         if observation.touched_environment:
-            return UpdateOutcome(False, "contact with the environment: belief update skipped",
+            links = ", ".join(c.link for c in observation.contacts if c.source == SOURCE_ENVIRONMENT)
+            return UpdateOutcome(False, f"contact of {links} with the environment: belief update skipped",
                                  particles.effective_sample_size)
         cfg = self.config
         if not cfg.use_no_contact_evidence:
@@ -373,22 +371,26 @@ class ParticleBelief:
     def _log_likelihood(self, particles: ParticleSet, observed: tuple[str, ...], flags: BoolArray,
                         q: FloatArray, path: FloatArray | None) -> tuple[FloatArray, int, bool]:
         """Log-likelihood (N,), swept-path hits, and whether some particle explains the
-        reading (every contact within d_max of it, log-likelihood above the degeneracy bound)."""
+        reading (every contact within the model's informative distance of it, where p(contact)
+        is above the floor; log-likelihood above the degeneracy bound)."""
         rotations = particles.rotations().as_matrix()
         ll = np.zeros(particles.size)
         explained = True
         if observed:
             contact = np.asarray(flags, dtype=bool)
             part, gaps, _ = contact_log_likelihood(self.geometry, self.object.field, self.config.observation, q,
-                                                   observed, contact, particles.positions, rotations)
+                                                   observed, contact, particles.positions, rotations,
+                                                   object_box=self.object_box)
             ll += part
             _, reading_contact = reading_groups(self.geometry.probes, observed, contact)
-            explained = bool(np.all(np.any(gaps[:, reading_contact] <= self.config.observation.d_max, axis=0)))
+            explained = bool(np.all(np.any(gaps[:, reading_contact] <= self.config.observation.informative_distance,
+                                           axis=0)))
         hits = 0
         if path is not None:
             hit = swept_penetration(self.geometry, self.object.field, path, margin=self.config.swept_margin,
                                     object_box=self.object_box, positions=particles.positions,
-                                    rotations=rotations)
+                                    rotations=rotations,
+                                    contact_links=tuple(link for link, f in zip(observed, flags) if f))
             ll += np.where(hit, self.config.swept_log_penalty, 0.0)
             hits = int(hit.sum())
         ll = np.where(np.isnan(ll), -np.inf, ll)
@@ -407,10 +409,12 @@ class ParticleBelief:
                                                 contact, particles.positions, particles.rotations().as_matrix())
             masks, reading_contact = reading_groups(self.geometry.probes, observed, contact)
             nearest = np.min(gaps, axis=0)
-            for r in np.flatnonzero(reading_contact & (nearest > cfg.observation.d_max)):
+            reach = cfg.observation.informative_distance
+            for r in np.flatnonzero(reading_contact & (nearest > reach)):
                 links = [self.geometry.probes.links[i] for i in np.flatnonzero(masks[r])]
                 parts.append(f"the contact on {links[0]} is {nearest[r]:.3f} m from the nearest particle's "
-                             f"surface (d_max {cfg.observation.d_max:.3f} m)")
+                             f"surface (p(contact) is the floor beyond {reach:.3f} m; d_max "
+                             f"{cfg.observation.d_max:.3f} m)")
         if swept_hits:
             parts.append(f"the swept path passes through {swept_hits} of {particles.size} particles")
         parts.append(f"best log-likelihood {best:.1f} (bound {cfg.degeneracy_log_likelihood:.1f})")
@@ -435,7 +439,7 @@ class ParticleBelief:
                 # the field's normals are coarse, and several contacts pull different ways).
                 _, d, normals = contact_log_likelihood(self.geometry, self.object.field, cfg.observation, q,
                                                        touched, np.ones(len(touched), dtype=bool), positions,
-                                                       rotations, need_normals=True)
+                                                       rotations, object_box=self.object_box, need_normals=True)
                 positions = positions + np.mean(d[:, :, None] * normals, axis=1)
             p, quat = perturb(positions, particles.quaternions, position_std=cfg.roughening_position_std,
                               rotation_std=cfg.roughening_rotation_std, rng=self.rng)
