@@ -1,24 +1,24 @@
 """Tactile and swept-path log-likelihoods of object poses, vectorised over particles.
 
-Contact evidence (the paper's model, ``regrasp_common.core.tactile.ObservationModel``):
-for each observed link j, ``d_j`` is the signed distance from the link's capsule surface
-to the object (the smallest ``field(axis point) - radius`` over a few points on the
-capsule axis, so a touch on the tip or side of a phalanx counts, not only at its pad
-centre) and the surface normal is the field's normal at that point; the pad normal is
-the link's pad normal. ``log p(y_j | x, p)`` comes from the observation model, summed
-over the observed links (contacts *and* links that reported none).
+Contact evidence (the paper's model, the one shared with the planner:
+``regrasp_common.core.observation``): for each observed link j (phalanges, palm, last
+arm links), ``d_j`` is the signed distance from the link's probe spheres to the object
+(``evaluate_links``: the smallest ``field(probe) - radius``, so a touch on the tip or
+side of a phalanx counts, not only at its pad centre) and the surface normal is the
+field's normal there. ``log p(y_j | x, p)`` comes from the observation model, summed
+over the readings (contacts *and* links that reported none; ``reading_groups``).
 
 Swept-path evidence: the executed motion was free until it stopped, so any pose in
 which a hand sphere (``regrasp_common.core.link_spheres``) penetrates the object deeper
 than ``margin`` at any sampled configuration of the path is (almost) impossible: its
-log-likelihood gets ``penalty`` (negative) once.
+log-likelihood gets ``penalty`` (negative) once (``swept_penetration``).
 
 All geometry is transformed into each particle's object frame: ``x_obj = R^T (x - t)``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field as dataclass_field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,101 +27,101 @@ from regrasp_common.core.distance_field import DistanceField
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.link_spheres import LinkSpheres, build_link_spheres, sphere_centers_from_frames
-from regrasp_common.core.robot_model import RobotModel
-from regrasp_common.core.tactile import HandPads, ObservationModel, build_hand_pads, pads_from_frames
+from regrasp_common.core.observation import (LinkProbes, ObservationModel, build_link_probes, evaluate_links)
+from regrasp_common.core.robot_model import PALM_LINK, RobotModel
 
 FloatArray = NDArray[np.float64]
 
-PROBES_PER_LINK = 3
-"""Points on each phalanx's capsule axis at which the link's distance is sampled."""
-
-
-@dataclass(frozen=True)
-class LinkProbes:
-    """Capsule-axis sample points of the torque-sensed hand links, in their link frames."""
-
-    links: tuple[str, ...]
-    """Link names (``model.hand_links`` order)."""
-    points: FloatArray
-    """(L, P, 3) points on each capsule's axis [m]."""
-    radius: float
-    """Capsule radius [m]; surface distance = field(point) - radius."""
-
-
-def build_link_probes(model: RobotModel, *, per_link: int = PROBES_PER_LINK) -> LinkProbes:
-    """Probes along every hand link's capsule axis, from ``z = r`` to ``z = length - r``."""
-    hand = model.hand
-    r = hand.phalanx_radius
-    points = []
-    for link in model.hand_links:
-        length = model.phalanx_length(link)
-        z = np.linspace(min(r, length / 2), max(length - r, length / 2), per_link)
-        points.append(np.stack([np.zeros(per_link), np.zeros(per_link), z], axis=1))
-    return LinkProbes(tuple(model.hand_links), np.array(points), r)
+SWEPT_PROBES_PER_LINK = 3
+"""Spheres on each phalanx's capsule axis in the swept-path test."""
 
 
 @dataclass(frozen=True)
 class HandGeometry:
-    """Everything the likelihoods need of the robot: kinematics, pads, probes, spheres."""
+    """Everything the likelihoods need of the robot: kinematics, the observed links' probes, spheres."""
 
     kinematics: Kinematics
-    pads: HandPads
+    observation: ObservationModel
+    """The model the probes were built for (``contact_log_likelihood`` checks it)."""
     probes: LinkProbes
+    """Probes of the observed links (``observation.build_link_probes``)."""
     spheres: LinkSpheres
     """Swept-path spheres: the palm's cover plus one sphere of the capsule radius at each
-    phalanx probe (exact on the axis, slightly inside the capsule between probes, so
-    they never over-report penetration there)."""
+    of ``SWEPT_PROBES_PER_LINK`` points on every phalanx axis (exact on the axis, slightly
+    inside the capsule between them, so they never over-report penetration there)."""
+    _subsets: dict[tuple[str, ...], LinkProbes] = dataclass_field(default_factory=dict, repr=False,
+                                                                  compare=False)
 
     @classmethod
     def build(cls, model: RobotModel, kinematics: Kinematics | None = None, *,
-              palm_error: float = 0.015) -> HandGeometry:
+              observation: ObservationModel | None = None, palm_error: float = 0.015) -> HandGeometry:
         kin = kinematics if kinematics is not None else Kinematics(model)
-        probes = build_link_probes(model)
-        palm = build_link_spheres(model, max_error=palm_error, links=("hand_palm",))
+        obs = observation if observation is not None else ObservationModel()
+        r = model.hand.phalanx_radius
+        palm = build_link_spheres(model, max_error=palm_error, links=(PALM_LINK,))
         index = {name: i for i, name in enumerate(model.link_names)}
-        per = probes.points.shape[1]
-        link_ids = np.concatenate([palm.link_indices] + [np.full(per, index[link]) for link in probes.links])
-        centers = np.concatenate([palm.centers, probes.points.reshape(-1, 3)])
-        radii = np.concatenate([palm.radii, np.full(len(probes.links) * per, probes.radius)])
-        order = np.argsort(link_ids, kind="stable")
-        spheres = LinkSpheres(link_ids[order].astype(np.int64), centers[order], radii[order])
-        return cls(kin, build_hand_pads(model), probes, spheres)
+        link_ids, centers = [palm.link_indices], [palm.centers]
+        for link in model.hand_links:
+            length = model.phalanx_length(link)
+            z = np.linspace(min(r, length / 2), max(length - r, length / 2), SWEPT_PROBES_PER_LINK)
+            centers.append(np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=1))
+            link_ids.append(np.full(len(z), index[link]))
+        ids = np.concatenate(link_ids)
+        radii = np.concatenate([palm.radii, np.full(len(ids) - palm.count, r)])
+        order = np.argsort(ids, kind="stable")
+        spheres = LinkSpheres(ids[order].astype(np.int64), np.concatenate(centers)[order], radii[order])
+        return cls(kin, obs, build_link_probes(model, obs), spheres)
 
     @property
     def links(self) -> tuple[str, ...]:
-        return self.pads.links
+        """The observed links."""
+        return self.probes.links
+
+    def probes_of(self, links: tuple[str, ...]) -> LinkProbes:
+        """``probes.subset(links)``, memoised."""
+        sub = self._subsets.get(links)
+        if sub is None:
+            sub = self._subsets[links] = self.probes.subset(links)
+        return sub
 
 
-def _to_object_frames(points: FloatArray, positions: FloatArray, rotations: FloatArray) -> FloatArray:
-    """World points (K, 3) into every particle's object frame -> (N, K, 3)."""
-    return np.einsum("nji,nkj->nki", rotations, points[None, :, :] - positions[:, None, :])
+def pose_matrices(positions: FloatArray, rotations: FloatArray) -> FloatArray:
+    """(N, 4, 4) world transforms from positions (N, 3) and rotation matrices (N, 3, 3)."""
+    out = np.zeros((positions.shape[0], 4, 4))
+    out[:, :3, :3] = rotations
+    out[:, :3, 3] = positions
+    out[:, 3, 3] = 1.0
+    return out
 
 
 def reading_groups(probes: LinkProbes, observed: tuple[str, ...],
                    contact: NDArray[np.bool_]) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
     """Which links each reading is about: masks (R, L) over ``probes.links`` and flags (R,).
 
-    A joint's torque residual is caused by a contact anywhere distal of the joint, and a
-    finger reports its most distal joint over threshold; so a contact on link k of a
-    finger is evidence that link k *or a link distal to it* touches (the closest of
-    them counts). The other links of a finger that reported a contact carry no separate
-    evidence (their joints are loaded by it, or their residual may stay below threshold
-    with a short lever). On a finger without a contact, each observed link is a
-    no-contact reading of its own.
+    A finger joint's torque residual is caused by a contact anywhere distal of the
+    joint, and a finger reports its most distal joint over threshold; so a contact on
+    phalanx k of a finger is evidence that phalanx k *or one distal to it* touches (the
+    closest of them counts). The other phalanges of a finger that reported a contact
+    carry no separate evidence (their joints are loaded by it, or their residual may stay
+    below threshold with a short lever). On a finger without a contact, each observed
+    phalanx is a no-contact reading of its own. The palm and the arm links (localised
+    from the arm's torques) are one reading each.
     """
-    fingers = [link.rsplit("_link_", 1) for link in probes.links]
-    index = {link: i for i, link in enumerate(probes.links)}
-    touched = {link.rsplit("_link_", 1)[0] for link, c in zip(observed, contact) if c}
+    chains = [probes.chains[probes.index(link)] for link in observed]
+    touched = {chain[0] for chain, c in zip(chains, contact) if c and chain is not None}
     masks, flags = [], []
-    for link, c in zip(observed, contact):
-        finger, k = link.rsplit("_link_", 1)
+    for link, chain, c in zip(observed, chains, contact):
         mask = np.zeros(len(probes.links), dtype=bool)
-        if c:
-            mask[[i for i, (f, j) in enumerate(fingers) if f == finger and int(j) >= int(k)]] = True
-        elif finger in touched:
+        if chain is None:
+            mask[probes.index(link)] = True
+        elif c:
+            finger, k = chain
+            mask[[i for i, other in enumerate(probes.chains)
+                  if other is not None and other[0] == finger and other[1] >= k]] = True
+        elif chain[0] in touched:
             continue
         else:
-            mask[index[link]] = True
+            mask[probes.index(link)] = True
         masks.append(mask)
         flags.append(bool(c))
     return (np.array(masks, dtype=bool).reshape(-1, len(probes.links)), np.array(flags, dtype=bool))
@@ -129,145 +129,182 @@ def reading_groups(probes: LinkProbes, observed: tuple[str, ...],
 
 def contact_log_likelihood(geometry: HandGeometry, field: DistanceField, model: ObservationModel,
                            stop_q: FloatArray, observed: tuple[str, ...], contact: NDArray[np.bool_],
-                           positions: FloatArray, rotations: FloatArray, *,
+                           positions: FloatArray, rotations: FloatArray, *, object_box: FloatArray | None = None,
                            need_normals: bool = False) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Log-likelihood (N,) of one tactile reading per particle.
 
     Args:
         stop_q: (21,) configuration where the robot stopped [rad].
-        observed: names of the observed links (each a hand link).
+        observed: names of the observed links (each one of ``geometry.links``).
         contact: (L,) whether each observed link reported a contact.
         positions, rotations: (N, 3) and (N, 3, 3) particle poses in world.
-        need_normals: also return surface normals when the model's normal test is off.
+        object_box: (2, 3) object-frame bounds of the object's mesh [m], to skip the
+            lookups of far probes (None: every probe is looked up).
+        need_normals: also return surface normals when the model's normal test is off, and
+            every distance (no pruning: re-seeding moves particles by far distances too).
 
     Returns:
         log-likelihood (N,), per reading of ``reading_groups`` the surface distance
         (N, R) [m] of its closest link and the world surface normal (N, R, 3) there
-        (for re-seeding; zeros when not needed).
+        (for re-seeding; zeros when not needed). With ``object_box`` given, distances
+        beyond ``model.informative_distance`` may read +inf.
     """
+    if model != geometry.observation:
+        raise InvalidInputError("the hand geometry's probes were built for another observation model")
     masks, flags = reading_groups(geometry.probes, observed, contact)
     n = positions.shape[0]
     if masks.shape[0] == 0:
         return np.zeros(n), np.zeros((n, 0)), np.zeros((n, 0, 3))
     used = np.flatnonzero(masks.any(axis=0))
     links = tuple(geometry.probes.links[i] for i in used)
-    frames = geometry.kinematics.link_poses(stop_q, links)[0]  # (U, 4, 4)
-    _, pad_normals = pads_from_frames(frames[None], geometry.pads.subset(links))
-    probes = geometry.probes.points[used]  # (U, P, 3)
-    world = np.einsum("lij,lpj->lpi", frames[:, :3, :3], probes) + frames[:, None, :3, 3]
-    count, per = len(links), probes.shape[1]
-    local = _to_object_frames(world.reshape(-1, 3), positions, rotations)
-    with_normals = need_normals or model.normal_tolerance <= 1.0
-    if with_normals:
-        dist, normals = field.query(local)
-        normals = normals.reshape(n, count * per, 3)
-    else:  # the normal test cannot fail: distances alone (a quarter of the lookups)
-        dist = field.distance(local)
-    dist = dist.reshape(n, count * per) - geometry.probes.radius
-    member = np.repeat(masks[:, used], per, axis=1)  # (R, U * P)
-    masked = np.where(member[None, :, :], dist[:, None, :], np.inf)  # (N, R, U * P)
-    best = np.argmin(masked, axis=2)  # (N, R)
-    d = np.take_along_axis(masked, best[..., None], axis=2)[..., 0]
-    pad_of_probe = np.repeat(pad_normals[0], per, axis=0)  # (U * P, 3)
-    if with_normals:
-        n_obj = np.take_along_axis(normals[:, None, :, :], best[..., None, None], axis=2)[:, :, 0]
-        n_world = np.einsum("nij,nrj->nri", rotations, n_obj)
-        pads = pad_of_probe[best]  # (N, R, 3)
+    frames = geometry.kinematics.link_poses(stop_q, links)  # (1, U, 4, 4)
+    # Only p matters here: probes beyond the informative distance read the floor either way.
+    readings = evaluate_links(model, geometry.probes_of(links), field, None if need_normals else object_box,
+                              frames, pose_matrices(positions, rotations), with_normals=need_normals,
+                              reach=model.informative_distance)
+    # Each reading's distance: the smallest over its member links (gathered, then reduced).
+    member = masks[:, used]  # (R, U)
+    reading, column = np.nonzero(member)
+    starts = np.searchsorted(reading, np.arange(member.shape[0]))
+    gathered = readings.distance[0][:, column]  # (N, M)
+    d = np.minimum.reduceat(gathered, starts, axis=1)  # (N, R)
+    if need_normals or model.normal_test:
+        stops = np.append(starts[1:], column.size)
+        best = np.empty(d.shape, dtype=np.int64)
+        for r, (start, stop) in enumerate(zip(starts, stops)):
+            best[:, r] = column[start + np.argmin(gathered[:, start:stop], axis=1)] if stop - start > 1 \
+                else column[start]
+        n_world = readings.surface_normal[0][np.arange(n)[:, None], best]  # (N, R, 3)
+        ll = model.log_likelihood(flags[None, :], d, n_world, readings.pad_normal[0][best])
     else:
-        n_world = np.zeros((n, masks.shape[0], 3))
-        pads = -n_world
-    ll = model.log_likelihood(flags[None, :], d, n_world, pads)
+        n_world = np.zeros((n, member.shape[0], 3))
+        ll = model.log_likelihood(flags[None, :], d)
     return np.asarray(ll.sum(axis=1)), np.asarray(d), np.asarray(n_world)
 
 
+SWEPT_STOP_BAND = 0.01
+"""Path samples whose hand spheres are all within this of the final sample's [m] are at
+the contact (the guarded stop's debounce, the press): the spheres of the links that
+reported the contact are not tested there (the palm's cover bulges up to 9 mm)."""
+SWEPT_PATH_STEP = 0.003
+"""Path samples are kept when some hand sphere moved at least this far [m] since the
+last kept one: a dropped sample's spheres lie within it of a kept one's."""
+SWEPT_LATE_SAMPLES = 3
+"""The last kept path samples tested first (the hand is at the object there)."""
+SWEPT_CELL = 0.015
+"""Cell size [m] the swept spheres are grouped by for the per-particle coarse test."""
+PAD32 = 1e-5
+"""Slack [m] of the float32 coarse test (positions of ~1 m carry ~1e-7 m of rounding)."""
+
+
+def swept_samples(centers: FloatArray, *, step: float = SWEPT_PATH_STEP) -> NDArray[np.int64]:
+    """Indices of the path samples the swept test uses, from sphere centres (M, S, 3) [m]:
+    the first, then each sample where some sphere moved ``step`` or more since the last
+    kept one (so a dropped sample's spheres lie within ``step`` of a kept sample's)."""
+    kept = [0]
+    for index in range(1, centers.shape[0]):
+        if np.max(np.linalg.norm(centers[index] - centers[kept[-1]], axis=1)) >= step:
+            kept.append(index)
+    return np.array(kept, dtype=np.int64)
+
+
 def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: FloatArray, *, margin: float,
-                      object_box: FloatArray, positions: FloatArray,
-                      rotations: FloatArray) -> NDArray[np.bool_]:
-    """Whether any hand sphere at any path configuration penetrates each particle's object (N,).
+                      object_box: FloatArray, positions: FloatArray, rotations: FloatArray,
+                      contact_links: tuple[str, ...] = (), stop_band: float = SWEPT_STOP_BAND,
+                      step: float = SWEPT_PATH_STEP) -> NDArray[np.bool_]:
+    """Whether any hand sphere at any path sample penetrates each particle's object (N,).
 
     Args:
-        path_q: (M, 21) configurations of the executed path [rad].
-        margin: penetration depth tolerated [m] (sphere-cover bulge, field error, the
-            contact itself at the end of the path).
-        object_box: (2, 3) axis-aligned bounds of the object in its frame [m];
-            sphere/particle pairs that cannot touch it are skipped without a field query.
+        path_q: (M, 21) configurations of the executed path [rad]; the samples used are
+            ``swept_samples`` (near-duplicates left out).
+        margin: penetration depth tolerated [m] (sphere-cover bulge, field error).
+        object_box: (2, 3) axis-aligned bounds of the object in its frame [m]:
+            sphere/particle pairs outside it (grown by the radius) skip the field query.
+        contact_links: links that reported the contact the motion stopped on: their
+            spheres are skipped in the samples within ``stop_band`` of the stop.
+
+    Exact up to the sample choice: spheres are pruned against every particle's bounding
+    ball at once, then per (particle, cell of ``SWEPT_CELL``) by the cell's bounding ball
+    against the particle's object box, then per (particle, sphere) by the box; only the
+    pairs left query the field.
     """
+    n = positions.shape[0]
+    hit = np.zeros(n, dtype=bool)
     if path_q.shape[0] == 0:
-        return np.zeros(positions.shape[0], dtype=bool)
-    centers = sphere_centers_from_frames(geometry.kinematics.forward(path_q), geometry.spheres)
-    radii = np.tile(geometry.spheres.radii, path_q.shape[0])
-    centers = centers.reshape(-1, 3)
+        return hit
+    all_centers = sphere_centers_from_frames(geometry.kinematics.forward(path_q), geometry.spheres)  # (M, S, 3)
+    samples = swept_samples(all_centers, step=step)
+    at_stop = np.max(np.linalg.norm(all_centers[samples] - all_centers[-1], axis=2), axis=1) < stop_band
+    names = geometry.kinematics.model.link_names
+    touched = np.isin(geometry.spheres.link_indices, [names.index(link) for link in contact_links if link in names])
+    keep = ~(at_stop[:, None] & touched[None, :]).reshape(-1)
+    count = geometry.spheres.count
+    centers = all_centers[samples].reshape(-1, 3)[keep]
+    radii = np.tile(geometry.spheres.radii, samples.size)[keep]
+    late = np.repeat(np.arange(samples.size) >= samples.size - SWEPT_LATE_SAMPLES, count)[keep]
     box_center = 0.5 * (object_box[0] + object_box[1])
     box_half = 0.5 * (object_box[1] - object_box[0])
-    box_radius = float(np.linalg.norm(box_half) + np.linalg.norm(box_center))
-    hit = np.zeros(positions.shape[0], dtype=bool)
-    everyone, _, _ = _near_spheres(centers, radii, positions, rotations, box_center, box_half, box_radius)
-    if not np.any(everyone):
+    # Every particle's object lies in a ball of ``bound`` around its box centre; these
+    # centres lie in an axis-aligned box: spheres farther from it cannot touch any.
+    bound = float(np.linalg.norm(box_half))
+    object_centers = positions + rotations @ box_center
+    low, high = object_centers.min(axis=0), object_centers.max(axis=0)
+    gap = np.linalg.norm(np.maximum(np.maximum(low - centers, centers - high), 0.0), axis=1)
+    near = gap <= bound + radii - margin
+    centers, radii, late = centers[near], radii[near], late[near]
+    if centers.shape[0] == 0:
         return hit
-    centers, radii = centers[everyone], radii[everyone]
-    # Particles in cells of SWEPT_CLUSTER_CELL: per cell, spheres far from every member's
-    # object box are dropped in one cheap test, then the members test the rest.
-    cells = np.floor(positions / SWEPT_CLUSTER_CELL).astype(np.int64)
-    _, labels = np.unique(cells, axis=0, return_inverse=True)
-    order = np.argsort(labels.reshape(-1), kind="stable")
-    bounds = np.flatnonzero(np.diff(labels.reshape(-1)[order])) + 1
-    for members in np.split(order, bounds):
-        hit[members] = _swept_cluster(field, centers, radii, positions[members], rotations[members],
-                                      box_center, box_half, box_radius, margin)
+    # Spheres in cells of SWEPT_CELL, each cell bounded by one ball: a (particle, cell)
+    # pair whose ball misses the particle's object box (grown by -margin) is skipped whole.
+    cells = np.floor(centers / SWEPT_CELL).astype(np.int64)
+    cells -= cells.min(axis=0)
+    span = cells.max(axis=0) + 1
+    _, group = np.unique((cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2], return_inverse=True)
+    group = group.reshape(-1)
+    order = np.argsort(group, kind="stable")
+    centers, radii, group, late = centers[order], radii[order], group[order], late[order]
+    count = int(group[-1]) + 1
+    starts = np.searchsorted(group, np.arange(count))
+    sizes = np.diff(np.append(starts, group.size))
+    ball_center = np.add.reduceat(centers, starts, axis=0) / sizes[:, None]
+    ball_radius = np.maximum.reduceat(np.linalg.norm(centers - ball_center[group], axis=1) + radii, starts)
+    # float32 in the coarse stages: memory-bound, and 1e-7 relative error is far below the
+    # field's accuracy (the balls are conservative by PAD32 more).
+    local_ball = np.matmul(ball_center[None, :, :].astype(np.float32) - positions[:, None, :].astype(np.float32),
+                           rotations.astype(np.float32))  # (N, G, 3)
+    reach = (box_half[None, :] + (ball_radius - margin + PAD32)[:, None]).astype(np.float32)  # (G, 3)
+    close = np.abs(local_ball - box_center.astype(np.float32)) <= reach
+    particle, cell = np.nonzero(close[..., 0] & close[..., 1] & close[..., 2])
+    if particle.size == 0:
+        return hit
+    # Every sphere of every passing cell for its particle, then the exact box and field tests.
+    repeat = sizes[cell]
+    particle = np.repeat(particle, repeat)
+    first = np.repeat(starts[cell] - np.cumsum(repeat) + repeat, repeat)
+    sphere = first + np.arange(particle.size)
+    # The hand's last samples first (most penetrating particles are found there), then the
+    # earlier ones for the particles not hit yet.
+    first_pass = late[sphere]
+    for pass_pairs in (first_pass, ~first_pass):
+        pairs = pass_pairs & ~hit[particle]
+        _strike(field, centers, radii, positions, rotations, box_center, box_half, margin,
+                particle[pairs], sphere[pairs], hit)
     return hit
 
 
-def _near_spheres(centers: FloatArray, radii: FloatArray, positions: FloatArray, rotations: FloatArray,
-                  box_center: FloatArray, box_half: FloatArray,
-                  box_radius: float) -> tuple[NDArray[np.bool_], FloatArray, float]:
-    """Spheres (K,) that may touch the object box of some particle: in the frame of a
-    reference particle, every particle's box lies within the reference box grown by
-    ``grow``, the particles' largest offset (position + rotation angle x ``box_radius``).
-
-    Returns the mask, the sphere centres in the reference frame (K, 3) and ``grow`` [m].
-    """
-    ref = int(np.argmin(np.linalg.norm(positions - positions.mean(axis=0), axis=1)))
-    offset = np.linalg.norm(positions - positions[ref], axis=1)
-    cos = (np.einsum("ij,nij->n", rotations[ref], rotations) - 1.0) / 2.0
-    grow = float(np.max(offset + np.arccos(np.clip(cos, -1.0, 1.0)) * box_radius))
-    in_ref = (centers - positions[ref]) @ rotations[ref]
-    near = np.all(np.abs(in_ref - box_center) <= box_half + (radii + grow)[:, None], axis=1)
-    return np.asarray(near), in_ref, grow
-
-
-SWEPT_CLUSTER_CELL = 0.045
-"""Cell size [m] of the particle clusters of the swept-path test."""
-
-
-def _swept_cluster(field: DistanceField, centers: FloatArray, radii: FloatArray, positions: FloatArray,
-                   rotations: FloatArray, box_center: FloatArray, box_half: FloatArray, box_radius: float,
-                   margin: float) -> NDArray[np.bool_]:
-    """``swept_penetration`` for one cluster of nearby particles (n,)."""
-    hit = np.zeros(positions.shape[0], dtype=bool)
-    near, in_ref, grow = _near_spheres(centers, radii, positions, rotations, box_center, box_half, box_radius)
-    if not np.any(near):
-        return hit
-    # The field is 1-Lipschitz and every member's frame differs from the reference one
-    # by at most ``grow`` at these points: a sphere farther than that from the reference
-    # surface cannot penetrate any member.
-    near[near] = field.distance(in_ref[near]) - radii[near] + margin < grow
-    if not np.any(near):
-        return hit
-    centers, radii = centers[near], radii[near]
-    # Fine: each near sphere in each member's frame, kept when inside the object's box
-    # grown by its radius; only those query the field. float32 here: the (n, K, 3)
-    # stage is memory-bound, and 1e-7 relative error is far below the field's accuracy.
-    local = np.matmul(centers.astype(np.float32)[None, :, :] - positions[:, None, :].astype(np.float32),
-                      rotations.astype(np.float32))  # (n, K, 3) = R^T (c - t)
-    reach = (box_half + radii[:, None]).astype(np.float32)
-    gap = np.abs(local - box_center.astype(np.float32))
-    inside = (gap[..., 0] <= reach[:, 0]) & (gap[..., 1] <= reach[:, 1]) & (gap[..., 2] <= reach[:, 2])
-    particle, sphere = np.nonzero(inside)
-    if len(particle) == 0:
-        return hit
-    penetrating = field.distance(local[particle, sphere].astype(np.float64)) - radii[sphere] < -margin
-    hit[particle[penetrating]] = True
-    return hit
+def _strike(field: DistanceField, centers: FloatArray, radii: FloatArray, positions: FloatArray,
+            rotations: FloatArray, box_center: FloatArray, box_half: FloatArray, margin: float,
+            particle: NDArray[np.int64], sphere: NDArray[np.int64], hit: NDArray[np.bool_]) -> None:
+    """Mark in ``hit`` the particles whose paired sphere penetrates their object deeper than ``margin``."""
+    if particle.size == 0:
+        return
+    local = np.einsum("mji,mj->mi", rotations[particle], centers[sphere] - positions[particle])
+    gap = np.abs(local - box_center) <= box_half + (radii[sphere] - margin)[:, None]
+    inside = gap[:, 0] & gap[:, 1] & gap[:, 2]
+    if not np.any(inside):
+        return
+    depth = field.distance(local[inside]) - radii[sphere[inside]]
+    hit[particle[inside][depth < -margin]] = True
 
 
 def validate_configuration(q: FloatArray, num_joints: int, what: str) -> FloatArray:
