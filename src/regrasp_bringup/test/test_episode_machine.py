@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from collections.abc import Callable
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 
 from regrasp_bringup.core import episode_machine as em
-from regrasp_bringup.core.trials import DEFAULT_REGIME, TrialConfig, generate_trial
+from regrasp_bringup.core.trials import DEFAULT_REGIME, generate_trial, regime_config
 from regrasp_common.core.camera_mount import CameraMount
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.robot_model import build_robot_model
@@ -256,8 +257,8 @@ def test_trial_from_goal_validates_and_applies_overrides() -> None:
                                       overrides={"x_range": (0.6, 0.6), "depth_noise_std": 0.002})
     assert config.max_iterations == 4 and spec.object_xy[0] == 0.6 and spec.depth_noise_std == 0.002
     assert spec.regime == DEFAULT_REGIME
-    assert spec == generate_trial(-1, 3, CAMERA, TrialConfig(regime=DEFAULT_REGIME, x_range=(0.6, 0.6),
-                                                             depth_noise_std=0.002))
+    expected = dataclasses.replace(regime_config(DEFAULT_REGIME), x_range=(0.6, 0.6), depth_noise_std=0.002)
+    assert spec == generate_trial(-1, 3, CAMERA, expected)
     kwargs = dict(object_name="mug", camera_true=CAMERA, epsilon_min_fraction=0.5)
     for bad, match in ((dict(seed=-1, strategy="regrasp", max_iterations=1, regime=DEFAULT_REGIME), "seed"),
                        (dict(seed=1, strategy="greedy", max_iterations=1, regime=DEFAULT_REGIME), "strategy"),

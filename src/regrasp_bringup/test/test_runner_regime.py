@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from regrasp_bringup.core.trials import DEFAULT_REGIME
+from regrasp_bringup.core.trials import DEFAULT_REGIME, REGIMES
 from regrasp_bringup.runner import LEGACY_REGIME, run_experiment
 
 
@@ -32,7 +32,8 @@ def test_resume_checks_the_regime(tmp_path: Path, capsys: pytest.CaptureFixture)
     meta = json.loads(meta_file.read_text())
     assert meta["regime"] == DEFAULT_REGIME
     assert _run(out, regime=DEFAULT_REGIME, resume=True) == 0
-    meta_file.write_text(json.dumps({**meta, "regime": "ambiguous"}))
+    other = next(name for name in REGIMES if name != DEFAULT_REGIME)
+    meta_file.write_text(json.dumps({**meta, "regime": other}))
     capsys.readouterr()
     assert _run(out, regime=DEFAULT_REGIME, resume=True) == 2
     assert "regime" in capsys.readouterr().err
