@@ -114,7 +114,9 @@ def test_guarded_move_into_the_object_stops_with_contacts(harness: Harness) -> N
     truth = _setup(h, 0.6, 0.0)
     obj = load_object("mug")
     assert obj.grasp is not None
-    believed = Pose(truth.position - truth.rotation.apply([0.03, 0.0, 0.0]), truth.quaternion)
+    # 5 cm off towards the object's -x: the thumb comes down on the rim (the caging pre-shape
+    # clears 3 cm offsets; see test_world.py and ``regrasp bench grasp``).
+    believed = Pose(truth.position - truth.rotation.apply([0.05, 0.0, 0.0]), truth.quaternion)
     kin = Kinematics(h.sim.robot)
     waypoints = straight_approach(kin, _current_q(h, joints), believed, obj.grasp, rng=np.random.default_rng(0))
     trajectory = time_parameterize(waypoints, joint_names=h.sim.robot.joint_names,
@@ -319,7 +321,8 @@ def test_the_same_setup_and_trajectory_give_bit_identical_states_and_contacts(ha
         truth = _setup(h, 0.6, 0.0)
         start = _current_q(h, joints)
         first_joint, first_contact = len(joints), len(contacts)
-        believed = Pose(truth.position - truth.rotation.apply([0.03, 0.0, 0.0]), truth.quaternion)
+        # 5 cm off: the thumb meets the rim (the caging hand clears 3 cm).
+        believed = Pose(truth.position - truth.rotation.apply([0.05, 0.0, 0.0]), truth.quaternion)
         waypoints = straight_approach(kin, start, believed, obj.grasp, rng=np.random.default_rng(0))
         trajectory = time_parameterize(waypoints, joint_names=h.sim.robot.joint_names,
                                        velocity_limits=h.sim.robot.velocity_limits, speed_scale=0.4)

@@ -105,9 +105,10 @@ def test_grasp_at_true_pose_has_force_closure_and_sensed_links_match_truth(
 def test_guarded_approach_stops_on_the_links_that_hit_the_displaced_object(
         world: HandSim, kinematics: Kinematics, rng: np.random.Generator) -> None:
     truth = _place(world, 0.6, 0.05, yaw=0.2)
-    # The robot believes the mug is 3 cm off along the object's x axis: the thumb side
-    # (object +x) comes down onto the rim.
-    believed = Pose(truth.position - truth.rotation.apply([0.03, 0.0, 0.0]), truth.quaternion)
+    # The robot believes the mug is 5 cm off along the object's x axis: the thumb side
+    # (object +x) comes down onto the rim. (The caging pre-shape clears 3 cm offsets, see
+    # ``regrasp bench grasp``; at 5 cm the thumb's root is 1 cm from the cup's axis.)
+    believed = Pose(truth.position - truth.rotation.apply([0.05, 0.0, 0.0]), truth.quaternion)
     result = execute_trajectory(world, _approach(world, kinematics, believed, rng))
     assert result.outcome == Outcome.CONTACT, result.message
     sensed = {c.link for c in result.contacts}
@@ -176,7 +177,9 @@ def test_a_rebuilt_world_repeats_a_fresh_one_bit_for_bit(robot) -> None:
     def attempt(sim: HandSim) -> tuple[float, object]:
         epsilon = setup(sim)
         truth = sim.true_object_pose()
-        believed = Pose(truth.position - truth.rotation.apply([0.03, 0.0, 0.0]), truth.quaternion)
+        # 5 cm off: the approach stops on a contact (the caging hand clears 3 cm), so the
+        # contact readings are compared too.
+        believed = Pose(truth.position - truth.rotation.apply([0.05, 0.0, 0.0]), truth.quaternion)
         result = execute_trajectory(sim, _approach(sim, kin, believed, np.random.default_rng(0)))
         return epsilon, result
 
@@ -192,6 +195,7 @@ def test_a_rebuilt_world_repeats_a_fresh_one_bit_for_bit(robot) -> None:
         fresh.close()
         used.close()
     assert a.outcome == Outcome.CONTACT, a.message
+    assert a.outcome == Outcome.CONTACT and a.contacts
     assert eps_a == eps_b and a.outcome == b.outcome and a.message == b.message
     assert np.array_equal(a.stop_q, b.stop_q) and np.array_equal(a.path.positions, b.path.positions)
     assert [(c.link, c.torque_residual, tuple(c.position)) for c in a.contacts] == \

@@ -9,41 +9,48 @@ symmetry:
   axis: [0.0, 0.0, 1.0]
   order: 4
 # Top grasp: the palm comes straight down the object's z axis (palm z = -z), finger
-# row on the object's -x side, thumb on +x, finger row along y (a mug's handle lies
-# beyond the row's span). Values checked in the sim: see test_world.py.
+# row on the object's -x side, thumb on +x, finger row along y (a mug's handle points
+# along +y, between the row and the thumb). The palm stops 3 cm above the top; the open pre-shape cages
+# the object so that a straight descent clears belief errors up to ~3 cm, and the closing
+# presses the distal phalanges on the sides (docs/grasp.md). Checked: test_grasping.py
+# (clearances), test_world.py (closure, sensed links), `regrasp bench grasp` (tolerance).
 grasp:
   description: "top grasp around the upper half of the box"
   pregrasp_wrist:  # palm frame in the object frame
-    position: [0.0, 0.0, 0.27]
+    position: [0.0, 0.0, 0.21]
     quaternion_xyzw: [0.0, 1.0, 0.0, 0.0]
-  pregrasp_fingers:  # open, caging: fingers clear the object by a few mm
-    index_joint_0: -0.55
-    index_joint_1: 0.2
-    index_joint_2: 0.2
-    middle_joint_0: -0.55
-    middle_joint_1: 0.2
-    middle_joint_2: 0.2
-    ring_joint_0: -0.55
-    ring_joint_1: 0.2
-    ring_joint_2: 0.2
-    little_joint_0: -0.55
-    little_joint_1: 0.2
-    little_joint_2: 0.2
-    thumb_joint_0: -0.55
-    thumb_joint_1: 0.2
-  closed_fingers:  # closing targets; each finger stops where it meets the object
-    index_joint_0: 0.8
+  pregrasp_fingers:  # open, caging: root opened, middle joint back to about vertical
+    index_joint_0: -0.7
+    index_joint_1: 0.7
+    index_joint_2: 0.1
+    middle_joint_0: -0.7
+    middle_joint_1: 0.7
+    middle_joint_2: 0.1
+    ring_joint_0: -0.7
+    ring_joint_1: 0.7
+    ring_joint_2: 0.1
+    little_joint_0: -0.7
+    little_joint_1: 0.7
+    little_joint_2: 0.1
+    thumb_joint_0: -0.7
+    thumb_joint_1: 0.7
+  closed_fingers:  # closing targets; each finger stops where it meets the object (the distal
+    # joint closes less than the middle one, so the distal phalanx meets the side across,
+    # loading its own joint; a tip poking the side end-on loads only the proximal joints and
+    # torque sensing would name the middle phalanx; the box's inner fingers, square to its face, close
+    # their distal joint less still)
+    index_joint_0: 0.6
     index_joint_1: 1.3
-    index_joint_2: 1.2
-    middle_joint_0: 0.8
+    index_joint_2: 0.6
+    middle_joint_0: 0.6
     middle_joint_1: 1.3
-    middle_joint_2: 1.2
-    ring_joint_0: 0.8
+    middle_joint_2: 0.3
+    ring_joint_0: 0.6
     ring_joint_1: 1.3
-    ring_joint_2: 1.2
-    little_joint_0: 0.8
+    ring_joint_2: 0.3
+    little_joint_0: 0.6
     little_joint_1: 1.3
-    little_joint_2: 1.2
-    thumb_joint_0: 0.9
+    little_joint_2: 0.6
+    thumb_joint_0: 0.7
     thumb_joint_1: 1.3
   approach_offset: 0.10  # [m] back-off along the palm's approach axis
