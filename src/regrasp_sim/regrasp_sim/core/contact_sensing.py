@@ -137,6 +137,9 @@ class WrenchFit:
     """||J^T F + r|| of the fit [N m] (0: explained exactly)."""
     explained: float
     """1 − error / ||r||: share of the residual the contact explains."""
+    closest: int = -1
+    """Row of the candidate with the smallest misfit (``index`` when no line-of-action choice
+    was made)."""
 
 
 MIN_INWARD_COSINE = 0.5
@@ -144,20 +147,34 @@ MIN_INWARD_COSINE = 0.5
 within 60° (cos ≥ 0.5): the world pushes, it cannot pull."""
 
 
-def fit_point_contact(residual: FloatArray, jacobians: FloatArray, normals: FloatArray) -> WrenchFit:
+LINE_OF_ACTION_TOLERANCE = 0.015
+"""[m] A candidate whose misfit per newton of force is within this of the best one lies on
+the force's line of action as far as the residual can tell (a single force on one rigid
+chain fixes its line of action, not the point along it; the candidate points are a
+sphere cover of the links, about this coarse)."""
+
+
+def fit_point_contact(residual: FloatArray, jacobians: FloatArray, normals: FloatArray,
+                      points: FloatArray | None = None, *,
+                      line_tolerance: float = LINE_OF_ACTION_TOLERANCE) -> WrenchFit:
     """Isolate one contact from a signed joint-torque residual (a contact particle filter's
     measurement model, over a fixed set of candidate points).
 
     The residual is ``r = tau_measured − tau_model = −J_p^T F`` for an external force F at
-    the contact point p; for each candidate the least-squares F is solved and the
-    candidate with the smallest misfit ``||J_p^T F + r||`` among those whose force pushes
-    into the surface (``MIN_INWARD_COSINE``) is chosen (the smallest misfit overall when
-    none pushes).
+    the contact point p; for each candidate the least-squares F is solved. Candidates whose
+    force pushes into the surface (``MIN_INWARD_COSINE``) are kept (all when none pushes).
+    Among those, every candidate whose misfit ``||J_p^T F + r||`` per newton is within
+    ``line_tolerance`` of the best lies on the same line of action; with ``points`` given, the
+    contact is the first of them the force meets coming from outside (smallest ``p · F̂``:
+    a palm pressed from below, not the wrist link behind it on the same line). Without
+    ``points`` the smallest misfit wins.
 
     Args:
         residual: (J,) signed residual [N m].
         jacobians: (Q, 3, J) linear Jacobians of the candidate points.
         normals: (Q, 3) outward surface normals at the candidates (world).
+        points: (Q, 3) the candidates' world positions [m], optional.
+        line_tolerance: [m], see above.
     """
     r = np.asarray(residual, dtype=np.float64)
     gram = jacobians @ np.swapaxes(jacobians, 1, 2) + 1e-9 * np.eye(3)  # (Q, 3, 3)
@@ -165,7 +182,15 @@ def fit_point_contact(residual: FloatArray, jacobians: FloatArray, normals: Floa
     misfit = np.linalg.norm(np.einsum("qij,qi->qj", jacobians, force) + r, axis=1)
     size = np.linalg.norm(force, axis=1)
     inward = -np.einsum("qi,qi->q", force, normals) >= MIN_INWARD_COSINE * np.maximum(size, 1e-12)
-    score = np.where(inward, misfit, np.inf) if np.any(inward) else misfit
-    best = int(np.argmin(score))
+    usable = inward if np.any(inward) else np.ones_like(inward)
+    score = np.where(usable, misfit, np.inf)
+    best = closest = int(np.argmin(score))
+    if points is not None:
+        per_newton = misfit / np.maximum(size, 1e-12)
+        on_line = usable & (per_newton <= per_newton[best] + line_tolerance)
+        direction = force[best] / max(float(size[best]), 1e-12)
+        upstream = np.where(on_line, np.asarray(points, dtype=np.float64) @ direction, np.inf)
+        best = int(np.argmin(upstream))
     total = float(np.linalg.norm(r))
-    return WrenchFit(best, force[best], float(misfit[best]), 1.0 - float(misfit[best]) / max(total, 1e-12))
+    return WrenchFit(best, force[best], float(misfit[best]), 1.0 - float(misfit[best]) / max(total, 1e-12),
+                     closest)

@@ -362,9 +362,11 @@ class HandSim:
         normals = np.einsum("qij,qj->qi", rot, surface.normals[pick])
         arm = slice(0, NUM_ARM_JOINTS)
         fit = fit_point_contact(self.signed_residual[arm],
-                                point_jacobians(jac[owner], frames[owner, :3, 3], points), normals)
+                                point_jacobians(jac[owner], frames[owner, :3, 3], points), normals, points)
         link = links[owner[fit.index]]
-        if link not in self._arm_links:
+        # The flagged fingers explain the residual when one of theirs fits best (a closing
+        # loads the arm through every finger; no single line of action is meant then).
+        if link not in self._arm_links or links[owner[fit.closest]] not in self._arm_links:
             return None
         joint = int(np.argmax(self.residual[arm] / self.thresholds[arm]))
         return LinkContact(link, joint, float(self.residual[joint]), points[fit.index].copy(),
