@@ -34,7 +34,9 @@ def test_planner_prediction_equals_belief_likelihood_per_link(kinematics: Kinema
     assert mug.grasp is not None
     rng = np.random.default_rng(5)
     pose = Pose(np.array([0.6, 0.02, 0.0]), np.array([0.0, 0.0, np.sin(0.2), np.cos(0.2)]))
-    hand = kinematics.model.hand_vector(mug.grasp.pregrasp_fingers)
+    # The closed fingers at the pre-grasp wrist: links touch or enter the mug (the caging
+    # pre-shape itself clears it by 2-4 cm, where every h is below 0.05).
+    hand = kinematics.model.hand_vector(mug.grasp.closed_fingers)
     base = kinematics.solve_ik(pregrasp_wrist_pose(pose, mug.grasp), rng=rng, hand_q=hand).require()
     costs = CostModel(kinematics, mug, PlannerConfig(), observation=model)
     geometry = HandGeometry.build(kinematics.model, kinematics, observation=model)
@@ -58,7 +60,7 @@ def test_planner_prediction_equals_belief_likelihood_per_link(kinematics: Kinema
             expected = np.log(predicted[j]) if distal else np.log1p(-predicted[j])
             assert ll[0] == pytest.approx(expected, rel=0.0, abs=1e-12), link
             compared += 1
-        assert np.any(h > 0.05)  # near the pre-grasp some links do expect a contact
+        assert np.any(h > 0.05)  # some links do expect a contact here
     assert compared == 6 * len(geometry.links)
 
 
