@@ -96,14 +96,16 @@ def test_two_workers_store_each_trial_exactly_once(tmp_path: Path) -> None:
 
 def test_a_graph_killed_mid_study_loses_no_trial_and_duplicates_none(tmp_path: Path) -> None:
     out = tmp_path / "study"
-    runner = subprocess.Popen(COMMAND + ["--trials", "3", "--out", str(out)], stdout=subprocess.PIPE,
+    # 5 trials: single attempts now often succeed in ~6 s, so both workers may finish their
+    # first trial together; with 3 trials one of them could then be idle when its sim dies.
+    runner = subprocess.Popen(COMMAND + ["--trials", "5", "--out", str(out)], stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
     try:
         deadline = time.monotonic() + 600.0
         while not _rows(out) and runner.poll() is None and time.monotonic() < deadline:
             time.sleep(0.5)
         assert _rows(out) and runner.poll() is None, "no trial stored in time"
-        # Both workers have a trial now (the first one finished and took trial 2): kill one graph's sim.
+        # Both workers have a trial now (each finisher took the next one): kill one graph's sim.
         sims = [pid for pid, cmd in _node_processes(ancestor=runner.pid).items() if b"regrasp_sim.node" in cmd]
         assert len(sims) == 2, sims
         os.kill(sims[0], signal.SIGKILL)
@@ -114,5 +116,5 @@ def test_a_graph_killed_mid_study_loses_no_trial_and_duplicates_none(tmp_path: P
     assert runner.returncode == 0, output[-4000:]
     assert re.search(r"worker \d \(ROS_DOMAIN_ID=\d+\) died: node died: sim \(exit code -9\)", output), output[-4000:]
     print(re.findall(r"\[experiment\] worker .*", output))
-    _assert_each_trial_once(out, 3)
+    _assert_each_trial_once(out, 5)
     _no_nodes_left(_worker_domains(output))

@@ -140,7 +140,7 @@ orchestrator:
     # regime sets the generator's ranges; object_x_range, object_y_range, object_yaw_range,
     # depth_noise_std, induced_error_range and camera_rotation_range_deg replace the regime's
     # value only when set here (their default, NaN, means "the regime's").
-    regime: miscalibrated
+    regime: ambiguous
     num_fits: 50
     record_particles: 100
     plan_time_budget: 10.0
