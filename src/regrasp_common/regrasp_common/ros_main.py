@@ -17,8 +17,20 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None, *, nu
     Explicit ``rclpy.init`` + ``try/finally`` (``with rclpy.init()`` exists on rolling only);
     the node is destroyed before the context is shut down, so nothing publishes on an
     invalid context.
+
+    A SIGINT reaches a node twice: rclpy's handler shuts the context down (``spin`` raises
+    ExternalShutdownException) and Python's pending KeyboardInterrupt may be raised a moment
+    later, inside the clean-up. Both mean "stop", so the clean-up runs to its end either way
+    and the exit code stays 0 (on a loaded machine the late interrupt used to exit -2).
     """
     ensure_loopback()
+    try:
+        _init_spin_shutdown(make_node, args, num_threads)
+    except KeyboardInterrupt:
+        pass
+
+
+def _init_spin_shutdown(make_node: Callable[[], Node], args: list[str] | None, num_threads: int) -> None:
     rclpy.init(args=args)
     node = None
     executor = MultiThreadedExecutor(num_threads=num_threads)
@@ -29,7 +41,17 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None, *, nu
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        executor.shutdown()
+        _uninterrupted(executor.shutdown)
         if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+            _uninterrupted(node.destroy_node)
+        _uninterrupted(rclpy.try_shutdown)
+
+
+def _uninterrupted(step: Callable[[], object]) -> None:
+    """Run a clean-up step to its end even if a late KeyboardInterrupt lands inside it."""
+    for _attempt in range(3):
+        try:
+            step()
+            return
+        except KeyboardInterrupt:
+            continue
