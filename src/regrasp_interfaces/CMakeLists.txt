@@ -14,6 +14,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ContactArray.msg"
   "msg/GraspQuality.msg"
   "msg/PoseWeights.msg"
+  "msg/PoseScores.msg"
   "srv/SetupTrial.srv"
   "srv/SamplePoses.srv"
   "srv/UpdateBelief.srv"
