@@ -373,14 +373,19 @@ class ParticleBelief:
         """Log-likelihood (N,), swept-path hits, and whether some particle explains the
         reading (every contact within the model's informative distance of it, where p(contact)
         is above the floor; log-likelihood above the degeneracy bound)."""
-        rotations = particles.rotations().as_matrix()
+        rotations = particles.rotation_matrices()
         ll = np.zeros(particles.size)
         explained = True
+        # One forward kinematics for the path and the stop (link poses do not depend on the particles).
+        path_frames = stop_frames = None
+        if path is not None:
+            frames = self.geometry.kinematics.forward(np.vstack([path, q[None]]))
+            path_frames, stop_frames = frames[:-1], frames[-1]
         if observed:
             contact = np.asarray(flags, dtype=bool)
             part, gaps, _ = contact_log_likelihood(self.geometry, self.object.field, self.config.observation, q,
                                                    observed, contact, particles.positions, rotations,
-                                                   object_box=self.object_box)
+                                                   object_box=self.object_box, stop_frames=stop_frames)
             ll += part
             _, reading_contact = reading_groups(self.geometry.probes, observed, contact)
             explained = bool(np.all(np.any(gaps[:, reading_contact] <= self.config.observation.informative_distance,
@@ -390,7 +395,8 @@ class ParticleBelief:
             hit = swept_penetration(self.geometry, self.object.field, path, margin=self.config.swept_margin,
                                     object_box=self.object_box, positions=particles.positions,
                                     rotations=rotations,
-                                    contact_links=tuple(link for link, f in zip(observed, flags) if f))
+                                    contact_links=tuple(link for link, f in zip(observed, flags) if f),
+                                    path_frames=path_frames)
             ll += np.where(hit, self.config.swept_log_penalty, 0.0)
             hits = int(hit.sum())
         ll = np.where(np.isnan(ll), -np.inf, ll)
@@ -406,7 +412,7 @@ class ParticleBelief:
         contact = np.asarray(flags, dtype=bool)
         if contact.any():
             _, gaps, _ = contact_log_likelihood(self.geometry, self.object.field, cfg.observation, q, observed,
-                                                contact, particles.positions, particles.rotations().as_matrix())
+                                                contact, particles.positions, particles.rotation_matrices())
             masks, reading_contact = reading_groups(self.geometry.probes, observed, contact)
             nearest = np.min(gaps, axis=0)
             reach = cfg.observation.informative_distance
@@ -431,7 +437,7 @@ class ParticleBelief:
         contact = np.asarray(flags, dtype=bool)
         if contact.any():
             touched = tuple(link for link, f in zip(observed, contact) if f)
-            rotations = particles.rotations().as_matrix()
+            rotations = particles.rotation_matrices()
             positions = particles.positions.copy()
             for _ in range(RESEED_ITERATIONS):
                 # Move each object along its surface normal by the mean gap, so the surface

@@ -130,7 +130,8 @@ def reading_groups(probes: LinkProbes, observed: tuple[str, ...],
 def contact_log_likelihood(geometry: HandGeometry, field: DistanceField, model: ObservationModel,
                            stop_q: FloatArray, observed: tuple[str, ...], contact: NDArray[np.bool_],
                            positions: FloatArray, rotations: FloatArray, *, object_box: FloatArray | None = None,
-                           need_normals: bool = False) -> tuple[FloatArray, FloatArray, FloatArray]:
+                           need_normals: bool = False,
+                           stop_frames: FloatArray | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Log-likelihood (N,) of one tactile reading per particle.
 
     Args:
@@ -142,6 +143,8 @@ def contact_log_likelihood(geometry: HandGeometry, field: DistanceField, model: 
             lookups of far probes (None: every probe is looked up).
         need_normals: also return surface normals when the model's normal test is off, and
             every distance (no pruning: re-seeding moves particles by far distances too).
+        stop_frames: (L_all, 4, 4) ``kinematics.forward(stop_q)[0]`` when the caller has it
+            (the swept path's kinematics computes it with the path), else computed here.
 
     Returns:
         log-likelihood (N,), per reading of ``reading_groups`` the surface distance
@@ -157,7 +160,11 @@ def contact_log_likelihood(geometry: HandGeometry, field: DistanceField, model: 
         return np.zeros(n), np.zeros((n, 0)), np.zeros((n, 0, 3))
     used = np.flatnonzero(masks.any(axis=0))
     links = tuple(geometry.probes.links[i] for i in used)
-    frames = geometry.kinematics.link_poses(stop_q, links)  # (1, U, 4, 4)
+    if stop_frames is None:
+        frames = geometry.kinematics.link_poses(stop_q, links)  # (1, U, 4, 4)
+    else:
+        kin = geometry.kinematics
+        frames = np.asarray(stop_frames)[[kin.link_index(link) for link in links]][None]
     # Only p matters here: probes beyond the informative distance read the floor either way.
     readings = evaluate_links(model, geometry.probes_of(links), field, None if need_normals else object_box,
                               frames, pose_matrices(positions, rotations), with_normals=need_normals,
@@ -201,17 +208,21 @@ def swept_samples(centers: FloatArray, *, step: float = SWEPT_PATH_STEP) -> NDAr
     """Indices of the path samples the swept test uses, from sphere centres (M, S, 3) [m]:
     the first, then each sample where some sphere moved ``step`` or more since the last
     kept one (so a dropped sample's spheres lie within ``step`` of a kept sample's)."""
+    # From each kept sample, every later sample's largest sphere displacement at once.
     kept = [0]
-    for index in range(1, centers.shape[0]):
-        if np.max(np.linalg.norm(centers[index] - centers[kept[-1]], axis=1)) >= step:
-            kept.append(index)
-    return np.array(kept, dtype=np.int64)
+    while True:
+        last = kept[-1]
+        moved = np.max(np.linalg.norm(centers[last + 1:] - centers[last], axis=2), axis=1) >= step
+        later = np.flatnonzero(moved)
+        if later.size == 0:
+            return np.array(kept, dtype=np.int64)
+        kept.append(last + 1 + int(later[0]))
 
 
 def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: FloatArray, *, margin: float,
                       object_box: FloatArray, positions: FloatArray, rotations: FloatArray,
                       contact_links: tuple[str, ...] = (), stop_band: float = SWEPT_STOP_BAND,
-                      step: float = SWEPT_PATH_STEP) -> NDArray[np.bool_]:
+                      step: float = SWEPT_PATH_STEP, path_frames: FloatArray | None = None) -> NDArray[np.bool_]:
     """Whether any hand sphere at any path sample penetrates each particle's object (N,).
 
     Args:
@@ -222,6 +233,7 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
             sphere/particle pairs outside it (grown by the radius) skip the field query.
         contact_links: links that reported the contact the motion stopped on: their
             spheres are skipped in the samples within ``stop_band`` of the stop.
+        path_frames: (M, L_all, 4, 4) ``kinematics.forward(path_q)`` when the caller has it.
 
     Exact up to the sample choice: spheres are pruned against every particle's bounding
     ball at once, then per (particle, cell of ``SWEPT_CELL``) by the cell's bounding ball
@@ -232,7 +244,8 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     hit = np.zeros(n, dtype=bool)
     if path_q.shape[0] == 0:
         return hit
-    all_centers = sphere_centers_from_frames(geometry.kinematics.forward(path_q), geometry.spheres)  # (M, S, 3)
+    frames = geometry.kinematics.forward(path_q) if path_frames is None else path_frames
+    all_centers = sphere_centers_from_frames(frames, geometry.spheres)  # (M, S, 3)
     samples = swept_samples(all_centers, step=step)
     at_stop = np.max(np.linalg.norm(all_centers[samples] - all_centers[-1], axis=2), axis=1) < stop_band
     names = geometry.kinematics.model.link_names
@@ -269,12 +282,18 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     ball_center = np.add.reduceat(centers, starts, axis=0) / sizes[:, None]
     ball_radius = np.maximum.reduceat(np.linalg.norm(centers - ball_center[group], axis=1) + radii, starts)
     # float32 in the coarse stages: memory-bound, and 1e-7 relative error is far below the
-    # field's accuracy (the balls are conservative by PAD32 more).
-    local_ball = np.matmul(ball_center[None, :, :].astype(np.float32) - positions[:, None, :].astype(np.float32),
-                           rotations.astype(np.float32))  # (N, G, 3)
+    # field's accuracy (the balls are conservative by PAD32 more). Coordinate i of every
+    # ball centre in every particle's frame, (b - t) . R[:, i], is one matrix product
+    # (G, 3) @ (3, 3N) minus t . R[:, i].
+    r32 = rotations.astype(np.float32)
+    local_ball = (ball_center.astype(np.float32) @ r32.transpose(1, 2, 0).reshape(3, 3 * n)).reshape(-1, 3, n)
+    local_ball -= ((positions[:, :, None] * rotations).sum(axis=1) + box_center).T.astype(np.float32)
     reach = (box_half[None, :] + (ball_radius - margin + PAD32)[:, None]).astype(np.float32)  # (G, 3)
-    close = np.abs(local_ball - box_center.astype(np.float32)) <= reach
-    particle, cell = np.nonzero(close[..., 0] & close[..., 1] & close[..., 2])
+    np.abs(local_ball, out=local_ball)
+    close = local_ball[:, 0] <= reach[:, 0, None]  # (G, N)
+    close &= local_ball[:, 1] <= reach[:, 1, None]
+    close &= local_ball[:, 2] <= reach[:, 2, None]
+    particle, cell = np.nonzero(close.T)
     if particle.size == 0:
         return hit
     # Every sphere of every passing cell for its particle, then the exact box and field tests.
@@ -298,12 +317,17 @@ def _strike(field: DistanceField, centers: FloatArray, radii: FloatArray, positi
     """Mark in ``hit`` the particles whose paired sphere penetrates their object deeper than ``margin``."""
     if particle.size == 0:
         return
-    local = np.einsum("mji,mj->mi", rotations[particle], centers[sphere] - positions[particle])
-    gap = np.abs(local - box_center) <= box_half + (radii[sphere] - margin)[:, None]
-    inside = gap[:, 0] & gap[:, 1] & gap[:, 2]
+    offset = centers[sphere] - positions[particle]  # (M, 3)
+    frame = rotations[particle]  # (M, 3, 3)
+    local = [offset[:, 0] * frame[:, 0, i] + offset[:, 1] * frame[:, 1, i] + offset[:, 2] * frame[:, 2, i]
+             for i in range(3)]  # R^T (x - t), by coordinate
+    grown = radii[sphere] - margin
+    inside = np.abs(local[0] - box_center[0]) <= box_half[0] + grown
+    inside &= np.abs(local[1] - box_center[1]) <= box_half[1] + grown
+    inside &= np.abs(local[2] - box_center[2]) <= box_half[2] + grown
     if not np.any(inside):
         return
-    depth = field.distance(local[inside]) - radii[sphere[inside]]
+    depth = field.distance_xyz(*(axis[inside] for axis in local)) - radii[sphere[inside]]
     hit[particle[inside][depth < -margin]] = True
 
 

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import logsumexp
 from scipy.spatial.transform import Rotation
 
 from regrasp_common.core.errors import InvalidInputError
@@ -48,7 +47,7 @@ class ParticleSet:
         quaternions = canonical(quaternions / norms)
         if not np.all(np.isfinite(log_weights) | (log_weights == -np.inf)) or np.all(log_weights == -np.inf):
             raise InvalidInputError("log-weights must be finite or -inf, and not all -inf")
-        log_weights = log_weights - logsumexp(log_weights)
+        log_weights = log_weights - _logsumexp(log_weights)
         log_weights = np.maximum(log_weights, np.finfo(np.float64).min)
         for array in (positions, quaternions, log_weights):
             array.setflags(write=False)
@@ -80,12 +79,69 @@ class ParticleSet:
     def rotations(self) -> Rotation:
         return Rotation.from_quat(np.array(self.quaternions))
 
+    def rotation_matrices(self) -> FloatArray:
+        """(N, 3, 3) rotation matrices of the (unit) quaternions."""
+        return quaternion_matrices(self.quaternions)
+
     def reweighted(self, log_likelihood: ArrayLike) -> ParticleSet:
         """Posterior weights ``w_i * exp(log_likelihood_i)`` (not resampled)."""
         ll = np.asarray(log_likelihood, dtype=np.float64)
         if ll.shape != (self.size,) or np.any(np.isnan(ll)):
             raise InvalidInputError(f"log-likelihood must be ({self.size},) without NaN")
-        return ParticleSet(self.positions, self.quaternions, self.log_weights + ll)
+        log_weights = self.log_weights + ll
+        if not np.all(np.isfinite(log_weights) | (log_weights == -np.inf)) or np.all(log_weights == -np.inf):
+            raise InvalidInputError("log-weights must be finite or -inf, and not all -inf")
+        # The poses are this set's (already checked and canonical): only the weights are new.
+        out = object.__new__(ParticleSet)
+        log_weights = np.maximum(log_weights - _logsumexp(log_weights), np.finfo(np.float64).min)
+        log_weights.setflags(write=False)
+        object.__setattr__(out, "positions", self.positions)
+        object.__setattr__(out, "quaternions", self.quaternions)
+        object.__setattr__(out, "log_weights", log_weights)
+        return out
+
+
+def _logsumexp(values: FloatArray) -> float:
+    """log(sum(exp(values))) of a 1-D array with some finite entry (max-shifted)."""
+    top = float(np.max(values))
+    return top + float(np.log(np.sum(np.exp(values - top))))
+
+
+def quaternion_matrices(quaternions: FloatArray) -> FloatArray:
+    """(N, 3, 3) rotation matrices of unit quaternions (N, 4) xyzw."""
+    x, y, z, w = np.asarray(quaternions, dtype=np.float64).T
+    out = np.empty((x.shape[0], 3, 3))
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+    out[:, 0, 0] = 1.0 - 2.0 * (yy + zz)
+    out[:, 0, 1] = 2.0 * (xy - wz)
+    out[:, 0, 2] = 2.0 * (xz + wy)
+    out[:, 1, 0] = 2.0 * (xy + wz)
+    out[:, 1, 1] = 1.0 - 2.0 * (xx + zz)
+    out[:, 1, 2] = 2.0 * (yz - wx)
+    out[:, 2, 0] = 2.0 * (xz - wy)
+    out[:, 2, 1] = 2.0 * (yz + wx)
+    out[:, 2, 2] = 1.0 - 2.0 * (xx + yy)
+    return out
+
+
+def quaternion_product(left: FloatArray, right: FloatArray) -> FloatArray:
+    """Hamilton products (N, 4) xyzw of quaternions (N, 4): the rotation ``right`` then ``left``."""
+    x1, y1, z1, w1 = np.asarray(left, dtype=np.float64).T
+    x2, y2, z2, w2 = np.asarray(right, dtype=np.float64).T
+    return np.stack([w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+                     w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2], axis=1)
+
+
+def rotvec_quaternions(rotvecs: FloatArray) -> FloatArray:
+    """Unit quaternions (N, 4) xyzw of rotation vectors (N, 3) [rad] (the exponential map)."""
+    v = np.asarray(rotvecs, dtype=np.float64)
+    angle = np.linalg.norm(v, axis=1)
+    # sin(angle / 2) / angle, continuous at 0 (np.sinc(x) = sin(pi x) / (pi x)).
+    scale = 0.5 * np.sinc(angle / (2.0 * np.pi))
+    return np.concatenate([v * scale[:, None], np.cos(0.5 * angle)[:, None]], axis=1)
 
 
 def canonical(quaternions: FloatArray) -> FloatArray:
@@ -99,8 +155,9 @@ def perturb(positions: FloatArray, quaternions: FloatArray, *, position_std: flo
     """Gaussian noise on position (std [m]) and rotation (world-frame rotation vector, std [rad])."""
     n = positions.shape[0]
     new_positions = positions + rng.normal(0.0, position_std, size=(n, 3))
-    delta = Rotation.from_rotvec(rng.normal(0.0, rotation_std, size=(n, 3)))
-    new_quaternions = (delta * Rotation.from_quat(np.array(quaternions))).as_quat()
+    delta = rotvec_quaternions(rng.normal(0.0, rotation_std, size=(n, 3)))
+    q = np.asarray(quaternions, dtype=np.float64)
+    new_quaternions = quaternion_product(delta, q / np.linalg.norm(q, axis=1, keepdims=True))
     return new_positions, canonical(new_quaternions)
 
 

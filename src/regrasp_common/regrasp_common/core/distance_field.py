@@ -315,13 +315,66 @@ class DistanceField:
     def distance(self, points: ArrayLike) -> FloatArray:
         """Signed distance [m] at points (..., 3) in the object frame -> (...)."""
         pts = np.asarray(points, dtype=np.float64)
-        values, clamped, flat = self._lookup(pts, 1)
-        dist = values[:, 0]
-        outside = np.any(flat != clamped, axis=1)
-        if np.any(outside):
-            full, clamped_out, flat_out = self._lookup(flat[outside], 4)
-            dist[outside] = self._extend(full, clamped_out, flat_out)[0]
+        if pts.shape[-1:] != (3,):
+            raise InvalidInputError(f"points must have shape (..., 3), got {pts.shape}")
+        flat = pts.reshape(-1, 3)
+        dist = self.distance_xyz(flat[:, 0], flat[:, 1], flat[:, 2])
         return dist.reshape(pts.shape[:-1])
+
+    def distance_xyz(self, x: ArrayLike, y: ArrayLike, z: ArrayLike) -> FloatArray:
+        """Signed distance [m] at points given by their coordinate arrays (M,) each -> (M,).
+
+        The same trilinear interpolation as ``query`` (distances equal to float rounding),
+        on coordinate columns: the hot lookup of the belief's likelihood and the planner.
+        """
+        columns = [np.asarray(c, dtype=np.float64).reshape(-1) for c in (x, y, z)]
+        m = columns[0].size
+        if columns[1].size != m or columns[2].size != m:
+            raise InvalidInputError(f"need three coordinate arrays of one size, got {[c.size for c in columns]}")
+        shape = self.shape
+        inv = 1.0 / self.spacing
+        grid = np.empty((3, m))
+        cell = np.empty((3, m), dtype=np.int64)
+        for axis in range(3):
+            u = grid[axis]
+            np.subtract(columns[axis], self.origin[axis], out=u)
+            u *= inv
+            np.clip(u, 0.0, float(shape[axis] - 1), out=u)
+            np.minimum(u.astype(np.int64), shape[axis] - 2, out=cell[axis])
+            u -= cell[axis]  # the fraction within the cell, in [0, 1]
+        nx, ny, nz = shape
+        base = cell[0] * ny
+        base += cell[1]
+        base *= nz
+        base += cell[2]
+        values = self.values.reshape(-1)
+        tx, ty, tz = grid
+
+        def along_z(offset: int) -> FloatArray:
+            low = values.take(base + offset).astype(np.float64)
+            high = values.take(base + (offset + 1)).astype(np.float64)
+            high -= low
+            high *= tz
+            high += low
+            return high
+
+        def lerp(low: FloatArray, high: FloatArray, weight: FloatArray) -> FloatArray:
+            high -= low
+            high *= weight
+            high += low
+            return high
+
+        dist = lerp(lerp(along_z(0), along_z(nz), ty), lerp(along_z(ny * nz), along_z(ny * nz + nz), ty), tx)
+        bounds = self.bounds
+        outside = np.zeros(m, dtype=bool)
+        for axis, c in enumerate(columns):
+            if m and (c.min() < bounds[0, axis] or c.max() > bounds[1, axis]):
+                outside |= (c < bounds[0, axis]) | (c > bounds[1, axis])
+        if np.any(outside):
+            flat = np.stack([c[outside] for c in columns], axis=1)
+            full, clamped_out, flat_out = self._lookup(flat, 4)
+            dist[outside] = self._extend(full, clamped_out, flat_out)[0]
+        return dist
 
     def query(self, points: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Signed distance and outward unit normal at points (..., 3) [m].

@@ -284,42 +284,50 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
         raise InvalidInputError(f"object_poses must be (K, 4, 4), got {poses.shape}")
     c, k, p = frames.shape[0], poses.shape[0], probes.radii.shape[0]
     normals_needed = with_normals or model.normal_test
-    # Probe centres in world (C, P, 3), then in every object frame (C, K, P, 3): R^T (x - t),
-    # as row vectors (x - t) @ R (one batched matmul).
+    # Probe centres in world (C, P, 3), then in every object frame: coordinate i of
+    # R^T (x - t) is x . R[:, i] - t . R[:, i], one matrix product (C*P, 3) @ (3, 3K)
+    # laid out (C, P, 3, K).
     own = frames[:, probes.owner]  # (C, P, 4, 4)
-    world = (own[..., :3, :3] @ probes.centers[:, :, None])[..., 0] + own[..., :3, 3]
+    world = ((own[..., :3, :3] @ probes.centers[:, :, None])[..., 0] + own[..., :3, 3]).reshape(c * p, 3)
     rot, trans = poses[:, :3, :3], poses[:, :3, 3]
-    local = (world[:, None, :, :] - trans[None, :, None, :]) @ rot[None]
+    local = (world @ rot.transpose(1, 2, 0).reshape(3, 3 * k)).reshape(c, p, 3, k)
+    local -= (trans[:, :, None] * rot).sum(axis=1).T  # (3, K): t . R[:, i]
     if object_box is None:
-        near = np.ones((c, k, p), dtype=bool)
+        flat = np.arange(c * p * k)
     else:
         box = np.asarray(object_box, dtype=np.float64)
         center, half = 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
         cut = model.d_max if reach is None else min(float(reach), model.d_max)
         grown = half + (probes.radii + cut + PRUNE_SLACK)[:, None]  # (P, 3)
-        near = np.abs(local[..., 0] - center[0]) <= grown[:, 0]  # (C, K, P)
-        near &= np.abs(local[..., 1] - center[1]) <= grown[:, 1]
-        near &= np.abs(local[..., 2] - center[2]) <= grown[:, 2]
-    flat = np.flatnonzero(near)  # into (C, K, P)
-    dist = np.full(c * k * p, np.inf)
-    points = local.reshape(-1, 3)[flat]
-    normal_obj = np.zeros((c * k * p, 3)) if normals_needed else None
+        near = np.abs(local[:, :, 0] - center[0]) <= grown[:, 0, None]  # (C, P, K)
+        near &= np.abs(local[:, :, 1] - center[1]) <= grown[:, 1, None]
+        near &= np.abs(local[:, :, 2] - center[2]) <= grown[:, 2, None]
+        flat = np.flatnonzero(near)  # into (C, P, K)
+    # (C, P, K) index f -> (C, P, 3, K) index of coordinate 0: f + (f // K) * 2K.
+    first = flat + (flat // k) * (2 * k) if k else flat
+    raveled = local.reshape(-1)
+    coords = [raveled.take(first + i * k) for i in range(3)]
+    dist = np.full(c * p * k, np.inf)
+    normal_obj = np.zeros((c * p * k, 3)) if normals_needed else None
     if normal_obj is not None:
-        d_near, normal_obj[flat] = field.query(points)
+        d_near, normal_obj[flat] = field.query(np.stack(coords, axis=1))
     else:
-        d_near = field.distance(points)
-    dist[flat] = d_near - probes.radii[flat % p]
-    dist = dist.reshape(c, k, p)
+        d_near = field.distance_xyz(*coords)
+    dist[flat] = d_near
+    dist = dist.reshape(c, p, k)
+    dist -= probes.radii[:, None]
     starts = probes.starts
-    link_distance = np.minimum.reduceat(dist, starts, axis=2) if p else np.zeros((c, k, count))
+    stops = np.append(starts[1:], p)
+    link_distance = np.zeros((c, k, count))  # (C, K, L)
+    for row, (start, stop) in enumerate(zip(starts, stops)):
+        np.min(dist[:, start:stop], axis=1, out=link_distance[:, :, row])
     pad_world = (frames[..., :3, :3] @ probes.pad_normals[:, :, None])[..., 0]
     surface = np.zeros((c, k, count, 3))
     if normal_obj is not None:
-        normal_obj = normal_obj.reshape(c, k, p, 3)
-        stops = np.append(starts[1:], p)
+        normal_obj = normal_obj.reshape(c, p, k, 3)
         for row, (start, stop) in enumerate(zip(starts, stops)):
-            best = start + np.argmin(dist[:, :, start:stop], axis=2)  # (C, K)
-            picked = np.take_along_axis(normal_obj, best[:, :, None, None], axis=2)[:, :, 0]  # (C, K, 3)
+            best = start + np.argmin(dist[:, start:stop, :], axis=1)  # (C, K)
+            picked = np.take_along_axis(normal_obj, best[:, None, :, None], axis=1)[:, 0]  # (C, K, 3)
             surface[:, :, row] = (rot[None] @ picked[..., None])[..., 0]
     expected = model.expected_contact(link_distance, surface, pad_world[:, None, :, :])
     return LinkReadings(link_distance, surface, pad_world, np.asarray(expected))
