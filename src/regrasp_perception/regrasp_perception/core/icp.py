@@ -132,7 +132,7 @@ def _correspond(template: ObjectTemplate, poses: FloatArray, points: FloatArray,
     if exact:
         dist, index = template.tree.query(local, k=1, distance_upper_bound=gate)
     else:
-        dist, index = template.nearest_approx(local)
+        dist, index = template.nearest_approx(local, upper_bound=gate)
         dist = np.where(dist <= gate, dist, np.inf)
     found = np.isfinite(dist)
     index = np.where(found, index, 0)

@@ -99,22 +99,32 @@ class ObjectTemplate:
     grid_index: NDArray[np.int32]
     """Index of the dense sample nearest each grid cell's centre (X, Y, Z), cell ``GRID_CELL``."""
 
-    def nearest_approx(self, local: FloatArray) -> tuple[FloatArray, NDArray[np.int64]]:
+    def nearest_approx(self, local: FloatArray, upper_bound: float = np.inf) -> tuple[FloatArray, NDArray[np.int64]]:
         """Distance [m] and index (N,) of a dense sample near each object-frame point (N, 3): the
         one nearest the point's grid cell centre (at most a half cell diagonal, 1.7 mm, farther
         than the nearest), exact KD-tree answers for points outside the grid or in cells
         farther than ``GRID_REACH`` from the surface. Used by ICP's
-        iterations; the final score uses the exact tree."""
+        iterations; the final score uses the exact tree.
+
+        ``upper_bound`` [m]: the caller keeps only samples this close, so the KD-tree answers
+        stop there (distance inf, index 0 beyond it; the grid's answers are returned as they are).
+        """
         cell = np.floor((local - self.grid_origin) / GRID_CELL).astype(np.int64)
         shape = np.array(self.grid_index.shape)
         inside = np.all((cell >= 0) & (cell < shape), axis=1)
         index = np.full(local.shape[0], -1, dtype=np.int64)
         c = cell[inside]
         index[inside] = self.grid_index[c[:, 0], c[:, 1], c[:, 2]]
-        missing = index < 0
-        if np.any(missing):
-            index[missing] = self.tree.query(local[missing], k=1)[1]
-        return np.linalg.norm(local - self.dense_points[index], axis=1), index
+        missing = np.flatnonzero(index < 0)
+        far = np.zeros(0, dtype=np.int64)
+        if missing.size:
+            dist, found = self.tree.query(local[missing], k=1, distance_upper_bound=upper_bound)
+            beyond = found >= self.tree.n
+            index[missing] = np.where(beyond, 0, found)
+            far = missing[beyond]
+        distance = np.linalg.norm(local - self.dense_points[index], axis=1)
+        distance[far] = np.inf
+        return distance, index
 
 
 def _surface_samples(obj: ObjectModel, rng: np.random.Generator) -> tuple[Path, FloatArray, FloatArray]:

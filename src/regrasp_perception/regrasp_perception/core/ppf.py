@@ -206,8 +206,16 @@ def vote(table: PairTable, model_points: FloatArray, model_normals: FloatArray, 
         pair_of_match = np.repeat(np.arange(keys.size), counts)
         offsets = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
         match = lo[pair_of_match] + offsets
-        theta = table.alpha[match].astype(np.float64) - alpha_s[pair_of_match]
-        theta_bin = np.floor((np.mod(theta + np.pi, 2 * np.pi)) / (2 * np.pi) * bins).astype(np.int64) % bins
+        # theta_bin = floor(mod(theta + pi, 2 pi) / (2 pi) * bins) % bins, in place (the
+        # non-negative value truncates to its floor; only mod's rounding up to 2 pi wraps).
+        theta = table.alpha[match].astype(np.float64)
+        theta -= alpha_s[pair_of_match]
+        theta += np.pi
+        np.mod(theta, 2 * np.pi, out=theta)
+        theta /= 2 * np.pi
+        theta *= bins
+        theta_bin = theta.astype(np.int64)
+        theta_bin[theta_bin >= bins] -= bins
         cell = (rr_local[pair_of_match] * m + table.reference[match]) * bins + theta_bin
         acc = np.bincount(cell, minlength=local.size * m * bins).reshape(local.size, m * bins)
         rows = np.arange(local.size)
