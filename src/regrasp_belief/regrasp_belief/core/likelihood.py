@@ -208,15 +208,24 @@ def swept_samples(centers: FloatArray, *, step: float = SWEPT_PATH_STEP) -> NDAr
     """Indices of the path samples the swept test uses, from sphere centres (M, S, 3) [m]:
     the first, then each sample where some sphere moved ``step`` or more since the last
     kept one (so a dropped sample's spheres lie within ``step`` of a kept sample's)."""
-    # From each kept sample, every later sample's largest sphere displacement at once.
+    # From the last kept sample, the next samples' largest sphere displacement, a few at a
+    # time (the next kept one is usually among them); sqrt of the largest squared distance
+    # is the largest distance.
+    m = centers.shape[0]
     kept = [0]
-    while True:
-        last = kept[-1]
-        moved = np.max(np.linalg.norm(centers[last + 1:] - centers[last], axis=2), axis=1) >= step
-        later = np.flatnonzero(moved)
-        if later.size == 0:
-            return np.array(kept, dtype=np.int64)
-        kept.append(last + 1 + int(later[0]))
+    last, begin, ahead = 0, 1, 4
+    while begin < m:
+        stop = min(begin + ahead, m)
+        d = centers[begin:stop] - centers[last]
+        squared = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
+        later = np.flatnonzero(np.sqrt(np.max(squared, axis=1)) >= step)
+        if later.size:
+            last = begin + int(later[0])
+            kept.append(last)
+            begin, ahead = last + 1, 4
+        else:
+            begin, ahead = stop, 2 * ahead
+    return np.array(kept, dtype=np.int64)
 
 
 def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: FloatArray, *, margin: float,
@@ -287,7 +296,9 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     # (G, 3) @ (3, 3N) minus t . R[:, i].
     r32 = rotations.astype(np.float32)
     local_ball = (ball_center.astype(np.float32) @ r32.transpose(1, 2, 0).reshape(3, 3 * n)).reshape(-1, 3, n)
-    local_ball -= ((positions[:, :, None] * rotations).sum(axis=1) + box_center).T.astype(np.float32)
+    shift = positions[:, 0, None] * rotations[:, 0] + positions[:, 1, None] * rotations[:, 1] \
+        + positions[:, 2, None] * rotations[:, 2]  # (N, 3): t . R[:, i]
+    local_ball -= (shift + box_center).T.astype(np.float32)
     reach = (box_half[None, :] + (ball_radius - margin + PAD32)[:, None]).astype(np.float32)  # (G, 3)
     np.abs(local_ball, out=local_ball)
     close = local_ball[:, 0] <= reach[:, 0, None]  # (G, N)

@@ -205,6 +205,8 @@ class DistanceField:
     ``origin + spacing * (i, j, k)``."""
     _table: NDArray[np.float32] = field(init=False, repr=False)
     """Distance and its gradient per node, shape (nx, ny, nz, 4) (derived)."""
+    _bounds: FloatArray = field(init=False, repr=False)
+    """``bounds`` (derived)."""
 
     def __post_init__(self) -> None:
         origin = np.asarray(self.origin, dtype=np.float64).reshape(-1)
@@ -225,6 +227,9 @@ class DistanceField:
         object.__setattr__(self, "spacing", float(self.spacing))
         object.__setattr__(self, "values", values)
         object.__setattr__(self, "_table", table)
+        bounds = np.stack([origin, origin + float(self.spacing) * (np.asarray(values.shape) - 1)])
+        bounds.setflags(write=False)
+        object.__setattr__(self, "_bounds", bounds)
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -235,8 +240,7 @@ class DistanceField:
     @property
     def bounds(self) -> FloatArray:
         """Corners of the grid box [m], shape (2, 3): (min, max)."""
-        upper = self.origin + self.spacing * (np.asarray(self.shape) - 1)
-        return np.stack([self.origin, upper])
+        return self._bounds.copy()
 
     @classmethod
     def build(cls, mesh: trimesh.Trimesh, *, spacing: float = 0.003, padding: float = 0.12,
@@ -339,7 +343,8 @@ class DistanceField:
             u = grid[axis]
             np.subtract(columns[axis], self.origin[axis], out=u)
             u *= inv
-            np.clip(u, 0.0, float(shape[axis] - 1), out=u)
+            np.maximum(u, 0.0, out=u)
+            np.minimum(u, float(shape[axis] - 1), out=u)
             np.minimum(u.astype(np.int64), shape[axis] - 2, out=cell[axis])
             u -= cell[axis]  # the fraction within the cell, in [0, 1]
         nx, ny, nz = shape
@@ -365,7 +370,7 @@ class DistanceField:
             return high
 
         dist = lerp(lerp(along_z(0), along_z(nz), ty), lerp(along_z(ny * nz), along_z(ny * nz + nz), ty), tx)
-        bounds = self.bounds
+        bounds = self._bounds
         outside = np.zeros(m, dtype=bool)
         for axis, c in enumerate(columns):
             if m and (c.min() < bounds[0, axis] or c.max() > bounds[1, axis]):

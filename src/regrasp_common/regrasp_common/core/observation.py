@@ -286,12 +286,12 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
     normals_needed = with_normals or model.normal_test
     # Probe centres in world (C, P, 3), then in every object frame: coordinate i of
     # R^T (x - t) is x . R[:, i] - t . R[:, i], one matrix product (C*P, 3) @ (3, 3K)
-    # laid out (C, P, 3, K).
+    # laid out (C, P, 3, K), minus t . R[:, i] (3, K).
     own = frames[:, probes.owner]  # (C, P, 4, 4)
     world = ((own[..., :3, :3] @ probes.centers[:, :, None])[..., 0] + own[..., :3, 3]).reshape(c * p, 3)
     rot, trans = poses[:, :3, :3], poses[:, :3, 3]
     local = (world @ rot.transpose(1, 2, 0).reshape(3, 3 * k)).reshape(c, p, 3, k)
-    local -= (trans[:, :, None] * rot).sum(axis=1).T  # (3, K): t . R[:, i]
+    local -= (trans[:, 0, None] * rot[:, 0] + trans[:, 1, None] * rot[:, 1] + trans[:, 2, None] * rot[:, 2]).T
     if object_box is None:
         flat = np.arange(c * p * k)
     else:
