@@ -120,15 +120,35 @@ class IcpResult:
         return self.inlier_fraction * (1.0 - self.see_through)
 
 
+def _to_object_frames(poses: FloatArray, owner: IntArray, points: FloatArray,
+                      normals: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Points and normals (P, 3) in their owner's object frame: ``R^T (p - t)``, ``R^T n``.
+
+    Rows grouped by owner (non-decreasing, as ``refine_batch``'s callers stack them) are
+    transformed one owner block at a time (a (rows, 3) @ (3, 3) product each); any other
+    order per row."""
+    if owner.size and np.all(owner[1:] >= owner[:-1]):
+        local = np.empty(points.shape)
+        local_normals = np.empty(normals.shape)
+        present = np.unique(owner)
+        starts = np.searchsorted(owner, present, side="left")
+        stops = np.searchsorted(owner, present, side="right")
+        for b, start, stop in zip(present.tolist(), starts.tolist(), stops.tolist()):
+            rot = poses[b, :3, :3]
+            np.matmul(points[start:stop] - poses[b, :3, 3], rot, out=local[start:stop])
+            np.matmul(normals[start:stop], rot, out=local_normals[start:stop])
+        return local, local_normals
+    rot, pos = poses[owner, :3, :3], poses[owner, :3, 3]
+    return np.einsum("pji,pj->pi", rot, points - pos), np.einsum("pji,pj->pi", rot, normals)
+
+
 def _correspond(template: ObjectTemplate, poses: FloatArray, points: FloatArray, normals: FloatArray,
                 owner: IntArray, gate: float, agreement: float, *, exact: bool = True
                 ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
     """Scene points (P, 3) in their owner's object frame (``poses[owner]``), their nearest dense
     model samples and normals (the kept ones), and the mask of kept points. ``exact`` False
     uses the template's lookup grid (``ObjectTemplate.nearest_approx``)."""
-    rot, pos = poses[owner, :3, :3], poses[owner, :3, 3]
-    local = np.einsum("pji,pj->pi", rot, points - pos)
-    local_normals = np.einsum("pji,pj->pi", rot, normals)
+    local, local_normals = _to_object_frames(poses, owner, points, normals)
     if exact:
         dist, index = template.tree.query(local, k=1, distance_upper_bound=gate)
     else:

@@ -110,11 +110,13 @@ class ObjectTemplate:
         stop there (distance inf, index 0 beyond it; the grid's answers are returned as they are).
         """
         cell = np.floor((local - self.grid_origin) / GRID_CELL).astype(np.int64)
-        shape = np.array(self.grid_index.shape)
-        inside = np.all((cell >= 0) & (cell < shape), axis=1)
+        nx, ny, nz = self.grid_index.shape
+        inside = (cell[:, 0] >= 0) & (cell[:, 0] < nx)
+        inside &= (cell[:, 1] >= 0) & (cell[:, 1] < ny)
+        inside &= (cell[:, 2] >= 0) & (cell[:, 2] < nz)
         index = np.full(local.shape[0], -1, dtype=np.int64)
         c = cell[inside]
-        index[inside] = self.grid_index[c[:, 0], c[:, 1], c[:, 2]]
+        index[inside] = self.grid_index.reshape(-1).take((c[:, 0] * ny + c[:, 1]) * nz + c[:, 2])
         missing = np.flatnonzero(index < 0)
         far = np.zeros(0, dtype=np.int64)
         if missing.size:
