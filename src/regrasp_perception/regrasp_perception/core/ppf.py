@@ -152,6 +152,17 @@ class PairTable:
     def __len__(self) -> int:
         return int(self.keys.size)
 
+    def buckets(self) -> tuple[IntArray, IntArray]:
+        """The distinct keys (U,) and each one's first row in ``keys`` (U + 1,, the last = P),
+        derived once: one ``searchsorted`` over them finds a key's ``[lo, hi)`` rows."""
+        cached = self.__dict__.get("_buckets")
+        if cached is None:
+            first = np.flatnonzero(np.r_[True, self.keys[1:] != self.keys[:-1]]) if self.keys.size \
+                else np.zeros(0, dtype=np.int64)
+            cached = (self.keys[first], np.append(first, self.keys.size).astype(np.int64))
+            object.__setattr__(self, "_buckets", cached)
+        return cached
+
 
 @dataclass(frozen=True)
 class VoteCandidates:
@@ -182,6 +193,10 @@ def vote(table: PairTable, model_points: FloatArray, model_normals: FloatArray, 
         raise InvalidInputError(f"segments must have shape ({reference_index.size}, 2), got {segments.shape}")
     model_aligned = align_to_x(model_points, model_normals)
     scene_aligned = align_to_x(scene_points[reference_index], scene_normals[reference_index])
+    unique_keys, bucket_start = table.buckets()
+    if unique_keys.size == 0:
+        return VoteCandidates(poses=np.tile(np.eye(4), (reference_index.size, peaks, 1, 1)),
+                              votes=np.zeros((reference_index.size, peaks)))
     poses = np.tile(np.eye(4), (reference_index.size, peaks, 1, 1))
     votes = np.zeros((reference_index.size, peaks))
     for start in range(0, reference_index.size, chunk):
@@ -197,26 +212,31 @@ def vote(table: PairTable, model_points: FloatArray, model_normals: FloatArray, 
                                                  scene_normals[ii]), q)
         rr_local, ii, keys = rr_local[valid], ii[valid], keys[valid]
         alpha_s = pair_alpha(scene_aligned[local[rr_local]], scene_points[ii])
-        lo = np.searchsorted(table.keys, keys, side="left")
-        hi = np.searchsorted(table.keys, keys, side="right")
-        counts = hi - lo
+        # Each key's [lo, hi) rows of the table (lo = hi for a key the model lacks).
+        slot = np.searchsorted(unique_keys, keys, side="left")
+        slot_ok = np.minimum(slot, unique_keys.size - 1)
+        known = unique_keys[slot_ok] == keys
+        lo = np.where(known, bucket_start[slot_ok], 0)
+        counts = np.where(known, bucket_start[slot_ok + 1] - bucket_start[slot_ok], 0)
         total = int(counts.sum())
         if total == 0:
             continue
-        pair_of_match = np.repeat(np.arange(keys.size), counts)
-        offsets = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
-        match = lo[pair_of_match] + offsets
+        # Match j of key i is table row lo_i + (j - first match of i).
+        match = np.arange(total) + np.repeat(lo - (np.cumsum(counts) - counts), counts)
         # theta_bin = floor(mod(theta + pi, 2 pi) / (2 pi) * bins) % bins, in place (the
         # non-negative value truncates to its floor; only mod's rounding up to 2 pi wraps).
         theta = table.alpha[match].astype(np.float64)
-        theta -= alpha_s[pair_of_match]
+        theta -= np.repeat(alpha_s, counts)
         theta += np.pi
         np.mod(theta, 2 * np.pi, out=theta)
         theta /= 2 * np.pi
         theta *= bins
         theta_bin = theta.astype(np.int64)
         theta_bin[theta_bin >= bins] -= bins
-        cell = (rr_local[pair_of_match] * m + table.reference[match]) * bins + theta_bin
+        cell = np.repeat(rr_local * m, counts)
+        cell += table.reference[match]
+        cell *= bins
+        cell += theta_bin
         acc = np.bincount(cell, minlength=local.size * m * bins).reshape(local.size, m * bins)
         rows = np.arange(local.size)
         top = np.zeros((local.size, peaks), dtype=np.int64)
