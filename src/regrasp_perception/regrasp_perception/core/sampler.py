@@ -140,12 +140,13 @@ def _snap_upright(poses: FloatArray, plane: Plane, rest_z: float, max_tilt: floa
 
 
 def _best_clusters(poses: FloatArray, votes: FloatArray, template: ObjectTemplate,
-                   config: SamplerConfig) -> list[tuple[FloatArray, float]]:
+                   config: SamplerConfig, quats: FloatArray | None = None) -> list[tuple[FloatArray, float]]:
     """Greedy pose clustering in vote order; the ``clusters_per_fit`` heaviest clusters, each as
-    its top pose with the clusters' vote-weighted mean position, and its votes."""
+    its top pose with the clusters' vote-weighted mean position, and its votes. ``quats``: the
+    poses' rotations as quaternions (N, 4) xyzw, when the caller has them."""
     order = np.argsort(votes)[::-1]
     poses, votes = poses[order], votes[order]
-    quats = Rotation.from_matrix(poses[:, :3, :3]).as_quat()
+    quats = Rotation.from_matrix(poses[:, :3, :3]).as_quat() if quats is None else quats[order]
     n = poses.shape[0]
     close_t = np.linalg.norm(poses[:, None, :3, 3] - poses[None, :, :3, 3], axis=2) < config.cluster_distance
     angles = symmetric_rotation_error(quats[:, None, :], quats[None, :, :], template.symmetry)
@@ -235,11 +236,12 @@ def sample_poses(points_camera: NDArray[np.floating], extrinsic: Pose, template:
     starts: list[FloatArray] = []
     start_votes: list[float] = []
     start_fit: list[int] = []
+    quats = Rotation.from_matrix(poses[:, :3, :3]).as_quat()  # every candidate's, once
     for f in range(num_fits):
         mask = usable & (candidate_fit == f)
         if not np.any(mask):
             continue
-        for initial, cluster_votes in _best_clusters(poses[mask], votes[mask], template, config):
+        for initial, cluster_votes in _best_clusters(poses[mask], votes[mask], template, config, quats[mask]):
             starts.append(initial)
             start_votes.append(cluster_votes)
             start_fit.append(f)
