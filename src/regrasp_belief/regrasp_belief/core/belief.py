@@ -387,7 +387,7 @@ class ParticleBelief:
                                                    observed, contact, particles.positions, rotations,
                                                    object_box=self.object_box, stop_frames=stop_frames)
             ll += part
-            _, reading_contact = reading_groups(self.geometry.probes, observed, contact)
+            _, reading_contact = self.geometry.groups_of(observed, contact)
             explained = bool(np.all(np.any(gaps[:, reading_contact] <= self.config.observation.informative_distance,
                                            axis=0)))
         hits = 0

@@ -51,6 +51,8 @@ class HandGeometry:
     inside the capsule between them, so they never over-report penetration there)."""
     _subsets: dict[tuple[str, ...], LinkProbes] = dataclass_field(default_factory=dict, repr=False,
                                                                   compare=False)
+    _groups: dict[tuple[tuple[str, ...], bytes], tuple[NDArray[np.bool_], NDArray[np.bool_]]] = dataclass_field(
+        default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def build(cls, model: RobotModel, kinematics: Kinematics | None = None, *,
@@ -83,6 +85,21 @@ class HandGeometry:
         if sub is None:
             sub = self._subsets[links] = self.probes.subset(links)
         return sub
+
+    def groups_of(self, observed: tuple[str, ...], contact: NDArray[np.bool_]) -> tuple[NDArray[np.bool_],
+                                                                                      NDArray[np.bool_]]:
+        """``reading_groups(probes, observed, contact)``, memoised (read-only arrays)."""
+        flags = np.asarray(contact, dtype=bool).reshape(-1)
+        key = (tuple(observed), flags.tobytes())
+        groups = self._groups.get(key)
+        if groups is None:
+            if len(self._groups) > 256:
+                self._groups.clear()
+            masks, reading_flags = reading_groups(self.probes, tuple(observed), flags)
+            masks.setflags(write=False)
+            reading_flags.setflags(write=False)
+            groups = self._groups[key] = (masks, reading_flags)
+        return groups
 
 
 def pose_matrices(positions: FloatArray, rotations: FloatArray) -> FloatArray:
@@ -154,7 +171,7 @@ def contact_log_likelihood(geometry: HandGeometry, field: DistanceField, model: 
     """
     if model != geometry.observation:
         raise InvalidInputError("the hand geometry's probes were built for another observation model")
-    masks, flags = reading_groups(geometry.probes, observed, contact)
+    masks, flags = geometry.groups_of(observed, contact)
     n = positions.shape[0]
     if masks.shape[0] == 0:
         return np.zeros(n), np.zeros((n, 0)), np.zeros((n, 0, 3))
