@@ -163,6 +163,15 @@ class PairTable:
             object.__setattr__(self, "_buckets", cached)
         return cached
 
+    def alpha64(self) -> FloatArray:
+        """``alpha`` as float64 (P,), derived once (voting subtracts the scene's alpha in float64)."""
+        cached = self.__dict__.get("_alpha64")
+        if cached is None:
+            cached = self.alpha.astype(np.float64)
+            cached.setflags(write=False)
+            object.__setattr__(self, "_alpha64", cached)
+        return cached
+
 
 @dataclass(frozen=True)
 class VoteCandidates:
@@ -194,6 +203,7 @@ def vote(table: PairTable, model_points: FloatArray, model_normals: FloatArray, 
     model_aligned = align_to_x(model_points, model_normals)
     scene_aligned = align_to_x(scene_points[reference_index], scene_normals[reference_index])
     unique_keys, bucket_start = table.buckets()
+    alpha_m = table.alpha64()
     if unique_keys.size == 0:
         return VoteCandidates(poses=np.tile(np.eye(4), (reference_index.size, peaks, 1, 1)),
                               votes=np.zeros((reference_index.size, peaks)))
@@ -225,7 +235,7 @@ def vote(table: PairTable, model_points: FloatArray, model_normals: FloatArray, 
         match = np.arange(total) + np.repeat(lo - (np.cumsum(counts) - counts), counts)
         # theta_bin = floor(mod(theta + pi, 2 pi) / (2 pi) * bins) % bins, in place (the
         # non-negative value truncates to its floor; only mod's rounding up to 2 pi wraps).
-        theta = table.alpha[match].astype(np.float64)
+        theta = alpha_m.take(match)
         theta -= np.repeat(alpha_s, counts)
         theta += np.pi
         np.mod(theta, 2 * np.pi, out=theta)
