@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from regrasp_common.core.grasping import hand_clearances, solve_pregrasp
+from regrasp_common.core.grasping import grasp_entries, hand_clearances, solve_pregrasp
 from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.link_spheres import build_link_spheres, sphere_centers
 from regrasp_common.core.object_model import load_object
@@ -29,11 +29,16 @@ def spheres(model):
 
 
 @pytest.mark.parametrize("name", ["mug", "box", "cylinder"])
-def test_pregrasp_cages_the_object_with_clearance(model, kin, spheres, name: str) -> None:
+@pytest.mark.parametrize("entry", [0, 1])
+def test_pregrasp_cages_the_object_with_clearance(model, kin, spheres, name: str, entry: int) -> None:
+    """Every entry the planner may choose (the spec's own and the next one) cages the object alike."""
     obj = load_object(name)
     assert obj.grasp is not None
+    entries = grasp_entries(obj.grasp, obj.symmetry, yaw_step=np.pi / 2)
+    assert len(entries) == {"mug": 2, "box": 4, "cylinder": 4}[name]
+    assert entries[0].yaw == 0.0 and entries[0].grasp.pregrasp_wrist == obj.grasp.pregrasp_wrist
     truth = Pose.from_xyz_rpy((0.6, 0.0, obj.rest_z), (0.0, 0.0, 0.6))
-    ik = solve_pregrasp(kin, truth, obj.grasp, rng=np.random.default_rng(0), seeds=model.home[None, :7])
+    ik = solve_pregrasp(kin, truth, entries[entry].grasp, rng=np.random.default_rng(0), seeds=model.home[None, :7])
     assert ik.success
     gaps = hand_clearances(kin, spheres, obj, truth, ik.q)
     assert set(gaps) == set(FINGER_NAMES) | {THUMB_NAME, PALM_LINK}

@@ -1,19 +1,68 @@
 """Where the hand goes to grasp an object at a given pose (the grasp spec made concrete).
 
 Used by the sim's nominal-quality evaluation, the scripted demo grasp and the planner's
-goal configuration.
+goal configurations. ``grasp_entries`` turns one grasp spec into the set of equivalent
+pre-grasps the planner chooses among (issue #13): the spec's wrist turned about the
+object's z axis by the yaws its symmetry allows (or the yaml's ``entry_yaws_deg``).
 """
 
 from __future__ import annotations
 
-import numpy as np
+from dataclasses import dataclass, replace
 
-from regrasp_common.core.errors import KinematicsError
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from regrasp_common.core.errors import InvalidInputError, KinematicsError
 from regrasp_common.core.kinematics import IKResult, Kinematics
 from regrasp_common.core.link_spheres import LinkSpheres, sphere_centers
 from regrasp_common.core.object_model import GraspSpec, ObjectModel
 from regrasp_common.core.robot_model import FINGER_NAMES, PALM_LINK, THUMB_NAME
 from regrasp_common.core.se3 import FloatArray, Pose
+from regrasp_common.core.symmetry import Symmetry
+
+
+@dataclass(frozen=True)
+class GraspEntry:
+    """One pre-grasp of the set the planner chooses among."""
+
+    index: int
+    """Position in ``grasp_entries``' output (0 = the spec's own pre-grasp)."""
+    yaw: float
+    """Turn of the spec's pre-grasp about the object's z axis [rad], in [0, 2π)."""
+    grasp: GraspSpec
+    """The spec with ``pregrasp_wrist`` turned by ``yaw`` (fingers, closing, offset unchanged)."""
+
+
+def grasp_entries(grasp: GraspSpec, symmetry: Symmetry, *, yaw_step: float) -> tuple[GraspEntry, ...]:
+    """The equivalent pre-grasps of ``grasp``: its wrist turned about the object's z axis.
+
+    The yaws are the spec's ``entry_yaws`` when given (the mug: 0 and 180°, the two sides
+    that keep the handle in the gap at an end of the finger row); otherwise those of the
+    symmetry about z: ``discrete`` order n → 2πj/n, ``continuous`` → steps of ``yaw_step``
+    [rad] over a full turn, ``none`` → the spec alone. Entry 0 is always the spec's own.
+    """
+    if grasp.entry_yaws:
+        yaws = [float(y) for y in grasp.entry_yaws]
+    elif symmetry.kind == "discrete" and np.allclose(np.abs(symmetry.axis), [0.0, 0.0, 1.0]):
+        yaws = [2.0 * np.pi * j / symmetry.order for j in range(symmetry.order)]
+    elif symmetry.kind == "continuous" and np.allclose(np.abs(symmetry.axis), [0.0, 0.0, 1.0]):
+        if not (np.isfinite(yaw_step) and yaw_step > 0):
+            raise InvalidInputError(f"entry yaw step must be positive, got {yaw_step}")
+        yaws = list(np.arange(0.0, 2.0 * np.pi - 1e-9, yaw_step))
+    else:
+        yaws = [0.0]
+    yaws = [float(np.mod(y, 2.0 * np.pi)) for y in yaws]
+    ordered = [0.0] + [y for y in yaws if min(abs(y), abs(y - 2.0 * np.pi)) > 1e-9]
+    unique: list[float] = []
+    for y in ordered:
+        if all(abs(np.angle(np.exp(1j * (y - u)))) > 1e-9 for u in unique):
+            unique.append(y)
+    out = []
+    for index, yaw in enumerate(unique):
+        turn = Pose(np.zeros(3), Rotation.from_euler("z", yaw).as_quat())
+        out.append(GraspEntry(index, yaw, replace(grasp, pregrasp_wrist=turn @ grasp.pregrasp_wrist)))
+    return tuple(out)
 
 
 def pregrasp_wrist_pose(object_pose: Pose, grasp: GraspSpec) -> Pose:

@@ -14,6 +14,7 @@ Shipped objects live in ``regrasp_common/data/objects/<name>/object.yaml``::
       closed_fingers: {joint_name: rad, ...}    # may be empty
       approach_offset: 0.10                   # [m]
       description: text
+      entry_yaws_deg: [0, 180]                # optional: equivalent pre-grasps (turns about z)
 
 Object frames are each mesh's own frame:
 
@@ -81,6 +82,10 @@ class GraspSpec:
     approach_offset: float
     """Back-off [m] along the wrist approach axis from the pre-grasp to the approach start."""
     description: str = ""
+    entry_yaws: tuple[float, ...] = ()
+    """Turns [rad] of the pre-grasp about the object's z axis that are grasps as good as the
+    spec's own (yaml ``entry_yaws_deg``; empty = derived from the symmetry,
+    ``grasping.grasp_entries``)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -210,7 +215,8 @@ def _parse_grasp(spec: dict[str, Any]) -> GraspSpec:
     return GraspSpec(pregrasp_wrist=Pose(wrist["position"], wrist["quaternion_xyzw"]),
                      pregrasp_fingers=_joint_map(spec.get("pregrasp_fingers")),
                      closed_fingers=_joint_map(spec.get("closed_fingers")),
-                     approach_offset=offset, description=str(spec.get("description", "")))
+                     approach_offset=offset, description=str(spec.get("description", "")),
+                     entry_yaws=tuple(float(np.radians(float(y))) for y in spec.get("entry_yaws_deg") or ()))
 
 
 def _load_mesh(path: Path) -> trimesh.Trimesh:

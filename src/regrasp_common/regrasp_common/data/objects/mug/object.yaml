@@ -56,3 +56,7 @@ grasp:
     thumb_joint_0: 0.9
     thumb_joint_1: 1.3
   approach_offset: 0.10  # [m] back-off along the palm's approach axis
+  # The equivalent pre-grasps the planner chooses among (issue #13): turned 180° about the
+  # cup's axis the handle still points along the finger row, into the gap at its other end
+  # (test_grasping.py: same cage clearances); a quarter turn would put it under a finger.
+  entry_yaws_deg: [0, 180]
