@@ -6,8 +6,10 @@ Interface (names in ``regrasp_common.names``):
   "regrasp" (plain cost) | "regrasp_ig" (information-gain cost), start (21 joints), time
   budget, belief_min_stamp; result approach + grasp trajectories, p1, plan time, costs;
 * service ``/planner/plan_retreat`` (regrasp_interfaces/srv/PlanRetreat);
-* subscribes ``/belief/hypotheses`` (PoseArray, poses[0] = p1) and ``/belief/estimate``
-  (PoseWithCovarianceStamped, the diagonal is A), both latched;
+* subscribes ``/belief/hypotheses`` (PoseArray, poses[0] = p1), ``/belief/estimate``
+  (PoseWithCovarianceStamped, the diagonal is A) and ``/belief/hypothesis_weights``
+  (PoseWeights, each hypothesis' mass for the chance constraint; used when its stamp and
+  length match the hypotheses'), all latched;
 * publishes ``/planner/trajectory`` (latched: approach then grasp), ``/regrasp/markers``
   (ns "planner": sampled roadmap edges and the palm path) and ``/planner/status``.
 """
@@ -40,6 +42,7 @@ from regrasp_common.ros_main import run_node
 from regrasp_common.ros_params import declare, declare_observation_model
 from regrasp_common.ros_status import StatusReporter
 from regrasp_interfaces.action import PlanGrasp
+from regrasp_interfaces.msg import PoseWeights
 from regrasp_interfaces.srv import PlanRetreat
 
 from regrasp_planner.core.belief import PlanningBelief, covariance_from_hypotheses
@@ -69,6 +72,8 @@ class PlannerNode(Node):  # type: ignore[misc]
         self._hypotheses: list[Pose] | None = None
         self._hypotheses_stamp = -1.0
         self._covariance: np.ndarray | None = None
+        self._weights: tuple[float, np.ndarray] | None = None
+        """(stamp [s], weights) of the latest /belief/hypothesis_weights."""
         self._rejected: str | None = None
         """Why the latest hypotheses message was refused (None if it was accepted)."""
 
@@ -78,6 +83,8 @@ class PlannerNode(Node):  # type: ignore[misc]
         self.create_subscription(PoseArray, names.BELIEF_HYPOTHESES, self._on_hypotheses, qos.LATCHED,
                                  callback_group=latched)
         self.create_subscription(PoseWithCovarianceStamped, names.BELIEF_ESTIMATE, self._on_estimate, qos.LATCHED,
+                                 callback_group=latched)
+        self.create_subscription(PoseWeights, names.BELIEF_HYPOTHESIS_WEIGHTS, self._on_weights, qos.LATCHED,
                                  callback_group=latched)
         self._pub_trajectory = self.create_publisher(JointTrajectory, names.PLANNER_TRAJECTORY, qos.LATCHED)
         self._pub_markers = self.create_publisher(MarkerArray, names.MARKERS, 10)
@@ -148,7 +155,23 @@ class PlannerNode(Node):  # type: ignore[misc]
             smoothing_iterations=p("smoothing_iterations", d.smoothing_iterations, "Shortcut attempts",
                                    (0, 100000)),
             final_descent=p("final_descent", d.final_descent,
-                            "Fixed straight entry into the pre-grasp [m]", (0.0, 1.0)),
+                            "Final guarded entry into the cage [m]: palm within this of the pre-grasp (target-only "
+                            "collisions there; entry_time starts there)", (0.0, 1.0)),
+            collision_check=p("collision_check", d.collision_check,
+                              "Object collisions: 'belief' (chance constraint over the hypotheses before the cage) "
+                              "or 'p1' (the target hypothesis only)"),
+            collision_mass=p("collision_mass", d.collision_mass,
+                             "Chance constraint: largest belief mass an approach may penetrate before the cage",
+                             (0.0, 1.0)),
+            entry_choice=p("entry_choice", d.entry_choice,
+                           "Offer every equivalent pre-grasp of the grasp spec as a goal (false: the spec's own)"),
+            entry_yaw_step=p("entry_yaw_step", d.entry_yaw_step,
+                             "Yaw step of the entries of a continuously symmetric object [rad]", (0.05, 6.2832)),
+            jbar_variant=p("jbar_variant", d.jbar_variant,
+                           "J-bar form: 'paper' (mean of exp(-|h_i - h_1|)) or 'stacked' (exp(-|stacked differences|))"),
+            contact_h=p("contact_h", d.contact_h,
+                        "Expected contact h at which a link is predicted to touch (first contact along an edge)",
+                        (1e-3, 1.0)),
             time_budget=p("time_budget", d.time_budget, "Default planning budget [s] (goal time_budget = 0)",
                           (0.01, 600.0)),
             seed=p("seed", d.seed, "Seed of the roadmap samples", (0, 2**31 - 1)),
@@ -157,7 +180,8 @@ class PlannerNode(Node):  # type: ignore[misc]
             lift_height=p("lift_height", d.lift_height, "Default retreat lift [m]", (1e-3, 1.0)),
             speed_scale=p("speed_scale", d.speed_scale, "Fraction of the velocity limits used", (1e-3, 1.0)),
             table_margin=p("table_margin", d.table_margin, "Clearance from the table [m]", (0.0, 0.5)),
-            object_margin=p("object_margin", d.object_margin, "Clearance from the object at p1 [m]", (-0.05, 0.5)),
+            object_margin=p("object_margin", d.object_margin, "Clearance from every hypothesis checked [m]",
+                            (-0.05, 0.5)),
             resolution=p("resolution", d.resolution, "Joint step of edge collision checks [rad]", (1e-3, 1.0)),
             cost_resolution=p("cost_resolution", d.cost_resolution,
                               "Joint step of J-bar samples along an edge [rad]", (1e-3, 3.0)),
@@ -189,7 +213,14 @@ class PlannerNode(Node):  # type: ignore[misc]
                 raise InvalidInputError(f"hypotheses in frame {msg.header.frame_id!r}, expected {names.WORLD_FRAME!r}")
             if not msg.poses:
                 raise InvalidInputError("hypotheses message has no poses")
-            poses = cv.pose_array_from_ros(msg)
+            poses, bad = [], []
+            for index, pose in enumerate(msg.poses):
+                try:
+                    poses.append(cv.pose_from_ros(pose))
+                except InvalidInputError as exc:
+                    bad.append(f"p{index + 1} (poses[{index}]): {exc}")
+            if bad:
+                raise InvalidInputError("invalid hypotheses: " + "; ".join(bad))
         except InvalidInputError as exc:
             with self._belief_lock:
                 self._rejected = str(exc)
@@ -215,6 +246,14 @@ class PlannerNode(Node):  # type: ignore[misc]
         with self._belief_lock:
             self._covariance = diagonal
             self._belief_changed.notify_all()
+
+    def _on_weights(self, msg: PoseWeights) -> None:
+        weights = np.asarray(msg.weights, dtype=np.float64)
+        if not (np.all(np.isfinite(weights)) and np.all(weights >= 0)):
+            self.status.error(f"rejected {names.BELIEF_HYPOTHESIS_WEIGHTS}: weights must be finite and >= 0")
+            return
+        with self._belief_lock:
+            self._weights = (cv.time_from_ros(msg.header.stamp), weights)
 
     def _wake_belief_waiters(self) -> None:
         with self._belief_changed:
@@ -242,10 +281,14 @@ class PlannerNode(Node):  # type: ignore[misc]
                     raise InvalidInputError(f"time budget exceeded waiting for hypotheses stamped >= "
                                             f"{min_stamp:.3f} s (latest {stamp:.3f} s)")
                 self._belief_changed.wait(remaining)
+            weights = self._weights
         assert hypotheses is not None
         if covariance is None:
             covariance = covariance_from_hypotheses(hypotheses)
-        return PlanningBelief(tuple(hypotheses), covariance, stamp)
+        mass = None
+        if weights is not None and weights[0] == stamp and weights[1].shape == (len(hypotheses),):
+            mass = weights[1]
+        return PlanningBelief(tuple(hypotheses), covariance, stamp, mass)
 
     # -- plan_grasp ---------------------------------------------------------------------
     def _plan_grasp(self, goal_handle: Any) -> PlanGrasp.Result:
@@ -285,7 +328,8 @@ class PlannerNode(Node):  # type: ignore[misc]
                                 approach=cv.trajectory_to_ros(result.approach, header),
                                 grasp=cv.trajectory_to_ros(result.grasp, header),
                                 target_pose=cv.pose_to_ros(result.target_pose), plan_time=elapsed,
-                                cost_names=list(costs), cost_values=[float(v) for v in costs.values()])
+                                cost_names=list(costs), cost_values=[float(v) for v in costs.values()],
+                                entry_time=float(result.entry_time))
 
     def _start(self, state: Any) -> np.ndarray:
         if len(state.name) != self.robot.num_joints:

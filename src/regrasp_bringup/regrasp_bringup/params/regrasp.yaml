@@ -122,11 +122,18 @@ planner:
     lift_height: 0.2
     speed_scale: 0.5
     table_margin: 0.01
-    object_margin: 0.0
+    object_margin: 0.005
     resolution: 0.03
     cost_resolution: 0.2
     limit_fraction: 0.1
     lazy_iterations: 200
+    # issue #13 (docs/planner.md): entry choice, chance constraint, J-bar form, first contacts
+    entry_choice: true
+    entry_yaw_step: 1.5708
+    collision_check: belief
+    collision_mass: 0.25
+    jbar_variant: paper
+    contact_h: 0.5
 orchestrator:
   ros__parameters:
     use_sim_time: true

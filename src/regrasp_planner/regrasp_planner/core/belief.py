@@ -20,10 +20,21 @@ class PlanningBelief:
     """(6,) variances of x, y, z [m²] and of the rotation about x, y, z [rad²] (the diagonal of A)."""
     stamp: float = 0.0
     """Time of the hypotheses message [s] (0 = unknown)."""
+    weights: FloatArray | None = None
+    """(k,) non-negative belief mass of each hypothesis (``/belief/hypothesis_weights``: the
+    particle mass of each mode, a drawn top-up its particle's own weight); None = unknown
+    (every hypothesis counts alike in the chance constraint)."""
 
     def __post_init__(self) -> None:
         if not self.hypotheses or not all(isinstance(p, Pose) for p in self.hypotheses):
             raise InvalidInputError("a planning belief needs at least one hypothesis Pose")
+        if self.weights is not None:
+            w = np.asarray(self.weights, dtype=np.float64).reshape(-1)
+            if w.shape != (len(self.hypotheses),) or not np.all(np.isfinite(w)) or np.any(w < 0):
+                raise InvalidInputError(f"hypothesis weights must be {len(self.hypotheses)} finite non-negative "
+                                        f"values, got {w}")
+            w.setflags(write=False)
+            object.__setattr__(self, "weights", w)
         cov = np.asarray(self.covariance_diagonal, dtype=np.float64).reshape(-1)
         if cov.shape != (6,) or not np.all(np.isfinite(cov)) or np.any(cov < 0):
             raise InvalidInputError(f"covariance diagonal must be 6 finite non-negative values, got {cov}")
@@ -37,7 +48,22 @@ class PlanningBelief:
 
     def limited(self, k: int) -> PlanningBelief:
         """The belief with at most ``k`` hypotheses (p1 kept first)."""
-        return PlanningBelief(self.hypotheses[:max(1, k)], self.covariance_diagonal, self.stamp)
+        k = max(1, k)
+        return PlanningBelief(self.hypotheses[:k], self.covariance_diagonal, self.stamp,
+                              None if self.weights is None else self.weights[:k])
+
+    def mass(self) -> FloatArray:
+        """(k,) the hypotheses' weights normalised to sum 1 (equal when unknown or all zero)."""
+        k = len(self.hypotheses)
+        if self.weights is None or float(np.sum(self.weights)) <= 0.0:
+            return np.full(k, 1.0 / k)
+        return np.asarray(self.weights) / float(np.sum(self.weights))
+
+    def reordered(self, first: int) -> PlanningBelief:
+        """The belief with hypothesis ``first`` moved to the front (the rest keep their order)."""
+        order = [first] + [i for i in range(len(self.hypotheses)) if i != first]
+        return PlanningBelief(tuple(self.hypotheses[i] for i in order), self.covariance_diagonal, self.stamp,
+                              None if self.weights is None else self.weights[order])
 
     def matrices(self) -> FloatArray:
         """(k, 4, 4) hypothesis poses as matrices."""

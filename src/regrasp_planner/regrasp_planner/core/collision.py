@@ -2,8 +2,13 @@
 
 The robot is the foundation's conservative sphere cover (``build_link_spheres``): a
 configuration is free when every sphere clears the table top (z = 0, except the base
-links ``lbr_iiwa_link_0``/``link_1`` that stand on it) by ``table_margin`` and the object's
-signed distance field at the hypothesis p1 by ``object_margin``.  Everything is vectorised
+links ``lbr_iiwa_link_0``/``link_1`` that stand on it) by ``table_margin`` and the object
+by ``object_margin``.  "The object" is either one pose (p1, the old rule) or the belief
+(``BeliefConstraint``, issue #13): the target hypothesis must be cleared everywhere, and
+before the cage (palm farther than ``entry_radius`` from the pre-grasp palm) the
+hypotheses the configuration penetrates may carry at most ``max_mass`` of the belief's
+mass (a chance constraint); inside the cage, where the guarded entry is meant to touch
+the object wherever it really is, only the target counts.  Everything is vectorised
 over configurations; edges are checked by densifying them into configurations.
 
 Checks are split so that the table part of the arm (which depends only on the 7 arm
@@ -22,11 +27,53 @@ from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.kinematics import NUM_ARM_JOINTS, Kinematics
 from regrasp_common.core.link_spheres import LinkSpheres, build_link_spheres, sphere_centers_from_frames
 from regrasp_common.core.object_model import ObjectModel
+from regrasp_common.core.robot_model import PALM_LINK
 from regrasp_common.core.se3 import FloatArray, Pose
 
 BoolArray = NDArray[np.bool_]
 TABLE_EXEMPT_LINKS = ("lbr_iiwa_link_0", "lbr_iiwa_link_1")
 """Links standing on the table (their spheres dip below z = 0 by construction)."""
+
+
+@dataclass(frozen=True)
+class BeliefConstraint:
+    """What "collision-free" means for one plan: clear of the target, chance constraint on the rest."""
+
+    poses: tuple[Pose, ...]
+    """Object hypotheses, the target (the pose grasped) first."""
+    mass: FloatArray
+    """(K,) belief mass of each hypothesis, summing to 1."""
+    max_mass: float
+    """Largest total mass of the hypotheses a configuration before the cage may penetrate."""
+    labels: tuple[str, ...]
+    """(K,) names of the hypotheses in the caller's numbering (``"p1"``, ``"p3"``…), for messages."""
+    entry_center: FloatArray | None = None
+    """(G, 3) world palm positions of the pre-grasps (entries) at the target [m]; None = no cage."""
+    entry_radius: float = 0.0
+    """Palm positions within this of an ``entry_center`` are in the cage (target only) [m]."""
+
+    def __post_init__(self) -> None:
+        mass = np.asarray(self.mass, dtype=np.float64).reshape(-1)
+        if not self.poses or mass.shape != (len(self.poses),) or len(self.labels) != len(self.poses):
+            raise InvalidInputError("belief constraint: need one mass and one label per hypothesis")
+        if not (np.all(np.isfinite(mass)) and np.all(mass >= 0) and 0.0 <= self.max_mass <= 1.0):
+            raise InvalidInputError(f"belief constraint: masses must be >= 0 and max_mass in [0, 1], got "
+                                    f"{mass}, {self.max_mass}")
+        object.__setattr__(self, "mass", mass)
+
+    @classmethod
+    def single(cls, pose: Pose, label: str = "p1") -> BeliefConstraint:
+        """The old rule: clear of one pose, everywhere."""
+        return cls((pose,), np.ones(1), 0.0, (label,))
+
+    def with_entry(self, center: FloatArray | None, radius: float) -> BeliefConstraint:
+        return BeliefConstraint(self.poses, self.mass, self.max_mass, self.labels,
+                                None if center is None else np.asarray(center, dtype=np.float64).reshape(-1, 3),
+                                float(radius))
+
+
+Obstacle = Pose | BeliefConstraint | None
+"""The object part of a collision check: one pose, the belief's chance constraint, or nothing."""
 
 
 def densify(qa: FloatArray, qb: FloatArray, resolution: float) -> tuple[FloatArray, NDArray[np.int64]]:
@@ -59,6 +106,7 @@ class CollisionChecker:
     _table_sphere: BoolArray = field(init=False, repr=False)
     _object_center: FloatArray = field(init=False, repr=False)
     _object_radius: float = field(init=False, repr=False)
+    _palm_index: int = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         model = self.kin.model
@@ -75,6 +123,7 @@ class CollisionChecker:
         object.__setattr__(self, "_table_sphere", table)
         object.__setattr__(self, "_object_center", center)
         object.__setattr__(self, "_object_radius", float(np.max(np.linalg.norm(vertices - center, axis=1))))
+        object.__setattr__(self, "_palm_index", model.link_names.index(PALM_LINK))
 
     def centers(self, q: FloatArray) -> FloatArray:
         """World sphere centres (N, S, 3) for configurations (N, 21)."""
@@ -90,31 +139,66 @@ class CollisionChecker:
         mask = ~self._arm_sphere & self._table_sphere
         return np.all(centers[:, mask, 2] - self.spheres.radii[mask] > self.table_margin, axis=1)
 
-    def object_free(self, centers: FloatArray, object_pose: Pose | None) -> BoolArray:
-        """(N,) every sphere clears the object at ``object_pose`` (all True when None)."""
-        n = centers.shape[0]
-        free = np.ones(n, dtype=bool)
-        if object_pose is None:
-            return free
+    def penetration(self, centers: FloatArray, object_pose: Pose) -> FloatArray:
+        """(N, S) sphere clearance from the object at ``object_pose`` minus the margin [m]
+        (+inf for spheres too far to matter; negative = penetrating)."""
         radii = np.broadcast_to(self.spheres.radii, centers.shape[:2])
         reach = radii + self.object_margin
+        out = np.full(centers.shape[:2], np.inf)
         # Only spheres that can touch the object's bounding sphere need a field lookup.
         center_world = object_pose.transform_points(self._object_center)
         near = np.sum((centers - center_world) ** 2, axis=2) < (reach + self._object_radius) ** 2
         if np.any(near):
             local = object_pose.inverse().transform_points(centers[near])
-            bad = self.obj.field.distance(local) <= reach[near]
-            rows = np.nonzero(near)[0][bad]
-            free[rows] = False
+            out[near] = self.obj.field.distance(local) - reach[near]
+        return out
+
+    def object_free(self, centers: FloatArray, obstacle: Obstacle, palm: FloatArray | None = None) -> BoolArray:
+        """(N,) configurations clear of the object: one pose, or the belief's chance constraint
+        (``palm`` (N, 3), the palm positions, then decides which are in the cage)."""
+        n = centers.shape[0]
+        if obstacle is None:
+            return np.ones(n, dtype=bool)
+        if isinstance(obstacle, Pose):
+            return np.all(self.penetration(centers, obstacle) > 0.0, axis=1)
+        free = np.all(self.penetration(centers, obstacle.poses[0]) > 0.0, axis=1)
+        if len(obstacle.poses) == 1:
+            return free
+        outside = np.ones(n, dtype=bool)
+        if obstacle.entry_center is not None and palm is not None:
+            gaps = np.linalg.norm(palm[:, None, :] - obstacle.entry_center[None], axis=2)
+            outside = np.min(gaps, axis=1) > obstacle.entry_radius
+        rows = np.flatnonzero(free & outside)
+        if rows.size:
+            hit_mass = np.zeros(rows.size)
+            for pose, mass in zip(obstacle.poses[1:], obstacle.mass[1:]):
+                hit_mass += mass * np.any(self.penetration(centers[rows], pose) <= 0.0, axis=1)
+            free[rows] = hit_mass <= obstacle.max_mass + 1e-12
         return free
 
-    def configurations_free(self, q: FloatArray, object_pose: Pose | None) -> BoolArray:
-        """(N,) configurations clear of the table and of the object at ``object_pose``."""
-        q = self._checked(q)
-        c = self.centers(q)
-        return self.arm_table_free(c) & self.hand_table_free(c) & self.object_free(c, object_pose)
+    def worst_contact(self, q: FloatArray, object_pose: Pose) -> tuple[str, float]:
+        """(link, depth [m]) of the deepest sphere penetration (margin included) over configurations
+        (N, 21) at ``object_pose``; ("", 0) when none penetrates."""
+        gaps = self.penetration(self.centers(self._checked(q)), object_pose)
+        flat = int(np.argmin(gaps))
+        depth = float(gaps.reshape(-1)[flat])
+        if depth > 0.0:
+            return "", 0.0
+        link = self.kin.model.link_names[int(self.spheres.link_indices[flat % gaps.shape[1]])]
+        return link, -depth
 
-    def edges_free(self, qa: FloatArray, qb: FloatArray, object_pose: Pose | None, *,
+    def centers_and_palm(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """World sphere centres (N, S, 3) and palm positions (N, 3) of configurations (N, 21)."""
+        frames = self.kin.forward(q)
+        return sphere_centers_from_frames(frames, self.spheres), frames[:, self._palm_index, :3, 3]
+
+    def configurations_free(self, q: FloatArray, object_pose: Obstacle) -> BoolArray:
+        """(N,) configurations clear of the table and of the object (``Obstacle``)."""
+        q = self._checked(q)
+        c, palm = self.centers_and_palm(q)
+        return self.arm_table_free(c) & self.hand_table_free(c) & self.object_free(c, object_pose, palm)
+
+    def edges_free(self, qa: FloatArray, qb: FloatArray, object_pose: Obstacle, *,
                    resolution: float) -> tuple[BoolArray, BoolArray]:
         """Check straight edges densely.
 
@@ -126,15 +210,15 @@ class CollisionChecker:
         if qa.shape[0] == 0:
             return np.zeros(0, bool), np.zeros(0, bool)
         samples, owner = densify(qa, qb, resolution)
-        c = self.centers(samples)
+        c, palm = self.centers_and_palm(samples)
         arm = self.arm_table_free(c)
-        rest = self.hand_table_free(c) & self.object_free(c, object_pose)
+        rest = self.hand_table_free(c) & self.object_free(c, object_pose, palm)
         edges = qa.shape[0]
         arm_ok = np.bincount(owner, weights=~arm, minlength=edges) == 0
         all_ok = np.bincount(owner, weights=~(arm & rest), minlength=edges) == 0
         return all_ok, arm_ok
 
-    def path_free(self, path: FloatArray, object_pose: Pose | None, *, resolution: float) -> bool:
+    def path_free(self, path: FloatArray, object_pose: Obstacle, *, resolution: float) -> bool:
         """A waypoint path (T, 21) is clear along every straight segment."""
         path = self._checked(path)
         if path.shape[0] == 1:

@@ -8,6 +8,10 @@ import numpy as np
 
 from regrasp_common.core.errors import InvalidInputError
 
+JBAR_VARIANTS = ("paper", "stacked")
+"""J̄ forms: the paper's eq. (7) mean of exp(−‖h_i − h_1‖), or exp(−‖stacked differences‖) (the authors' code)."""
+COLLISION_CHECKS = ("belief", "p1")
+"""Object collisions: the belief's chance constraint, or the target hypothesis only (the old rule)."""
 MODE_PLAIN = "regrasp"
 """Plain cost c2 = α·d_bound + β·d + γ·d_cfg (also used by the "single" strategy)."""
 MODE_IG = "regrasp_ig"
@@ -50,7 +54,10 @@ class PlannerConfig:
     goal_region_sigma: float = 0.25
     """Standard deviation of the pre-grasp and corridor samples per arm joint [rad]."""
     final_descent: float = 0.03
-    """Last part of the straight descent into the pre-grasp kept fixed (the caging entry) [m]."""
+    """Length of the final guarded entry into the cage [m]: palm positions within this of the
+    pre-grasp palm are the cage, where only the target hypothesis is a collision and where the
+    approach's ``entry_time`` starts. The straight descent into it is a chain of roadmap
+    edges scored like any other (no longer a fixed, unscored tail)."""
     informative_sigma: float = 0.04
     """Standard deviation of the samples along the descent per arm joint [rad]."""
     k_nearest: int = 20
@@ -69,8 +76,23 @@ class PlannerConfig:
     """Largest joint step between the points a path cost is evaluated at (smoothing, J̄ stats) [rad]."""
     table_margin: float = 0.01
     """Clearance kept from the table plane z = 0 [m]."""
-    object_margin: float = 0.0
-    """Clearance kept from the object at p1 [m] (the spheres already bulge beyond the links)."""
+    object_margin: float = 0.005
+    """Clearance kept from every hypothesis checked [m] (the spheres already bulge beyond the links)."""
+    collision_check: str = "belief"
+    """``belief``: clear of the target everywhere and, before the cage, penetrating hypotheses
+    of at most ``collision_mass`` of the belief's mass; ``p1``: clear of the target only."""
+    collision_mass: float = 0.25
+    """Chance constraint: largest belief mass [0, 1] an approach may penetrate before the cage."""
+    entry_choice: bool = True
+    """Offer every equivalent pre-grasp of the grasp spec (``grasping.grasp_entries``) as a goal;
+    False: the spec's own pre-grasp only (the ablation)."""
+    entry_yaw_step: float = 1.5708
+    """Yaw step [rad] of the entries of a continuously symmetric object (the cylinder)."""
+    jbar_variant: str = "paper"
+    """``paper``: J̄ = mean_i exp(−‖h_i − h_1‖) (eq. 7); ``stacked``: exp(−‖(h_2 − h_1, …, h_k − h_1)‖)."""
+    contact_h: float = 0.5
+    """Expected contact h at which a link is predicted to touch (the guarded move stops there:
+    an edge's readings freeze after its first predicted contact)."""
     limit_fraction: float = 0.1
     """d_cfg penalises a joint within this fraction of its range from a limit."""
     mahalanobis_factor: float = 0.01
@@ -104,5 +126,12 @@ class PlannerConfig:
             raise InvalidInputError("planner config: roadmap_half_widths must be 7 positive values [rad]")
         if self.goal_region_nodes < 0 or self.smoothing_iterations < 0 or self.lazy_iterations < 1:
             raise InvalidInputError("planner config: node counts and iterations must be non-negative")
+        if self.jbar_variant not in JBAR_VARIANTS or self.collision_check not in COLLISION_CHECKS:
+            raise InvalidInputError(f"planner config: jbar_variant in {JBAR_VARIANTS}, collision_check in "
+                                    f"{COLLISION_CHECKS}; got {self.jbar_variant!r}, {self.collision_check!r}")
+        if not (0.0 <= self.collision_mass <= 1.0 and 0.0 < self.contact_h <= 1.0 and self.entry_yaw_step > 0
+                and self.final_descent >= 0):
+            raise InvalidInputError("planner config: need collision_mass in [0, 1], contact_h in (0, 1], "
+                                    "entry_yaw_step > 0, final_descent >= 0")
         if not (0.0 < self.speed_scale <= 1.0 and 0.0 < self.lift_height <= 1.0):
             raise InvalidInputError("planner config: need 0 < speed_scale <= 1 and 0 < lift_height <= 1 m")

@@ -12,8 +12,16 @@
 * ``h(x, p)``: expected contact of every observed link (phalanges, palm, last arm
   links) for the object at p: ``regrasp_common.core.observation.evaluate_links``, the
   very function and parameters the belief's likelihood uses, and ``J̄(x) = 1/(k−1) Σ_{i≥2} exp(−‖h(x, p^i) − h(x, p^1)‖)``
-  (1 when k = 1: nothing to tell apart); an edge's J̄ is its mean over the edge
-  densified at ``cost_resolution`` (``edge_jbar``).
+  (``jbar_variant`` "paper"; "stacked": exp(−‖(h_2 − h_1, …, h_k − h_1)‖), the authors'
+  code) — 1 when k = 1 (nothing to tell apart) and wherever no observed link is within
+  d_max of any hypothesis (h = 0 under all of them);
+* an edge's J̄ compares the *expected contact sequence* h_t along it (``edge_jbar``): the
+  edge densified at ``cost_resolution``; under each hypothesis the readings freeze at its
+  first predicted contact (the first sample where a link reaches h ≥ ``contact_h``: the
+  guarded move stops there, so later readings are that contact's), and the edge's J̄ is
+  the mean over the samples of J̄ of those readings. Hypotheses whose first contacts are
+  different links keep different readings for the rest of the edge (a strong discount);
+  the same first link at about the same place gives none.
 """
 
 from __future__ import annotations
@@ -84,11 +92,13 @@ class NodeTerms:
 
     palm: PalmPoses
     jbar: FloatArray
-    """(N,) J̄(x) in (0, 1] (all 1 in the plain mode's edge costs, but always computed)."""
+    """(N,) J̄(x) in (0, 1] (all 1 without a belief)."""
+    h: FloatArray | None
+    """(N, k, L) expected contacts (None without a belief)."""
     d_cfg: FloatArray
     """(N,) joint-limit penalty."""
     goal: FloatArray
-    """(N,) workspace distance to the goal palm: d (plain) or d_A (IG)."""
+    """(N,) workspace distance to the nearest goal palm: d (plain) or d_A (IG)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -151,33 +161,81 @@ class CostModel:
                                                         ).expected
         return out
 
-    def jbar(self, q: FloatArray, belief: PlanningBelief) -> FloatArray:
-        """J̄(x) (N,); exactly 1 when k = 1."""
-        n = np.asarray(q).reshape(-1, self.kin.model.num_joints).shape[0]
-        if len(belief.hypotheses) < 2:
-            return np.ones(n)
-        q = np.asarray(q, dtype=np.float64).reshape(n, -1)
-        out = np.ones(n)
-        # A palm farther than the fingers reach from every hypothesis feels nothing: skip it.
+    def contacts(self, q: FloatArray, belief: PlanningBelief) -> FloatArray:
+        """h (N, k, L) like ``expected_contacts``, zero without a lookup for configurations whose
+        palm is farther than the fingers reach (+ d_max) from every hypothesis."""
+        q = np.asarray(q, dtype=np.float64).reshape(-1, self.kin.model.num_joints)
+        n = q.shape[0]
+        out = np.zeros((n, len(belief.hypotheses), len(self.probes.links)))
+        if n == 0:
+            return out
         palm = self.kin.link_poses(q, [PALM_LINK])[:, 0, :3, 3]
         matrices = belief.matrices()
         centres = np.einsum("kij,j->ki", matrices[:, :3, :3], self._center) + matrices[:, :3, 3]
         limit = self._reach + self._radius + self.observation.d_max
         near = np.any(np.sum((palm[:, None, :] - centres[None]) ** 2, axis=2) < limit ** 2, axis=1)
         if np.any(near):
-            h = self.expected_contacts(q[near], belief)
-            phi = np.linalg.norm(h[:, 1:] - h[:, :1], axis=2)
-            out[near] = np.mean(np.exp(-phi), axis=1)
+            out[near] = self.expected_contacts(q[near], belief)
         return out
+
+    def jbar_of(self, h: FloatArray) -> FloatArray:
+        """J̄ (...,) of readings h (..., k, L) under ``jbar_variant``; 1 when k = 1."""
+        if h.shape[-2] < 2:
+            return np.ones(h.shape[:-2])
+        diff = h[..., 1:, :] - h[..., :1, :]
+        if self.config.jbar_variant == "stacked":
+            return np.exp(-np.sqrt(np.sum(diff ** 2, axis=(-2, -1))))
+        return np.mean(np.exp(-np.linalg.norm(diff, axis=-1)), axis=-1)
+
+    def jbar(self, q: FloatArray, belief: PlanningBelief) -> FloatArray:
+        """J̄(x) (N,); exactly 1 when k = 1."""
+        n = np.asarray(q).reshape(-1, self.kin.model.num_joints).shape[0]
+        if len(belief.hypotheses) < 2:
+            return np.ones(n)
+        return self.jbar_of(self.contacts(q, belief))
+
+    def frozen_readings(self, h: FloatArray, owner: FloatArray) -> FloatArray:
+        """Readings (M, k, L) of samples h (M, k, L) grouped by edge (``owner`` (M,), non-decreasing),
+        each hypothesis' frozen from its first predicted contact (h ≥ ``contact_h``) on."""
+        m, k = h.shape[0], h.shape[1]
+        if m == 0:
+            return h
+        index = np.arange(m)
+        touch = np.max(h, axis=2) >= self.config.contact_h  # (M, k)
+        first_sample = np.concatenate([[0], np.flatnonzero(np.diff(owner)) + 1])
+        candidate = np.where(touch, index[:, None], m)
+        first = np.minimum.reduceat(candidate, first_sample, axis=0)  # (E', k) per run of samples
+        run = np.cumsum(np.isin(index, first_sample)) - 1
+        take = np.minimum(index[:, None], first[run])
+        return h[take, np.arange(k)[None, :], :]
+
+    def first_contacts(self, q: FloatArray, belief: PlanningBelief) -> tuple[int, ...]:
+        """The link (index into ``probes.links``) each hypothesis predicts to touch first along the
+        configuration sequence q (M, 21): at the first sample where a link reaches h ≥ ``contact_h``
+        (the link of the largest h there); when none does, at the first sample where a link's
+        contact probability rises above the floor (the first link the path brings within reach
+        of the object); −1 when no link ever does."""
+        h = self.contacts(q, belief)
+        floor = self.observation.floor
+        out = []
+        for i in range(h.shape[1]):
+            hi = h[:, i]
+            peak = np.max(hi, axis=1) if hi.size else np.zeros(0)
+            for level in (self.config.contact_h, floor):
+                hits = np.flatnonzero(peak >= level) if level == self.config.contact_h else np.flatnonzero(peak > level)
+                if hits.size:
+                    out.append(int(np.argmax(hi[hits[0]])))
+                    break
+            else:
+                out.append(-1)
+        return tuple(out)
 
     def edge_jbar(self, qa: FloatArray, qb: FloatArray, belief: PlanningBelief, *,
                   ends: tuple[FloatArray, FloatArray] | None = None) -> FloatArray:
-        """J̄ of straight edges (E,): the mean of J̄ over each edge densified at ``cost_resolution``.
+        """J̄ of straight edges (E,) over their expected contact sequences (module docstring).
 
-        The paper's h_t(x, x') is the sequence of expected readings from x to x'; averaging
-        J̄ along it (instead of taking J̄(x') alone) keeps a long edge from collecting the
-        discount of an informative end point over its whole length.  ``ends`` = (J̄(qa),
-        J̄(qb)) when already known (only the interior samples are then evaluated).
+        ``ends`` = (h(qa), h(qb)) (E, k, L) when already known (only the interior samples
+        are then evaluated).
         """
         if qa.shape[0] == 0:
             return np.zeros(0)
@@ -186,14 +244,18 @@ class CostModel:
         samples, owner = densify(qa, qb, self.config.cost_resolution)
         counts = np.bincount(owner, minlength=qa.shape[0])
         if ends is None:
-            return np.bincount(owner, weights=self.jbar(samples, belief), minlength=qa.shape[0]) / counts
-        first = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        interior = np.ones(samples.shape[0], dtype=bool)
-        interior[first] = False
-        interior[first + counts - 1] = False
-        total = ends[0] + ends[1] + np.bincount(owner[interior], weights=self.jbar(samples[interior], belief),
-                                                minlength=qa.shape[0])
-        return total / counts
+            h = self.contacts(samples, belief)
+        else:
+            first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+            last = first + counts - 1
+            interior = np.ones(samples.shape[0], dtype=bool)
+            interior[first] = False
+            interior[last] = False
+            h = np.empty((samples.shape[0],) + ends[0].shape[1:])
+            h[first], h[last] = ends[0], ends[1]
+            h[interior] = self.contacts(samples[interior], belief)
+        per_sample = self.jbar_of(self.frozen_readings(h, owner))
+        return np.bincount(owner, weights=per_sample, minlength=qa.shape[0]) / counts
 
     def goal_distance(self, palm: PalmPoses, goal: PalmPoses, belief: PlanningBelief | None,
                       mode: str) -> FloatArray:
@@ -230,10 +292,13 @@ class CostModel:
             raise InvalidInputError(f"unknown cost mode {mode!r}")
         model = self.kin.model
         palm = self.palm_poses(q)
-        jbar = self.jbar(q, belief) if belief is not None else np.ones(q.shape[0])
+        h = self.contacts(q, belief) if belief is not None and len(belief.hypotheses) > 1 else None
+        jbar = self.jbar_of(h) if h is not None else np.ones(q.shape[0])
         arm = slice(0, NUM_ARM_JOINTS)
         d_cfg = limit_penalty(q[:, arm], model.lower_limits[arm], model.upper_limits[arm], self.config.limit_fraction)
-        return NodeTerms(palm, jbar, d_cfg, self.goal_distance(palm, goal, belief, mode))
+        goals = [self.goal_distance(palm, palm_subset(goal, slice(g, g + 1)), belief, mode)
+                 for g in range(goal.positions.shape[0])]
+        return NodeTerms(palm, jbar, h, d_cfg, np.min(goals, axis=0))
 
     # -- per edge ------------------------------------------------------------------------
     def psi(self, qa: FloatArray, qb: FloatArray, pa: PalmPoses, pb: PalmPoses) -> FloatArray:

@@ -1,26 +1,30 @@
-"""The hierarchical planner: goal by IK, arm roadmap, full-DoF tube, smoothing, trajectories.
+"""The hierarchical planner: entries by IK, arm roadmap, full-DoF tube, smoothing, trajectories.
 
-``GraspPlanner.plan_grasp`` (DESIGN.md §1 step 3):
+``GraspPlanner.plan_grasp`` (DESIGN.md §1 step 3, issue #13):
 
-1. goal: IK of the grasp spec's pre-grasp for p1 from several seeds, the collision-free
-   solution with the lowest d_cfg is x̂_goal; the straight descent from the backed-off
-   pre-grasp x_pre (``approach_offset`` up the palm axis) down to x̂_goal is solved by IK
-   along the line and checked against p1; its last ``final_descent`` metres are the
-   fixed caging entry, its upper part (x_pre ... x_entry) joins the roadmap as a chain;
-   when p1 has no such goal, p2 ... pk are tried in order and the first reachable one
-   is planned for (put first in the belief, so the costs are about the pose grasped);
-2. arm roadmap (7-D): the persistent uniform samples (their arm-vs-table results are kept)
-   plus per-plan samples around x_pre, along the corridor from the start and along the
-   descent (where fingertips can feel the object, so the IG cost has somewhere to go),
-   hand joints interpolated from the start to the pre-grasp shape by the node's relative
-   distance; k-nearest graph; lazy A* from the start to x_entry with the mode's cost
-   (``costs.CostModel``);
-3. tube (21-D): samples around the arm path in every joint, lazy A* again;
-4. shortcut smoothing that accepts a shortcut only if it is collision-free and does not
-   raise the path cost under the active mode (the search's own edge costs, J̄ along edges);
-5. approach = smoothed path + the fixed final descent; grasp = fingers from the pre-grasp
-   to the spec's ``closed_fingers`` with the arm still; both time-parameterised within the
-   velocity limits.
+1. entries: the grasp spec's equivalent pre-grasps (``grasping.grasp_entries``: yaws
+   about the object's axis its symmetry allows; one with ``entry_choice`` off), each by
+   IK for the target hypothesis, with the straight descent from its backed-off pre-grasp
+   x_pre (``approach_offset`` up the palm axis) down to it, clear of the target; the
+   target is p1, or, when p1 has no reachable entry, the first of p2 … pk that has (put
+   first in the belief, so the costs are about the pose grasped);
+2. arm roadmap (7-D): the persistent uniform samples plus per-plan samples around every
+   entry's x_pre, along the corridors from the start and along the descents; every
+   descent joins the roadmap as a chain of nodes down to its pre-grasp, whose edges are
+   scored like any other (J̄ included); all reachable entries are goals of one lazy A*
+   (a virtual goal behind them, terminal cost β·d or β·d_A from the start palm to the
+   entry's palm), with a heuristic scaled to be consistent with the discounted costs,
+   so the search picks goal and route together and returns the cheapest on the graph;
+3. tube (21-D): samples around the arm path in every joint, lazy A* again to the chosen entry;
+4. shortcut smoothing of the path before the cage (palm farther than ``final_descent`` from
+   the pre-grasp) that accepts a shortcut only if it is collision-free and does not raise
+   the path cost under the active mode; the guarded entry into the cage is kept as found;
+5. approach = the path to the pre-grasp (``entry_time``: where it enters the cage);
+   grasp = fingers from the pre-grasp to the spec's ``closed_fingers`` with the arm still.
+
+Collisions (``collision.BeliefConstraint``): the table, the target hypothesis everywhere,
+and before the cage at most ``collision_mass`` of the belief's mass (``collision_check``
+"belief"; "p1": the target only), all with ``object_margin``.
 
 ``GraspPlanner.plan_retreat``: lift the palm straight up (IK along the line, hand held),
 then go home, directly if that segment is free, else through the arm roadmap.
@@ -37,19 +41,19 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from regrasp_common.core.errors import InvalidInputError, KinematicsError
-from regrasp_common.core.grasping import backed_off, pregrasp_wrist_pose
+from regrasp_common.core.grasping import GraspEntry, backed_off, grasp_entries, pregrasp_wrist_pose
 from regrasp_common.core.kinematics import NUM_ARM_JOINTS, Kinematics
-from regrasp_common.core.object_model import ObjectModel
+from regrasp_common.core.object_model import GraspSpec, ObjectModel
 from regrasp_common.core.robot_model import PALM_LINK
 from regrasp_common.core.se3 import FloatArray, Pose
 from regrasp_common.core.observation import ObservationModel
 from regrasp_common.core.trajectory import Trajectory, time_parameterize
 
 from regrasp_planner.core.belief import PlanningBelief
-from regrasp_planner.core.collision import CollisionChecker, densify
+from regrasp_planner.core.collision import BeliefConstraint, CollisionChecker, Obstacle, densify
 from regrasp_planner.core.config import MODE_IG, MODE_PLAIN, PlannerConfig
 from regrasp_planner.core.costs import CostModel, PalmPoses, palm_subset
-from regrasp_planner.core.search import BudgetExceeded, EdgeMemo, knn_graph, lazy_search
+from regrasp_planner.core.search import BudgetExceeded, EdgeMemo, consistent_scale, knn_graph, lazy_search
 
 _LOG = logging.getLogger(__name__)
 _DESCENT_STEPS = 10
@@ -91,6 +95,22 @@ class PlanResult:
     """(M, 3) palm positions along the densified approach [m] (markers)."""
     roadmap_edges: FloatArray = field(default_factory=lambda: np.zeros((0, 2, 3)))
     """(E, 2, 3) palm positions at the ends of a sample of arm-roadmap edges [m] (markers)."""
+    entry_time: float = 0.0
+    """Time [s] on ``approach`` where the final guarded entry into the cage starts (0 = unknown)."""
+    first_contacts: tuple[str, ...] = ()
+    """Per hypothesis (target first): the link it predicts to touch first along the approach
+    (``CostModel.first_contacts``; "" = none within d_max)."""
+
+
+@dataclass(frozen=True)
+class _Entry:
+    """A reachable pre-grasp: the entry, its goal configuration and its straight descent."""
+
+    entry: GraspEntry
+    x_goal: FloatArray
+    """(21,) the pre-grasp configuration."""
+    descent: FloatArray
+    """(T, 21) from the backed-off x_pre down to ``x_goal``."""
 
 
 @dataclass(frozen=True)
@@ -156,10 +176,14 @@ class GraspPlanner:
                    progress: Callable[[str], None] | None = None) -> PlanResult:
         """Plan approach + grasp from ``start`` (21,) for ``belief`` under ``mode`` (never raises on failure).
 
-        ``costs`` keys: total, d_bound, goal, d_cfg, mean_jbar, sum_jbar, nodes_expanded,
-        roadmap_nodes, tube_nodes, edges_checked, lazy_rounds, path_length (joint space [rad]),
-        palm_path_length_m, waypoints, hypotheses, target_hypothesis (0 = p1; the index in the
-        given belief of the hypothesis grasped when p1's pre-grasp was unreachable).
+        ``costs`` keys: total (Σ edge costs + the terminal goal term), d_bound, goal, d_cfg,
+        mean_jbar, sum_jbar, nodes_expanded, roadmap_nodes, tube_nodes, edges_checked,
+        lazy_rounds, path_length (joint space [rad]), palm_path_length_m, waypoints, hypotheses,
+        target_hypothesis (0 = p1; the index in the given belief of the hypothesis grasped when
+        p1 had no reachable entry), entry_index, entry_yaw [rad], entries (reachable ones),
+        heuristic_scale (the consistency scale of the arm search), entry_time [s],
+        first_contact_differs (fraction of the other hypotheses whose predicted first contact
+        along the approach is another link than the target's).
         """
         t0 = time.monotonic()
         budget = self.config.time_budget if not time_budget else float(time_budget)
@@ -174,44 +198,57 @@ class GraspPlanner:
             deadline = t0 + budget
             rng = self._query_rng(q0, belief.p1)
             if not self.checker.configurations_free(q0[None], belief.p1)[0]:
-                raise PlanningFailure("start configuration is in collision (table or object at p1)")
+                link, depth = self.checker.worst_contact(q0[None], belief.p1)
+                where = f" ({link} {1000 * depth:.1f} mm deep)" if link else " (table)"
+                raise PlanningFailure(f"start configuration is in collision at p1{where}")
             report("goal")
-            belief, target_index, x_goal, descent = self._reachable_target(belief, q0, rng)
-            p1 = belief.p1
-            split = descent.shape[0] - 1 - self._final_steps()
-            upper, final = descent[:split + 1], descent[split:]
-            x_entry = upper[-1]
-            goal_palm = self.costs.palm_poses(x_entry[None])
+            belief, target_index, entries, obstacle = self._reachable_target(belief, q0, rng)
+            goal_palms = self.costs.palm_poses(np.array([e.x_goal for e in entries]))
+            start_palm = self.costs.palm_poses(q0[None])
+            use_ig = mode == MODE_IG
+            terminal = self.config.beta * np.array([
+                self.costs.goal_distance(start_palm, palm_subset(goal_palms, slice(g, g + 1)),
+                                         belief if use_ig else None, mode)[0] for g in range(len(entries))])
             self._check_time(deadline, "goal")
             report("arm_roadmap")
-            arm = self._roadmap_search(q0, x_entry, belief, p1, mode, goal_palm, deadline, rng, region=True,
-                                       chain=upper)
+            arm, chosen, scale = self._roadmap_search(q0, [e.descent for e in entries], belief, obstacle, mode,
+                                                      goal_palms, deadline, rng, region=True, terminal=terminal)
+            entry = entries[chosen]
+            goal_palm = palm_subset(goal_palms, slice(chosen, chosen + 1))
             report("tube")
-            tube = self._tube_search(arm.path, belief, p1, mode, goal_palm, deadline, rng)
+            tube = self._tube_search(arm.path, belief, obstacle, mode, goal_palm, deadline, rng)
             report("smoothing")
-            path = self._smooth(tube.path, belief, p1, mode, rng, deadline)
-            approach_q = np.concatenate([path, final[1:]])
+            inside = self._cage_start(tube.path, goal_palm)
+            head = self._smooth(tube.path[:inside + 1], belief, obstacle, mode, rng, deadline)
+            approach_q = np.concatenate([head, tube.path[inside + 1:]])
             approach = self._from_measured(time_parameterize(approach_q, joint_names=self.model.joint_names,
                                                              velocity_limits=self.model.velocity_limits,
                                                              speed_scale=self.config.speed_scale), start,
                                              min_delay=_START_DELAY)
+            entry_time = self._entry_time(approach.positions, approach.times, head.shape[0] - 1, goal_palm)
+            x_goal = entry.x_goal
             closed = x_goal.copy()
-            assert self.obj.grasp is not None
-            closed[NUM_ARM_JOINTS:] = self.model.hand_vector(self.obj.grasp.closed_fingers, default=x_goal[NUM_ARM_JOINTS:])
+            closed[NUM_ARM_JOINTS:] = self.model.hand_vector(entry.entry.grasp.closed_fingers,
+                                                             default=x_goal[NUM_ARM_JOINTS:])
             grasp = time_parameterize(np.stack([x_goal, closed]), joint_names=self.model.joint_names,
                                       velocity_limits=self.model.velocity_limits,
                                       speed_scale=self.config.speed_scale)
-            costs, palm_path = self._statistics(approach_q, q0, belief, mode, goal_palm)
+            costs, palm_path, first = self._statistics(approach_q, q0, belief, mode, goal_palm,
+                                                       float(terminal[chosen]))
             costs.update(nodes_expanded=float(arm.expanded + tube.expanded), roadmap_nodes=float(arm.nodes),
                          tube_nodes=float(tube.nodes), edges_checked=float(arm.edges_checked + tube.edges_checked),
                          lazy_rounds=float(arm.rounds + tube.rounds), hypotheses=float(len(belief.hypotheses)),
-                         target_hypothesis=float(target_index))
+                         target_hypothesis=float(target_index), entry_index=float(entry.entry.index),
+                         entry_yaw=float(entry.entry.yaw), entries=float(len(entries)), heuristic_scale=scale,
+                         entry_time=entry_time)
             elapsed = time.monotonic() - t0
             if elapsed > budget:
                 raise PlanningFailure(f"time budget exceeded ({elapsed:.2f} s > {budget:.2f} s)")
             self.plans += 1
-            return PlanResult(True, f"planned ({mode}) in {elapsed:.3f} s", approach, grasp, p1, elapsed,
-                              costs, palm_path, arm.edges_sample)
+            names = self.costs.probes.links
+            return PlanResult(True, f"planned ({mode}) in {elapsed:.3f} s", approach, grasp, belief.p1, elapsed,
+                              costs, palm_path, arm.edges_sample, entry_time,
+                              tuple(names[i] if i >= 0 else "" for i in first))
         except BudgetExceeded as exc:
             return PlanResult(False, f"{exc} (budget {budget:.2f} s)", plan_time=time.monotonic() - t0)
         except (PlanningFailure, KinematicsError, InvalidInputError) as exc:
@@ -249,8 +286,8 @@ class GraspPlanner:
                 expanded = 0
             else:
                 goal_palm = self.costs.palm_poses(home[None])
-                found = self._roadmap_search(top, home, None, p1, MODE_PLAIN, goal_palm, deadline, rng,
-                                             region=True)
+                found, _, _ = self._roadmap_search(top, [home[None]], None, p1, MODE_PLAIN, goal_palm, deadline,
+                                                   rng, region=True)
                 tail = found.path[1:]
                 expanded = found.expanded
             waypoints = np.concatenate([lifted, tail])
@@ -307,81 +344,115 @@ class GraspPlanner:
         data = np.round(q0, 6).tobytes() + (b"" if p1 is None else np.round(p1.matrix(), 6).tobytes())
         return np.random.default_rng([self.config.seed, zlib.crc32(data)])
 
-    def _final_steps(self) -> int:
-        """Descent steps kept as a fixed straight entry (the last ``final_descent`` metres)."""
-        assert self.obj.grasp is not None
-        step = self.obj.grasp.approach_offset / _DESCENT_STEPS
-        return int(np.clip(round(self.config.final_descent / step), 1, _DESCENT_STEPS))
-
     @staticmethod
     def _check_time(deadline: float, phase: str) -> None:
         if time.monotonic() > deadline:
             raise BudgetExceeded(f"time budget exceeded after the {phase} phase")
 
-    def _reachable_target(self, belief: PlanningBelief, q0: FloatArray, rng: np.random.Generator,
-                          ) -> tuple[PlanningBelief, int, FloatArray, FloatArray]:
-        """The belief reordered so that its first hypothesis is the one grasped, with its goal and descent.
+    def _constraint(self, belief: PlanningBelief, labels: tuple[str, ...]) -> BeliefConstraint:
+        """The collision rule for ``belief`` (target first) under ``collision_check``."""
+        if self.config.collision_check == "p1" or len(belief.hypotheses) == 1:
+            return BeliefConstraint.single(belief.p1, labels[0])
+        return BeliefConstraint(belief.hypotheses, belief.mass(), self.config.collision_mass, labels)
 
-        p1 is tried first; when its pre-grasp cannot be reached (a hypothesis tilted or sunk so
-        far that the hand would enter the table or the object itself), the next most likely
+    def entries(self) -> tuple[GraspEntry, ...]:
+        """The pre-grasps offered as goals (the spec's own only with ``entry_choice`` off)."""
+        assert self.obj.grasp is not None
+        entries = grasp_entries(self.obj.grasp, self.obj.symmetry, yaw_step=self.config.entry_yaw_step)
+        return entries if self.config.entry_choice else entries[:1]
+
+    def _reachable_target(self, belief: PlanningBelief, q0: FloatArray, rng: np.random.Generator,
+                          ) -> tuple[PlanningBelief, int, list[_Entry], BeliefConstraint]:
+        """The belief reordered so that its first hypothesis is the one grasped, its reachable
+        entries and the collision rule of the plan.
+
+        p1 is tried first; when none of its entries can be reached (a hypothesis tilted or sunk
+        so far that the hand would enter the table or the object itself), the next most likely
         hypotheses are tried in order, so that one implausible mode does not end the trial.
-        The target must also leave the start free, as p1 does.
+        The target must also leave the start free, as p1 does. Failure: one reason per
+        hypothesis and entry, naming both.
         """
         reasons = []
+        offered = self.entries()
         for index, target in enumerate(belief.hypotheses):
+            label = f"p{index + 1}"
             if index and not self.checker.configurations_free(q0[None], target)[0]:
-                reasons.append(f"p{index + 1}: start collides")
+                link, depth = self.checker.worst_contact(q0[None], target)
+                reasons.append(f"{label}: start collides" + (f" ({link} {1000 * depth:.1f} mm deep)" if link else ""))
                 continue
-            try:
-                x_goal, descent = self._goal(target, q0, rng)
-            except (PlanningFailure, KinematicsError) as exc:
-                reasons.append(f"p{index + 1}: {exc}")
+            reached: list[_Entry] = []
+            for entry in offered:
+                try:
+                    x_goal, descent = self._goal(target, entry.grasp, label, q0, rng,
+                                                 [e.x_goal for e in reached], entry.yaw - (reached[0].entry.yaw
+                                                                                           if reached else 0.0))
+                except (PlanningFailure, KinematicsError) as exc:
+                    reasons.append(f"{label} entry {entry.index} (yaw {np.degrees(entry.yaw):.0f} deg): {exc}")
+                    continue
+                reached.append(_Entry(entry, x_goal, descent))
+            if not reached:
                 continue
-            others = belief.hypotheses[:index] + belief.hypotheses[index + 1:]
-            reordered = PlanningBelief((target,) + others, belief.covariance_diagonal, belief.stamp)
-            return reordered, index, x_goal, descent
+            reordered = belief.reordered(index)
+            order = [index] + [i for i in range(len(belief.hypotheses)) if i != index]
+            rule = self._constraint(reordered, tuple(f"p{i + 1}" for i in order))
+            centers = np.array([pregrasp_wrist_pose(target, e.entry.grasp).position for e in reached])
+            return reordered, index, reached, rule.with_entry(centers, self.config.final_descent)
         if len(reasons) == 1:
-            raise PlanningFailure(reasons[0].split(": ", 1)[1])
+            raise PlanningFailure(reasons[0])
         raise PlanningFailure(f"no hypothesis has a reachable pre-grasp ({'; '.join(reasons)})")
 
-    def _goal(self, p1: Pose, q0: FloatArray, rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
-        """x̂_goal (21,) and the descent (T, 21) from x_pre down to it."""
-        grasp = self.obj.grasp
-        assert grasp is not None
+    def _goal(self, target: Pose, grasp: GraspSpec, label: str, q0: FloatArray, rng: np.random.Generator,
+              known: list[FloatArray], turn: float) -> tuple[FloatArray, FloatArray]:
+        """x̂_goal (21,) of one entry at ``target`` and its descent (T, 21) from x_pre down to it.
+
+        ``known``: goal configurations of entries already reached at this target; the first
+        turned by ``turn`` [rad] about the last arm joint seeds the IK (an entry is the same
+        pre-grasp turned about the object's vertical axis, i.e. about the palm axis).
+        """
         hand = self.model.hand_vector(grasp.pregrasp_fingers)
-        target = pregrasp_wrist_pose(p1, grasp)
+        wrist = pregrasp_wrist_pose(target, grasp)
         seeds = [q0[:NUM_ARM_JOINTS], self.model.home[:NUM_ARM_JOINTS]]
-        seeds += list(rng.uniform(self._lower[:NUM_ARM_JOINTS], self._upper[:NUM_ARM_JOINTS],
-                                  size=(_GOAL_IK_ATTEMPTS - 2, NUM_ARM_JOINTS)))
+        if known:
+            for sign in (1.0, -1.0):
+                turned = known[0][:NUM_ARM_JOINTS].copy()
+                turned[-1] = np.angle(np.exp(1j * (turned[-1] + sign * turn)))
+                seeds.append(np.clip(turned, self._lower[:NUM_ARM_JOINTS], self._upper[:NUM_ARM_JOINTS]))
+        else:
+            seeds += list(rng.uniform(self._lower[:NUM_ARM_JOINTS], self._upper[:NUM_ARM_JOINTS],
+                                      size=(_GOAL_IK_ATTEMPTS - 2, NUM_ARM_JOINTS)))
         solutions = []
         for seed in seeds:
-            result = self.kin.solve_ik(target, rng=rng, hand_q=hand, seeds=np.asarray(seed)[None], max_restarts=0)
+            result = self.kin.solve_ik(wrist, rng=rng, hand_q=hand, seeds=np.asarray(seed)[None], max_restarts=0)
             if result.success:
                 solutions.append(result.q)
         if not solutions:
-            fallback = self.kin.solve_ik(target, rng=rng, hand_q=hand)
+            fallback = self.kin.solve_ik(wrist, rng=rng, hand_q=hand)
             if not fallback.success:
-                raise PlanningFailure(f"goal unreachable: IK of the pre-grasp for p1 failed "
+                raise PlanningFailure(f"goal unreachable: IK of the pre-grasp for {label} failed "
                                       f"({fallback.position_error:.3f} m, {fallback.rotation_error:.3f} rad)")
             solutions.append(fallback.q)
         candidates = np.array(solutions)
-        free = self.checker.configurations_free(candidates, p1)
+        free = self.checker.configurations_free(candidates, target)
         if not np.any(free):
-            raise PlanningFailure("goal unreachable: every IK solution of the pre-grasp collides at p1")
+            link, depth = self.checker.worst_contact(candidates, target)
+            where = f"{link} {1000 * depth:.1f} mm deep" if link else "the table"
+            raise PlanningFailure(f"goal unreachable: every IK solution of the pre-grasp collides at {label} "
+                                  f"(worst: {where})")
         penalty = self.costs.node_terms(candidates, None, self.costs.palm_poses(candidates[:1]), MODE_PLAIN).d_cfg
         reasons = []
         for index in np.argsort(np.where(free, penalty, np.inf)):
             if not free[index]:
                 break
             try:
-                descent = self._descent(candidates[index], target, grasp.approach_offset, hand, rng)
+                descent = self._descent(candidates[index], wrist, grasp.approach_offset, hand, rng)
             except KinematicsError as exc:
                 reasons.append(str(exc))
                 continue
-            if self.checker.path_free(descent, p1, resolution=self.config.resolution) and \
-                    self.checker.configurations_free(descent[:1], p1)[0]:
+            if self.checker.path_free(descent, target, resolution=self.config.resolution):
                 return candidates[index], descent
-            reasons.append("descent collides at p1")
+            link, depth = self.checker.worst_contact(descent, target)
+            reasons.append(f"descent collides at {label}" + (f" ({link} {1000 * depth:.1f} mm deep)" if link
+                                                               else " (table)"))
         raise PlanningFailure(f"goal unreachable: no IK solution with a clear straight descent ({'; '.join(reasons)})")
 
     def _descent(self, x_goal: FloatArray, target: Pose, offset: float, hand: FloatArray,
@@ -411,83 +482,101 @@ class GraspPlanner:
             chain.append(result.q)
         return np.array(chain)
 
-    def _hand_interpolation(self, arm: FloatArray, q_from: FloatArray, q_to: FloatArray) -> FloatArray:
-        """Full configurations (N, 21) of arm samples, hand interpolated by relative distance."""
+    def _hand_interpolation(self, arm: FloatArray, q_from: FloatArray, q_to: list[FloatArray]) -> FloatArray:
+        """Full configurations (N, 21) of arm samples, hand interpolated by relative distance
+        from ``q_from`` to the nearest of ``q_to`` (which share the pre-grasp hand)."""
         d_from = np.linalg.norm(arm - q_from[:NUM_ARM_JOINTS], axis=1)
-        d_to = np.linalg.norm(arm - q_to[:NUM_ARM_JOINTS], axis=1)
+        d_to = np.min([np.linalg.norm(arm - t[:NUM_ARM_JOINTS], axis=1) for t in q_to], axis=0)
+        q_to = q_to[0]
         s = d_from / np.maximum(d_from + d_to, 1e-12)
         hand = q_from[NUM_ARM_JOINTS:] + s[:, None] * (q_to[NUM_ARM_JOINTS:] - q_from[NUM_ARM_JOINTS:])
         return np.concatenate([arm, hand], axis=1)
 
     def _edge_costs(self, q: FloatArray, sources: np.ndarray, targets: np.ndarray, belief: PlanningBelief | None,
-                    mode: str, goal_palm: PalmPoses) -> tuple[np.ndarray, np.ndarray, PalmPoses]:
-        """Directed entry costs (2E,), the heuristic β·goal (N,) and the palm poses of nodes q (N, 21)."""
+                    mode: str, goal_palms: PalmPoses) -> tuple[np.ndarray, np.ndarray, PalmPoses]:
+        """Directed entry costs (2E,), the unscaled heuristic β·min_goal D (N,) and the palm poses of nodes q (N, 21)."""
         use_ig = mode == MODE_IG and belief is not None
-        terms = self.costs.node_terms(q, belief if use_ig else None, goal_palm, mode)
+        terms = self.costs.node_terms(q, belief if use_ig else None, goal_palms, mode)
         d_bound = self.costs.d_bound(q[sources], q[targets], palm_subset(terms.palm, sources),
                                      palm_subset(terms.palm, targets))
         jbar = np.ones(sources.size)
-        if use_ig:
+        if use_ig and terms.h is not None:
             assert belief is not None
             # An edge between two ends that (almost) feel nothing under any hypothesis is taken as
-            # uninformative; the others get J̄ averaged along them (both directions alike).
+            # uninformative; the others get J̄ of their contact sequence (both directions alike).
             informative = np.isfinite(d_bound) & (np.minimum(terms.jbar[sources], terms.jbar[targets]) < _INFORMATIVE)
             if np.any(informative):
                 lo = np.minimum(sources, targets)[informative]
                 hi = np.maximum(sources, targets)[informative]
                 keys, first, inverse = np.unique(lo * q.shape[0] + hi, return_index=True, return_inverse=True)
                 a, b = lo[first], hi[first]
-                values = self.costs.edge_jbar(q[a], q[b], belief, ends=(terms.jbar[a], terms.jbar[b]))
+                values = self.costs.edge_jbar(q[a], q[b], belief, ends=(terms.h[a], terms.h[b]))
                 jbar[informative] = values[inverse.reshape(-1)]
         cost = self.costs.edge_costs(d_bound, jbar, terms.d_cfg[targets], mode)
         return cost, self.config.beta * terms.goal, terms.palm
 
-    def _roadmap_search(self, q0: FloatArray, q_target: FloatArray, belief: PlanningBelief | None,
-                        p1: Pose | None, mode: str, goal_palm: PalmPoses, deadline: float,
-                        rng: np.random.Generator, *, region: bool, chain: FloatArray | None = None) -> _Search:
-        """Lazy A* over the arm roadmap from ``q0`` to ``q_target``.
+    def _roadmap_search(self, q0: FloatArray, chains: list[FloatArray], belief: PlanningBelief | None,
+                        obstacle: Obstacle, mode: str, goal_palms: PalmPoses, deadline: float,
+                        rng: np.random.Generator, *, region: bool,
+                        terminal: FloatArray | None = None) -> tuple[_Search, int, float]:
+        """Lazy A* over the arm roadmap from ``q0`` to the end of any of ``chains``.
 
-        ``chain`` (C, 21), ending at ``q_target``, is a verified straight line (the upper part
-        of the descent) whose nodes join the roadmap with their consecutive edges known free;
-        with ``region`` the per-plan samples are added (see ``PlannerConfig.goal_region_nodes``).
+        Each chain (C, 21) is a straight line ending at a goal (an entry's descent, x_pre … its
+        pre-grasp; or one configuration): its nodes join the roadmap, its consecutive edges
+        are checked against ``obstacle`` up front and scored like any other edge. ``terminal``
+        (G,): cost of finishing at each chain's end. With ``region`` the per-plan samples are
+        added (see ``PlannerConfig.goal_region_nodes``, split among the chains).
+
+        Returns the search, the index of the chain reached and the heuristic's consistency scale.
         """
         c = self.config
         persistent = self.roadmap_arm.shape[0]
-        chain = q_target[None] if chain is None else np.asarray(chain)
-        entry = chain[0]
-        extra = [q0[None, :NUM_ARM_JOINTS], chain[:, :NUM_ARM_JOINTS]]
+        chains = [np.asarray(chain).reshape(-1, self.model.num_joints) for chain in chains]
+        extra = [q0[None, :NUM_ARM_JOINTS]] + [chain[:, :NUM_ARM_JOINTS] for chain in chains]
         if region and c.goal_region_nodes:
-            near = c.goal_region_nodes // 3
-            low = near if chain.shape[0] > 1 else 0
-            corridor = c.goal_region_nodes - near - low
-            t = rng.uniform(0.0, 1.0, size=(corridor, 1))
-            line = q0[None, :NUM_ARM_JOINTS] + t * (entry - q0)[None, :NUM_ARM_JOINTS]
-            centres = np.concatenate([np.repeat(entry[None, :NUM_ARM_JOINTS], near, axis=0), line])
-            around = [centres + rng.normal(0.0, c.goal_region_sigma, size=centres.shape)]
-            if low:
-                picks = chain[rng.integers(0, chain.shape[0], size=low), :NUM_ARM_JOINTS]
-                around.append(picks + rng.normal(0.0, c.informative_sigma, size=picks.shape))
+            per = c.goal_region_nodes // len(chains)
+            around = []
+            for index, chain in enumerate(chains):
+                entry = chain[0]
+                count = per if index else c.goal_region_nodes - per * (len(chains) - 1)
+                near = count // 3
+                low = near if chain.shape[0] > 1 else 0
+                corridor = count - near - low
+                t = rng.uniform(0.0, 1.0, size=(corridor, 1))
+                line = q0[None, :NUM_ARM_JOINTS] + t * (entry - q0)[None, :NUM_ARM_JOINTS]
+                centres = np.concatenate([np.repeat(entry[None, :NUM_ARM_JOINTS], near, axis=0), line])
+                around.append(centres + rng.normal(0.0, c.goal_region_sigma, size=centres.shape))
+                if low:
+                    picks = chain[rng.integers(0, chain.shape[0], size=low), :NUM_ARM_JOINTS]
+                    around.append(picks + rng.normal(0.0, c.informative_sigma, size=picks.shape))
             extra.append(np.clip(np.concatenate(around), self._lower[:NUM_ARM_JOINTS], self._upper[:NUM_ARM_JOINTS]))
         arm = np.concatenate([self.roadmap_arm] + extra)
-        q = self._hand_interpolation(arm, q0, entry)
+        q = self._hand_interpolation(arm, q0, [chain[0] for chain in chains])
         start_id = persistent
-        chain_ids = np.arange(persistent + 1, persistent + 1 + chain.shape[0])
-        goal_id = int(chain_ids[-1])
+        offsets = np.cumsum([persistent + 1] + [chain.shape[0] for chain in chains])
+        chain_ids = [np.arange(offsets[i], offsets[i + 1]) for i in range(len(chains))]
+        goal_ids = np.array([ids[-1] for ids in chain_ids], dtype=np.int64)
         q[start_id] = q0
-        q[chain_ids] = chain
-        first_sample = goal_id + 1
-        centers = self.checker.centers(q)
-        usable = self.checker.hand_table_free(centers) & self.checker.object_free(centers, p1)
+        for ids, chain in zip(chain_ids, chains):
+            q[ids] = chain
+        first_sample = int(offsets[-1])
+        centers, palm = self.checker.centers_and_palm(q)
+        usable = self.checker.hand_table_free(centers) & self.checker.object_free(centers, obstacle, palm)
         usable[first_sample:] &= self.checker.arm_table_free(centers[first_sample:])
         usable[start_id] = True
-        usable[chain_ids] = True
-        links = np.stack([chain_ids[:-1], chain_ids[1:]], axis=1)
+        for ids in chain_ids:
+            usable[ids[-1]] = True  # the goal itself (checked against the target when it was found)
+        links = np.concatenate([np.stack([ids[:-1], ids[1:]], axis=1) for ids in chain_ids]).reshape(-1, 2)
         graph = knn_graph(arm, c.k_nearest, usable=usable, extra_pairs=links)
         sources, targets = graph.sources(), graph.indices
-        cost, heuristic, palm = self._edge_costs(q, sources, targets, belief, mode, goal_palm)
+        cost, heuristic, palm_poses = self._edge_costs(q, sources, targets, belief, mode, goal_palms)
+        scale = consistent_scale(graph, cost, heuristic)
+        heuristic = scale * heuristic
         plan_memo = EdgeMemo()
-        for x, y in links.tolist():
-            plan_memo.set(x, y, True)
+        if links.shape[0]:
+            free, _ = self.checker.edges_free(q[links[:, 0]], q[links[:, 1]], obstacle, resolution=c.resolution)
+            for (x, y), ok in zip(links.tolist(), free.tolist()):
+                plan_memo.set(x, y, bool(ok))
 
         def known(a: int, b: int) -> bool | None:
             if a < persistent and b < persistent and self.table_memo.get(a, b) is False:
@@ -495,7 +584,7 @@ class GraspPlanner:
             return plan_memo.get(a, b)
 
         def check(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-            free, arm_ok = self.checker.edges_free(q[a], q[b], p1, resolution=c.resolution)
+            free, arm_ok = self.checker.edges_free(q[a], q[b], obstacle, resolution=c.resolution)
             for x, y, ok in zip(a.tolist(), b.tolist(), arm_ok.tolist()):
                 if x < persistent and y < persistent:
                     self.table_memo.set(x, y, bool(ok))
@@ -504,17 +593,19 @@ class GraspPlanner:
         both_persistent = (sources < persistent) & (targets < persistent)
         blocked = np.zeros(sources.size, dtype=bool)
         blocked[both_persistent] = self.table_memo.blocked_mask(sources[both_persistent], targets[both_persistent])
-        result = lazy_search(graph, cost, heuristic, start_id, goal_id, edge_check=check, known=known,
+        result = lazy_search(graph, cost, heuristic, start_id, goal_ids, edge_check=check, known=known,
                              remember=plan_memo.set, max_rounds=c.lazy_iterations, deadline=deadline,
-                             blocked=blocked)
+                             blocked=blocked, terminal=terminal)
         if result.path is None:
             raise PlanningFailure(f"arm roadmap: {result.reason}")
+        chosen = int(np.flatnonzero(goal_ids == result.path[-1])[0])
         pick = rng.choice(sources.size, size=min(_MARKER_EDGES, sources.size), replace=False) if sources.size else []
-        edges = np.stack([palm.positions[sources[pick]], palm.positions[targets[pick]]], axis=1) \
+        edges = np.stack([palm_poses.positions[sources[pick]], palm_poses.positions[targets[pick]]], axis=1) \
             if len(pick) else np.zeros((0, 2, 3))
-        return _Search(q[result.path], result.expanded, int(usable.sum()), result.edges_checked, result.rounds, edges)
+        return (_Search(q[result.path], result.expanded, int(usable.sum()), result.edges_checked, result.rounds,
+                        edges), chosen, scale)
 
-    def _tube_search(self, arm_path: FloatArray, belief: PlanningBelief, p1: Pose, mode: str,
+    def _tube_search(self, arm_path: FloatArray, belief: PlanningBelief, obstacle: Obstacle, mode: str,
                      goal_palm: PalmPoses, deadline: float, rng: np.random.Generator) -> _Search:
         c = self.config
         samples, _ = densify(arm_path[:-1], arm_path[1:], _TUBE_SPACING)
@@ -535,11 +626,12 @@ class GraspPlanner:
         tube = np.clip(centres + rng.normal(0.0, 1.0, size=centres.shape) * sigma, self._lower, self._upper)
         q = np.concatenate([waypoints, tube])
         usable = np.ones(q.shape[0], dtype=bool)
-        usable[w:] = self.checker.configurations_free(tube, p1)
+        usable[w:] = self.checker.configurations_free(tube, obstacle)
         chain = np.stack([np.arange(w - 1), np.arange(1, w)], axis=1)
         graph = knn_graph(q, c.k_nearest, usable=usable, extra_pairs=chain)
         sources, targets = graph.sources(), graph.indices
         cost, heuristic, _ = self._edge_costs(q, sources, targets, belief, mode, goal_palm)
+        heuristic = consistent_scale(graph, cost, heuristic) * heuristic
         # Consecutive waypoints are pieces of verified arm-roadmap edges (collision-free, and
         # inside the d_bound balls since their whole edge was), so the arm path survives here.
         memo = EdgeMemo()
@@ -547,7 +639,7 @@ class GraspPlanner:
             memo.set(a, b, True)
 
         def check(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-            return self.checker.edges_free(q[a], q[b], p1, resolution=c.resolution)[0]
+            return self.checker.edges_free(q[a], q[b], obstacle, resolution=c.resolution)[0]
 
         result = lazy_search(graph, cost, heuristic, 0, w - 1, edge_check=check, known=memo.get,
                              remember=memo.set, max_rounds=c.lazy_iterations, deadline=deadline)
@@ -555,6 +647,25 @@ class GraspPlanner:
             raise PlanningFailure(f"tube: {result.reason}")
         return _Search(q[result.path], result.expanded, int(usable.sum()), result.edges_checked, result.rounds,
                        np.zeros((0, 2, 3)))
+
+    def _cage_start(self, path: FloatArray, goal_palm: PalmPoses) -> int:
+        """Index of the last waypoint of ``path`` outside the cage (palm ≥ ``final_descent`` from the goal palm)."""
+        gaps = np.linalg.norm(self.costs.palm_poses(path).positions - goal_palm.positions, axis=1)
+        outside = np.flatnonzero(gaps >= self.config.final_descent - 1e-6)
+        return int(outside[-1]) if outside.size else 0
+
+    def _entry_time(self, positions: FloatArray, times: FloatArray, index: int, goal_palm: PalmPoses) -> float:
+        """Time [s] where the palm enters the cage for good: along the segment after waypoint
+        ``index`` (the last outside), densified at 0.01 rad and interpolated linearly in time."""
+        if index >= positions.shape[0] - 1:
+            return float(times[-1])
+        a, b = positions[index], positions[index + 1]
+        steps = max(1, int(np.ceil(np.max(np.abs(b - a)) / 0.01)))
+        fractions = np.linspace(0.0, 1.0, steps + 1)
+        palms = self.costs.palm_poses(a[None] + fractions[:, None] * (b - a)[None]).positions
+        inside = np.flatnonzero(np.linalg.norm(palms - goal_palm.positions, axis=1) < self.config.final_descent)
+        fraction = float(fractions[max(0, inside[0] - 1)]) if inside.size else 1.0
+        return float(times[index] + fraction * (times[index + 1] - times[index]))
 
     # ------------------------------------------------------------------ smoothing, statistics
 
@@ -577,7 +688,7 @@ class GraspPlanner:
         path = np.asarray(path, dtype=np.float64)
         return float(np.sum(self.edge_costs_between(path[:-1], path[1:], belief, mode)))
 
-    def _smooth(self, path: FloatArray, belief: PlanningBelief, p1: Pose, mode: str,
+    def _smooth(self, path: FloatArray, belief: PlanningBelief, obstacle: Obstacle, mode: str,
                 rng: np.random.Generator, deadline: float) -> FloatArray:
         """Random shortcuts, each accepted only if collision-free and not costlier under ``mode``.
 
@@ -605,7 +716,7 @@ class GraspPlanner:
             if not np.any(ok):
                 continue
             i, j, new_cost, saving = i[ok], j[ok], new_cost[ok], saving[ok]
-            free, _ = self.checker.edges_free(current[i], current[j], p1, resolution=self.config.resolution)
+            free, _ = self.checker.edges_free(current[i], current[j], obstacle, resolution=self.config.resolution)
             taken: list[tuple[int, int, float]] = []
             for k in np.argsort(-saving):
                 if free[k] and all(j[k] <= a or i[k] >= b for a, b, _ in taken):
@@ -616,15 +727,16 @@ class GraspPlanner:
         return current
 
     def _statistics(self, approach: FloatArray, q0: FloatArray, belief: PlanningBelief, mode: str,
-                    goal_palm: PalmPoses) -> tuple[dict[str, float], FloatArray]:
+                    goal_palm: PalmPoses, goal_term: float) -> tuple[dict[str, float], FloatArray, tuple[int, ...]]:
         points, _ = densify(approach[:-1], approach[1:], self.config.cost_resolution)
         jbar = self.costs.jbar(points, belief)
         palm = self.costs.palm_poses(points)
         d_cfg = self.costs.node_terms(points, None, goal_palm, MODE_PLAIN).d_cfg
         psi = self.costs.psi(points[:-1], points[1:], palm_subset(palm, slice(0, -1)), palm_subset(palm, slice(1, None)))
-        start_palm = self.costs.palm_poses(q0[None])
-        goal_term = self.config.beta * float(self.costs.goal_distance(start_palm, goal_palm, belief, mode)[0])
-        total = self.path_cost(approach, belief, mode)
+        total = self.path_cost(approach, belief, mode) + goal_term
+        fine, _ = densify(approach[:-1], approach[1:], self.config.resolution)
+        first = self.costs.first_contacts(fine, belief)
+        others = [f != first[0] for f in first[1:]]
         costs = {
             "total": total,
             "d_bound": float(self.config.alpha * np.sum(psi)),
@@ -635,8 +747,9 @@ class GraspPlanner:
             "path_length": float(np.sum(np.linalg.norm(np.diff(approach, axis=0), axis=1))),
             "palm_path_length_m": float(np.sum(np.linalg.norm(np.diff(palm.positions, axis=0), axis=1))),
             "waypoints": float(approach.shape[0]),
+            "first_contact_differs": float(np.mean(others)) if others else 0.0,
         }
-        return costs, palm.positions
+        return costs, palm.positions, first
 
 
 def joined(first: Trajectory, second: Trajectory) -> Trajectory:

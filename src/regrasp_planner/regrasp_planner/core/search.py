@@ -109,74 +109,111 @@ class BudgetExceeded(Exception):
     """The planning time budget ran out."""
 
 
-def astar(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: int, goal: int,
-          blocked: NDArray[np.bool_]) -> tuple[list[int] | None, int]:
+def consistent_scale(graph: Graph, cost: FloatArray, heuristic: FloatArray) -> float:
+    """Largest s in (0, 1] such that s·heuristic is consistent on ``graph``'s entries.
+
+    Consistency: s·(h(u) − h(v)) ≤ c(u, v) for every directed entry u → v. The J̄-discounted
+    edge costs may be far below β·d (a factor J̄ < 1 on d_bound), so the undiscounted
+    heuristic would overestimate in informative regions; this is the scale by the smallest
+    discount the graph actually holds (the exact bound, not the worst case exp(−η√L)).
+    Entries with infinite cost impose nothing (they are never taken).
+    """
+    sources = graph.sources()
+    drop = heuristic[sources] - heuristic[graph.indices]
+    mask = (drop > 0) & np.isfinite(cost)
+    if not np.any(mask):
+        return 1.0
+    return float(min(1.0, np.min(cost[mask] / drop[mask])))
+
+
+def astar(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: int, goal: int | IntArray,
+          blocked: NDArray[np.bool_], *, terminal: FloatArray | None = None) -> tuple[list[int] | None, int]:
     """A* over ``graph`` with directed entry costs ``cost`` (2E,), skipping ``blocked`` entries.
 
-    Returns the node path (or None) and the number of nodes expanded.
+    ``goal``: one node or several (G,); with several, a virtual goal joins every one of them
+    with cost ``terminal`` (G,) (default 0), so the search picks goal and route together.
+    A node whose cost-to-come improves after it was expanded is re-opened, so the path is the
+    cheapest on the graph whenever the heuristic is admissible (with a consistent heuristic,
+    ``consistent_scale``, no re-opening ever happens).
+
+    Returns the node path (start … the goal reached; or None) and the number of expansions.
     """
     n = graph.num_nodes
+    goals = np.atleast_1d(np.asarray(goal, dtype=np.int64))
+    extra = np.zeros(goals.size) if terminal is None else np.asarray(terminal, dtype=np.float64).reshape(-1)
+    if extra.shape != goals.shape:
+        raise InvalidInputError("one terminal cost per goal")
+    goal_cost = {int(g): float(t) for g, t in zip(goals.tolist(), extra.tolist())}
+    virtual = n
     indptr = graph.indptr.tolist()
     indices = graph.indices.tolist()
     usable = (~blocked) & np.isfinite(cost)
     cost_list = np.where(usable, cost, np.inf).tolist()
-    h = heuristic.tolist()
-    g = [float("inf")] * n
-    parent = [-1] * n
-    closed = [False] * n
+    h = heuristic.tolist() + [0.0]
+    g = [float("inf")] * (n + 1)
+    parent = [-1] * (n + 1)
+    closed = [False] * (n + 1)
     g[start] = 0.0
     heap = [(h[start], start)]
     expanded = 0
     inf = float("inf")
     while heap:
-        _, u = heapq.heappop(heap)
-        if closed[u]:
-            continue
+        f, u = heapq.heappop(heap)
+        if closed[u] or f > g[u] + h[u]:
+            continue  # a stale entry
         closed[u] = True
         expanded += 1
-        if u == goal:
-            path = [u]
+        if u == virtual:
+            path = [parent[virtual]]
             while parent[path[-1]] >= 0:
                 path.append(parent[path[-1]])
             return path[::-1], expanded
         gu = g[u]
+        if u in goal_cost:
+            candidate = gu + goal_cost[u]
+            if candidate < g[virtual]:
+                g[virtual] = candidate
+                parent[virtual] = u
+                heapq.heappush(heap, (candidate, virtual))
         for e in range(indptr[u], indptr[u + 1]):
             c = cost_list[e]
             if c == inf:
                 continue
             v = indices[e]
-            if closed[v]:
-                continue
             candidate = gu + c
             if candidate < g[v]:
                 g[v] = candidate
                 parent[v] = u
+                closed[v] = False  # re-open (never needed with a consistent heuristic)
                 heapq.heappush(heap, (candidate + h[v], v))
     return None, expanded
 
 
-def lazy_search(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: int, goal: int, *,
+def lazy_search(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: int, goal: int | IntArray, *,
                 edge_check: Callable[[IntArray, IntArray], NDArray[np.bool_]],
                 known: Callable[[int, int], bool | None], remember: Callable[[int, int, bool], None],
-                max_rounds: int, deadline: float, blocked: NDArray[np.bool_] | None = None) -> SearchResult:
+                max_rounds: int, deadline: float, blocked: NDArray[np.bool_] | None = None,
+                terminal: FloatArray | None = None) -> SearchResult:
     """Lazy PRM query: A*, check the path's unknown edges in one batch, repeat.
 
     Args:
         graph, cost, heuristic: the roadmap, its directed entry costs and h per node.
+        goal, terminal: one goal node, or several with their terminal costs (``astar``).
         edge_check: (a (M,), b (M,)) node ids -> (M,) free; called only for unknown edges.
         known: memo lookup of an edge (None = unknown); remember: store a result.
         max_rounds: largest number of A* rounds.
         deadline: ``time.monotonic()`` after which ``BudgetExceeded`` is raised.
         blocked: (2E,) entries known to collide before the search (default none).
     """
-    if not (0 <= start < graph.num_nodes and 0 <= goal < graph.num_nodes):
+    goals = np.atleast_1d(np.asarray(goal, dtype=np.int64))
+    if not (0 <= start < graph.num_nodes and goals.size and np.all((goals >= 0) & (goals < graph.num_nodes))):
         raise InvalidInputError("start or goal is not a node of the graph")
     blocked = np.zeros(graph.indices.size, dtype=bool) if blocked is None else np.array(blocked, dtype=bool)
     expanded = checked = 0
     for round_index in range(1, max_rounds + 1):
         if time.monotonic() > deadline:
             raise BudgetExceeded("time budget exceeded during the roadmap search")
-        path, count = astar(graph, cost, heuristic, start, goal, blocked)
+        path, count = astar(graph, cost, heuristic, start, goals, blocked, terminal=terminal)
         expanded += count
         if path is None:
             return SearchResult(None, expanded, round_index, checked, "no collision-free path in the roadmap")
