@@ -5,7 +5,12 @@ yaw), p1 off by ~4–7 cm and a few degrees (the initial-belief regime of the pa
 Table I) and k − 1 more hypotheses scattered around p1 with the same spread.  Both modes
 plan on each belief with the same planner (persistent roadmap built once, before timing)
 from the home configuration.  Every approach is re-checked independently with pybullet
-(table and object at p1) for ``collision_free_fraction``.
+(table and object at the target hypothesis) for ``collision_free_fraction``.
+
+``first_contact_differs_fraction``: over the beliefs both modes planned, the fraction where
+the IG approach's predicted first-contact link under the target hypothesis
+(``PlanResult.first_contacts[0]``) differs from the plain approach's. ``*_cpu_median_s``:
+the same medians in process CPU time (the machine is shared; wall times drift with load).
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ REQUIRED_KEYS: tuple[str, ...] = (
     "ig_median_s", "ig_p90_s", "plain_median_s", "plain_p90_s", "ig_plain_ratio", "ig_mean_jbar",
     "plain_mean_jbar", "collision_free_fraction", "ig_nodes_expanded", "plain_nodes_expanded",
     "ig_path_length", "plain_path_length", "success_fraction", "roadmap_build_s",
+    "first_contact_differs_fraction",
 )
 
 _CLEARANCE_TOLERANCE = -0.002  # [m] pybullet convex hulls vs the sphere cover's mesh points
@@ -67,27 +73,41 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
     jbar: dict[str, list[float]] = {MODE_IG: [], MODE_PLAIN: []}
     expanded: dict[str, list[float]] = {MODE_IG: [], MODE_PLAIN: []}
     length: dict[str, list[float]] = {MODE_IG: [], MODE_PLAIN: []}
+    cpu: dict[str, list[float]] = {MODE_IG: [], MODE_PLAIN: []}
+    entries: dict[str, list[float]] = {MODE_IG: [], MODE_PLAIN: []}
     free = successes = total = 0
+    first_differs: list[bool] = []
+    entry_differs: list[bool] = []
     notes: list[str] = []
     try:
         for _ in range(trials):
             _, belief = seeded_belief(rng)
+            first: dict[str, str] = {}
+            chosen: dict[str, float] = {}
             for mode in (MODE_PLAIN, MODE_IG):
                 total += 1
+                c0 = time.process_time()
                 result = planner.plan_grasp(model.home, belief, mode, time_budget=30.0)
+                cpu[mode].append(time.process_time() - c0)
                 times[mode].append(result.plan_time)
-                if not result.success or result.approach is None:
+                if not result.success or result.approach is None or result.target_pose is None:
                     notes.append(f"{mode} failed: {result.message}")
                     continue
                 successes += 1
                 jbar[mode].append(result.costs["mean_jbar"])
                 expanded[mode].append(result.costs["nodes_expanded"])
                 length[mode].append(result.costs["path_length"])
-                table, near = verifier.path_clearance(result.approach.positions, belief.p1)
+                entries[mode].append(result.costs["entries"])
+                first[mode] = result.first_contacts[0] if result.first_contacts else ""
+                chosen[mode] = result.costs["entry_index"]
+                table, near = verifier.path_clearance(result.approach.positions, result.target_pose)
                 if min(table, near) >= _CLEARANCE_TOLERANCE:
                     free += 1
                 else:
                     notes.append(f"{mode}: pybullet clearance table {table:.4f} m, object {near:.4f} m")
+            if len(first) == 2:
+                first_differs.append(first[MODE_IG] != first[MODE_PLAIN])
+                entry_differs.append(chosen[MODE_IG] != chosen[MODE_PLAIN])
     finally:
         verifier.close()
 
@@ -102,16 +122,24 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
         "ig_path_length": stat(length[MODE_IG], 50), "plain_path_length": stat(length[MODE_PLAIN], 50),
         "collision_free_fraction": free / max(successes, 1), "success_fraction": successes / max(total, 1),
         "roadmap_build_s": build,
+        "first_contact_differs_fraction": float(np.mean(first_differs)) if first_differs else float("nan"),
+        "entry_differs_fraction": float(np.mean(entry_differs)) if entry_differs else float("nan"),
+        "ig_cpu_median_s": stat(cpu[MODE_IG], 50), "plain_cpu_median_s": stat(cpu[MODE_PLAIN], 50),
+        "entries_reachable_median": stat(entries[MODE_PLAIN], 50),
     }
     figures["ig_plain_ratio"] = figures["ig_median_s"] / figures["plain_median_s"]
     pairs = [a / b for a, b in zip(times[MODE_IG], times[MODE_PLAIN]) if b > 0]
     if pairs:
         figures["ig_plain_paired_ratio"] = float(np.median(pairs))  # per belief, robust to load drift
+    cpu_pairs = [a / b for a, b in zip(cpu[MODE_IG], cpu[MODE_PLAIN]) if b > 0]
+    if cpu_pairs:
+        figures["ig_plain_cpu_paired_ratio"] = float(np.median(cpu_pairs))
     paired = [a - b for a, b in zip(jbar[MODE_IG], jbar[MODE_PLAIN])]
     if paired:
         figures["jbar_ig_lower_fraction"] = float(np.mean(np.array(paired) < -1e-9))
         figures["jbar_ig_higher_fraction"] = float(np.mean(np.array(paired) > 1e-9))
         figures["jbar_paired_mean_diff"] = float(np.mean(paired))
-    notes.append(f"{trials} beliefs x 2 modes, {config.arm_nodes} roadmap samples, k={config.k}; "
+    notes.append(f"{trials} beliefs x 2 modes, {config.arm_nodes} roadmap samples, k={config.k}, "
+                 f"entry_choice={config.entry_choice}, collision_check={config.collision_check}; "
                  "mean_jbar figures are medians over beliefs of the path mean of J-bar (lower = more informative)")
     return figures, notes

@@ -44,9 +44,17 @@ def test_plans_are_valid_collision_free_and_end_at_the_pregrasp(
         _validate(robot, result.grasp, result.approach.positions[-1])
         _validate(robot, joined(result.approach, result.grasp), robot.home)
         end = Pose.from_matrix(kin.link_poses(result.approach.positions[-1], [PALM_LINK])[0, 0])
-        goal = pregrasp_wrist_pose(belief.p1, mug.grasp)
+        entry = planner.entries()[int(result.costs["entry_index"])]
+        assert result.costs["entry_yaw"] == entry.yaw
+        goal = pregrasp_wrist_pose(belief.p1, entry.grasp)
         assert end.translation_distance(goal) < 2e-3
         assert end.rotation_distance(goal) < 2e-2
+        # The guarded entry starts where the palm enters the cage (final_descent from the pre-grasp).
+        assert 0.0 < result.entry_time < result.approach.duration
+        at = result.approach.positions[np.searchsorted(result.approach.times, result.entry_time)]
+        gap = np.linalg.norm(kin.link_poses(at, [PALM_LINK])[0, 0, :3, 3] - goal.position)
+        assert gap <= planner.config.final_descent + 1e-3, gap
+        assert len(result.first_contacts) == len(belief.hypotheses)
         assert np.allclose(result.approach.positions[-1, 7:], robot.hand_vector(mug.grasp.pregrasp_fingers))
         assert np.allclose(result.grasp.positions[-1, 7:], robot.hand_vector(mug.grasp.closed_fingers))
         assert np.allclose(result.grasp.positions[:, :7], result.grasp.positions[0, :7])
@@ -125,10 +133,17 @@ def test_an_unreachable_p1_falls_back_to_the_next_hypothesis(planner: GraspPlann
     assert result.costs["target_hypothesis"] == 1.0
     end = Pose.from_matrix(planner.kin.link_poses(result.approach.positions[-1], [PALM_LINK])[0, 0])
     assert end.translation_distance(pregrasp_wrist_pose(reachable, mug.grasp)) < 2e-3
-    # Nothing reachable: one reason per hypothesis.
+    # Nothing reachable: one reason per hypothesis and entry, each naming its hypothesis (and, for
+    # a collision, the worst link and its depth).
     nowhere = PlanningBelief((sunk, Pose(np.array([2.5, 0.0, 0.0]))), belief.covariance_diagonal)
     failed = planner.plan_grasp(robot.home, nowhere, MODE_PLAIN, time_budget=30.0)
-    assert not failed.success and "p1:" in failed.message and "p2:" in failed.message
+    assert not failed.success
+    for label in ("p1", "p2"):
+        for entry in planner.entries():
+            head = f"{label} entry {entry.index} (yaw {np.degrees(entry.yaw):.0f} deg): "
+            assert failed.message.count(head) == 1, (head, failed.message)
+    assert "IK of the pre-grasp for p2 failed" in failed.message
+    assert "collides at p2" not in failed.message and "mm deep" in failed.message, failed.message
 
 
 def test_roadmap_and_table_results_are_reused(kin: Kinematics, mug: ObjectModel, robot: RobotModel) -> None:

@@ -138,12 +138,14 @@ def test_stale_and_invalid_beliefs(harness: Harness) -> None:
     result = h.plan(strategy="regrasp", start=_start(h), time_budget=0.3, belief_min_stamp=cv.time_to_ros(99.0))
     assert not result.success and "waiting for hypotheses" in result.message
     bad = PoseArray(header=Header(stamp=cv.time_to_ros(6.0), frame_id=names.WORLD_FRAME))
-    bad.poses = [cv.pose_to_ros(Pose(np.array([0.6, 0.0, 0.0])))]
-    bad.poses[0].position.x = float("nan")
+    bad.poses = [cv.pose_to_ros(Pose(np.array([0.6, y, 0.0]))) for y in (0.0, 0.02, 0.04)]
+    bad.poses[2].position.x = float("nan")
     h.pub_hypotheses.publish(bad)
     h.wait_for(lambda: h.planner._rejected is not None, what="the NaN hypotheses to be rejected")
     result = h.plan(strategy="regrasp_ig", start=_start(h), time_budget=0.3)
-    assert not result.success and "invalid" in result.message
+    # One reason, naming the hypothesis it is about (p3 = poses[2]) and no other.
+    assert not result.success and "invalid" in result.message and "p3 (poses[2])" in result.message, result.message
+    assert "p1 (" not in result.message and "p2 (" not in result.message
     # The node keeps serving: a good belief plans again.
     _, belief = seeded_belief(np.random.default_rng(9))
     h.publish_belief(list(belief.hypotheses), np.diag(belief.covariance_diagonal), stamp=7.0)
