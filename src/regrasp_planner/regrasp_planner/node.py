@@ -155,8 +155,11 @@ class PlannerNode(Node):  # type: ignore[misc]
             smoothing_iterations=p("smoothing_iterations", d.smoothing_iterations, "Shortcut attempts",
                                    (0, 100000)),
             final_descent=p("final_descent", d.final_descent,
-                            "Final guarded entry into the cage [m]: palm within this of the pre-grasp (target-only "
-                            "collisions there; entry_time starts there)", (0.0, 1.0)),
+                            "Final guarded entry [m]: entry_time is where the palm comes within this of the "
+                            "pre-grasp", (0.0, 1.0)),
+            cage_radius=p("cage_radius", d.cage_radius,
+                          "Cage of the chance constraint [m]: palm within this of the pre-grasp, target-only "
+                          "collisions there", (0.0, 1.0)),
             collision_check=p("collision_check", d.collision_check,
                               "Object collisions: 'belief' (chance constraint over the hypotheses before the cage) "
                               "or 'p1' (the target hypothesis only)"),

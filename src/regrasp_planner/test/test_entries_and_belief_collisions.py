@@ -90,7 +90,7 @@ def test_plans_respect_the_chance_constraint_and_p1_only_checking_is_an_option(
     samples, _ = densify(result.approach.positions[:-1], result.approach.positions[1:], 0.01)
     centres, palm = planner.checker.centers_and_palm(samples)
     goal = pregrasp_wrist_pose(p1, planner.entries()[int(result.costs["entry_index"])].grasp).position
-    outside = np.linalg.norm(palm - goal, axis=1) > planner.config.final_descent
+    outside = np.linalg.norm(palm - goal, axis=1) > planner.config.cage_radius
     hit = np.stack([np.any(planner.checker.penetration(centres, pose) <= 0.0, axis=1) for pose in belief.hypotheses],
                    axis=1)
     assert not np.any(hit[:, 0])

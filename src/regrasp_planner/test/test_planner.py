@@ -143,11 +143,13 @@ def test_an_unreachable_p1_falls_back_to_the_next_hypothesis(planner: GraspPlann
             head = f"{label} entry {entry.index} (yaw {np.degrees(entry.yaw):.0f} deg): "
             assert failed.message.count(head) == 1, (head, failed.message)
     assert "IK of the pre-grasp for p2 failed" in failed.message
-    assert "collides at p2" not in failed.message and "mm deep" in failed.message, failed.message
+    assert "collides at p1 (worst: the table)" in failed.message, failed.message  # sunk: the hand meets the table
 
 
 def test_roadmap_and_table_results_are_reused(kin: Kinematics, mug: ObjectModel, robot: RobotModel) -> None:
-    config = PlannerConfig(goal_region_nodes=3)  # few per-plan samples: the path must use the roadmap
+    # Few per-plan samples (and the old p1-only, zero-margin check that keeps the sparse graph connected):
+    # the path must use the persistent roadmap.
+    config = PlannerConfig(goal_region_nodes=3, object_margin=0.0, collision_check="p1")
     reused = GraspPlanner(kin, mug, config=config)
     samples = reused.roadmap_arm
     first, second = _beliefs(2, seed=21)

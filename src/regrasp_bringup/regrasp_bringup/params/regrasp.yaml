@@ -132,6 +132,7 @@ planner:
     entry_yaw_step: 1.5708
     collision_check: belief
     collision_mass: 0.25
+    cage_radius: 0.06
     jbar_variant: paper
     contact_h: 0.5
 orchestrator:

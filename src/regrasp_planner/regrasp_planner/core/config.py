@@ -54,10 +54,11 @@ class PlannerConfig:
     goal_region_sigma: float = 0.25
     """Standard deviation of the pre-grasp and corridor samples per arm joint [rad]."""
     final_descent: float = 0.03
-    """Length of the final guarded entry into the cage [m]: palm positions within this of the
-    pre-grasp palm are the cage, where only the target hypothesis is a collision and where the
-    approach's ``entry_time`` starts. The straight descent into it is a chain of roadmap
-    edges scored like any other (no longer a fixed, unscored tail)."""
+    """Length of the final guarded entry into the pre-grasp [m]: the approach's ``entry_time`` is
+    where the palm comes within this of the pre-grasp palm (a contact from there on has the hand
+    where the grasp can close), and smoothing keeps that last part as found. The straight
+    descent into the pre-grasp is a chain of roadmap edges scored like any other (no longer a
+    fixed, unscored tail)."""
     informative_sigma: float = 0.04
     """Standard deviation of the samples along the descent per arm joint [rad]."""
     k_nearest: int = 20
@@ -83,6 +84,10 @@ class PlannerConfig:
     of at most ``collision_mass`` of the belief's mass; ``p1``: clear of the target only."""
     collision_mass: float = 0.25
     """Chance constraint: largest belief mass [0, 1] an approach may penetrate before the cage."""
+    cage_radius: float = 0.06
+    """The cage for the chance constraint [m]: palm positions within this of the pre-grasp palm,
+    where the fingers already reach around the object's top (they hang ~5 cm below the palm) and
+    the guarded entry is meant to meet the object wherever it really is; only the target counts there."""
     entry_choice: bool = True
     """Offer every equivalent pre-grasp of the grasp spec (``grasping.grasp_entries``) as a goal;
     False: the spec's own pre-grasp only (the ablation)."""
@@ -130,8 +135,8 @@ class PlannerConfig:
             raise InvalidInputError(f"planner config: jbar_variant in {JBAR_VARIANTS}, collision_check in "
                                     f"{COLLISION_CHECKS}; got {self.jbar_variant!r}, {self.collision_check!r}")
         if not (0.0 <= self.collision_mass <= 1.0 and 0.0 < self.contact_h <= 1.0 and self.entry_yaw_step > 0
-                and self.final_descent >= 0):
+                and self.final_descent >= 0 and self.cage_radius >= 0):
             raise InvalidInputError("planner config: need collision_mass in [0, 1], contact_h in (0, 1], "
-                                    "entry_yaw_step > 0, final_descent >= 0")
+                                    "entry_yaw_step > 0, final_descent >= 0, cage_radius >= 0")
         if not (0.0 < self.speed_scale <= 1.0 and 0.0 < self.lift_height <= 1.0):
             raise InvalidInputError("planner config: need 0 < speed_scale <= 1 and 0 < lift_height <= 1 m")

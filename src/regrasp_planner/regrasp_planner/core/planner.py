@@ -23,7 +23,8 @@
    grasp = fingers from the pre-grasp to the spec's ``closed_fingers`` with the arm still.
 
 Collisions (``collision.BeliefConstraint``): the table, the target hypothesis everywhere,
-and before the cage at most ``collision_mass`` of the belief's mass (``collision_check``
+and before the cage (palm farther than ``cage_radius`` from the pre-grasp) at most
+``collision_mass`` of the belief's mass (``collision_check``
 "belief"; "p1": the target only), all with ``object_margin``.
 
 ``GraspPlanner.plan_retreat``: lift the palm straight up (IK along the line, hand held),
@@ -56,9 +57,10 @@ from regrasp_planner.core.costs import CostModel, PalmPoses, palm_subset
 from regrasp_planner.core.search import BudgetExceeded, EdgeMemo, consistent_scale, knn_graph, lazy_search
 
 _LOG = logging.getLogger(__name__)
-_DESCENT_STEPS = 10
+_DESCENT_STEPS = 5
+"""IK points along each entry's straight descent (2 cm apart for the 10 cm approach offset)."""
 _LIFT_STEPS = 10
-_GOAL_IK_ATTEMPTS = 4
+_GOAL_IK_ATTEMPTS = 3  # seeds of the first entry: start, home, one random (a failed seed costs ~35 DLS steps)
 _TUBE_SPACING = 0.15  # [rad] spacing of the arm-path waypoints the tube is built around
 _MARKER_EDGES = 300
 _START_LIMIT_SLACK = 0.25  # [rad] a measured arm start this far beyond a limit is clipped to it
@@ -396,7 +398,7 @@ class GraspPlanner:
             order = [index] + [i for i in range(len(belief.hypotheses)) if i != index]
             rule = self._constraint(reordered, tuple(f"p{i + 1}" for i in order))
             centers = np.array([pregrasp_wrist_pose(target, e.entry.grasp).position for e in reached])
-            return reordered, index, reached, rule.with_entry(centers, self.config.final_descent)
+            return reordered, index, reached, rule.with_entry(centers, self.config.cage_radius)
         if len(reasons) == 1:
             raise PlanningFailure(reasons[0])
         raise PlanningFailure(f"no hypothesis has a reachable pre-grasp ({'; '.join(reasons)})")
@@ -411,17 +413,20 @@ class GraspPlanner:
         """
         hand = self.model.hand_vector(grasp.pregrasp_fingers)
         wrist = pregrasp_wrist_pose(target, grasp)
-        seeds = [q0[:NUM_ARM_JOINTS], self.model.home[:NUM_ARM_JOINTS]]
+        seeds = [q0[:NUM_ARM_JOINTS]]
         if known:
             for sign in (1.0, -1.0):
                 turned = known[0][:NUM_ARM_JOINTS].copy()
                 turned[-1] = np.angle(np.exp(1j * (turned[-1] + sign * turn)))
                 seeds.append(np.clip(turned, self._lower[:NUM_ARM_JOINTS], self._upper[:NUM_ARM_JOINTS]))
         else:
+            seeds.append(self.model.home[:NUM_ARM_JOINTS])
             seeds += list(rng.uniform(self._lower[:NUM_ARM_JOINTS], self._upper[:NUM_ARM_JOINTS],
                                       size=(_GOAL_IK_ATTEMPTS - 2, NUM_ARM_JOINTS)))
         solutions = []
-        for seed in seeds:
+        distinct = [seed for i, seed in enumerate(seeds) if all(np.max(np.abs(seed - other)) > 1e-9
+                                                                for other in seeds[:i])]
+        for seed in distinct:
             result = self.kin.solve_ik(wrist, rng=rng, hand_q=hand, seeds=np.asarray(seed)[None], max_restarts=0)
             if result.success:
                 solutions.append(result.q)
