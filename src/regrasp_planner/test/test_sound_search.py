@@ -6,7 +6,7 @@ import heapq
 
 import numpy as np
 
-from regrasp_planner.core.search import Graph, astar, consistent_scale, knn_graph
+from regrasp_planner.core.search import Graph, astar, cost_to_go, knn_graph
 
 
 def _graph(n: int, edges: dict[tuple[int, int], float]) -> tuple[Graph, np.ndarray]:
@@ -56,35 +56,41 @@ def _detour_world() -> tuple[Graph, np.ndarray, np.ndarray, np.ndarray]:
     return graph, cost, plain, heuristic
 
 
-def test_the_scaled_heuristic_is_consistent_with_discounted_costs() -> None:
-    graph, cost, _, heuristic = _detour_world()
+def test_the_heuristic_is_consistent_with_discounted_costs() -> None:
+    graph, cost, plain, heuristic = _detour_world()
     sources, targets = graph.sources(), graph.indices
     # β·d overestimates where J̄ discounts the edges: it is not consistent ...
     assert np.any(heuristic[sources] - heuristic[targets] > cost + 1e-12)
-    scale = consistent_scale(graph, cost, heuristic)
-    assert 0.0 < scale < 1.0
-    scaled = scale * heuristic
-    # ... scaled by the smallest discount the graph holds, it is (h(u) ≤ c(u, v) + h(v) everywhere).
-    assert np.all(scaled[sources] - scaled[targets] <= cost + 1e-12)
-    assert scaled[5] == 0.0
-    # Without any discount the scale is 1 (the plain heuristic is already consistent).
-    plain = _detour_world()[2]
-    assert consistent_scale(graph, plain, heuristic) == 1.0
+    # ... the exact cost-to-go on the optimistic graph is (h(u) ≤ c(u, v) + h(v) on every entry),
+    # on any subgraph too (blocking edges only raises the true cost-to-go).
+    for costs in (cost, plain):
+        h = cost_to_go(graph, costs, 5)
+        assert np.all(h[sources] - h[targets] <= costs + 1e-12)
+        assert h[5] < 1e-300  # (zero costs are stored as the smallest positive float)
+        assert all(abs(h[u] - _dijkstra(graph, costs, u, {5: 0.0})) < 1e-12 for u in range(graph.num_nodes))
+    # With several goals and terminal costs it is the cost to the best goal, terminal included.
+    h = cost_to_go(graph, cost, np.array([1, 5]), terminal=np.array([0.2, 0.0]))
+    assert abs(h[0] - _dijkstra(graph, cost, 0, {1: 0.2, 5: 0.0})) < 1e-12 and h[1] == 0.2
 
 
 def test_the_informative_detour_is_found_when_it_is_cheaper() -> None:
     graph, cost, plain, heuristic = _detour_world()
     blocked = np.zeros(cost.size, bool)
     optimum = _dijkstra(graph, cost, 0, {5: 0.0})
-    # With the undiscounted heuristic A* stops at the direct route (the old, greedy behaviour) ...
+    # With the undiscounted heuristic β·d A* stops at the direct route (the old, greedy behaviour) ...
     greedy, _ = astar(graph, cost, heuristic, 0, 5, blocked)
     assert greedy == [0, 1, 5] and _path_cost(graph, cost, greedy) > optimum + 1e-9
-    # ... with the consistent one it returns the cheapest path on the graph: the detour.
-    path, _ = astar(graph, cost, consistent_scale(graph, cost, heuristic) * heuristic, 0, 5, blocked)
+    # ... with the consistent one it returns the cheapest path on the graph: the detour,
+    path, _ = astar(graph, cost, cost_to_go(graph, cost, 5), 0, 5, blocked)
     assert path == [0, 2, 3, 4, 5]
     assert abs(_path_cost(graph, cost, path) - optimum) < 1e-12
+    # also when an edge of it is blocked after the heuristic was computed (the lazy rounds):
+    lo, hi = graph.indptr[3], graph.indptr[4]
+    blocked[lo + int(np.flatnonzero(graph.indices[lo:hi] == 4)[0])] = True
+    around, _ = astar(graph, cost, cost_to_go(graph, cost, 5), 0, 5, blocked)
+    assert around == [0, 1, 5]
     # Under the plain cost the direct route is the cheapest and is kept.
-    direct, _ = astar(graph, plain, consistent_scale(graph, plain, heuristic) * heuristic, 0, 5, blocked)
+    direct, _ = astar(graph, plain, cost_to_go(graph, plain, 5), 0, 5, np.zeros(cost.size, bool))
     assert direct == [0, 1, 5]
 
 

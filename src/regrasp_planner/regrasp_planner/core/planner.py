@@ -13,8 +13,9 @@
    descent joins the roadmap as a chain of nodes down to its pre-grasp, whose edges are
    scored like any other (J̄ included); all reachable entries are goals of one lazy A*
    (a virtual goal behind them, terminal cost β·d or β·d_A from the start palm to the
-   entry's palm), with a heuristic scaled to be consistent with the discounted costs,
-   so the search picks goal and route together and returns the cheapest on the graph;
+   entry's palm), whose heuristic is the exact cost-to-go on the graph with every edge
+   assumed free (consistent with the discounted costs), so the search picks goal and route
+   together and returns the cheapest path on the graph;
 3. tube (21-D): samples around the arm path in every joint, lazy A* again to the chosen entry;
 4. shortcut smoothing of the path before the cage (palm farther than ``final_descent`` from
    the pre-grasp) that accepts a shortcut only if it is collision-free and does not raise
@@ -54,7 +55,7 @@ from regrasp_planner.core.belief import PlanningBelief
 from regrasp_planner.core.collision import BeliefConstraint, CollisionChecker, Obstacle, densify
 from regrasp_planner.core.config import MODE_IG, MODE_PLAIN, PlannerConfig
 from regrasp_planner.core.costs import CostModel, PalmPoses, palm_subset
-from regrasp_planner.core.search import BudgetExceeded, EdgeMemo, consistent_scale, knn_graph, lazy_search
+from regrasp_planner.core.search import BudgetExceeded, EdgeMemo, cost_to_go, knn_graph, lazy_search
 
 _LOG = logging.getLogger(__name__)
 _DESCENT_STEPS = 5
@@ -183,7 +184,8 @@ class GraspPlanner:
         lazy_rounds, path_length (joint space [rad]), palm_path_length_m, waypoints, hypotheses,
         target_hypothesis (0 = p1; the index in the given belief of the hypothesis grasped when
         p1 had no reachable entry), entry_index, entry_yaw [rad], entries (reachable ones),
-        heuristic_scale (the consistency scale of the arm search), entry_time [s],
+        heuristic_overestimate (largest β·D / exact cost-to-go over the arm roadmap: > 1 means the
+        paper's estimate would have overestimated, which the search does not use), entry_time [s],
         first_contact_differs (fraction of the other hypotheses whose predicted first contact
         along the approach is another link than the target's).
         """
@@ -241,7 +243,7 @@ class GraspPlanner:
                          tube_nodes=float(tube.nodes), edges_checked=float(arm.edges_checked + tube.edges_checked),
                          lazy_rounds=float(arm.rounds + tube.rounds), hypotheses=float(len(belief.hypotheses)),
                          target_hypothesis=float(target_index), entry_index=float(entry.entry.index),
-                         entry_yaw=float(entry.entry.yaw), entries=float(len(entries)), heuristic_scale=scale,
+                         entry_yaw=float(entry.entry.yaw), entries=float(len(entries)), heuristic_overestimate=scale,
                          entry_time=entry_time)
             elapsed = time.monotonic() - t0
             if elapsed > budget:
@@ -532,7 +534,12 @@ class GraspPlanner:
         (G,): cost of finishing at each chain's end. With ``region`` the per-plan samples are
         added (see ``PlannerConfig.goal_region_nodes``, split among the chains).
 
-        Returns the search, the index of the chain reached and the heuristic's consistency scale.
+        The heuristic is the exact cost-to-go on the graph with every edge assumed free
+        (``search.cost_to_go``): consistent with the J̄-discounted costs, so the lazy A* returns
+        the cheapest path on the graph.
+
+        Returns the search, the index of the chain reached and the largest ratio of the
+        paper's estimate β·D to that exact cost-to-go (> 1 where β·D would overestimate).
         """
         c = self.config
         persistent = self.roadmap_arm.shape[0]
@@ -574,9 +581,11 @@ class GraspPlanner:
         links = np.concatenate([np.stack([ids[:-1], ids[1:]], axis=1) for ids in chain_ids]).reshape(-1, 2)
         graph = knn_graph(arm, c.k_nearest, usable=usable, extra_pairs=links)
         sources, targets = graph.sources(), graph.indices
-        cost, heuristic, palm_poses = self._edge_costs(q, sources, targets, belief, mode, goal_palms)
-        scale = consistent_scale(graph, cost, heuristic)
-        heuristic = scale * heuristic
+        cost, estimate, palm_poses = self._edge_costs(q, sources, targets, belief, mode, goal_palms)
+        heuristic = cost_to_go(graph, cost, goal_ids, terminal=terminal)
+        # How far the paper's cost-to-go estimate β·D is from the exact one (> 1: it overestimates).
+        reach = np.isfinite(heuristic) & (heuristic > 0)
+        scale = float(np.max(estimate[reach] / heuristic[reach])) if np.any(reach) else 0.0
         plan_memo = EdgeMemo()
         if links.shape[0]:
             free, _ = self.checker.edges_free(q[links[:, 0]], q[links[:, 1]], obstacle, resolution=c.resolution)
@@ -635,8 +644,8 @@ class GraspPlanner:
         chain = np.stack([np.arange(w - 1), np.arange(1, w)], axis=1)
         graph = knn_graph(q, c.k_nearest, usable=usable, extra_pairs=chain)
         sources, targets = graph.sources(), graph.indices
-        cost, heuristic, _ = self._edge_costs(q, sources, targets, belief, mode, goal_palm)
-        heuristic = consistent_scale(graph, cost, heuristic) * heuristic
+        cost, _, _ = self._edge_costs(q, sources, targets, belief, mode, goal_palm)
+        heuristic = cost_to_go(graph, cost, w - 1)
         # Consecutive waypoints are pieces of verified arm-roadmap edges (collision-free, and
         # inside the d_bound balls since their whole edge was), so the arm path survives here.
         memo = EdgeMemo()

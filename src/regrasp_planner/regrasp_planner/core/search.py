@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from regrasp_common.core.errors import InvalidInputError
@@ -109,21 +111,29 @@ class BudgetExceeded(Exception):
     """The planning time budget ran out."""
 
 
-def consistent_scale(graph: Graph, cost: FloatArray, heuristic: FloatArray) -> float:
-    """Largest s in (0, 1] such that s·heuristic is consistent on ``graph``'s entries.
+def cost_to_go(graph: Graph, cost: FloatArray, goal: int | IntArray, *,
+               terminal: FloatArray | None = None) -> FloatArray:
+    """Exact cheapest cost (N,) from every node to a goal (plus its terminal cost) on ``graph``
+    with every entry assumed free: a backward Dijkstra (scipy) from the virtual goal.
 
-    Consistency: s·(h(u) − h(v)) ≤ c(u, v) for every directed entry u → v. The J̄-discounted
-    edge costs may be far below β·d (a factor J̄ < 1 on d_bound), so the undiscounted
-    heuristic would overestimate in informative regions; this is the scale by the smallest
-    discount the graph actually holds (the exact bound, not the worst case exp(−η√L)).
-    Entries with infinite cost impose nothing (they are never taken).
+    The lazy search's heuristic: edges found blocked later only raise the true cost-to-go,
+    so it stays admissible, and it is consistent on every subgraph (h(u) ≤ c(u, v) + h(v)
+    for each entry by construction), whatever the J̄ discounts — unlike β·d, which
+    overestimates where J̄ < 1. Unreachable nodes get +inf.
     """
-    sources = graph.sources()
-    drop = heuristic[sources] - heuristic[graph.indices]
-    mask = (drop > 0) & np.isfinite(cost)
-    if not np.any(mask):
-        return 1.0
-    return float(min(1.0, np.min(cost[mask] / drop[mask])))
+    n = graph.num_nodes
+    goals = np.atleast_1d(np.asarray(goal, dtype=np.int64))
+    extra = np.zeros(goals.size) if terminal is None else np.asarray(terminal, dtype=np.float64).reshape(-1)
+    finite = np.isfinite(cost)
+    sources, targets = graph.sources()[finite], graph.indices[finite]
+    # Reversed entries (target -> source) plus the virtual goal n -> each goal; csgraph drops
+    # explicit zeros, so zero costs are stored as the smallest positive float.
+    weights = np.maximum(np.concatenate([cost[finite], extra]), np.finfo(float).tiny)
+    rows = np.concatenate([targets, np.full(goals.size, n)])
+    cols = np.concatenate([sources, goals])
+    matrix = csr_matrix((weights, (rows, cols)), shape=(n + 1, n + 1))
+    distance = dijkstra(matrix, directed=True, indices=n)
+    return np.asarray(distance[:n], dtype=np.float64)
 
 
 def astar(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: int, goal: int | IntArray,
@@ -134,7 +144,8 @@ def astar(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: int, goa
     with cost ``terminal`` (G,) (default 0), so the search picks goal and route together.
     A node whose cost-to-come improves after it was expanded is re-opened, so the path is the
     cheapest on the graph whenever the heuristic is admissible (with a consistent heuristic,
-    ``consistent_scale``, no re-opening ever happens).
+    ``cost_to_go``, no re-opening ever happens). Nodes with an infinite heuristic cannot
+    reach a goal and are skipped.
 
     Returns the node path (start … the goal reached; or None) and the number of expansions.
     """
@@ -181,7 +192,7 @@ def astar(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: int, goa
                 continue
             v = indices[e]
             candidate = gu + c
-            if candidate < g[v]:
+            if candidate < g[v] and h[v] != inf:
                 g[v] = candidate
                 parent[v] = u
                 closed[v] = False  # re-open (never needed with a consistent heuristic)
