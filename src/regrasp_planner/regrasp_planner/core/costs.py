@@ -114,25 +114,14 @@ class CostModel:
     _box: FloatArray = field(init=False, repr=False)
     _center: FloatArray = field(init=False, repr=False)
     _radius: float = field(init=False, repr=False)
-    _reach: float = field(init=False, repr=False)
+    _link_extent: FloatArray = field(init=False, repr=False)
+    """(L,) farthest probe surface from each observed link's frame origin [m]."""
 
     def __post_init__(self) -> None:
-        hand = self.kin.model.hand
-        # Farthest a pad can be from the palm frame origin: finger base + the whole finger.
-        base = float(np.linalg.norm([hand.finger_row_x, 1.5 * hand.finger_spacing, hand.palm_size[2]]))
-        reach = base + max(sum(hand.finger_lengths), sum(hand.thumb_lengths)) + 2 * hand.phalanx_radius
         probes = build_link_probes(self.kin.model, self.observation)
-        rigid = [i for i, link in enumerate(probes.links) if link not in self.kin.model.hand_links]
-        if rigid:
-            # The palm and links 7/6 keep their distance to the palm origin (on joint 7's axis).
-            home = self.kin.model.home
-            palm = self.kin.link_poses(home, [PALM_LINK])[0, 0, :3, 3]
-            frames = self.kin.link_poses(home, [probes.links[i] for i in rigid])[0]
-            for row, i in enumerate(rigid):
-                mine = probes.owner == i
-                points = probes.centers[mine] @ frames[row, :3, :3].T + frames[row, :3, 3]
-                reach = max(reach, float(np.max(np.linalg.norm(points - palm, axis=1) + probes.radii[mine])))
-        object.__setattr__(self, "_reach", reach)
+        extent = np.zeros(len(probes.links))
+        np.maximum.at(extent, probes.owner, np.linalg.norm(probes.centers, axis=1) + probes.radii)
+        object.__setattr__(self, "_link_extent", extent)
         vertices = np.asarray(self.obj.mesh.vertices, dtype=np.float64)
         center = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
         object.__setattr__(self, "probes", probes)
@@ -162,20 +151,27 @@ class CostModel:
         return out
 
     def contacts(self, q: FloatArray, belief: PlanningBelief) -> FloatArray:
-        """h (N, k, L) like ``expected_contacts``, zero without a lookup for configurations whose
-        palm is farther than the fingers reach (+ d_max) from every hypothesis."""
+        """h (N, k, L) like ``expected_contacts``, zero without a lookup for configurations none of
+        whose observed links (origin ± its probes' extent) comes within d_max of any
+        hypothesis' bounding sphere (h = 0 there exactly)."""
         q = np.asarray(q, dtype=np.float64).reshape(-1, self.kin.model.num_joints)
         n = q.shape[0]
         out = np.zeros((n, len(belief.hypotheses), len(self.probes.links)))
         if n == 0:
             return out
-        palm = self.kin.link_poses(q, [PALM_LINK])[:, 0, :3, 3]
         matrices = belief.matrices()
         centres = np.einsum("kij,j->ki", matrices[:, :3, :3], self._center) + matrices[:, :3, 3]
-        limit = self._reach + self._radius + self.observation.d_max
-        near = np.any(np.sum((palm[:, None, :] - centres[None]) ** 2, axis=2) < limit ** 2, axis=1)
-        if np.any(near):
-            out[near] = self.expected_contacts(q[near], belief)
+        limit = self._link_extent + self._radius + self.observation.d_max  # (L,)
+        poses = matrices
+        for start in range(0, n, H_CHUNK):
+            frames = self.kin.link_poses(q[start:start + H_CHUNK], self.probes.links)  # (C, L, 4, 4)
+            origins = frames[:, :, :3, 3]
+            gaps = np.linalg.norm(origins[:, :, None, :] - centres[None, None], axis=3)  # (C, L, K)
+            near = np.flatnonzero(np.any(gaps < limit[None, :, None], axis=(1, 2)))
+            if near.size:
+                out[start + near] = evaluate_links(self.observation, self.probes, self.obj.field, self._box,
+                                                   frames[near], poses,
+                                                   reach=self.observation.informative_distance).expected
         return out
 
     def jbar_of(self, h: FloatArray) -> FloatArray:
