@@ -96,6 +96,14 @@ def test_belief_validation_and_covariance() -> None:
         PlanningBelief((Pose(),), np.array([np.nan] * 6))
     poses = [Pose(np.array([x, 0.0, 0.0]), Rotation.from_euler("z", yaw).as_quat())
              for x, yaw in ((0.0, 0.0), (0.02, 0.1), (-0.02, -0.1))]
+    weighted = PlanningBelief(tuple(poses), np.zeros(6), weights=np.array([0.5, 0.3, 0.0]))
+    assert np.allclose(weighted.mass(), [0.625, 0.375, 0.0])
+    assert np.allclose(PlanningBelief(tuple(poses), np.zeros(6)).mass(), 1 / 3)
+    moved = weighted.reordered(1)
+    assert moved.p1 == poses[1] and moved.hypotheses[1:] == (poses[0], poses[2])
+    assert np.array_equal(moved.weights, [0.3, 0.5, 0.0]) and weighted.limited(2).weights.shape == (2,)
+    with pytest.raises(InvalidInputError):
+        PlanningBelief(tuple(poses), np.zeros(6), weights=np.array([0.5, np.nan, 0.1]))
     cov = covariance_from_hypotheses(poses)
     assert cov[0] == pytest.approx(np.var([0.0, 0.02, -0.02]))
     assert cov[1] == 0.0 and cov[5] == pytest.approx(np.mean([0.0, 0.01, 0.01]))
