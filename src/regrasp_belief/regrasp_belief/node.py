@@ -19,7 +19,8 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rcl_interfaces.msg import SetParametersResult
-from std_msgs.msg import Float64MultiArray, Header
+from rclpy.clock import Clock, ClockType
+from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
@@ -37,8 +38,12 @@ from regrasp_common.core.se3 import Pose
 from regrasp_common.ros_main import run_node
 from regrasp_common.ros_params import declare, declare_observation_model
 from regrasp_common.ros_status import StatusReporter
-from regrasp_interfaces.msg import PoseWeights
+from regrasp_interfaces.msg import PoseScores, PoseWeights
 from regrasp_interfaces.srv import InitBelief, UpdateBelief
+
+
+_SCORES_WAIT = 0.5
+"""[s] steady: pose samples on the topic wait this long for their PoseScores, then initialise unscored."""
 
 
 class BeliefNode(Node):  # type: ignore[misc]
@@ -57,7 +62,8 @@ class BeliefNode(Node):  # type: ignore[misc]
         self.status.update(observation_digest=self.observation_digest)
         self._lock = threading.Lock()
         self._stamp_ns = -1
-        self._scores: list[float] = []
+        self._scores: PoseScores | None = None
+        """The latest /perception/pose_sample_scores (paired with samples of the same stamp)."""
         self._last_outcome = "none"
         self._modes: list[Mode] = []
 
@@ -65,12 +71,16 @@ class BeliefNode(Node):  # type: ignore[misc]
         self._pub_hypotheses = self.create_publisher(PoseArray, names.BELIEF_HYPOTHESES, qos.LATCHED)
         self._pub_weights = self.create_publisher(PoseWeights, names.BELIEF_HYPOTHESIS_WEIGHTS, qos.LATCHED)
         self._pub_estimate = self.create_publisher(PoseWithCovarianceStamped, names.BELIEF_ESTIMATE, qos.LATCHED)
-        self._pub_markers = self.create_publisher(MarkerArray, names.MARKERS, qos.LATCHED)
+        self._pub_markers = self.create_publisher(MarkerArray, names.BELIEF_MARKERS, qos.LATCHED)
         group = MutuallyExclusiveCallbackGroup()  # one belief: every change in one queue
         self.create_subscription(PoseArray, names.POSE_SAMPLES, self._on_samples, qos.LATCHED,
                                  callback_group=group)
-        self.create_subscription(Float64MultiArray, names.POSE_SAMPLE_SCORES, self._on_scores, qos.LATCHED,
+        self.create_subscription(PoseScores, names.POSE_SAMPLE_SCORES, self._on_scores, qos.LATCHED,
                                  callback_group=group)
+        # Samples whose scores (same stamp) have not arrived yet wait this long [s, steady clock].
+        self._pending: PoseArray | None = None
+        self._pending_timer = self.create_timer(_SCORES_WAIT, self._on_scores_timeout, callback_group=group,
+                                                clock=Clock(clock_type=ClockType.STEADY_TIME), autostart=False)
         self.create_service(InitBelief, names.BELIEF_INIT, self._initialize, callback_group=group)
         self.create_service(UpdateBelief, names.BELIEF_UPDATE, self._update, callback_group=group)
         self.create_service(Trigger, names.BELIEF_RESET, self._reset, callback_group=group)
@@ -242,18 +252,45 @@ class BeliefNode(Node):  # type: ignore[misc]
             self._report(self._last_outcome)
         return particles.size, stamp
 
-    def _on_scores(self, msg: Float64MultiArray) -> None:
-        self._scores = [float(v) for v in msg.data]
+    def _on_scores(self, msg: PoseScores) -> None:
+        self._scores = msg
+        pending = self._pending
+        if pending is not None and msg.header.stamp == pending.header.stamp:
+            self._init_from_topic(pending, msg)
+
+    def _on_scores_timeout(self) -> None:
+        pending = self._pending
+        if pending is not None:
+            self.get_logger().warning(f"no {names.POSE_SAMPLE_SCORES} stamped like the pose samples "
+                                      f"within {_SCORES_WAIT} s: initialising with equal scores")
+            self._init_from_topic(pending, None)
 
     def _on_samples(self, msg: PoseArray) -> None:
-        scores = self._scores if len(self._scores) == len(msg.poses) else []
+        """Pair with the PoseScores of the same stamp (either may arrive first)."""
+        scores = self._scores
+        if scores is not None and scores.header.stamp == msg.header.stamp:
+            self._init_from_topic(msg, scores)
+            return
+        self._pending = msg
+        self._pending_timer.reset()
+
+    def _init_from_topic(self, msg: PoseArray, scores_msg: PoseScores | None) -> None:
+        self._pending = None
+        self._pending_timer.cancel()
+        scores: list[float] = []
+        rms: list[float] = []
+        if scores_msg is not None:
+            if len(scores_msg.scores) == len(msg.poses):
+                scores = [float(v) for v in scores_msg.scores]
+            if len(scores_msg.rms) == len(msg.poses):
+                rms = [float(v) for v in scores_msg.rms]
         try:
             # The orchestrator initialises through the service with the same samples that
             # perception also publishes here: do not draw (and publish) a second belief.
-            if self.belief.same_samples(self._samples_from(msg), scores):
+            if self.belief.same_samples(self._samples_from(msg), scores, rms or None):
                 self.get_logger().debug("pose samples already used by the current belief: ignored")
                 return
-            self._init_from(msg, scores)
+            self._init_from(msg, scores, rms)
         except (InvalidInputError, RegraspError) as exc:
             self.status.error(f"rejected pose samples on {names.POSE_SAMPLES}: {exc}")
 

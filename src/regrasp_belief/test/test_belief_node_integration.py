@@ -67,7 +67,7 @@ def test_guarded_contact_moves_the_estimate_toward_the_truth(harness: Harness) -
     hypotheses = h.watch(names.BELIEF_HYPOTHESES, PoseArray, qos.LATCHED)
     estimates = h.watch(names.BELIEF_ESTIMATE, PoseWithCovarianceStamped, qos.LATCHED)
     particles = h.watch(names.BELIEF_PARTICLES, PoseArray, qos.LATCHED)
-    markers = h.watch(names.MARKERS, MarkerArray, qos.LATCHED)
+    markers = h.watch(names.BELIEF_MARKERS, MarkerArray, qos.LATCHED)
     truth_msg = h.call(SetupTrial, names.SIM_SETUP_TRIAL, SetupTrial.Request(
         object_name="mug", object_pose=cv.pose_to_ros(Pose(np.array([0.6, 0.0, 0.0]))), depth_noise_std=0.0,
         seed=1))
@@ -86,6 +86,9 @@ def test_guarded_contact_moves_the_estimate_toward_the_truth(harness: Harness) -
     h.wait_for(lambda: estimates and _stamp_ns(estimates[-1].header.stamp) == stamp, what="the initial estimate")
     h.wait_for(lambda: hypotheses and _stamp_ns(hypotheses[-1].header.stamp) == stamp, what="hypotheses")
     assert len(hypotheses[-1].poses) == 5 and len(particles[-1].poses) == 1000 and markers
+    h.wait_for(lambda: markers[-1].markers[0].header.stamp == estimates[-1].header.stamp, what="the markers")
+    assert markers[-1].markers[0].action == markers[-1].markers[0].DELETEALL
+    assert {m.ns for m in markers[-1].markers} == {"belief"}
     prior = np.linalg.norm(cv.pose_from_ros(estimates[-1].pose.pose).position - truth.position)
 
     # Lockstep sim: idle it publishes nothing; the set-up's state is stamped with the sim's time.
@@ -208,6 +211,31 @@ def test_pose_samples_topic_initialises_once_per_sample_set(harness: Harness) ->
     time.sleep(0.5)
     assert len(estimates) == count and _stamp_ns(estimates[-1].header.stamp) == stamp
     h.client.destroy_publisher(publisher)
+
+
+def test_pose_samples_pair_with_the_scores_of_the_same_stamp(harness: Harness) -> None:
+    from regrasp_interfaces.msg import PoseScores
+
+    h = harness
+    estimates = h.watch(names.BELIEF_ESTIMATE, PoseWithCovarianceStamped, qos.LATCHED)
+    samples_pub = h.client.create_publisher(PoseArray, names.POSE_SAMPLES, qos.LATCHED)
+    scores_pub = h.client.create_publisher(PoseScores, names.POSE_SAMPLE_SCORES, qos.LATCHED)
+    poses = [Pose(np.array([0.52, -0.04, 0.0])), Pose(np.array([0.53, -0.04, 0.0])), Pose(np.array([0.6, 0.1, 0.0]))]
+    scores, rms = [0.9, 0.8, 0.1], [0.001, 0.0015, 0.003]
+    header = Header(stamp=cv.time_to_ros(123.25), frame_id=names.WORLD_FRAME)
+    count = len(estimates)
+    # Scores of another stamp are not paired; the samples arrive before their own scores.
+    scores_pub.publish(PoseScores(header=Header(stamp=cv.time_to_ros(99.0)), scores=[0.0, 0.0, 1.0], rms=rms))
+    time.sleep(0.2)
+    samples_pub.publish(cv.pose_array_to_ros(poses, header))
+    scores_pub.publish(PoseScores(header=header, scores=scores, rms=rms))
+    h.wait_for(lambda: len(estimates) > count, 10.0, "a belief from the topics")
+    time.sleep(0.7)  # longer than the node's wait for scores: no second, unscored initialisation
+    assert len(estimates) == count + 1
+    assert h.belief.belief.same_samples(poses, scores, rms)
+    assert not h.belief.belief.same_samples(poses, [0.0, 0.0, 1.0], rms)
+    h.client.destroy_publisher(samples_pub)
+    h.client.destroy_publisher(scores_pub)
 
 
 def test_a_seeded_initialisation_is_reproducible_whatever_ran_before(harness: Harness) -> None:

@@ -26,7 +26,8 @@ DEPTH_POINTS: Final = "/camera/depth/points"
 HAND_CONTACTS: Final = "/hand/contacts"
 POSE_SAMPLES: Final = "/perception/pose_samples"
 POSE_SAMPLE_SCORES: Final = "/perception/pose_sample_scores"
-"""std_msgs/Float64MultiArray parallel to POSE_SAMPLES (one score per pose), latched."""
+"""regrasp_interfaces/msg/PoseScores parallel to POSE_SAMPLES (one score and rms per pose), latched,
+with the same header stamp as the PoseArray it belongs to (subscribers pair them by stamp)."""
 BELIEF_PARTICLES: Final = "/belief/particles"
 BELIEF_HYPOTHESES: Final = "/belief/hypotheses"
 BELIEF_HYPOTHESIS_WEIGHTS: Final = "/belief/hypothesis_weights"
@@ -34,7 +35,12 @@ BELIEF_HYPOTHESIS_WEIGHTS: Final = "/belief/hypothesis_weights"
 BELIEF_ESTIMATE: Final = "/belief/estimate"
 PLANNER_TRAJECTORY: Final = "/planner/trajectory"
 JOINT_TRAJECTORY: Final = "/arm_hand_controller/joint_trajectory"
-MARKERS: Final = "/regrasp/markers"
+BELIEF_MARKERS: Final = "/belief/markers"
+"""visualization_msgs/MarkerArray of the belief (ns ``belief``), latched (TRANSIENT_LOCAL): the
+latest belief for a viewer that starts late. Each array starts with a DELETEALL."""
+PLANNER_MARKERS: Final = "/planner/markers"
+"""visualization_msgs/MarkerArray of the latest plan (ns ``planner``), latched like
+PLANNER_TRAJECTORY. Each array starts with a DELETEALL."""
 DIAGNOSTICS: Final = "/diagnostics"
 GROUND_TRUTH_OBJECT_POSE: Final = "/sim/ground_truth/object_pose"
 

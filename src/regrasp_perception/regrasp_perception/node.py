@@ -18,7 +18,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from geometry_msgs.msg import PoseArray
 from sensor_msgs.msg import CameraInfo, PointCloud2
-from std_msgs.msg import Float64MultiArray, Header
+from std_msgs.msg import Header
 
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
@@ -27,6 +27,7 @@ from regrasp_common.core.object_model import load_object
 from regrasp_common.ros_main import run_node
 from regrasp_common.ros_params import declare
 from regrasp_common.ros_status import StatusReporter
+from regrasp_interfaces.msg import PoseScores
 from regrasp_interfaces.srv import SamplePoses
 from regrasp_perception.core.extrinsic import DEFAULT_CAMERA_QUAT_XYZW, DEFAULT_CAMERA_XYZ, extrinsic_from_params
 from regrasp_perception.core.icp import DepthView, IcpConfig
@@ -78,7 +79,7 @@ class PerceptionNode(Node):  # type: ignore[misc]
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self._pub_samples = self.create_publisher(PoseArray, names.POSE_SAMPLES, qos.LATCHED)
-        self._pub_scores = self.create_publisher(Float64MultiArray, names.POSE_SAMPLE_SCORES, qos.LATCHED)
+        self._pub_scores = self.create_publisher(PoseScores, names.POSE_SAMPLE_SCORES, qos.LATCHED)
         sensors = MutuallyExclusiveCallbackGroup()
         # Reliable + latched matches the lockstep sim's one frame per set-up (never dropped);
         # best effort matches any camera driver. The sim's frame arrives on both: kept once.
@@ -247,7 +248,8 @@ class PerceptionNode(Node):  # type: ignore[misc]
         response.message = (f"{len(poses)} fits of {template.name!r} on {response.cluster_points} cluster points "
                             f"in {response.fit_time:.2f} s; best score {scores[0]:.3f}"
                             + (f"; {result.failed} of {num_fits} fits failed" if result.failed else ""))
-        self._pub_scores.publish(Float64MultiArray(data=scores))  # scores first: subscribers pair them with poses
+        # Same header as the samples: subscribers pair the two by stamp (scores first).
+        self._pub_scores.publish(PoseScores(header=header, scores=scores, rms=list(response.rms)))
         self._pub_samples.publish(response.poses)
         best = result.fits[0].pose.position
         self.status.ok(response.message, fits=len(poses), cluster_points=response.cluster_points,

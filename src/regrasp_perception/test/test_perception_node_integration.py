@@ -21,12 +21,13 @@ from rclpy.context import Context
 from rclpy.parameter import Parameter
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import PointCloud2, PointField
-from std_msgs.msg import Float64MultiArray, Header
+from std_msgs.msg import Header
 
 from regrasp_common.testing import InProcessGraph
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
 from regrasp_common.core.se3 import Pose
+from regrasp_interfaces.msg import PoseScores
 from regrasp_interfaces.srv import SamplePoses, SetupTrial
 from regrasp_perception.core.extrinsic import DEFAULT_CAMERA_QUAT_XYZW, DEFAULT_CAMERA_XYZ
 from regrasp_perception.node import PerceptionNode
@@ -49,11 +50,11 @@ class Harness(InProcessGraph):
         self.sim = self.nodes[0] if with_sim else None
         self.perception = self.nodes[-1]
         self.samples: list[PoseArray] = []
-        self.scores: list[Float64MultiArray] = []
+        self.scores: list[PoseScores] = []
         self.status: list[DiagnosticArray] = []
         self.clouds: list[PointCloud2] = []
         self.client.create_subscription(PoseArray, names.POSE_SAMPLES, self.samples.append, qos.LATCHED)
-        self.client.create_subscription(Float64MultiArray, names.POSE_SAMPLE_SCORES, self.scores.append, qos.LATCHED)
+        self.client.create_subscription(PoseScores, names.POSE_SAMPLE_SCORES, self.scores.append, qos.LATCHED)
         self.client.create_subscription(DiagnosticArray, names.status_topic(names.PERCEPTION_NODE),
                                         self.status.append, qos.LATCHED)
         self.client.create_subscription(PointCloud2, names.DEPTH_POINTS, self.clouds.append, qos.SENSOR)
@@ -135,7 +136,10 @@ def test_sample_service_fits_the_sim_cloud_and_latches(harness: Harness) -> None
     assert response.cluster_points > 200 and response.fit_time > 0
     assert len(response.rms) == FITS and all(0 < r < 0.004 for r in response.rms)  # inlier RMS < the threshold
     h.wait_for(lambda: h.samples and len(h.samples[-1].poses) == FITS and h.scores, what="latched samples")
-    assert list(h.scores[-1].data) == list(response.scores)
+    assert list(h.scores[-1].scores) == list(response.scores)
+    assert list(h.scores[-1].rms) == list(response.rms)
+    assert h.scores[-1].header.stamp == h.samples[-1].header.stamp == response.poses.header.stamp
+    assert h.scores[-1].header.frame_id == names.WORLD_FRAME
     assert cv.pose_from_ros(h.samples[-1].poses[0]).translation_distance(best) < 1e-9
     status = h.last_status()
     assert status.level == DiagnosticStatus.OK

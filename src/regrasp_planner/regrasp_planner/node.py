@@ -8,8 +8,9 @@ Interface (names in ``regrasp_common.names``):
 * service ``/planner/plan_retreat`` (regrasp_interfaces/srv/PlanRetreat);
 * subscribes ``/belief/hypotheses`` (PoseArray, poses[0] = p1) and ``/belief/estimate``
   (PoseWithCovarianceStamped, the diagonal is A), both latched;
-* publishes ``/planner/trajectory`` (latched: approach then grasp), ``/regrasp/markers``
-  (ns "planner": sampled roadmap edges and the palm path) and ``/planner/status``.
+* publishes ``/planner/trajectory`` (latched: approach then grasp), ``/planner/markers``
+  (latched, ns "planner": DELETEALL, id 0 sampled roadmap edges, id 1 the palm path) and
+  ``/planner/status``.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.node import Node
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
-from visualization_msgs.msg import MarkerArray
+from visualization_msgs.msg import Marker, MarkerArray
 
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
@@ -80,7 +81,7 @@ class PlannerNode(Node):  # type: ignore[misc]
         self.create_subscription(PoseWithCovarianceStamped, names.BELIEF_ESTIMATE, self._on_estimate, qos.LATCHED,
                                  callback_group=latched)
         self._pub_trajectory = self.create_publisher(JointTrajectory, names.PLANNER_TRAJECTORY, qos.LATCHED)
-        self._pub_markers = self.create_publisher(MarkerArray, names.MARKERS, 10)
+        self._pub_markers = self.create_publisher(MarkerArray, names.PLANNER_MARKERS, qos.LATCHED)
         planning = MutuallyExclusiveCallbackGroup()
         self._action = ActionServer(self, PlanGrasp, names.PLAN_GRASP, execute_callback=self._plan_grasp,
                                     goal_callback=lambda _goal: GoalResponse.ACCEPT,
@@ -298,7 +299,8 @@ class PlannerNode(Node):  # type: ignore[misc]
         return PlanGrasp.Result(success=False, message=message, plan_time=elapsed)
 
     def _publish_markers(self, result: PlanResult, header: Header) -> None:
-        markers = MarkerArray()
+        """The latest plan only: the array clears the namespace first (stable ids 0 and 1)."""
+        markers = MarkerArray(markers=[Marker(header=header, ns="planner", id=0, action=Marker.DELETEALL)])
         if result.roadmap_edges.size:
             markers.markers.append(cv.line_marker_to_ros("planner", 0, result.roadmap_edges.reshape(-1, 3), header,
                                                          strip=False, rgba=(0.6, 0.6, 0.6, 0.4), width=0.002))

@@ -93,7 +93,7 @@ def test_plan_grasp_with_a_belief_and_execute_in_the_sim(harness: Harness) -> No
                                                             depth_noise_std=0.0, seed=1)))
     assert response.success, response.message
     trajectories = h.watch(names.PLANNER_TRAJECTORY, JointTrajectory, qos.LATCHED)
-    markers = h.watch(names.MARKERS, MarkerArray, 10)
+    markers = h.watch(names.PLANNER_MARKERS, MarkerArray, qos.LATCHED)
     covariance = np.diag(belief.covariance_diagonal)
     h.publish_belief(list(belief.hypotheses), covariance, stamp=5.0)
     for strategy in ("regrasp", "regrasp_ig", "single"):
@@ -113,7 +113,9 @@ def test_plan_grasp_with_a_belief_and_execute_in_the_sim(harness: Harness) -> No
     h.wait_for(lambda: trajectories and markers, what="latched trajectory and markers")
     published = cv.trajectory_from_ros(trajectories[-1])
     assert published.positions.shape[0] == approach.positions.shape[0] + grasp.positions.shape[0] - 1
-    assert any(m.ns == "planner" for m in markers[-1].markers)
+    last = markers[-1].markers
+    assert last[0].action == last[0].DELETEALL and {m.ns for m in last} == {"planner"}
+    assert [m.id for m in last[1:]] == [0, 1]  # stable ids: roadmap edges, palm path
 
     action = ActionClient(h.client, ExecuteTrajectory, names.EXECUTE_TRAJECTORY)
     assert action.wait_for_server(timeout_sec=10.0)
