@@ -19,7 +19,6 @@ belief or the planner.
 
 from __future__ import annotations
 
-import json
 import math
 import threading
 import time
@@ -41,6 +40,7 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from regrasp_bringup.core import episode_machine as em
+from regrasp_bringup.core.episode import wire_record
 from regrasp_bringup.core.trials import DEFAULT_REGIME
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
@@ -251,7 +251,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         result.success = bool(record["success"])
         result.iterations = int(record["iterations"])  # type: ignore[call-overload]
         result.failure_reason = machine.record.failure_reason
-        result.record_json = json.dumps(record, default=_json_default)
+        result.record_json = cv.strict_json(wire_record(record))  # no NaN/Infinity, no particles
         try:
             if machine.canceled and trial.cancel_wanted and _cancel_state_reached(goal_handle):
                 goal_handle.canceled()
@@ -285,7 +285,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         self._clear_pending(trial)
         summary = machine.iteration_summary()
         if summary is not None:
-            self.status.update(last_iteration=json.dumps(summary, default=_json_default))
+            self.status.update(last_iteration=cv.strict_json(summary))
         if machine.done:
             self.status.update(last_trial_success=machine.record.success,
                                last_trial_iterations=machine.record.iterations)
@@ -506,7 +506,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         estimate, particles, hypotheses = msgs
         return em.BeliefReply(estimate=cv.pose_from_ros(estimate.pose.pose),
                               particles=cv.pose_array_from_ros(particles),
-                              hypotheses=cv.pose_array_from_ros(hypotheses))
+                              hypotheses=cv.pose_array_from_ros(hypotheses), stamp_ns=_stamp_ns(particles.header.stamp))
 
 
 # -- ROS replies → machine replies ------------------------------------------------------
@@ -600,14 +600,6 @@ def _cancel_state_reached(goal_handle: Any, attempts: int = 100) -> bool:
             return True
         time.sleep(0.01)
     return False
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value)}")
 
 
 def main(args: list[str] | None = None) -> None:

@@ -22,17 +22,21 @@ import subprocess
 import sys
 import threading
 import time
+import weakref
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from regrasp_bringup.client import CallTimeout, GraphClient
-from regrasp_bringup.core.episode import STRATEGIES, TrialRecord
+from regrasp_bringup.core.episode import STRATEGIES, TrialRecord, pose_list, record_from_wire, subsample
 from regrasp_bringup.core.trials import DEFAULT_REGIME, regime_config, trial_seed
 from regrasp_bringup.experiment.records import StoreError, TrialStore
 from regrasp_bringup.experiment.report import write_report
 from regrasp_bringup.experiment.shards import RESUME_KEYS, Shard, StudyMismatch, differences, study_id
 from regrasp_bringup.graph import DEFAULT_PARAMS, Graph, NodeDied
+from regrasp_common import conversions as cv
 from regrasp_common import names
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.ros_env import DOMAIN_VAR
@@ -229,6 +233,7 @@ def run_one(client: GraphClient, *, trial: int, strategy: str, seed: int, max_it
     """One trial through the orchestrator's action; the record with its trial number.
     ``regime`` "" = the orchestrator's ``regime`` parameter."""
     goal = RunTrial.Goal(seed=seed, strategy=strategy, max_iterations=max_iterations, regime=regime)
+    particles = _particle_log(client)  # subscribed before the goal: every belief version of the trial
     started = time.monotonic()
 
     def failed(reason: str) -> dict[str, Any]:
@@ -242,9 +247,62 @@ def run_one(client: GraphClient, *, trial: int, strategy: str, seed: int, max_it
         return failed("orchestrator refused the goal")
     if not result.record_json:
         return failed(result.failure_reason or "no record")
-    record: dict[str, Any] = json.loads(result.record_json)
+    record = record_from_wire(json.loads(result.record_json))
+    particles.attach(record, seed)
     record["trial"] = trial
     return record
+
+
+RECORD_PARTICLES = 100
+"""Particles the runner keeps per iteration in the stored record (for the belief plot)."""
+
+
+class ParticleLog:
+    """Every /belief/particles version a client saw, by stamp: the runner's copy of the
+    particles the RunTrial result leaves out (the iterations name the version they planned on)."""
+
+    def __init__(self, client: GraphClient) -> None:
+        from geometry_msgs.msg import PoseArray
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        self._versions: dict[int, list[list[float]]] = {}
+        self._arrived = threading.Condition()
+        profile = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        client.node.create_subscription(PoseArray, names.BELIEF_PARTICLES, self._on_particles, profile)
+
+    def _on_particles(self, msg: Any) -> None:
+        rows = [pose_list(p) for p in cv.pose_array_from_ros(msg)]
+        with self._arrived:
+            self._versions[int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)] = rows
+            self._arrived.notify_all()
+
+    def attach(self, record: dict[str, Any], seed: int, *, timeout: float = 5.0) -> None:
+        """Fill each iteration's ``particles`` (≤ RECORD_PARTICLES, seeded by trial seed and
+        iteration) from the version of its ``belief_stamp_ns``, drop the stamp and forget the
+        versions this trial used; an unseen version leaves ``particles`` empty."""
+        stamps = [int(it.pop("belief_stamp_ns", 0) or 0) for it in record.get("iteration_log", [])]
+        with self._arrived:
+            self._arrived.wait_for(lambda: all(s in self._versions for s in stamps if s), timeout)
+            for it, stamp in zip(record.get("iteration_log", []), stamps):
+                rows = self._versions.get(stamp, []) if stamp else []
+                rng = np.random.default_rng([seed, int(it.get("iteration", 0))])
+                it["particles"] = subsample(rows, RECORD_PARTICLES, rng) if rows else []
+            latest = max(self._versions, default=None)
+            self._versions = {latest: self._versions[latest]} if latest is not None else {}
+
+
+_PARTICLE_LOGS: weakref.WeakKeyDictionary[GraphClient, ParticleLog] = weakref.WeakKeyDictionary()
+_PARTICLE_LOGS_LOCK = threading.Lock()
+
+
+def _particle_log(client: GraphClient) -> ParticleLog:
+    """The client's ParticleLog (subscribed once, at its first trial, so no version is missed)."""
+    with _PARTICLE_LOGS_LOCK:
+        log = _PARTICLE_LOGS.get(client)
+        if log is None:
+            log = _PARTICLE_LOGS[client] = ParticleLog(client)
+        return log
 
 
 def _failed_record(trial: int, seed: int, strategy: str, reason: str, wall: float, regime: str) -> dict[str, Any]:

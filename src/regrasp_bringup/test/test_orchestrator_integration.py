@@ -60,6 +60,10 @@ def _wait(future, timeout: float):  # type: ignore[no-untyped-def]
     return future.result()
 
 
+def _refuse_constant(name: str) -> None:
+    raise AssertionError(f"record_json holds {name}: not strict JSON")
+
+
 @pytest.fixture()
 def harness() -> Iterator[Harness]:
     h = Harness()
@@ -73,8 +77,10 @@ def test_missing_nodes_time_out_with_a_reason_and_the_node_keeps_serving(harness
         assert accepted and result is not None
         assert not result.success
         assert result.failure_reason.startswith("timeout: perception/set_parameters service")
-        record = json.loads(result.record_json)
+        # Strict JSON (what jq and browsers accept): the trial's NaN fields travel as null.
+        record = json.loads(result.record_json, parse_constant=_refuse_constant)
         assert record["strategy"] == "regrasp" and record["seed"] == 3 and record["iterations"] == 0
+        assert record["epsilon"] is None and record["initial_linear_error_m"] is None
         assert record["params"]["induced_error_m"] > 0.0
     assert any(s.status and "DONE" in s.status[0].message for s in harness.status)
 

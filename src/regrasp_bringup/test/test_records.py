@@ -345,3 +345,21 @@ def test_archive_keeps_every_record_and_one_trials_particles(tmp_path: Path) -> 
     readonly = TrialStore(tmp_path, readonly=True).records()
     assert {(r["trial"], r["strategy"]): r["iterations"] for r in readonly} == full
     assert all(r.get("iteration_log") for r in readonly)
+
+
+def test_the_wire_record_is_strict_json_without_particles_and_decodes_with_nan_back() -> None:
+    import json
+
+    from regrasp_bringup.core.episode import IterationRecord, TrialRecord, record_from_wire, wire_record
+    from regrasp_common.conversions import strict_json
+
+    record = TrialRecord(trial=0, seed=1, strategy="regrasp", object="mug",
+                         iteration_log=[IterationRecord(iteration=1, particles=[[0.0] * 7] * 3, p1=[0.0] * 7,
+                                                        belief_stamp_ns=42)]).as_dict()
+    text = strict_json(wire_record(record))
+    assert "NaN" not in text and "particles" not in text
+    decoded = record_from_wire(json.loads(text))
+    assert math.isnan(decoded["epsilon"]) and math.isnan(decoded["plan_time_mean_s"])
+    it = decoded["iteration_log"][0]
+    assert math.isnan(it["plan_time_s"]) and it["belief_stamp_ns"] == 42 and it["p1"] == [0.0] * 7
+    assert decoded["failure_reason"] == "" and decoded["success"] is False

@@ -6,7 +6,9 @@ same layout it produces (x, y, z float32, little-endian, dense rows).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import json
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
@@ -257,3 +259,26 @@ def line_marker_to_ros(ns: str, marker_id: int, points: FloatArray, header: Head
     marker.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
     marker.points = [point_to_ros(p) for p in pts]
     return marker
+
+
+# -- strict JSON (string fields such as RunTrial.record_json) -------------------------------
+def _finite_or_null(value: Any) -> Any:
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.ndarray):
+        return _finite_or_null(value.tolist())
+    if isinstance(value, Mapping):
+        return {str(k): _finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_null(v) for v in value]
+    return value
+
+
+def strict_json(value: Any) -> str:
+    """``value`` as RFC 8259 JSON that ``jq`` and browsers accept: NaN/±Infinity become ``null``,
+    numpy scalars and arrays plain numbers and lists. Raises TypeError for anything else."""
+    return json.dumps(_finite_or_null(value), allow_nan=False, separators=(",", ":"))

@@ -80,3 +80,22 @@ def test_contact_with_nan_is_rejected() -> None:
     msg.contacts[0].position.x = float("nan")
     with pytest.raises(InvalidInputError, match="non-finite"):
         cv.contacts_from_ros(msg)
+
+
+def test_strict_json_sends_non_finite_floats_as_null_and_numpy_as_plain_numbers() -> None:
+    import json
+    import math
+
+    from regrasp_common.conversions import strict_json
+
+    value = {"a": math.nan, "b": [1.0, math.inf, -math.inf], "c": np.float64(2.5), "d": np.int64(3),
+             "e": np.array([0.5, np.nan]), "f": np.bool_(True), "g": "NaN"}
+    text = strict_json(value)
+    for token in ("NaN", "Infinity"):
+        assert token not in text.replace('"NaN"', "")
+
+    def refuse(name: str) -> None:
+        raise AssertionError(name)
+
+    assert json.loads(text, parse_constant=refuse) == {"a": None, "b": [1.0, None, None], "c": 2.5, "d": 3,
+                                                       "e": [0.5, None], "f": True, "g": "NaN"}

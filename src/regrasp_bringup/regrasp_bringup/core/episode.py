@@ -9,7 +9,9 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
 from enum import Enum
 
 import numpy as np
@@ -90,6 +92,11 @@ class IterationRecord:
     """Belief mean versus truth before this attempt's plan."""
     belief_angular_error_deg: float = math.nan
     particles: list[list[float]] = field(default_factory=list)
+    """Up to ``record_particles`` particles [x y z qx qy qz qw] of the belief planned on; not in the
+    RunTrial result (``wire_record``): the runner attaches them from /belief/particles."""
+    belief_stamp_ns: int = 0
+    """Stamp of the belief version planned on (node clock) [ns]: the runner matches the
+    /belief/particles message by it, then drops it (it depends on the graph's clock history)."""
     p1: list[float] = field(default_factory=list)
     plan_time_s: float = math.nan
     plan_success: bool = False
@@ -151,6 +158,30 @@ class TrialRecord:
         out["plan_time_mean_s"] = float(np.mean(plan_times)) if plan_times else math.nan
         out["plan_time_max_s"] = float(np.max(plan_times)) if plan_times else math.nan
         return out
+
+
+def wire_record(record: Mapping[str, Any]) -> dict[str, Any]:
+    """``record`` (``TrialRecord.as_dict``) as the RunTrial result carries it: without particles
+    (they travel on /belief/particles and into the store/MCAP; the result stays small)."""
+    out = dict(record)
+    out["iteration_log"] = [{k: v for k, v in it.items() if k != "particles"} for it in record["iteration_log"]]
+    return out
+
+
+_FLOAT_FIELDS = frozenset({f.name for f in fields(TrialRecord) if f.type == "float"}
+                          | {"plan_time_mean_s", "plan_time_max_s"})
+_ITERATION_FLOAT_FIELDS = frozenset(f.name for f in fields(IterationRecord) if f.type == "float")
+
+
+def record_from_wire(data: Mapping[str, Any]) -> dict[str, Any]:
+    """A record decoded from strict JSON (non-finite floats sent as null) with NaN back in its
+    float fields, as the store and the report expect."""
+    def floats(obj: Mapping[str, Any], names: frozenset[str]) -> dict[str, Any]:
+        return {k: (math.nan if v is None and k in names else v) for k, v in obj.items()}
+
+    out = floats(data, _FLOAT_FIELDS)
+    out["iteration_log"] = [floats(it, _ITERATION_FLOAT_FIELDS) for it in data.get("iteration_log", [])]
+    return out
 
 
 RECORD_DECIMALS = 5

@@ -166,6 +166,8 @@ class BeliefReply:
     particles: Sequence[Pose]
     hypotheses: Sequence[Pose]
     """p1 first."""
+    stamp_ns: int = 0
+    """Stamp of this belief version [ns] (the record keeps it to match /belief/particles)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -536,6 +538,7 @@ class EpisodeMachine:
         it.belief_linear_error_m, it.belief_angular_error_deg = linear, angular
         it.particles = subsample([pose_list(p) for p in belief.particles], self.options.record_particles, self._rng)
         it.p1 = pose_list(belief.hypotheses[0]) if belief.hypotheses else []
+        it.belief_stamp_ns = belief.stamp_ns
         if self.iteration == 1:
             self.record.initial_linear_error_m = linear
             self.record.initial_angular_error = dot_error
