@@ -9,7 +9,9 @@ increasing).
 
 from __future__ import annotations
 
+import dataclasses
 import threading
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -36,7 +38,8 @@ from regrasp_common.core.object_model import load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
 from regrasp_common.ros_main import run_node
-from regrasp_common.ros_params import declare, declare_observation_model
+from regrasp_common.ros_params import (LiveParameters, config_from_values, declare, declare_observation_model,
+                                       observation_model_from)
 from regrasp_common.ros_status import StatusReporter
 from regrasp_interfaces.msg import PoseScores, PoseWeights
 from regrasp_interfaces.srv import InitBelief, UpdateBelief
@@ -57,6 +60,7 @@ class BeliefNode(Node):  # type: ignore[misc]
         self.belief = ParticleBelief(self.object, geometry, config=config, rng=np.random.default_rng(self.p_seed))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.status = StatusReporter(self)
+        self.live = LiveParameters(self, self._config_from, applied=self._parameters_set, ignore=("object",))
         # The planner refuses to plan when its observation model's digest differs from this one.
         self.observation_digest = config.observation.digest(geometry.probes)
         self.status.update(observation_digest=self.observation_digest)
@@ -96,68 +100,94 @@ class BeliefNode(Node):  # type: ignore[misc]
                                 "Shipped object name or a path to an object.yaml/mesh; changing it "
                                 "resets the belief (uninitialised)")
         self.p_seed = declare(self, "seed", 0, "Seed of the belief's random generator", value_range=(0, 2**31 - 1),
-                              read_only=True)
+                              read_only=True, why="the node's random stream is seeded once at start-up "
+                                                  "(InitBelief.seed re-seeds one trial)")
         values = {
             "num_particles": declare(self, "num_particles", d.num_particles, "Particles N",
-                                     value_range=(10, 100_000), read_only=True),
+                                     value_range=(10, 100_000), read_only=True,
+                                     why="the particle set keeps its size through updates and resampling; "
+                                         "restart the node to change N"),
             "num_hypotheses": declare(self, "num_hypotheses", d.num_hypotheses,
                                       "Hypotheses k published: the k heaviest modes (p1 first), topped up "
-                                      "with draws", value_range=(1, 100), read_only=True),
+                                      "with draws", value_range=(1, 100)),
             "kernel_scale": declare(self, "kernel_scale", d.kernel_scale,
                                     "Multiplier of the kernel's share of the fits' within-cluster covariance "
-                                    "(1 = Silverman's rule)", value_range=(0.0, 10.0), read_only=True),
+                                    "(1 = Silverman's rule)", value_range=(0.0, 10.0)),
             "kernel_position_floor": declare(self, "kernel_position_floor", d.kernel_position_floor,
                                              "Smallest kernel std per axis (plus the fit's excess rms) [m]",
-                                             value_range=(1e-4, 0.1), read_only=True),
+                                             value_range=(1e-4, 0.1)),
             "kernel_rotation_floor": declare(self, "kernel_rotation_floor", d.kernel_rotation_floor,
                                              "Smallest kernel std of the rotation vector per axis [rad]",
-                                             value_range=(1e-4, 1.0), read_only=True),
+                                             value_range=(1e-4, 1.0)),
             "calibration_position_std": declare(self, "calibration_position_std", d.calibration_position_std,
                                                 "Std per axis of a position error the fits cannot show "
                                                 "(camera extrinsic), added to every kernel; 0 = fits alone [m]",
-                                                value_range=(0.0, 0.2), read_only=True),
+                                                value_range=(0.0, 0.2)),
             "use_no_contact_evidence": declare(self, "use_no_contact_evidence", d.use_no_contact_evidence,
-                                               "Observed links without contact count as evidence",
-                                               read_only=True),
+                                               "Observed links without contact count as evidence"),
             "use_swept_path": declare(self, "use_swept_path", d.use_swept_path,
-                                      "Rule out poses the hand passed through along the executed path",
-                                      read_only=True),
+                                      "Rule out poses the hand passed through along the executed path"),
             "swept_margin": declare(self, "swept_margin", d.swept_margin,
                                     "Hand-sphere penetration tolerated along the swept path [m]",
-                                    value_range=(0.0, 0.05), read_only=True),
+                                    value_range=(0.0, 0.05)),
             "swept_log_penalty": declare(self, "swept_log_penalty", d.swept_log_penalty,
                                          "Log-likelihood of a pose the swept path passes through",
-                                         value_range=(-1000.0, 0.0), read_only=True),
+                                         value_range=(-1000.0, 0.0)),
             "resample_threshold": declare(self, "resample_threshold", d.resample_threshold,
-                                          "Resample when ESS < threshold * N", value_range=(0.0, 1.0),
-                                          read_only=True),
+                                          "Resample when ESS < threshold * N", value_range=(0.0, 1.0)),
             "roughening_position_std": declare(self, "roughening_position_std", d.roughening_position_std,
-                                               "Position noise after resampling [m]", value_range=(0.0, 0.1),
-                                               read_only=True),
+                                               "Position noise after resampling [m]", value_range=(0.0, 0.1)),
             "roughening_rotation_std": declare(self, "roughening_rotation_std", d.roughening_rotation_std,
-                                               "Rotation noise after resampling [rad]", value_range=(0.0, 1.0),
-                                               read_only=True),
+                                               "Rotation noise after resampling [rad]", value_range=(0.0, 1.0)),
             "rest_on_table": declare(self, "rest_on_table", d.rest_on_table,
                                      "Particles stand upright on the table (yaw only, z at the table); "
-                                     "off = full 6-D belief", read_only=True),
+                                     "off = full 6-D belief", read_only=True,
+                                     why="it changes the belief's dimension (yaw-only or 6-D) under the current "
+                                         "particle set"),
             "table_height": declare(self, "table_height", d.table_height, "z of the table plane in world [m]",
-                                    value_range=(-2.0, 2.0), read_only=True),
+                                    value_range=(-2.0, 2.0), read_only=True,
+                                     why="the world's table plane, fixed with the sim's world at start-up"),
             "degeneracy_log_likelihood": declare(self, "degeneracy_log_likelihood", d.degeneracy_log_likelihood,
                                                  "Re-seed when the best particle's log-likelihood is below this",
-                                                 value_range=(-1000.0, -1e-3), read_only=True),
+                                                 value_range=(-1000.0, -1e-3)),
         }
         observation = declare_observation_model(self, build_robot_model())
         modes = ModeConfig(
             position_bandwidth=declare(self, "mode_position_bandwidth", d.modes.position_bandwidth,
-                                       "Mean-shift bandwidth of the modes, position [m]", value_range=(1e-3, 0.2),
-                                       read_only=True),
+                                       "Mean-shift bandwidth of the modes, position [m]", value_range=(1e-3, 0.2)),
             rotation_bandwidth=declare(self, "mode_rotation_bandwidth", d.modes.rotation_bandwidth,
-                                       "Mean-shift bandwidth of the modes, rotation [rad]", value_range=(1e-3, 3.0),
-                                       read_only=True),
+                                       "Mean-shift bandwidth of the modes, rotation [rad]", value_range=(1e-3, 3.0)),
             min_mass=declare(self, "mode_min_mass", d.modes.min_mass,
-                             "Modes lighter than this particle mass are dropped", value_range=(0.0, 0.5),
-                             read_only=True))
-        return BeliefConfig(observation=observation, modes=modes, **values)
+                             "Modes lighter than this particle mass are dropped", value_range=(0.0, 0.5)))
+        self._declared_config = BeliefConfig(observation=observation, modes=modes, **values)
+        return self._declared_config
+
+    def _config_from(self, values: Mapping[str, Any]) -> BeliefConfig:
+        """The belief's configuration from parameter values (``LiveParameters``: validates a
+        ``ros2 param set``, and rebuilds the config at each initialisation/update)."""
+        base = self._declared_config
+        return dataclasses.replace(config_from_values(base, values),
+                                   modes=config_from_values(base.modes, values, prefix="mode_"),
+                                   observation=observation_model_from(values, base.observation))
+
+    def _apply_parameters(self) -> None:
+        """Current parameter values into the belief (under ``_lock``): called before every
+        initialisation and update, so a ``ros2 param set`` takes effect at the next one."""
+        config = self.live.config()
+        if config == self.belief.config:
+            return
+        if config.observation != self.belief.geometry.observation:  # same probes, new likelihood numbers
+            self.belief.geometry = dataclasses.replace(self.belief.geometry, observation=config.observation)
+        self.belief.config = config
+
+    def _parameters_set(self, config: BeliefConfig) -> None:
+        """After an accepted ``ros2 param set``: publish the observation digest it implies (the
+        planner compares it with its own before each plan)."""
+        digest = config.observation.digest(self.belief.geometry.probes)
+        if digest != self.observation_digest:
+            self.observation_digest = digest
+            self.status.ok(f"observation model set (digest {digest}); the planner needs the same obs_* values",
+                           observation_digest=digest)
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Live change of ``object`` (the orchestrator sets it per trial): load, then reset."""
@@ -244,6 +274,7 @@ class BeliefNode(Node):  # type: ignore[misc]
         """Re-initialise from samples; raises InvalidInputError (belief unchanged)."""
         samples = self._samples_from(msg)
         with self._lock:
+            self._apply_parameters()
             particles = self.belief.initialize(samples, scores, rms=rms or None, seed=seed or None)
             stamp = self._publish()
             clusters = self.belief.kernels.clusters if self.belief.kernels is not None else 0
@@ -318,6 +349,7 @@ class BeliefNode(Node):  # type: ignore[misc]
             if request.executed_path.points:
                 path = cv.trajectory_from_ros(request.executed_path).reordered(self.robot.joint_names).positions
             with self._lock:
+                self._apply_parameters()
                 outcome: UpdateOutcome = self.belief.update(observation, stop_q, path)
                 if outcome.updated:
                     response.belief_stamp = self._publish()

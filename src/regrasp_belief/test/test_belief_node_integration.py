@@ -223,6 +223,7 @@ def test_pose_samples_pair_with_the_scores_of_the_same_stamp(harness: Harness) -
     poses = [Pose(np.array([0.52, -0.04, 0.0])), Pose(np.array([0.53, -0.04, 0.0])), Pose(np.array([0.6, 0.1, 0.0]))]
     scores, rms = [0.9, 0.8, 0.1], [0.001, 0.0015, 0.003]
     header = Header(stamp=cv.time_to_ros(123.25), frame_id=names.WORLD_FRAME)
+    time.sleep(0.5)  # the latched estimate of an earlier test, if any, arrives first
     count = len(estimates)
     # Scores of another stamp are not paired; the samples arrive before their own scores.
     scores_pub.publish(PoseScores(header=Header(stamp=cv.time_to_ros(99.0)), scores=[0.0, 0.0, 1.0], rms=rms))
@@ -314,3 +315,37 @@ def test_bad_samples_get_one_clear_error_and_a_fully_rejected_reading_is_reporte
     assert "every particle was rejected" in reply.message and "thumb_link_1" in reply.message, reply.message
     h.wait_for(lambda: any(s.level == DiagnosticStatus.WARN and reply.message in s.message
                            for m in status for s in m.status), 5.0, "the re-seed warning")
+
+
+def test_runtime_parameters_apply_at_the_next_initialisation_and_bad_values_are_refused(harness: Harness) -> None:
+    from rcl_interfaces.srv import SetParameters
+
+    h = harness
+    status = h.watch(names.status_topic(names.BELIEF_NODE), DiagnosticArray, qos.LATCHED)
+
+    def set_remote(**values: Any) -> Any:
+        request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        return h.call(SetParameters, f"/{names.BELIEF_NODE}/set_parameters", request).results[0]
+
+    digest = h.belief.observation_digest
+    ok = set_remote(num_hypotheses=3, obs_lambda=150.0)
+    assert ok.successful, ok.reason
+    assert h.belief.belief.config.num_hypotheses == 5  # from the next initialisation/update
+    h.wait_for(lambda: any(v.key == "observation_digest" and v.value not in ("", digest)
+                           for m in status for s in m.status for v in s.values), 5.0, "the new digest")
+    samples = cv.pose_array_to_ros([Pose(np.array([0.6, 0.0, 0.0]))], Header(frame_id=names.WORLD_FRAME))
+    reply = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(samples=samples, seed=5))
+    assert reply.success, reply.message
+    config = h.belief.belief.config
+    assert config.num_hypotheses == 3 and config.observation.lam == 150.0
+    assert h.belief.belief.geometry.observation == config.observation  # the likelihood's model
+    assert len(h.belief.belief.modes()) == 3
+
+    for values, match in (({"num_hypotheses": 0}, "out of range"), ({"obs_lambda": "steep"}, "type"),
+                          ({"num_particles": 50}, "read-only"), ({"obs_probes_per_link": 4}, "read-only")):
+        refused = set_remote(**values)
+        assert not refused.successful and match in refused.reason, refused.reason
+    assert "restart" in h.belief.describe_parameter("num_particles").additional_constraints
+    assert set_remote(num_hypotheses=5, obs_lambda=200.0).successful
+    assert h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(samples=samples, seed=5)).success
+    assert h.belief.observation_digest == digest

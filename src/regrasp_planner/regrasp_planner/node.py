@@ -15,6 +15,8 @@ Interface (names in ``regrasp_common.names``):
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import threading
 import time
 from typing import Any
@@ -38,7 +40,9 @@ from regrasp_common.core.object_model import load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
 from regrasp_common.ros_main import run_node
-from regrasp_common.ros_params import declare, declare_observation_model
+from regrasp_common.core.observation import ObservationModel
+from regrasp_common.ros_params import (LiveParameters, config_from_values, declare, declare_observation_model,
+                                       observation_model_from)
 from regrasp_common.ros_status import StatusReporter
 from regrasp_interfaces.action import PlanGrasp
 from regrasp_interfaces.srv import PlanRetreat
@@ -46,6 +50,16 @@ from regrasp_interfaces.srv import PlanRetreat
 from regrasp_planner.core.belief import PlanningBelief, covariance_from_hypotheses
 from regrasp_planner.core.config import STRATEGY_MODES, PlannerConfig
 from regrasp_planner.core.planner import GraspPlanner, PlanResult, joined
+
+
+READ_ONLY: dict[str, str] = {
+    "arm_nodes": "the persistent arm roadmap is sampled once at start-up",
+    "seed": "the persistent arm roadmap is sampled once at start-up",
+    "table_margin": "the roadmap's cached arm-vs-table edge results were checked with it",
+    "resolution": "the roadmap's cached arm-vs-table edge results were checked at this step",
+}
+"""Planner parameters fixed at start-up, with the reason (their descriptors say it); every
+other PlannerConfig parameter is settable with ``ros2 param set`` and applies from the next plan."""
 
 
 class PlannerNode(Node):  # type: ignore[misc]
@@ -90,11 +104,13 @@ class PlannerNode(Node):  # type: ignore[misc]
         self.create_service(PlanRetreat, names.PLAN_RETREAT, self._plan_retreat,
                             callback_group=MutuallyExclusiveCallbackGroup())
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._declared = (self.config, self.observation)
+        self.live = LiveParameters(self, self._config_from, applied=self._parameters_set, ignore=("object",))
         self.status.ok("ready: waiting for a belief", roadmap_samples=int(self.planner.roadmap_arm.shape[0]),
                        object=self.p_object)
 
     def _on_set_parameters(self, parameters: list[Any]) -> SetParametersResult:
-        """Only ``object`` changes live (the others are read-only): load it, keep the roadmap."""
+        """``object``: load it, keep the roadmap (the other settable parameters: ``self.live``)."""
         for parameter in parameters:
             if parameter.name != "object":
                 continue
@@ -119,7 +135,9 @@ class PlannerNode(Node):  # type: ignore[misc]
         d = PlannerConfig()
 
         def p(name: str, default: Any, description: str, value_range: tuple[float, float] | None = None) -> Any:
-            return declare(self, name, default, description, value_range=value_range, read_only=True)
+            """Settable at run time (from the next plan) unless it is in ``READ_ONLY``."""
+            return declare(self, name, default, description, value_range=value_range,
+                           read_only=name in READ_ONLY, why=READ_ONLY.get(name, ""))
 
         self.p_object = declare(self, "object", "mug",
                                 "Shipped object name or a path to an object.yaml/mesh (settable: the roadmap is kept)")
@@ -166,6 +184,33 @@ class PlannerNode(Node):  # type: ignore[misc]
                              "d_cfg penalises this fraction of a joint range at each limit", (1e-3, 0.5)),
             lazy_iterations=p("lazy_iterations", d.lazy_iterations, "Lazy PRM search rounds at most", (1, 100000)),
         )
+
+    # -- runtime parameters (``ros2 param set``: from the next plan) ----------------------
+    def _config_from(self, values: Any) -> tuple[PlannerConfig, ObservationModel]:
+        """Planner config and observation model from parameter values: every PlannerConfig field
+        declared as a parameter of the same name, and the ``obs_*`` parameters."""
+        config, observation = self._declared
+        return config_from_values(config, values), observation_model_from(values, observation)
+
+    def _apply_parameters(self) -> None:
+        """Current parameter values into the planner (under ``_plan_lock``, before each plan/retreat);
+        a change rebuilds its cost model and checker, keeping the roadmap."""
+        config, observation = self.live.config()
+        if config == self.planner.config and observation == self.planner.costs.observation:
+            return
+        shell = copy.copy(self.planner)
+        shell.config = config
+        shell.costs = dataclasses.replace(self.planner.costs, config=config, observation=observation)
+        self.planner = shell.for_object(self.planner.obj)
+        self.config, self.observation = config, observation
+        self.observation_digest = observation.digest(self.planner.costs.probes)
+
+    def _parameters_set(self, values: tuple[PlannerConfig, ObservationModel]) -> None:
+        """After an accepted ``ros2 param set``: publish the observation digest it implies."""
+        digest = values[1].digest(self.planner.costs.probes)
+        if digest != self.observation_digest:
+            self.status.ok(f"observation model set (digest {digest}, from the next plan); the belief needs the "
+                           f"same obs_* values", observation_digest=digest)
 
     # -- belief -------------------------------------------------------------------------
     def _on_belief_status(self, msg: DiagnosticArray) -> None:
@@ -253,6 +298,7 @@ class PlannerNode(Node):  # type: ignore[misc]
         request = goal_handle.request
         t0 = time.monotonic()
         with self._plan_lock:
+            self._apply_parameters()
             try:
                 mode = STRATEGY_MODES.get(request.strategy)
                 if mode is None:
@@ -311,6 +357,8 @@ class PlannerNode(Node):  # type: ignore[misc]
 
     # -- plan_retreat -------------------------------------------------------------------
     def _plan_retreat(self, request: PlanRetreat.Request, response: PlanRetreat.Response) -> PlanRetreat.Response:
+        with self._plan_lock:
+            self._apply_parameters()
         try:
             start = self._start(request.start)
             lift = float(request.lift_height) if request.lift_height > 0 else self.config.lift_height

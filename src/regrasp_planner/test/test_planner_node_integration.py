@@ -193,8 +193,58 @@ def test_object_parameter_changes_live_and_keeps_the_roadmap(harness: Harness) -
     result = h.plan(strategy="regrasp", start=_start(h), time_budget=20.0, belief_min_stamp=cv.time_to_ros(30.0))
     assert result.success, result.message
     assert h.planner.set_parameters([Parameter("object", value="mug")])[0].successful
-    refused = h.planner.set_parameters([Parameter("alpha", value=2.0)])[0]
-    assert not refused.successful
+    refused = h.planner.set_parameters([Parameter("arm_nodes", value=200)])[0]
+    assert not refused.successful and "read-only" in refused.reason
+
+
+def _set_remote(h: Harness, **values: Any) -> list[Any]:
+    """``ros2 param set``'s path: the node's set_parameters service, from the client node."""
+    from rcl_interfaces.srv import SetParameters
+
+    request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+    return list(h.call(SetParameters, f"/{names.PLANNER_NODE}/set_parameters", request).results)
+
+
+def _peak_speed_fraction(h: Harness, trajectory: Any) -> float:
+    """Largest |joint velocity| / velocity limit along a trajectory (finite differences)."""
+    t = cv.trajectory_from_ros(trajectory)
+    dt = np.diff(t.times)
+    keep = dt > 1e-6
+    velocity = np.abs(np.diff(t.positions, axis=0)[keep]) / dt[keep, None]
+    return float(np.max(velocity / h.planner.robot.velocity_limits))
+
+
+def test_runtime_parameters_take_effect_at_the_next_plan_and_bad_values_are_refused(harness: Harness) -> None:
+    h = harness
+    _, belief = seeded_belief(np.random.default_rng(4))
+    h.publish_belief(list(belief.hypotheses), np.diag(belief.covariance_diagonal), stamp=40.0)
+
+    def plan() -> PlanGrasp.Result:
+        result = h.plan(strategy="regrasp", start=_start(h), time_budget=20.0, belief_min_stamp=cv.time_to_ros(40.0))
+        assert result.success, result.message
+        return result
+
+    assert h.planner.config.speed_scale == 0.5
+    before = _peak_speed_fraction(h, plan().approach)
+    assert 0.3 < before <= 0.5 + 1e-6
+    results = _set_remote(h, speed_scale=0.2, alpha=2.0)
+    assert len(results) == 2 and all(r.successful for r in results), [r.reason for r in results]
+    assert h.planner.planner.config.speed_scale == 0.5  # not before the next plan
+    after = _peak_speed_fraction(h, plan().approach)
+    assert after <= 0.2 + 1e-6 and h.planner.planner.config.alpha == 2.0
+    assert h.planner.planner.roadmap_arm.shape[0] > 0
+
+    refusals = [
+        (_set_remote(h, alpha=-1.0), "out of range"),  # the descriptor's range
+        (_set_remote(h, alpha="large"), "type"),  # typed parameter
+        (_set_remote(h, alpha=float("nan")), "out of range"),
+        (_set_remote(h, seed=3), "read-only"),
+    ]
+    for (result,), match in refusals:
+        assert not result.successful and match in result.reason, result.reason
+    assert h.planner.get_parameter("alpha").value == 2.0  # unchanged by the refusals
+    assert "roadmap" in h.planner.describe_parameter("seed").additional_constraints
+    assert all(r.successful for r in _set_remote(h, speed_scale=0.5, alpha=1.0))
 
 
 def test_a_belief_with_another_observation_model_is_refused(harness: Harness) -> None:
