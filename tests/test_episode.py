@@ -16,7 +16,7 @@ from regrasp_bringup.client import GraphClient
 from regrasp_bringup.core.trials import trial_seed
 from regrasp_bringup.experiment.records import CSV_COLUMNS
 from regrasp_bringup.graph import ALL_NODES, Graph
-from regrasp_bringup.runner import format_record, run_one
+from regrasp_bringup.runner import format_record, mcap_path, run_one
 from regrasp_common import names
 
 
@@ -28,9 +28,11 @@ def test_regrasp_ig_trial_through_the_whole_graph(tmp_path: Path, ros_domain: in
     with Graph(list(ALL_NODES), domain=ros_domain, log_dir=tmp_path) as graph:
         graph.wait_ready(timeout=240.0)
         with GraphClient("test_episode_client", domain=ros_domain) as client:
-            record = run_one(client, trial=0, strategy="regrasp_ig", seed=trial_seed(2026, 0), max_iterations=3)
+            record = run_one(client, trial=0, strategy="regrasp_ig", seed=trial_seed(2026, 0), max_iterations=3,
+                             record_dir=str(tmp_path / "mcap"))
         graph.check_alive()
     print(format_record(record))
+    _check_recording(mcap_path(tmp_path / "mcap", 0, "regrasp_ig"), record)
     assert not record["failure_reason"].startswith(("timeout", "internal", "plan_failed", "perception")), \
         f"{record['failure_reason']}\n{_log_tail(tmp_path)}"
     for key in CSV_COLUMNS:
@@ -53,6 +55,34 @@ def test_regrasp_ig_trial_through_the_whole_graph(tmp_path: Path, ros_domain: in
     assert updated, "a failed attempt must update the belief"
     later = [it["belief_linear_error_m"] for it in log[1:]]
     assert later and min(later) < first["belief_linear_error_m"], [it["belief_linear_error_m"] for it in log]
+
+
+def _check_recording(path: Path, record: dict) -> None:  # type: ignore[type-arg]
+    """The trial's MCAP file, read back with mcap + mcap_ros2: the topics, plausible counts,
+    decoded content that agrees with the record."""
+    from mcap.reader import make_reader
+
+    from regrasp_bringup.recorder import P1_OBJECT_POSE, TRUE_OBJECT_POSE, read_trial
+
+    messages = read_trial(path)
+    counts = {topic: len(m) for topic, m in messages.items()}
+    print(f"{path.name}: {path.stat().st_size / 1e6:.1f} MB, {counts}")
+    for topic in (names.JOINT_STATES, names.DEPTH_POINTS, names.POSE_SAMPLES, names.POSE_SAMPLE_SCORES,
+                  names.BELIEF_PARTICLES, names.BELIEF_HYPOTHESES, names.BELIEF_ESTIMATE, names.BELIEF_MARKERS,
+                  names.PLANNER_TRAJECTORY, names.PLANNER_MARKERS, names.GROUND_TRUTH_OBJECT_POSE,
+                  TRUE_OBJECT_POSE, P1_OBJECT_POSE, names.ROBOT_DESCRIPTION):
+        assert counts.get(topic, 0) >= 1, (topic, counts)
+    plans = sum(1 for it in record["iteration_log"] if it["plan_success"])
+    assert counts[names.PLANNER_TRAJECTORY] >= plans and counts[names.JOINT_STATES] > 10
+    assert len(messages[names.BELIEF_PARTICLES][-1].poses) == 1000
+    truth = messages[TRUE_OBJECT_POSE][-1].pose.position
+    assert abs(truth.x - record["true_pose"][0]) < 1e-6 and abs(truth.y - record["true_pose"][1]) < 1e-6
+    last = messages[names.PLANNER_TRAJECTORY][-1]
+    assert len(last.joint_names) == 21 and len(last.points) > 1
+    with path.open("rb") as f:
+        [attachment] = list(make_reader(f).iter_attachments())
+    stored = json.loads(attachment.data)
+    assert stored["seed"] == record["seed"] and len(stored["iteration_log"]) == len(record["iteration_log"])
 
 
 def _graph_processes(domain: int) -> list[int]:

@@ -27,6 +27,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=int, default=7, help="study seed of the trial (default: 7)")
     demo.add_argument("--strategy", default="regrasp_ig", choices=list(STRATEGIES))
     demo.add_argument("--out", type=Path, default=Path("out/demo"), help="records, report and logs (replaced)")
+    demo.add_argument("--no-record", action="store_true", help="skip the MCAP recording (OUT/mcap/)")
 
     experiment = sub.add_parser("experiment", help="paired trials of several strategies, appended as they end")
     experiment.add_argument("--trials", type=int, required=True)
@@ -43,6 +44,8 @@ def _parser() -> argparse.ArgumentParser:
     experiment.add_argument("--attach", type=int, default=None, metavar="DOMAIN",
                             help="use a graph already running on ROS_DOMAIN_ID=DOMAIN instead of starting one")
     experiment.add_argument("--verbose", action="store_true", help="print each trial's iteration log")
+    experiment.add_argument("--record", action="store_true",
+                            help="write one MCAP file per trial to OUT/mcap/ (ROS 2 cdr, schemas embedded)")
     experiment.add_argument("--workers", type=int, default=1, metavar="N",
                             help="run N graphs side by side, each on its own ROS domain (default: 1)")
     experiment.add_argument("--shard", default=None, metavar="I/N",
@@ -82,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "demo":
         from regrasp_bringup.runner import run_demo
 
-        return run_demo(seed=args.seed, strategy=args.strategy, out=args.out)
+        return run_demo(seed=args.seed, strategy=args.strategy, out=args.out, record=not args.no_record)
     if args.command == "experiment":
         from regrasp_bringup.runner import run_experiment
 
@@ -98,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         return run_experiment(trials=args.trials, strategies=strategies, seed=args.seed, out=args.out,
                               resume=args.resume, max_iterations=args.max_iterations, params_file=args.params,
                               attach_domain=args.attach, verbose=args.verbose, command=["regrasp", *sys.argv[1:]],
-                              workers=args.workers, shard=shard, regime=args.regime)
+                              workers=args.workers, shard=shard, regime=args.regime, record=args.record)
     if args.command == "merge":
         from regrasp_bringup.experiment.report import write_report
         from regrasp_bringup.experiment.shards import merge_shards

@@ -45,6 +45,9 @@ from regrasp_interfaces.action import RunTrial
 LEGACY_REGIME = "miscalibrated"
 """The regime of a stored study whose meta.json predates regimes (they all ran this one)."""
 
+RECORD_DIR = "mcap"
+"""Sub-directory of a study with its MCAP files (``--record``; ``make demo`` always records)."""
+
 TRIAL_TIMEOUT = 900.0
 """[s] wall per trial: a stuck trial is recorded as a timeout instead of hanging the study."""
 
@@ -117,9 +120,10 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
                    max_iterations: int = 10, params_file: Path | None = None, attach_domain: int | None = None,
                    log_dir: Path | None = None, progress: bool = True, verbose: bool = False,
                    command: list[str] | None = None, workers: int = 1, shard: Shard | None = None,
-                   regime: str = DEFAULT_REGIME) -> int:
+                   regime: str = DEFAULT_REGIME, record: bool = False) -> int:
     """The study: refused with one line and nothing written (exit 2) on bad input, 0 when every
-    (trial, strategy) of it (of ``shard``) is stored, 1 if the graphs failed, 130 if interrupted."""
+    (trial, strategy) of it (of ``shard``) is stored, 1 if the graphs failed, 130 if interrupted.
+    ``record``: one MCAP file per (trial, strategy) in ``out/mcap/`` (``recorder.py``)."""
     from regrasp_bringup.workers import NotEnoughDomains, WorkersFailed, reserve_domains, run_workers
 
     unknown = [s for s in strategies if s not in STRATEGIES]
@@ -170,13 +174,15 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
             try:
                 if reservation is not None:
                     run_workers(store, todo, study_seed=seed,
-                                goal={"max_iterations": max_iterations, "regime": regime},
+                                goal={"max_iterations": max_iterations, "regime": regime,
+                                      **({"record_dir": str(out / RECORD_DIR)} if record else {})},
                                 domains=domains, params_file=params_file, log_dir=log_dir or out / "logs",
                                 progress=progress, verbose=verbose)
                 else:
                     with GraphClient("regrasp_experiment", domain=attach_domain) as client:
                         _run_all(client, None, store, todo, seed=seed, max_iterations=max_iterations,
-                                 progress=progress, verbose=verbose, regime=regime)
+                                 progress=progress, verbose=verbose, regime=regime,
+                                 record_dir=str(out / RECORD_DIR) if record else None)
             except KeyboardInterrupt:
                 print(f"\n[experiment] interrupted; {len(store.done())} results are safe in {out}/ "
                       f"(continue with --resume)", flush=True)
@@ -208,7 +214,8 @@ def _interrupt_on_sigterm() -> Any:
 
 
 def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: list[tuple[int, str]], *,
-             seed: int, max_iterations: int, progress: bool, verbose: bool, regime: str = DEFAULT_REGIME) -> None:
+             seed: int, max_iterations: int, progress: bool, verbose: bool, regime: str = DEFAULT_REGIME,
+             record_dir: str | None = None) -> None:
     from tqdm import tqdm
 
     bar = tqdm(total=len(todo), unit="trial", disable=not progress, dynamic_ncols=True)
@@ -216,7 +223,7 @@ def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: 
         for trial, strategy in todo:
             bar.set_description(f"trial {trial} {strategy}")
             record = run_one(client, trial=trial, strategy=strategy, seed=trial_seed(seed, trial),
-                             max_iterations=max_iterations, regime=regime)
+                             max_iterations=max_iterations, regime=regime, record_dir=record_dir)
             if graph is not None:
                 graph.check_alive()
             store.append(record)
@@ -229,11 +236,44 @@ def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: 
 
 
 def run_one(client: GraphClient, *, trial: int, strategy: str, seed: int, max_iterations: int,
-            regime: str = "") -> dict[str, Any]:
+            regime: str = "", record_dir: str | None = None) -> dict[str, Any]:
     """One trial through the orchestrator's action; the record with its trial number.
-    ``regime`` "" = the orchestrator's ``regime`` parameter."""
+    ``regime`` "" = the orchestrator's ``regime`` parameter; ``record_dir``: also write the
+    trial's topics to ``record_dir/trial<NNNN>_<strategy>.mcap`` (``recorder.py``)."""
     goal = RunTrial.Goal(seed=seed, strategy=strategy, max_iterations=max_iterations, regime=regime)
     particles = _particle_log(client)  # subscribed before the goal: every belief version of the trial
+    recorder = _start_recorder(client, record_dir, trial=trial, strategy=strategy, seed=seed, regime=regime)
+    record: dict[str, Any] | None = None
+    try:
+        record = _run_goal(client, goal, particles, trial=trial, seed=seed, strategy=strategy, regime=regime)
+    finally:
+        if recorder is not None:
+            time.sleep(0.2)  # the last messages of the trial (published before the result) land
+            # The stored record (particles attached) goes in as the file's record.json attachment.
+            recorder.close(record_json=cv.strict_json(record) if record is not None else "")
+    return record
+
+
+def mcap_path(record_dir: str | os.PathLike[str], trial: int, strategy: str) -> Path:
+    """The MCAP file of one (trial, strategy) in a study's record directory."""
+    return Path(record_dir) / f"trial{trial:04d}_{strategy}.mcap"
+
+
+def _start_recorder(client: GraphClient, record_dir: str | None, **meta: Any) -> Any:
+    if not record_dir:
+        return None
+    from regrasp_bringup.recorder import TrialRecorder
+
+    recorder = TrialRecorder(client.node, mcap_path(record_dir, meta["trial"], meta["strategy"]), metadata=meta)
+    # Matched with the graph before the goal: the latched robot description arrives once it is.
+    deadline = time.monotonic() + 5.0
+    while recorder.counts().get(names.ROBOT_DESCRIPTION, 0) == 0 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return recorder
+
+
+def _run_goal(client: GraphClient, goal: Any, particles: ParticleLog, *, trial: int, seed: int, strategy: str,
+              regime: str) -> dict[str, Any]:
     started = time.monotonic()
 
     def failed(reason: str) -> dict[str, Any]:
@@ -343,18 +383,19 @@ def _deg(value: float) -> str:
     return f"{value:.1f} deg" if math.isfinite(value) else "n/a"
 
 
-def run_demo(*, seed: int, strategy: str, out: Path) -> int:
+def run_demo(*, seed: int, strategy: str, out: Path, record: bool = True) -> int:
     """``make demo``: the whole graph, one trial on a fixed seed, its iteration log and report."""
     if out.exists():
         import shutil
 
         shutil.rmtree(out)
-    code = run_experiment(trials=1, strategies=[strategy], seed=seed, out=out, progress=False,
+    code = run_experiment(trials=1, strategies=[strategy], seed=seed, out=out, progress=False, record=record,
                           command=["regrasp", "demo", f"--seed={seed}", f"--strategy={strategy}"])
     store = TrialStore(out)
     for record in store.records():
         print(format_record(record))
-    print(f"[demo] records: {out}/trials.csv, {out}/records.jsonl; report and plots: {out}/report.md")
+    print(f"[demo] records: {out}/trials.csv, {out}/records.jsonl; report and plots: {out}/report.md"
+          + (f"; recording: {out}/{RECORD_DIR}/" if record else ""))
     if code != 0:
         return code
     # A trial that ran to its end is a working demo, whether the grasp succeeded or not.
