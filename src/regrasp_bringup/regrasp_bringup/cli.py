@@ -62,6 +62,13 @@ def _parser() -> argparse.ArgumentParser:
     merge.add_argument("out", type=Path, help="directory of the whole study (new, or an earlier merge of it)")
     merge.add_argument("dirs", type=Path, nargs="+", help="shard directories (regrasp experiment --shard I/N)")
 
+    obj = sub.add_parser("object", help="user objects: check an object.yaml")
+    obj_sub = obj.add_subparsers(dest="object_command", required=True)
+    check = obj_sub.add_parser("check", help="is DIR/object.yaml ready for trials? one line per problem, exit 1 on any")
+    check.add_argument("path", type=Path, help="an object.yaml (or a shipped object's name)")
+    check.add_argument("--attempts", type=int, default=2,
+                       help="straight attempts per 1 cm error band of the capture probe (0 = skip it)")
+
     bench = sub.add_parser("bench", help="benchmarks that print figures and ratios")
     compare = sub.add_parser("compare", help="several studies side by side (a Markdown table)")
     compare.add_argument("dirs", type=Path, nargs="+", help="study directories; the first is the reference")
@@ -144,6 +151,10 @@ def main(argv: list[str] | None = None) -> int:
             args.out.parent.mkdir(parents=True, exist_ok=True)
             args.out.write_text(table + "\n")
         return 0
+    if args.command == "object" and args.object_command == "check":
+        from regrasp_bringup.object_check import main as check_main
+
+        return check_main(args.path, attempts=args.attempts)
     if args.command == "bench":
         from regrasp_bringup.bench import run_bench
 
