@@ -200,8 +200,12 @@ class PlannerNode(Node):  # type: ignore[misc]
             return
         shell = copy.copy(self.planner)
         shell.config = config
-        shell.costs = dataclasses.replace(self.planner.costs, config=config, observation=observation)
-        self.planner = shell.for_object(self.planner.obj)
+        try:
+            shell.costs = dataclasses.replace(self.planner.costs, config=config, observation=observation)
+            self.planner = shell.for_object(self.planner.obj)
+        except (InvalidInputError, RegraspError) as exc:  # validated when set; kept as they were if not
+            self.status.error(f"parameters not applied, planning with the previous ones: {exc}")
+            return
         self.config, self.observation = config, observation
         self.observation_digest = observation.digest(self.planner.costs.probes)
 
