@@ -290,6 +290,7 @@ class BeliefNode(Node):  # type: ignore[misc]
             self._init_from_topic(pending, msg)
 
     def _on_scores_timeout(self) -> None:
+        self._pending_timer.cancel()  # one shot: an idle belief runs no timer
         pending = self._pending
         if pending is not None:
             self.get_logger().warning(f"no {names.POSE_SAMPLE_SCORES} stamped like the pose samples "

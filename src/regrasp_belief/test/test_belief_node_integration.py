@@ -210,6 +210,7 @@ def test_pose_samples_topic_initialises_once_per_sample_set(harness: Harness) ->
     publisher.publish(msg)  # the same set again (as perception re-latching it): no second draw
     time.sleep(0.5)
     assert len(estimates) == count and _stamp_ns(estimates[-1].header.stamp) == stamp
+    assert h.belief._pending_timer.is_canceled()  # samples without scores: one wait, then no timer
     h.client.destroy_publisher(publisher)
 
 
@@ -235,6 +236,7 @@ def test_pose_samples_pair_with_the_scores_of_the_same_stamp(harness: Harness) -
     assert len(estimates) == count + 1
     assert h.belief.belief.same_samples(poses, scores, rms)
     assert not h.belief.belief.same_samples(poses, [0.0, 0.0, 1.0], rms)
+    assert h.belief._pending_timer.is_canceled()
     h.client.destroy_publisher(samples_pub)
     h.client.destroy_publisher(scores_pub)
 
