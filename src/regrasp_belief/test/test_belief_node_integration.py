@@ -209,8 +209,9 @@ def test_pose_samples_topic_initialises_once_per_sample_set(harness: Harness) ->
     count = len(estimates)
     publisher.publish(msg)  # the same set again (as perception re-latching it): no second draw
     time.sleep(0.5)
+    # Samples without scores: one wait for them, then no timer left running.
+    h.wait_for(h.belief._pending_timer.is_canceled, 5.0, "the one-shot wait to end")
     assert len(estimates) == count and _stamp_ns(estimates[-1].header.stamp) == stamp
-    assert h.belief._pending_timer.is_canceled()  # samples without scores: one wait, then no timer
     h.client.destroy_publisher(publisher)
 
 
