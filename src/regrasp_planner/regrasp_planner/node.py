@@ -10,12 +10,15 @@ Interface (names in ``regrasp_common.names``):
   (PoseWithCovarianceStamped, the diagonal is A) and ``/belief/hypothesis_weights``
   (PoseWeights, each hypothesis' mass for the chance constraint; used when its stamp and
   length match the hypotheses'), all latched;
-* publishes ``/planner/trajectory`` (latched: approach then grasp), ``/regrasp/markers``
-  (ns "planner": sampled roadmap edges and the palm path) and ``/planner/status``.
+* publishes ``/planner/trajectory`` (latched: approach then grasp), ``/planner/markers``
+  (latched, ns "planner": DELETEALL, id 0 sampled roadmap edges, id 1 the palm path) and
+  ``/planner/status``.
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import threading
 import time
 from typing import Any
@@ -29,7 +32,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.node import Node
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
-from visualization_msgs.msg import MarkerArray
+from visualization_msgs.msg import Marker, MarkerArray
 
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
@@ -39,7 +42,9 @@ from regrasp_common.core.object_model import load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
 from regrasp_common.ros_main import run_node
-from regrasp_common.ros_params import declare, declare_observation_model
+from regrasp_common.core.observation import ObservationModel
+from regrasp_common.ros_params import (LiveParameters, config_from_values, declare, declare_observation_model,
+                                       observation_model_from)
 from regrasp_common.ros_status import StatusReporter
 from regrasp_interfaces.action import PlanGrasp
 from regrasp_interfaces.msg import PoseWeights
@@ -48,6 +53,16 @@ from regrasp_interfaces.srv import PlanRetreat
 from regrasp_planner.core.belief import PlanningBelief, covariance_from_hypotheses
 from regrasp_planner.core.config import STRATEGY_MODES, PlannerConfig
 from regrasp_planner.core.planner import GraspPlanner, PlanResult, joined
+
+
+READ_ONLY: dict[str, str] = {
+    "arm_nodes": "the persistent arm roadmap is sampled once at start-up",
+    "seed": "the persistent arm roadmap is sampled once at start-up",
+    "table_margin": "the roadmap's cached arm-vs-table edge results were checked with it",
+    "resolution": "the roadmap's cached arm-vs-table edge results were checked at this step",
+}
+"""Planner parameters fixed at start-up, with the reason (their descriptors say it); every
+other PlannerConfig parameter is settable with ``ros2 param set`` and applies from the next plan."""
 
 
 class PlannerNode(Node):  # type: ignore[misc]
@@ -87,7 +102,7 @@ class PlannerNode(Node):  # type: ignore[misc]
         self.create_subscription(PoseWeights, names.BELIEF_HYPOTHESIS_WEIGHTS, self._on_weights, qos.LATCHED,
                                  callback_group=latched)
         self._pub_trajectory = self.create_publisher(JointTrajectory, names.PLANNER_TRAJECTORY, qos.LATCHED)
-        self._pub_markers = self.create_publisher(MarkerArray, names.MARKERS, 10)
+        self._pub_markers = self.create_publisher(MarkerArray, names.PLANNER_MARKERS, qos.LATCHED)
         planning = MutuallyExclusiveCallbackGroup()
         self._action = ActionServer(self, PlanGrasp, names.PLAN_GRASP, execute_callback=self._plan_grasp,
                                     goal_callback=lambda _goal: GoalResponse.ACCEPT,
@@ -96,11 +111,13 @@ class PlannerNode(Node):  # type: ignore[misc]
         self.create_service(PlanRetreat, names.PLAN_RETREAT, self._plan_retreat,
                             callback_group=MutuallyExclusiveCallbackGroup())
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._declared = (self.config, self.observation)
+        self.live = LiveParameters(self, self._config_from, applied=self._parameters_set, ignore=("object",))
         self.status.ok("ready: waiting for a belief", roadmap_samples=int(self.planner.roadmap_arm.shape[0]),
                        object=self.p_object)
 
     def _on_set_parameters(self, parameters: list[Any]) -> SetParametersResult:
-        """Only ``object`` changes live (the others are read-only): load it, keep the roadmap."""
+        """``object``: load it, keep the roadmap (the other settable parameters: ``self.live``)."""
         for parameter in parameters:
             if parameter.name != "object":
                 continue
@@ -125,7 +142,9 @@ class PlannerNode(Node):  # type: ignore[misc]
         d = PlannerConfig()
 
         def p(name: str, default: Any, description: str, value_range: tuple[float, float] | None = None) -> Any:
-            return declare(self, name, default, description, value_range=value_range, read_only=True)
+            """Settable at run time (from the next plan) unless it is in ``READ_ONLY``."""
+            return declare(self, name, default, description, value_range=value_range,
+                           read_only=name in READ_ONLY, why=READ_ONLY.get(name, ""))
 
         self.p_object = declare(self, "object", "mug",
                                 "Shipped object name or a path to an object.yaml/mesh (settable: the roadmap is kept)")
@@ -192,6 +211,37 @@ class PlannerNode(Node):  # type: ignore[misc]
                              "d_cfg penalises this fraction of a joint range at each limit", (1e-3, 0.5)),
             lazy_iterations=p("lazy_iterations", d.lazy_iterations, "Lazy PRM search rounds at most", (1, 100000)),
         )
+
+    # -- runtime parameters (``ros2 param set``: from the next plan) ----------------------
+    def _config_from(self, values: Any) -> tuple[PlannerConfig, ObservationModel]:
+        """Planner config and observation model from parameter values: every PlannerConfig field
+        declared as a parameter of the same name, and the ``obs_*`` parameters."""
+        config, observation = self._declared
+        return config_from_values(config, values), observation_model_from(values, observation)
+
+    def _apply_parameters(self) -> None:
+        """Current parameter values into the planner (under ``_plan_lock``, before each plan/retreat);
+        a change rebuilds its cost model and checker, keeping the roadmap."""
+        config, observation = self.live.config()
+        if config == self.planner.config and observation == self.planner.costs.observation:
+            return
+        shell = copy.copy(self.planner)
+        shell.config = config
+        try:
+            shell.costs = dataclasses.replace(self.planner.costs, config=config, observation=observation)
+            self.planner = shell.for_object(self.planner.obj)
+        except (InvalidInputError, RegraspError) as exc:  # validated when set; kept as they were if not
+            self.status.error(f"parameters not applied, planning with the previous ones: {exc}")
+            return
+        self.config, self.observation = config, observation
+        self.observation_digest = observation.digest(self.planner.costs.probes)
+
+    def _parameters_set(self, values: tuple[PlannerConfig, ObservationModel]) -> None:
+        """After an accepted ``ros2 param set``: publish the observation digest it implies."""
+        digest = values[1].digest(self.planner.costs.probes)
+        if digest != self.observation_digest:
+            self.status.ok(f"observation model set (digest {digest}, from the next plan); the belief needs the "
+                           f"same obs_* values", observation_digest=digest)
 
     # -- belief -------------------------------------------------------------------------
     def _on_belief_status(self, msg: DiagnosticArray) -> None:
@@ -298,6 +348,7 @@ class PlannerNode(Node):  # type: ignore[misc]
         request = goal_handle.request
         t0 = time.monotonic()
         with self._plan_lock:
+            self._apply_parameters()
             try:
                 mode = STRATEGY_MODES.get(request.strategy)
                 if mode is None:
@@ -345,7 +396,8 @@ class PlannerNode(Node):  # type: ignore[misc]
         return PlanGrasp.Result(success=False, message=message, plan_time=elapsed)
 
     def _publish_markers(self, result: PlanResult, header: Header) -> None:
-        markers = MarkerArray()
+        """The latest plan only: the array clears the namespace first (stable ids 0 and 1)."""
+        markers = MarkerArray(markers=[Marker(header=header, ns="planner", id=0, action=Marker.DELETEALL)])
         if result.roadmap_edges.size:
             markers.markers.append(cv.line_marker_to_ros("planner", 0, result.roadmap_edges.reshape(-1, 3), header,
                                                          strip=False, rgba=(0.6, 0.6, 0.6, 0.4), width=0.002))
@@ -356,6 +408,8 @@ class PlannerNode(Node):  # type: ignore[misc]
 
     # -- plan_retreat -------------------------------------------------------------------
     def _plan_retreat(self, request: PlanRetreat.Request, response: PlanRetreat.Response) -> PlanRetreat.Response:
+        with self._plan_lock:
+            self._apply_parameters()
         try:
             start = self._start(request.start)
             lift = float(request.lift_height) if request.lift_height > 0 else self.config.lift_height
