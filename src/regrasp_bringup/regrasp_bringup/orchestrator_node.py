@@ -169,6 +169,10 @@ class OrchestratorNode(Node):  # type: ignore[misc]
                                    value_range=(0.1, 600.0))
         self.p_lift = d("retreat_lift", 0.0, "lift of the retreat [m]; 0 = the planner's default",
                         value_range=(0.0, 0.5))
+        self.p_graded_contact = d("graded_contact", True,
+                                  "an object contact at or after the plan's entry_time (the final guarded entry "
+                                  "into the caging pre-grasp) closes the hand instead of re-planning; the contact "
+                                  "still updates the belief (a plan with entry_time 0: every contact re-plans)")
 
     def trial_overrides(self) -> dict[str, Any]:
         """The ``TrialConfig`` fields set on this node (not NaN): they replace the regime's."""
@@ -181,6 +185,11 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         if not math.isnan(self.p_depth_noise):
             out["depth_noise_std"] = float(self.p_depth_noise)
         return out
+
+    def object_name(self) -> str:
+        """The ``object`` parameter as it is now: a runner may set it between goals (a study of
+        several objects, ``regrasp experiment --objects``)."""
+        return str(self.get_parameter("object").value)
 
     def camera_true(self) -> Pose:
         return Pose(np.asarray(self.p_camera_xyz, float), np.asarray(self.p_camera_quat, float))
@@ -222,7 +231,8 @@ class OrchestratorNode(Node):  # type: ignore[misc]
             config, spec = em.trial_from_goal(
                 seed=int(goal.seed), strategy=goal.strategy or self.p_strategy,
                 max_iterations=int(goal.max_iterations or self.p_max_iterations), regime=goal.regime or self.p_regime,
-                object_name=self.p_object, camera_true=self.camera_true(), epsilon_min_fraction=self.p_eps_fraction,
+                object_name=self.object_name(), camera_true=self.camera_true(),
+                epsilon_min_fraction=self.p_eps_fraction, graded_contact=self.p_graded_contact,
                 overrides=self.trial_overrides())
             object_model = load_object(spec.object_name)
         except RegraspError as exc:
@@ -539,13 +549,16 @@ def _positions(state: JointState) -> np.ndarray | None:
 
 def _plan_reply(result: PlanGrasp.Result) -> em.PlanReply:
     try:
-        end = cv.trajectory_from_ros(result.approach).reordered(_ROBOT.joint_names).positions[-1]
+        approach = cv.trajectory_from_ros(result.approach).reordered(_ROBOT.joint_names)
+        positions, end, duration = approach.positions, approach.positions[-1], float(approach.times[-1])
     except (InvalidInputError, IndexError):
-        end = None
+        positions, end, duration = None, None, math.nan
+    entry = float(result.entry_time)
     return em.PlanReply(success=result.success, message=result.message, plan_time_s=result.plan_time,
                         costs=dict(zip(result.cost_names, result.cost_values)), approach=result.approach,
                         grasp=result.grasp, approach_points=len(result.approach.points),
-                        grasp_points=len(result.grasp.points), approach_end_q=end)
+                        grasp_points=len(result.grasp.points), approach_end_q=end, approach_q=positions,
+                        approach_duration_s=duration, entry_time_s=entry if math.isfinite(entry) else 0.0)
 
 
 def _motion_reply(result: ExecuteTrajectory.Result) -> em.MotionReply:

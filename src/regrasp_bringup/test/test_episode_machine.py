@@ -38,8 +38,9 @@ class FakeGraph:
     """Answers each request like the nodes would; ``approach``/``grasp`` script the attempts."""
 
     def __init__(self, approach: list[em.MotionReply], grasp: list[em.HandReply], *, plan_ok: bool = True,
-                 retreat_ok: bool = True) -> None:
+                 retreat_ok: bool = True, plan: Callable[[em.PlanGrasp], em.PlanReply] | None = None) -> None:
         self.approach, self.grasp = list(approach), list(grasp)
+        self.plan = plan
         self.plan_ok, self.retreat_ok = plan_ok, retreat_ok
         self.requests: list[em.Request] = []
         self.stamp = 100
@@ -69,6 +70,8 @@ class FakeGraph:
             case em.PlanGrasp():
                 if not self.plan_ok:
                     return em.PlanReply(success=False, message="no IK for any hypothesis", plan_time_s=0.3)
+                if self.plan is not None:
+                    return self.plan(request)
                 return em.PlanReply(success=True, plan_time_s=0.2, costs={"mean_jbar": 0.4}, approach="approach",
                                     grasp="grasp", approach_points=30, grasp_points=5, approach_end_q=HOME)
             case em.ExecuteMotion() if request.guarded:
@@ -276,3 +279,128 @@ def test_the_palm_gap_is_nan_when_unknown_and_zero_at_the_end() -> None:
     moved[1] += 0.2
     assert 0.0 < em.palm_gap(moved, HOME) < 1.0
 
+
+
+# -- graded contact (issue #13 item 6) --------------------------------------------------
+def entry_plan(entry_time: float, *, duration: float = 10.0) -> Callable[[em.PlanGrasp], em.PlanReply]:
+    """A planner whose approach lasts ``duration`` s with its guarded entry from ``entry_time``."""
+    def plan(_request: em.PlanGrasp) -> em.PlanReply:
+        return em.PlanReply(success=True, plan_time_s=0.2, approach="approach", grasp="grasp", approach_points=30,
+                            grasp_points=5, approach_end_q=HOME, approach_duration_s=duration,
+                            entry_time_s=entry_time)
+    return plan
+
+
+LATE_TOUCH = dataclasses.replace(TOUCHED, fraction=0.95, contact_payload="entry contact", stop_state="at entry",
+                                 executed_path="entry path")
+
+
+def make_graded(mug: Any, graded: bool, **kwargs: Any) -> em.EpisodeMachine:
+    config, spec = em.trial_from_goal(seed=11, strategy="regrasp_ig", max_iterations=10, regime=DEFAULT_REGIME,
+                                      object_name="mug", camera_true=CAMERA, epsilon_min_fraction=0.5,
+                                      graded_contact=graded)
+    ticks = itertools.count()
+    return em.EpisodeMachine(spec, config, mug, options=em.EpisodeOptions(record_particles=3),
+                             clock=lambda: float(next(ticks)), **kwargs)
+
+
+def test_graded_contact_on_the_entry_closes_the_hand_after_updating_the_belief(mug: Any) -> None:
+    graph = FakeGraph([LATE_TOUCH], [GOOD], plan=entry_plan(9.0))
+    record = graph.run(make_graded(mug, True)).record
+    assert record.success and record.iterations == 1 and record.graded_contact is True
+    assert graph.kinds()[-4:] == ["PlanGrasp", "ExecuteMotion", "UpdateBelief", "MoveHand"]
+    update = next(r for r in graph.requests if isinstance(r, em.UpdateBelief))
+    assert (update.contacts, update.stop_state, update.executed_path) == ("entry contact", "at entry", "entry path")
+    it = record.iteration_log[0]
+    assert it.graded_contact and it.entry_contacts == ["index_distal"] and it.entry_ess == 420.0
+    assert it.entry_time_s == 9.0 and it.approach_stop_time_s == pytest.approx(9.5) and it.belief_updated
+
+
+def test_graded_contact_off_replans_as_before(mug: Any) -> None:
+    graph = FakeGraph([LATE_TOUCH, COMPLETED], [GOOD], plan=entry_plan(9.0))
+    record = graph.run(make_graded(mug, False)).record
+    assert record.success and record.iterations == 2 and record.graded_contact is False
+    assert not record.iteration_log[0].graded_contact
+    assert graph.kinds()[-10:] == ["PlanGrasp", "ExecuteMotion", "UpdateBelief", "MoveHand(open)", "PlanRetreat",
+                                   "ExecuteMotion", "AwaitBelief", "PlanGrasp", "ExecuteMotion", "MoveHand"]
+
+
+@pytest.mark.parametrize(("entry", "reply", "why"), [
+    (0.0, LATE_TOUCH, "the planner gave no entry time"),
+    (9.8, LATE_TOUCH, "the contact came before the entry"),
+    (9.0, dataclasses.replace(LATE_TOUCH, contacts=(ENV,)), "an environment contact"),
+    (9.0, dataclasses.replace(LATE_TOUCH, outcome=em.TRACKING_ERROR), "a tracking error is no contact"),
+])
+def test_graded_contact_needs_an_object_contact_after_a_known_entry(mug: Any, entry: float, reply: em.MotionReply,
+                                                                    why: str) -> None:
+    graph = FakeGraph([reply, COMPLETED], [GOOD], plan=entry_plan(entry))
+    record = graph.run(make_graded(mug, True)).record
+    assert record.iterations == 2 and not record.iteration_log[0].graded_contact, why
+    assert "PlanRetreat" in graph.kinds(), why
+
+
+def test_a_failed_graded_grasp_updates_with_the_grasp_and_replans_without_the_path_twice(mug: Any) -> None:
+    graph = FakeGraph([LATE_TOUCH, COMPLETED], [WEAK, GOOD], plan=entry_plan(9.0))
+    record = graph.run(make_graded(mug, True)).record
+    assert record.success and record.iterations == 2
+    updates = [r for r in graph.requests if isinstance(r, em.UpdateBelief)]
+    assert [(u.contacts, u.stop_state, u.executed_path) for u in updates] == [
+        ("entry contact", "at entry", "entry path"), ("grasp contacts", "closed", None)]
+    it = record.iteration_log[0]
+    assert it.graded_contact and it.grasp_closed and it.epsilon == 0.02 and it.retreat == "planned"
+
+
+# -- never re-issue an approach that hit the environment -------------------------------
+def fixed_plans(*approaches: np.ndarray) -> Callable[[em.PlanGrasp], em.PlanReply]:
+    """A deterministic planner: the approach is a function of the start (None = home, else the retreat end)."""
+    def plan(request: em.PlanGrasp) -> em.PlanReply:
+        q = approaches[0] if request.start_state is None else approaches[1]
+        return em.PlanReply(success=True, plan_time_s=0.2, approach="approach", grasp="grasp",
+                            approach_points=len(q), grasp_points=5, approach_end_q=q[-1], approach_q=q)
+    return plan
+
+
+PATH_A = np.tile(HOME, (4, 1))
+PATH_B = PATH_A + np.linspace(0.0, 0.3, 4)[:, None]
+
+
+def test_an_approach_that_hit_the_environment_is_never_reissued(mug: Any) -> None:
+    # From home the planner gives A (touches the object), from any retreat end B (hits an occluder).
+    graph = FakeGraph([TOUCHED, TABLE, TABLE], [], plan=fixed_plans(PATH_A, PATH_B))
+    record = graph.run(make_machine(mug)).record
+    assert not record.success
+    assert record.failure_reason == ("environment_contact_repeated: the plan repeats the approach of iteration 4, "
+                                     "which hit the environment; from home too, nothing left to vary")
+    log = record.iteration_log
+    # 1: A from home, object contact; 2: B from the retreat end, environment; 3: B again -> not executed,
+    # reset home; 4: A from home (it only touched the object before) runs, environment this time;
+    # 5: B from the retreat end again -> reset; 6: A from home hit the environment in 4 -> give up.
+    outcomes = [(it.approach_outcome, it.repeated_approach) for it in log]
+    assert outcomes == [("contact", 0), ("contact", 0), ("not_executed", 2), ("contact", 0), ("not_executed", 2),
+                        ("not_executed", 4)]
+    assert log[2].retreat.startswith("reset (the plan repeats the approach of iteration 2")
+    assert sum(isinstance(r, em.ResetRobot) for r in graph.requests) == 2
+    guarded = [r for r in graph.requests if isinstance(r, em.ExecuteMotion) and r.guarded]
+    assert len(guarded) == 3  # no approach was executed twice after it hit the environment
+
+
+def test_from_home_a_repeated_approach_ends_the_trial_at_once(mug: Any) -> None:
+    # A failed retreat resets home, where the planner gives the approach that just hit the table.
+    graph = FakeGraph([TABLE], [], plan=fixed_plans(PATH_A, PATH_A), retreat_ok=False)
+    record = graph.run(make_machine(mug)).record
+    assert record.failure_reason == ("environment_contact_repeated: the plan repeats the approach of iteration 1, "
+                                     "which hit the environment; from home too, nothing left to vary")
+    assert record.iterations == 2 and record.iteration_log[1].approach_outcome == "not_executed"
+
+
+def test_a_different_approach_after_an_environment_contact_runs(mug: Any) -> None:
+    graph = FakeGraph([TABLE, COMPLETED], [GOOD], plan=fixed_plans(PATH_A, PATH_B))
+    record = graph.run(make_machine(mug)).record
+    assert record.success and record.iterations == 2 and record.iteration_log[1].repeated_approach == 0
+
+
+def test_same_approach_compares_shape_and_tolerance() -> None:
+    assert em.same_approach(PATH_A, PATH_A + 5e-4)
+    assert not em.same_approach(PATH_A, PATH_A + 2e-3)
+    assert not em.same_approach(PATH_A, PATH_A[:3])
+    assert not em.same_approach(None, PATH_A)

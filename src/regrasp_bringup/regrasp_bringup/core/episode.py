@@ -40,6 +40,10 @@ class LoopConfig:
     same grasp executed at the true pose (the sim's reference for this set-up)."""
     epsilon_min_absolute: float = 1e-3
     """Floor of ε_min when ε_nominal is unknown or degenerate."""
+    graded_contact: bool = True
+    """A stopping object contact at or after the plan's ``entry_time`` (the final guarded entry
+    into the caging pre-grasp) closes the hand instead of re-planning; the contact still
+    updates the belief. Off, or a plan without an entry time: every approach contact re-plans."""
 
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGIES:
@@ -104,7 +108,23 @@ class IterationRecord:
     """Palm distance from where the approach stopped to the planned pre-grasp [m] (≈ 0 when
     completed; under the planner's ``final_descent``, 3 cm, the contact came on the caging entry)."""
     contacts: list[str] = field(default_factory=list)
+    """Links in contact where the attempt stopped: the approach's, or the closed hand's."""
     environment_contact: bool = False
+    entry_time_s: float = math.nan
+    """The plan's ``entry_time`` [s on the approach] (NaN: the planner did not say)."""
+    approach_stop_time_s: float = math.nan
+    """Where on the approach it stopped [s] (= fraction × the approach's duration)."""
+    graded_contact: bool = False
+    """The approach stopped on an object contact at or after ``entry_time_s`` and the hand closed
+    from there (graded contact) instead of re-planning."""
+    entry_contacts: list[str] = field(default_factory=list)
+    """With ``graded_contact``: the approach's contacts (``contacts`` are then the grasp's)."""
+    entry_update_message: str = ""
+    """With ``graded_contact``: the belief update of the approach's contact (before closing)."""
+    entry_ess: float = math.nan
+    repeated_approach: int = 0
+    """≥ 1: this plan's approach equals the one of iteration ``repeated_approach``, which ended in
+    an environment contact, so it was not executed."""
     grasp_closed: bool = False
     epsilon: float = math.nan
     force_closure: bool = False
@@ -125,6 +145,8 @@ class TrialRecord:
     regime: str = ""
     """The trial regime the spec was drawn from (``core.trials.REGIMES``; "" = unknown)."""
     params: dict[str, object] = field(default_factory=dict)
+    graded_contact: bool | None = None
+    """The orchestrator's ``graded_contact`` for this trial (None: not recorded)."""
     true_pose: list[float] = field(default_factory=list)
     success: bool = False
     failure_reason: str = ""

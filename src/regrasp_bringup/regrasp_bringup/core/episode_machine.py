@@ -16,7 +16,12 @@ The loop::
     SENSE        sample poses (cloud stamped at or after the set-up)
     INIT_BELIEF  initialise the belief (samples, scores, fit residuals, the trial's belief seed)
     PLAN         await the belief published after the last init/update, record its error; plan
-    EXECUTE_APPROACH  guarded approach: completed → GRASP; contact/tracking error → failed attempt
+    EXECUTE_APPROACH  guarded approach: completed → GRASP; contact/tracking error → failed attempt;
+                 graded contact (an object contact at/after the plan's entry time) → update the
+                 belief with it, then GRASP from where the hand stopped
+                 a plan whose approach already ended in an environment contact is not executed:
+                 from a retreat's end → reset the robot home and plan again; from home → DONE
+                 (``environment_contact_repeated``)
     GRASP        close the hand → EVALUATE: force closure with ε ≥ ε_min → DONE (success)
     failed attempt: ``single`` or the iteration cap → DONE (failure); environment contact →
                  skip the update; else UPDATE_BELIEF (contacts, stop state, swept path)
@@ -56,6 +61,14 @@ COMPLETED, CONTACT, TRACKING_ERROR = "completed", "contact", "tracking_error"
 
 SEED_MODULUS = 2**62
 """Seeds sent to the sim and perception are the trial seed modulo this (their int64 fields)."""
+
+REPEAT_TOLERANCE = 1e-3
+"""[rad] Two approaches with the same number of points whose configurations all agree within
+this are the same approach (the planner is deterministic per query: start, p1)."""
+
+ENVIRONMENT_CONTACT_REPEATED = "environment_contact_repeated"
+"""Failure reason: the planner returned, from every start the loop can offer, an approach that
+already ended in an environment contact."""
 
 
 class ProtocolError(RegraspError):
@@ -191,6 +204,14 @@ class PlanReply:
     grasp_points: int = 0
     approach_end_q: FloatArray | None = None
     """Last configuration of the approach, robot joint order (None: unreadable)."""
+    approach_q: FloatArray | None = None
+    """Every configuration of the approach, shape (points, joints), robot joint order (None:
+    unreadable); compared with the approaches that hit the environment (never re-issue one)."""
+    approach_duration_s: float = math.nan
+    """Time of the approach's last point [s]."""
+    entry_time_s: float = 0.0
+    """Time on the approach [s] where its final guarded entry into the caging pre-grasp starts;
+    0 = not known (no graded contact)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -314,7 +335,7 @@ class EpisodeOptions:
 
 
 def trial_from_goal(*, seed: int, strategy: str, max_iterations: int, regime: str, object_name: str,
-                    camera_true: Pose, epsilon_min_fraction: float,
+                    camera_true: Pose, epsilon_min_fraction: float, graded_contact: bool = True,
                     overrides: Mapping[str, Any] | None = None) -> tuple[LoopConfig, TrialSpec]:
     """The loop rules and the trial of one run_trial goal, validated.
 
@@ -323,7 +344,8 @@ def trial_from_goal(*, seed: int, strategy: str, max_iterations: int, regime: st
     """
     if seed < 0:
         raise InvalidInputError(f"seed must be >= 0, got {seed}")
-    config = LoopConfig(strategy=strategy, max_iterations=max_iterations, epsilon_min_fraction=epsilon_min_fraction)
+    config = LoopConfig(strategy=strategy, max_iterations=max_iterations, epsilon_min_fraction=epsilon_min_fraction,
+                        graded_contact=graded_contact)
     trial_config = regime_config(regime, object_name=object_name)
     if overrides:
         unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(trial_config)})
@@ -348,6 +370,13 @@ def palm_gap(stop_q: FloatArray | None, planned_end_q: FloatArray | None) -> flo
     return float(np.linalg.norm(palms[0, :3, 3] - palms[1, :3, 3]))
 
 
+def same_approach(a: FloatArray | None, b: FloatArray | None, tolerance: float = REPEAT_TOLERANCE) -> bool:
+    """Both known, the same number of points, every joint within ``tolerance`` [rad]."""
+    if a is None or b is None or np.shape(a) != np.shape(b):
+        return False
+    return bool(np.max(np.abs(np.asarray(a) - np.asarray(b)), initial=0.0) <= tolerance)
+
+
 class _Fail(Exception):
     """Ends the trial with its message as the failure reason."""
 
@@ -366,7 +395,8 @@ class EpisodeMachine:
         self.spec, self.config, self.object_model = spec, config, object_model
         self.options = options or EpisodeOptions()
         self.record = TrialRecord(trial=spec.trial, seed=spec.seed, strategy=config.strategy, regime=spec.regime,
-                                  object=object_model.name, params=spec.params())
+                                  object=object_model.name, params=spec.params(),
+                                  graded_contact=config.graded_contact)
         self.state = "SETUP"
         self.message = ""
         self.iteration = 0
@@ -381,6 +411,8 @@ class EpisodeMachine:
         self._plan: PlanReply | None = None
         self._plan_start: Any = None
         self._approach_path: Any = None
+        self._environment_hits: list[tuple[int, FloatArray]] = []
+        """(iteration, approach) of every executed approach that ended in an environment contact."""
         self._pending: Request | None = None
         self._then: Callable[[Any], Request | None] | None = None
 
@@ -556,6 +588,9 @@ class EpisodeMachine:
                      f"plan_failed: the planner returned an empty {'approach' if not reply.approach_points else 'grasp'}"
                      f" trajectory")
             self._plan = reply
+            repeated = next((i for i, q in self._environment_hits if same_approach(q, reply.approach_q)), 0)
+            if repeated:
+                return self._repeated_approach(repeated)
             return self._approach()
 
         return self._ask(PlanGrasp(what="planner/plan_grasp", timeout_s=budget + 60.0, mode=self.config.plan_mode,
@@ -571,18 +606,69 @@ class EpisodeMachine:
             it = self.current
             it.approach_outcome, it.approach_fraction = reply.outcome, float(reply.fraction)
             it.approach_remaining_m = palm_gap(reply.stop_q, plan.approach_end_q)
+            it.entry_time_s = float(plan.entry_time_s) if plan.entry_time_s > 0 else math.nan
+            it.approach_stop_time_s = float(reply.fraction) * float(plan.approach_duration_s)
             self._approach_path = reply.executed_path
             if reply.outcome == COMPLETED:
                 return self._close_hand()
             _require(reply.outcome in (CONTACT, TRACKING_ERROR), f"approach {reply.outcome}: {reply.message}")
             it.contacts = [c.link for c in reply.contacts]
             it.environment_contact = any(c.environment for c in reply.contacts)
+            if it.environment_contact and plan.approach_q is not None:
+                self._environment_hits.append((self.iteration, plan.approach_q))
+            if reply.outcome == CONTACT and self._graded(it):
+                return self._entry_contact(reply)
             return self._failed_attempt(
                 reply.contact_payload, reply.stop_state, reply.executed_path,
                 f"unexpected {reply.outcome} on the approach ({', '.join(it.contacts) or 'arm'})")
 
         return self._ask(ExecuteMotion(what="execute approach", timeout_s=self.options.timeout_motion,
                                        trajectory=plan.approach, guarded=True), executed)
+
+    def _graded(self, it: IterationRecord) -> bool:
+        """Graded contact: an object contact at or after the plan's entry time, with the hand on
+        its final entry into the cage (where the grasp can close)."""
+        return (self.config.graded_contact and math.isfinite(it.entry_time_s)
+                and math.isfinite(it.approach_stop_time_s) and it.approach_stop_time_s >= it.entry_time_s
+                and not it.environment_contact)
+
+    def _entry_contact(self, reply: MotionReply) -> Request:
+        """Graded contact: the approach's contact updates the belief (evidence as any contact),
+        then the hand closes from where it stopped instead of re-planning."""
+        it = self.current
+        it.graded_contact, it.entry_contacts = True, list(it.contacts)
+        self._enter("UPDATE_BELIEF", f"contact on the entry ({', '.join(it.contacts)}) at "
+                                     f"{it.approach_stop_time_s:.2f} s >= entry {it.entry_time_s:.2f} s: "
+                                     "update, then close the hand")
+
+        def updated(update: UpdateReply) -> Request:
+            it.entry_update_message, it.entry_ess = update.message, float(update.ess)
+            it.belief_updated = it.belief_updated or update.updated
+            _require(update.success, f"belief update: {update.message}")
+            if update.updated:
+                self._belief_stamp_ns = update.belief_stamp_ns
+            self._approach_path = None  # its evidence is in; the grasp's update must not count it again
+            return self._close_hand()
+
+        return self._ask(UpdateBelief(what="belief/update", timeout_s=self.options.timeout_belief,
+                                      contacts=reply.contact_payload, stop_state=reply.stop_state,
+                                      executed_path=reply.executed_path), updated)
+
+    def _repeated_approach(self, earlier: int) -> Request | None:
+        """The plan repeats an approach that ended in an environment contact: never execute it.
+        From a retreat's end, reset the robot home (the planner's query changes with its start)
+        and plan again; from home there is nothing left to vary: give up."""
+        it = self.current
+        it.repeated_approach, it.approach_outcome = earlier, "not_executed"
+        why = f"the plan repeats the approach of iteration {earlier}, which hit the environment"
+        self.message = why
+        if self._plan_start is None:
+            self._finish(False, f"{ENVIRONMENT_CONTACT_REPEATED}: {why}; from home too, nothing left to vary")
+            return None
+        if self.config.after_failure(self.iteration) is Next.GIVE_UP:
+            self._finish(False, f"{ENVIRONMENT_CONTACT_REPEATED}: {why} (at the iteration cap)")
+            return None
+        return self._reset_robot(f"{why}; plan again from home")
 
     def _close_hand(self) -> Request:
         assert self._plan is not None
@@ -622,7 +708,8 @@ class EpisodeMachine:
         self._enter("UPDATE_BELIEF", why)
 
         def updated(reply: UpdateReply) -> Request:
-            it.belief_updated, it.ess, it.update_message = reply.updated, float(reply.ess), reply.message
+            it.ess, it.update_message = float(reply.ess), reply.message
+            it.belief_updated = it.belief_updated or reply.updated
             _require(reply.success, f"belief update: {reply.message}")
             if reply.updated:
                 self._belief_stamp_ns = reply.belief_stamp_ns
