@@ -48,6 +48,14 @@ def _parser() -> argparse.ArgumentParser:
     experiment.add_argument("--shard", default=None, metavar="I/N",
                             help="run only slice I of N (0 ≤ I < N: the trials t with t %% N == I); "
                                  "join the slices with `regrasp merge`")
+    experiment.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", dest="overrides",
+                            help="override a node parameter in every graph of the study (repeatable, e.g. "
+                                 "--set planner.k=3 --set orchestrator.graded_contact=false); stored in meta.json "
+                                 "and every record, checked on --resume")
+    experiment.add_argument("--objects", default="", metavar="A,B,...",
+                            help="several objects in one study: trial t runs objects[t %% K] (--trials is the "
+                                 "total, e.g. 300 for 100 each of mug,box,cylinder); the summary has one group "
+                                 "per object; default: the orchestrator's object parameter")
 
     report = sub.add_parser("report", help="rebuild DIR/report.md and its plots from DIR/trials.csv")
     report.add_argument("dir", type=Path)
@@ -89,16 +97,22 @@ def main(argv: list[str] | None = None) -> int:
         from regrasp_bringup.experiment.shards import Shard
         from regrasp_common.core.errors import InvalidInputError
 
+        from regrasp_bringup.experiment.overrides import parse_overrides
+        from regrasp_bringup.graph import ALL_NODES
+
         strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
+        objects = [o.strip() for o in args.objects.split(",") if o.strip()]
         try:
             shard = Shard.parse(args.shard) if args.shard is not None else None
+            overrides = parse_overrides(args.overrides, ALL_NODES)
         except InvalidInputError as exc:
             print(f"regrasp experiment: {exc}", file=sys.stderr)
             return 2
         return run_experiment(trials=args.trials, strategies=strategies, seed=args.seed, out=args.out,
                               resume=args.resume, max_iterations=args.max_iterations, params_file=args.params,
                               attach_domain=args.attach, verbose=args.verbose, command=["regrasp", *sys.argv[1:]],
-                              workers=args.workers, shard=shard, regime=args.regime)
+                              workers=args.workers, shard=shard, regime=args.regime, overrides=overrides,
+                              objects=objects)
     if args.command == "merge":
         from regrasp_bringup.experiment.report import write_report
         from regrasp_bringup.experiment.shards import merge_shards

@@ -22,19 +22,20 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from regrasp_bringup.client import CallTimeout, GraphClient
 from regrasp_bringup.core.episode import STRATEGIES, TrialRecord
 from regrasp_bringup.core.trials import DEFAULT_REGIME, regime_config, trial_seed
+from regrasp_bringup.experiment.overrides import Overrides, not_in_params
 from regrasp_bringup.experiment.records import StoreError, TrialStore
 from regrasp_bringup.experiment.report import write_report
 from regrasp_bringup.experiment.shards import RESUME_KEYS, Shard, StudyMismatch, differences, study_id
-from regrasp_bringup.graph import DEFAULT_PARAMS, Graph, NodeDied
+from regrasp_bringup.graph import DEFAULT_PARAMS, NODES, Graph, NodeDied
 from regrasp_common import names
-from regrasp_common.core.errors import InvalidInputError
+from regrasp_common.core.errors import InvalidInputError, RegraspError
 from regrasp_common.ros_env import DOMAIN_VAR
 from regrasp_interfaces.action import RunTrial
 
@@ -45,11 +46,19 @@ TRIAL_TIMEOUT = 900.0
 """[s] wall per trial: a stuck trial is recorded as a timeout instead of hanging the study."""
 
 
+def trial_object(objects: Sequence[str], trial: int) -> str:
+    """The object of ``trial`` in a study of several objects (``--objects``): ``objects[trial % K]``,
+    so every object gets every K-th trial and a study cut short stays balanced; "" = the
+    orchestrator's ``object`` parameter (a study of one object)."""
+    return objects[trial % len(objects)] if objects else ""
+
+
 def study_meta(*, trials: int, strategies: Sequence[str], seed: int, max_iterations: int,
                params_file: Path | None, command: list[str], shard: Shard | None = None,
-               workers: int = 1, regime: str = DEFAULT_REGIME) -> dict[str, Any]:
+               workers: int = 1, regime: str = DEFAULT_REGIME, overrides: Overrides | None = None,
+               objects: Sequence[str] = ()) -> dict[str, Any]:
     meta = {"trials": trials, "strategies": list(strategies), "seed": seed, "max_iterations": max_iterations,
-            "regime": regime,
+            "regime": regime, "overrides": dict(overrides or {}), "objects": list(objects),
             "params_file": str(params_file) if params_file else "bundled regrasp.yaml",
             "params": _params_text(params_file), "commit": _git_commit(), "command": " ".join(command),
             "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
@@ -113,9 +122,14 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
                    max_iterations: int = 10, params_file: Path | None = None, attach_domain: int | None = None,
                    log_dir: Path | None = None, progress: bool = True, verbose: bool = False,
                    command: list[str] | None = None, workers: int = 1, shard: Shard | None = None,
-                   regime: str = DEFAULT_REGIME) -> int:
+                   regime: str = DEFAULT_REGIME, overrides: Overrides | None = None,
+                   objects: Sequence[str] = ()) -> int:
     """The study: refused with one line and nothing written (exit 2) on bad input, 0 when every
-    (trial, strategy) of it (of ``shard``) is stored, 1 if the graphs failed, 130 if interrupted."""
+    (trial, strategy) of it (of ``shard``) is stored, 1 if the graphs failed, 130 if interrupted.
+
+    ``overrides``: ``{"planner.k": "3"}`` (``--set``; parsed by ``experiment.overrides``), given
+    to every node process of the study's graphs. ``objects``: several objects in one study, trial
+    t on ``objects[t % len(objects)]`` (:func:`trial_object`)."""
     from regrasp_bringup.workers import NotEnoughDomains, WorkersFailed, reserve_domains, run_workers
 
     unknown = [s for s in strategies if s not in STRATEGIES]
@@ -134,9 +148,24 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
     except InvalidInputError as exc:
         print(f"[experiment] {exc}", file=sys.stderr)
         return 2
+    overrides = dict(sorted((overrides or {}).items()))
+    unknown_nodes = sorted({key.split(".", 1)[0] for key in overrides} - set(NODES))
+    if unknown_nodes:
+        print(f"[experiment] --set names unknown nodes {unknown_nodes}; known: {', '.join(NODES)}", file=sys.stderr)
+        return 2
+    if overrides and attach_domain is not None:
+        print(f"[experiment] --attach uses a graph already running on domain {attach_domain}: it takes no --set "
+              f"({', '.join(overrides)})", file=sys.stderr)
+        return 2
+    objects = list(objects)
+    if objects:
+        problem = _check_objects(objects, overrides)
+        if problem:
+            print(f"[experiment] {problem}", file=sys.stderr)
+            return 2
     meta = study_meta(trials=trials, strategies=strategies, seed=seed, max_iterations=max_iterations,
                       params_file=params_file, command=command or sys.argv, shard=shard, workers=workers,
-                      regime=regime)
+                      regime=regime, overrides=overrides, objects=objects)
     try:
         previous = _check_resume(out, meta, resume)
     except (StudyMismatch, StoreError) as exc:
@@ -150,6 +179,9 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
         except NotEnoughDomains as exc:
             print(f"[experiment] {exc}", file=sys.stderr)
             return 2
+    for key in not_in_params(overrides, meta["params"]):
+        print(f"[experiment] warning: --set {key}: the params file lists no such parameter for that node; "
+              "ROS ignores an override of a parameter the node does not declare", file=sys.stderr, flush=True)
     try:
         store = TrialStore(out)
         store.write_meta(_resumed_meta(previous, meta))
@@ -158,6 +190,8 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
         # No more graphs than trials left to run (a worker runs whole trials).
         domains = reservation.domains[:max(1, len({t for t, _ in todo}))] if reservation is not None else []
         what = f"shard {shard}: {len(trial_numbers)} of {trials}" if shard is not None else f"{trials}"
+        if objects:
+            what += f" ({', '.join(f'{o}: {sum(trial_object(objects, t) == o for t in trial_numbers)}' for o in objects)})"
         print(f"[experiment] {what} trials x {len(strategies)} strategies -> {out}/ "
               f"({len(trial_numbers) * len(strategies) - len(todo)} stored, {len(todo)} to run"
               f"{f' on {len(domains)} worker' + 's' * (len(domains) > 1) if attach_domain is None else ''})", flush=True)
@@ -166,13 +200,14 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
             try:
                 if reservation is not None:
                     run_workers(store, todo, study_seed=seed,
-                                goal={"max_iterations": max_iterations, "regime": regime},
+                                goal={"max_iterations": max_iterations, "regime": regime, "objects": objects,
+                                      "overrides": overrides},
                                 domains=domains, params_file=params_file, log_dir=log_dir or out / "logs",
-                                progress=progress, verbose=verbose)
+                                progress=progress, verbose=verbose, overrides=overrides)
                 else:
                     with GraphClient("regrasp_experiment", domain=attach_domain) as client:
                         _run_all(client, None, store, todo, seed=seed, max_iterations=max_iterations,
-                                 progress=progress, verbose=verbose, regime=regime)
+                                 progress=progress, verbose=verbose, regime=regime, objects=objects)
             except KeyboardInterrupt:
                 print(f"\n[experiment] interrupted; {len(store.done())} results are safe in {out}/ "
                       f"(continue with --resume)", flush=True)
@@ -192,6 +227,23 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
     return 0
 
 
+def _check_objects(objects: Sequence[str], overrides: Mapping[str, str]) -> str:
+    """Why ``--objects`` cannot run ("" if it can): each must load, none twice, and the
+    orchestrator's ``object`` is then the runner's to set."""
+    from regrasp_common.core.object_model import load_object
+
+    if len(set(objects)) != len(objects):
+        return f"--objects lists an object twice: {', '.join(objects)}"
+    if "orchestrator.object" in overrides:
+        return "--objects sets the orchestrator's object per trial: it takes no --set orchestrator.object"
+    for name in objects:
+        try:
+            load_object(name)
+        except (RegraspError, OSError, ValueError) as exc:
+            return f"--objects: cannot load object {name!r}: {exc}"
+    return ""
+
+
 def _interrupt_on_sigterm() -> Any:
     """SIGTERM stops a study like Ctrl-C (graph stopped, stored trials kept); main thread only."""
     if threading.current_thread() is not threading.main_thread():
@@ -204,7 +256,8 @@ def _interrupt_on_sigterm() -> Any:
 
 
 def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: list[tuple[int, str]], *,
-             seed: int, max_iterations: int, progress: bool, verbose: bool, regime: str = DEFAULT_REGIME) -> None:
+             seed: int, max_iterations: int, progress: bool, verbose: bool, regime: str = DEFAULT_REGIME,
+             objects: Sequence[str] = ()) -> None:
     from tqdm import tqdm
 
     bar = tqdm(total=len(todo), unit="trial", disable=not progress, dynamic_ncols=True)
@@ -212,7 +265,7 @@ def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: 
         for trial, strategy in todo:
             bar.set_description(f"trial {trial} {strategy}")
             record = run_one(client, trial=trial, strategy=strategy, seed=trial_seed(seed, trial),
-                             max_iterations=max_iterations, regime=regime)
+                             max_iterations=max_iterations, regime=regime, objects=objects)
             if graph is not None:
                 graph.check_alive()
             store.append(record)
@@ -225,15 +278,28 @@ def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: 
 
 
 def run_one(client: GraphClient, *, trial: int, strategy: str, seed: int, max_iterations: int,
-            regime: str = "") -> dict[str, Any]:
-    """One trial through the orchestrator's action; the record with its trial number.
-    ``regime`` "" = the orchestrator's ``regime`` parameter."""
+            regime: str = "", objects: Sequence[str] = (), overrides: Mapping[str, str] | None = None
+            ) -> dict[str, Any]:
+    """One trial through the orchestrator's action; the record with its trial number and the
+    study's ``overrides``. ``regime`` "" = the orchestrator's ``regime`` parameter; with
+    ``objects`` the orchestrator's ``object`` parameter is first set to the trial's
+    (:func:`trial_object`)."""
     goal = RunTrial.Goal(seed=seed, strategy=strategy, max_iterations=max_iterations, regime=regime)
     started = time.monotonic()
+    object_name = trial_object(objects, trial)
 
     def failed(reason: str) -> dict[str, Any]:
-        return _failed_record(trial, seed, strategy, reason, time.monotonic() - started, regime)
+        record = _failed_record(trial, seed, strategy, reason, time.monotonic() - started, regime, overrides)
+        record["object"] = object_name
+        return record
 
+    if object_name:
+        try:
+            problem = set_orchestrator_object(client, object_name)
+        except CallTimeout as exc:
+            return failed(f"timeout: {exc}")
+        if problem:
+            return failed(f"setup: the orchestrator refused object {object_name!r}: {problem}")
     try:
         accepted, result, _ = client.send_goal(RunTrial, names.RUN_TRIAL, goal, timeout=TRIAL_TIMEOUT)
     except CallTimeout as exc:
@@ -244,13 +310,28 @@ def run_one(client: GraphClient, *, trial: int, strategy: str, seed: int, max_it
         return failed(result.failure_reason or "no record")
     record: dict[str, Any] = json.loads(result.record_json)
     record["trial"] = trial
+    record["overrides"] = dict(overrides or {})
     return record
 
 
-def _failed_record(trial: int, seed: int, strategy: str, reason: str, wall: float, regime: str) -> dict[str, Any]:
+def set_orchestrator_object(client: GraphClient, object_name: str) -> str:
+    """Set the orchestrator's ``object`` parameter (read at each goal); the refusal's text, or ""."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    request = SetParameters.Request(parameters=[Parameter("object", Parameter.Type.STRING,
+                                                          object_name).to_parameter_msg()])
+    response = client.call(SetParameters, f"/{names.ORCHESTRATOR_NODE}/set_parameters", request, timeout=30.0)
+    return "; ".join(r.reason or "refused" for r in response.results if not r.successful)
+
+
+def _failed_record(trial: int, seed: int, strategy: str, reason: str, wall: float, regime: str = "",
+                   overrides: Mapping[str, str] | None = None) -> dict[str, Any]:
     """The record of a trial the orchestrator could not run (same schema as its own)."""
-    return TrialRecord(trial=trial, seed=seed, strategy=strategy, regime=regime, object="", failure_reason=reason,
-                       wall_time_s=wall).as_dict()
+    record = TrialRecord(trial=trial, seed=seed, strategy=strategy, regime=regime, object="", failure_reason=reason,
+                         wall_time_s=wall).as_dict()
+    record["overrides"] = dict(overrides or {})
+    return record
 
 
 def format_record(record: dict[str, Any]) -> str:

@@ -53,6 +53,7 @@ from typing import IO, Any
 
 from regrasp_bringup.core.schedule import Key, Schedule
 from regrasp_bringup.core.trials import trial_seed
+from regrasp_bringup.experiment.overrides import as_cli
 from regrasp_bringup.experiment.records import DuplicateRecordError, TrialStore
 from regrasp_bringup.graph import _die_with_parent
 from regrasp_bringup.runner import TRIAL_TIMEOUT, _failed_record, format_record, run_one
@@ -157,9 +158,11 @@ class _Slot:
 class WorkerPool:
     """The worker processes of a study and the thread that reads each one's messages."""
 
-    def __init__(self, domains: Sequence[int], *, params_file: Path | None, log_dir: Path) -> None:
+    def __init__(self, domains: Sequence[int], *, params_file: Path | None, log_dir: Path,
+                 overrides: Mapping[str, str] | None = None) -> None:
         self.slots = [_Slot(i, d) for i, d in enumerate(domains)]
         self.params_file = params_file
+        self.overrides = dict(overrides or {})
         self.log_dir = log_dir
         self.events: queue.Queue[tuple[int, int, dict[str, Any] | None]] = queue.Queue()
 
@@ -175,6 +178,7 @@ class WorkerPool:
                    "--domain", str(slot.domain), "--log-dir", str(self.node_log_dir(slot))]
         if self.params_file is not None:
             command += ["--params", str(self.params_file)]
+        command += as_cli(self.overrides)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         with open(self.log_dir / f"worker{slot.index}.log", "ab") as log:
             # Own session (Ctrl-C reaches the runner, which stops the workers); dies with the runner.
@@ -240,7 +244,7 @@ class WorkerPool:
 
 def run_workers(store: TrialStore, todo: Sequence[Key], *, study_seed: int, goal: Mapping[str, Any],
                 domains: Sequence[int], params_file: Path | None, log_dir: Path, progress: bool = True,
-                verbose: bool = False) -> None:
+                verbose: bool = False, overrides: Mapping[str, str] | None = None) -> None:
     """Run ``todo`` on one worker per domain, appending each record to ``store`` as it arrives.
 
     ``goal``: JSON-able keyword arguments of every :func:`~regrasp_bringup.runner.run_one`
@@ -252,7 +256,7 @@ def run_workers(store: TrialStore, todo: Sequence[Key], *, study_seed: int, goal
     from tqdm import tqdm
 
     schedule = Schedule(todo, max_attempts=MAX_ATTEMPTS)
-    pool = WorkerPool(domains, params_file=params_file, log_dir=log_dir)
+    pool = WorkerPool(domains, params_file=params_file, log_dir=log_dir, overrides=overrides)
     bar = tqdm(total=len(todo), unit="trial", disable=not progress, dynamic_ncols=True)
     interrupted = True
     shown = [""]
@@ -272,7 +276,7 @@ def run_workers(store: TrialStore, todo: Sequence[Key], *, study_seed: int, goal
         for trial, strategy in given_up:
             store.append(_failed_record(trial, trial_seed(study_seed, trial), strategy,
                                         f"worker_died: {reason} (lost {MAX_ATTEMPTS} times, not run again)",
-                                        math.nan))
+                                        math.nan, str(goal.get("regime", "")), goal.get("overrides")))
             bar.update(1)
         lost = ", ".join(f"trial {t} {s}" for t, s in again + given_up) or "no trial in flight"
         slot.failures += 1
@@ -395,6 +399,7 @@ def worker_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--domain", type=int, required=True)
     parser.add_argument("--log-dir", type=Path, required=True)
     parser.add_argument("--params", type=Path, default=None)
+    parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
     args = parser.parse_args(argv)
     channel: IO[str] = os.fdopen(os.dup(1), "w", buffering=1)
     os.dup2(2, 1)  # stray prints go to the worker's log, never into the protocol
@@ -413,7 +418,10 @@ def worker_main(argv: list[str] | None = None) -> int:
     from regrasp_bringup.client import CallTimeout, GraphClient
     from regrasp_bringup.graph import ALL_NODES, Graph, NodeDied
 
-    graph = Graph(list(ALL_NODES), params_file=args.params, domain=args.domain, log_dir=args.log_dir)
+    from regrasp_bringup.experiment.overrides import extra_args, parse_overrides
+
+    graph = Graph(list(ALL_NODES), params_file=args.params, domain=args.domain, log_dir=args.log_dir,
+                  extra_args=extra_args(parse_overrides(args.set, ALL_NODES)))
     code = 0
     try:
         graph.start()

@@ -36,9 +36,16 @@ from regrasp_bringup.experiment.records import (
 )
 from regrasp_common.core.errors import InvalidInputError, RegraspError
 
-STUDY_KEYS: tuple[str, ...] = ("seed", "trials", "strategies", "max_iterations", "params", "commit", "regime")
+STUDY_KEYS: tuple[str, ...] = ("seed", "trials", "strategies", "max_iterations", "params", "commit", "regime",
+                               "overrides", "objects")
 """The ``meta.json`` keys that make a study: shards (and resumed runs) must agree on them.
-A key a meta lacks counts as ``None`` (e.g. ``regime`` in a study from before regimes)."""
+A key a meta lacks counts as ``None`` (e.g. ``regime`` in a study from before regimes);
+:data:`OPTIONAL_KEYS` absent, ``None`` or empty are all the same (none)."""
+
+OPTIONAL_KEYS: dict[str, Any] = {"overrides": {}, "objects": []}
+"""Keys added after studies were stored, with the value that means "none": ``overrides``
+(``--set``) and ``objects`` (``--objects``). Left out of the identity (and so of
+``study_id``) when they hold that value, so a study without them keeps its id."""
 
 RESUME_KEYS: tuple[str, ...] = tuple(k for k in STUDY_KEYS if k != "trials") + ("shard",)
 """What ``--resume`` compares: the study's keys and the shard, but not ``trials`` (a study
@@ -93,9 +100,17 @@ class Shard:
         return f"{self.index}/{self.count}"
 
 
+def _value(meta: Mapping[str, Any], key: str) -> Any:
+    value = meta.get(key)
+    if key in OPTIONAL_KEYS and not value:
+        return OPTIONAL_KEYS[key]
+    return value
+
+
 def study_identity(meta: Mapping[str, Any]) -> dict[str, Any]:
-    """The :data:`STUDY_KEYS` of a meta (``None`` where absent)."""
-    return {key: meta.get(key) for key in STUDY_KEYS}
+    """The :data:`STUDY_KEYS` of a meta (``None`` where absent; optional keys only when set)."""
+    return {key: _value(meta, key) for key in STUDY_KEYS
+            if key not in OPTIONAL_KEYS or _value(meta, key) != OPTIONAL_KEYS[key]}
 
 
 def study_id(meta: Mapping[str, Any]) -> str:
@@ -115,8 +130,8 @@ def differences(stored: Mapping[str, Any], current: Mapping[str, Any], keys: Seq
     def norm(value: Any) -> Any:
         return json.loads(json.dumps(value, default=str))
 
-    return [f"{key} ({_shown(key, stored.get(key))} vs {_shown(key, current.get(key))})"
-            for key in keys if norm(stored.get(key)) != norm(current.get(key))]
+    return [f"{key} ({_shown(key, _value(stored, key))} vs {_shown(key, _value(current, key))})"
+            for key in keys if norm(_value(stored, key)) != norm(_value(current, key))]
 
 
 @dataclass(frozen=True)

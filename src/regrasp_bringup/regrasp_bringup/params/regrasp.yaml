@@ -150,3 +150,7 @@ orchestrator:
     timeout_motion: 300.0
     timeout_connect: 30.0
     retreat_lift: 0.0
+    # Graded contact (issue #13): an object contact at or after the plan's entry_time (its final
+    # guarded entry into the caging pre-grasp) updates the belief, then the hand closes from there
+    # instead of re-planning. A plan with entry_time 0 (not known) re-plans on every contact.
+    graded_contact: true

@@ -1,0 +1,156 @@
+"""Study-wide parameter overrides (--set NODE.PARAM=VALUE) and several objects in one study (--objects)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import pytest
+
+from regrasp_bringup import cli
+from regrasp_bringup.experiment.overrides import as_cli, extra_args, normalized, not_in_params, parse_overrides
+from regrasp_bringup.experiment.shards import study_id, study_identity
+from regrasp_bringup.graph import ALL_NODES, DEFAULT_PARAMS, NODES, Graph
+from regrasp_bringup.runner import run_experiment, run_one, trial_object
+from regrasp_common.core.errors import InvalidInputError
+
+
+def test_parse_overrides_sorts_and_keeps_the_value_text() -> None:
+    parsed = parse_overrides(["planner.k=3", "orchestrator.graded_contact=false", "belief.obs_links=[a, b]"],
+                             ALL_NODES)
+    assert parsed == {"belief.obs_links": "[a, b]", "orchestrator.graded_contact": "false", "planner.k": "3"}
+    assert list(parsed) == sorted(parsed)
+    assert extra_args(parsed) == {"belief": ["obs_links:=[a, b]"], "orchestrator": ["graded_contact:=false"],
+                                  "planner": ["k:=3"]}
+    assert parse_overrides(as_cli(parsed)[1::2], ALL_NODES) == parsed
+
+
+@pytest.mark.parametrize(("specs", "match"), [
+    (["planner.k"], "expected NODE.PARAM=VALUE"),
+    (["k=3"], "expected NODE.PARAM=VALUE"),
+    (["camera.k=3"], "unknown node 'camera'"),
+    (["planner.k=3", "planner.k=5"], "planner.k is set twice"),
+])
+def test_parse_overrides_refuses_bad_specs(specs: list[str], match: str) -> None:
+    with pytest.raises(InvalidInputError, match=match):
+        parse_overrides(specs, ALL_NODES)
+
+
+def test_overrides_not_listed_in_the_params_file_are_found() -> None:
+    text = DEFAULT_PARAMS.read_text()
+    overrides = {"planner.k": "3", "planner.kk": "3", "belief.obs_eta": "0.5", "orchestrator.graded_contact": "false"}
+    assert not_in_params(overrides, text) == ["planner.kk"]  # obs_eta is under /**
+    assert normalized(None) == {} and normalized({"b.x": 1, "a.y": "2"}) == {"a.y": "2", "b.x": "1"}
+
+
+def test_the_graph_passes_each_override_to_its_node() -> None:
+    graph = Graph(list(ALL_NODES), domain=1, extra_args=extra_args({"planner.k": "3", "planner.alpha": "0.5"}))
+    command = graph.command(NODES["planner"])
+    assert command[-4:] == ["-p", "k:=3", "-p", "alpha:=0.5"] or command[-4:] == ["-p", "alpha:=0.5", "-p", "k:=3"]
+    assert "k:=3" not in graph.command(NODES["belief"])
+
+
+def _run(out: Path, **kwargs: Any) -> int:
+    return run_experiment(trials=0, strategies=["single"], seed=1, out=out, max_iterations=1, progress=False,
+                          **kwargs)
+
+
+def test_overrides_are_stored_and_resume_refuses_another_set(tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "study"
+    assert _run(out, overrides={"planner.k": "3"}) == 0
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["overrides"] == {"planner.k": "3"}
+    assert _run(out, overrides={"planner.k": "3"}, resume=True) == 0
+    capsys.readouterr()
+    assert _run(out, overrides={"planner.k": "5"}, resume=True) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "differs in overrides ({'planner.k': '3'} vs {'planner.k': '5'})" in err[0]
+    assert _run(out, resume=True) == 2
+    assert json.loads((out / "meta.json").read_text())["overrides"] == {"planner.k": "3"}
+
+
+def test_a_study_from_before_overrides_resumes_without_any(tmp_path: Path) -> None:
+    out = tmp_path / "study"
+    assert _run(out) == 0
+    meta = json.loads((out / "meta.json").read_text())
+    for key in ("overrides", "objects"):
+        del meta[key]
+    (out / "meta.json").write_text(json.dumps(meta))
+    assert _run(out, resume=True) == 0
+    assert _run(out, overrides={"planner.k": "3"}, resume=True) == 2
+
+
+def test_the_study_id_ignores_empty_overrides_and_objects() -> None:
+    old = {"seed": 1, "trials": 3, "strategies": ["single"], "max_iterations": 1, "params": "x", "commit": "c",
+           "regime": "ambiguous"}
+    assert study_identity(old) == old and study_id(old) == study_id({**old, "overrides": {}, "objects": []})
+    assert study_id({**old, "overrides": {"planner.k": "3"}}) != study_id(old)
+    assert study_id({**old, "objects": ["mug", "box"]}) != study_id(old)
+
+
+def test_set_with_attach_and_a_warning_for_unlisted_parameters(tmp_path: Path,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    assert _run(tmp_path / "a", overrides={"planner.k": "3"}, attach_domain=7) == 2
+    assert "takes no --set" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists()
+    assert _run(tmp_path / "b", overrides={"planner.kk": "3"}) == 0
+    assert "--set planner.kk: the params file lists no such parameter" in capsys.readouterr().err
+
+
+def test_cli_refuses_a_malformed_set_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "study"
+    assert cli.main(["experiment", "--trials", "0", "--out", str(out), "--set", "planner.k"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("regrasp experiment: --set 'planner.k': expected NODE.PARAM=VALUE")
+    assert not out.exists()
+
+
+# -- several objects ----------------------------------------------------------------------
+def test_trial_objects_interleave() -> None:
+    objects = ["mug", "box", "cylinder"]
+    assert [trial_object(objects, t) for t in range(7)] == ["mug", "box", "cylinder"] * 2 + ["mug"]
+    assert trial_object([], 5) == ""
+
+
+def test_objects_are_checked_and_stored(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    for objects, match in ((["mug", "mug"], "lists an object twice"), (["mug", "teapot_42"], "cannot load object")):
+        assert _run(tmp_path / "bad", objects=objects) == 2
+        assert match in capsys.readouterr().err
+        assert not (tmp_path / "bad").exists()
+    assert _run(tmp_path / "bad", objects=["mug"], overrides={"orchestrator.object": "box"}) == 2
+    out = tmp_path / "study"
+    assert _run(out, objects=["mug", "box", "cylinder"]) == 0
+    assert json.loads((out / "meta.json").read_text())["objects"] == ["mug", "box", "cylinder"]
+    assert _run(out, objects=["mug", "box"], resume=True) == 2
+
+
+class FakeClient:
+    """The two calls run_one makes: set the orchestrator's object, send the run_trial goal."""
+
+    def __init__(self, refuse: str = "") -> None:
+        self.calls: list[tuple[str, Any]] = []
+        self.refuse = refuse
+
+    def call(self, _srv: Any, name: str, request: Any, *, timeout: float) -> Any:
+        self.calls.append((name, request.parameters[0].value.string_value))
+        return SimpleNamespace(results=[SimpleNamespace(successful=not self.refuse, reason=self.refuse)])
+
+    def send_goal(self, _action: Any, _name: str, goal: Any, *, timeout: float) -> tuple[bool, Any, int]:
+        record = {"trial": -1, "seed": goal.seed, "strategy": goal.strategy, "object": self.calls[-1][1],
+                  "success": True, "iterations": 1}
+        return True, SimpleNamespace(record_json=json.dumps(record), failure_reason=""), 4
+
+
+def test_run_one_sets_the_trials_object_and_records_the_overrides() -> None:
+    client = FakeClient()
+    record = run_one(client, trial=4, strategy="regrasp", seed=9, max_iterations=3,  # type: ignore[arg-type]
+                     objects=["mug", "box", "cylinder"], overrides={"planner.k": "3"})
+    assert client.calls == [("/orchestrator/set_parameters", "box")]
+    assert record["object"] == "box" and record["trial"] == 4 and record["overrides"] == {"planner.k": "3"}
+    refused = run_one(FakeClient(refuse="no such object"), trial=0, strategy="regrasp", seed=9,  # type: ignore[arg-type]
+                      max_iterations=3, objects=["mug"])
+    assert not refused["success"] and refused["object"] == "mug" and refused["iterations"] == 0
+    assert refused["failure_reason"] == "setup: the orchestrator refused object 'mug': no such object"
