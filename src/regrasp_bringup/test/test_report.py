@@ -170,3 +170,31 @@ def test_orchestrator_records_with_nan_errors_and_failed_plans(tmp_path: Path) -
     assert table[0][:2] == ["0", "1"] and table[0][2] == "—"
     assert "| failures by reason | plan_failed: 1 | plan_failed: 1 | plan_failed: 1 |" in text
     assert (tmp_path / BELIEF_PLOT).exists()
+
+
+def test_a_study_of_several_objects_reports_each_group(tmp_path: Path) -> None:
+    rng = np.random.default_rng(3)
+    store = TrialStore(tmp_path)
+    objects = ("mug", "box", "cylinder")
+    for trial in range(9):
+        for strategy in STRATEGIES:
+            record = synthetic_record(trial, strategy, rng, per_attempt_success=SUCCESS[strategy])
+            store.append(record | {"object": objects[trial % 3]})
+    write_report(tmp_path, resamples=300)
+    summary = json.loads((tmp_path / SUMMARY_FILE).read_text())
+    assert list(summary["groups"]) == [f"miscalibrated/{o}" for o in sorted(objects)]
+    rows = store.rows()
+    for name, group in summary["groups"].items():
+        mine = [r for r in rows if f"miscalibrated/{r['object']}" == name]
+        assert group["records"] == len(mine) == 9
+        for strategy in STRATEGIES:
+            won = [r for r in mine if r["strategy"] == strategy and r["success"]]
+            assert group["strategies"][strategy]["successes"] == len(won)
+            assert group["strategies"][strategy]["first_attempt_successes"] == sum(r["iterations"] == 1 for r in won)
+        assert group["iteration_ratio"]["n"] == 3 and group["first_attempt_mcnemar"]["n"] == 3
+    assert summary["first_attempt_mcnemar"]["n"] == 9 and summary["records"] == 27
+    text = (tmp_path / REPORT_FILE).read_text()
+    per_group = _section(text, "Per group (regime / object)")
+    assert len(_table_rows(per_group)) == 9 and "`miscalibrated/box`: IG/plain mean attempts" in per_group
+    assert "exact McNemar" in _section(text, "Paired tests (same trials)")
+    assert len(summary["targets_issue13"]) == 6 and "Targets (issue #13" in text

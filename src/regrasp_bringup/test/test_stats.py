@@ -11,7 +11,10 @@ import scipy.stats
 
 from regrasp_bringup.experiment.records import synthetic_record
 from regrasp_bringup.experiment.stats import (
+    by_group,
     failure_category,
+    group_statistics,
+    mcnemar_first_attempt,
     iteration_ratio,
     median_wall_time_s,
     paired_iterations,
@@ -171,3 +174,68 @@ def test_failures_can_count_as_the_cap() -> None:
     assert iteration_ratio(records, failure_iterations=10, resamples=200).ratio == pytest.approx(12 / 12)
     with pytest.raises(InvalidInputError):
         paired_iterations(records, failure_iterations=0)
+
+
+def _first_attempt_records(table: dict[tuple[bool, bool], int]) -> list[dict[str, Any]]:
+    """Pairs by (plain won at attempt 1, IG won at attempt 1) with the given counts."""
+    records, trial = [], 0
+    for (plain, ig), count in table.items():
+        for _ in range(count):
+            records += [_record(trial, "regrasp", 1 if plain else 3), _record(trial, "regrasp_ig", 1 if ig else 2)]
+            trial += 1
+    return records
+
+
+def test_exact_mcnemar_on_a_hand_table() -> None:
+    records = _first_attempt_records({(True, True): 3, (True, False): 1, (False, True): 6, (False, False): 2})
+    result = mcnemar_first_attempt(records)
+    assert (result.n, result.both, result.only_a, result.only_b, result.neither) == (12, 3, 1, 6, 2)
+    # Binomial(7, 1/2): P(X >= 6) = (7 + 1) / 128, two-sided doubles it.
+    assert result.p_value == pytest.approx(16 / 128)
+    assert result.rate_a == pytest.approx(4 / 12) and result.rate_b == pytest.approx(9 / 12)
+    assert result.rate_ratio == pytest.approx(9 / 4)
+    mirrored = mcnemar_first_attempt(records, a="regrasp_ig", b="regrasp")
+    assert (mirrored.only_a, mirrored.only_b, mirrored.p_value) == (6, 1, result.p_value)
+
+
+def test_mcnemar_edges() -> None:
+    concordant = mcnemar_first_attempt(_first_attempt_records({(True, True): 2, (False, False): 3}))
+    assert concordant.p_value == 1.0 and concordant.note == "no discordant pair"
+    assert concordant.rate_ratio == 1.0
+    never = mcnemar_first_attempt(_first_attempt_records({(False, True): 2}))
+    assert math.isnan(never.rate_ratio) and never.p_value == pytest.approx(0.5) and "little power" in never.note
+    # A success after several attempts is no first-attempt success; 0-iteration pairs are left out.
+    records = [_record(0, "regrasp", 2), _record(0, "regrasp_ig", 1), _record(1, "regrasp", 0, success=False),
+               _record(1, "regrasp_ig", 1)]
+    result = mcnemar_first_attempt(records)
+    assert (result.n, result.only_b, result.n_excluded) == (1, 1, 1)
+    empty = mcnemar_first_attempt([])
+    assert empty.n == 0 and math.isnan(empty.p_value)
+
+
+def test_mean_attempts_count_failures_at_the_cap() -> None:
+    records = [_record(0, "regrasp", 3, success=False), _record(1, "regrasp", 1), _record(2, "regrasp", 0,
+                                                                                            success=False)]
+    summary = summarize(records, "regrasp", max_iterations=10)
+    assert summary.mean_iterations == pytest.approx(2.0) and summary.mean_iterations_capped == pytest.approx(5.5)
+    assert summarize(records, "regrasp", failure_iterations=4).mean_iterations_capped == pytest.approx(2.5)
+
+
+def test_group_statistics_are_those_of_each_groups_records() -> None:
+    rng = np.random.default_rng(5)
+    records = []
+    for t in range(40):
+        obj = ("mug", "box")[t % 2]
+        for strategy, p in (("regrasp", 0.3), ("regrasp_ig", 0.8 if obj == "mug" else 0.3)):
+            records.append(synthetic_record(t, strategy, rng, per_attempt_success=p) | {"object": obj})
+    groups = by_group(records)
+    assert list(groups) == ["miscalibrated/box", "miscalibrated/mug"]
+    assert all(len(g) == 40 for g in groups.values())
+    mug = group_statistics(groups["miscalibrated/mug"], resamples=500)
+    box = group_statistics(groups["miscalibrated/box"], resamples=500)
+    assert mug.ratio.ratio == pytest.approx(iteration_ratio(groups["miscalibrated/mug"], failure_iterations=10,
+                                                            resamples=500).ratio)
+    assert mug.ratio.n == box.ratio.n == 20 and mug.summaries["regrasp"].n == 20
+    assert mug.ratio.high < 1.0  # IG helps on the mug only
+    assert mug.wilcoxon.p_value < 0.01
+    assert mug.mcnemar.rate_b > mug.mcnemar.rate_a

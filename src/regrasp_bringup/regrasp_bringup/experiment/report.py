@@ -29,14 +29,15 @@ from regrasp_bringup.experiment.plots import (
 from regrasp_bringup.experiment.records import StoreError, TrialStore, atomic_write_text
 from regrasp_bringup.experiment.stats import (
     DEFAULT_BOOTSTRAP_SEED,
+    GroupStatistics,
+    McNemarResult,
     RatioEstimate,
     StrategySummary,
     WilcoxonResult,
+    by_group,
     by_strategy,
-    iteration_ratio,
+    group_statistics,
     median_wall_time_s,
-    summarize_all,
-    wilcoxon_iterations,
 )
 from regrasp_common.core.errors import RegraspError
 
@@ -53,6 +54,14 @@ TARGET_WALL_TIME_S = 30.0
 TARGET_SUCCESS_RATE = 0.95
 TARGET_MAX_ITERATIONS = 10
 TARGET_PAIRED_TRIALS = 100
+
+# Issue #13's pre-registered targets (default regime).
+IG_TARGET_RATIO = 0.8
+IG_TARGET_P = 0.05
+IG_TARGET_FIRST_ATTEMPT_FACTOR = 1.5
+IG_TARGET_SINGLE_RATE = 0.30
+IG_TARGET_SUCCESS_RATE = 0.98
+IG_TARGET_WALL_TIME_S = 15.0
 
 PAPER_SINGLE_SUCCESSES, PAPER_TRIALS = 7, 12
 PAPER_MEAN_ITERATIONS = {"regrasp": 2.08, "regrasp_ig": 1.42}
@@ -186,6 +195,7 @@ def _aggregates(summaries: Mapping[str, StrategySummary]) -> str:
         ("first-attempt success", lambda s: _rate(s.first_attempt_successes, s.n, s.first_attempt_ci)),
         (f"success within {TARGET_MAX_ITERATIONS} iterations",
          lambda s: _rate(s.successes_within, s.n, s.successes_within_ci)),
+        ("mean attempts (failures at the cap)", lambda s: _num(s.mean_iterations_capped)),
         ("iterations mean / median (all)", lambda s: f"{_num(s.mean_iterations)} / {_num(s.median_iterations, 1)}"),
         ("iterations mean / median (successes)",
          lambda s: f"{_num(s.mean_iterations_success)} / {_num(s.median_iterations_success, 1)}"),
@@ -211,7 +221,17 @@ def _aggregates(summaries: Mapping[str, StrategySummary]) -> str:
                       "(see docs/experiment.md)."])
 
 
-def _paired(wilcoxon: WilcoxonResult, ratio: RatioEstimate, cap: int) -> str:
+def _mcnemar_line(m: McNemarResult) -> str:
+    if not m.n:
+        return f"- First-attempt success, exact McNemar: not computed — {m.note}."
+    return (f"- **First-attempt success {m.strategy_a} vs {m.strategy_b}, exact McNemar** (binomial test on the "
+            f"discordant pairs, two-sided): n = {m.n} pairs — both {m.both}, only {m.strategy_a} {m.only_a}, only "
+            f"{m.strategy_b} {m.only_b}, neither {m.neither}; rates {_pct(m.rate_a)} vs {_pct(m.rate_b)} "
+            f"(ratio {m.strategy_b}/{m.strategy_a} = {_num(m.rate_ratio)}), p = {_sci(m.p_value)}"
+            f"{f' — {m.note}' if m.note else ''}.")
+
+
+def _paired(wilcoxon: WilcoxonResult, ratio: RatioEstimate, cap: int, mcnemar: McNemarResult | None = None) -> str:
     a, b = wilcoxon.strategy_a, wilcoxon.strategy_b
     lines = ["## Paired tests (same trials)", "",
              f"Failures count as the iteration cap ({cap}, censored); pairs where a side failed before its "
@@ -233,6 +253,8 @@ def _paired(wilcoxon: WilcoxonResult, ratio: RatioEstimate, cap: int) -> str:
                      f"{ci}; n = {ratio.n}{f' — {ratio.note}' if ratio.note else ''}.")
     else:
         lines.append(f"- Mean-iteration ratio: not computed — {ratio.note}.")
+    if mcnemar is not None:
+        lines.append(_mcnemar_line(mcnemar))
     return "\n".join(lines)
 
 
@@ -321,6 +343,76 @@ def _paper(summaries: Mapping[str, StrategySummary], ratio: RatioEstimate) -> st
                       "The paper's 12 trials are not ours: compare orders of magnitude and directions, not digits."])
 
 
+def ig_target_checks(records: Sequence[Record], stats: GroupStatistics) -> list[TargetCheck]:
+    """Issue #13's pre-registered targets, each met / not met / not measured."""
+    checks: list[TargetCheck] = []
+    ratio, wilcoxon, mcnemar, summaries = stats.ratio, stats.wilcoxon, stats.mcnemar, stats.summaries
+    label = (f"mean attempts {ratio.numerator}/{ratio.denominator} ≤ {IG_TARGET_RATIO}, BCa CI's upper end < 1, "
+             f"Wilcoxon p < {IG_TARGET_P}")
+    if not math.isfinite(ratio.ratio):
+        checks.append(TargetCheck(label, "—", f"not measured ({ratio.note})"))
+    else:
+        measured = f"{_num(ratio.ratio)} [{_num(ratio.low)}, {_num(ratio.high)}] ({ratio.method}), p = " \
+                   f"{_sci(wilcoxon.p_value)}"
+        failed = [what for what, ok in (
+            (f"ratio > {IG_TARGET_RATIO}", ratio.ratio <= IG_TARGET_RATIO),
+            ("CI reaches 1", math.isfinite(ratio.high) and ratio.high < 1.0),
+            (f"p ≥ {IG_TARGET_P}", math.isfinite(wilcoxon.p_value) and wilcoxon.p_value < IG_TARGET_P)) if not ok]
+        checks.append(TargetCheck(label, measured, "met" if not failed else f"not met: {', '.join(failed)}"))
+    label = f"first-attempt success regrasp_ig ≥ {IG_TARGET_FIRST_ATTEMPT_FACTOR} × regrasp (paired)"
+    if not mcnemar.n:
+        checks.append(TargetCheck(label, "—", f"not measured ({mcnemar.note})"))
+    else:
+        measured = (f"{_pct(mcnemar.rate_b)} vs {_pct(mcnemar.rate_a)} = {_num(mcnemar.rate_ratio)}×, "
+                    f"McNemar p = {_sci(mcnemar.p_value)}")
+        met = mcnemar.rate_b >= IG_TARGET_FIRST_ATTEMPT_FACTOR * mcnemar.rate_a
+        checks.append(TargetCheck(label, measured, "met" if met else "not met"))
+    targets = [("single", IG_TARGET_SINGLE_RATE, "success"), ("regrasp", IG_TARGET_SUCCESS_RATE, "within"),
+               ("regrasp_ig", IG_TARGET_SUCCESS_RATE, "within")]
+    for strategy, rate, kind in targets:
+        label = (f"{strategy} success ≥ {rate:.0%}" if kind == "success" else
+                 f"{strategy} success ≥ {rate:.0%} within {TARGET_MAX_ITERATIONS} attempts")
+        summary = summaries.get(strategy)
+        if summary is None or summary.n == 0:
+            checks.append(TargetCheck(label, "—", f"not measured (no {strategy} trials)"))
+            continue
+        k = summary.successes if kind == "success" else summary.successes_within
+        interval = summary.success_ci if kind == "success" else summary.successes_within_ci
+        checks.append(TargetCheck(label, _rate(k, summary.n, interval), "met" if k / summary.n >= rate else "not met"))
+    wall = median_wall_time_s(records)
+    checks.append(TargetCheck(f"median trial wall time ≤ {IG_TARGET_WALL_TIME_S:.0f} s (all records)",
+                              f"{_num(wall, 1)} s" if math.isfinite(wall) else "—",
+                              "not measured" if not math.isfinite(wall) else
+                              ("met" if wall <= IG_TARGET_WALL_TIME_S else "not met")))
+    return checks
+
+
+def _ig_targets(checks: Sequence[TargetCheck]) -> str:
+    rows = [(c.target, c.measured, f"**{c.status}**") for c in checks]
+    return "\n".join(["## Targets (issue #13, pre-registered for the default regime)", "",
+                      _table(("target", "this study", "status"), rows)])
+
+
+def _groups(groups: Mapping[str, GroupStatistics]) -> str:
+    """One table row per (group, strategy) and one line of paired tests per group."""
+    header = ("group (regime/object)", "strategy", "trials", "success", "first attempt", "within 10",
+              "mean attempts (cap)", "ε/ε_nominal median", "plan time median [s]")
+    rows, tests = [], []
+    for name, stats in groups.items():
+        for strategy, s in stats.summaries.items():
+            rows.append((name, strategy, str(s.n), _rate(s.successes, s.n, s.success_ci),
+                         _rate(s.first_attempt_successes, s.n, s.first_attempt_ci),
+                         _rate(s.successes_within, s.n, s.successes_within_ci), _num(s.mean_iterations_capped),
+                         _num(s.epsilon_relative_median), _num(s.plan_time_median_s, 3)))
+        r, w, m = stats.ratio, stats.wilcoxon, stats.mcnemar
+        ratio = (f"{_num(r.ratio)} [{_num(r.low)}, {_num(r.high)}] ({r.method})" if math.isfinite(r.ratio) else "—")
+        tests.append(f"- `{name}`: IG/plain mean attempts {ratio}, n = {r.n}; Wilcoxon p = {_sci(w.p_value)} "
+                     f"({w.n_nonzero} non-zero); first attempt {_pct(m.rate_b)} vs {_pct(m.rate_a)}, "
+                     f"McNemar p = {_sci(m.p_value)} ({m.only_b} vs {m.only_a} discordant)")
+    return "\n".join(["## Per group (regime / object)", "", _table(header, rows), "", "Paired tests per group "
+                      "(regrasp_ig vs regrasp, failures at the cap):", "", *tests])
+
+
 def _write_plots(out_dir: Path, records: Sequence[Record], belief_trial: int | None) -> str:
     lines = ["## Plots", ""]
     trial = belief_trial if belief_trial is not None else default_belief_trial(records)
@@ -395,15 +487,26 @@ def _strict(value: Any) -> Any:
     return value
 
 
-def _summary_json(summaries: Mapping[str, StrategySummary], wilcoxon: WilcoxonResult, ratio: RatioEstimate,
-                  checks: Sequence[TargetCheck], cap: int) -> str:
-    """The report's figures as strict JSON (NaN → null), for scripts and the README."""
+def _statistics_json(stats: GroupStatistics) -> dict[str, Any]:
+    return {
+        "records": stats.records,
+        "strategies": {name: asdict(summary) for name, summary in stats.summaries.items()},
+        "wilcoxon_iterations": asdict(stats.wilcoxon),
+        "iteration_ratio": asdict(stats.ratio),
+        "first_attempt_mcnemar": asdict(stats.mcnemar),
+    }
+
+
+def _summary_json(stats: GroupStatistics, groups: Mapping[str, GroupStatistics], checks: Sequence[TargetCheck],
+                  ig_checks: Sequence[TargetCheck], cap: int) -> str:
+    """The report's figures as strict JSON (NaN → null), for scripts and the README: the whole
+    study's, and the same per group (``groups``: "regime/object" → figures)."""
     payload = {
-        "strategies": {name: asdict(summary) for name, summary in summaries.items()},
-        "wilcoxon_iterations": asdict(wilcoxon),
-        "iteration_ratio": asdict(ratio),
+        **_statistics_json(stats),
         "failure_iterations": cap,
         "targets": [asdict(check) for check in checks],
+        "targets_issue13": [asdict(check) for check in ig_checks],
+        "groups": {name: _statistics_json(g) for name, g in groups.items()},
     }
     return json.dumps(_strict(payload), indent=2, allow_nan=False) + "\n"
 
@@ -432,21 +535,26 @@ def write_report(out_dir: str | os.PathLike[str], *, belief_trial: int | None = 
     elif not meta_note:
         meta_note = "No meta.json: command, commit and parameters are not recorded."
     cap = _max_iterations(meta, records)
-    summaries = summarize_all(records, max_iterations=TARGET_MAX_ITERATIONS)
-    wilcoxon = wilcoxon_iterations(records, failure_iterations=cap)
-    ratio = iteration_ratio(records, resamples=resamples, failure_iterations=cap)
+    stats = group_statistics(records, max_iterations=TARGET_MAX_ITERATIONS, failure_iterations=cap,
+                             resamples=resamples)
+    groups = {name: group_statistics(members, max_iterations=TARGET_MAX_ITERATIONS, failure_iterations=cap,
+                                     resamples=resamples) for name, members in by_group(records).items()}
+    summaries, wilcoxon, ratio = stats.summaries, stats.wilcoxon, stats.ratio
     checks = target_checks(records, summaries, ratio)
+    ig_checks = ig_target_checks(records, stats)
     sections = [
         _header(meta, meta_note, out),
         _missing(records, _requested(meta), meta),
         _targets(checks),
+        _ig_targets(ig_checks),
         _aggregates(summaries),
-        _paired(wilcoxon, ratio, cap),
+        _paired(wilcoxon, ratio, cap, stats.mcnemar),
+        *([_groups(groups)] if len(groups) > 1 else []),
         _paper(summaries, ratio),
         _write_plots(out, records, belief_trial),
         _trial_table(records) if records else "## Per trial (Table I style)\n\nNo records.",
     ]
-    atomic_write_text(out / SUMMARY_FILE, _summary_json(summaries, wilcoxon, ratio, checks, cap))
+    atomic_write_text(out / SUMMARY_FILE, _summary_json(stats, groups, checks, ig_checks, cap))
     path = out / REPORT_FILE
     atomic_write_text(path, "\n\n".join(sections) + "\n")
     logger.info(f"wrote {path} ({len(records)} records)")

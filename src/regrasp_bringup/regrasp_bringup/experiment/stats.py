@@ -295,6 +295,9 @@ class StrategySummary:
     successes_within_ci: tuple[float, float]
     mean_iterations: float
     """Over all records with ≥ 1 iteration (failures censored at their count)."""
+    mean_iterations_capped: float
+    """Over all records with ≥ 1 iteration, every failure counted as the study's cap (as the
+    paired tests count them: the study's "mean attempts")."""
     median_iterations: float
     mean_iterations_success: float
     median_iterations_success: float
@@ -342,8 +345,13 @@ def _relative_epsilons(records: Sequence[Record]) -> FloatArray:
     return _finite(epsilon_relative(_float(r, "epsilon"), _float(r, "epsilon_nominal")) for r in records)
 
 
-def summarize(records: Sequence[Record], strategy: str, *, max_iterations: int = 10) -> StrategySummary:
-    """The :class:`StrategySummary` of ``strategy`` over those of ``records`` that ran it."""
+def summarize(records: Sequence[Record], strategy: str, *, max_iterations: int = 10,
+              failure_iterations: int | None = None) -> StrategySummary:
+    """The :class:`StrategySummary` of ``strategy`` over those of ``records`` that ran it.
+
+    ``max_iterations``: the cap of "success within"; ``failure_iterations``: what a failure
+    counts as in ``mean_iterations_capped`` (default ``max_iterations``)."""
+    capped_at = failure_iterations if failure_iterations is not None else max_iterations
     mine = [r for r in records if r["strategy"] == strategy]
     n = len(mine)
     won = [r for r in mine if bool(r["success"])]
@@ -369,6 +377,8 @@ def summarize(records: Sequence[Record], strategy: str, *, max_iterations: int =
         successes_within=within,
         successes_within_ci=wilson_interval(within, n),
         mean_iterations=_mean(its),
+        mean_iterations_capped=_mean(_finite(float(_counted(r, capped_at)) for r in mine
+                                             if int(r["iterations"]) > 0)),
         median_iterations=_median(its),
         mean_iterations_success=_mean(its_won),
         median_iterations_success=_median(its_won),
@@ -392,11 +402,120 @@ def summarize(records: Sequence[Record], strategy: str, *, max_iterations: int =
     )
 
 
-def summarize_all(records: Sequence[Record], *, max_iterations: int = 10) -> dict[str, StrategySummary]:
+def summarize_all(records: Sequence[Record], *, max_iterations: int = 10,
+                  failure_iterations: int | None = None) -> dict[str, StrategySummary]:
     """Summaries of every strategy present, in :data:`STRATEGIES` order, then others sorted."""
-    return {s: summarize(records, s, max_iterations=max_iterations) for s in by_strategy(records)}
+    return {s: summarize(records, s, max_iterations=max_iterations, failure_iterations=failure_iterations)
+            for s in by_strategy(records)}
 
 
 def median_wall_time_s(records: Iterable[Record]) -> float:
     """Median trial wall time [s] over every record (all strategies); NaN if none is finite."""
     return _median(_finite(_float(r, "wall_time_s") for r in records))
+
+
+# -- first-attempt success, paired (exact McNemar) ------------------------------------------
+@dataclass(frozen=True)
+class McNemarResult:
+    """First-attempt success of ``a`` and ``b`` on the same trials: the 2×2 table of pairs and the
+    exact (binomial) McNemar test on its discordant cells."""
+
+    strategy_a: str
+    strategy_b: str
+    n: int
+    """Pairs used (both sides with ≥ 1 iteration)."""
+    both: int
+    only_a: int
+    """Pairs where only ``a`` succeeded at its first attempt."""
+    only_b: int
+    neither: int
+    n_excluded: int
+    rate_a: float
+    """First-attempt success rate of ``a`` over the pairs."""
+    rate_b: float
+    rate_ratio: float
+    """``rate_b / rate_a`` (NaN when ``rate_a`` is 0)."""
+    p_value: float
+    """Two-sided exact McNemar p: ``binomtest(only_b, only_a + only_b, 0.5)``; 1.0 without
+    discordant pairs; NaN without pairs."""
+    note: str
+
+
+def _first_success(record: Record) -> bool:
+    return bool(record["success"]) and int(record["iterations"]) == 1
+
+
+def mcnemar_first_attempt(records: Iterable[Record], *, a: str = "regrasp", b: str = "regrasp_ig") -> McNemarResult:
+    """Exact McNemar test of first-attempt success, ``a`` vs ``b``, paired by trial.
+
+    Pairs where a side failed before its first plan (0 iterations) are left out, as in the
+    iteration tests. Under H0 each discordant pair is equally likely either way, so the count
+    of pairs only ``b`` won is Binomial(discordant, 1/2) (``scipy.stats.binomtest``, two-sided).
+    """
+    groups = by_strategy(list(records))
+    side_a = {int(r["trial"]): r for r in groups.get(a, [])}
+    side_b = {int(r["trial"]): r for r in groups.get(b, [])}
+    common = sorted(set(side_a) & set(side_b))
+    used = [t for t in common if int(side_a[t]["iterations"]) > 0 and int(side_b[t]["iterations"]) > 0]
+    won_a = [_first_success(side_a[t]) for t in used]
+    won_b = [_first_success(side_b[t]) for t in used]
+    both = sum(x and y for x, y in zip(won_a, won_b))
+    only_a = sum(x and not y for x, y in zip(won_a, won_b))
+    only_b = sum(y and not x for x, y in zip(won_a, won_b))
+    n = len(used)
+    rate_a = sum(won_a) / n if n else math.nan
+    rate_b = sum(won_b) / n if n else math.nan
+    ratio = rate_b / rate_a if n and rate_a > 0 else math.nan
+    discordant = only_a + only_b
+    note = ""
+    if n == 0:
+        p_value = math.nan
+        note = _no_pairs_note(PairedIterations(a, b, (), np.zeros(0), np.zeros(0), tuple(common)))
+    elif discordant == 0:
+        p_value, note = 1.0, "no discordant pair"
+    else:
+        p_value = float(scipy.stats.binomtest(only_b, discordant, 0.5).pvalue)
+        if discordant < 6:
+            note = f"only {discordant} discordant pairs: little power"
+    return McNemarResult(strategy_a=a, strategy_b=b, n=n, both=both, only_a=only_a, only_b=only_b,
+                         neither=n - both - only_a - only_b, n_excluded=len(common) - n, rate_a=rate_a,
+                         rate_b=rate_b, rate_ratio=ratio, p_value=p_value, note=note)
+
+
+# -- groups (regime / object) ---------------------------------------------------------------
+def group_key(record: Record) -> str:
+    """``"regime/object"`` of a record (``?`` for an empty field)."""
+    return f"{record.get('regime') or '?'}/{record.get('object') or '?'}"
+
+
+def by_group(records: Iterable[Record]) -> dict[str, list[Record]]:
+    """Records by :func:`group_key`, groups sorted. A pair's records are in one group when the
+    strategies ran the same trial (same regime and object); a record that failed to run
+    (``object`` "") falls into its own ``…/?`` group."""
+    groups: dict[str, list[Record]] = {}
+    for record in records:
+        groups.setdefault(group_key(record), []).append(record)
+    return dict(sorted(groups.items()))
+
+
+@dataclass(frozen=True)
+class GroupStatistics:
+    """Everything the report says about one set of records (a study, or one group of it)."""
+
+    records: int
+    summaries: dict[str, StrategySummary]
+    wilcoxon: WilcoxonResult
+    ratio: RatioEstimate
+    mcnemar: McNemarResult
+
+
+def group_statistics(records: Sequence[Record], *, max_iterations: int = 10, failure_iterations: int | None = 10,
+                     resamples: int = 10_000) -> GroupStatistics:
+    """Per-strategy summaries and the three paired tests (regrasp vs regrasp_ig) of ``records``."""
+    return GroupStatistics(
+        records=len(records),
+        summaries=summarize_all(records, max_iterations=max_iterations, failure_iterations=failure_iterations),
+        wilcoxon=wilcoxon_iterations(records, failure_iterations=failure_iterations),
+        ratio=iteration_ratio(records, resamples=resamples, failure_iterations=failure_iterations),
+        mcnemar=mcnemar_first_attempt(records),
+    )
