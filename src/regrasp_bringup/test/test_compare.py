@@ -24,7 +24,7 @@ def _study(path: Path, k: int, success: float) -> Path:
     for trial in range(12):
         for strategy in ("regrasp", "regrasp_ig"):
             store.append(synthetic_record(trial, strategy, rng, per_attempt_success=success))
-    write_report(path)
+    write_report(path, resamples=500)
     return path
 
 
@@ -38,6 +38,19 @@ def test_table_has_a_row_per_study_with_its_figures_and_changed_parameters(tmp_p
     assert row.startswith("| k10 | 12 |") and f"{ig['successes']}/12" in row
     assert f"{summary['iteration_ratio']['ratio']:.2f}" in row and "planner.k = 10" in row
     assert "(reference)" in lines[2]
+    m = summary["first_attempt_mcnemar"]
+    assert f"{100 * m['rate_b']:.0f} % vs {100 * m['rate_a']:.0f} % (p = {m['p_value']:.2f}, n = 12)" in row
+
+
+def test_set_overrides_and_objects_count_as_changed_parameters(tmp_path: Path) -> None:
+    reference, other = _study(tmp_path / "reference", 5, 0.5), _study(tmp_path / "graded_off", 5, 0.5)
+    meta_path = other / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    meta.update(overrides={"orchestrator.graded_contact": "false", "planner.k": "5"}, objects=["mug", "box"])
+    meta_path.write_text(json.dumps(meta))
+    row = compare_table([reference, other]).splitlines()[3]
+    # planner.k = 5 equals the reference's YAML value (typed as ROS would parse it): not a change
+    assert row.endswith("| orchestrator.graded_contact = False, study.objects = mug,box |")
 
 
 def test_missing_summary_is_one_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -59,4 +72,7 @@ def test_a_study_without_a_ratio_shows_dashes(tmp_path: Path) -> None:
     summary["wilcoxon_iterations"]["p_value"] = None
     summary_path.write_text(json.dumps(summary))
     row = compare_table([reference]).splitlines()[2]
-    assert "| — | — | (reference) |" in row  # ratio and p-value cells
+    del summary["first_attempt_mcnemar"]  # a summary.json from before the McNemar test
+    summary_path.write_text(json.dumps(summary))
+    row = compare_table([reference]).splitlines()[2]
+    assert "| — | — | — | (reference) |" in row  # ratio, p-value and McNemar cells

@@ -3,8 +3,11 @@
 One Markdown table row per study from its ``summary.json`` (written by ``regrasp report``;
 nothing is rebuilt or written in the study directories): trials, per-strategy success with
 its Wilson CI and the mean iterations of the successful trials, the paired IG/plain
-iteration ratio with its bootstrap CI and the Wilcoxon p-value, and the parameters that
-differ from the first study's (from each ``meta.json``), so a table says what was changed.
+iteration ratio with its bootstrap CI and the Wilcoxon p-value, first-attempt success of
+``regrasp_ig`` vs ``regrasp`` with the exact McNemar p-value, and the parameters that differ
+from the first study's (each ``meta.json``'s params YAML with its ``--set`` overrides
+applied, and its ``--objects``), so a table says what was changed — an ablation run with
+``--set`` shows its override.
 """
 
 from __future__ import annotations
@@ -47,7 +50,17 @@ def _params(directory: Path) -> dict[str, Any]:
         meta = json.loads(path.read_text()) if path.exists() else {}
     except ValueError as exc:
         raise RegraspError(f"{path} is not valid JSON: {exc}") from exc
-    return flat_params(str(meta.get("params", ""))) if isinstance(meta, dict) else {}
+    if not isinstance(meta, dict):
+        return {}
+    params = flat_params(str(meta.get("params", "")))
+    for key, text in (meta.get("overrides") or {}).items():  # --set, as ROS parses the value (YAML)
+        try:
+            params[str(key)] = yaml.safe_load(str(text))
+        except yaml.YAMLError:
+            params[str(key)] = str(text)
+    if meta.get("objects"):
+        params["study.objects"] = ",".join(map(str, meta["objects"]))
+    return params
 
 
 def _changed(params: Mapping[str, Any], reference: Mapping[str, Any]) -> str:
@@ -75,7 +88,8 @@ def compare_table(directories: Sequence[Path]) -> str:
     params = [_params(Path(d)) for d in directories]
     strategies = sorted({name for s in summaries for name in s["strategies"]})
     header = (["study", "trials"] + [f"{name}: success [95 % CI] · mean iterations (successes)" for name in strategies]
-              + ["IG/plain iterations [95 % CI]", "Wilcoxon p", f"parameters changed from {Path(directories[0]).name}"])
+              + ["IG/plain iterations [95 % CI]", "Wilcoxon p", "first attempt IG vs plain (McNemar p)",
+                 f"parameters changed from {Path(directories[0]).name}"])
     rows = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for directory, summary, p in zip(directories, summaries, params):
         per = summary["strategies"]
@@ -88,6 +102,10 @@ def compare_table(directories: Sequence[Path]) -> str:
                      if all(_finite(v) for v in bounds) else "—")
         p_value = (summary.get("wilcoxon_iterations") or {}).get("p_value")
         cells.append(f"{p_value:.2f}" if _finite(p_value) else "—")
+        mcnemar = summary.get("first_attempt_mcnemar") or {}
+        cells.append(f"{100 * mcnemar['rate_b']:.0f} % vs {100 * mcnemar['rate_a']:.0f} % "
+                     f"(p = {mcnemar['p_value']:.2f}, n = {mcnemar['n']})"
+                     if all(_finite(mcnemar.get(k)) for k in ("rate_a", "rate_b", "p_value")) else "—")
         cells.append(_changed(p, params[0]) if directory != directories[0] else "(reference)")
         rows.append("| " + " | ".join(cells) + " |")
     return "\n".join(rows)

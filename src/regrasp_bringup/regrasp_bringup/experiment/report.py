@@ -537,8 +537,10 @@ def write_report(out_dir: str | os.PathLike[str], *, belief_trial: int | None = 
     cap = _max_iterations(meta, records)
     stats = group_statistics(records, max_iterations=TARGET_MAX_ITERATIONS, failure_iterations=cap,
                              resamples=resamples)
-    groups = {name: group_statistics(members, max_iterations=TARGET_MAX_ITERATIONS, failure_iterations=cap,
-                                     resamples=resamples) for name, members in by_group(records).items()}
+    members_of = by_group(records)
+    groups = {name: stats if len(members_of) == 1 else  # one group: the study's own figures
+              group_statistics(members, max_iterations=TARGET_MAX_ITERATIONS, failure_iterations=cap,
+                               resamples=resamples) for name, members in members_of.items()}
     summaries, wilcoxon, ratio = stats.summaries, stats.wilcoxon, stats.ratio
     checks = target_checks(records, summaries, ratio)
     ig_checks = ig_target_checks(records, stats)
