@@ -133,3 +133,34 @@ def test_only_a_newer_ground_truth_belongs_to_this_setup() -> None:
     assert not truth_of_this_setup(message(102, elsewhere), previous_run, truth)
     assert truth_of_this_setup(previous_run, None, truth)
     assert not truth_of_this_setup(None, None, truth)
+
+
+def test_the_record_carries_graded_contact_and_the_object_set_between_goals(harness: Harness) -> None:
+    """``regrasp experiment --objects`` sets the orchestrator's object before each goal."""
+    harness.node.set_parameters([Parameter("object", value="box")])
+    accepted, result = harness.run(RunTrial.Goal(seed=3, strategy="regrasp", max_iterations=2))
+    assert accepted and result is not None
+    record = json.loads(result.record_json)
+    assert record["object"] == "box" and record["graded_contact"] is True
+
+
+def test_a_plan_result_gives_the_machine_the_approach_its_duration_and_entry_time() -> None:
+    import numpy as np
+
+    from regrasp_bringup.orchestrator_node import _plan_reply
+    from regrasp_common import conversions as cv
+    from regrasp_common.core.robot_model import build_robot_model
+    from regrasp_common.core.trajectory import Trajectory
+    from regrasp_interfaces.action import PlanGrasp
+
+    robot = build_robot_model()
+    names_reversed = tuple(reversed(robot.joint_names))  # the reply is reordered to the robot's order
+    positions = np.stack([robot.home, robot.home + 0.01, robot.home + 0.02])
+    approach = Trajectory(names_reversed, np.array([0.0, 1.0, 2.5]), positions[:, ::-1])
+    result = PlanGrasp.Result(success=True, approach=cv.trajectory_to_ros(approach),
+                              grasp=cv.trajectory_to_ros(approach), entry_time=1.5)
+    reply = _plan_reply(result)
+    assert reply.entry_time_s == 1.5 and reply.approach_duration_s == 2.5
+    assert reply.approach_q is not None and np.allclose(reply.approach_q, positions)
+    assert np.allclose(reply.approach_end_q, positions[-1])
+    assert _plan_reply(PlanGrasp.Result(success=False)).approach_q is None
