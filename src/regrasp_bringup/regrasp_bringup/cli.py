@@ -27,6 +27,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=int, default=7, help="study seed of the trial (default: 7)")
     demo.add_argument("--strategy", default="regrasp_ig", choices=list(STRATEGIES))
     demo.add_argument("--out", type=Path, default=Path("out/demo"), help="records, report and logs (replaced)")
+    demo.add_argument("--no-record", action="store_true", help="skip the MCAP recording (OUT/mcap/)")
 
     experiment = sub.add_parser("experiment", help="paired trials of several strategies, appended as they end")
     experiment.add_argument("--trials", type=int, required=True)
@@ -43,6 +44,8 @@ def _parser() -> argparse.ArgumentParser:
     experiment.add_argument("--attach", type=int, default=None, metavar="DOMAIN",
                             help="use a graph already running on ROS_DOMAIN_ID=DOMAIN instead of starting one")
     experiment.add_argument("--verbose", action="store_true", help="print each trial's iteration log")
+    experiment.add_argument("--record", action="store_true",
+                            help="write one MCAP file per trial to OUT/mcap/ (ROS 2 cdr, schemas embedded)")
     experiment.add_argument("--workers", type=int, default=1, metavar="N",
                             help="run N graphs side by side, each on its own ROS domain (default: 1)")
     experiment.add_argument("--shard", default=None, metavar="I/N",
@@ -67,6 +70,13 @@ def _parser() -> argparse.ArgumentParser:
     merge.add_argument("out", type=Path, help="directory of the whole study (new, or an earlier merge of it)")
     merge.add_argument("dirs", type=Path, nargs="+", help="shard directories (regrasp experiment --shard I/N)")
 
+    obj = sub.add_parser("object", help="user objects: check an object.yaml")
+    obj_sub = obj.add_subparsers(dest="object_command", required=True)
+    check = obj_sub.add_parser("check", help="is DIR/object.yaml ready for trials? one line per problem, exit 1 on any")
+    check.add_argument("path", type=Path, help="an object.yaml (or a shipped object's name)")
+    check.add_argument("--attempts", type=int, default=2,
+                       help="straight attempts per 1 cm error band of the capture probe (0 = skip it)")
+
     bench = sub.add_parser("bench", help="benchmarks that print figures and ratios")
     compare = sub.add_parser("compare", help="several studies side by side (a Markdown table)")
     compare.add_argument("dirs", type=Path, nargs="+", help="study directories; the first is the reference")
@@ -90,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "demo":
         from regrasp_bringup.runner import run_demo
 
-        return run_demo(seed=args.seed, strategy=args.strategy, out=args.out)
+        return run_demo(seed=args.seed, strategy=args.strategy, out=args.out, record=not args.no_record)
     if args.command == "experiment":
         from regrasp_bringup.runner import run_experiment
 
@@ -112,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
                               resume=args.resume, max_iterations=args.max_iterations, params_file=args.params,
                               attach_domain=args.attach, verbose=args.verbose, command=["regrasp", *sys.argv[1:]],
                               workers=args.workers, shard=shard, regime=args.regime, overrides=overrides,
-                              objects=objects)
+                              objects=objects, record=args.record)
     if args.command == "merge":
         from regrasp_bringup.experiment.report import write_report
         from regrasp_bringup.experiment.shards import merge_shards
@@ -155,6 +165,10 @@ def main(argv: list[str] | None = None) -> int:
             args.out.parent.mkdir(parents=True, exist_ok=True)
             args.out.write_text(table + "\n")
         return 0
+    if args.command == "object" and args.object_command == "check":
+        from regrasp_bringup.object_check import main as check_main
+
+        return check_main(args.path, attempts=args.attempts)
     if args.command == "bench":
         from regrasp_bringup.bench import run_bench
 

@@ -133,6 +133,7 @@ class FakeClient:
     def __init__(self, refuse: str = "") -> None:
         self.calls: list[tuple[str, Any]] = []
         self.refuse = refuse
+        self.node = SimpleNamespace(create_subscription=lambda *_args, **_kwargs: None)  # the particle log's
 
     def call(self, _srv: Any, name: str, request: Any, *, timeout: float) -> Any:
         self.calls.append((name, request.parameters[0].value.string_value))
