@@ -32,6 +32,8 @@ initialised from the fits, scores and residuals; the truth is read for evaluatio
   position distance of the k hypotheses; ``hypothesis_yaw_separation_median_deg_<regime>``
   the same for their rotation distance (modulo symmetry);
 * ``fit_spread_median_m_<regime>``: median RMS distance of the fits from their mean;
+* ``support_particles_median_<regime>``: median count of the particles holding the truth
+  (the margin of ``truth_in_support``);
 * ``trials_<regime>``, ``perception_failures_<regime>``.
 
 ``python -m regrasp_belief.bench --plots DIR`` (the evidence only) or
@@ -227,8 +229,13 @@ def _pairwise_angle_median(quaternions: np.ndarray, obj: Any) -> float:
 
 
 def evidence(robot: Any, geometry: HandGeometry, *, trials: int, num_fits: int,
-             plot_dir: Path | None = None, plots_per_regime: int = 3) -> tuple[dict[str, float], list[str]]:
-    """The per-regime evidence figures of the module docstring (sim render -> fits -> initialize)."""
+             plot_dir: Path | None = None, plots_per_regime: int = 3, regimes: tuple[str, ...] | None = None,
+             seed: int = BENCH_SEED) -> tuple[dict[str, float], list[str]]:
+    """The per-regime evidence figures of the module docstring (sim render -> fits -> initialize).
+
+    ``regimes``: None = every regime; ``seed``: the study seed of the trials. The belief is
+    told the regime's stated calibration accuracy (``TrialConfig.calibration_position_std``,
+    as the orchestrator's InitBelief does), not the trial's error."""
     from regrasp_bringup.core.trials import belief_seed, generate_trial, regime_config, trial_seed
     from regrasp_perception.core.icp import DepthView
     from regrasp_perception.core.model import ModelConfig, build_template
@@ -241,19 +248,20 @@ def evidence(robot: Any, geometry: HandGeometry, *, trials: int, num_fits: int,
     figures: dict[str, float] = {}
     notes: list[str] = []
     templates: dict[str, Any] = {}
-    for regime in _regimes():
+    for regime in regimes or _regimes():
         config = regime_config(regime)
+        belief_config = BeliefConfig(calibration_position_std=config.calibration_position_std)
         obj = load_object(config.object_name)
         if obj.name not in templates:
             templates[obj.name] = build_template(obj, config=ModelConfig())
         template = templates[obj.name]
-        sim = HandSim(robot, obj, rng=np.random.default_rng(BENCH_SEED))
+        sim = HandSim(robot, obj, rng=np.random.default_rng(seed))
         rows: list[dict[str, float]] = []
         failures = 0
         shown: list[tuple[Any, Pose, list[Pose], ParticleBelief]] = []
         try:
             for t in range(trials):
-                spec = generate_trial(t, trial_seed(BENCH_SEED, t), camera_true, config)
+                spec = generate_trial(t, trial_seed(seed, t), camera_true, config)
                 truth = spec.object_pose(obj.rest_z)
                 sim.depth_noise_std = spec.depth_noise_std
                 sim.rng = np.random.default_rng(spec.seed)
@@ -271,14 +279,16 @@ def evidence(robot: Any, geometry: HandGeometry, *, trials: int, num_fits: int,
                     failures += 1
                     continue
                 samples = [f.pose for f in result.fits]
-                belief = ParticleBelief(obj, geometry, config=BeliefConfig(),
+                belief = ParticleBelief(obj, geometry, config=belief_config,
                                         rng=np.random.default_rng(belief_seed(spec.seed)))
                 particles = belief.initialize(samples, [f.score for f in result.fits], rms=[f.rms for f in result.fits])
                 modes = belief.modes()
                 linear = np.linalg.norm(particles.positions - truth.position, axis=1)
                 angular = np.degrees(symmetric_rotation_error(particles.quaternions, truth.quaternion, obj.symmetry))
+                holding = int(np.count_nonzero((linear <= SUPPORT_DISTANCE) & (angular <= SUPPORT_ANGLE_DEG)))
                 rows.append({
-                    "truth_in_support": float(np.any((linear <= SUPPORT_DISTANCE) & (angular <= SUPPORT_ANGLE_DEG))),
+                    "truth_in_support": float(holding > 0),
+                    "support_particles_median": float(holding),
                     "initial_error_median_m": pose_error(belief.estimate().mean, truth, obj)[0],
                     "p1_error_median_m": pose_error(modes[0].pose, truth, obj)[0],
                     "modes_median": float(sum(1 for m in modes if not m.drawn)),
@@ -291,14 +301,15 @@ def evidence(robot: Any, geometry: HandGeometry, *, trials: int, num_fits: int,
                     shown.append((spec, truth, samples, belief))
         finally:
             sim.close()
-        for key in EVIDENCE_KEYS:
+        for key in (*EVIDENCE_KEYS, "support_particles_median"):
             values = [row[key] for row in rows]
             figures[f"{key}_{regime}"] = (float(np.mean(values)) if key == "truth_in_support" else
                                           float(np.median(values))) if values else float("nan")
         figures[f"trials_{regime}"] = float(len(rows))
         figures[f"perception_failures_{regime}"] = float(failures)
-        notes.append(f"evidence {regime}: {len(rows)} trials (+{failures} without a fit), {num_fits} fits each, "
-                     f"truth in support {figures[f'truth_in_support_{regime}']:.2f} (1 cm, 10 deg)")
+        notes.append(f"evidence {regime}: {len(rows)} trials of seed {seed} (+{failures} without a fit), {num_fits} "
+                     f"fits each, calibration prior {config.calibration_position_std:g} m, truth in support "
+                     f"{figures[f'truth_in_support_{regime}']:.2f} (1 cm, 10 deg)")
         if plot_dir is not None and shown:
             path = plot_initial_beliefs(shown, regime, Path(plot_dir))
             notes.append(f"plot: {path}")
@@ -362,10 +373,20 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--plots", type=Path, default=Path("docs/figures"), help="directory of the PNGs")
     parser.add_argument("--trials", type=int, default=30, help="trials per regime")
     parser.add_argument("--fits", type=int, default=50, help="fits per trial")
+    parser.add_argument("--seed", type=int, default=BENCH_SEED, help="study seed of the trials")
+    parser.add_argument("--regimes", default="", help="comma-separated regimes (default: all)")
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures as one flat JSON object")
     args = parser.parse_args(argv)
     robot = build_robot_model()
     geometry = HandGeometry.build(robot, Kinematics(robot))
-    figures, notes = evidence(robot, geometry, trials=args.trials, num_fits=args.fits, plot_dir=args.plots)
+    regimes = tuple(r for r in args.regimes.split(",") if r) or None
+    figures, notes = evidence(robot, geometry, trials=args.trials, num_fits=args.fits, plot_dir=args.plots,
+                              regimes=regimes, seed=args.seed)
+    if args.json is not None:
+        import json
+
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(figures, indent=1, sort_keys=True) + "\n")
     for key in sorted(figures):
         print(f"{key:45s} {figures[key]:.4f}")
     for note in notes:

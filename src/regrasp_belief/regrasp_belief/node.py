@@ -230,11 +230,13 @@ class BeliefNode(Node):  # type: ignore[misc]
         return samples
 
     def _init_from(self, msg: PoseArray, scores: list[float], rms: list[float] | None = None,
-                   seed: int = 0) -> tuple[int, Time]:
-        """Re-initialise from samples; raises InvalidInputError (belief unchanged)."""
+                   seed: int = 0, calibration_position_std: float = 0.0) -> tuple[int, Time]:
+        """Re-initialise from samples (``calibration_position_std`` > 0 replaces the parameter for
+        this initialisation); raises InvalidInputError (belief unchanged)."""
         samples = self._samples_from(msg)
         with self._lock:
-            particles = self.belief.initialize(samples, scores, rms=rms or None, seed=seed or None)
+            particles = self.belief.initialize(samples, scores, rms=rms or None, seed=seed or None,
+                                               calibration_position_std=calibration_position_std or None)
             stamp = self._publish()
             clusters = self.belief.kernels.clusters if self.belief.kernels is not None else 0
             self._last_outcome = (f"initialised from {len(samples)} samples ({clusters} cluster(s) of fits, "
@@ -261,8 +263,12 @@ class BeliefNode(Node):  # type: ignore[misc]
         try:
             if request.seed < 0:
                 raise InvalidInputError(f"seed must be >= 0 (0 = the node's own stream), got {request.seed}")
+            calibration = float(request.calibration_position_std)
+            if not (np.isfinite(calibration) and calibration >= 0.0):
+                raise InvalidInputError(f"calibration_position_std must be finite and >= 0 [m] (0 = the node's "
+                                        f"parameter), got {calibration}")
             response.num_particles, response.belief_stamp = self._init_from(
-                request.samples, list(request.scores), list(request.rms), request.seed)
+                request.samples, list(request.scores), list(request.rms), request.seed, calibration)
         except (InvalidInputError, RegraspError) as exc:
             self.status.error(f"rejected initialize: {exc}")
             response.success, response.message, response.belief_stamp = False, str(exc), self._current_stamp()

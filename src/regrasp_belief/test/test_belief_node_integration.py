@@ -232,6 +232,31 @@ def test_a_seeded_initialisation_is_reproducible_whatever_ran_before(harness: Ha
     assert not refused.success and "seed" in refused.message
 
 
+def test_the_stated_calibration_accuracy_widens_the_belief_and_bad_values_are_refused(harness: Harness) -> None:
+    h = harness
+    particles = h.watch(names.BELIEF_PARTICLES, PoseArray, qos.LATCHED)
+    status = h.watch(names.status_topic(names.BELIEF_NODE), DiagnosticArray, qos.LATCHED)
+    samples = cv.pose_array_to_ros([Pose(np.array([0.6, 0.0, 0.0]))] * 5, Header(frame_id=names.WORLD_FRAME))
+
+    def spread(calibration: float) -> float:
+        reply = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(
+            samples=samples, seed=7, calibration_position_std=calibration))
+        assert reply.success, reply.message
+        stamp = _stamp_ns(reply.belief_stamp)
+        h.wait_for(lambda: particles and _stamp_ns(particles[-1].header.stamp) == stamp, what="the particles")
+        return float(np.std([p.position.x for p in particles[-1].poses]))
+
+    assert spread(0.0) < 0.004  # 0 = the node's parameter (0 here): the 2 mm floor
+    assert spread(0.03) == pytest.approx(np.hypot(0.03, 0.002), rel=0.15)
+    last = _stamp_ns(particles[-1].header.stamp)
+    for bad in (-0.01, float("nan")):
+        errors = _errors(h, status)
+        reply = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(samples=samples, calibration_position_std=bad))
+        assert not reply.success and "calibration_position_std" in reply.message
+        h.wait_for(lambda: _errors(h, status) > errors, what="the error status")
+    assert _stamp_ns(particles[-1].header.stamp) == last  # nothing published
+
+
 def test_hypothesis_weights_share_the_hypotheses_stamp_and_two_fit_clusters_give_two_modes(harness: Harness) -> None:
     from regrasp_interfaces.msg import PoseWeights
 

@@ -57,6 +57,26 @@ def test_the_kernel_follows_the_fits_spread_not_a_fixed_width(mug, geometry) -> 
         assert spreads[std] == pytest.approx(expected, rel=0.2), (std, spreads[std], expected)
 
 
+def test_a_stated_calibration_accuracy_widens_x_y_not_z_and_bad_values_are_refused(mug, geometry) -> None:
+    fits = _fits(np.random.default_rng(1), np.array([0.6, 0.0, 0.0]), 50, 0.0005)
+    belief = _belief(mug, geometry, seed=2)
+    tight = belief.initialize(fits)
+    wide = belief.initialize(fits, calibration_position_std=0.04)
+    # the prior is in quadrature with the 2 mm floor, per horizontal axis; z stays on the table
+    assert np.std(tight.positions[:, :2], axis=0).max() < 0.003
+    np.testing.assert_allclose(np.std(wide.positions[:, :2], axis=0), np.hypot(0.04, 0.002), rtol=0.1)
+    np.testing.assert_allclose(wide.positions[:, 2], mug.rest_z)
+    # None = the config's value; the config's own prior is used the same way
+    configured = _belief(mug, geometry, seed=2, calibration_position_std=0.04)
+    assert np.std(configured.initialize(fits).positions[:, 0]) > 0.03
+    assert np.std(configured.initialize(fits, calibration_position_std=0.0).positions[:, 0]) < 0.003
+    version = belief.version
+    for bad in (-0.01, float("nan"), float("inf")):
+        with pytest.raises(InvalidInputError, match="calibration_position_std"):
+            belief.initialize(fits, calibration_position_std=bad)
+    assert belief.version == version and belief.particles is wide
+
+
 def test_residuals_widen_the_kernel_and_identical_fits_still_give_a_belief(mug, geometry) -> None:
     same = [Pose(np.array([0.6, 0.0, 0.0]))] * 20
     floor_only = _belief(mug, geometry).initialize(same)

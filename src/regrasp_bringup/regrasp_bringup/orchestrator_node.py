@@ -441,7 +441,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
                     rms=tuple(r.rms), samples=r.poses))
             case em.InitBelief():
                 msg = InitBelief.Request(samples=request.samples, scores=list(request.scores), rms=list(request.rms),
-                                         seed=request.seed)
+                                         seed=request.seed, calibration_position_std=request.calibration_position_std)
                 before = self._belief_messages()
 
                 def initialised(r: InitBelief.Response) -> em.InitReply:

@@ -51,6 +51,9 @@ def test_trial_config_rejects_nonsense() -> None:
         TrialConfig(x_range=(0.7, 0.5))
     with pytest.raises(InvalidInputError):
         TrialConfig(depth_noise_std=-1.0)
+    for bad in (-0.01, float("nan")):
+        with pytest.raises(InvalidInputError, match="calibration_position_std"):
+            TrialConfig(calibration_position_std=bad)
 
 
 def test_loop_decisions() -> None:
@@ -115,7 +118,7 @@ def test_regimes_are_seeded_and_unknown_ones_refused() -> None:
         a, b = generate_trial(2, 99, CAMERA, config), generate_trial(2, 99, CAMERA, config)
         assert a.params() == b.params() and a.regime == regime
         assert a.params() != generate_trial(2, 100, CAMERA, config).params()
-    with pytest.raises(InvalidInputError, match="unknown trial regime 'foggy'; known: miscalibrated, ambiguous"):
+    with pytest.raises(InvalidInputError, match="unknown trial regime 'foggy'; known: miscalibrated, ambiguous, ambiguous_miscalibrated"):
         regime_config("foggy")
     with pytest.raises(InvalidInputError):
         TrialConfig(depth_dropout=0.99)
@@ -150,3 +153,25 @@ def test_ambiguous_regime_puts_an_occluder_between_camera_and_object(seed: int) 
     across = np.array([-(cam - obj)[1], (cam - obj)[0]]) / np.linalg.norm(cam - obj)
     inner = abs(float((centre - obj) @ across)) - box.size[1] / 2
     assert abs(inner) < 0.02
+
+
+def test_ambiguous_miscalibrated_is_the_ambiguous_view_with_the_miscalibration_and_its_stated_accuracy() -> None:
+    from regrasp_bringup.core.trials import STATED_CALIBRATION_STD, regime_config
+
+    config = regime_config("ambiguous_miscalibrated")
+    ambiguous, miscalibrated = regime_config("ambiguous"), regime_config("miscalibrated")
+    assert (config.depth_dropout, config.occluders, config.depth_noise_std, config.yaw_range) == (
+        ambiguous.depth_dropout, ambiguous.occluders, ambiguous.depth_noise_std, ambiguous.yaw_range)
+    assert config.induced_error_range == miscalibrated.induced_error_range == (0.04, 0.07)
+    # only this regime states an accuracy; the others leave the belief node's parameter
+    assert config.calibration_position_std == STATED_CALIBRATION_STD > 0
+    assert ambiguous.calibration_position_std == miscalibrated.calibration_position_std == 0.0
+    specs = [generate_trial(t, trial_seed(11, t), CAMERA, config) for t in range(400)]
+    errors = np.array([s.induced_error for s in specs])
+    assert all(len(s.occluders) == 1 and s.depth_dropout == config.depth_dropout for s in specs)
+    assert np.all((np.linalg.norm(errors, axis=1) >= 0.04 - 1e-9) & (np.linalg.norm(errors, axis=1) <= 0.07 + 1e-9))
+    # the stated accuracy is the set-up's: the same for every trial, and the RMS per horizontal
+    # axis of the error distribution the generator draws (within 10 %), not any trial's error
+    assert {s.calibration_position_std for s in specs} == {STATED_CALIBRATION_STD}
+    assert {s.params()["calibration_position_std"] for s in specs[:3]} == {STATED_CALIBRATION_STD}
+    assert float(np.sqrt(np.mean(errors[:, :2] ** 2))) == pytest.approx(STATED_CALIBRATION_STD, rel=0.1)

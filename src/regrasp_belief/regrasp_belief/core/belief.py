@@ -14,6 +14,7 @@ the belief's mean-shift modes (``core.modes``: p1 = the heaviest, topped up with
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -193,7 +194,7 @@ class ParticleBelief:
 
     # -- initialisation -----------------------------------------------------------------
     def initialize(self, samples: list[Pose], scores: ArrayLike | None = None, *, rms: ArrayLike | None = None,
-                   seed: int | None = None) -> ParticleSet:
+                   seed: int | None = None, calibration_position_std: float | None = None) -> ParticleSet:
         """N particles drawn from the fit ``samples`` in proportion to ``scores``, each
         perturbed by a kernel shaped by the fits (``core.kernel``: within-cluster covariance,
         Silverman's factor, floors from ``rms``).
@@ -202,9 +203,15 @@ class ParticleBelief:
         non-negative with a positive sum; ``rms`` (one per sample [m], empty/None = unknown)
         finite and non-negative. With ``rest_on_table`` the samples are first stood upright on
         the table. A ``seed`` restarts the random generator (the draw and every later
-        update's), so a trial is reproducible whatever ran before it. Raises
-        InvalidInputError (belief unchanged) for bad input.
+        update's), so a trial is reproducible whatever ran before it.
+        ``calibration_position_std`` [m] (None = the config's) is the sensor's stated
+        calibration accuracy for this initialisation (``BeliefConfig.calibration_position_std``);
+        it must be finite and >= 0. Raises InvalidInputError (belief unchanged) for bad input.
         """
+        calibration = (self.config.calibration_position_std if calibration_position_std is None
+                       else float(calibration_position_std))
+        if not (math.isfinite(calibration) and calibration >= 0.0):
+            raise InvalidInputError(f"calibration_position_std must be finite and >= 0 [m], got {calibration}")
         positions, quaternions = self._check_samples(samples)
         weights = self._sample_weights(len(samples), scores)
         residuals = self._sample_rms(len(samples), rms)
@@ -217,7 +224,7 @@ class ParticleBelief:
         kernels = fit_kernels(positions, quaternions, weights, residuals, symmetry=self.object.symmetry,
                               upright=cfg.rest_on_table, modes=cfg.modes, scale=cfg.kernel_scale,
                               position_floor=float(np.hypot(cfg.kernel_position_floor,
-                                                            cfg.calibration_position_std)),
+                                                            calibration)),
                               rotation_floor=cfg.kernel_rotation_floor,
                               radius=self.object_radius, rng=self.rng)
         self._kernels = kernels

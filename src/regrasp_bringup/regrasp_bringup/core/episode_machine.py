@@ -157,6 +157,8 @@ class InitBelief(Request):
     scores: tuple[float, ...]
     rms: tuple[float, ...]
     seed: int
+    calibration_position_std: float = 0.0
+    """The regime's stated calibration accuracy [m] (0 = the belief node's parameter)."""
     reply: ClassVar[type] = InitReply
 
 
@@ -509,7 +511,8 @@ class EpisodeMachine:
         # The trial's own seed: paired strategies start from the same particles, and a trial's
         # belief does not depend on which trials the node served before.
         request = InitBelief(what="belief/initialize", timeout_s=self.options.timeout_belief, samples=samples.samples,
-                             scores=samples.scores, rms=samples.rms, seed=belief_seed(self.spec.seed))
+                             scores=samples.scores, rms=samples.rms, seed=belief_seed(self.spec.seed),
+                             calibration_position_std=self.spec.calibration_position_std)
 
         def initialised(reply: InitReply) -> Request:
             _require(reply.success, f"belief init: {reply.message}")

@@ -30,6 +30,7 @@ Regimes (``REGIMES``, ``regime_config``; docs/perception.md has their measured f
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import asdict, dataclass, field
 
@@ -58,6 +59,12 @@ class TrialConfig:
     """Angle of the believed camera rotation about its centre [deg]."""
     horizontal_shift: bool = True
     """Shift the believed camera only horizontally (the table height is then still right)."""
+    calibration_position_std: float = 0.0
+    """The set-up's *stated* accuracy of the camera's extrinsic calibration [m]: the std per
+    world axis of the object-position error its calibration error causes, as a data sheet or
+    a calibration report would give it. The robot is told it (``InitBelief``): a property of
+    the sensor set-up, the same for every trial of a regime, never the trial's drawn error.
+    0 = not stated (the belief node's own ``calibration_position_std`` parameter)."""
     depth_dropout: float = 0.0
     """Fraction of depth pixels the sim loses (no reading), in [0, 0.95)."""
     occluders: int = 0
@@ -89,6 +96,9 @@ class TrialConfig:
                 raise InvalidInputError(f"{name} must be a finite (low, high) with low <= high, got {(low, high)}")
         if self.depth_noise_std < 0.0 or self.induced_error_range[0] < 0.0:
             raise InvalidInputError("depth_noise_std and induced errors must be >= 0")
+        if not (math.isfinite(self.calibration_position_std) and self.calibration_position_std >= 0.0):
+            raise InvalidInputError(f"calibration_position_std must be finite and >= 0 [m], got "
+                                    f"{self.calibration_position_std}")
 
 
 @dataclass(frozen=True)
@@ -125,6 +135,9 @@ class TrialSpec:
     """Static boxes placed for this trial (SetupTrial.occluder_poses / occluder_sizes)."""
     depth_dropout: float = 0.0
     """Fraction of depth pixels lost (SetupTrial.depth_dropout)."""
+    calibration_position_std: float = 0.0
+    """The regime's stated calibration accuracy [m] the belief is told (InitBelief; 0 = the
+    belief node's parameter): ``TrialConfig.calibration_position_std``, not this trial's error."""
 
     def object_pose(self, rest_z: float) -> Pose:
         half = 0.5 * self.object_yaw
@@ -143,9 +156,15 @@ class TrialSpec:
         return out
 
 
-REGIMES: tuple[str, ...] = ("miscalibrated", "ambiguous")
+REGIMES: tuple[str, ...] = ("miscalibrated", "ambiguous", "ambiguous_miscalibrated")
 """Known regimes; ``regime_config`` gives each one's generator ranges."""
 DEFAULT_REGIME = "ambiguous"
+STATED_CALIBRATION_STD = 0.04
+"""Stated accuracy [m] of the ``ambiguous_miscalibrated`` set-up's extrinsic calibration: the
+std per horizontal world axis of the object-position error its 4-7 cm miscalibration causes
+(magnitude uniform in 4-7 cm, horizontal direction uniform: sqrt((a² + ab + b²)/6) = 3.9 cm;
+measured over 3000 generated trials 3.9 cm; ``test_trials.py`` checks it), rounded as a
+calibration report would state it. The belief is told this, never a trial's own error."""
 HANDLE_AWAY_YAW = 2.18
 """Mug yaw [rad] whose handle (object +y) points away from the default camera (from the
 objects' region, the camera lies at azimuth ~ +35 deg)."""
@@ -169,6 +188,12 @@ def regime_config(name: str, *, object_name: str = "mug") -> TrialConfig:
                            occluders=1, yaw_range=(HANDLE_AWAY_YAW - math.radians(55.0),
                                                    HANDLE_AWAY_YAW + math.radians(55.0)),
                            induced_error_range=(0.0, 0.008), camera_rotation_range_deg=(0.1, 0.4))
+    if name == "ambiguous_miscalibrated":
+        ambiguous = regime_config("ambiguous", object_name=object_name)
+        miscalibrated = TrialConfig()
+        return dataclasses.replace(ambiguous, regime=name, induced_error_range=miscalibrated.induced_error_range,
+                                   camera_rotation_range_deg=miscalibrated.camera_rotation_range_deg,
+                                   calibration_position_std=STATED_CALIBRATION_STD)
     raise InvalidInputError(f"unknown trial regime {name!r}; known: {', '.join(REGIMES)}")
 
 
@@ -210,7 +235,8 @@ def generate_trial(trial: int, seed: int, camera_true: Pose, config: TrialConfig
                      camera_shift=tuple(float(v) for v in shift),  # type: ignore[arg-type]
                      camera_rotation_deg=math.degrees(angle),
                      induced_error=tuple(float(v) for v in from_rotation + shift),  # type: ignore[arg-type]
-                     occluders=occluders, depth_dropout=config.depth_dropout)
+                     occluders=occluders, depth_dropout=config.depth_dropout,
+                     calibration_position_std=config.calibration_position_std)
 
 
 def _occluder(rng: np.random.Generator, config: TrialConfig, object_xy: FloatArray, camera: FloatArray) -> Occluder:
