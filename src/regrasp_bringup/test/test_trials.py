@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -118,7 +119,8 @@ def test_regimes_are_seeded_and_unknown_ones_refused() -> None:
         a, b = generate_trial(2, 99, CAMERA, config), generate_trial(2, 99, CAMERA, config)
         assert a.params() == b.params() and a.regime == regime
         assert a.params() != generate_trial(2, 100, CAMERA, config).params()
-    with pytest.raises(InvalidInputError, match="unknown trial regime 'foggy'; known: miscalibrated, ambiguous, ambiguous_miscalibrated"):
+    with pytest.raises(InvalidInputError, match="unknown trial regime 'foggy'; known: miscalibrated, ambiguous, miscalibrated_stated, "
+                                                  "ambiguous_miscalibrated"):
         regime_config("foggy")
     with pytest.raises(InvalidInputError):
         TrialConfig(depth_dropout=0.99)
@@ -155,13 +157,17 @@ def test_ambiguous_regime_puts_an_occluder_between_camera_and_object(seed: int) 
     assert abs(inner) < 0.02
 
 
-def test_ambiguous_miscalibrated_is_the_ambiguous_view_with_the_miscalibration_and_its_stated_accuracy() -> None:
+def test_the_miscalibrated_regimes_with_a_stated_accuracy_draw_the_4_7_cm_error_it_describes() -> None:
     from regrasp_bringup.core.trials import STATED_CALIBRATION_STD, regime_config
 
-    config = regime_config("ambiguous_miscalibrated")
     ambiguous, miscalibrated = regime_config("ambiguous"), regime_config("miscalibrated")
-    assert (config.depth_dropout, config.occluders, config.depth_noise_std, config.yaw_range) == (
-        ambiguous.depth_dropout, ambiguous.occluders, ambiguous.depth_noise_std, ambiguous.yaw_range)
+    stated = regime_config("miscalibrated_stated")
+    assert stated == dataclasses.replace(miscalibrated, regime="miscalibrated_stated",
+                                         calibration_position_std=STATED_CALIBRATION_STD)
+    config = regime_config("ambiguous_miscalibrated")
+    assert (config.depth_dropout, config.occluders, config.depth_noise_std) == (
+        ambiguous.depth_dropout, ambiguous.occluders, ambiguous.depth_noise_std)
+    assert config.yaw_range == miscalibrated.yaw_range  # any yaw
     assert config.induced_error_range == miscalibrated.induced_error_range == (0.04, 0.07)
     # only this regime states an accuracy; the others leave the belief node's parameter
     assert config.calibration_position_std == STATED_CALIBRATION_STD > 0

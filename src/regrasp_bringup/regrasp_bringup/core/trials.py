@@ -156,11 +156,12 @@ class TrialSpec:
         return out
 
 
-REGIMES: tuple[str, ...] = ("miscalibrated", "ambiguous", "ambiguous_miscalibrated")
+REGIMES: tuple[str, ...] = ("miscalibrated", "ambiguous", "miscalibrated_stated", "ambiguous_miscalibrated")
 """Known regimes; ``regime_config`` gives each one's generator ranges."""
 DEFAULT_REGIME = "ambiguous"
 STATED_CALIBRATION_STD = 0.04
-"""Stated accuracy [m] of the ``ambiguous_miscalibrated`` set-up's extrinsic calibration: the
+"""Stated accuracy [m] of the extrinsic calibration of the set-ups with the 4-7 cm
+miscalibration (``miscalibrated_stated``, ``ambiguous_miscalibrated``): the
 std per horizontal world axis of the object-position error its 4-7 cm miscalibration causes
 (magnitude uniform in 4-7 cm, horizontal direction uniform: sqrt((a² + ab + b²)/6) = 3.9 cm;
 measured over 3000 generated trials 3.9 cm; ``test_trials.py`` checks it), rounded as a
@@ -180,6 +181,14 @@ def regime_config(name: str, *, object_name: str = "mug") -> TrialConfig:
     pixels lost, 3 mm noise), one side of the object hidden up to 5-8 cm by a box
     standing between it and the camera, the mug's handle turned away from the camera (yaw within
     55 deg of ``HANDLE_AWAY_YAW``), and a small miscalibration (below 8 mm at the object).
+
+    ``miscalibrated_stated``: ``miscalibrated``'s set-up, with its calibration accuracy
+    stated (``STATED_CALIBRATION_STD``, told to the belief through InitBelief): the belief
+    widens the agreeing, biased fits by the error the set-up is known to have.
+
+    ``ambiguous_miscalibrated``: ``ambiguous``'s view (dropout, noise, the occluder) with
+    ``miscalibrated``'s 4-7 cm error, any yaw (the handle hidden by the cup or the occluder in
+    part of the trials), and the stated accuracy.
     """
     if name == "miscalibrated":
         return TrialConfig(regime=name, object_name=object_name)
@@ -188,10 +197,13 @@ def regime_config(name: str, *, object_name: str = "mug") -> TrialConfig:
                            occluders=1, yaw_range=(HANDLE_AWAY_YAW - math.radians(55.0),
                                                    HANDLE_AWAY_YAW + math.radians(55.0)),
                            induced_error_range=(0.0, 0.008), camera_rotation_range_deg=(0.1, 0.4))
+    if name == "miscalibrated_stated":
+        return TrialConfig(regime=name, object_name=object_name, calibration_position_std=STATED_CALIBRATION_STD)
     if name == "ambiguous_miscalibrated":
         ambiguous = regime_config("ambiguous", object_name=object_name)
         miscalibrated = TrialConfig()
-        return dataclasses.replace(ambiguous, regime=name, induced_error_range=miscalibrated.induced_error_range,
+        return dataclasses.replace(ambiguous, regime=name, yaw_range=miscalibrated.yaw_range,
+                                   induced_error_range=miscalibrated.induced_error_range,
                                    camera_rotation_range_deg=miscalibrated.camera_rotation_range_deg,
                                    calibration_position_std=STATED_CALIBRATION_STD)
     raise InvalidInputError(f"unknown trial regime {name!r}; known: {', '.join(REGIMES)}")
