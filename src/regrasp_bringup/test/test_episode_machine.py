@@ -120,6 +120,8 @@ def test_success_on_the_first_attempt(mug: Any) -> None:
     assert configure[0].camera_believed is not None and configure[1].camera_believed is None
     init = next(r for r in graph.requests if isinstance(r, em.InitBelief))
     assert init.rms == (0.001,) * 4 and init.samples == "poses"  # the fit residuals reach the belief
+    # the regime's stated calibration accuracy (not the trial's error) reaches the belief
+    assert init.calibration_position_std == regime_config(DEFAULT_REGIME).calibration_position_std
     plan = next(r for r in graph.requests if isinstance(r, em.PlanGrasp))
     assert plan.start_state is None and plan.belief_min_stamp_ns == 110 and plan.mode == "regrasp_ig"
     it = record.iteration_log[0]

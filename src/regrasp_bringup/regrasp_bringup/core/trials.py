@@ -13,7 +13,7 @@ Regimes (``REGIMES``, ``regime_config``; docs/perception.md has their measured f
 
 - ``miscalibrated``: a clean view (1 mm depth noise) and the 4-7 cm miscalibration above.
   The fits agree with one another and are all off by the induced error: one biased cluster.
-- ``ambiguous`` (``DEFAULT_REGIME``): the cloud itself is ambiguous, as the paper's partial
+- ``ambiguous``: the cloud itself is ambiguous, as the paper's partial
   real-camera cloud: 40 % of the depth pixels lost and 3 mm depth noise, a static box
   (``Occluder``, 4 x 30 cm, standing on the table 14-17 cm from the object towards the
   camera, covering one side of it, left or right, up to 5-8 cm: about half the cup's
@@ -26,6 +26,16 @@ Regimes (``REGIMES``, ``regime_config``; docs/perception.md has their measured f
   a larger miscalibration would move every fit away from the truth together.
   The occluder is 30 cm wide so perception's size test rejects it as the object, and it
   stands on the camera's side of the object, away from the arm's approach.
+- ``miscalibrated_stated`` (``DEFAULT_REGIME``): ``miscalibrated``'s set-up, and the robot is
+  told its calibration accuracy (``TrialConfig.calibration_position_std`` =
+  ``STATED_CALIBRATION_STD``, 4 cm per axis: the RMS of the error distribution drawn here,
+  never a trial's own error), which the orchestrator passes in InitBelief. The belief widens
+  the agreeing, biased fits by it: its mean errs by the paper's 4-7 cm while its particles
+  still hold the truth (``regrasp bench belief``; docs/belief.md).
+- ``ambiguous_miscalibrated``: ``ambiguous``'s view (dropout, noise, occluder) with the 4-7 cm
+  error and the stated accuracy, any yaw. Measured: in the 4-7 cm band, but where the cloud
+  also leaves the yaw open, 1000 particles spread over x, y and yaw rarely land within 1 cm
+  and 10 deg of the truth (docs/belief.md), so it is not the default.
 """
 
 from __future__ import annotations
@@ -158,7 +168,7 @@ class TrialSpec:
 
 REGIMES: tuple[str, ...] = ("miscalibrated", "ambiguous", "miscalibrated_stated", "ambiguous_miscalibrated")
 """Known regimes; ``regime_config`` gives each one's generator ranges."""
-DEFAULT_REGIME = "ambiguous"
+DEFAULT_REGIME = "miscalibrated_stated"
 STATED_CALIBRATION_STD = 0.04
 """Stated accuracy [m] of the extrinsic calibration of the set-ups with the 4-7 cm
 miscalibration (``miscalibrated_stated``, ``ambiguous_miscalibrated``): the

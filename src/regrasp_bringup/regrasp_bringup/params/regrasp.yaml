@@ -139,8 +139,11 @@ orchestrator:
     # Trial regime of a goal that names none (core/trials.py REGIMES; docs/experiment.md). The
     # regime sets the generator's ranges; object_x_range, object_y_range, object_yaw_range,
     # depth_noise_std, induced_error_range and camera_rotation_range_deg replace the regime's
-    # value only when set here (their default, NaN, means "the regime's").
-    regime: ambiguous
+    # value only when set here (their default, NaN, means "the regime's"). Default
+    # miscalibrated_stated: a 4-7 cm camera error whose stated accuracy (4 cm) the belief is
+    # told, so the initial belief errs by the paper's 4-7 cm and still holds the truth
+    # (docs/belief.md, "Regimes with a stated calibration accuracy").
+    regime: miscalibrated_stated
     num_fits: 50
     record_particles: 100
     plan_time_budget: 10.0
