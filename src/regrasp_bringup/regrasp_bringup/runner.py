@@ -22,17 +22,21 @@ import subprocess
 import sys
 import threading
 import time
+import weakref
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from regrasp_bringup.client import CallTimeout, GraphClient
-from regrasp_bringup.core.episode import STRATEGIES, TrialRecord
+from regrasp_bringup.core.episode import STRATEGIES, TrialRecord, pose_list, record_from_wire, subsample
 from regrasp_bringup.core.trials import DEFAULT_REGIME, regime_config, trial_seed
 from regrasp_bringup.experiment.records import StoreError, TrialStore
 from regrasp_bringup.experiment.report import write_report
 from regrasp_bringup.experiment.shards import RESUME_KEYS, Shard, StudyMismatch, differences, study_id
 from regrasp_bringup.graph import DEFAULT_PARAMS, Graph, NodeDied
+from regrasp_common import conversions as cv
 from regrasp_common import names
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.ros_env import DOMAIN_VAR
@@ -40,6 +44,9 @@ from regrasp_interfaces.action import RunTrial
 
 LEGACY_REGIME = "miscalibrated"
 """The regime of a stored study whose meta.json predates regimes (they all ran this one)."""
+
+RECORD_DIR = "mcap"
+"""Sub-directory of a study with its MCAP files (``--record``; ``make demo`` always records)."""
 
 TRIAL_TIMEOUT = 900.0
 """[s] wall per trial: a stuck trial is recorded as a timeout instead of hanging the study."""
@@ -113,9 +120,10 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
                    max_iterations: int = 10, params_file: Path | None = None, attach_domain: int | None = None,
                    log_dir: Path | None = None, progress: bool = True, verbose: bool = False,
                    command: list[str] | None = None, workers: int = 1, shard: Shard | None = None,
-                   regime: str = DEFAULT_REGIME) -> int:
+                   regime: str = DEFAULT_REGIME, record: bool = False) -> int:
     """The study: refused with one line and nothing written (exit 2) on bad input, 0 when every
-    (trial, strategy) of it (of ``shard``) is stored, 1 if the graphs failed, 130 if interrupted."""
+    (trial, strategy) of it (of ``shard``) is stored, 1 if the graphs failed, 130 if interrupted.
+    ``record``: one MCAP file per (trial, strategy) in ``out/mcap/`` (``recorder.py``)."""
     from regrasp_bringup.workers import NotEnoughDomains, WorkersFailed, reserve_domains, run_workers
 
     unknown = [s for s in strategies if s not in STRATEGIES]
@@ -166,13 +174,15 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
             try:
                 if reservation is not None:
                     run_workers(store, todo, study_seed=seed,
-                                goal={"max_iterations": max_iterations, "regime": regime},
+                                goal={"max_iterations": max_iterations, "regime": regime,
+                                      **({"record_dir": str(out / RECORD_DIR)} if record else {})},
                                 domains=domains, params_file=params_file, log_dir=log_dir or out / "logs",
                                 progress=progress, verbose=verbose)
                 else:
                     with GraphClient("regrasp_experiment", domain=attach_domain) as client:
                         _run_all(client, None, store, todo, seed=seed, max_iterations=max_iterations,
-                                 progress=progress, verbose=verbose, regime=regime)
+                                 progress=progress, verbose=verbose, regime=regime,
+                                 record_dir=str(out / RECORD_DIR) if record else None)
             except KeyboardInterrupt:
                 print(f"\n[experiment] interrupted; {len(store.done())} results are safe in {out}/ "
                       f"(continue with --resume)", flush=True)
@@ -204,7 +214,8 @@ def _interrupt_on_sigterm() -> Any:
 
 
 def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: list[tuple[int, str]], *,
-             seed: int, max_iterations: int, progress: bool, verbose: bool, regime: str = DEFAULT_REGIME) -> None:
+             seed: int, max_iterations: int, progress: bool, verbose: bool, regime: str = DEFAULT_REGIME,
+             record_dir: str | None = None) -> None:
     from tqdm import tqdm
 
     bar = tqdm(total=len(todo), unit="trial", disable=not progress, dynamic_ncols=True)
@@ -212,7 +223,7 @@ def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: 
         for trial, strategy in todo:
             bar.set_description(f"trial {trial} {strategy}")
             record = run_one(client, trial=trial, strategy=strategy, seed=trial_seed(seed, trial),
-                             max_iterations=max_iterations, regime=regime)
+                             max_iterations=max_iterations, regime=regime, record_dir=record_dir)
             if graph is not None:
                 graph.check_alive()
             store.append(record)
@@ -225,10 +236,44 @@ def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: 
 
 
 def run_one(client: GraphClient, *, trial: int, strategy: str, seed: int, max_iterations: int,
-            regime: str = "") -> dict[str, Any]:
+            regime: str = "", record_dir: str | None = None) -> dict[str, Any]:
     """One trial through the orchestrator's action; the record with its trial number.
-    ``regime`` "" = the orchestrator's ``regime`` parameter."""
+    ``regime`` "" = the orchestrator's ``regime`` parameter; ``record_dir``: also write the
+    trial's topics to ``record_dir/trial<NNNN>_<strategy>.mcap`` (``recorder.py``)."""
     goal = RunTrial.Goal(seed=seed, strategy=strategy, max_iterations=max_iterations, regime=regime)
+    particles = _particle_log(client)  # subscribed before the goal: every belief version of the trial
+    recorder = _start_recorder(client, record_dir, trial=trial, strategy=strategy, seed=seed, regime=regime)
+    record: dict[str, Any] | None = None
+    try:
+        record = _run_goal(client, goal, particles, trial=trial, seed=seed, strategy=strategy, regime=regime)
+    finally:
+        if recorder is not None:
+            time.sleep(0.2)  # the last messages of the trial (published before the result) land
+            # The stored record (particles attached) goes in as the file's record.json attachment.
+            recorder.close(record_json=cv.strict_json(record) if record is not None else "")
+    return record
+
+
+def mcap_path(record_dir: str | os.PathLike[str], trial: int, strategy: str) -> Path:
+    """The MCAP file of one (trial, strategy) in a study's record directory."""
+    return Path(record_dir) / f"trial{trial:04d}_{strategy}.mcap"
+
+
+def _start_recorder(client: GraphClient, record_dir: str | None, **meta: Any) -> Any:
+    if not record_dir:
+        return None
+    from regrasp_bringup.recorder import TrialRecorder
+
+    recorder = TrialRecorder(client.node, mcap_path(record_dir, meta["trial"], meta["strategy"]), metadata=meta)
+    # Matched with the graph before the goal: the latched robot description arrives once it is.
+    deadline = time.monotonic() + 5.0
+    while recorder.counts().get(names.ROBOT_DESCRIPTION, 0) == 0 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return recorder
+
+
+def _run_goal(client: GraphClient, goal: Any, particles: ParticleLog, *, trial: int, seed: int, strategy: str,
+              regime: str) -> dict[str, Any]:
     started = time.monotonic()
 
     def failed(reason: str) -> dict[str, Any]:
@@ -242,9 +287,62 @@ def run_one(client: GraphClient, *, trial: int, strategy: str, seed: int, max_it
         return failed("orchestrator refused the goal")
     if not result.record_json:
         return failed(result.failure_reason or "no record")
-    record: dict[str, Any] = json.loads(result.record_json)
+    record = record_from_wire(json.loads(result.record_json))
+    particles.attach(record, seed)
     record["trial"] = trial
     return record
+
+
+RECORD_PARTICLES = 100
+"""Particles the runner keeps per iteration in the stored record (for the belief plot)."""
+
+
+class ParticleLog:
+    """Every /belief/particles version a client saw, by stamp: the runner's copy of the
+    particles the RunTrial result leaves out (the iterations name the version they planned on)."""
+
+    def __init__(self, client: GraphClient) -> None:
+        from geometry_msgs.msg import PoseArray
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        self._versions: dict[int, list[list[float]]] = {}
+        self._arrived = threading.Condition()
+        profile = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        client.node.create_subscription(PoseArray, names.BELIEF_PARTICLES, self._on_particles, profile)
+
+    def _on_particles(self, msg: Any) -> None:
+        rows = [pose_list(p) for p in cv.pose_array_from_ros(msg)]
+        with self._arrived:
+            self._versions[int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)] = rows
+            self._arrived.notify_all()
+
+    def attach(self, record: dict[str, Any], seed: int, *, timeout: float = 5.0) -> None:
+        """Fill each iteration's ``particles`` (≤ RECORD_PARTICLES, seeded by trial seed and
+        iteration) from the version of its ``belief_stamp_ns``, drop the stamp and forget the
+        versions this trial used; an unseen version leaves ``particles`` empty."""
+        stamps = [int(it.pop("belief_stamp_ns", 0) or 0) for it in record.get("iteration_log", [])]
+        with self._arrived:
+            self._arrived.wait_for(lambda: all(s in self._versions for s in stamps if s), timeout)
+            for it, stamp in zip(record.get("iteration_log", []), stamps):
+                rows = self._versions.get(stamp, []) if stamp else []
+                rng = np.random.default_rng([seed, int(it.get("iteration", 0))])
+                it["particles"] = subsample(rows, RECORD_PARTICLES, rng) if rows else []
+            latest = max(self._versions, default=None)
+            self._versions = {latest: self._versions[latest]} if latest is not None else {}
+
+
+_PARTICLE_LOGS: weakref.WeakKeyDictionary[GraphClient, ParticleLog] = weakref.WeakKeyDictionary()
+_PARTICLE_LOGS_LOCK = threading.Lock()
+
+
+def _particle_log(client: GraphClient) -> ParticleLog:
+    """The client's ParticleLog (subscribed once, at its first trial, so no version is missed)."""
+    with _PARTICLE_LOGS_LOCK:
+        log = _PARTICLE_LOGS.get(client)
+        if log is None:
+            log = _PARTICLE_LOGS[client] = ParticleLog(client)
+        return log
 
 
 def _failed_record(trial: int, seed: int, strategy: str, reason: str, wall: float, regime: str) -> dict[str, Any]:
@@ -285,18 +383,19 @@ def _deg(value: float) -> str:
     return f"{value:.1f} deg" if math.isfinite(value) else "n/a"
 
 
-def run_demo(*, seed: int, strategy: str, out: Path) -> int:
+def run_demo(*, seed: int, strategy: str, out: Path, record: bool = True) -> int:
     """``make demo``: the whole graph, one trial on a fixed seed, its iteration log and report."""
     if out.exists():
         import shutil
 
         shutil.rmtree(out)
-    code = run_experiment(trials=1, strategies=[strategy], seed=seed, out=out, progress=False,
+    code = run_experiment(trials=1, strategies=[strategy], seed=seed, out=out, progress=False, record=record,
                           command=["regrasp", "demo", f"--seed={seed}", f"--strategy={strategy}"])
     store = TrialStore(out)
     for record in store.records():
         print(format_record(record))
-    print(f"[demo] records: {out}/trials.csv, {out}/records.jsonl; report and plots: {out}/report.md")
+    print(f"[demo] records: {out}/trials.csv, {out}/records.jsonl; report and plots: {out}/report.md"
+          + (f"; recording: {out}/{RECORD_DIR}/" if record else ""))
     if code != 0:
         return code
     # A trial that ran to its end is a working demo, whether the grasp succeeded or not.
