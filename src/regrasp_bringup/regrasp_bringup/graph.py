@@ -1,20 +1,28 @@
 """Start regrasp nodes, each in its own OS process, and watch them (what ros2 launch would do).
 
-``Graph`` starts the requested nodes with ``python -m <module> --ros-args ...``, waits
-until each one is visible on the graph with its status topic, forwards SIGINT/SIGTERM,
-stops them all cleanly, and reports a node that died.
+``Graph`` starts the requested nodes as ``python -m <module> --ros-args ...`` processes,
+waits until each one is visible on the graph with its status topic, forwards
+SIGINT/SIGTERM, stops them all cleanly, and reports a node that died.
+
+By default the processes are forked from one fork server (``regrasp_bringup.forkserver``)
+that has imported the nodes' modules once, instead of five interpreters importing the same
+libraries at once (the graph's start-up was mostly that); each node is still its own process
+in its own session with its own log, exactly as ``python -m`` would run it. ``preload=False``
+(or ``REGRASP_GRAPH_FORKSERVER=0``) starts plain ``python -m`` processes.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 from regrasp_common import names
 from regrasp_common.ros_env import DOMAIN_VAR, ensure_loopback, pick_free_domain
@@ -56,11 +64,139 @@ class NodeDied(RuntimeError):
     pass
 
 
+FORKSERVER_VAR = "REGRASP_GRAPH_FORKSERVER"
+"""Set to ``0`` to start every node as a plain ``python -m`` process."""
+
+
+class _ForkServer:
+    """The graph's side of ``regrasp_bringup.forkserver``: requests forks, collects exit codes."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        read_fd, write_fd = os.pipe()
+        try:
+            self.process = subprocess.Popen(
+                [sys.executable, "-m", "regrasp_bringup.forkserver", "--reply-fd", str(write_fd)],
+                env=env, stdin=subprocess.PIPE, pass_fds=(write_fd,), start_new_session=True,
+                preexec_fn=_die_with_parent)
+        finally:
+            os.close(write_fd)
+        self._replies = os.fdopen(read_fd, "r")
+        self._lock = threading.Condition()
+        self._started: dict[str, dict[str, Any]] = {}
+        self._codes: dict[int, int] = {}
+        self._gone = False
+        threading.Thread(target=self._read, name="regrasp_forkserver_reader", daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self._replies:
+            try:
+                message = json.loads(line)
+            except ValueError:
+                continue
+            with self._lock:
+                if "returncode" in message:
+                    self._codes[int(message["pid"])] = int(message["returncode"])
+                elif "name" in message:
+                    self._started[str(message["name"])] = message
+                self._lock.notify_all()
+        with self._lock:
+            self._gone = True
+            self._lock.notify_all()
+
+    def request(self, name: str, module: str, args: list[str], log: Path | None) -> None:
+        assert self.process.stdin is not None
+        message = {"name": name, "module": module, "args": args, "log": None if log is None else str(log)}
+        self.process.stdin.write((json.dumps(message) + "\n").encode())
+        self.process.stdin.flush()
+
+    def started(self, name: str, timeout: float) -> int | None:
+        """The pid of the forked node, or None if the server could not start it."""
+        deadline = time.monotonic() + timeout
+        with self._lock:
+            while name not in self._started and not self._gone:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return None
+                self._lock.wait(remaining)
+            reply = self._started.get(name)
+        return None if reply is None or "pid" not in reply else int(reply["pid"])
+
+    def returncode(self, pid: int) -> int | None:
+        with self._lock:
+            if pid in self._codes:
+                return self._codes[pid]
+            if not self._gone:
+                return None
+        # The server died without reporting it: the node got SIGTERM with it (PDEATHSIG).
+        if _alive(pid):
+            return None
+        with self._lock:
+            self._codes.setdefault(pid, -signal.SIGTERM)
+            return self._codes[pid]
+
+    def wait(self, pid: int, timeout: float | None) -> int | None:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            code = self.returncode(pid)
+            if code is not None:
+                return code
+            with self._lock:
+                remaining = None if deadline is None else deadline - time.monotonic()
+                if remaining is not None and remaining <= 0:
+                    return None
+                # Woken by every message; re-checks /proc now and then once the server is gone.
+                self._lock.wait(0.1 if self._gone or remaining is None else min(remaining, 1.0))
+
+    def close(self, timeout: float = 5.0) -> None:
+        try:
+            if self.process.stdin is not None:
+                self.process.stdin.close()
+        except OSError:
+            pass
+        try:
+            self.process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+
+
+def _alive(pid: int) -> bool:
+    """True while ``pid`` runs (a zombie counts as exited)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state not in ("Z", "X")
+
+
+class ForkedNode:
+    """A node process forked by the fork server, with the part of ``Popen`` the graph uses."""
+
+    def __init__(self, pid: int, server: _ForkServer, args: list[str]) -> None:
+        self.pid = pid
+        self.args = args
+        self.returncode: int | None = None
+        self._server = server
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            self.returncode = self._server.returncode(self.pid)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        if self.returncode is None:
+            self.returncode = self._server.wait(self.pid, timeout)
+        if self.returncode is None:
+            raise subprocess.TimeoutExpired(self.args, timeout or 0.0)
+        return self.returncode
+
+
 class Graph:
     """A set of node processes sharing one ROS domain on loopback."""
 
     def __init__(self, nodes: list[str], *, params_file: Path | None = None, domain: int | None = None,
-                 log_dir: Path | None = None, extra_args: dict[str, list[str]] | None = None) -> None:
+                 log_dir: Path | None = None, extra_args: dict[str, list[str]] | None = None,
+                 preload: bool | None = None) -> None:
         unknown = [n for n in nodes if n not in NODES]
         if unknown:
             raise ValueError(f"unknown nodes {unknown}; known: {sorted(NODES)}")
@@ -77,8 +213,11 @@ class Graph:
         self.domain = int(self.env[DOMAIN_VAR])
         self.log_dir = log_dir
         self.extra_args = extra_args or {}
-        self.processes: dict[str, subprocess.Popen[bytes]] = {}
+        self.preload = self.env.get(FORKSERVER_VAR, "1") != "0" if preload is None else preload
+        """Fork the nodes from one fork server (see the module docstring)."""
+        self.processes: dict[str, subprocess.Popen[bytes] | ForkedNode] = {}
         self._logs: list[IO[bytes]] = []
+        self._server: _ForkServer | None = None
 
     def command(self, spec: NodeSpec) -> list[str]:
         args = [sys.executable, "-m", spec.module, "--ros-args", "-r", f"__node:={spec.name}",
@@ -89,12 +228,30 @@ class Graph:
             args += ["-p", extra]
         return args
 
+    def log_path(self, spec: NodeSpec) -> Path | None:
+        return None if self.log_dir is None else self.log_dir / f"{spec.name}.log"
+
     def start(self) -> None:
-        for spec in self.nodes:
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+        pending = list(self.nodes)
+        if self.preload:
+            self._server = _ForkServer(self.env)
+            for spec in pending:  # all at once: the server imports and forks them one after another
+                self._server.request(spec.name, spec.module, self.command(spec)[3:], self.log_path(spec))
+            plain = []
+            for spec in pending:
+                pid = self._server.started(spec.name, timeout=120.0)
+                if pid is None:
+                    plain.append(spec)
+                else:
+                    self.processes[spec.name] = ForkedNode(pid, self._server, self.command(spec))
+            pending = plain
+        for spec in pending:
             stdout: IO[bytes] | None = None
-            if self.log_dir is not None:
-                self.log_dir.mkdir(parents=True, exist_ok=True)
-                stdout = open(self.log_dir / f"{spec.name}.log", "wb")
+            log = self.log_path(spec)
+            if log is not None:
+                stdout = open(log, "wb")
                 self._logs.append(stdout)
             # Own session: the graph decides how children stop (SIGINT, then SIGTERM/SIGKILL).
             self.processes[spec.name] = subprocess.Popen(
@@ -155,6 +312,8 @@ class Graph:
                     pass
         for log in self._logs:
             log.close()
+        if self._server is not None:
+            self._server.close()
         return {name: proc.returncode for name, proc in self.processes.items()}
 
     def __enter__(self) -> Graph:
