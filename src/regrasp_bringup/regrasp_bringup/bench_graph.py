@@ -3,9 +3,11 @@
 Starts every node in its own process with the graph start code (``graph.Graph``), then:
 
 * ``startup_s``: from starting the processes until every node's latched status says it
-  is ready (not "starting ...");
+  is ready (not "starting ..."); ``startup_ready_<node>_s`` when each one was;
 * ``startup_cpu_<node>_s``: CPU seconds each node process used until then (imports,
   roadmap, model tables), a figure a shared machine does not inflate;
+  ``startup_cpu_forkserver_s`` the fork server's (the imports the nodes share, done once;
+  ``graph.Graph``), ``startup_cpu_s`` all of it;
 * ``idle_cpu_core_fraction`` and ``idle_cpu_<node>``: /proc utime+stime of each node
   process over a window (>= 10 s) after start-up settled, as a fraction of one core;
 * ``trial_cpu_s`` (and ``trial_cpu_<node>_s``): CPU seconds per trial of the graph's
@@ -13,9 +15,17 @@ Starts every node in its own process with the graph start code (``graph.Graph``)
 * ``trial_wall_s``: the median wall time of 3 runs of one seeded ``regrasp_ig`` trial
   through the orchestrator's ``run_trial`` action (the runner's ``run_one``), and
   ``trial_repeats_identical`` (1 if the 3 records agree on everything but wall times);
+* ``trial_phase_<STATE>_s``: wall time per trial (mean of the repeats) the orchestrator
+  spent in each state of its episode machine (SETUP, SENSE, INIT_BELIEF, PLAN,
+  EXECUTE_APPROACH, GRASP, EVALUATE, UPDATE_BELIEF, RETREAT, ...), from the arrival times of
+  its ``/orchestrator/status`` messages (one per machine step) at the bench's client;
 * ``idle_cpu_after_trials_core_fraction``: the idle figure again after the trials;
 * ``workers_speedup_2``: trials per wall second of ``regrasp experiment --workers 2`` over
-  ``--workers 1`` on the same few trials, if the CLI has ``--workers`` (else a note).
+  ``--workers 1`` on the same 12 trials (whole command, graph start-up included), if the
+  CLI has ``--workers`` (else a note); ``workers_speedup_2_after_up`` the same from the
+  moment the last worker reported its graph up to the end (steady-state throughput), and
+  ``experiment_workers<N>_cpu_s`` the CPU seconds of each whole run (runner, workers and
+  their nodes: ``RUSAGE_CHILDREN``).
 
 The machine may be shared: CPU fractions are per process and include only the graph's
 nodes; wall figures are noisy.
@@ -25,10 +35,13 @@ from __future__ import annotations
 
 import json
 import os
+import re
+import resource
 import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -60,18 +73,25 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
         started = time.perf_counter()
         graph.start()
         try:
-            graph.wait_ready(timeout=180.0)
             with GraphClient("regrasp_bench_graph", domain=graph.domain) as client:
-                _wait_all_ready(client, [spec.name for spec in graph.nodes], timeout=180.0)
+                ready = _wait_all_ready(client, [spec.name for spec in graph.nodes], timeout=180.0, graph=graph)
                 figures["startup_s"] = time.perf_counter() - started
+                graph.wait_ready(timeout=180.0)  # what `regrasp graph` waits for (already true here)
+                for name, seconds in ready.items():
+                    figures[f"startup_ready_{name}_s"] = seconds - started
                 for name, seconds in _graph_cpu(graph).items():
                     figures[f"startup_cpu_{name}_s"] = seconds
+                if graph.forkserver_pid is not None:
+                    figures["startup_cpu_forkserver_s"] = _cpu_seconds(graph.forkserver_pid)
+                figures["startup_cpu_s"] = sum(v for k, v in figures.items() if k.startswith("startup_cpu_"))
                 time.sleep(settle)
                 _idle(graph, idle_window, figures, "idle_cpu")
                 figures["idle_window_s"] = idle_window
                 cpu_before = _graph_cpu(graph)
-                records, walls = _trials(client, repeats)
+                records, walls, phases = _trials(client, repeats)
                 cpu_after = _graph_cpu(graph)
+                for state, seconds in sorted(phases.items()):
+                    figures[f"trial_phase_{state}_s"] = seconds / repeats
                 for name in cpu_before:
                     figures[f"trial_cpu_{name}_s"] = (cpu_after[name] - cpu_before[name]) / repeats
                 figures["trial_cpu_s"] = sum(figures[f"trial_cpu_{name}_s"] for name in cpu_before)
@@ -96,25 +116,34 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
     return figures, notes
 
 
-def _wait_all_ready(client: Any, nodes: list[str], *, timeout: float) -> None:
-    """Until each node's latched status is past "starting" (the planner builds its roadmap first)."""
+def _wait_all_ready(client: Any, nodes: list[str], *, timeout: float, graph: Any = None) -> dict[str, float]:
+    """Until each node's latched status is past "starting" (the planner builds its roadmap
+    first); the ``time.perf_counter()`` at which each one was seen ready."""
     from diagnostic_msgs.msg import DiagnosticArray
 
     from regrasp_common import qos
 
+    ready: dict[str, float] = {}
+    arrived = threading.Event()
+
+    def seen(node: str) -> Any:
+        def callback(msg: Any) -> None:
+            if node not in ready and msg.status and not msg.status[0].message.startswith("starting"):
+                ready[node] = time.perf_counter()
+                arrived.set()
+        return callback
+
     for node in nodes:
-        client.watch(names.status_topic(node), DiagnosticArray, qos.LATCHED)
+        client.watch(names.status_topic(node), DiagnosticArray, qos.LATCHED, callback=seen(node))
     deadline = time.monotonic() + timeout
-    waiting = set(nodes)
-    while waiting:
-        for node in list(waiting):
-            if client.count(names.status_topic(node)):
-                msg = client.latest(names.status_topic(node), timeout=1.0)
-                if msg.status and not msg.status[0].message.startswith("starting"):
-                    waiting.discard(node)
-        if waiting and time.monotonic() > deadline:
-            raise TimeoutError(f"nodes not ready after {timeout:.0f} s: {sorted(waiting)}")
-        time.sleep(0.05)
+    while len(ready) < len(nodes):
+        if graph is not None:
+            graph.check_alive()
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"nodes not ready after {timeout:.0f} s: {sorted(set(nodes) - set(ready))}")
+        arrived.wait(0.5)
+        arrived.clear()
+    return ready
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -141,17 +170,36 @@ def _idle(graph: Any, window: float, figures: dict[str, float], prefix: str) -> 
     figures[f"{prefix}_core_fraction"] = total
 
 
-def _trials(client: Any, repeats: int) -> tuple[list[dict[str, Any]], list[float]]:
+def _trials(client: Any, repeats: int) -> tuple[list[dict[str, Any]], list[float], dict[str, float]]:
+    """The records, wall times [s] and wall time per orchestrator state [s, summed over repeats]."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
     from regrasp_bringup.core.trials import trial_seed
     from regrasp_bringup.runner import run_one
+    from regrasp_common import qos
 
+    steps: list[tuple[float, str]] = []
+
+    def on_status(msg: Any) -> None:
+        values = {kv.key: kv.value for kv in msg.status[0].values} if msg.status else {}
+        steps.append((time.perf_counter(), str(values.get("state", "?"))))
+
+    client.watch(names.status_topic(names.ORCHESTRATOR_NODE), DiagnosticArray, qos.LATCHED, callback=on_status)
     records, walls = [], []
+    phases: dict[str, float] = {}
     for _ in range(repeats):
+        steps.clear()
         t0 = time.perf_counter()
         records.append(run_one(client, trial=0, strategy="regrasp_ig", seed=trial_seed(_TRIAL_SEED, 0),
                                max_iterations=10))
-        walls.append(time.perf_counter() - t0)
-    return records, walls
+        t1 = time.perf_counter()
+        walls.append(t1 - t0)
+        marks = [(t, state) for t, state in list(steps) if t >= t0] + [(t1, "END")]
+        previous_t, previous_state = t0, "GOAL"  # until the first status of this trial
+        for t, state in marks:
+            phases[previous_state] = phases.get(previous_state, 0.0) + (t - previous_t)
+            previous_t, previous_state = t, state
+    return records, walls, phases
 
 
 def _fingerprint(record: dict[str, Any]) -> str:
@@ -172,6 +220,17 @@ def _differences(prints: list[str]) -> list[str]:
     return [f"{k}: " + " | ".join(json.dumps(r.get(k))[:80] for r in records) for k in keys]
 
 
+WORKER_TRIALS = 12
+"""Trials per ``regrasp experiment`` run of the workers figure: enough that the graphs'
+start-up (a few seconds) does not dominate the throughput."""
+
+
+def _children_cpu() -> float:
+    """CPU seconds [s] of this process's waited-for children and their descendants."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def _workers_speedup(figures: dict[str, float], notes: list[str], *, quick: bool) -> None:
     """Throughput of ``regrasp experiment --workers 2`` over ``--workers 1``."""
     help_text = subprocess.run([sys.executable, "-m", "regrasp_bringup.cli", "experiment", "--help"],
@@ -179,22 +238,38 @@ def _workers_speedup(figures: dict[str, float], notes: list[str], *, quick: bool
     if "--workers" not in help_text:
         notes.append("workers_speedup_2 left out: `regrasp experiment` has no --workers option in this tree")
         return
-    trials = 2 if quick else 4
-    throughput = {}
+    trials = 2 if quick else WORKER_TRIALS
+    throughput, after_up = {}, {}
     for workers in (1, 2):
         with tempfile.TemporaryDirectory(prefix=f"regrasp_bench_workers{workers}_") as out:
             command = [sys.executable, "-m", "regrasp_bringup.cli", "experiment", "--trials", str(trials),
                        "--strategies", "regrasp_ig", "--seed", str(_TRIAL_SEED), "--workers", str(workers),
-                       "--out", str(Path(out) / "study")]
+                       "--out", str(Path(out) / "study"), "--max-iterations", "10"]
+            cpu0 = _children_cpu()
             t0 = time.perf_counter()
-            done = subprocess.run(command, capture_output=True, text=True)
+            process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                       env=dict(os.environ, PYTHONUNBUFFERED="1"))
+            assert process.stdout is not None
+            lines: list[str] = []
+            up: list[float] = []
+            for line in process.stdout:  # tqdm's bar goes to stderr too: lines of the runner's messages
+                lines.append(line)
+                if re.search(r"\[experiment\] worker \d+ up", line):
+                    up.append(time.perf_counter())
+            code = process.wait()
             wall = time.perf_counter() - t0
-            if done.returncode != 0:
-                notes.append(f"workers_speedup_2 left out: --workers {workers} exited {done.returncode}: "
-                             f"{(done.stderr or done.stdout)[-300:]}")
+            if code != 0:
+                notes.append(f"workers_speedup_2 left out: --workers {workers} exited {code}: "
+                             f"{''.join(lines)[-300:]}")
                 return
             throughput[workers] = trials / wall
             figures[f"experiment_workers{workers}_wall_s"] = wall
+            figures[f"experiment_workers{workers}_cpu_s"] = _children_cpu() - cpu0
+            if len(up) == workers:
+                figures[f"experiment_workers{workers}_up_s"] = max(up) - t0
+                after_up[workers] = trials / (t0 + wall - max(up))
     figures["workers_speedup_2"] = throughput[2] / throughput[1]
+    if len(after_up) == 2:
+        figures["workers_speedup_2_after_up"] = after_up[2] / after_up[1]
     notes.append(f"workers_speedup_2 from {trials} regrasp_ig trials per run, whole command wall time "
-                 f"(graph start-up included)")
+                 f"(graph start-up included); _after_up from the last worker's 'up' to the end")

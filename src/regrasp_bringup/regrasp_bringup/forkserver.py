@@ -41,6 +41,23 @@ def _set_pdeathsig() -> None:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
 
 
+TITLE_ROOM = 4096
+"""[bytes] the server's command line is padded to this, so a child can show its own there."""
+
+
+def _set_command_line(words: list[str]) -> None:
+    """Make ``/proc/self/cmdline`` (``ps``, ``pgrep -f``) read ``words``, as setproctitle does:
+    overwrite the process's original argv area (CPython keeps its own copies of the arguments).
+    The area is the server's padded command line; a longer one is cut."""
+    import ctypes
+
+    fields = open("/proc/self/stat").read().rsplit(")", 1)[1].split()
+    start, end = int(fields[45]), int(fields[46])  # arg_start, arg_end (fields 48 and 49 of stat)
+    room = end - start
+    text = "\0".join(words).encode()[:room - 1]
+    ctypes.memmove(start, text + b"\0" * (room - len(text)), room)
+
+
 def _child(request: dict[str, Any], close_fds: list[int]) -> None:
     """In the forked child: become ``python -m <module> <args>``; never returns."""
     code = 1
@@ -65,6 +82,10 @@ def _child(request: dict[str, Any], close_fds: list[int]) -> None:
 
             name = f"regrasp_{request['name']}".encode()[:15]
             ctypes.CDLL("libc.so.6", use_errno=True).prctl(15, ctypes.c_char_p(name), 0, 0, 0)  # PR_SET_NAME
+        try:
+            _set_command_line([sys.executable, "-m", request["module"], *request["args"]])
+        except (OSError, ValueError, IndexError):
+            pass  # cosmetic only
         sys.argv = ["-m", *request["args"]]
         # As `python -m`: the module runs as __main__, not as the copy the server imported.
         sys.modules.pop(request["module"], None)
@@ -161,6 +182,7 @@ def serve(reply_fd: int) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="regrasp_bringup.forkserver", description=__doc__)
     parser.add_argument("--reply-fd", type=int, required=True)
+    parser.add_argument("--title-room", default="", help="padding: room for the children's command lines")
     args = parser.parse_args(argv)  # PDEATHSIG: set by the graph before exec
     return serve(args.reply_fd)
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
+from regrasp_bringup.forkserver import TITLE_ROOM
 from regrasp_common import names
 from regrasp_common.ros_env import DOMAIN_VAR, ensure_loopback, pick_free_domain
 
@@ -75,7 +76,8 @@ class _ForkServer:
         read_fd, write_fd = os.pipe()
         try:
             self.process = subprocess.Popen(
-                [sys.executable, "-m", "regrasp_bringup.forkserver", "--reply-fd", str(write_fd)],
+                [sys.executable, "-m", "regrasp_bringup.forkserver", "--reply-fd", str(write_fd),
+                 "--title-room", "_" * TITLE_ROOM],
                 env=env, stdin=subprocess.PIPE, pass_fds=(write_fd,), start_new_session=True,
                 preexec_fn=_die_with_parent)
         finally:
@@ -227,6 +229,11 @@ class Graph:
         for extra in self.extra_args.get(spec.name, []):
             args += ["-p", extra]
         return args
+
+    @property
+    def forkserver_pid(self) -> int | None:
+        """The fork server's process id (None without one)."""
+        return None if self._server is None else self._server.process.pid
 
     def log_path(self, spec: NodeSpec) -> Path | None:
         return None if self.log_dir is None else self.log_dir / f"{spec.name}.log"

@@ -17,8 +17,13 @@ bulge out of it by about ``max_error`` at most (meshes: by roughly that much, se
 
 from __future__ import annotations
 
+import hashlib
+import logging
+import os
+import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -34,6 +39,8 @@ _MAX_GRID_CELLS_PER_AXIS = 8
 _MESH_SAMPLES = 4000
 _PAD = 1e-6
 """Added to every radius [m], so that points exactly on a sphere count as inside."""
+_CACHE_VERSION = 1
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -121,7 +128,50 @@ def build_link_spheres(model: RobotModel, *, max_error: float = 0.01,
 
     Returns:
         The spheres, sorted by link index.
+
+    The cover is a deterministic function of the URDF, the mesh files it names, the
+    arguments and this module's code; it is cached on disk under
+    ``object_model.default_cache_dir()`` keyed by a hash of all of them (the iiwa meshes
+    take ~1 s of CPU to cover), so a changed mesh or a changed algorithm builds it anew.
     """
+    if not np.isfinite(max_error) or max_error <= 0:
+        raise InvalidInputError(f"max_error must be positive, got {max_error}")
+    cache_file = _cache_file(model, max_error, links)
+    if cache_file is not None and cache_file.is_file():
+        try:
+            with np.load(cache_file) as data:
+                return LinkSpheres(data["link_indices"], data["centers"], data["radii"])
+        except (OSError, KeyError, ValueError, InvalidInputError) as error:
+            logger.warning("ignoring a bad cached sphere cover %s: %s", cache_file, error)
+    spheres = _build_link_spheres(model, max_error=max_error, links=links)
+    if cache_file is not None:
+        try:
+            cache_file.parent.mkdir(parents=True, exist_ok=True)
+            with tempfile.NamedTemporaryFile(dir=cache_file.parent, suffix=".npz", delete=False) as tmp:
+                np.savez(tmp, link_indices=spheres.link_indices, centers=spheres.centers, radii=spheres.radii)
+            os.replace(tmp.name, cache_file)
+        except OSError as error:
+            logger.warning("cannot cache the sphere cover in %s: %s", cache_file.parent, error)
+    return spheres
+
+
+def _cache_file(model: RobotModel, max_error: float, links: tuple[str, ...] | None) -> Path | None:
+    """Where the cover of these inputs is cached (None if a mesh file cannot be read)."""
+    from regrasp_common.core.object_model import default_cache_dir
+
+    digest = hashlib.sha256(f"v{_CACHE_VERSION}|{max_error!r}|{links!r}|".encode())
+    digest.update(Path(__file__).read_bytes())
+    digest.update(model.urdf.encode())
+    try:
+        for mesh in sorted({m.get("filename", "") for m in ET.fromstring(model.urdf).iter("mesh")}):
+            digest.update(mesh.encode())
+            digest.update(Path(mesh).read_bytes())
+    except OSError:
+        return None
+    return default_cache_dir() / f"link_spheres-{digest.hexdigest()[:20]}.npz"
+
+
+def _build_link_spheres(model: RobotModel, *, max_error: float, links: tuple[str, ...] | None) -> LinkSpheres:
     if not np.isfinite(max_error) or max_error <= 0:
         raise InvalidInputError(f"max_error must be positive, got {max_error}")
     index = {name: i for i, name in enumerate(model.link_names)}
