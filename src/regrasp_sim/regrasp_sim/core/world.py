@@ -311,9 +311,10 @@ class HandSim:
     def _init_arm_sensing(self) -> None:
         """Candidate contact points on every sensed link (the surfaces of the observation
         model's probe spheres, from the robot model's geometry) and the arm thresholds."""
-        self.kinematics = Kinematics(self.robot, base_pose=self.config.robot_base)
-        self._surface = surface_points(build_link_probes(self.robot, ObservationModel()))
-        self._arm_links = tuple(link for link in self._surface.links if link in SENSED_ARM_LINKS)
+        if getattr(self, "_surface", None) is None:  # robot-derived: built once, not on every rebuild
+            self.kinematics = Kinematics(self.robot, base_pose=self.config.robot_base)
+            self._surface = surface_points(build_link_probes(self.robot, ObservationModel()))
+            self._arm_links = tuple(link for link in self._surface.links if link in SENSED_ARM_LINKS)
         thresholds = np.asarray(self.config.arm_torque_thresholds, dtype=np.float64)
         if thresholds.shape != (NUM_ARM_JOINTS,) or not np.all(thresholds > 0):
             raise InvalidInputError(f"arm_torque_thresholds must be {NUM_ARM_JOINTS} positive values [N m], "
