@@ -19,6 +19,9 @@ Starts every node in its own process with the graph start code (``graph.Graph``)
   spent in each state of its episode machine (SETUP, SENSE, INIT_BELIEF, PLAN,
   EXECUTE_APPROACH, GRASP, EVALUATE, UPDATE_BELIEF, RETREAT, ...), from the arrival times of
   its ``/orchestrator/status`` messages (one per machine step) at the bench's client;
+* ``trial_cores_used``: ``trial_cpu_s`` over the mean trial wall time (how many cores one
+  graph keeps busy), and ``workers_speedup_2_bound`` = min(2, nproc / that): the most two
+  graphs can gain on this machine if each trial costs the same CPU;
 * ``idle_cpu_after_trials_core_fraction``: the idle figure again after the trials;
 * ``workers_speedup_2``: trials per wall second of ``regrasp experiment --workers 2`` over
   ``--workers 1`` on the same 12 trials (whole command, graph start-up included), if the
@@ -96,6 +99,10 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
                     figures[f"trial_cpu_{name}_s"] = (cpu_after[name] - cpu_before[name]) / repeats
                 figures["trial_cpu_s"] = sum(figures[f"trial_cpu_{name}_s"] for name in cpu_before)
                 figures["trial_wall_s"] = statistics.median(walls)
+                # Cores one graph keeps busy during a trial: N graphs on nproc cores cannot
+                # run trials faster than nproc / this times one graph's rate.
+                figures["trial_cores_used"] = figures["trial_cpu_s"] / statistics.mean(walls)
+                figures["workers_speedup_2_bound"] = min(2.0, figures["nproc"] / figures["trial_cores_used"])
                 figures["trial_wall_max_s"] = max(walls)
                 figures["trial_iterations"] = float(records[0].get("iterations", 0))
                 figures["trial_success"] = float(bool(records[0].get("success")))
