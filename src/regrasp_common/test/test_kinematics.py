@@ -239,3 +239,16 @@ def test_ik_is_reproducible_with_the_same_generator(model, kin) -> None:
     b = kin.solve_ik(target, rng=np.random.default_rng(5), seeds=np.zeros(7) + 1.0)
     np.testing.assert_array_equal(a.q, b.q)
     assert a.seed_index == b.seed_index
+
+
+def test_frames_and_jacobians_of_many_links_equal_the_one_link_calls_bit_for_bit(
+        kin: Kinematics, model: RobotModel, rng: np.random.Generator) -> None:
+    names = list(model.link_names)
+    for _ in range(20):
+        q = rng.uniform(model.lower_limits, model.upper_limits)
+        links = [names[i] for i in rng.choice(len(names), 9, replace=False)]
+        frames, jac = kin.link_frames_and_jacobians(q, links)
+        assert np.array_equal(frames, kin.link_poses(q, links)[0])
+        assert np.array_equal(jac, np.array([kin.jacobian(q, link) for link in links]))
+    with pytest.raises(InvalidInputError):
+        kin.link_frames_and_jacobians(np.zeros(3), names[:2])

@@ -265,6 +265,43 @@ class Kinematics:
         transforms = self._propagate(configurations, self._ancestors[link])
         return self._jacobians(transforms, index, self._arm_columns(link))[0]
 
+    def link_frames_and_jacobians(self, q: ArrayLike, names: Sequence[str]) -> tuple[FloatArray, FloatArray]:
+        """``link_poses(q, names)[0]`` and ``[jacobian(q, name) for name in names]`` at once.
+
+        One forward pass for all the links and each joint axis computed once, so it costs
+        about one ``jacobian`` call instead of ``len(names)``; the numbers are the same, bit
+        for bit (every transform, axis and cross product is the same operation on the same
+        operands as in the one-link calls).
+
+        Returns:
+            frames (A, 4, 4) and Jacobians (A, 6, 7), in the order of ``names``.
+        """
+        array = np.asarray(q, dtype=np.float64)
+        if array.shape != (self.model.num_joints,):
+            raise InvalidInputError(f"q must have shape ({self.model.num_joints},), got {array.shape}")
+        configurations = self._as_configurations(array)
+        indices = [self.link_index(name) for name in names]
+        needed = sorted({j for name in names for j in self._ancestors[name]})
+        transforms = self._propagate(configurations, needed)
+        table = self._table
+        axes: dict[int, FloatArray] = {}
+        pairs: list[tuple[int, int, int]] = []  # (row in names, table joint, arm column)
+        for row, name in enumerate(names):
+            for j, col in self._arm_columns(name):
+                if j not in axes:
+                    axes[j] = transforms[table.child[j]][:, :3, :3] @ table.axes[j]
+                pairs.append((row, j, col))
+        jac = np.zeros((len(names), 6, NUM_ARM_JOINTS))
+        if pairs:
+            z = np.stack([axes[j][0] for _row, j, _col in pairs])
+            lever = np.stack([transforms[indices[row], 0, :3, 3] - transforms[table.child[j], 0, :3, 3]
+                              for row, j, _col in pairs])
+            linear = np.cross(z, lever)
+            for k, (row, _j, col) in enumerate(pairs):
+                jac[row, :3, col] = linear[k]
+                jac[row, 3:, col] = z[k]
+        return transforms[indices, 0], jac
+
     # ------------------------------------------------------------------ inverse kinematics
 
     def solve_ik(

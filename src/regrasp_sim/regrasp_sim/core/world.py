@@ -356,8 +356,7 @@ class HandSim:
         pick = np.isin(surface.owner, rows)
         owner = np.searchsorted(rows, surface.owner[pick])  # into ``links``
         q = self._positions
-        frames = self.kinematics.link_poses(q, links)[0]  # (A, 4, 4)
-        jac = np.array([self.kinematics.jacobian(q, link) for link in links])  # (A, 6, 7)
+        frames, jac = self.kinematics.link_frames_and_jacobians(q, links)  # (A, 4, 4), (A, 6, 7)
         rot = frames[owner, :3, :3]
         points = np.einsum("qij,qj->qi", rot, surface.points[pick]) + frames[owner, :3, 3]
         normals = np.einsum("qij,qj->qi", rot, surface.normals[pick])
