@@ -27,6 +27,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=int, default=7, help="study seed of the trial (default: 7)")
     demo.add_argument("--strategy", default="regrasp_ig", choices=list(STRATEGIES))
     demo.add_argument("--out", type=Path, default=Path("out/demo"), help="records, report and logs (replaced)")
+    demo.add_argument("--no-record", action="store_true", help="skip the MCAP recording (OUT/mcap/)")
 
     experiment = sub.add_parser("experiment", help="paired trials of several strategies, appended as they end")
     experiment.add_argument("--trials", type=int, required=True)
@@ -43,11 +44,21 @@ def _parser() -> argparse.ArgumentParser:
     experiment.add_argument("--attach", type=int, default=None, metavar="DOMAIN",
                             help="use a graph already running on ROS_DOMAIN_ID=DOMAIN instead of starting one")
     experiment.add_argument("--verbose", action="store_true", help="print each trial's iteration log")
+    experiment.add_argument("--record", action="store_true",
+                            help="write one MCAP file per trial to OUT/mcap/ (ROS 2 cdr, schemas embedded)")
     experiment.add_argument("--workers", type=int, default=1, metavar="N",
                             help="run N graphs side by side, each on its own ROS domain (default: 1)")
     experiment.add_argument("--shard", default=None, metavar="I/N",
                             help="run only slice I of N (0 ≤ I < N: the trials t with t %% N == I); "
                                  "join the slices with `regrasp merge`")
+    experiment.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", dest="overrides",
+                            help="override a node parameter in every graph of the study (repeatable, e.g. "
+                                 "--set planner.k=3 --set orchestrator.graded_contact=false); stored in meta.json "
+                                 "and every record, checked on --resume")
+    experiment.add_argument("--objects", default="", metavar="A,B,...",
+                            help="several objects in one study: trial t runs objects[t %% K] (--trials is the "
+                                 "total, e.g. 300 for 100 each of mug,box,cylinder); the summary has one group "
+                                 "per object; default: the orchestrator's object parameter")
 
     report = sub.add_parser("report", help="rebuild DIR/report.md and its plots from DIR/trials.csv")
     report.add_argument("dir", type=Path)
@@ -58,6 +69,13 @@ def _parser() -> argparse.ArgumentParser:
     merge = sub.add_parser("merge", help="join the shard directories of one study into OUT and write its report")
     merge.add_argument("out", type=Path, help="directory of the whole study (new, or an earlier merge of it)")
     merge.add_argument("dirs", type=Path, nargs="+", help="shard directories (regrasp experiment --shard I/N)")
+
+    obj = sub.add_parser("object", help="user objects: check an object.yaml")
+    obj_sub = obj.add_subparsers(dest="object_command", required=True)
+    check = obj_sub.add_parser("check", help="is DIR/object.yaml ready for trials? one line per problem, exit 1 on any")
+    check.add_argument("path", type=Path, help="an object.yaml (or a shipped object's name)")
+    check.add_argument("--attempts", type=int, default=2,
+                       help="straight attempts per 1 cm error band of the capture probe (0 = skip it)")
 
     bench = sub.add_parser("bench", help="benchmarks that print figures and ratios")
     compare = sub.add_parser("compare", help="several studies side by side (a Markdown table)")
@@ -82,23 +100,29 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "demo":
         from regrasp_bringup.runner import run_demo
 
-        return run_demo(seed=args.seed, strategy=args.strategy, out=args.out)
+        return run_demo(seed=args.seed, strategy=args.strategy, out=args.out, record=not args.no_record)
     if args.command == "experiment":
         from regrasp_bringup.runner import run_experiment
 
         from regrasp_bringup.experiment.shards import Shard
         from regrasp_common.core.errors import InvalidInputError
 
+        from regrasp_bringup.experiment.overrides import parse_overrides
+        from regrasp_bringup.graph import ALL_NODES
+
         strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
+        objects = [o.strip() for o in args.objects.split(",") if o.strip()]
         try:
             shard = Shard.parse(args.shard) if args.shard is not None else None
+            overrides = parse_overrides(args.overrides, ALL_NODES)
         except InvalidInputError as exc:
             print(f"regrasp experiment: {exc}", file=sys.stderr)
             return 2
         return run_experiment(trials=args.trials, strategies=strategies, seed=args.seed, out=args.out,
                               resume=args.resume, max_iterations=args.max_iterations, params_file=args.params,
                               attach_domain=args.attach, verbose=args.verbose, command=["regrasp", *sys.argv[1:]],
-                              workers=args.workers, shard=shard, regime=args.regime)
+                              workers=args.workers, shard=shard, regime=args.regime, overrides=overrides,
+                              objects=objects, record=args.record)
     if args.command == "merge":
         from regrasp_bringup.experiment.report import write_report
         from regrasp_bringup.experiment.shards import merge_shards
@@ -141,6 +165,10 @@ def main(argv: list[str] | None = None) -> int:
             args.out.parent.mkdir(parents=True, exist_ok=True)
             args.out.write_text(table + "\n")
         return 0
+    if args.command == "object" and args.object_command == "check":
+        from regrasp_bringup.object_check import main as check_main
+
+        return check_main(args.path, attempts=args.attempts)
     if args.command == "bench":
         from regrasp_bringup.bench import run_bench
 

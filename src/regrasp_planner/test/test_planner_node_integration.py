@@ -93,7 +93,7 @@ def test_plan_grasp_with_a_belief_and_execute_in_the_sim(harness: Harness) -> No
                                                             depth_noise_std=0.0, seed=1)))
     assert response.success, response.message
     trajectories = h.watch(names.PLANNER_TRAJECTORY, JointTrajectory, qos.LATCHED)
-    markers = h.watch(names.MARKERS, MarkerArray, 10)
+    markers = h.watch(names.PLANNER_MARKERS, MarkerArray, qos.LATCHED)
     covariance = np.diag(belief.covariance_diagonal)
     h.publish_belief(list(belief.hypotheses), covariance, stamp=5.0)
     for strategy in ("regrasp", "regrasp_ig", "single"):
@@ -113,7 +113,9 @@ def test_plan_grasp_with_a_belief_and_execute_in_the_sim(harness: Harness) -> No
     h.wait_for(lambda: trajectories and markers, what="latched trajectory and markers")
     published = cv.trajectory_from_ros(trajectories[-1])
     assert published.positions.shape[0] == approach.positions.shape[0] + grasp.positions.shape[0] - 1
-    assert any(m.ns == "planner" for m in markers[-1].markers)
+    last = markers[-1].markers
+    assert last[0].action == last[0].DELETEALL and {m.ns for m in last} == {"planner"}
+    assert [m.id for m in last[1:]] == [0, 1]  # stable ids: roadmap edges, palm path
 
     action = ActionClient(h.client, ExecuteTrajectory, names.EXECUTE_TRAJECTORY)
     assert action.wait_for_server(timeout_sec=10.0)
@@ -138,12 +140,14 @@ def test_stale_and_invalid_beliefs(harness: Harness) -> None:
     result = h.plan(strategy="regrasp", start=_start(h), time_budget=0.3, belief_min_stamp=cv.time_to_ros(99.0))
     assert not result.success and "waiting for hypotheses" in result.message
     bad = PoseArray(header=Header(stamp=cv.time_to_ros(6.0), frame_id=names.WORLD_FRAME))
-    bad.poses = [cv.pose_to_ros(Pose(np.array([0.6, 0.0, 0.0])))]
-    bad.poses[0].position.x = float("nan")
+    bad.poses = [cv.pose_to_ros(Pose(np.array([0.6, y, 0.0]))) for y in (0.0, 0.02, 0.04)]
+    bad.poses[2].position.x = float("nan")
     h.pub_hypotheses.publish(bad)
     h.wait_for(lambda: h.planner._rejected is not None, what="the NaN hypotheses to be rejected")
     result = h.plan(strategy="regrasp_ig", start=_start(h), time_budget=0.3)
-    assert not result.success and "invalid" in result.message
+    # One reason, naming the hypothesis it is about (p3 = poses[2]) and no other.
+    assert not result.success and "invalid" in result.message and "p3 (poses[2])" in result.message, result.message
+    assert "p1 (" not in result.message and "p2 (" not in result.message
     # The node keeps serving: a good belief plans again.
     _, belief = seeded_belief(np.random.default_rng(9))
     h.publish_belief(list(belief.hypotheses), np.diag(belief.covariance_diagonal), stamp=7.0)
@@ -191,8 +195,58 @@ def test_object_parameter_changes_live_and_keeps_the_roadmap(harness: Harness) -
     result = h.plan(strategy="regrasp", start=_start(h), time_budget=20.0, belief_min_stamp=cv.time_to_ros(30.0))
     assert result.success, result.message
     assert h.planner.set_parameters([Parameter("object", value="mug")])[0].successful
-    refused = h.planner.set_parameters([Parameter("alpha", value=2.0)])[0]
-    assert not refused.successful
+    refused = h.planner.set_parameters([Parameter("arm_nodes", value=200)])[0]
+    assert not refused.successful and "read-only" in refused.reason
+
+
+def _set_remote(h: Harness, **values: Any) -> list[Any]:
+    """``ros2 param set``'s path: the node's set_parameters service, from the client node."""
+    from rcl_interfaces.srv import SetParameters
+
+    request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+    return list(h.call(SetParameters, f"/{names.PLANNER_NODE}/set_parameters", request).results)
+
+
+def _peak_speed_fraction(h: Harness, trajectory: Any) -> float:
+    """Largest |joint velocity| / velocity limit along a trajectory (finite differences)."""
+    t = cv.trajectory_from_ros(trajectory)
+    dt = np.diff(t.times)
+    keep = dt > 1e-6
+    velocity = np.abs(np.diff(t.positions, axis=0)[keep]) / dt[keep, None]
+    return float(np.max(velocity / h.planner.robot.velocity_limits))
+
+
+def test_runtime_parameters_take_effect_at_the_next_plan_and_bad_values_are_refused(harness: Harness) -> None:
+    h = harness
+    _, belief = seeded_belief(np.random.default_rng(4))
+    h.publish_belief(list(belief.hypotheses), np.diag(belief.covariance_diagonal), stamp=40.0)
+
+    def plan() -> PlanGrasp.Result:
+        result = h.plan(strategy="regrasp", start=_start(h), time_budget=20.0, belief_min_stamp=cv.time_to_ros(40.0))
+        assert result.success, result.message
+        return result
+
+    assert h.planner.config.speed_scale == 0.5
+    before = _peak_speed_fraction(h, plan().approach)
+    assert 0.3 < before <= 0.5 + 1e-6
+    results = _set_remote(h, speed_scale=0.2, alpha=2.0)
+    assert len(results) == 2 and all(r.successful for r in results), [r.reason for r in results]
+    assert h.planner.planner.config.speed_scale == 0.5  # not before the next plan
+    after = _peak_speed_fraction(h, plan().approach)
+    assert after <= 0.2 + 1e-6 and h.planner.planner.config.alpha == 2.0
+    assert h.planner.planner.roadmap_arm.shape[0] > 0
+
+    refusals = [
+        (_set_remote(h, alpha=-1.0), "out of range"),  # the descriptor's range
+        (_set_remote(h, alpha="large"), "type"),  # typed parameter
+        (_set_remote(h, alpha=float("nan")), "out of range"),
+        (_set_remote(h, seed=3), "read-only"),
+    ]
+    for (result,), match in refusals:
+        assert not result.successful and match in result.reason, result.reason
+    assert h.planner.get_parameter("alpha").value == 2.0  # unchanged by the refusals
+    assert "roadmap" in h.planner.describe_parameter("seed").additional_constraints
+    assert all(r.successful for r in _set_remote(h, speed_scale=0.5, alpha=1.0))
 
 
 def test_a_belief_with_another_observation_model_is_refused(harness: Harness) -> None:
