@@ -67,7 +67,7 @@ def test_guarded_contact_moves_the_estimate_toward_the_truth(harness: Harness) -
     hypotheses = h.watch(names.BELIEF_HYPOTHESES, PoseArray, qos.LATCHED)
     estimates = h.watch(names.BELIEF_ESTIMATE, PoseWithCovarianceStamped, qos.LATCHED)
     particles = h.watch(names.BELIEF_PARTICLES, PoseArray, qos.LATCHED)
-    markers = h.watch(names.MARKERS, MarkerArray, qos.LATCHED)
+    markers = h.watch(names.BELIEF_MARKERS, MarkerArray, qos.LATCHED)
     truth_msg = h.call(SetupTrial, names.SIM_SETUP_TRIAL, SetupTrial.Request(
         object_name="mug", object_pose=cv.pose_to_ros(Pose(np.array([0.6, 0.0, 0.0]))), depth_noise_std=0.0,
         seed=1))
@@ -86,6 +86,9 @@ def test_guarded_contact_moves_the_estimate_toward_the_truth(harness: Harness) -
     h.wait_for(lambda: estimates and _stamp_ns(estimates[-1].header.stamp) == stamp, what="the initial estimate")
     h.wait_for(lambda: hypotheses and _stamp_ns(hypotheses[-1].header.stamp) == stamp, what="hypotheses")
     assert len(hypotheses[-1].poses) == 5 and len(particles[-1].poses) == 1000 and markers
+    h.wait_for(lambda: markers[-1].markers[0].header.stamp == estimates[-1].header.stamp, what="the markers")
+    assert markers[-1].markers[0].action == markers[-1].markers[0].DELETEALL
+    assert {m.ns for m in markers[-1].markers} == {"belief"}
     prior = np.linalg.norm(cv.pose_from_ros(estimates[-1].pose.pose).position - truth.position)
 
     # Lockstep sim: idle it publishes nothing; the set-up's state is stamped with the sim's time.
@@ -206,8 +209,37 @@ def test_pose_samples_topic_initialises_once_per_sample_set(harness: Harness) ->
     count = len(estimates)
     publisher.publish(msg)  # the same set again (as perception re-latching it): no second draw
     time.sleep(0.5)
+    # Samples without scores: one wait for them, then no timer left running.
+    h.wait_for(h.belief._pending_timer.is_canceled, 5.0, "the one-shot wait to end")
     assert len(estimates) == count and _stamp_ns(estimates[-1].header.stamp) == stamp
     h.client.destroy_publisher(publisher)
+
+
+def test_pose_samples_pair_with_the_scores_of_the_same_stamp(harness: Harness) -> None:
+    from regrasp_interfaces.msg import PoseScores
+
+    h = harness
+    estimates = h.watch(names.BELIEF_ESTIMATE, PoseWithCovarianceStamped, qos.LATCHED)
+    samples_pub = h.client.create_publisher(PoseArray, names.POSE_SAMPLES, qos.LATCHED)
+    scores_pub = h.client.create_publisher(PoseScores, names.POSE_SAMPLE_SCORES, qos.LATCHED)
+    poses = [Pose(np.array([0.52, -0.04, 0.0])), Pose(np.array([0.53, -0.04, 0.0])), Pose(np.array([0.6, 0.1, 0.0]))]
+    scores, rms = [0.9, 0.8, 0.1], [0.001, 0.0015, 0.003]
+    header = Header(stamp=cv.time_to_ros(123.25), frame_id=names.WORLD_FRAME)
+    time.sleep(0.5)  # the latched estimate of an earlier test, if any, arrives first
+    count = len(estimates)
+    # Scores of another stamp are not paired; the samples arrive before their own scores.
+    scores_pub.publish(PoseScores(header=Header(stamp=cv.time_to_ros(99.0)), scores=[0.0, 0.0, 1.0], rms=rms))
+    time.sleep(0.2)
+    samples_pub.publish(cv.pose_array_to_ros(poses, header))
+    scores_pub.publish(PoseScores(header=header, scores=scores, rms=rms))
+    h.wait_for(lambda: len(estimates) > count, 10.0, "a belief from the topics")
+    time.sleep(0.7)  # longer than the node's wait for scores: no second, unscored initialisation
+    assert len(estimates) == count + 1
+    assert h.belief.belief.same_samples(poses, scores, rms)
+    assert not h.belief.belief.same_samples(poses, [0.0, 0.0, 1.0], rms)
+    assert h.belief._pending_timer.is_canceled()
+    h.client.destroy_publisher(samples_pub)
+    h.client.destroy_publisher(scores_pub)
 
 
 def test_a_seeded_initialisation_is_reproducible_whatever_ran_before(harness: Harness) -> None:
@@ -230,6 +262,31 @@ def test_a_seeded_initialisation_is_reproducible_whatever_ran_before(harness: Ha
     assert not np.array_equal(draw(43), first)
     refused = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(samples=samples, seed=-1))
     assert not refused.success and "seed" in refused.message
+
+
+def test_the_stated_calibration_accuracy_widens_the_belief_and_bad_values_are_refused(harness: Harness) -> None:
+    h = harness
+    particles = h.watch(names.BELIEF_PARTICLES, PoseArray, qos.LATCHED)
+    status = h.watch(names.status_topic(names.BELIEF_NODE), DiagnosticArray, qos.LATCHED)
+    samples = cv.pose_array_to_ros([Pose(np.array([0.6, 0.0, 0.0]))] * 5, Header(frame_id=names.WORLD_FRAME))
+
+    def spread(calibration: float) -> float:
+        reply = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(
+            samples=samples, seed=7, calibration_position_std=calibration))
+        assert reply.success, reply.message
+        stamp = _stamp_ns(reply.belief_stamp)
+        h.wait_for(lambda: particles and _stamp_ns(particles[-1].header.stamp) == stamp, what="the particles")
+        return float(np.std([p.position.x for p in particles[-1].poses]))
+
+    assert spread(0.0) < 0.004  # 0 = the node's parameter (0 here): the 2 mm floor
+    assert spread(0.03) == pytest.approx(np.hypot(0.03, 0.002), rel=0.15)
+    last = _stamp_ns(particles[-1].header.stamp)
+    for bad in (-0.01, float("nan")):
+        errors = _errors(h, status)
+        reply = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(samples=samples, calibration_position_std=bad))
+        assert not reply.success and "calibration_position_std" in reply.message
+        h.wait_for(lambda: _errors(h, status) > errors, what="the error status")
+    assert _stamp_ns(particles[-1].header.stamp) == last  # nothing published
 
 
 def test_hypothesis_weights_share_the_hypotheses_stamp_and_two_fit_clusters_give_two_modes(harness: Harness) -> None:
@@ -286,3 +343,37 @@ def test_bad_samples_get_one_clear_error_and_a_fully_rejected_reading_is_reporte
     assert "every particle was rejected" in reply.message and "thumb_link_1" in reply.message, reply.message
     h.wait_for(lambda: any(s.level == DiagnosticStatus.WARN and reply.message in s.message
                            for m in status for s in m.status), 5.0, "the re-seed warning")
+
+
+def test_runtime_parameters_apply_at_the_next_initialisation_and_bad_values_are_refused(harness: Harness) -> None:
+    from rcl_interfaces.srv import SetParameters
+
+    h = harness
+    status = h.watch(names.status_topic(names.BELIEF_NODE), DiagnosticArray, qos.LATCHED)
+
+    def set_remote(**values: Any) -> Any:
+        request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        return h.call(SetParameters, f"/{names.BELIEF_NODE}/set_parameters", request).results[0]
+
+    digest = h.belief.observation_digest
+    ok = set_remote(num_hypotheses=3, obs_lambda=150.0)
+    assert ok.successful, ok.reason
+    assert h.belief.belief.config.num_hypotheses == 5  # from the next initialisation/update
+    h.wait_for(lambda: any(v.key == "observation_digest" and v.value not in ("", digest)
+                           for m in status for s in m.status for v in s.values), 5.0, "the new digest")
+    samples = cv.pose_array_to_ros([Pose(np.array([0.6, 0.0, 0.0]))], Header(frame_id=names.WORLD_FRAME))
+    reply = h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(samples=samples, seed=5))
+    assert reply.success, reply.message
+    config = h.belief.belief.config
+    assert config.num_hypotheses == 3 and config.observation.lam == 150.0
+    assert h.belief.belief.geometry.observation == config.observation  # the likelihood's model
+    assert len(h.belief.belief.modes()) == 3
+
+    for values, match in (({"num_hypotheses": 0}, "out of range"), ({"obs_lambda": "steep"}, "type"),
+                          ({"num_particles": 50}, "read-only"), ({"obs_probes_per_link": 4}, "read-only")):
+        refused = set_remote(**values)
+        assert not refused.successful and match in refused.reason, refused.reason
+    assert "restart" in h.belief.describe_parameter("num_particles").additional_constraints
+    assert set_remote(num_hypotheses=5, obs_lambda=200.0).successful
+    assert h.call(InitBelief, names.BELIEF_INIT, InitBelief.Request(samples=samples, seed=5)).success
+    assert h.belief.observation_digest == digest

@@ -22,34 +22,50 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
+import weakref
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from regrasp_bringup.client import CallTimeout, GraphClient
-from regrasp_bringup.core.episode import STRATEGIES, TrialRecord
+from regrasp_bringup.core.episode import STRATEGIES, TrialRecord, pose_list, record_from_wire, subsample
 from regrasp_bringup.core.trials import DEFAULT_REGIME, regime_config, trial_seed
+from regrasp_bringup.experiment.overrides import Overrides, not_in_params
 from regrasp_bringup.experiment.records import StoreError, TrialStore
 from regrasp_bringup.experiment.report import write_report
 from regrasp_bringup.experiment.shards import RESUME_KEYS, Shard, StudyMismatch, differences, study_id
-from regrasp_bringup.graph import DEFAULT_PARAMS, Graph, NodeDied
+from regrasp_bringup.graph import DEFAULT_PARAMS, NODES, Graph, NodeDied
+from regrasp_common import conversions as cv
 from regrasp_common import names
-from regrasp_common.core.errors import InvalidInputError
+from regrasp_common.core.errors import InvalidInputError, RegraspError
 from regrasp_common.ros_env import DOMAIN_VAR
 from regrasp_interfaces.action import RunTrial
 
 LEGACY_REGIME = "miscalibrated"
 """The regime of a stored study whose meta.json predates regimes (they all ran this one)."""
 
+RECORD_DIR = "mcap"
+"""Sub-directory of a study with its MCAP files (``--record``; ``make demo`` always records)."""
+
 TRIAL_TIMEOUT = 900.0
 """[s] wall per trial: a stuck trial is recorded as a timeout instead of hanging the study."""
 
 
+def trial_object(objects: Sequence[str], trial: int) -> str:
+    """The object of ``trial`` in a study of several objects (``--objects``): ``objects[trial % K]``,
+    so every object gets every K-th trial and a study cut short stays balanced; "" = the
+    orchestrator's ``object`` parameter (a study of one object)."""
+    return objects[trial % len(objects)] if objects else ""
+
+
 def study_meta(*, trials: int, strategies: Sequence[str], seed: int, max_iterations: int,
                params_file: Path | None, command: list[str], shard: Shard | None = None,
-               workers: int = 1, regime: str = DEFAULT_REGIME) -> dict[str, Any]:
+               workers: int = 1, regime: str = DEFAULT_REGIME, overrides: Overrides | None = None,
+               objects: Sequence[str] = ()) -> dict[str, Any]:
     meta = {"trials": trials, "strategies": list(strategies), "seed": seed, "max_iterations": max_iterations,
-            "regime": regime,
+            "regime": regime, "overrides": dict(overrides or {}), "objects": list(objects),
             "params_file": str(params_file) if params_file else "bundled regrasp.yaml",
             "params": _params_text(params_file), "commit": _git_commit(), "command": " ".join(command),
             "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
@@ -113,9 +129,15 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
                    max_iterations: int = 10, params_file: Path | None = None, attach_domain: int | None = None,
                    log_dir: Path | None = None, progress: bool = True, verbose: bool = False,
                    command: list[str] | None = None, workers: int = 1, shard: Shard | None = None,
-                   regime: str = DEFAULT_REGIME) -> int:
+                   regime: str = DEFAULT_REGIME, overrides: Overrides | None = None,
+                   objects: Sequence[str] = (), record: bool = False) -> int:
     """The study: refused with one line and nothing written (exit 2) on bad input, 0 when every
-    (trial, strategy) of it (of ``shard``) is stored, 1 if the graphs failed, 130 if interrupted."""
+    (trial, strategy) of it (of ``shard``) is stored, 1 if the graphs failed, 130 if interrupted.
+    ``record``: one MCAP file per (trial, strategy) in ``out/mcap/`` (``recorder.py``).
+
+    ``overrides``: ``{"planner.k": "3"}`` (``--set``; parsed by ``experiment.overrides``), given
+    to every node process of the study's graphs. ``objects``: several objects in one study, trial
+    t on ``objects[t % len(objects)]`` (:func:`trial_object`)."""
     from regrasp_bringup.workers import NotEnoughDomains, WorkersFailed, reserve_domains, run_workers
 
     unknown = [s for s in strategies if s not in STRATEGIES]
@@ -134,9 +156,24 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
     except InvalidInputError as exc:
         print(f"[experiment] {exc}", file=sys.stderr)
         return 2
+    overrides = dict(sorted((overrides or {}).items()))
+    unknown_nodes = sorted({key.split(".", 1)[0] for key in overrides} - set(NODES))
+    if unknown_nodes:
+        print(f"[experiment] --set names unknown nodes {unknown_nodes}; known: {', '.join(NODES)}", file=sys.stderr)
+        return 2
+    if overrides and attach_domain is not None:
+        print(f"[experiment] --attach uses a graph already running on domain {attach_domain}: it takes no --set "
+              f"({', '.join(overrides)})", file=sys.stderr)
+        return 2
+    objects = list(objects)
+    if objects:
+        problem = _check_objects(objects, overrides)
+        if problem:
+            print(f"[experiment] {problem}", file=sys.stderr)
+            return 2
     meta = study_meta(trials=trials, strategies=strategies, seed=seed, max_iterations=max_iterations,
                       params_file=params_file, command=command or sys.argv, shard=shard, workers=workers,
-                      regime=regime)
+                      regime=regime, overrides=overrides, objects=objects)
     try:
         previous = _check_resume(out, meta, resume)
     except (StudyMismatch, StoreError) as exc:
@@ -150,6 +187,9 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
         except NotEnoughDomains as exc:
             print(f"[experiment] {exc}", file=sys.stderr)
             return 2
+    for key in not_in_params(overrides, meta["params"]):
+        print(f"[experiment] warning: --set {key}: the params file lists no such parameter for that node; "
+              "ROS ignores an override of a parameter the node does not declare", file=sys.stderr, flush=True)
     try:
         store = TrialStore(out)
         store.write_meta(_resumed_meta(previous, meta))
@@ -158,6 +198,8 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
         # No more graphs than trials left to run (a worker runs whole trials).
         domains = reservation.domains[:max(1, len({t for t, _ in todo}))] if reservation is not None else []
         what = f"shard {shard}: {len(trial_numbers)} of {trials}" if shard is not None else f"{trials}"
+        if objects:
+            what += f" ({', '.join(f'{o}: {sum(trial_object(objects, t) == o for t in trial_numbers)}' for o in objects)})"
         print(f"[experiment] {what} trials x {len(strategies)} strategies -> {out}/ "
               f"({len(trial_numbers) * len(strategies) - len(todo)} stored, {len(todo)} to run"
               f"{f' on {len(domains)} worker' + 's' * (len(domains) > 1) if attach_domain is None else ''})", flush=True)
@@ -166,13 +208,16 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
             try:
                 if reservation is not None:
                     run_workers(store, todo, study_seed=seed,
-                                goal={"max_iterations": max_iterations, "regime": regime},
+                                goal={"max_iterations": max_iterations, "regime": regime, "objects": objects,
+                                      "overrides": overrides,
+                                      **({"record_dir": str(out / RECORD_DIR)} if record else {})},
                                 domains=domains, params_file=params_file, log_dir=log_dir or out / "logs",
-                                progress=progress, verbose=verbose)
+                                progress=progress, verbose=verbose, overrides=overrides)
                 else:
                     with GraphClient("regrasp_experiment", domain=attach_domain) as client:
                         _run_all(client, None, store, todo, seed=seed, max_iterations=max_iterations,
-                                 progress=progress, verbose=verbose, regime=regime)
+                                 progress=progress, verbose=verbose, regime=regime, objects=objects,
+                                 record_dir=str(out / RECORD_DIR) if record else None)
             except KeyboardInterrupt:
                 print(f"\n[experiment] interrupted; {len(store.done())} results are safe in {out}/ "
                       f"(continue with --resume)", flush=True)
@@ -192,6 +237,23 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
     return 0
 
 
+def _check_objects(objects: Sequence[str], overrides: Mapping[str, str]) -> str:
+    """Why ``--objects`` cannot run ("" if it can): each must load, none twice, and the
+    orchestrator's ``object`` is then the runner's to set."""
+    from regrasp_common.core.object_model import load_object
+
+    if len(set(objects)) != len(objects):
+        return f"--objects lists an object twice: {', '.join(objects)}"
+    if "orchestrator.object" in overrides:
+        return "--objects sets the orchestrator's object per trial: it takes no --set orchestrator.object"
+    for name in objects:
+        try:
+            load_object(name)
+        except (RegraspError, OSError, ValueError) as exc:
+            return f"--objects: cannot load object {name!r}: {exc}"
+    return ""
+
+
 def _interrupt_on_sigterm() -> Any:
     """SIGTERM stops a study like Ctrl-C (graph stopped, stored trials kept); main thread only."""
     if threading.current_thread() is not threading.main_thread():
@@ -204,7 +266,8 @@ def _interrupt_on_sigterm() -> Any:
 
 
 def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: list[tuple[int, str]], *,
-             seed: int, max_iterations: int, progress: bool, verbose: bool, regime: str = DEFAULT_REGIME) -> None:
+             seed: int, max_iterations: int, progress: bool, verbose: bool, regime: str = DEFAULT_REGIME,
+             objects: Sequence[str] = (), record_dir: str | None = None) -> None:
     from tqdm import tqdm
 
     bar = tqdm(total=len(todo), unit="trial", disable=not progress, dynamic_ncols=True)
@@ -212,7 +275,8 @@ def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: 
         for trial, strategy in todo:
             bar.set_description(f"trial {trial} {strategy}")
             record = run_one(client, trial=trial, strategy=strategy, seed=trial_seed(seed, trial),
-                             max_iterations=max_iterations, regime=regime)
+                             max_iterations=max_iterations, regime=regime, objects=objects,
+                             record_dir=record_dir)
             if graph is not None:
                 graph.check_alive()
             store.append(record)
@@ -225,15 +289,64 @@ def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: 
 
 
 def run_one(client: GraphClient, *, trial: int, strategy: str, seed: int, max_iterations: int,
-            regime: str = "") -> dict[str, Any]:
-    """One trial through the orchestrator's action; the record with its trial number.
-    ``regime`` "" = the orchestrator's ``regime`` parameter."""
+            regime: str = "", objects: Sequence[str] = (), overrides: Mapping[str, str] | None = None,
+            record_dir: str | None = None) -> dict[str, Any]:
+    """One trial through the orchestrator's action; the record with its trial number and the
+    study's ``overrides``. ``regime`` "" = the orchestrator's ``regime`` parameter; with
+    ``objects`` the orchestrator's ``object`` parameter is first set to the trial's
+    (:func:`trial_object`); ``record_dir``: also write the trial's topics to
+    ``record_dir/trial<NNNN>_<strategy>.mcap`` (``recorder.py``)."""
     goal = RunTrial.Goal(seed=seed, strategy=strategy, max_iterations=max_iterations, regime=regime)
+    particles = _particle_log(client)  # subscribed before the goal: every belief version of the trial
+    recorder = _start_recorder(client, record_dir, trial=trial, strategy=strategy, seed=seed, regime=regime)
+    record: dict[str, Any] | None = None
+    try:
+        record = _run_goal(client, goal, particles, trial=trial, seed=seed, strategy=strategy, regime=regime,
+                           objects=objects, overrides=overrides)
+    finally:
+        if recorder is not None:
+            time.sleep(0.2)  # the last messages of the trial (published before the result) land
+            # The stored record (particles attached) goes in as the file's record.json attachment.
+            recorder.close(record_json=cv.strict_json(record) if record is not None else "")
+    return record
+
+
+def mcap_path(record_dir: str | os.PathLike[str], trial: int, strategy: str) -> Path:
+    """The MCAP file of one (trial, strategy) in a study's record directory."""
+    return Path(record_dir) / f"trial{trial:04d}_{strategy}.mcap"
+
+
+def _start_recorder(client: GraphClient, record_dir: str | None, **meta: Any) -> Any:
+    if not record_dir:
+        return None
+    from regrasp_bringup.recorder import TrialRecorder
+
+    recorder = TrialRecorder(client.node, mcap_path(record_dir, meta["trial"], meta["strategy"]), metadata=meta)
+    # Matched with the graph before the goal: the latched robot description arrives once it is.
+    deadline = time.monotonic() + 5.0
+    while recorder.counts().get(names.ROBOT_DESCRIPTION, 0) == 0 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return recorder
+
+
+def _run_goal(client: GraphClient, goal: Any, particles: ParticleLog, *, trial: int, seed: int, strategy: str,
+              regime: str, objects: Sequence[str] = (), overrides: Mapping[str, str] | None = None
+              ) -> dict[str, Any]:
     started = time.monotonic()
+    object_name = trial_object(objects, trial)
 
     def failed(reason: str) -> dict[str, Any]:
-        return _failed_record(trial, seed, strategy, reason, time.monotonic() - started, regime)
+        record = _failed_record(trial, seed, strategy, reason, time.monotonic() - started, regime, overrides)
+        record["object"] = object_name
+        return record
 
+    if object_name:
+        try:
+            problem = set_orchestrator_object(client, object_name)
+        except CallTimeout as exc:
+            return failed(f"timeout: {exc}")
+        if problem:
+            return failed(f"setup: the orchestrator refused object {object_name!r}: {problem}")
     try:
         accepted, result, _ = client.send_goal(RunTrial, names.RUN_TRIAL, goal, timeout=TRIAL_TIMEOUT)
     except CallTimeout as exc:
@@ -242,15 +355,83 @@ def run_one(client: GraphClient, *, trial: int, strategy: str, seed: int, max_it
         return failed("orchestrator refused the goal")
     if not result.record_json:
         return failed(result.failure_reason or "no record")
-    record: dict[str, Any] = json.loads(result.record_json)
+    record = record_from_wire(json.loads(result.record_json))
+    particles.attach(record, seed)
     record["trial"] = trial
+    record["overrides"] = dict(overrides or {})
     return record
 
 
-def _failed_record(trial: int, seed: int, strategy: str, reason: str, wall: float, regime: str) -> dict[str, Any]:
+def set_orchestrator_object(client: GraphClient, object_name: str) -> str:
+    """Set the orchestrator's ``object`` parameter (read at each goal); the refusal's text, or ""."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    request = SetParameters.Request(parameters=[Parameter("object", Parameter.Type.STRING,
+                                                          object_name).to_parameter_msg()])
+    response = client.call(SetParameters, f"/{names.ORCHESTRATOR_NODE}/set_parameters", request, timeout=30.0)
+    return "; ".join(r.reason or "refused" for r in response.results if not r.successful)
+
+
+RECORD_PARTICLES = 100
+"""Particles the runner keeps per iteration in the stored record (for the belief plot)."""
+
+
+class ParticleLog:
+    """Every /belief/particles version a client saw, by stamp: the runner's copy of the
+    particles the RunTrial result leaves out (the iterations name the version they planned on)."""
+
+    def __init__(self, client: GraphClient) -> None:
+        from geometry_msgs.msg import PoseArray
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        self._versions: dict[int, list[list[float]]] = {}
+        self._arrived = threading.Condition()
+        profile = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        client.node.create_subscription(PoseArray, names.BELIEF_PARTICLES, self._on_particles, profile)
+
+    def _on_particles(self, msg: Any) -> None:
+        rows = [pose_list(p) for p in cv.pose_array_from_ros(msg)]
+        with self._arrived:
+            self._versions[int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)] = rows
+            self._arrived.notify_all()
+
+    def attach(self, record: dict[str, Any], seed: int, *, timeout: float = 5.0) -> None:
+        """Fill each iteration's ``particles`` (≤ RECORD_PARTICLES, seeded by trial seed and
+        iteration) from the version of its ``belief_stamp_ns``, drop the stamp and forget the
+        versions this trial used; an unseen version leaves ``particles`` empty."""
+        stamps = [int(it.pop("belief_stamp_ns", 0) or 0) for it in record.get("iteration_log", [])]
+        with self._arrived:
+            self._arrived.wait_for(lambda: all(s in self._versions for s in stamps if s), timeout)
+            for it, stamp in zip(record.get("iteration_log", []), stamps):
+                rows = self._versions.get(stamp, []) if stamp else []
+                rng = np.random.default_rng([seed, int(it.get("iteration", 0))])
+                it["particles"] = subsample(rows, RECORD_PARTICLES, rng) if rows else []
+            latest = max(self._versions, default=None)
+            self._versions = {latest: self._versions[latest]} if latest is not None else {}
+
+
+_PARTICLE_LOGS: weakref.WeakKeyDictionary[GraphClient, ParticleLog] = weakref.WeakKeyDictionary()
+_PARTICLE_LOGS_LOCK = threading.Lock()
+
+
+def _particle_log(client: GraphClient) -> ParticleLog:
+    """The client's ParticleLog (subscribed once, at its first trial, so no version is missed)."""
+    with _PARTICLE_LOGS_LOCK:
+        log = _PARTICLE_LOGS.get(client)
+        if log is None:
+            log = _PARTICLE_LOGS[client] = ParticleLog(client)
+        return log
+
+
+def _failed_record(trial: int, seed: int, strategy: str, reason: str, wall: float, regime: str = "",
+                   overrides: Mapping[str, str] | None = None) -> dict[str, Any]:
     """The record of a trial the orchestrator could not run (same schema as its own)."""
-    return TrialRecord(trial=trial, seed=seed, strategy=strategy, regime=regime, object="", failure_reason=reason,
-                       wall_time_s=wall).as_dict()
+    record = TrialRecord(trial=trial, seed=seed, strategy=strategy, regime=regime, object="", failure_reason=reason,
+                         wall_time_s=wall).as_dict()
+    record["overrides"] = dict(overrides or {})
+    return record
 
 
 def format_record(record: dict[str, Any]) -> str:
@@ -285,18 +466,19 @@ def _deg(value: float) -> str:
     return f"{value:.1f} deg" if math.isfinite(value) else "n/a"
 
 
-def run_demo(*, seed: int, strategy: str, out: Path) -> int:
+def run_demo(*, seed: int, strategy: str, out: Path, record: bool = True) -> int:
     """``make demo``: the whole graph, one trial on a fixed seed, its iteration log and report."""
     if out.exists():
         import shutil
 
         shutil.rmtree(out)
-    code = run_experiment(trials=1, strategies=[strategy], seed=seed, out=out, progress=False,
+    code = run_experiment(trials=1, strategies=[strategy], seed=seed, out=out, progress=False, record=record,
                           command=["regrasp", "demo", f"--seed={seed}", f"--strategy={strategy}"])
     store = TrialStore(out)
     for record in store.records():
         print(format_record(record))
-    print(f"[demo] records: {out}/trials.csv, {out}/records.jsonl; report and plots: {out}/report.md")
+    print(f"[demo] records: {out}/trials.csv, {out}/records.jsonl; report and plots: {out}/report.md"
+          + (f"; recording: {out}/{RECORD_DIR}/" if record else ""))
     if code != 0:
         return code
     # A trial that ran to its end is a working demo, whether the grasp succeeded or not.

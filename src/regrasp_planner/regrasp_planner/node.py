@@ -6,14 +6,19 @@ Interface (names in ``regrasp_common.names``):
   "regrasp" (plain cost) | "regrasp_ig" (information-gain cost), start (21 joints), time
   budget, belief_min_stamp; result approach + grasp trajectories, p1, plan time, costs;
 * service ``/planner/plan_retreat`` (regrasp_interfaces/srv/PlanRetreat);
-* subscribes ``/belief/hypotheses`` (PoseArray, poses[0] = p1) and ``/belief/estimate``
-  (PoseWithCovarianceStamped, the diagonal is A), both latched;
-* publishes ``/planner/trajectory`` (latched: approach then grasp), ``/regrasp/markers``
-  (ns "planner": sampled roadmap edges and the palm path) and ``/planner/status``.
+* subscribes ``/belief/hypotheses`` (PoseArray, poses[0] = p1), ``/belief/estimate``
+  (PoseWithCovarianceStamped, the diagonal is A) and ``/belief/hypothesis_weights``
+  (PoseWeights, each hypothesis' mass for the chance constraint; used when its stamp and
+  length match the hypotheses'), all latched;
+* publishes ``/planner/trajectory`` (latched: approach then grasp), ``/planner/markers``
+  (latched, ns "planner": DELETEALL, id 0 sampled roadmap edges, id 1 the palm path) and
+  ``/planner/status``.
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import threading
 import time
 from typing import Any
@@ -27,7 +32,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.node import Node
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
-from visualization_msgs.msg import MarkerArray
+from visualization_msgs.msg import Marker, MarkerArray
 
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
@@ -37,14 +42,27 @@ from regrasp_common.core.object_model import load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
 from regrasp_common.ros_main import run_node
-from regrasp_common.ros_params import declare, declare_observation_model
+from regrasp_common.core.observation import ObservationModel
+from regrasp_common.ros_params import (LiveParameters, config_from_values, declare, declare_observation_model,
+                                       observation_model_from)
 from regrasp_common.ros_status import StatusReporter
 from regrasp_interfaces.action import PlanGrasp
+from regrasp_interfaces.msg import PoseWeights
 from regrasp_interfaces.srv import PlanRetreat
 
 from regrasp_planner.core.belief import PlanningBelief, covariance_from_hypotheses
 from regrasp_planner.core.config import STRATEGY_MODES, PlannerConfig
 from regrasp_planner.core.planner import GraspPlanner, PlanResult, joined
+
+
+READ_ONLY: dict[str, str] = {
+    "arm_nodes": "the persistent arm roadmap is sampled once at start-up",
+    "seed": "the persistent arm roadmap is sampled once at start-up",
+    "table_margin": "the roadmap's cached arm-vs-table edge results were checked with it",
+    "resolution": "the roadmap's cached arm-vs-table edge results were checked at this step",
+}
+"""Planner parameters fixed at start-up, with the reason (their descriptors say it); every
+other PlannerConfig parameter is settable with ``ros2 param set`` and applies from the next plan."""
 
 
 class PlannerNode(Node):  # type: ignore[misc]
@@ -69,6 +87,8 @@ class PlannerNode(Node):  # type: ignore[misc]
         self._hypotheses: list[Pose] | None = None
         self._hypotheses_stamp = -1.0
         self._covariance: np.ndarray | None = None
+        self._weights: tuple[float, np.ndarray] | None = None
+        """(stamp [s], weights) of the latest /belief/hypothesis_weights."""
         self._rejected: str | None = None
         """Why the latest hypotheses message was refused (None if it was accepted)."""
 
@@ -79,8 +99,10 @@ class PlannerNode(Node):  # type: ignore[misc]
                                  callback_group=latched)
         self.create_subscription(PoseWithCovarianceStamped, names.BELIEF_ESTIMATE, self._on_estimate, qos.LATCHED,
                                  callback_group=latched)
+        self.create_subscription(PoseWeights, names.BELIEF_HYPOTHESIS_WEIGHTS, self._on_weights, qos.LATCHED,
+                                 callback_group=latched)
         self._pub_trajectory = self.create_publisher(JointTrajectory, names.PLANNER_TRAJECTORY, qos.LATCHED)
-        self._pub_markers = self.create_publisher(MarkerArray, names.MARKERS, 10)
+        self._pub_markers = self.create_publisher(MarkerArray, names.PLANNER_MARKERS, qos.LATCHED)
         planning = MutuallyExclusiveCallbackGroup()
         self._action = ActionServer(self, PlanGrasp, names.PLAN_GRASP, execute_callback=self._plan_grasp,
                                     goal_callback=lambda _goal: GoalResponse.ACCEPT,
@@ -89,11 +111,13 @@ class PlannerNode(Node):  # type: ignore[misc]
         self.create_service(PlanRetreat, names.PLAN_RETREAT, self._plan_retreat,
                             callback_group=MutuallyExclusiveCallbackGroup())
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._declared = (self.config, self.observation)
+        self.live = LiveParameters(self, self._config_from, applied=self._parameters_set, ignore=("object",))
         self.status.ok("ready: waiting for a belief", roadmap_samples=int(self.planner.roadmap_arm.shape[0]),
                        object=self.p_object)
 
     def _on_set_parameters(self, parameters: list[Any]) -> SetParametersResult:
-        """Only ``object`` changes live (the others are read-only): load it, keep the roadmap."""
+        """``object``: load it, keep the roadmap (the other settable parameters: ``self.live``)."""
         for parameter in parameters:
             if parameter.name != "object":
                 continue
@@ -118,7 +142,9 @@ class PlannerNode(Node):  # type: ignore[misc]
         d = PlannerConfig()
 
         def p(name: str, default: Any, description: str, value_range: tuple[float, float] | None = None) -> Any:
-            return declare(self, name, default, description, value_range=value_range, read_only=True)
+            """Settable at run time (from the next plan) unless it is in ``READ_ONLY``."""
+            return declare(self, name, default, description, value_range=value_range,
+                           read_only=name in READ_ONLY, why=READ_ONLY.get(name, ""))
 
         self.p_object = declare(self, "object", "mug",
                                 "Shipped object name or a path to an object.yaml/mesh (settable: the roadmap is kept)")
@@ -148,7 +174,26 @@ class PlannerNode(Node):  # type: ignore[misc]
             smoothing_iterations=p("smoothing_iterations", d.smoothing_iterations, "Shortcut attempts",
                                    (0, 100000)),
             final_descent=p("final_descent", d.final_descent,
-                            "Fixed straight entry into the pre-grasp [m]", (0.0, 1.0)),
+                            "Final guarded entry [m]: entry_time is where the palm comes within this of the "
+                            "pre-grasp", (0.0, 1.0)),
+            cage_radius=p("cage_radius", d.cage_radius,
+                          "Cage of the chance constraint [m]: palm within this of the pre-grasp, target-only "
+                          "collisions there", (0.0, 1.0)),
+            collision_check=p("collision_check", d.collision_check,
+                              "Object collisions: 'belief' (chance constraint over the hypotheses before the cage) "
+                              "or 'p1' (the target hypothesis only)"),
+            collision_mass=p("collision_mass", d.collision_mass,
+                             "Chance constraint: largest belief mass an approach may penetrate before the cage",
+                             (0.0, 1.0)),
+            entry_choice=p("entry_choice", d.entry_choice,
+                           "Offer every equivalent pre-grasp of the grasp spec as a goal (false: the spec's own)"),
+            entry_yaw_step=p("entry_yaw_step", d.entry_yaw_step,
+                             "Yaw step of the entries of a continuously symmetric object [rad]", (0.05, 6.2832)),
+            jbar_variant=p("jbar_variant", d.jbar_variant,
+                           "J-bar form: 'paper' (mean of exp(-|h_i - h_1|)) or 'stacked' (exp(-|stacked differences|))"),
+            contact_h=p("contact_h", d.contact_h,
+                        "Expected contact h at which a link is predicted to touch (first contact along an edge)",
+                        (1e-3, 1.0)),
             time_budget=p("time_budget", d.time_budget, "Default planning budget [s] (goal time_budget = 0)",
                           (0.01, 600.0)),
             seed=p("seed", d.seed, "Seed of the roadmap samples", (0, 2**31 - 1)),
@@ -157,7 +202,8 @@ class PlannerNode(Node):  # type: ignore[misc]
             lift_height=p("lift_height", d.lift_height, "Default retreat lift [m]", (1e-3, 1.0)),
             speed_scale=p("speed_scale", d.speed_scale, "Fraction of the velocity limits used", (1e-3, 1.0)),
             table_margin=p("table_margin", d.table_margin, "Clearance from the table [m]", (0.0, 0.5)),
-            object_margin=p("object_margin", d.object_margin, "Clearance from the object at p1 [m]", (-0.05, 0.5)),
+            object_margin=p("object_margin", d.object_margin, "Clearance from every hypothesis checked [m]",
+                            (-0.05, 0.5)),
             resolution=p("resolution", d.resolution, "Joint step of edge collision checks [rad]", (1e-3, 1.0)),
             cost_resolution=p("cost_resolution", d.cost_resolution,
                               "Joint step of J-bar samples along an edge [rad]", (1e-3, 3.0)),
@@ -165,6 +211,37 @@ class PlannerNode(Node):  # type: ignore[misc]
                              "d_cfg penalises this fraction of a joint range at each limit", (1e-3, 0.5)),
             lazy_iterations=p("lazy_iterations", d.lazy_iterations, "Lazy PRM search rounds at most", (1, 100000)),
         )
+
+    # -- runtime parameters (``ros2 param set``: from the next plan) ----------------------
+    def _config_from(self, values: Any) -> tuple[PlannerConfig, ObservationModel]:
+        """Planner config and observation model from parameter values: every PlannerConfig field
+        declared as a parameter of the same name, and the ``obs_*`` parameters."""
+        config, observation = self._declared
+        return config_from_values(config, values), observation_model_from(values, observation)
+
+    def _apply_parameters(self) -> None:
+        """Current parameter values into the planner (under ``_plan_lock``, before each plan/retreat);
+        a change rebuilds its cost model and checker, keeping the roadmap."""
+        config, observation = self.live.config()
+        if config == self.planner.config and observation == self.planner.costs.observation:
+            return
+        shell = copy.copy(self.planner)
+        shell.config = config
+        try:
+            shell.costs = dataclasses.replace(self.planner.costs, config=config, observation=observation)
+            self.planner = shell.for_object(self.planner.obj)
+        except (InvalidInputError, RegraspError) as exc:  # validated when set; kept as they were if not
+            self.status.error(f"parameters not applied, planning with the previous ones: {exc}")
+            return
+        self.config, self.observation = config, observation
+        self.observation_digest = observation.digest(self.planner.costs.probes)
+
+    def _parameters_set(self, values: tuple[PlannerConfig, ObservationModel]) -> None:
+        """After an accepted ``ros2 param set``: publish the observation digest it implies."""
+        digest = values[1].digest(self.planner.costs.probes)
+        if digest != self.observation_digest:
+            self.status.ok(f"observation model set (digest {digest}, from the next plan); the belief needs the "
+                           f"same obs_* values", observation_digest=digest)
 
     # -- belief -------------------------------------------------------------------------
     def _on_belief_status(self, msg: DiagnosticArray) -> None:
@@ -189,7 +266,14 @@ class PlannerNode(Node):  # type: ignore[misc]
                 raise InvalidInputError(f"hypotheses in frame {msg.header.frame_id!r}, expected {names.WORLD_FRAME!r}")
             if not msg.poses:
                 raise InvalidInputError("hypotheses message has no poses")
-            poses = cv.pose_array_from_ros(msg)
+            poses, bad = [], []
+            for index, pose in enumerate(msg.poses):
+                try:
+                    poses.append(cv.pose_from_ros(pose))
+                except InvalidInputError as exc:
+                    bad.append(f"p{index + 1} (poses[{index}]): {exc}")
+            if bad:
+                raise InvalidInputError("invalid hypotheses: " + "; ".join(bad))
         except InvalidInputError as exc:
             with self._belief_lock:
                 self._rejected = str(exc)
@@ -215,6 +299,14 @@ class PlannerNode(Node):  # type: ignore[misc]
         with self._belief_lock:
             self._covariance = diagonal
             self._belief_changed.notify_all()
+
+    def _on_weights(self, msg: PoseWeights) -> None:
+        weights = np.asarray(msg.weights, dtype=np.float64)
+        if not (np.all(np.isfinite(weights)) and np.all(weights >= 0)):
+            self.status.error(f"rejected {names.BELIEF_HYPOTHESIS_WEIGHTS}: weights must be finite and >= 0")
+            return
+        with self._belief_lock:
+            self._weights = (cv.time_from_ros(msg.header.stamp), weights)
 
     def _wake_belief_waiters(self) -> None:
         with self._belief_changed:
@@ -242,16 +334,21 @@ class PlannerNode(Node):  # type: ignore[misc]
                     raise InvalidInputError(f"time budget exceeded waiting for hypotheses stamped >= "
                                             f"{min_stamp:.3f} s (latest {stamp:.3f} s)")
                 self._belief_changed.wait(remaining)
+            weights = self._weights
         assert hypotheses is not None
         if covariance is None:
             covariance = covariance_from_hypotheses(hypotheses)
-        return PlanningBelief(tuple(hypotheses), covariance, stamp)
+        mass = None
+        if weights is not None and weights[0] == stamp and weights[1].shape == (len(hypotheses),):
+            mass = weights[1]
+        return PlanningBelief(tuple(hypotheses), covariance, stamp, mass)
 
     # -- plan_grasp ---------------------------------------------------------------------
     def _plan_grasp(self, goal_handle: Any) -> PlanGrasp.Result:
         request = goal_handle.request
         t0 = time.monotonic()
         with self._plan_lock:
+            self._apply_parameters()
             try:
                 mode = STRATEGY_MODES.get(request.strategy)
                 if mode is None:
@@ -285,7 +382,8 @@ class PlannerNode(Node):  # type: ignore[misc]
                                 approach=cv.trajectory_to_ros(result.approach, header),
                                 grasp=cv.trajectory_to_ros(result.grasp, header),
                                 target_pose=cv.pose_to_ros(result.target_pose), plan_time=elapsed,
-                                cost_names=list(costs), cost_values=[float(v) for v in costs.values()])
+                                cost_names=list(costs), cost_values=[float(v) for v in costs.values()],
+                                entry_time=float(result.entry_time))
 
     def _start(self, state: Any) -> np.ndarray:
         if len(state.name) != self.robot.num_joints:
@@ -298,7 +396,8 @@ class PlannerNode(Node):  # type: ignore[misc]
         return PlanGrasp.Result(success=False, message=message, plan_time=elapsed)
 
     def _publish_markers(self, result: PlanResult, header: Header) -> None:
-        markers = MarkerArray()
+        """The latest plan only: the array clears the namespace first (stable ids 0 and 1)."""
+        markers = MarkerArray(markers=[Marker(header=header, ns="planner", id=0, action=Marker.DELETEALL)])
         if result.roadmap_edges.size:
             markers.markers.append(cv.line_marker_to_ros("planner", 0, result.roadmap_edges.reshape(-1, 3), header,
                                                          strip=False, rgba=(0.6, 0.6, 0.6, 0.4), width=0.002))
@@ -309,6 +408,8 @@ class PlannerNode(Node):  # type: ignore[misc]
 
     # -- plan_retreat -------------------------------------------------------------------
     def _plan_retreat(self, request: PlanRetreat.Request, response: PlanRetreat.Response) -> PlanRetreat.Response:
+        with self._plan_lock:
+            self._apply_parameters()
         try:
             start = self._start(request.start)
             lift = float(request.lift_height) if request.lift_height > 0 else self.config.lift_height
