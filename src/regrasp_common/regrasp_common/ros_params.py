@@ -62,4 +62,10 @@ def declare_observation_model(node: Node, robot: RobotModel) -> ObservationModel
         probe_error=declare(node, "obs_probe_error", d.probe_error,
                             "Observation model: outward error of the palm/arm-link probe spheres [m]",
                             value_range=(1e-3, 0.05), read_only=True),
+        false_positive=declare(node, "obs_false_positive", d.false_positive,
+                               "Observation model: P(contact read | link not touching), per link and reading "
+                               "(the sim's contact_false_rate)", value_range=(0.0, 0.49), read_only=True),
+        false_negative=declare(node, "obs_false_negative", d.false_negative,
+                               "Observation model: P(no contact read | link touching), per link and reading "
+                               "(the sim's contact_missed_rate)", value_range=(0.0, 0.49), read_only=True),
     )

@@ -45,6 +45,7 @@ from regrasp_interfaces.action import CloseHand, ExecuteTrajectory
 from regrasp_interfaces.msg import ContactArray, GraspQuality as GraspQualityMsg
 from regrasp_interfaces.srv import SetupTrial
 from regrasp_sim.core.execution import ExecutionOptions, ExecutionResult, Outcome, close_hand, execute_trajectory
+from regrasp_sim.core.faults import TouchFaultConfig, TouchFaults
 from regrasp_sim.core.nominal import nominal_grasp_quality
 from regrasp_sim.core.world import HandSim, SimConfig
 from regrasp_sim.worker import SimWorker
@@ -65,6 +66,7 @@ class SimNode(Node):  # type: ignore[misc]
         self.sim = HandSim(robot, obj, config=config, rng=np.random.default_rng(self.p_seed))
         self.sim.place_object(Pose(np.array([self.p_object_x, self.p_object_y, obj.rest_z]),
                                    _yaw_quaternion(self.p_object_yaw)))
+        self.sim.faults = self._touch_faults(self.p_seed)
         self.epsilon_nominal = float("nan")
         self.status = StatusReporter(self)
 
@@ -149,6 +151,23 @@ class SimNode(Node):  # type: ignore[misc]
                                     "of every job that moved time)", value_range=(1.0, 1000.0))
         self.p_friction = declare(self, "grasp_friction", 0.5, "Friction coefficient of the grasp-quality metric",
                                   value_range=(0.01, 2.0))
+        # Faulty touch (core/faults.py; docs/reliability.md): read at every set-up, so a
+        # set_parameters call between trials takes effect at the next one.
+        declare(self, "contact_false_rate", 0.0, "Injected false contacts: P(a sensed link not touching is "
+                "reported in contact) per link and reading (guarded motion or closing)", value_range=(0.0, 1.0))
+        declare(self, "contact_missed_rate", 0.0, "Injected missed contacts: P(a link the torque residuals "
+                "flag is not reported) per link and reading", value_range=(0.0, 1.0))
+        declare(self, "contact_fault_seed", 0, "Seed of the injected touch faults (combined with each set-up's "
+                "seed)", value_range=(0, 2**31 - 1))
+
+    def _touch_faults(self, trial_seed: int) -> TouchFaults | None:
+        """The fault injector of a trial from the current contact_* parameters (None: no faults)."""
+        config = TouchFaultConfig(false_rate=float(self.get_parameter("contact_false_rate").value),
+                                  missed_rate=float(self.get_parameter("contact_missed_rate").value),
+                                  seed=int(self.get_parameter("contact_fault_seed").value))
+        if not config.enabled:
+            return None
+        return TouchFaults(config, self.sim.sensed_links, trial_seed=trial_seed)
 
     # -- publishing (worker thread) -----------------------------------------------------
     def _header(self, frame: str = names.WORLD_FRAME, stamp: float | None = None) -> Header:
@@ -242,7 +261,7 @@ class SimNode(Node):  # type: ignore[misc]
             return
         with self._motion_lock:
             result = self._run_job(lambda sim: execute_trajectory(
-                sim, trajectory, options=ExecutionOptions(guarded=False)))
+                _unguarded(sim), trajectory, options=ExecutionOptions(guarded=False)))
         self.status.ok(f"trajectory: {result.message}", last_outcome=result.outcome.name)
 
     def _execute(self, goal_handle: Any) -> ExecuteTrajectory.Result:
@@ -269,9 +288,16 @@ class SimNode(Node):  # type: ignore[misc]
                     fraction_executed=float(fraction), links_over_threshold=links,
                     state=cv.joint_state_to_ros(self.robot.joint_names, q, header=self._header())))
 
-            result: ExecutionResult = self._run_job(lambda sim: execute_trajectory(
-                sim, trajectory, options=options, feedback=feedback,
-                should_cancel=lambda: goal_handle.is_cancel_requested))
+            def run(sim: HandSim) -> ExecutionResult:
+                if sim.faults is not None:  # a guarded motion is one reading; an unguarded one none
+                    if options.guarded:
+                        sim.faults.begin(sim.time, trajectory.duration + options.settle_time)
+                    else:
+                        sim.faults.clear()
+                return execute_trajectory(sim, trajectory, options=options, feedback=feedback,
+                                          should_cancel=lambda: goal_handle.is_cancel_requested)
+
+            result: ExecutionResult = self._run_job(run)
         msg = self._execution_result_msg(result)
         if result.outcome == Outcome.CANCELED:
             goal_handle.canceled()
@@ -312,8 +338,8 @@ class SimNode(Node):  # type: ignore[misc]
                     goal = start.copy()
                     goal[7:] = target
                     duration = max(float(np.max(np.abs(goal[7:] - start[7:]))) / speed, 0.1)
-                    return execute_trajectory(sim, Trajectory(self.robot.joint_names, np.array([duration]),
-                                                              goal[None, :]),
+                    return execute_trajectory(_unguarded(sim), Trajectory(self.robot.joint_names,
+                                                                          np.array([duration]), goal[None, :]),
                                               options=ExecutionOptions(guarded=False))
 
                 result = self._run_job(open_hand)
@@ -321,7 +347,12 @@ class SimNode(Node):  # type: ignore[misc]
                 return CloseHand.Result(success=True, message=f"opened: {result.message}",
                                         final_state=cv.joint_state_to_ros(self.robot.joint_names, result.stop_q,
                                                                           header=self._header()))
-            closed = self._run_job(lambda sim: close_hand(sim, target, speed=speed, mu=self.p_friction))
+            def close(sim: HandSim) -> Any:
+                if sim.faults is not None:  # one reading, at the end of the closing
+                    sim.faults.begin(sim.time, 0.0)
+                return close_hand(sim, target, speed=speed, mu=self.p_friction)
+
+            closed = self._run_job(close)
         header = self._header()
         quality = closed.quality
         msg = CloseHand.Result(
@@ -374,6 +405,7 @@ class SimNode(Node):  # type: ignore[misc]
             sim.rng = np.random.default_rng(request.seed)
             sim.set_occluders(occluders)  # this set-up's occluders; the previous ones are removed
             sim.reset_robot(self.robot.home)
+            sim.faults = faults  # this trial's fault draws, from its seed
             placed = sim.place_object(pose, free=request.free_object)
             self.epsilon_nominal = nominal_grasp_quality(sim, self.kinematics, mu=self.p_friction).epsilon
             # One step first: the quality check rewinds the clock, so without it this set-up's
@@ -387,16 +419,25 @@ class SimNode(Node):  # type: ignore[misc]
             self._publish_camera(sim)
             return placed
 
+        try:
+            faults = self._touch_faults(request.seed)
+        except RegraspError as exc:
+            self.status.error(f"rejected setup_trial: {exc}")
+            response.success, response.message = False, str(exc)
+            return response
         with self._motion_lock:
             placed = self._run_job(setup)
         response.success = True
         response.message = f"object {obj.name!r} placed; nominal epsilon {self.epsilon_nominal:.4f}"
+        if faults is not None:
+            response.message += f"; {faults.describe()}"
         response.object_pose = cv.pose_to_ros(placed)
         self.status.ok(response.message, epsilon_nominal=self.epsilon_nominal)
         return response
 
     def _reset_robot(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         def reset(sim: HandSim) -> None:
+            _unguarded(sim)
             sim.reset_robot(self.robot.home)
             sim.step()  # settle step: the reset is stamped after everything before it
 
@@ -432,6 +473,13 @@ def _occluders_from_request(request: SetupTrial.Request) -> list[tuple[Pose, tup
             raise InvalidInputError(f"occluder {k}: bad pose: {exc}") from exc
         out.append((pose, size))
     return out
+
+
+def _unguarded(sim: HandSim) -> HandSim:
+    """``sim`` with no reading in progress: no injected faults until the next guarded one."""
+    if sim.faults is not None:
+        sim.faults.clear()
+    return sim
 
 
 def _yaw_quaternion(yaw: float) -> np.ndarray:

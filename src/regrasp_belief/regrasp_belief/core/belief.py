@@ -6,7 +6,10 @@ and residuals (``core.kernel``); ``update`` multiplies in the tactile likelihood
 (contacts and no-contacts of every observed link, plus the swept-path evidence), and
 resamples (low-variance, with roughening) when the effective sample size falls below
 ``resample_threshold * N``; when every particle contradicts the reading, the belief is
-re-seeded around the contact-consistent region instead (``recovered``). ``modes`` gives
+re-seeded around the contact-consistent region instead (``recovered``); with the
+observation model's false-contact rate above its floor, a contact no particle comes near
+is first read as a possible false contact (the belief is kept; a second such reading in a
+row re-seeds). ``modes`` gives
 the belief's mean-shift modes (``core.modes``: p1 = the heaviest, topped up with draws),
 ``hypotheses`` their poses; ``estimate`` the mean and 6x6 covariance.
 """
@@ -175,6 +178,8 @@ class ParticleBelief:
         """Bumped on every change of the particles."""
         self._samples: tuple[FloatArray, FloatArray, FloatArray, FloatArray | None] | None = None
         self._kernels: FitKernels | None = None
+        self._suspect_contacts = 0
+        """Consecutive readings whose contacts no particle came near, read as false contacts."""
         vertices = np.asarray(obj.mesh.vertices, dtype=np.float64)
         self.object_box = object_bounds(vertices)
         """(2, 3) object-frame bounds of the mesh [m]."""
@@ -189,6 +194,7 @@ class ParticleBelief:
         self.particles = None
         self._samples = None
         self._kernels = None
+        self._suspect_contacts = 0
         self.version += 1
 
     # -- initialisation -----------------------------------------------------------------
@@ -224,6 +230,7 @@ class ParticleBelief:
         self._samples = (np.array([s.position for s in samples]), np.array([s.quaternion for s in samples]),
                          weights, residuals)
         self.particles = self._draw_from_samples(cfg.num_particles)
+        self._suspect_contacts = 0
         self.version += 1
         return self.particles
 
@@ -350,9 +357,18 @@ class ParticleBelief:
         ll, swept_hits, explained = self._log_likelihood(particles, observed, flags, q,
                                                           path if use_path else None)
         best = float(np.max(ll))
+        suspect = False
         if not explained:
-            why = self._rejection_reason(particles, observed, flags, q, best, swept_hits)
-            return self._recover(particles, observed, flags, q, path if use_path else None, best, why)
+            # Only the distance test failed and false contacts are possible: the far contact
+            # weighs every particle alike (p = fp), so keep the belief once (one wrong reading
+            # must not move it); a second such reading in a row re-seeds.
+            suspect = (cfg.observation.false_contacts_possible and best >= cfg.degeneracy_log_likelihood
+                       and self._suspect_contacts == 0)
+            if not suspect:
+                self._suspect_contacts = 0
+                why = self._rejection_reason(particles, observed, flags, q, best, swept_hits)
+                return self._recover(particles, observed, flags, q, path if use_path else None, best, why)
+        self._suspect_contacts = 1 if suspect else 0
         posterior = particles.reweighted(ll)
         ess = posterior.effective_sample_size
         resampled = ess < cfg.resample_threshold * posterior.size
@@ -364,7 +380,8 @@ class ParticleBelief:
         contacts = int(flags.sum())
         reason = (f"updated with {contacts} contact(s), {len(observed) - contacts} no-contact link(s), "
                   f"{path.shape[0] if use_path else 0} path samples; ESS {ess:.0f}"
-                  + ("; resampled" if resampled else ""))
+                  + ("; resampled" if resampled else "")
+                  + ("; a contact no particle comes near was read as a possible false contact" if suspect else ""))
         return UpdateOutcome(True, reason, ess, resampled=resampled, max_log_likelihood=best,
                              swept_rejected=int(swept_hits))
 

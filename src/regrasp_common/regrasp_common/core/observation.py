@@ -18,7 +18,9 @@ link frame; a link's signed distance to the object is the smallest
 
 For a link at distance ``d``, ``h = η·exp(−λ·max(d, 0))`` when ``d ≤ d_max`` and (with
 the normal test on) the link's pad normal opposes the surface normal, else 0;
-``p(contact) = clip(h, floor, 1 − floor)``. The palm's pad normal is its front face
+``p(contact) = clip(fp + (1 − fp − fn)·h, floor, 1 − floor)``: the sensor flags a link
+that does not touch with probability ``fp`` (a false contact) and misses one that touches
+with probability ``fn`` (a missed contact), so h is the chance the link truly touches. The palm's pad normal is its front face
 (+z, towards the grasped object); arm links have none (any side counts).
 """
 
@@ -85,6 +87,14 @@ class ObservationModel:
     """Probe points on each phalanx's capsule axis."""
     probe_error: float = 0.015
     """Outward error of the palm's and arm links' probe spheres [m] (their sphere cover)."""
+    false_positive: float = 0.0
+    """P(a link reads contact | it does not touch): the torque guard's false-contact rate per
+    link and reading (the sim's ``contact_false_rate``). Above ``floor``, a contact no
+    particle comes near can be a false one (``regrasp_belief``: no re-seed on it alone)."""
+    false_negative: float = 0.0
+    """P(a link reads no contact | it touches): the missed-contact rate per link and reading
+    (the sim's ``contact_missed_rate``); caps the penalty of a touching link that read none
+    at log(fn)."""
 
     def __post_init__(self) -> None:
         if not (0.0 < self.eta <= 1.0 and self.lam >= 0.0 and self.d_max > 0.0 and 0.0 <= self.floor < 0.5):
@@ -93,6 +103,9 @@ class ObservationModel:
         if self.probes_per_link < 1 or not (np.isfinite(self.probe_error) and self.probe_error > 0):
             raise InvalidInputError(f"observation model: need probes_per_link >= 1 and probe_error > 0, "
                                     f"got {self.probes_per_link}, {self.probe_error}")
+        if not (0.0 <= self.false_positive < 0.5 and 0.0 <= self.false_negative < 0.5):
+            raise InvalidInputError(f"observation model: need 0 <= false_positive < 0.5 and 0 <= false_negative < "
+                                    f"0.5, got {self.false_positive}, {self.false_negative}")
         if len(set(self.links)) != len(self.links):
             raise InvalidInputError(f"observation model: links listed twice in {self.links}")
         object.__setattr__(self, "links", tuple(str(link) for link in self.links))
@@ -126,13 +139,21 @@ class ObservationModel:
 
     @property
     def informative_distance(self) -> float:
-        """Largest distance [m] at which p(contact) exceeds the floor: min(d_max, ln(η/floor)/λ).
+        """Largest distance [m] at which p(contact) differs from its value far away:
+        min(d_max, ln(s·η/(floor − fp))/λ) with s = 1 − fp − fn, when fp < floor (d_max else).
 
-        Beyond it p(y = 1) is exactly the floor, so a caller that needs only p (the
+        Beyond it p(y = 1) is exactly that of h = 0, so a caller that needs only p (the
         belief) may prune lookups there and still get the same numbers."""
-        if self.floor > 0.0 and self.lam > 0.0:
-            return float(min(self.d_max, np.log(self.eta / self.floor) / self.lam))
+        slope = 1.0 - self.false_positive - self.false_negative
+        gap = self.floor - self.false_positive
+        if gap > 0.0 and self.lam > 0.0:
+            return float(min(self.d_max, np.log(slope * self.eta / gap) / self.lam))
         return self.d_max
+
+    @property
+    def false_contacts_possible(self) -> bool:
+        """Whether a contact far from the object is likelier than the floor (fp > floor)."""
+        return self.false_positive > self.floor
 
     # -- the paper's h ------------------------------------------------------------------
     def expected_contact(self, distances: ArrayLike, surface_normals: ArrayLike | None = None,
@@ -154,8 +175,11 @@ class ObservationModel:
         return np.where(opposing, value, 0.0)
 
     def probability(self, expected: ArrayLike) -> FloatArray:
-        """p(y = 1) from the expected contact h: h clipped to [floor, 1 − floor]."""
-        return np.clip(np.asarray(expected, dtype=np.float64), self.floor, 1.0 - self.floor)
+        """p(y = 1) from the expected contact h: fp + (1 − fp − fn)·h clipped to [floor, 1 − floor]."""
+        h = np.asarray(expected, dtype=np.float64)
+        if self.false_positive or self.false_negative:
+            h = self.false_positive + (1.0 - self.false_positive - self.false_negative) * h
+        return np.clip(h, self.floor, 1.0 - self.floor)
 
     def contact_probability(self, distances: ArrayLike, surface_normals: ArrayLike | None = None,
                             pad_normals: ArrayLike | None = None) -> FloatArray:

@@ -27,6 +27,7 @@ from regrasp_common.core.tactile import build_hand_pads
 from regrasp_sim.core.camera import CameraConfig, depth_to_points, render_depth
 from regrasp_sim.core.contact_sensing import (FingerChain, LinkContact, detect_link_contacts, fit_point_contact,
                                               point_jacobians, surface_points)
+from regrasp_sim.core.faults import TouchFaults
 
 
 
@@ -106,6 +107,8 @@ class HandSim:
         """Static box occluders of the current set-up (scenery: contacts with them are environment)."""
         self.on_step: Callable[[HandSim], None] | None = None
         """Called after every ``step()`` (the node publishes /clock and state from it)."""
+        self.faults: TouchFaults | None = None
+        """Injected false/missed contacts (``core.faults``), applied to every contact report."""
         self._build()
 
     def _build(self, *, with_object: bool = True) -> None:
@@ -328,7 +331,28 @@ class HandSim:
     def link_contacts(self, watched: frozenset[str] | None = None) -> list[LinkContact]:
         """Torque-detected contacts: per finger its most distal joint over threshold, plus one
         palm/wrist contact when an arm residual is over threshold and a point on the palm or
-        links 7/6 explains it better than any point of the flagged fingers."""
+        links 7/6 explains it better than any point of the flagged fingers; then, with
+        ``faults`` set, without the missed and with the false contacts of the reading."""
+        contacts = self._residual_contacts(watched)
+        if self.faults is None:
+            return contacts
+        return self.faults.apply(contacts, self.time, watched, self._false_contact)
+
+    def _false_contact(self, link: str) -> LinkContact:
+        """An injected contact on ``link``: a phalanx at its pad (residual: twice its joint's
+        threshold), the palm or links 7/6 at the first point of their probe surface."""
+        if link in self.robot.hand_links:
+            joint = self.robot.index_of(self.robot.joint_of_link(link))
+            return LinkContact(link, joint, float(2.0 * self.thresholds[joint]))
+        row = self._surface.links.index(link)
+        pick = int(np.flatnonzero(self._surface.owner == row)[0])
+        frame = self.kinematics.link_poses(self._positions, (link,))[0][0]
+        point = frame[:3, :3] @ self._surface.points[pick] + frame[:3, 3]
+        normal = frame[:3, :3] @ self._surface.normals[pick]
+        joint = NUM_ARM_JOINTS - 1
+        return LinkContact(link, joint, float(2.0 * self.thresholds[joint]), point, normal, 1.0)
+
+    def _residual_contacts(self, watched: frozenset[str] | None) -> list[LinkContact]:
         fingers = detect_link_contacts(self.residual, self.thresholds, self.fingers, None)
         contacts = [c for c in fingers if watched is None or c.link in watched]
         arm = slice(0, NUM_ARM_JOINTS)
