@@ -19,6 +19,12 @@
     # localise contacts on the last three). List names here to observe fewer.
     obs_probes_per_link: 3
     obs_probe_error: 0.015
+    # Faulty touch (docs/reliability.md): P(contact read | link not touching) and P(no contact
+    # read | link touching), per link and reading; match the sim's contact_false_rate and
+    # contact_missed_rate. Above obs_floor, a contact no particle comes near is read once as
+    # a possible false contact (no re-seed); a second in a row re-seeds.
+    obs_false_positive: 0.0
+    obs_false_negative: 0.0
 sim:
   ros__parameters:
     object: mug
@@ -35,6 +41,11 @@ sim:
     joint_state_rate: 50.0
     clock_rate: 10.0
     grasp_friction: 0.5
+    # Injected touch faults per link and reading (guarded motion or closing), drawn from
+    # (contact_fault_seed, the set-up's seed); 0 = none (docs/reliability.md).
+    contact_false_rate: 0.0
+    contact_missed_rate: 0.0
+    contact_fault_seed: 0
 perception:
   ros__parameters:
     use_sim_time: true
