@@ -22,6 +22,8 @@ def _parser() -> argparse.ArgumentParser:
                        help="comma-separated node names, or 'all' (default): sim,perception,belief,planner,orchestrator")
     graph.add_argument("--params", type=Path, default=None, help="ROS 2 params YAML (default: bundled)")
     graph.add_argument("--log-dir", type=Path, default=None, help="write each node's output to DIR/<node>.log")
+    graph.add_argument("--restart", choices=("always", "never"), default="never",
+                       help="a node that dies: start it again (always) or stop the graph (never, the default)")
 
     demo = sub.add_parser("demo", help="start the whole graph and run one headless re-grasp trial")
     demo.add_argument("--seed", type=int, default=7, help="study seed of the trial (default: 7)")
@@ -78,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
         from regrasp_bringup.graph import ALL_NODES
 
         nodes = list(ALL_NODES) if args.nodes == "all" else [n.strip() for n in args.nodes.split(",") if n.strip()]
-        return run_graph(nodes, params_file=args.params, log_dir=args.log_dir)
+        return run_graph(nodes, params_file=args.params, log_dir=args.log_dir, restart=args.restart)
     if args.command == "demo":
         from regrasp_bringup.runner import run_demo
 

@@ -2,7 +2,8 @@
 
 ``Graph`` starts the requested nodes with ``python -m <module> --ros-args ...``, waits
 until each one is visible on the graph with its status topic, forwards SIGINT/SIGTERM,
-stops them all cleanly, and reports a node that died.
+stops them all cleanly, and reports a node that died; ``restart`` replaces a dead node's
+process by a fresh one (``regrasp graph --restart always``, and every experiment worker).
 """
 
 from __future__ import annotations
@@ -42,6 +43,13 @@ ALL_NODES: tuple[str, ...] = tuple(NODES)
 
 DEFAULT_PARAMS = Path(__file__).resolve().parent / "params" / "regrasp.yaml"
 
+RESTART_POLICIES: tuple[str, ...] = ("always", "never")
+"""``regrasp graph --restart``: restart a node that died, or stop the graph (the default)."""
+RESTART_LIMIT = 20
+"""Restarts of one node a graph makes before it gives up (a node that cannot start)."""
+WATCH_PERIOD = 0.2
+"""[s] How often a watching graph polls its processes (a death is noticed within this)."""
+
 
 def _die_with_parent() -> None:
     """In the child, before exec: get SIGTERM when the process that started the graph dies,
@@ -78,6 +86,10 @@ class Graph:
         self.log_dir = log_dir
         self.extra_args = extra_args or {}
         self.processes: dict[str, subprocess.Popen[bytes]] = {}
+        self.restarts: dict[str, int] = {}
+        """Restarts made per node (``restart``)."""
+        self.restarted_at: dict[str, float] = {}
+        """time.monotonic() of each node's latest ``restart`` call."""
         self._logs: list[IO[bytes]] = []
 
     def command(self, spec: NodeSpec) -> list[str]:
@@ -157,6 +169,71 @@ class Graph:
             log.close()
         return {name: proc.returncode for name, proc in self.processes.items()}
 
+    def restart(self, name: str) -> None:
+        """Replace node ``name``'s process by a fresh ``python -m`` one (all its state
+        re-initialised; output appended to its log), stopping the old one first if it runs.
+        Raises NodeDied after ``RESTART_LIMIT`` restarts of it. Call it from a thread that
+        lives as long as the graph (the main thread): the child's PDEATHSIG fires when the
+        *thread* that started it ends."""
+        if self.restarts.get(name, 0) >= RESTART_LIMIT:
+            raise NodeDied(f"node {name} died again after {RESTART_LIMIT} restarts: giving up")
+        self.restarted_at[name] = time.monotonic()
+        spec = NODES[name]
+        old = self.processes.get(name)
+        if old is not None and old.poll() is None:
+            for sig, wait in ((signal.SIGINT, 5.0), (signal.SIGKILL, 5.0)):
+                try:
+                    os.killpg(old.pid, sig)
+                    old.wait(timeout=wait)
+                    break
+                except ProcessLookupError:
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+        stdout: IO[bytes] | None = None
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            stdout = open(self.log_dir / f"{spec.name}.log", "ab")
+            stdout.write(f"\n[regrasp graph] restart {self.restarts.get(name, 0) + 1} of {name}\n".encode())
+            stdout.flush()
+            self._logs.append(stdout)
+        self.processes[name] = subprocess.Popen(
+            self.command(spec), env=self.env, stdout=stdout, stderr=subprocess.STDOUT if stdout else None,
+            start_new_session=True, preexec_fn=_die_with_parent)
+        self.restarts[name] = self.restarts.get(name, 0) + 1
+
+    def wait_restarted(self, nodes: list[str], timeout: float = 120.0) -> None:
+        """Block until each of ``nodes`` (just restarted) has published its status: the latched
+        status reaches a subscription made now only from a live process, never from the dead
+        one (whose participant DDS may still list for a while)."""
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        from regrasp_common.qos import LATCHED
+
+        context = Context()
+        rclpy.init(context=context, domain_id=self.domain)
+        probe = rclpy.create_node("regrasp_graph_restart_probe", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(probe)
+        heard: set[str] = set()
+        try:
+            for name in nodes:
+                probe.create_subscription(DiagnosticArray, names.status_topic(name),
+                                          lambda _msg, name=name: heard.add(name), LATCHED)
+            deadline = time.monotonic() + timeout
+            while not set(nodes) <= heard:
+                self.check_alive()
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"restarted nodes not up after {timeout:.0f} s: {sorted(set(nodes) - heard)}")
+                executor.spin_once(timeout_sec=0.1)
+        finally:
+            executor.shutdown()
+            probe.destroy_node()
+            context.try_shutdown()
+
     def __enter__(self) -> Graph:
         self.start()
         return self
@@ -165,8 +242,12 @@ class Graph:
         self.stop()
 
 
-def run_graph(nodes: list[str], *, params_file: Path | None, log_dir: Path | None = None) -> int:
-    """``regrasp graph``: start the nodes, wait for Ctrl-C/SIGTERM or a death, stop all."""
+def run_graph(nodes: list[str], *, params_file: Path | None, log_dir: Path | None = None,
+              restart: str = "never") -> int:
+    """``regrasp graph``: start the nodes, wait for Ctrl-C/SIGTERM or a death, stop all; with
+    ``restart="always"`` a node that dies is started again (noticed within ``WATCH_PERIOD``)."""
+    if restart not in RESTART_POLICIES:
+        raise ValueError(f"restart policy {restart!r}: choose from {RESTART_POLICIES}")
     graph = Graph(nodes, params_file=params_file, log_dir=log_dir)
     stopping = False
 
@@ -183,8 +264,13 @@ def run_graph(nodes: list[str], *, params_file: Path | None, log_dir: Path | Non
               f"(ROS_DOMAIN_ID={graph.domain}, ROS_AUTOMATIC_DISCOVERY_RANGE="
               f"{graph.env['ROS_AUTOMATIC_DISCOVERY_RANGE']}); Ctrl-C stops", flush=True)
         while not stopping:
+            dead = graph.dead()
+            if dead and restart == "always":
+                for name, code in dead.items():
+                    print(f"[regrasp graph] node {name} died (exit code {code}); restarting it", flush=True)
+                    graph.restart(name)
             graph.check_alive()
-            time.sleep(0.2)
+            time.sleep(WATCH_PERIOD)
     except (NodeDied, TimeoutError) as exc:
         print(f"[regrasp graph] {exc}", file=sys.stderr, flush=True)
         code = 1

@@ -366,10 +366,48 @@ def run_workers(store: TrialStore, todo: Sequence[Key], *, study_seed: int, goal
 # --------------------------------------------------------------------------------------
 # Worker side
 # --------------------------------------------------------------------------------------
+def _revive(graph: Any, also: Sequence[str] = ()) -> list[str]:
+    """Restart every dead node of ``graph`` (and ``also``, if any died), wait until they are
+    up; the dead ones, in start-up order."""
+    from regrasp_bringup.graph import ALL_NODES
+
+    dead = graph.dead()
+    if not dead:
+        return []
+    order = [n for n in ALL_NODES if n in dead]
+    revive = order + [n for n in also if n not in dead and n in graph.processes]
+    for name in revive:
+        why = f"died (exit code {dead[name]})" if name in dead else "restarted to end the trial in flight"
+        print(f"[worker] node {name} {why}; restarting it", file=sys.stderr, flush=True)
+        graph.restart(name)
+    graph.wait_restarted(revive, timeout=READY_TIMEOUT_S)
+    return order
+
+
 def _run_watched(graph: Any, client: Any, *, trial: int, strategy: str, seed: int,
-                 goal: Mapping[str, Any]) -> dict[str, Any]:
-    """One trial on this worker's graph; raises NodeDied as soon as a node exits meanwhile."""
+                 goal: Mapping[str, Any], restart: bool = True) -> dict[str, Any]:
+    """One trial on this worker's graph, watching its nodes (a death is noticed within
+    ``graph.WATCH_PERIOD``). Without ``restart`` a node that exits raises NodeDied. With it
+    (``regrasp experiment``), the dead node is started again, and the orchestrator with it
+    (which ends the trial in flight; its state is a trial's only), and the record is a
+    failure ``node_died:<name>``: never a success, never a hang; the next trial runs on the
+    revived graph. A node found dead before the trial starts is revived first."""
+    from regrasp_bringup.graph import WATCH_PERIOD
+    from regrasp_common import names
+
+    if restart:
+        _revive(graph)
+    started = time.monotonic()
     result: dict[str, Any] = {}
+
+    def died() -> dict[str, Any] | None:
+        if not graph.dead():
+            return None
+        if not restart:
+            graph.check_alive()
+        dead = _revive(graph, also=[names.ORCHESTRATOR_NODE])
+        return _failed_record(trial, seed, strategy, f"node_died:{dead[0]}", time.monotonic() - started,
+                              str(goal.get("regime", "")))
 
     def target() -> None:
         try:
@@ -380,9 +418,13 @@ def _run_watched(graph: Any, client: Any, *, trial: int, strategy: str, seed: in
     thread = threading.Thread(target=target, daemon=True)
     thread.start()
     while thread.is_alive():
-        graph.check_alive()
-        thread.join(timeout=0.2)
-    graph.check_alive()
+        failed = died()
+        if failed is not None:
+            return failed  # the trial's thread may wait on the old orchestrator: left behind
+        thread.join(timeout=WATCH_PERIOD)
+    failed = died()
+    if failed is not None:
+        return failed
     if "error" in result:
         raise result["error"]
     return result["record"]

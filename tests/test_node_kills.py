@@ -1,0 +1,83 @@
+"""Any node killed mid-trial (kill -9) through the real multi-process graph: the worker notices
+within 2 s, restarts it, records the trial as failed ``node_died:<name>``, and the next trial
+runs on the revived graph (what every ``regrasp experiment`` worker does)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from regrasp_bringup.client import GraphClient
+from regrasp_bringup.graph import ALL_NODES, Graph
+from regrasp_bringup.workers import _run_watched
+from regrasp_common import names
+
+GOAL = {"max_iterations": 1}
+"""Short trials: one attempt of the plain strategy."""
+KILL_AFTER_S = 2.0
+"""[s] after the trial's goal is sent (set-up, sensing, belief, planning or motion is running)."""
+
+
+@pytest.fixture(scope="module")
+def graph(tmp_path_factory: pytest.TempPathFactory, ros_domain: int) -> Iterator[tuple[Graph, GraphClient]]:
+    log_dir = tmp_path_factory.mktemp("node_kills")
+    with Graph(list(ALL_NODES), domain=ros_domain, log_dir=log_dir) as g:
+        g.wait_ready(timeout=240.0)
+        client = GraphClient("test_node_kills_client", domain=ros_domain)
+        try:
+            yield g, client
+        finally:
+            client.close()
+
+
+def _logs(g: Graph) -> str:
+    assert g.log_dir is not None
+    return "\n".join(f"--- {p.name}\n{p.read_text()[-1200:]}" for p in sorted(Path(g.log_dir).glob("*.log")))
+
+
+@pytest.mark.parametrize("victim", list(ALL_NODES))
+def test_a_node_killed_mid_trial_fails_that_trial_and_the_next_one_runs(graph: tuple[Graph, GraphClient],
+                                                                        victim: str) -> None:
+    g, client = graph
+    trial = ALL_NODES.index(victim)
+    restarts = g.restarts.get(victim, 0)
+    kill: dict[str, Any] = {}
+    running = threading.Event()
+
+    def kill_victim() -> None:
+        kill["in_flight"] = running.is_set()
+        kill["pid"] = g.processes[victim].pid
+        kill["at"] = time.monotonic()
+        os.kill(kill["pid"], signal.SIGKILL)
+
+    # The trial runs in this (main) thread: the graph restarts nodes from it, and a child's
+    # PDEATHSIG fires when the thread that started it ends.
+    timer = threading.Timer(KILL_AFTER_S, kill_victim)
+    running.set()
+    timer.start()
+    try:
+        record = _run_watched(g, client, trial=trial, strategy="single", seed=100 + trial, goal=GOAL)
+    finally:
+        running.clear()
+        timer.cancel()
+    assert kill.get("in_flight"), "the trial ended before the kill"
+    pid, killed_at = kill["pid"], kill["at"]
+    assert record["failure_reason"] == f"node_died:{victim}", f"{record['failure_reason']}\n{_logs(g)}"
+    assert record["success"] is False and record["trial"] == trial
+    assert g.restarts[victim] == restarts + 1 and g.processes[victim].pid != pid
+    assert g.restarted_at[victim] - killed_at <= 2.0  # noticed (and restarted) within 2 s
+    if victim != names.ORCHESTRATOR_NODE:  # the orchestrator is restarted too: its trial is gone
+        assert g.restarted_at[names.ORCHESTRATOR_NODE] >= g.restarted_at[victim]
+    assert not g.dead()
+    # The experiment goes on: the next trial runs to its end on the revived graph.
+    after = _run_watched(g, client, trial=10 + trial, strategy="single", seed=200 + trial, goal=GOAL)
+    assert after["iterations"] == 1 and not after["failure_reason"].startswith(
+        ("node_died", "timeout", "internal", "perception")), f"{after['failure_reason']}\n{_logs(g)}"
+    assert g.restarts[victim] == restarts + 1
