@@ -1,4 +1,4 @@
-"""System tests of ``regrasp experiment --workers 2``: two whole graphs, one store, a graph killed mid-study."""
+"""System tests of ``regrasp experiment --workers 2``: two whole graphs, one store, a node killed mid-study."""
 
 from __future__ import annotations
 
@@ -114,7 +114,10 @@ def test_a_graph_killed_mid_study_loses_no_trial_and_duplicates_none(tmp_path: P
         if runner.poll() is None:
             runner.kill()
     assert runner.returncode == 0, output[-4000:]
-    assert re.search(r"worker \d \(ROS_DOMAIN_ID=\d+\) died: node died: sim \(exit code -9\)", output), output[-4000:]
+    # The worker restarts its sim (and orchestrator) and records the trial in flight as failed
+    # (node_died:sim, tests/test_node_kills.py); the study goes on on the same worker.
+    died = [r for r in _rows(out) if r["failure_reason"] == "node_died:sim"]
+    assert len(died) == 1 and died[0]["success"] in ("False", "false", "0"), _rows(out)
     print(re.findall(r"\[experiment\] worker .*", output))
     _assert_each_trial_once(out, 5)
     _no_nodes_left(_worker_domains(output))
