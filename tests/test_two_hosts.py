@@ -166,8 +166,11 @@ def two_hosts(tmp_path: Path) -> Iterator[tuple[Host, Host]]:
 
 
 def test_a_trial_runs_with_the_sim_on_another_host(two_hosts: tuple[Host, Host], tmp_path: Path,
-                                                   ros_domain: int) -> None:
+                                                   ros_domain: int, monkeypatch: pytest.MonkeyPatch) -> None:
     sim_host, rest_host = two_hosts
+    # Plain `python -m` node processes, each under `ip netns exec` (a graph that forks its
+    # nodes from one preloaded server would fork them in this test's namespace).
+    monkeypatch.setenv("REGRASP_GRAPH_FORKSERVER", "0")
     rest = [n for n in ALL_NODES if n != names.SIM_NODE]
     before = {"link": sim_host.counters(sim_host.veth), "lo": sim_host.counters("lo")}
     with NetnsGraph([names.SIM_NODE], sim_host, domain=ros_domain, log_dir=tmp_path / "host_a") as sim_graph, \
