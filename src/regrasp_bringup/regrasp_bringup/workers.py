@@ -422,9 +422,14 @@ def _run_watched(graph: Any, client: Any, *, trial: int, strategy: str, seed: in
         if failed is not None:
             return failed  # the trial's thread may wait on the old orchestrator: left behind
         thread.join(timeout=WATCH_PERIOD)
-    failed = died()
-    if failed is not None:
-        return failed
+    if "record" not in result:
+        failed = died()
+        if failed is not None:
+            return failed
+    elif restart:
+        _revive(graph)  # died after the trial's record came back: that record stands
+    else:
+        graph.check_alive()
     if "error" in result:
         raise result["error"]
     return result["record"]
