@@ -22,9 +22,10 @@
     # Faulty touch (docs/reliability.md): P(contact read | link not touching) and P(no contact
     # read | link touching), per link and reading; match the sim's contact_false_rate and
     # contact_missed_rate. Above obs_floor, a contact no particle comes near is read once as
-    # a possible false contact (no re-seed); a second in a row re-seeds.
+    # a possible false contact (no re-seed); a second in a row re-seeds. Bundled: fn = 0.01
+    # (8 clean miscalibrated trials: 8/8 vs 7/8 without it), fp = 0 (fp = fn = 0.01: 2/8).
     obs_false_positive: 0.0
-    obs_false_negative: 0.0
+    obs_false_negative: 0.01
 sim:
   ros__parameters:
     object: mug
