@@ -19,7 +19,6 @@ belief or the planner.
 
 from __future__ import annotations
 
-import json
 import math
 import threading
 import time
@@ -41,6 +40,7 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from regrasp_bringup.core import episode_machine as em
+from regrasp_bringup.core.episode import wire_record
 from regrasp_bringup.core.trials import DEFAULT_REGIME
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
@@ -169,6 +169,10 @@ class OrchestratorNode(Node):  # type: ignore[misc]
                                    value_range=(0.1, 600.0))
         self.p_lift = d("retreat_lift", 0.0, "lift of the retreat [m]; 0 = the planner's default",
                         value_range=(0.0, 0.5))
+        self.p_graded_contact = d("graded_contact", True,
+                                  "an object contact at or after the plan's entry_time (the final guarded entry "
+                                  "into the caging pre-grasp) closes the hand instead of re-planning; the contact "
+                                  "still updates the belief (a plan with entry_time 0: every contact re-plans)")
 
     def trial_overrides(self) -> dict[str, Any]:
         """The ``TrialConfig`` fields set on this node (not NaN): they replace the regime's."""
@@ -181,6 +185,11 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         if not math.isnan(self.p_depth_noise):
             out["depth_noise_std"] = float(self.p_depth_noise)
         return out
+
+    def object_name(self) -> str:
+        """The ``object`` parameter as it is now: a runner may set it between goals (a study of
+        several objects, ``regrasp experiment --objects``)."""
+        return str(self.get_parameter("object").value)
 
     def camera_true(self) -> Pose:
         return Pose(np.asarray(self.p_camera_xyz, float), np.asarray(self.p_camera_quat, float))
@@ -222,7 +231,8 @@ class OrchestratorNode(Node):  # type: ignore[misc]
             config, spec = em.trial_from_goal(
                 seed=int(goal.seed), strategy=goal.strategy or self.p_strategy,
                 max_iterations=int(goal.max_iterations or self.p_max_iterations), regime=goal.regime or self.p_regime,
-                object_name=self.p_object, camera_true=self.camera_true(), epsilon_min_fraction=self.p_eps_fraction,
+                object_name=self.object_name(), camera_true=self.camera_true(),
+                epsilon_min_fraction=self.p_eps_fraction, graded_contact=self.p_graded_contact,
                 overrides=self.trial_overrides())
             object_model = load_object(spec.object_name)
         except RegraspError as exc:
@@ -251,7 +261,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         result.success = bool(record["success"])
         result.iterations = int(record["iterations"])  # type: ignore[call-overload]
         result.failure_reason = machine.record.failure_reason
-        result.record_json = json.dumps(record, default=_json_default)
+        result.record_json = cv.strict_json(wire_record(record))  # no NaN/Infinity, no particles
         try:
             if machine.canceled and trial.cancel_wanted and _cancel_state_reached(goal_handle):
                 goal_handle.canceled()
@@ -285,7 +295,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         self._clear_pending(trial)
         summary = machine.iteration_summary()
         if summary is not None:
-            self.status.update(last_iteration=json.dumps(summary, default=_json_default))
+            self.status.update(last_iteration=cv.strict_json(summary))
         if machine.done:
             self.status.update(last_trial_success=machine.record.success,
                                last_trial_iterations=machine.record.iterations)
@@ -441,7 +451,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
                     rms=tuple(r.rms), samples=r.poses))
             case em.InitBelief():
                 msg = InitBelief.Request(samples=request.samples, scores=list(request.scores), rms=list(request.rms),
-                                         seed=request.seed)
+                                         seed=request.seed, calibration_position_std=request.calibration_position_std)
                 before = self._belief_messages()
 
                 def initialised(r: InitBelief.Response) -> em.InitReply:
@@ -506,7 +516,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         estimate, particles, hypotheses = msgs
         return em.BeliefReply(estimate=cv.pose_from_ros(estimate.pose.pose),
                               particles=cv.pose_array_from_ros(particles),
-                              hypotheses=cv.pose_array_from_ros(hypotheses))
+                              hypotheses=cv.pose_array_from_ros(hypotheses), stamp_ns=_stamp_ns(particles.header.stamp))
 
 
 # -- ROS replies → machine replies ------------------------------------------------------
@@ -539,13 +549,16 @@ def _positions(state: JointState) -> np.ndarray | None:
 
 def _plan_reply(result: PlanGrasp.Result) -> em.PlanReply:
     try:
-        end = cv.trajectory_from_ros(result.approach).reordered(_ROBOT.joint_names).positions[-1]
+        approach = cv.trajectory_from_ros(result.approach).reordered(_ROBOT.joint_names)
+        positions, end, duration = approach.positions, approach.positions[-1], float(approach.times[-1])
     except (InvalidInputError, IndexError):
-        end = None
+        positions, end, duration = None, None, math.nan
+    entry = float(result.entry_time)
     return em.PlanReply(success=result.success, message=result.message, plan_time_s=result.plan_time,
                         costs=dict(zip(result.cost_names, result.cost_values)), approach=result.approach,
                         grasp=result.grasp, approach_points=len(result.approach.points),
-                        grasp_points=len(result.grasp.points), approach_end_q=end)
+                        grasp_points=len(result.grasp.points), approach_end_q=end, approach_q=positions,
+                        approach_duration_s=duration, entry_time_s=entry if math.isfinite(entry) else 0.0)
 
 
 def _motion_reply(result: ExecuteTrajectory.Result) -> em.MotionReply:
@@ -600,14 +613,6 @@ def _cancel_state_reached(goal_handle: Any, attempts: int = 100) -> bool:
             return True
         time.sleep(0.01)
     return False
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value)}")
 
 
 def main(args: list[str] | None = None) -> None:

@@ -9,7 +9,9 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
 from enum import Enum
 
 import numpy as np
@@ -40,6 +42,10 @@ class LoopConfig:
     same grasp executed at the true pose (the sim's reference for this set-up)."""
     epsilon_min_absolute: float = 1e-3
     """Floor of ε_min when ε_nominal is unknown or degenerate."""
+    graded_contact: bool = True
+    """A stopping object contact at or after the plan's ``entry_time`` (the final guarded entry
+    into the caging pre-grasp) closes the hand instead of re-planning; the contact still
+    updates the belief. Off, or a plan without an entry time: every approach contact re-plans."""
 
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGIES:
@@ -90,6 +96,11 @@ class IterationRecord:
     """Belief mean versus truth before this attempt's plan."""
     belief_angular_error_deg: float = math.nan
     particles: list[list[float]] = field(default_factory=list)
+    """Up to ``record_particles`` particles [x y z qx qy qz qw] of the belief planned on; not in the
+    RunTrial result (``wire_record``): the runner attaches them from /belief/particles."""
+    belief_stamp_ns: int = 0
+    """Stamp of the belief version planned on (node clock) [ns]: the runner matches the
+    /belief/particles message by it, then drops it (it depends on the graph's clock history)."""
     p1: list[float] = field(default_factory=list)
     plan_time_s: float = math.nan
     plan_success: bool = False
@@ -104,7 +115,23 @@ class IterationRecord:
     """Palm distance from where the approach stopped to the planned pre-grasp [m] (≈ 0 when
     completed; under the planner's ``final_descent``, 3 cm, the contact came on the caging entry)."""
     contacts: list[str] = field(default_factory=list)
+    """Links in contact where the attempt stopped: the approach's, or the closed hand's."""
     environment_contact: bool = False
+    entry_time_s: float = math.nan
+    """The plan's ``entry_time`` [s on the approach] (NaN: the planner did not say)."""
+    approach_stop_time_s: float = math.nan
+    """Where on the approach it stopped [s] (= fraction × the approach's duration)."""
+    graded_contact: bool = False
+    """The approach stopped on an object contact at or after ``entry_time_s`` and the hand closed
+    from there (graded contact) instead of re-planning."""
+    entry_contacts: list[str] = field(default_factory=list)
+    """With ``graded_contact``: the approach's contacts (``contacts`` are then the grasp's)."""
+    entry_update_message: str = ""
+    """With ``graded_contact``: the belief update of the approach's contact (before closing)."""
+    entry_ess: float = math.nan
+    repeated_approach: int = 0
+    """≥ 1: this plan's approach equals the one of iteration ``repeated_approach``, which ended in
+    an environment contact, so it was not executed."""
     grasp_closed: bool = False
     epsilon: float = math.nan
     force_closure: bool = False
@@ -125,6 +152,8 @@ class TrialRecord:
     regime: str = ""
     """The trial regime the spec was drawn from (``core.trials.REGIMES``; "" = unknown)."""
     params: dict[str, object] = field(default_factory=dict)
+    graded_contact: bool | None = None
+    """The orchestrator's ``graded_contact`` for this trial (None: not recorded)."""
     true_pose: list[float] = field(default_factory=list)
     success: bool = False
     failure_reason: str = ""
@@ -151,6 +180,30 @@ class TrialRecord:
         out["plan_time_mean_s"] = float(np.mean(plan_times)) if plan_times else math.nan
         out["plan_time_max_s"] = float(np.max(plan_times)) if plan_times else math.nan
         return out
+
+
+def wire_record(record: Mapping[str, Any]) -> dict[str, Any]:
+    """``record`` (``TrialRecord.as_dict``) as the RunTrial result carries it: without particles
+    (they travel on /belief/particles and into the store/MCAP; the result stays small)."""
+    out = dict(record)
+    out["iteration_log"] = [{k: v for k, v in it.items() if k != "particles"} for it in record["iteration_log"]]
+    return out
+
+
+_FLOAT_FIELDS = frozenset({f.name for f in fields(TrialRecord) if f.type == "float"}
+                          | {"plan_time_mean_s", "plan_time_max_s"})
+_ITERATION_FLOAT_FIELDS = frozenset(f.name for f in fields(IterationRecord) if f.type == "float")
+
+
+def record_from_wire(data: Mapping[str, Any]) -> dict[str, Any]:
+    """A record decoded from strict JSON (non-finite floats sent as null) with NaN back in its
+    float fields, as the store and the report expect."""
+    def floats(obj: Mapping[str, Any], names: frozenset[str]) -> dict[str, Any]:
+        return {k: (math.nan if v is None and k in names else v) for k, v in obj.items()}
+
+    out = floats(data, _FLOAT_FIELDS)
+    out["iteration_log"] = [floats(it, _ITERATION_FLOAT_FIELDS) for it in data.get("iteration_log", [])]
+    return out
 
 
 RECORD_DECIMALS = 5

@@ -13,7 +13,7 @@ Regimes (``REGIMES``, ``regime_config``; docs/perception.md has their measured f
 
 - ``miscalibrated``: a clean view (1 mm depth noise) and the 4-7 cm miscalibration above.
   The fits agree with one another and are all off by the induced error: one biased cluster.
-- ``ambiguous`` (``DEFAULT_REGIME``): the cloud itself is ambiguous, as the paper's partial
+- ``ambiguous``: the cloud itself is ambiguous, as the paper's partial
   real-camera cloud: 40 % of the depth pixels lost and 3 mm depth noise, a static box
   (``Occluder``, 4 x 30 cm, standing on the table 14-17 cm from the object towards the
   camera, covering one side of it, left or right, up to 5-8 cm: about half the cup's
@@ -26,10 +26,21 @@ Regimes (``REGIMES``, ``regime_config``; docs/perception.md has their measured f
   a larger miscalibration would move every fit away from the truth together.
   The occluder is 30 cm wide so perception's size test rejects it as the object, and it
   stands on the camera's side of the object, away from the arm's approach.
+- ``miscalibrated_stated`` (``DEFAULT_REGIME``): ``miscalibrated``'s set-up, and the robot is
+  told its calibration accuracy (``TrialConfig.calibration_position_std`` =
+  ``STATED_CALIBRATION_STD``, 4 cm per axis: the RMS of the error distribution drawn here,
+  never a trial's own error), which the orchestrator passes in InitBelief. The belief widens
+  the agreeing, biased fits by it: its mean errs by the paper's 4-7 cm while its particles
+  still hold the truth (``regrasp bench belief``; docs/belief.md).
+- ``ambiguous_miscalibrated``: ``ambiguous``'s view (dropout, noise, occluder) with the 4-7 cm
+  error and the stated accuracy, any yaw. Measured: in the 4-7 cm band, but where the cloud
+  also leaves the yaw open, 1000 particles spread over x, y and yaw rarely land within 1 cm
+  and 10 deg of the truth (docs/belief.md), so it is not the default.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import asdict, dataclass, field
 
@@ -58,6 +69,12 @@ class TrialConfig:
     """Angle of the believed camera rotation about its centre [deg]."""
     horizontal_shift: bool = True
     """Shift the believed camera only horizontally (the table height is then still right)."""
+    calibration_position_std: float = 0.0
+    """The set-up's *stated* accuracy of the camera's extrinsic calibration [m]: the std per
+    world axis of the object-position error its calibration error causes, as a data sheet or
+    a calibration report would give it. The robot is told it (``InitBelief``): a property of
+    the sensor set-up, the same for every trial of a regime, never the trial's drawn error.
+    0 = not stated (the belief node's own ``calibration_position_std`` parameter)."""
     depth_dropout: float = 0.0
     """Fraction of depth pixels the sim loses (no reading), in [0, 0.95)."""
     occluders: int = 0
@@ -89,6 +106,9 @@ class TrialConfig:
                 raise InvalidInputError(f"{name} must be a finite (low, high) with low <= high, got {(low, high)}")
         if self.depth_noise_std < 0.0 or self.induced_error_range[0] < 0.0:
             raise InvalidInputError("depth_noise_std and induced errors must be >= 0")
+        if not (math.isfinite(self.calibration_position_std) and self.calibration_position_std >= 0.0):
+            raise InvalidInputError(f"calibration_position_std must be finite and >= 0 [m], got "
+                                    f"{self.calibration_position_std}")
 
 
 @dataclass(frozen=True)
@@ -125,6 +145,9 @@ class TrialSpec:
     """Static boxes placed for this trial (SetupTrial.occluder_poses / occluder_sizes)."""
     depth_dropout: float = 0.0
     """Fraction of depth pixels lost (SetupTrial.depth_dropout)."""
+    calibration_position_std: float = 0.0
+    """The regime's stated calibration accuracy [m] the belief is told (InitBelief; 0 = the
+    belief node's parameter): ``TrialConfig.calibration_position_std``, not this trial's error."""
 
     def object_pose(self, rest_z: float) -> Pose:
         half = 0.5 * self.object_yaw
@@ -143,9 +166,16 @@ class TrialSpec:
         return out
 
 
-REGIMES: tuple[str, ...] = ("miscalibrated", "ambiguous")
+REGIMES: tuple[str, ...] = ("miscalibrated", "ambiguous", "miscalibrated_stated", "ambiguous_miscalibrated")
 """Known regimes; ``regime_config`` gives each one's generator ranges."""
-DEFAULT_REGIME = "ambiguous"
+DEFAULT_REGIME = "miscalibrated_stated"
+STATED_CALIBRATION_STD = 0.04
+"""Stated accuracy [m] of the extrinsic calibration of the set-ups with the 4-7 cm
+miscalibration (``miscalibrated_stated``, ``ambiguous_miscalibrated``): the
+std per horizontal world axis of the object-position error its 4-7 cm miscalibration causes
+(magnitude uniform in 4-7 cm, horizontal direction uniform: sqrt((a² + ab + b²)/6) = 3.9 cm;
+measured over 3000 generated trials 3.9 cm; ``test_trials.py`` checks it), rounded as a
+calibration report would state it. The belief is told this, never a trial's own error."""
 HANDLE_AWAY_YAW = 2.18
 """Mug yaw [rad] whose handle (object +y) points away from the default camera (from the
 objects' region, the camera lies at azimuth ~ +35 deg)."""
@@ -161,6 +191,14 @@ def regime_config(name: str, *, object_name: str = "mug") -> TrialConfig:
     pixels lost, 3 mm noise), one side of the object hidden up to 5-8 cm by a box
     standing between it and the camera, the mug's handle turned away from the camera (yaw within
     55 deg of ``HANDLE_AWAY_YAW``), and a small miscalibration (below 8 mm at the object).
+
+    ``miscalibrated_stated``: ``miscalibrated``'s set-up, with its calibration accuracy
+    stated (``STATED_CALIBRATION_STD``, told to the belief through InitBelief): the belief
+    widens the agreeing, biased fits by the error the set-up is known to have.
+
+    ``ambiguous_miscalibrated``: ``ambiguous``'s view (dropout, noise, the occluder) with
+    ``miscalibrated``'s 4-7 cm error, any yaw (the handle hidden by the cup or the occluder in
+    part of the trials), and the stated accuracy.
     """
     if name == "miscalibrated":
         return TrialConfig(regime=name, object_name=object_name)
@@ -169,6 +207,15 @@ def regime_config(name: str, *, object_name: str = "mug") -> TrialConfig:
                            occluders=1, yaw_range=(HANDLE_AWAY_YAW - math.radians(55.0),
                                                    HANDLE_AWAY_YAW + math.radians(55.0)),
                            induced_error_range=(0.0, 0.008), camera_rotation_range_deg=(0.1, 0.4))
+    if name == "miscalibrated_stated":
+        return TrialConfig(regime=name, object_name=object_name, calibration_position_std=STATED_CALIBRATION_STD)
+    if name == "ambiguous_miscalibrated":
+        ambiguous = regime_config("ambiguous", object_name=object_name)
+        miscalibrated = TrialConfig()
+        return dataclasses.replace(ambiguous, regime=name, yaw_range=miscalibrated.yaw_range,
+                                   induced_error_range=miscalibrated.induced_error_range,
+                                   camera_rotation_range_deg=miscalibrated.camera_rotation_range_deg,
+                                   calibration_position_std=STATED_CALIBRATION_STD)
     raise InvalidInputError(f"unknown trial regime {name!r}; known: {', '.join(REGIMES)}")
 
 
@@ -210,7 +257,8 @@ def generate_trial(trial: int, seed: int, camera_true: Pose, config: TrialConfig
                      camera_shift=tuple(float(v) for v in shift),  # type: ignore[arg-type]
                      camera_rotation_deg=math.degrees(angle),
                      induced_error=tuple(float(v) for v in from_rotation + shift),  # type: ignore[arg-type]
-                     occluders=occluders, depth_dropout=config.depth_dropout)
+                     occluders=occluders, depth_dropout=config.depth_dropout,
+                     calibration_position_std=config.calibration_position_std)
 
 
 def _occluder(rng: np.random.Generator, config: TrialConfig, object_xy: FloatArray, camera: FloatArray) -> Occluder:

@@ -134,11 +134,19 @@ planner:
     lift_height: 0.2
     speed_scale: 0.5
     table_margin: 0.01
-    object_margin: 0.0
+    object_margin: 0.005
     resolution: 0.03
     cost_resolution: 0.2
     limit_fraction: 0.1
     lazy_iterations: 200
+    # issue #13 (docs/planner.md): entry choice, chance constraint, J-bar form, first contacts
+    entry_choice: true
+    entry_yaw_step: 1.5708
+    collision_check: belief
+    collision_mass: 0.25
+    cage_radius: 0.06
+    jbar_variant: paper
+    contact_h: 0.5
 orchestrator:
   ros__parameters:
     use_sim_time: true
@@ -151,8 +159,11 @@ orchestrator:
     # Trial regime of a goal that names none (core/trials.py REGIMES; docs/experiment.md). The
     # regime sets the generator's ranges; object_x_range, object_y_range, object_yaw_range,
     # depth_noise_std, induced_error_range and camera_rotation_range_deg replace the regime's
-    # value only when set here (their default, NaN, means "the regime's").
-    regime: ambiguous
+    # value only when set here (their default, NaN, means "the regime's"). Default
+    # miscalibrated_stated: a 4-7 cm camera error whose stated accuracy (4 cm) the belief is
+    # told, so the initial belief errs by the paper's 4-7 cm and still holds the truth
+    # (docs/belief.md, "Regimes with a stated calibration accuracy").
+    regime: miscalibrated_stated
     num_fits: 50
     record_particles: 100
     plan_time_budget: 10.0
@@ -162,3 +173,7 @@ orchestrator:
     timeout_motion: 300.0
     timeout_connect: 30.0
     retreat_lift: 0.0
+    # Graded contact (issue #13): an object contact at or after the plan's entry_time (its final
+    # guarded entry into the caging pre-grasp) updates the belief, then the hand closes from there
+    # instead of re-planning. A plan with entry_time 0 (not known) re-plans on every contact.
+    graded_contact: true
