@@ -411,7 +411,7 @@ def _run_watched(graph: Any, client: Any, *, trial: int, strategy: str, seed: in
             graph.check_alive()
         dead = _revive(graph, also=[names.ORCHESTRATOR_NODE])
         return _failed_record(trial, seed, strategy, f"node_died:{dead[0]}", time.monotonic() - started,
-                              str(goal.get("regime", "")))
+                              str(goal.get("regime", "")), goal.get("overrides"))
 
     def target() -> None:
         try:
