@@ -55,11 +55,12 @@ def declare(node: Node, name: str, default: Any, description: str, *,
 OBSERVATION_PARAMETERS: dict[str, str] = {
     "obs_eta": "eta", "obs_lambda": "lam", "obs_d_max": "d_max", "obs_floor": "floor",
     "obs_normal_test": "normal_test", "obs_normal_tolerance": "normal_tolerance", "obs_links": "links",
-    "obs_probes_per_link": "probes_per_link", "obs_probe_error": "probe_error"}
+    "obs_probes_per_link": "probes_per_link", "obs_probe_error": "probe_error",
+    "obs_false_positive": "false_positive", "obs_false_negative": "false_negative"}
 """ROS parameter -> ``ObservationModel`` field."""
 
 OBSERVATION_LIVE = frozenset({"obs_eta", "obs_lambda", "obs_d_max", "obs_floor", "obs_normal_test",
-                              "obs_normal_tolerance"})
+                              "obs_normal_tolerance", "obs_false_positive", "obs_false_negative"})
 """Observation-model parameters settable while the belief and planner run (the likelihood's
 numbers); the others shape the probe geometry both nodes build at start-up."""
 
@@ -106,6 +107,12 @@ def declare_observation_model(node: Node, robot: RobotModel) -> ObservationModel
                                    (1, 20)),
         "obs_probe_error": obs("obs_probe_error", d.probe_error,
                                "outward error of the palm/arm-link probe spheres [m]", (1e-3, 0.05)),
+        "obs_false_positive": obs("obs_false_positive", d.false_positive,
+                                  "P(contact read | link not touching), per link and reading (the sim's "
+                                  "contact_false_rate)", (0.0, 0.49)),
+        "obs_false_negative": obs("obs_false_negative", d.false_negative,
+                                  "P(no contact read | link touching), per link and reading (the sim's "
+                                  "contact_missed_rate)", (0.0, 0.49)),
     }
     return observation_model_from(values, d)
 
