@@ -374,6 +374,7 @@ def _revive(graph: Any, also: Sequence[str] = ()) -> list[str]:
     """Restart every dead node of ``graph`` (and ``also``, if any died), wait until they are
     up; the dead ones, in start-up order."""
     from regrasp_bringup.graph import ALL_NODES, NODES
+    from regrasp_common import names
 
     dead = graph.dead()
     if not dead:
