@@ -14,6 +14,7 @@ from typing import Any
 
 import pytest
 
+from regrasp_bringup import runner
 from regrasp_bringup.client import GraphClient
 from regrasp_bringup.graph import ALL_NODES, Graph
 from regrasp_bringup.workers import _run_watched
@@ -23,6 +24,9 @@ GOAL = {"max_iterations": 1}
 """Short trials: one attempt of the plain strategy."""
 KILL_AFTER_S = 2.0
 """[s] after the trial's goal is sent (set-up, sensing, belief, planning or motion is running)."""
+TRIAL_TIMEOUT_S = 200.0
+"""[s] a trial here takes ~10 s: a hang becomes a "timeout" record (with the logs) well
+inside the test's time limit, instead of the runner's 900 s."""
 
 
 @pytest.fixture(scope="module")
@@ -44,8 +48,10 @@ def _logs(g: Graph) -> str:
 
 @pytest.mark.parametrize("victim", list(ALL_NODES))
 def test_a_node_killed_mid_trial_fails_that_trial_and_the_next_one_runs(graph: tuple[Graph, GraphClient],
-                                                                        victim: str) -> None:
+                                                                        victim: str,
+                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
     g, client = graph
+    monkeypatch.setattr(runner, "TRIAL_TIMEOUT", TRIAL_TIMEOUT_S)
     trial = ALL_NODES.index(victim)
     restarts = g.restarts.get(victim, 0)
     kill: dict[str, Any] = {}

@@ -332,12 +332,10 @@ class BeliefNode(Node):  # type: ignore[misc]
         try:
             if request.seed < 0:
                 raise InvalidInputError(f"seed must be >= 0 (0 = the node's own stream), got {request.seed}")
-            calibration = float(request.calibration_position_std)
-            if not (np.isfinite(calibration) and calibration >= 0.0):
-                raise InvalidInputError(f"calibration_position_std must be finite and >= 0 [m] (0 = the node's "
-                                        f"parameter), got {calibration}")
+            # 0 = the node's parameter; a negative or non-finite value is refused by the core.
             response.num_particles, response.belief_stamp = self._init_from(
-                request.samples, list(request.scores), list(request.rms), request.seed, calibration)
+                request.samples, list(request.scores), list(request.rms), request.seed,
+                float(request.calibration_position_std))
         except (InvalidInputError, RegraspError) as exc:
             self.status.error(f"rejected initialize: {exc}")
             response.success, response.message, response.belief_stamp = False, str(exc), self._current_stamp()

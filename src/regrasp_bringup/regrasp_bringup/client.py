@@ -90,21 +90,41 @@ class GraphClient:
             self.node.destroy_client(client)
 
     def send_goal(self, action_type: Any, name: str, goal: Any, *, timeout: float = 120.0,
-                  feedback: Callable[[Any], None] | None = None) -> tuple[bool, Any, int]:
-        """Send a goal and wait for its result: (accepted, result, status)."""
-        client = LockedActionClient(self.node, action_type, name)
-        try:
-            if not client.wait_for_server(timeout_sec=min(timeout, 30.0)):
-                raise CallTimeout(f"action {name} is not available")
-            callback = (lambda fb: feedback(fb.feedback)) if feedback else None
-            handle = self._wait(client.send_goal_async(goal, feedback_callback=callback), timeout,
-                                f"action {name} goal")
-            if not handle.accepted:
-                return False, None, 0
-            response = self._wait(handle.get_result_async(), timeout, f"action {name} result")
-            return True, response.result, response.status
-        finally:
-            client.destroy()
+                  feedback: Callable[[Any], None] | None = None, accept_timeout: float = 30.0,
+                  attempts: int = 3) -> tuple[bool, Any, int]:
+        """Send a goal and wait for its result: (accepted, result, status).
+
+        A goal whose acceptance does not come back within ``accept_timeout`` is sent again,
+        from a new action client, up to ``attempts`` times. Why: a server killed with
+        SIGKILL stays on the DDS graph until its lease expires, so ``wait_for_server`` can
+        return at once while the new client's request writer has not yet matched the
+        restarted server's reader; a volatile request sent then reaches nobody and would
+        hang for the whole result ``timeout``. Resending is safe for our servers: a goal
+        that did arrive is running, and one sent again while it runs is rejected (never
+        run twice)."""
+        for attempt in range(1, attempts + 1):
+            client = LockedActionClient(self.node, action_type, name)
+            try:
+                if not client.wait_for_server(timeout_sec=min(timeout, 30.0)):
+                    raise CallTimeout(f"action {name} is not available")
+                callback = (lambda fb: feedback(fb.feedback)) if feedback else None
+                try:
+                    handle = self._wait(client.send_goal_async(goal, feedback_callback=callback),
+                                        min(accept_timeout, timeout), f"action {name} goal")
+                except CallTimeout:
+                    if attempt == attempts:
+                        raise
+                    self.node.get_logger().warning(
+                        f"action {name}: no answer to goal {attempt} of {attempts} within "
+                        f"{accept_timeout:.0f} s; sending it again")
+                    continue
+                if not handle.accepted:
+                    return False, None, 0
+                response = self._wait(handle.get_result_async(), timeout, f"action {name} result")
+                return True, response.result, response.status
+            finally:
+                client.destroy()
+        raise AssertionError("unreachable")
 
     def close(self) -> None:
         self.executor.shutdown()
