@@ -29,6 +29,7 @@ from visualization_msgs.msg import MarkerArray
 from regrasp_belief.core.belief import BeliefConfig, ParticleBelief, UpdateOutcome
 from regrasp_belief.core.likelihood import HandGeometry
 from regrasp_belief.core.modes import Mode, ModeConfig
+from regrasp_belief import validation
 from regrasp_belief.markers import belief_markers
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
@@ -256,24 +257,11 @@ class BeliefNode(Node):  # type: ignore[misc]
                        version=self.belief.version, last_update=self._last_outcome)
 
     # -- initialisation -----------------------------------------------------------------
-    @staticmethod
-    def _samples_from(msg: PoseArray) -> list[Pose]:
-        """The samples of ``msg``; raises InvalidInputError naming the first bad one."""
-        if msg.header.frame_id and msg.header.frame_id != names.WORLD_FRAME:
-            raise InvalidInputError(f"pose samples must be in {names.WORLD_FRAME!r}, got {msg.header.frame_id!r}")
-        samples = []
-        for i, pose in enumerate(msg.poses):
-            try:
-                samples.append(cv.pose_from_ros(pose))
-            except InvalidInputError as exc:
-                raise InvalidInputError(f"pose sample {i} (of {len(msg.poses)}): {exc}") from exc
-        return samples
-
     def _init_from(self, msg: PoseArray, scores: list[float], rms: list[float] | None = None,
                    seed: int = 0, calibration_position_std: float = 0.0) -> tuple[int, Time]:
         """Re-initialise from samples (``calibration_position_std`` > 0 replaces the parameter for
         this initialisation); raises InvalidInputError (belief unchanged)."""
-        samples = self._samples_from(msg)
+        samples = validation.samples_from_ros(msg)
         with self._lock:
             self._apply_parameters()
             particles = self.belief.initialize(samples, scores, rms=rms or None, seed=seed or None,
@@ -286,6 +274,11 @@ class BeliefNode(Node):  # type: ignore[misc]
         return particles.size, stamp
 
     def _on_scores(self, msg: PoseScores) -> None:
+        try:
+            validation.scores_from_ros(msg)
+        except InvalidInputError as exc:
+            self.status.error(f"rejected {names.POSE_SAMPLE_SCORES}: {exc}")
+            return
         self._scores = msg
         pending = self._pending
         if pending is not None and msg.header.stamp == pending.header.stamp:
@@ -301,6 +294,11 @@ class BeliefNode(Node):  # type: ignore[misc]
 
     def _on_samples(self, msg: PoseArray) -> None:
         """Pair with the PoseScores of the same stamp (either may arrive first)."""
+        try:
+            validation.samples_from_ros(msg)
+        except InvalidInputError as exc:
+            self.status.error(f"rejected pose samples on {names.POSE_SAMPLES}: {exc}")
+            return
         scores = self._scores
         if scores is not None and scores.header.stamp == msg.header.stamp:
             self._init_from_topic(msg, scores)
@@ -321,7 +319,7 @@ class BeliefNode(Node):  # type: ignore[misc]
         try:
             # The orchestrator initialises through the service with the same samples that
             # perception also publishes here: do not draw (and publish) a second belief.
-            if self.belief.same_samples(self._samples_from(msg), scores, rms or None):
+            if self.belief.same_samples(validation.samples_from_ros(msg), scores, rms or None):
                 self.get_logger().debug("pose samples already used by the current belief: ignored")
                 return
             self._init_from(msg, scores, rms)
@@ -348,11 +346,7 @@ class BeliefNode(Node):  # type: ignore[misc]
     def _update(self, request: UpdateBelief.Request, response: UpdateBelief.Response) -> UpdateBelief.Response:
         response.belief_stamp = self._current_stamp()
         try:
-            observation = cv.contacts_from_ros(request.contacts)
-            stop_q = cv.joint_positions_from_ros(request.stop_state, self.robot.joint_names)
-            path = None
-            if request.executed_path.points:
-                path = cv.trajectory_from_ros(request.executed_path).reordered(self.robot.joint_names).positions
+            observation, stop_q, path = validation.update_inputs_from_ros(request, self.robot.joint_names)
             with self._lock:
                 self._apply_parameters()
                 outcome: UpdateOutcome = self.belief.update(observation, stop_q, path)

@@ -13,6 +13,7 @@ not meaningful.
 from __future__ import annotations
 
 import importlib
+import inspect
 import json
 import math
 import os
@@ -42,10 +43,13 @@ BENCH_PARTS: dict[str, str] = {
     "planner": "regrasp_planner.bench",
     "grasp": "regrasp_sim.bench",
     "graph": "regrasp_bringup.bench_graph",
+    "soak": "regrasp_bringup.bench_soak",
 }
 """``regrasp bench <part>`` → the module that measures it. Each module exposes
 ``REQUIRED_KEYS: tuple[str, ...]`` (figures that must be finite and positive) and
-``bench(*, quick: bool) -> tuple[dict[str, float], list[str]]`` (figures, notes)."""
+``bench(*, quick: bool) -> tuple[dict[str, float], list[str]]`` (figures, notes); a part that
+takes ``--trials`` has a ``trials`` keyword, and one with ``write_outputs(figures, json_path)``
+writes its extra files (plots, series) beside the JSON."""
 
 REQUIRED_KEYS = REQUIRED_SIM_KEYS
 
@@ -55,19 +59,28 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
     return bench_sim(quick=quick)
 
 
-def run_bench(part: str, *, json_path: Path | None) -> int:
+def run_bench(part: str, *, json_path: Path | None, trials: int | None = None) -> int:
     """Run the benchmark ``part``, print its table, optionally write JSON; exit code."""
     if part not in BENCH_PARTS:
         print(f"unknown benchmark part {part!r} (known: {', '.join(BENCH_PARTS)})")
         return 2
     module = importlib.import_module(BENCH_PARTS[part])
+    options: dict[str, Any] = {}
+    if trials is not None:
+        if "trials" not in inspect.signature(module.bench).parameters:
+            print(f"regrasp bench {part} takes no --trials")
+            return 2
+        if trials < 1:
+            print(f"--trials must be >= 1, got {trials}")
+            return 2
+        options["trials"] = trials
     quick = os.environ.get("REGRASP_BENCH_QUICK", "") not in ("", "0")
     started = datetime.now(timezone.utc)
     print(f"regrasp bench {part}  started {started.isoformat(timespec='seconds')}  "
           f"nproc={os.cpu_count()}  {platform.machine()} {platform.python_version()}"
           f"{'  [QUICK: figures not meaningful]' if quick else ''}")
     wall_start = time.perf_counter()
-    figures, notes = module.bench(quick=quick)
+    figures, notes = module.bench(quick=quick, **options)
     figures.setdefault("wall_s", time.perf_counter() - wall_start)
     finished = datetime.now(timezone.utc)
     _print_table(figures)
@@ -79,6 +92,8 @@ def run_bench(part: str, *, json_path: Path | None) -> int:
         json_path.parent.mkdir(parents=True, exist_ok=True)
         json_path.write_text(json.dumps(figures, indent=1, sort_keys=True) + "\n")
         print(f"wrote {json_path}")
+        for extra in getattr(module, "write_outputs", lambda *_: [])(figures, json_path):
+            print(f"wrote {extra}")
     missing = [k for k in module.REQUIRED_KEYS if not _positive(figures.get(k))]
     if missing:
         print(f"WARNING: missing or non-positive figures: {', '.join(missing)}")

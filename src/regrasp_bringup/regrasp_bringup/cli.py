@@ -83,9 +83,13 @@ def _parser() -> argparse.ArgumentParser:
     compare = sub.add_parser("compare", help="several studies side by side (a Markdown table)")
     compare.add_argument("dirs", type=Path, nargs="+", help="study directories; the first is the reference")
     compare.add_argument("--out", type=Path, default=None, help="also write the table to this file")
+    compare.add_argument("--paired", metavar="STRATEGY", default=None,
+                         help="also pair STRATEGY's trials of each study with the first's (same seeds): "
+                              "success (McNemar), attempts ratio (BCa CI), Wilcoxon")
 
     bench.add_argument("part", choices=list(BENCH_PARTS))
     bench.add_argument("--json", type=Path, default=None, help="also write the figures as one flat JSON object")
+    bench.add_argument("--trials", type=int, default=None, help="trials to run (soak: default 200)")
     return parser
 
 
@@ -153,12 +157,15 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {write_archive(args.dir, keep_particles_of=trial)}")
         return 0
     if args.command == "compare":
-        from regrasp_bringup.experiment.compare import compare_table
+        from regrasp_bringup.experiment.compare import compare_table, paired_table
 
         from regrasp_common.core.errors import RegraspError
 
         try:
             table = compare_table(args.dirs)
+            if args.paired:
+                table += (f"\n\nPaired by trial against {args.dirs[0].name} ({args.paired}):\n\n"
+                          + paired_table(args.dirs, args.paired))
         except RegraspError as exc:
             print(f"regrasp compare: {exc}", file=sys.stderr)
             return 2
@@ -174,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "bench":
         from regrasp_bringup.bench import run_bench
 
-        return run_bench(args.part, json_path=args.json)
+        return run_bench(args.part, json_path=args.json, trials=args.trials)
     return 2
 
 

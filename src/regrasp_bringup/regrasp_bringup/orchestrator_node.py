@@ -39,6 +39,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
+from regrasp_bringup import validation
 from regrasp_bringup.core import episode_machine as em
 from regrasp_bringup.core.episode import wire_record
 from regrasp_bringup.core.trials import DEFAULT_REGIME
@@ -203,6 +204,11 @@ class OrchestratorNode(Node):  # type: ignore[misc]
     # -- topics -------------------------------------------------------------------------
     def _store(self, topic: str) -> Callable[[Any], None]:
         def store(msg: Any) -> None:
+            try:
+                validation.check_topic_message(topic, msg)
+            except InvalidInputError as exc:
+                self.status.error(f"rejected {topic}: {exc}")
+                return
             with self._lock:
                 self._latest[topic] = msg
                 self._check_topic_wait()

@@ -76,3 +76,29 @@ def test_a_study_without_a_ratio_shows_dashes(tmp_path: Path) -> None:
     summary_path.write_text(json.dumps(summary))
     row = compare_table([reference]).splitlines()[2]
     assert "| — | — | — | (reference) |" in row  # ratio, p-value and McNemar cells
+
+
+def test_paired_conditions_are_matched_by_trial_and_seed(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from regrasp_bringup.experiment.compare import paired_table
+
+    reference, faulty = _study(tmp_path / "fault_free", 5, 0.9), _study(tmp_path / "false_10", 5, 0.2)
+    table = paired_table([reference, faulty], "regrasp", resamples=500)
+    lines = table.splitlines()
+    assert len(lines) == 3 and lines[2].startswith("| false_10 | 12 |")
+    ref = {r["trial"]: r for r in TrialStore(reference, readonly=True).records() if r["strategy"] == "regrasp"}
+    got = {r["trial"]: r for r in TrialStore(faulty, readonly=True).records() if r["strategy"] == "regrasp"}
+    wins = sum(bool(r["success"]) for r in ref.values()), sum(bool(r["success"]) for r in got.values())
+    assert f"{wins[0]}/12 vs {wins[1]}/12" in lines[2]
+    mean = [sum(r["iterations"] if r["success"] else 10 for r in side.values()) / 12 for side in (ref, got)]
+    assert f"{mean[0]:.2f} vs {mean[1]:.2f}" in lines[2]
+    assert main(["compare", str(reference), str(faulty), "--paired", "regrasp"]) == 0
+    assert "Paired by trial against fault_free (regrasp)" in capsys.readouterr().out
+    # Other seeds under the same trial numbers are not pairs: refused, one line.
+    store = TrialStore(tmp_path / "other_seeds")
+    store.write_meta({"trials": 1, "strategies": ["regrasp"], "seed": 2, "max_iterations": 10})
+    record = synthetic_record(0, "regrasp", np.random.default_rng(0))
+    record["seed"] = 99
+    store.append(record)
+    write_report(tmp_path / "other_seeds", resamples=100)
+    assert main(["compare", str(reference), str(tmp_path / "other_seeds"), "--paired", "regrasp"]) == 2
+    assert "not paired" in capsys.readouterr().err

@@ -45,10 +45,18 @@ class StatusReporter:
         self.publish("ok", message, **values)
 
     def error(self, message: str, **values: object) -> None:
+        message = _one_line(message)
         self.errors += 1
         self._node.get_logger().error(message)
         self.publish("error", message, errors=self.errors, **values)
 
     def warn(self, message: str, **values: object) -> None:
+        message = _one_line(message)
         self._node.get_logger().warning(message)
         self.publish("warn", message, **values)
+
+
+def _one_line(message: str) -> str:
+    """A problem is one log line: text from elsewhere (a library's error, a received name)
+    may hold line breaks."""
+    return " | ".join(part.strip() for part in message.splitlines() if part.strip()) or message

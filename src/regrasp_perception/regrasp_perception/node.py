@@ -29,13 +29,13 @@ from regrasp_common.ros_params import declare
 from regrasp_common.ros_status import StatusReporter
 from regrasp_interfaces.msg import PoseScores
 from regrasp_interfaces.srv import SamplePoses
+from regrasp_perception import validation
 from regrasp_perception.core.extrinsic import DEFAULT_CAMERA_QUAT_XYZW, DEFAULT_CAMERA_XYZ, extrinsic_from_params
 from regrasp_perception.core.icp import DepthView, IcpConfig
 from regrasp_perception.core.model import ModelConfig, ObjectTemplate, build_template
 from regrasp_perception.core.sampler import SamplerConfig, sample_poses
 from regrasp_perception.core.scene import SceneConfig
 
-MAX_FITS = 1000
 _SAMPLER_PARAMS = ("fit_fraction", "references_per_fit", "clusters_per_fit", "upright_prior", "max_tilt_deg",
                    "workspace_min", "workspace_max", "plane_threshold", "min_height", "cluster_radius",
                    "icp_iterations", "icp_max_distance", "inlier_threshold")
@@ -105,7 +105,7 @@ class PerceptionNode(Node):  # type: ignore[misc]
                                           "Believed optical-frame orientation in world (x, y, z, w); "
                                           "norm > 0.5, normalised"))
         self.p_num_fits = declare(self, "num_fits", 50, "Fits per request when the request asks for 0",
-                                  value_range=(1, MAX_FITS))
+                                  value_range=(1, validation.MAX_FITS))
         self.p_cloud_wait = declare(self, "cloud_wait_timeout", 5.0,
                                     "Wall time to wait for a (new enough) cloud [s]", value_range=(0.0, 120.0))
         self.p_voxel_size = declare(self, "voxel_size", 0.006, "Surflet spacing of model and scene [m]",
@@ -181,18 +181,21 @@ class PerceptionNode(Node):  # type: ignore[misc]
     # -- inputs -------------------------------------------------------------------------
     def _on_cloud(self, msg: PointCloud2) -> None:
         with self._cloud_ready:
+            try:
+                validation.cloud_stamp(msg)
+            except InvalidInputError as exc:
+                self.status.error(f"rejected cloud: {exc}")
+                return
             self._cloud = msg
             self._cloud_ready.notify_all()
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         try:
-            k = cv.camera_matrix_from_ros(msg)
-            if msg.width == 0 or msg.height == 0:
-                raise InvalidInputError("CameraInfo has zero width or height")
+            k, width, height = validation.camera_from_ros(msg)
         except InvalidInputError as exc:
             self.status.error(f"rejected camera_info: {exc}")
             return
-        self._camera = _Camera(k=k, width=int(msg.width), height=int(msg.height))
+        self._camera = _Camera(k=k, width=width, height=height)
 
     def _wait_for_cloud(self, min_stamp: float, timeout: float) -> PointCloud2:
         deadline = time.monotonic() + timeout
@@ -215,13 +218,8 @@ class PerceptionNode(Node):  # type: ignore[misc]
     def _sample(self, request: SamplePoses.Request, response: SamplePoses.Response) -> SamplePoses.Response:
         started = time.perf_counter()
         try:
-            num_fits = int(request.num_fits) or int(self.p_num_fits)
-            if num_fits > MAX_FITS:
-                raise InvalidInputError(f"num_fits {num_fits} exceeds {MAX_FITS}")
-            cloud = self._wait_for_cloud(cv.time_from_ros(request.min_cloud_stamp), float(self.p_cloud_wait))
-            if cloud.header.frame_id != names.CAMERA_OPTICAL_FRAME:
-                raise InvalidInputError(f"depth cloud is in frame {cloud.header.frame_id!r}, "
-                                        f"expected {names.CAMERA_OPTICAL_FRAME!r}")
+            num_fits, min_stamp = validation.sample_request(request, int(self.p_num_fits))
+            cloud = self._wait_for_cloud(min_stamp, float(self.p_cloud_wait))  # validated on arrival
             camera = self._camera
             if camera is None:
                 raise InvalidInputError(f"no camera_info received on {names.DEPTH_CAMERA_INFO}")

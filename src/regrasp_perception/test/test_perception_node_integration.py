@@ -159,29 +159,49 @@ def _fieldless(stamp_s: float) -> PointCloud2:
 
 
 @pytest.mark.parametrize("kind, reason", [
-    ("empty", "empty"),
-    ("nan", "no finite point"),
-    ("frame", "expected 'camera_depth_optical_frame'"),
-    ("fields", "lacks x, y, z"),
+    ("empty", "is empty or too large"),
+    ("frame", "expected one of ['camera_depth_optical_frame']"),
+    ("fields", "needs a float32 field 'x'"),
+    ("short", "bytes of data for row_step"),
 ])
-def test_bad_clouds_are_refused_and_nothing_is_published(harness: Harness, kind: str, reason: str) -> None:
+def test_malformed_clouds_are_refused_on_arrival_and_the_last_good_one_is_kept(harness: Harness, kind: str,
+                                                                             reason: str) -> None:
+    h = harness
+    stamp = h.setup_trial(_truth(0.6, 0.0, 0.0))
+    h.wait_for(lambda: h.perception._cloud is not None
+               and h.perception._cloud.header.stamp == stamp, what="the set-up's cloud")
+    kept = h.perception._cloud
+    stamp_s = 10_000.0 + time.monotonic() % 1000  # newer than any sim frame
+    msg = {"empty": lambda: _cloud(np.zeros((0, 3)), stamp_s),
+           "frame": lambda: _cloud(np.random.default_rng(0).normal(size=(300, 3)), stamp_s, frame="world"),
+           "fields": lambda: _fieldless(stamp_s),
+           "short": lambda: _truncated(stamp_s)}[kind]()
+    h.cloud_pub.publish(msg)
+    h.wait_for(lambda: reason in h.last_status().message, what="the rejection status")
+    assert h.last_status().level == DiagnosticStatus.ERROR
+    assert h.perception._cloud is kept
+
+
+def _truncated(stamp_s: float) -> PointCloud2:
+    msg = _cloud(np.zeros((10, 3)), stamp_s)
+    msg.data = bytes(msg.data)[:-12]
+    return msg
+
+
+def test_a_cloud_without_a_finite_point_is_refused_by_the_sampler(harness: Harness) -> None:
     h = harness
     if h.perception._camera is None:  # camera_info comes with each set-up's frame
         h.setup_trial(_truth(0.6, 0.0, 0.0))
     h.wait_for(lambda: h.perception._camera is not None, what="camera_info")
     stamp_s = 10_000.0 + time.monotonic() % 1000  # newer than any sim frame
-    msg = {"empty": lambda: _cloud(np.zeros((0, 3)), stamp_s),
-           "nan": lambda: _cloud(np.full((300, 3), np.nan), stamp_s),
-           "frame": lambda: _cloud(np.random.default_rng(0).normal(size=(300, 3)), stamp_s, frame="world"),
-           "fields": lambda: _fieldless(stamp_s)}[kind]()
     published = len(h.samples)
-    h.cloud_pub.publish(msg)
+    h.cloud_pub.publish(_cloud(np.full((300, 3), np.nan), stamp_s))
     response = h.sample(cv.time_to_ros(stamp_s))
     assert not response.success
-    assert reason in response.message
+    assert "no finite point" in response.message
     assert len(response.poses.poses) == 0 and len(response.scores) == 0
     status = h.last_status()
-    assert status.level == DiagnosticStatus.ERROR and reason in status.message
+    assert status.level == DiagnosticStatus.ERROR and "no finite point" in status.message
     time.sleep(0.2)
     assert len(h.samples) == published
 

@@ -52,6 +52,7 @@ from regrasp_interfaces.srv import PlanRetreat
 
 from regrasp_planner.core.belief import PlanningBelief, covariance_from_hypotheses
 from regrasp_planner.core.config import STRATEGY_MODES, PlannerConfig
+from regrasp_planner import validation
 from regrasp_planner.core.planner import GraspPlanner, PlanResult, joined
 
 
@@ -246,10 +247,13 @@ class PlannerNode(Node):  # type: ignore[misc]
     # -- belief -------------------------------------------------------------------------
     def _on_belief_status(self, msg: DiagnosticArray) -> None:
         """Keep the belief's observation-model digest (checked before every plan)."""
-        for status in msg.status:
-            for value in status.values:
-                if value.key == "observation_digest":
-                    self._belief_digest = value.value
+        try:
+            digest = validation.belief_digest_from_status(msg)
+        except InvalidInputError as exc:
+            self.status.error(f"rejected {names.status_topic(names.BELIEF_NODE)}: {exc}")
+            return
+        if digest is not None:
+            self._belief_digest = digest
 
     def _check_observation_model(self) -> None:
         """Raise when the belief's observation model is not the planner's (unknown = accepted)."""
@@ -260,20 +264,8 @@ class PlannerNode(Node):  # type: ignore[misc]
                 f"({self.observation_digest}): give both nodes the same obs_* parameters (params/regrasp.yaml '/**')")
 
     def _on_hypotheses(self, msg: PoseArray) -> None:
-        stamp = cv.time_from_ros(msg.header.stamp)
         try:
-            if msg.header.frame_id not in ("", names.WORLD_FRAME):
-                raise InvalidInputError(f"hypotheses in frame {msg.header.frame_id!r}, expected {names.WORLD_FRAME!r}")
-            if not msg.poses:
-                raise InvalidInputError("hypotheses message has no poses")
-            poses, bad = [], []
-            for index, pose in enumerate(msg.poses):
-                try:
-                    poses.append(cv.pose_from_ros(pose))
-                except InvalidInputError as exc:
-                    bad.append(f"p{index + 1} (poses[{index}]): {exc}")
-            if bad:
-                raise InvalidInputError("invalid hypotheses: " + "; ".join(bad))
+            poses, stamp = validation.hypotheses_from_ros(msg)
         except InvalidInputError as exc:
             with self._belief_lock:
                 self._rejected = str(exc)
@@ -289,10 +281,7 @@ class PlannerNode(Node):  # type: ignore[misc]
 
     def _on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
         try:
-            _, covariance = cv.pose_with_covariance_from_ros(msg)
-            diagonal = np.diag(covariance).copy()
-            if not (np.all(np.isfinite(diagonal)) and np.all(diagonal >= 0)):
-                raise InvalidInputError("covariance diagonal must be finite and non-negative")
+            diagonal = validation.covariance_diagonal_from_ros(msg)
         except InvalidInputError as exc:
             self.status.error(f"rejected {names.BELIEF_ESTIMATE}: {exc}")
             return
@@ -301,12 +290,13 @@ class PlannerNode(Node):  # type: ignore[misc]
             self._belief_changed.notify_all()
 
     def _on_weights(self, msg: PoseWeights) -> None:
-        weights = np.asarray(msg.weights, dtype=np.float64)
-        if not (np.all(np.isfinite(weights)) and np.all(weights >= 0)):
-            self.status.error(f"rejected {names.BELIEF_HYPOTHESIS_WEIGHTS}: weights must be finite and >= 0")
+        try:
+            weights = validation.weights_from_ros(msg)
+        except InvalidInputError as exc:
+            self.status.error(f"rejected {names.BELIEF_HYPOTHESIS_WEIGHTS}: {exc}")
             return
         with self._belief_lock:
-            self._weights = (cv.time_from_ros(msg.header.stamp), weights)
+            self._weights = weights
 
     def _wake_belief_waiters(self) -> None:
         with self._belief_changed:
@@ -323,16 +313,17 @@ class PlannerNode(Node):  # type: ignore[misc]
                 hypotheses, stamp = self._hypotheses, self._hypotheses_stamp
                 covariance, rejected = self._covariance, self._rejected
                 fresh = hypotheses is not None and (min_stamp <= 0 or stamp >= min_stamp)
-                if fresh and rejected is None:
+                if fresh:
                     break
                 remaining = deadline - time.monotonic()
                 if remaining <= 0 or not self.context.ok():
-                    if rejected is not None:
+                    if rejected is not None and hypotheses is None:
                         raise InvalidInputError(f"the latest {names.BELIEF_HYPOTHESES} was invalid: {rejected}")
                     if hypotheses is None:
                         raise InvalidInputError(f"no belief yet (nothing on {names.BELIEF_HYPOTHESES})")
+                    why = f"; the latest message was rejected: {rejected}" if rejected is not None else ""
                     raise InvalidInputError(f"time budget exceeded waiting for hypotheses stamped >= "
-                                            f"{min_stamp:.3f} s (latest {stamp:.3f} s)")
+                                            f"{min_stamp:.3f} s (latest {stamp:.3f} s{why})")
                 self._belief_changed.wait(remaining)
             weights = self._weights
         assert hypotheses is not None
@@ -350,15 +341,13 @@ class PlannerNode(Node):  # type: ignore[misc]
         with self._plan_lock:
             self._apply_parameters()
             try:
-                mode = STRATEGY_MODES.get(request.strategy)
-                if mode is None:
-                    raise InvalidInputError(f"unknown strategy {request.strategy!r} (known: {sorted(STRATEGY_MODES)})")
-                budget = float(request.time_budget) if request.time_budget > 0 else self.config.time_budget
-                if not np.isfinite(budget):
-                    raise InvalidInputError("time_budget must be finite")
+                budget, min_stamp = validation.plan_request(request.strategy, list(STRATEGY_MODES),
+                                                            request.time_budget, self.config.time_budget,
+                                                            request.belief_min_stamp)
+                mode = STRATEGY_MODES[request.strategy]
                 self._check_observation_model()
                 start = self._start(request.start)
-                belief = self._belief(cv.time_from_ros(request.belief_min_stamp), t0 + budget)
+                belief = self._belief(min_stamp, t0 + budget)
             except InvalidInputError as exc:
                 return self._fail(goal_handle, f"plan_grasp refused: {exc}", time.monotonic() - t0)
 
@@ -386,9 +375,7 @@ class PlannerNode(Node):  # type: ignore[misc]
                                 entry_time=float(result.entry_time))
 
     def _start(self, state: Any) -> np.ndarray:
-        if len(state.name) != self.robot.num_joints:
-            raise InvalidInputError(f"start has {len(state.name)} joints, expected {self.robot.num_joints}")
-        return cv.joint_positions_from_ros(state, self.robot.joint_names)
+        return validation.start_from_ros(state, self.robot.joint_names)
 
     def _fail(self, goal_handle: Any, message: str, elapsed: float) -> PlanGrasp.Result:
         self.status.error(message, plan_time=round(elapsed, 4))
@@ -412,7 +399,7 @@ class PlannerNode(Node):  # type: ignore[misc]
             self._apply_parameters()
         try:
             start = self._start(request.start)
-            lift = float(request.lift_height) if request.lift_height > 0 else self.config.lift_height
+            lift = validation.lift_height(request.lift_height, self.config.lift_height)
             with self._belief_lock:
                 hypotheses, covariance = self._hypotheses, self._covariance
             belief = None

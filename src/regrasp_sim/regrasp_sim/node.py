@@ -37,13 +37,14 @@ from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.object_model import load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
-from regrasp_common.core.trajectory import Trajectory, validate_trajectory
+from regrasp_common.core.trajectory import Trajectory
 from regrasp_common.ros_main import run_node
 from regrasp_common.ros_params import declare
 from regrasp_common.ros_status import StatusReporter
 from regrasp_interfaces.action import CloseHand, ExecuteTrajectory
 from regrasp_interfaces.msg import ContactArray, GraspQuality as GraspQualityMsg
 from regrasp_interfaces.srv import SetupTrial
+from regrasp_sim import validation
 from regrasp_sim.core.execution import ExecutionOptions, ExecutionResult, Outcome, close_hand, execute_trajectory
 from regrasp_sim.core.faults import TouchFaultConfig, TouchFaults
 from regrasp_sim.core.nominal import nominal_grasp_quality
@@ -247,11 +248,8 @@ class SimNode(Node):  # type: ignore[misc]
         return GoalResponse.ACCEPT
 
     def _validated(self, msg: JointTrajectory) -> Trajectory:
-        trajectory = cv.trajectory_from_ros(msg)
         start = self._run_job(lambda sim: sim.joint_positions)
-        return validate_trajectory(trajectory, joint_names=self.robot.joint_names,
-                                   lower=self.robot.lower_limits, upper=self.robot.upper_limits,
-                                   velocity_limits=self.robot.velocity_limits, start=start)
+        return validation.trajectory_from_ros(msg, self.robot, start)
 
     def _on_trajectory_topic(self, msg: JointTrajectory) -> None:
         try:
@@ -269,9 +267,8 @@ class SimNode(Node):  # type: ignore[misc]
         with self._motion_lock:
             try:
                 trajectory = self._validated(request.trajectory)
-                unknown = sorted(set(request.guarded_links) - set(self.sim.sensed_links))
-                if unknown:
-                    raise InvalidInputError(f"guarded_links {unknown} are not torque-sensed links")
+                watched, threshold_scale = validation.guarded_options(request.guarded_links, self.sim.sensed_links,
+                                                                      request.threshold_scale)
             except InvalidInputError as exc:
                 self.status.error(f"rejected trajectory: {exc}")
                 goal_handle.abort()
@@ -280,8 +277,7 @@ class SimNode(Node):  # type: ignore[misc]
                                                 stop_state=self._state_msg())
             options = ExecutionOptions(
                 guarded=request.guarded,
-                watched_links=frozenset(request.guarded_links) if request.guarded_links else None,
-                threshold_scale=request.threshold_scale or 1.0)
+                watched_links=watched, threshold_scale=threshold_scale)
 
             def feedback(fraction: float, q: np.ndarray, links: list[str]) -> None:
                 goal_handle.publish_feedback(ExecuteTrajectory.Feedback(
@@ -324,9 +320,7 @@ class SimNode(Node):  # type: ignore[misc]
         request = goal_handle.request
         try:
             target = self._hand_target(request.target)
-            speed = request.speed if request.speed > 0 else 1.0
-            if not np.isfinite(speed):
-                raise InvalidInputError("speed must be finite")
+            speed = validation.hand_speed(request.speed)
         except InvalidInputError as exc:
             self.status.error(f"rejected close_hand goal: {exc}")
             goal_handle.abort()
@@ -368,26 +362,14 @@ class SimNode(Node):  # type: ignore[misc]
         return msg
 
     def _hand_target(self, state: JointState) -> np.ndarray:
-        if len(state.name) != len(state.position):
-            raise InvalidInputError(f"target has {len(state.name)} names but {len(state.position)} positions")
-        unknown = sorted(set(state.name) - set(self.robot.hand_joint_names))
-        if unknown:
-            raise InvalidInputError(f"target names {unknown} are not hand joints")
-        values = dict(zip(state.name, state.position))
-        if not all(np.isfinite(v) for v in values.values()):
-            raise InvalidInputError("target has non-finite positions")
+        values = validation.hand_target(state, self.robot.hand_joint_names)
         current = self._run_job(lambda sim: sim.joint_positions)[7:]
         return self.robot.hand_vector(values, default=current)
 
     # -- services -----------------------------------------------------------------------
     def _setup_trial(self, request: SetupTrial.Request, response: SetupTrial.Response) -> SetupTrial.Response:
         try:
-            pose = cv.pose_from_ros(request.object_pose)
-            if not 0.0 <= request.depth_noise_std <= 0.05:
-                raise InvalidInputError(f"depth_noise_std {request.depth_noise_std} is outside [0, 0.05] m")
-            if not 0.0 <= request.depth_dropout <= MAX_DEPTH_DROPOUT:
-                raise InvalidInputError(f"depth_dropout {request.depth_dropout} is outside [0, {MAX_DEPTH_DROPOUT}]")
-            occluders = _occluders_from_request(request)
+            pose, occluders = validation.setup_request(request)
             if request.object_name and request.object_name != self.sim.object_model.name:
                 obj = load_object(request.object_name)
             else:
@@ -450,29 +432,6 @@ class SimNode(Node):  # type: ignore[misc]
         self.worker.stop()
         self.sim.close()
         super().destroy_node()
-
-
-MAX_DEPTH_DROPOUT = 0.95
-MAX_OCCLUDER_EXTENT = 2.0
-"""Largest occluder edge SetupTrial accepts [m]."""
-
-
-def _occluders_from_request(request: SetupTrial.Request) -> list[tuple[Pose, tuple[float, float, float]]]:
-    """The request's occluders as (pose, full extents); one InvalidInputError naming the bad one."""
-    if len(request.occluder_poses) != len(request.occluder_sizes):
-        raise InvalidInputError(f"{len(request.occluder_poses)} occluder_poses but {len(request.occluder_sizes)} "
-                                "occluder_sizes: they must pair up")
-    out = []
-    for k, (pose_msg, size_msg) in enumerate(zip(request.occluder_poses, request.occluder_sizes)):
-        size = (float(size_msg.x), float(size_msg.y), float(size_msg.z))
-        if not all(np.isfinite(v) and 0.0 < v <= MAX_OCCLUDER_EXTENT for v in size):
-            raise InvalidInputError(f"occluder {k}: size {size} must be finite extents in (0, {MAX_OCCLUDER_EXTENT}] m")
-        try:
-            pose = cv.pose_from_ros(pose_msg)
-        except InvalidInputError as exc:
-            raise InvalidInputError(f"occluder {k}: bad pose: {exc}") from exc
-        out.append((pose, size))
-    return out
 
 
 def _unguarded(sim: HandSim) -> HandSim:

@@ -13,7 +13,7 @@ from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.se3 import Pose
 from regrasp_interfaces.srv import SetupTrial
 from regrasp_sim.core.world import HandSim
-from regrasp_sim.node import _occluders_from_request
+from regrasp_sim.validation import setup_request
 
 BOX = (Pose(np.array([0.8, 0.15, 0.08])), (0.04, 0.3, 0.16))
 
@@ -77,18 +77,18 @@ def test_dropout_removes_about_the_requested_fraction_and_is_seeded(world: HandS
 
 def test_setup_trial_occluder_fields_are_validated() -> None:
     good = SetupTrial.Request(occluder_poses=[cv.pose_to_ros(BOX[0])], occluder_sizes=[Vector3(x=0.04, y=0.3, z=0.16)])
-    [(pose, size)] = _occluders_from_request(good)
+    _, [(pose, size)] = setup_request(good)
     assert np.allclose(pose.position, BOX[0].position) and size == (0.04, 0.3, 0.16)
     unpaired = SetupTrial.Request(occluder_poses=[cv.pose_to_ros(BOX[0])])
     with pytest.raises(InvalidInputError, match="must pair up"):
-        _occluders_from_request(unpaired)
+        setup_request(unpaired)
     for bad in (Vector3(x=0.04, y=float("nan"), z=0.1), Vector3(x=0.0, y=0.3, z=0.1), Vector3(x=5.0, y=0.3, z=0.1)):
         request = SetupTrial.Request(occluder_poses=[cv.pose_to_ros(BOX[0])], occluder_sizes=[bad])
         with pytest.raises(InvalidInputError, match="occluder 0: size"):
-            _occluders_from_request(request)
+            setup_request(request)
     nan_pose = PoseMsg()
     nan_pose.position.x = float("nan")
     nan_pose.orientation.w = 1.0
     request = SetupTrial.Request(occluder_poses=[nan_pose], occluder_sizes=[Vector3(x=0.04, y=0.3, z=0.16)])
     with pytest.raises(InvalidInputError, match="occluder 0: bad pose"):
-        _occluders_from_request(request)
+        setup_request(request)

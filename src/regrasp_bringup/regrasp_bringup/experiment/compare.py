@@ -20,8 +20,9 @@ from typing import Any
 
 import yaml
 
-from regrasp_bringup.experiment.records import META_FILE
+from regrasp_bringup.experiment.records import META_FILE, TrialStore
 from regrasp_bringup.experiment.report import SUMMARY_FILE
+from regrasp_bringup.experiment.stats import iteration_ratio, mcnemar_first_attempt, wilcoxon_iterations
 from regrasp_common.core.errors import RegraspError
 
 def _summary(directory: Path) -> dict[str, Any]:
@@ -108,4 +109,50 @@ def compare_table(directories: Sequence[Path]) -> str:
                      if all(_finite(mcnemar.get(k)) for k in ("rate_a", "rate_b", "p_value")) else "—")
         cells.append(_changed(p, params[0]) if directory != directories[0] else "(reference)")
         rows.append("| " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def paired_table(directories: Sequence[Path], strategy: str, *, cap: int = 10, resamples: int = 10_000) -> str:
+    """Each later study's ``strategy`` against the first's, paired by trial (the same trial
+    number must have the same seed: the same object pose, camera error and noise). A
+    Markdown table: success of both with the exact McNemar p, mean attempts (failures
+    counted as ``cap``) with their ratio's paired BCa 95 % CI and the Wilcoxon p."""
+    if len(directories) < 2:
+        raise RegraspError("a paired comparison needs a reference study and at least one more")
+
+    def records(directory: Path) -> dict[int, dict[str, Any]]:
+        return {int(r["trial"]): dict(r) for r in TrialStore(Path(directory), readonly=True).records()
+                if r.get("strategy") == strategy}
+
+    reference = records(directories[0])
+    if not reference:
+        raise RegraspError(f"{directories[0]}: no {strategy} records")
+    header = ["condition", "pairs", f"success: {Path(directories[0]).name} vs condition (McNemar p)",
+              "mean attempts: reference vs condition", "ratio [95 % CI]", "Wilcoxon p"]
+    rows = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for directory in directories[1:]:
+        condition = records(directory)
+        common = sorted(set(reference) & set(condition))
+        mismatched = [t for t in common if int(reference[t]["seed"]) != int(condition[t]["seed"])]
+        if mismatched:
+            raise RegraspError(f"{directory}: trials {mismatched[:5]} have other seeds than in {directories[0]}: "
+                               "not paired")
+        paired = ([{**reference[t], "strategy": "reference"} for t in common]
+                  + [{**condition[t], "strategy": "condition"} for t in common])
+        success = mcnemar_first_attempt(paired, a="reference", b="condition", within_cap=True)
+        ratio = iteration_ratio(paired, numerator="condition", denominator="reference", resamples=resamples,
+                                failure_iterations=cap)
+        wilcoxon = wilcoxon_iterations(paired, a="reference", b="condition", failure_iterations=cap)
+
+        def mean_attempts(side: str) -> float:
+            values = [int(r["iterations"]) if r["success"] else cap for r in paired if r["strategy"] == side]
+            return sum(values) / len(values) if values else math.nan
+
+        rows.append("| " + " | ".join([
+            Path(directory).name, str(len(common)),
+            f"{success.both + success.only_a}/{success.n} vs {success.both + success.only_b}/{success.n} "
+            f"(p = {success.p_value:.2f})" if success.n else "—",
+            f"{mean_attempts('reference'):.2f} vs {mean_attempts('condition'):.2f}",
+            f"{ratio.ratio:.2f} [{ratio.low:.2f}, {ratio.high:.2f}]" if _finite(ratio.low) else f"{ratio.ratio:.2f}",
+            f"{wilcoxon.p_value:.2f}" if _finite(wilcoxon.p_value) else "—"]) + " |")
     return "\n".join(rows)

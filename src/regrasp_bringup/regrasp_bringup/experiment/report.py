@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from regrasp_bringup.experiment import STRATEGIES
+from regrasp_bringup.experiment.mechanism import mechanism_section
 from regrasp_bringup.experiment.plots import (
     belief_record,
     default_belief_trial,
@@ -552,6 +553,7 @@ def write_report(out_dir: str | os.PathLike[str], *, belief_trial: int | None = 
         _aggregates(summaries),
         _paired(wilcoxon, ratio, cap, stats.mcnemar),
         *([_groups(groups)] if len(groups) > 1 else []),
+        mechanism_section({"all": records, **(members_of if len(members_of) > 1 else {})}, cap=cap),
         _paper(summaries, ratio),
         _write_plots(out, records, belief_trial),
         _trial_table(records) if records else "## Per trial (Table I style)\n\nNo records.",

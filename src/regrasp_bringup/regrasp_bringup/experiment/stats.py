@@ -445,8 +445,10 @@ def _first_success(record: Record) -> bool:
     return bool(record["success"]) and int(record["iterations"]) == 1
 
 
-def mcnemar_first_attempt(records: Iterable[Record], *, a: str = "regrasp", b: str = "regrasp_ig") -> McNemarResult:
-    """Exact McNemar test of first-attempt success, ``a`` vs ``b``, paired by trial.
+def mcnemar_first_attempt(records: Iterable[Record], *, a: str = "regrasp", b: str = "regrasp_ig",
+                          within_cap: bool = False) -> McNemarResult:
+    """Exact McNemar test of first-attempt success, ``a`` vs ``b``, paired by trial
+    (``within_cap``: of success at any attempt instead).
 
     Pairs where a side failed before its first plan (0 iterations) are left out, as in the
     iteration tests. Under H0 each discordant pair is equally likely either way, so the count
@@ -457,8 +459,9 @@ def mcnemar_first_attempt(records: Iterable[Record], *, a: str = "regrasp", b: s
     side_b = {int(r["trial"]): r for r in groups.get(b, [])}
     common = sorted(set(side_a) & set(side_b))
     used = [t for t in common if int(side_a[t]["iterations"]) > 0 and int(side_b[t]["iterations"]) > 0]
-    won_a = [_first_success(side_a[t]) for t in used]
-    won_b = [_first_success(side_b[t]) for t in used]
+    won = (lambda r: bool(r["success"])) if within_cap else _first_success
+    won_a = [won(side_a[t]) for t in used]
+    won_b = [won(side_b[t]) for t in used]
     both = sum(x and y for x, y in zip(won_a, won_b))
     only_a = sum(x and not y for x, y in zip(won_a, won_b))
     only_b = sum(y and not x for x, y in zip(won_a, won_b))

@@ -140,10 +140,14 @@ def load_object(name_or_path: str, *, cache_dir: Path | None = None) -> ObjectMo
     if name_or_path in available_objects():
         return _load_yaml(DATA_DIR / name_or_path / "object.yaml", cache)
     path = Path(name_or_path).expanduser()
-    if path.is_dir() and (path / "object.yaml").is_file():
-        path = path / "object.yaml"
-    if not path.is_file():
-        raise ModelError(f"{name_or_path!r} is neither a shipped object {available_objects()} nor a file")
+    try:
+        if path.is_dir() and (path / "object.yaml").is_file():
+            path = path / "object.yaml"
+        is_file = path.is_file()
+    except (OSError, ValueError) as error:  # e.g. a name too long for the file system, a NUL byte
+        raise ModelError(f"{name_or_path[:80]!r} is not a usable object name or path: {error}") from error
+    if not is_file:
+        raise ModelError(f"{name_or_path[:80]!r} is neither a shipped object {available_objects()} nor a file")
     if path.suffix.lower() in (".yaml", ".yml"):
         return _load_yaml(path, cache)
     return _assemble(name=path.stem, mesh_path=path, visual_path=path, mass=None,
