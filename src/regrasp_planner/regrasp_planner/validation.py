@@ -87,7 +87,9 @@ def belief_digest_from_status(msg: Any) -> str | None:
 
 def start_from_ros(state: Any, joint_names: Sequence[str]) -> np.ndarray:
     """The start configuration of a JointState naming exactly the robot's joints."""
-    checked_length(state.name, "start joint names", expected=len(joint_names))
+    checked_length(state.name, "start joint names")
+    if len(state.name) != len(joint_names):
+        raise InvalidInputError(f"start has {len(state.name)} joints, expected {len(joint_names)}")
     return cv.joint_positions_from_ros(state, joint_names)
 
 

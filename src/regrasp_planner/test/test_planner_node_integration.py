@@ -144,7 +144,9 @@ def test_stale_and_invalid_beliefs(harness: Harness) -> None:
     bad.poses[2].position.x = float("nan")
     h.pub_hypotheses.publish(bad)
     h.wait_for(lambda: h.planner._rejected is not None, what="the NaN hypotheses to be rejected")
-    result = h.plan(strategy="regrasp_ig", start=_start(h), time_budget=0.3)
+    # A plan that needs that belief (stamped >= 6 s) fails with the rejection's reason; one
+    # that takes any would plan on the latest valid belief (a bad message never hides it).
+    result = h.plan(strategy="regrasp_ig", start=_start(h), time_budget=0.3, belief_min_stamp=cv.time_to_ros(6.0))
     # One reason, naming the hypothesis it is about (p3 = poses[2]) and no other.
     assert not result.success and "invalid" in result.message and "p3 (poses[2])" in result.message, result.message
     assert "p1 (" not in result.message and "p2 (" not in result.message

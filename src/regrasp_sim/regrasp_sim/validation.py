@@ -30,8 +30,8 @@ MAX_POINTS = 10_000
 
 def trajectory_from_ros(msg: Any, robot: Any, start: np.ndarray) -> Trajectory:
     """A JointTrajectory the robot can follow from ``start`` (``validate_trajectory``)."""
-    checked_length(msg.points, "trajectory points", minimum=1)
-    checked_length(msg.joint_names, "trajectory joint names", expected=len(robot.joint_names))
+    checked_length(msg.points, "trajectory points")  # none: validate_trajectory's "no points"
+    checked_length(msg.joint_names, "trajectory joint names")  # which ones: validate_trajectory
     return validate_trajectory(cv.trajectory_from_ros(msg), joint_names=robot.joint_names,
                                lower=robot.lower_limits, upper=robot.upper_limits,
                                velocity_limits=robot.velocity_limits, start=start)
