@@ -42,6 +42,7 @@ from regrasp_bringup.core.trials import trial_seed
 from regrasp_bringup.graph import ALL_NODES, Graph
 from regrasp_bringup.runner import run_one
 from regrasp_common import conversions as cv
+from regrasp_common.action_client import LockedActionClient
 from regrasp_common import names, qos
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
@@ -649,6 +650,20 @@ _REJECTED_AS = {names.JOINT_TRAJECTORY: "trajectory on", names.DEPTH_POINTS: "cl
 """How a node's rejection line names the topic where it is not the topic's name."""
 
 
+def _answer(future: Any, what: str) -> Any:
+    done = threading.Event()
+    future.add_done_callback(lambda _f: done.set())
+    assert done.wait(60.0), f"{what}: no answer within 60 s"
+    return future.result()
+
+
+def _wait_errors(counts: StatusCounts, node: str, at_least: int) -> None:
+    deadline = time.monotonic() + ANSWER_TIMEOUT_S
+    while counts.errors(node) < at_least and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert counts.errors(node) >= at_least, f"{node}: {counts.errors(node)} errors reported, expected >= {at_least}"
+
+
 @pytest.mark.parametrize("service, srv_type, node, make", SERVICES, ids=[s[0] for s in SERVICES])
 def test_bad_requests_to_every_service_are_refused_with_a_reason(
         fuzzed_graph: tuple[Graph, GraphClient, StatusCounts], service: str, srv_type: Any, node: str,
@@ -656,15 +671,17 @@ def test_bad_requests_to_every_service_are_refused_with_a_reason(
     graph, client, counts = fuzzed_graph
     rng = np.random.default_rng([SEED, 100 + [s[0] for s in SERVICES].index(service)])
     before = counts.errors(node)
-    for i in range(REQUESTS_PER_ENDPOINT):
-        request = make(rng, i)
-        response = client.call(srv_type, service, request, timeout=30.0)
-        assert not response.success and response.message.strip(), f"{service} request {i}: {request}"
+    caller = client.node.create_client(srv_type, service)  # one client for all: discovery once
+    try:
+        assert caller.wait_for_service(timeout_sec=30.0), f"no service {service}"
+        for i in range(REQUESTS_PER_ENDPOINT):
+            request = make(rng, i)
+            response = _answer(caller.call_async(request), f"{service} request {i}")
+            assert not response.success and response.message.strip(), f"{service} request {i}: {request}"
+    finally:
+        client.node.destroy_client(caller)
     graph.check_alive()
-    deadline = time.monotonic() + ANSWER_TIMEOUT_S
-    while counts.errors(node) - before < REQUESTS_PER_ENDPOINT and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert counts.errors(node) - before >= REQUESTS_PER_ENDPOINT
+    _wait_errors(counts, node, before + REQUESTS_PER_ENDPOINT)
 
 
 @pytest.mark.parametrize("action, action_type, node, make", ACTIONS, ids=[a[0] for a in ACTIONS])
@@ -674,20 +691,22 @@ def test_bad_goals_to_every_action_are_refused_with_a_reason(
     graph, client, counts = fuzzed_graph
     rng = np.random.default_rng([SEED, 200 + [a[0] for a in ACTIONS].index(action)])
     before = counts.errors(node)
-    for i in range(REQUESTS_PER_ENDPOINT):
-        goal = make(rng, i)
-        accepted, result, _ = client.send_goal(action_type, action, goal, timeout=60.0)
-        if not accepted:
-            continue  # refused at the door: also a refusal (none of ours are, today)
-        message = result.failure_reason if action_type is RunTrial else result.message
-        failed = not result.success if hasattr(result, "success") else \
-            result.outcome == ExecuteTrajectory.Result.OUTCOME_REJECTED
-        assert failed and message.strip(), f"{action} goal {i}: {goal} -> {result}"
+    sender = LockedActionClient(client.node, action_type, action)
+    try:
+        assert sender.wait_for_server(timeout_sec=30.0), f"no action server {action}"
+        for i in range(REQUESTS_PER_ENDPOINT):
+            goal = make(rng, i)
+            handle = _answer(sender.send_goal_async(goal), f"{action} goal {i}")
+            assert handle.accepted, f"{action} goal {i} rejected at the door, without a reason"
+            result = _answer(handle.get_result_async(), f"{action} result {i}").result
+            message = result.failure_reason if action_type is RunTrial else result.message
+            failed = not result.success if hasattr(result, "success") else \
+                result.outcome == ExecuteTrajectory.Result.OUTCOME_REJECTED
+            assert failed and message.strip(), f"{action} goal {i}: {goal} -> {result}"
+    finally:
+        sender.destroy()
     graph.check_alive()
-    deadline = time.monotonic() + ANSWER_TIMEOUT_S
-    while counts.errors(node) - before < REQUESTS_PER_ENDPOINT and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert counts.errors(node) - before >= REQUESTS_PER_ENDPOINT
+    _wait_errors(counts, node, before + REQUESTS_PER_ENDPOINT)
 
 
 def test_after_all_that_a_normal_trial_succeeds(fuzzed_graph: tuple[Graph, GraphClient, StatusCounts]) -> None:
