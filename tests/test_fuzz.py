@@ -55,6 +55,8 @@ MESSAGES_PER_TOPIC = 1000
 REQUESTS_PER_ENDPOINT = 100
 ABSURD = 100_001
 """Entries of an "absurd size" array (regrasp_common.validation.MAX_ARRAY + 1)."""
+ABSURD_POSES = 10_001
+"""Poses of an "absurd size" PoseArray (regrasp_common.validation.MAX_POSES + 1)."""
 ABSURD_EVERY = 100
 """One message in this many is the absurd-size one (they are large to send)."""
 ANSWER_TIMEOUT_S = 10.0
@@ -106,7 +108,7 @@ def _no_poses(msg: Any, _rng: np.random.Generator) -> None:
 
 
 def _absurd_poses(msg: Any, _rng: np.random.Generator) -> None:
-    msg.poses = [PoseMsg()] * ABSURD
+    msg.poses = [PoseMsg()] * ABSURD_POSES
 
 
 POSE_ARRAY_DEFECTS: list[Mutation] = [_bad_stamp, _wrong_frame, _in_array(_nan_pose), _in_array(_zero_quaternion),
@@ -615,34 +617,68 @@ def _log_lines(graph: Graph, node: str, needle: str) -> int:
     return sum(needle in line for line in (Path(graph.log_dir) / f"{node}.log").read_text(errors="replace").splitlines())
 
 
-@pytest.mark.parametrize("topic, msg_type, profile, receivers, make", TOPICS, ids=[t[0] for t in TOPICS])
-def test_malformed_messages_on_every_subscribed_topic_are_each_rejected(
-        fuzzed_graph: tuple[Graph, GraphClient, StatusCounts], topic: str, msg_type: Any, profile: Any,
-        receivers: tuple[str, ...], make: Callable[[np.random.Generator, int], Any]) -> None:
-    graph, client, counts = fuzzed_graph
+def _fuzz_topic(graph: Graph, client: GraphClient, counts: StatusCounts, topic: str, msg_type: Any, profile: Any,
+                receivers: tuple[str, ...], make: Callable[[np.random.Generator, int], Any]) -> str:
+    """Send MESSAGES_PER_TOPIC malformed messages to ``topic``, each once the previous one was
+    reported; "" or what went wrong."""
     rng = np.random.default_rng([SEED, [t[0] for t in TOPICS].index(topic)])
     publisher = client.node.create_publisher(msg_type, topic, profile)
+    needle = f"rejected {_REJECTED_AS.get(topic, topic)}"
     try:
         deadline = time.monotonic() + 30.0
         while publisher.get_subscription_count() < len(receivers) + (topic in _CLIENT_WATCHES):
-            assert time.monotonic() < deadline, f"{topic}: its subscribers never matched"
+            if time.monotonic() > deadline:
+                return f"{topic}: its subscribers never matched"
             time.sleep(0.05)
         before = {node: counts.errors(node) for node in receivers}
-        lines_before = {node: _log_lines(graph, node, f"rejected {_REJECTED_AS.get(topic, topic)}")
-                        for node in receivers}
+        lines_before = {node: _log_lines(graph, node, needle) for node in receivers}
         for i in range(MESSAGES_PER_TOPIC):
             current = {node: counts.errors(node) for node in receivers}
             publisher.publish(make(rng, i))
             counts.wait_above(current, f"{topic} message {i}")
+    except AssertionError as exc:
+        return str(exc)
     finally:
         client.node.destroy_publisher(publisher)
-    graph.check_alive()
     for node in receivers:
-        assert counts.errors(node) - before[node] >= MESSAGES_PER_TOPIC, node
-        lines = _log_lines(graph, node, f"rejected {_REJECTED_AS.get(topic, topic)}") - lines_before[node]
-        assert lines >= MESSAGES_PER_TOPIC, f"{node}: {lines} log lines for {MESSAGES_PER_TOPIC} rejections"
+        if counts.errors(node) - before[node] < MESSAGES_PER_TOPIC:
+            return f"{topic}: {node} reported {counts.errors(node) - before[node]} errors"
+        lines = _log_lines(graph, node, needle) - lines_before[node]
+        if lines < MESSAGES_PER_TOPIC:
+            return f"{topic}: {node} wrote {lines} log lines for {MESSAGES_PER_TOPIC} rejections"
+    return ""
 
 
+def test_malformed_messages_on_every_subscribed_topic_are_each_rejected(
+        fuzzed_graph: tuple[Graph, GraphClient, StatusCounts]) -> None:
+    """Topics whose subscribers are different nodes are fuzzed side by side (each node's
+    error count is then only its own topic's); those read by two nodes, after."""
+    graph, client, counts = fuzzed_graph
+    # /belief/status is also published by the belief node, itself fuzzed meanwhile: its own
+    # statuses would overwrite ours in the planner's one-message queue. It goes after.
+    single = [t for t in TOPICS if len(t[3]) == 1 and t[0] not in _ALSO_PUBLISHED_BY_FUZZED]
+    by_node: dict[str, list[Any]] = {}
+    for t in single:
+        by_node.setdefault(t[3][0], []).append(t)
+    problems: list[str] = []
+
+    def run(topics: list[Any]) -> None:
+        for t in topics:
+            problem = _fuzz_topic(graph, client, counts, *t)
+            if problem:
+                problems.append(problem)
+
+    threads = [threading.Thread(target=run, args=(topics,)) for topics in by_node.values()]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    run([t for t in TOPICS if len(t[3]) > 1 or t[0] in _ALSO_PUBLISHED_BY_FUZZED])
+    graph.check_alive()
+    assert not problems, problems
+
+
+_ALSO_PUBLISHED_BY_FUZZED = {names.status_topic(names.BELIEF_NODE)}
 _CLIENT_WATCHES = {names.status_topic(names.BELIEF_NODE)}
 """Topics this test's client also subscribes to (its StatusCounts)."""
 _REJECTED_AS = {names.JOINT_TRAJECTORY: "trajectory on", names.DEPTH_POINTS: "cloud", names.DEPTH_CAMERA_INFO: "camera_info",

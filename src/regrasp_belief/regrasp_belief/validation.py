@@ -15,7 +15,7 @@ from regrasp_common import names
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.se3 import Pose
 from regrasp_common.core.contacts import TactileObservation
-from regrasp_common.validation import checked_header, checked_length
+from regrasp_common.validation import MAX_POSES, checked_header, checked_length
 
 WORLD = ("", names.WORLD_FRAME)
 
@@ -23,7 +23,7 @@ WORLD = ("", names.WORLD_FRAME)
 def samples_from_ros(msg: Any) -> list[Pose]:
     """The poses of a PoseArray of samples (world frame); names the first bad one."""
     checked_header(msg.header, "pose samples", WORLD)
-    checked_length(msg.poses, "pose samples")  # none at all: the core's "at least one" error
+    checked_length(msg.poses, "pose samples", maximum=MAX_POSES)  # none at all: the core's "at least one" error
     samples = []
     for i, pose in enumerate(msg.poses):
         try:
@@ -49,7 +49,7 @@ def update_inputs_from_ros(request: Any, joint_names: Sequence[str]
                            ) -> tuple[TactileObservation, np.ndarray, np.ndarray | None]:
     """(observation, stop configuration, executed path positions or None) of an UpdateBelief
     request. The stop state names exactly the robot's joints; the executed path, if any,
-    has strictly increasing times from 0 and finite positions of the same joints."""
+    has non-decreasing times from 0 and finite positions of the same joints."""
     checked_header(request.contacts.header, "contacts", WORLD)
     checked_length(request.contacts.contacts, "contacts")
     checked_length(request.contacts.observed_links, "observed_links")
@@ -62,6 +62,6 @@ def update_inputs_from_ros(request: Any, joint_names: Sequence[str]
     path = cv.trajectory_from_ros(request.executed_path)
     if not (np.all(np.isfinite(path.times)) and np.all(np.isfinite(path.positions))):
         raise InvalidInputError("executed_path has non-finite times or positions")
-    if path.times[0] < 0 or np.any(np.diff(path.times) <= 0):
-        raise InvalidInputError("executed_path: time_from_start must be non-negative and strictly increasing")
+    if path.times[0] < 0 or np.any(np.diff(path.times) < 0):  # the stop sample may repeat the last time
+        raise InvalidInputError("executed_path: time_from_start must be non-negative and never decrease")
     return observation, stop_q, path.reordered(tuple(joint_names)).positions

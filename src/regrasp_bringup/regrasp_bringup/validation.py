@@ -11,7 +11,7 @@ import numpy as np
 
 from regrasp_common import names
 from regrasp_common.core.errors import InvalidInputError
-from regrasp_common.validation import checked_header, checked_length
+from regrasp_common.validation import MAX_POSES, checked_header, checked_length
 
 WORLD = ("", names.WORLD_FRAME)
 
@@ -38,7 +38,7 @@ def check_topic_message(topic: str, msg: Any) -> None:
             raise InvalidInputError(f"{topic}: covariance has non-finite entries")
         _poses_are_sane([msg.pose.pose], topic)
     elif topic in (names.BELIEF_PARTICLES, names.BELIEF_HYPOTHESES):
-        checked_length(msg.poses, f"{topic} poses", minimum=1)
+        checked_length(msg.poses, f"{topic} poses", minimum=1, maximum=MAX_POSES)
         _poses_are_sane(msg.poses, topic)
     elif topic == names.GROUND_TRUTH_OBJECT_POSE:
         _poses_are_sane([msg.pose], topic)

@@ -16,7 +16,9 @@ from regrasp_common.core.errors import InvalidInputError
 
 MAX_ARRAY = 100_000
 """Longest array any regrasp message may carry (a 640x480 cloud is one array of bytes and
-checked on its own; poses, weights, contacts and points stay far below this)."""
+checked on its own; weights, contacts and points stay far below this)."""
+MAX_POSES = 10_000
+"""Most poses a PoseArray may carry (particles are 1000, fits 50, hypotheses 5)."""
 
 
 def stamp_seconds(stamp: Any, what: str) -> float:
@@ -33,11 +35,12 @@ def checked_header(header: Any, what: str, frames: Sequence[str]) -> float:
     return stamp_seconds(header.stamp, what)
 
 
-def checked_length(values: Sequence[Any], what: str, *, expected: int | None = None, minimum: int = 0) -> int:
-    """len(values), refusing absurd sizes, a mismatch with ``expected`` or fewer than ``minimum``."""
+def checked_length(values: Sequence[Any], what: str, *, expected: int | None = None, minimum: int = 0,
+                   maximum: int = MAX_ARRAY) -> int:
+    """len(values), refusing more than ``maximum``, a mismatch with ``expected`` or fewer than ``minimum``."""
     n = len(values)
-    if n > MAX_ARRAY:
-        raise InvalidInputError(f"{what}: {n} entries (at most {MAX_ARRAY})")
+    if n > maximum:
+        raise InvalidInputError(f"{what}: {n} entries (at most {maximum})")
     if expected is not None and n != expected:
         raise InvalidInputError(f"{what}: {n} entries, expected {expected}")
     if n < minimum:

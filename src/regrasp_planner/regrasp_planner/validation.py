@@ -13,7 +13,7 @@ from regrasp_common import conversions as cv
 from regrasp_common import names
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.se3 import Pose
-from regrasp_common.validation import checked_header, checked_length, finite_in, stamp_seconds
+from regrasp_common.validation import MAX_POSES, checked_header, checked_length, finite_in, stamp_seconds
 
 WORLD = ("", names.WORLD_FRAME)
 MAX_TIME_BUDGET = 600.0
@@ -27,7 +27,7 @@ _LEVELS = (0, 1, 2, 3)
 def hypotheses_from_ros(msg: Any) -> tuple[list[Pose], float]:
     """(poses, stamp [s]) of a /belief/hypotheses PoseArray (world frame, >= 1 pose)."""
     stamp = checked_header(msg.header, names.BELIEF_HYPOTHESES, WORLD)
-    checked_length(msg.poses, f"{names.BELIEF_HYPOTHESES} poses", minimum=1)
+    checked_length(msg.poses, f"{names.BELIEF_HYPOTHESES} poses", minimum=1, maximum=MAX_POSES)
     poses, bad = [], []
     for index, pose in enumerate(msg.poses):
         try:
