@@ -492,7 +492,7 @@ def _update_request(rng: np.random.Generator, i: int) -> UpdateBelief.Request:
         request.stop_state = _bad_state(rng)
     elif kind == 4:
         path = _trajectory()
-        _t_non_monotonic(path, rng)
+        _t_nan(path, rng) if rng.random() < 0.5 else _t_missing_joint(path, rng)
         request.executed_path = path
     elif kind == 5:
         _wrong_frame(request.contacts, rng)

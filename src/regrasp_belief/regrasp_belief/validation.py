@@ -49,7 +49,7 @@ def update_inputs_from_ros(request: Any, joint_names: Sequence[str]
                            ) -> tuple[TactileObservation, np.ndarray, np.ndarray | None]:
     """(observation, stop configuration, executed path positions or None) of an UpdateBelief
     request. The stop state names exactly the robot's joints; the executed path, if any,
-    has non-decreasing times from 0 and finite positions of the same joints."""
+    has finite positions of the same joints."""
     checked_header(request.contacts.header, "contacts", WORLD)
     checked_length(request.contacts.contacts, "contacts")
     checked_length(request.contacts.observed_links, "observed_links")
@@ -60,8 +60,8 @@ def update_inputs_from_ros(request: Any, joint_names: Sequence[str]
         return observation, stop_q, None
     checked_length(request.executed_path.points, "executed_path points")
     path = cv.trajectory_from_ros(request.executed_path)
-    if not (np.all(np.isfinite(path.times)) and np.all(np.isfinite(path.positions))):
-        raise InvalidInputError("executed_path has non-finite times or positions")
-    if path.times[0] < 0 or np.any(np.diff(path.times) < 0):  # the stop sample may repeat the last time
-        raise InvalidInputError("executed_path: time_from_start must be non-negative and never decrease")
+    # Only the swept configurations are evidence (their times are not used: the sim's
+    # executed path carries its samples' times as recorded, not a monotonic schedule).
+    if not np.all(np.isfinite(path.positions)):
+        raise InvalidInputError("executed_path has non-finite positions")
     return observation, stop_q, path.reordered(tuple(joint_names)).positions
