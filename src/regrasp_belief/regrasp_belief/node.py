@@ -257,11 +257,10 @@ class BeliefNode(Node):  # type: ignore[misc]
                        version=self.belief.version, last_update=self._last_outcome)
 
     # -- initialisation -----------------------------------------------------------------
-    def _init_from(self, msg: PoseArray, scores: list[float], rms: list[float] | None = None,
+    def _init_from(self, samples: list[Pose], scores: list[float], rms: list[float] | None = None,
                    seed: int = 0, calibration_position_std: float = 0.0) -> tuple[int, Time]:
-        """Re-initialise from samples (``calibration_position_std`` > 0 replaces the parameter for
-        this initialisation); raises InvalidInputError (belief unchanged)."""
-        samples = validation.samples_from_ros(msg)
+        """Re-initialise from validated samples (``calibration_position_std`` > 0 replaces the
+        parameter for this initialisation); raises InvalidInputError (belief unchanged)."""
         with self._lock:
             self._apply_parameters()
             particles = self.belief.initialize(samples, scores, rms=rms or None, seed=seed or None,
@@ -319,10 +318,11 @@ class BeliefNode(Node):  # type: ignore[misc]
         try:
             # The orchestrator initialises through the service with the same samples that
             # perception also publishes here: do not draw (and publish) a second belief.
-            if self.belief.same_samples(validation.samples_from_ros(msg), scores, rms or None):
+            samples = validation.samples_from_ros(msg)
+            if self.belief.same_samples(samples, scores, rms or None):
                 self.get_logger().debug("pose samples already used by the current belief: ignored")
                 return
-            self._init_from(msg, scores, rms)
+            self._init_from(samples, scores, rms)
         except (InvalidInputError, RegraspError) as exc:
             self.status.error(f"rejected pose samples on {names.POSE_SAMPLES}: {exc}")
 
@@ -332,7 +332,7 @@ class BeliefNode(Node):  # type: ignore[misc]
                 raise InvalidInputError(f"seed must be >= 0 (0 = the node's own stream), got {request.seed}")
             # 0 = the node's parameter; a negative or non-finite value is refused by the core.
             response.num_particles, response.belief_stamp = self._init_from(
-                request.samples, list(request.scores), list(request.rms), request.seed,
+                validation.samples_from_ros(request.samples), list(request.scores), list(request.rms), request.seed,
                 float(request.calibration_position_std))
         except (InvalidInputError, RegraspError) as exc:
             self.status.error(f"rejected initialize: {exc}")

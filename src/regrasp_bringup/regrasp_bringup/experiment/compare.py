@@ -22,7 +22,8 @@ import yaml
 
 from regrasp_bringup.experiment.records import META_FILE, TrialStore
 from regrasp_bringup.experiment.report import SUMMARY_FILE
-from regrasp_bringup.experiment.stats import iteration_ratio, mcnemar_first_attempt, wilcoxon_iterations
+from regrasp_bringup.experiment.stats import (iteration_ratio, mcnemar_first_attempt, paired_iterations,
+                                              wilcoxon_iterations)
 from regrasp_common.core.errors import RegraspError
 
 def _summary(directory: Path) -> dict[str, Any]:
@@ -144,15 +145,13 @@ def paired_table(directories: Sequence[Path], strategy: str, *, cap: int = 10, r
                                 failure_iterations=cap)
         wilcoxon = wilcoxon_iterations(paired, a="reference", b="condition", failure_iterations=cap)
 
-        def mean_attempts(side: str) -> float:
-            values = [int(r["iterations"]) if r["success"] else cap for r in paired if r["strategy"] == side]
-            return sum(values) / len(values) if values else math.nan
-
+        counted = paired_iterations(paired, a="reference", b="condition", failure_iterations=cap)
+        means = [float(v.mean()) if v.size else math.nan for v in (counted.a, counted.b)]
         rows.append("| " + " | ".join([
             Path(directory).name, str(len(common)),
             f"{success.both + success.only_a}/{success.n} vs {success.both + success.only_b}/{success.n} "
             f"(p = {success.p_value:.2f})" if success.n else "—",
-            f"{mean_attempts('reference'):.2f} vs {mean_attempts('condition'):.2f}",
+            f"{means[0]:.2f} vs {means[1]:.2f}",
             f"{ratio.ratio:.2f} [{ratio.low:.2f}, {ratio.high:.2f}]" if _finite(ratio.low) else f"{ratio.ratio:.2f}",
             f"{wilcoxon.p_value:.2f}" if _finite(wilcoxon.p_value) else "—"]) + " |")
     return "\n".join(rows)
