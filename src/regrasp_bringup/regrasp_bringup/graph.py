@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -233,15 +234,63 @@ class Graph:
         """time.monotonic() of each node's latest ``restart`` call."""
         self._logs: list[IO[bytes]] = []
         self._server: _ForkServer | None = None
+        self._overrides_dir: Path | None = None
 
     def command(self, spec: NodeSpec) -> list[str]:
         args = [sys.executable, "-m", spec.module, "--ros-args", "-r", f"__node:={spec.name}",
                 "--params-file", str(self.params_file)]
-        if spec.sim_time:
-            args += ["-p", "use_sim_time:=true"]
-        for extra in self.extra_args.get(spec.name, []):
-            args += ["-p", extra]
+        overrides = self.node_overrides(spec)
+        if overrides:
+            args += ["--params-file", str(self._overrides_file(spec, overrides))]
         return args
+
+    def node_overrides(self, spec: NodeSpec) -> dict[str, Any]:
+        """The parameters ``spec``'s node gets on top of the params file: ``use_sim_time`` for
+        the nodes on sim time, then ``extra_args`` (``param:=value``, the value read as YAML,
+        as ``-p`` reads it)."""
+        import yaml
+
+        overrides: dict[str, Any] = {"use_sim_time": True} if spec.sim_time else {}
+        defaults = self._file_parameters(spec.name) if self.extra_args.get(spec.name) else {}
+        for extra in self.extra_args.get(spec.name, []):
+            param, sep, text = extra.partition(":=")
+            if not sep or not param:
+                raise ValueError(f"override {extra!r} of node {spec.name} is not param:=value")
+            value = yaml.safe_load(text)
+            if isinstance(defaults.get(param), float) and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)  # --set planner.alpha=2 means 2.0: a double parameter refuses an integer
+            overrides[param] = value
+        return overrides
+
+    def _file_parameters(self, node: str) -> dict[str, Any]:
+        """The params file's values for ``node`` (its ``/**`` section, then its own)."""
+        import yaml
+
+        tree = yaml.safe_load(self.params_file.read_text()) or {}
+        merged: dict[str, Any] = {}
+        for key in ("/**", node, f"/{node}"):
+            section = tree.get(key) if isinstance(tree, dict) else None
+            if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
+                merged.update(section["ros__parameters"])
+        return merged
+
+    def _overrides_file(self, spec: NodeSpec, overrides: dict[str, Any]) -> Path:
+        """A params file with ``overrides`` under the node's own name, given after the main one.
+
+        Why not ``-p param:=value``: rcl files ``-p`` under the ``/**`` wildcard, and a node's
+        own section of a params file wins over the wildcard whatever the order, so a ``-p`` of
+        a parameter the bundled file names under the node was silently ignored (every
+        ``--set`` of the IG ablations, found on 2026-12-16). Of two files, the later one wins
+        for the same node and parameter."""
+        import tempfile
+
+        import yaml
+
+        if self._overrides_dir is None:
+            self._overrides_dir = Path(tempfile.mkdtemp(prefix="regrasp-params-"))
+        path = self._overrides_dir / f"{spec.name}.yaml"
+        path.write_text(yaml.safe_dump({spec.name: {"ros__parameters": overrides}}, sort_keys=False))
+        return path
 
     @property
     def forkserver_pid(self) -> int | None:
@@ -334,6 +383,9 @@ class Graph:
             log.close()
         if self._server is not None:
             self._server.close()
+        if self._overrides_dir is not None:
+            shutil.rmtree(self._overrides_dir, ignore_errors=True)
+            self._overrides_dir = None
         return {name: proc.returncode for name, proc in self.processes.items()}
 
     def restart(self, name: str) -> None:

@@ -45,11 +45,51 @@ def test_overrides_not_listed_in_the_params_file_are_found() -> None:
     assert normalized(None) == {} and normalized({"b.x": 1, "a.y": "2"}) == {"a.y": "2", "b.x": "1"}
 
 
-def test_the_graph_passes_each_override_to_its_node() -> None:
-    graph = Graph(list(ALL_NODES), domain=1, extra_args=extra_args({"planner.k": "3", "planner.alpha": "0.5"}))
-    command = graph.command(NODES["planner"])
-    assert command[-4:] == ["-p", "k:=3", "-p", "alpha:=0.5"] or command[-4:] == ["-p", "alpha:=0.5", "-p", "k:=3"]
-    assert "k:=3" not in graph.command(NODES["belief"])
+def test_the_graph_gives_each_node_its_overrides_in_a_params_file_of_its_own() -> None:
+    graph = Graph(list(ALL_NODES), domain=1, extra_args=extra_args(
+        {"planner.k": "3", "planner.alpha": "2", "planner.jbar_variant": "stacked", "orchestrator.graded_contact": "false"}))
+    try:
+        # typed as -p would type them; an integer for a double parameter of the file becomes a double
+        assert graph.node_overrides(NODES["planner"]) == {"use_sim_time": True, "k": 3, "alpha": 2.0,
+                                                          "jbar_variant": "stacked"}
+        assert graph.node_overrides(NODES["orchestrator"]) == {"use_sim_time": True, "graded_contact": False}
+        assert graph.node_overrides(NODES["sim"]) == {}  # the sim keeps the wall clock
+        command = graph.command(NODES["planner"])
+        files = [command[i + 1] for i, word in enumerate(command) if word == "--params-file"]
+        assert files[0] == str(graph.params_file) and len(files) == 2  # the overrides come after the bundled file
+        assert "k:=3" not in " ".join(graph.command(NODES["belief"]))
+    finally:
+        graph.stop()
+    assert not Path(files[1]).exists()  # removed with the graph
+
+
+def test_overrides_reach_the_running_node_over_its_own_params_file_section(ros_domain: int) -> None:
+    """Regression: ``-p k:=3`` sits under ``/**`` in rcl, and the bundled file's ``planner:``
+    section beat it: every ``--set`` of the IG ablations ran the default parameters."""
+    import rclpy
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.context import Context
+
+    graph = Graph(["planner"], domain=ros_domain,
+                  extra_args=extra_args({"planner.k": "3", "planner.alpha": "2", "planner.jbar_variant": "stacked"}))
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    try:
+        graph.start()
+        graph.wait_ready(timeout=120.0)
+        node = rclpy.create_node("override_probe", context=context)
+        client = node.create_client(GetParameters, "/planner/get_parameters")
+        assert client.wait_for_service(timeout_sec=30.0)
+        future = client.call_async(GetParameters.Request(names=["k", "alpha", "jbar_variant", "beta"]))
+        executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        executor.spin_until_future_complete(future, timeout_sec=30.0)
+        values = future.result().values
+        assert (values[0].integer_value, values[1].double_value, values[2].string_value) == (3, 2.0, "stacked")
+        assert values[3].double_value == 1.0  # not overridden: the bundled file's value
+    finally:
+        graph.stop()
+        context.try_shutdown()
 
 
 def _run(out: Path, **kwargs: Any) -> int:
