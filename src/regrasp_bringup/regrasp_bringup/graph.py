@@ -388,6 +388,22 @@ class Graph:
             self._overrides_dir = None
         return {name: proc.returncode for name, proc in self.processes.items()}
 
+    def dump_stacks(self, name: str, *, settle: float = 1.0) -> bool:
+        """Ask node ``name`` to write every thread's Python stack to its log
+        (``ros_main.install_stack_dump``), and give it ``settle`` seconds to do so; False if
+        it is not running."""
+        from regrasp_common.ros_main import STACK_DUMP_SIGNAL
+
+        process = self.processes.get(name)
+        if process is None or process.poll() is not None:
+            return False
+        try:
+            os.kill(process.pid, STACK_DUMP_SIGNAL)
+        except ProcessLookupError:
+            return False
+        time.sleep(settle)
+        return True
+
     def restart(self, name: str) -> None:
         """Replace node ``name``'s process by a fresh ``python -m`` one (all its state
         re-initialised; output appended to its log), stopping the old one first if it runs.

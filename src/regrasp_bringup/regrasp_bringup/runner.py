@@ -51,6 +51,8 @@ RECORD_DIR = "mcap"
 
 TRIAL_TIMEOUT = 900.0
 """[s] wall per trial: a stuck trial is recorded as a timeout instead of hanging the study."""
+REFUSED_REASON = "orchestrator refused the goal"
+"""A record's failure_reason when the orchestrator rejected the goal (it runs another trial)."""
 
 
 def trial_object(objects: Sequence[str], trial: int) -> str:
@@ -352,7 +354,7 @@ def _run_goal(client: GraphClient, goal: Any, particles: ParticleLog, *, trial: 
     except CallTimeout as exc:
         return failed(f"timeout: {exc}")
     if not accepted:
-        return failed("orchestrator refused the goal")
+        return failed(REFUSED_REASON)
     if not result.record_json:
         return failed(result.failure_reason or "no record")
     record = record_from_wire(json.loads(result.record_json))

@@ -56,7 +56,7 @@ from regrasp_bringup.core.trials import trial_seed
 from regrasp_bringup.experiment.overrides import as_cli
 from regrasp_bringup.experiment.records import DuplicateRecordError, TrialStore
 from regrasp_bringup.graph import _die_with_parent
-from regrasp_bringup.runner import TRIAL_TIMEOUT, _failed_record, format_record, run_one
+from regrasp_bringup.runner import REFUSED_REASON, TRIAL_TIMEOUT, _failed_record, format_record, run_one
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.ros_env import DOMAIN_VAR, _domain_ports_free, ensure_loopback
 
@@ -394,6 +394,29 @@ def _revive(graph: Any, also: Sequence[str] = ()) -> list[str]:
     return order
 
 
+def orchestrator_unresponsive(record: Mapping[str, Any]) -> bool:
+    """The trial failed because the orchestrator answered neither its goal nor its result
+    in time, or refused it as busy between trials: it is stuck, and every later trial on it
+    would fail the same way (seen once: docs/reliability.md)."""
+    from regrasp_common import names
+
+    reason = str(record.get("failure_reason") or "")
+    return (reason.startswith("timeout:") and names.RUN_TRIAL in reason) or reason == REFUSED_REASON
+
+
+def _reset_orchestrator(graph: Any, record: Mapping[str, Any]) -> None:
+    """Dump a stuck orchestrator's thread stacks to its log, then restart it (its state is
+    one trial's only, so nothing is lost); the failed record stands."""
+    from regrasp_common import names
+
+    name = names.ORCHESTRATOR_NODE
+    print(f"[worker] trial {record.get('trial')} {record.get('strategy')}: {record.get('failure_reason')}; "
+          f"the {name}'s thread stacks go to its log, and it restarts", file=sys.stderr, flush=True)
+    graph.dump_stacks(name)
+    graph.restart(name)
+    graph.wait_restarted([name], timeout=READY_TIMEOUT_S)
+
+
 def _run_watched(graph: Any, client: Any, *, trial: int, strategy: str, seed: int,
                  goal: Mapping[str, Any], restart: bool = True) -> dict[str, Any]:
     """One trial on this worker's graph, watching its nodes (a death is noticed within
@@ -438,6 +461,8 @@ def _run_watched(graph: Any, client: Any, *, trial: int, strategy: str, seed: in
             return failed
     elif restart:
         _revive(graph)  # died after the trial's record came back: that record stands
+        if orchestrator_unresponsive(result["record"]):
+            _reset_orchestrator(graph, result["record"])
     else:
         graph.check_alive()
     if "error" in result:

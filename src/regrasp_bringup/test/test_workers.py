@@ -158,3 +158,68 @@ def test_study_meta_records_shard_workers_and_identity() -> None:
                        command=["regrasp"], shard=Shard(1, 4))
     assert other["study_id"] != meta["study_id"]
     assert json.loads(json.dumps(meta)) == meta
+
+
+class _FakeGraph:
+    """What ``_run_watched`` uses of a Graph: nodes never die; restarts and dumps are logged."""
+
+    def __init__(self) -> None:
+        self.log: list[tuple[str, str]] = []
+
+    def dead(self) -> dict[str, int]:
+        return {}
+
+    def dump_stacks(self, name: str) -> bool:
+        self.log.append(("dump", name))
+        return True
+
+    def restart(self, name: str) -> None:
+        self.log.append(("restart", name))
+
+    def wait_restarted(self, nodes: list[str], timeout: float) -> None:
+        self.log.append(("wait", ",".join(nodes)))
+
+
+@pytest.mark.parametrize("reason, stuck", [
+    ("timeout: action /orchestrator/run_trial goal did not answer within 30.0 s", True),
+    ("timeout: action /orchestrator/run_trial result did not answer within 900.0 s", True),
+    ("orchestrator refused the goal", True),
+    ("timeout: plan_grasp", False),  # the orchestrator answered: one of its requests timed out
+    ("max_iterations", False),
+    ("", False),
+])
+def test_a_stuck_orchestrator_is_dumped_and_restarted_after_its_trial(
+        monkeypatch: pytest.MonkeyPatch, reason: str, stuck: bool) -> None:
+    from regrasp_bringup import workers
+
+    record = {"trial": 77, "strategy": "regrasp", "success": False, "failure_reason": reason}
+    monkeypatch.setattr(workers, "run_one", lambda _client, **_kw: dict(record))
+    graph = _FakeGraph()
+    returned = workers._run_watched(graph, None, trial=77, strategy="regrasp", seed=1, goal={})
+    assert returned == record  # the failed record stands, whatever happens to the node
+    assert workers.orchestrator_unresponsive(record) is stuck
+    expected = [("dump", "orchestrator"), ("restart", "orchestrator"), ("wait", "orchestrator")] if stuck else []
+    assert graph.log == expected
+
+
+def test_a_node_writes_its_thread_stacks_on_sigusr1_and_keeps_running(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = ("import threading, time\n"
+              "from regrasp_common.ros_main import install_stack_dump\n"
+              "install_stack_dump()\n"
+              "def parked_worker():\n    threading.Event().wait()\n"
+              "threading.Thread(target=parked_worker, daemon=True).start()\n"
+              "print('ready', flush=True)\n"
+              "time.sleep(3.0)\nprint('still running', flush=True)\n")
+    process = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)
+    assert process.stdout is not None and process.stdout.readline().strip() == "ready"
+    process.send_signal(signal.SIGUSR1)
+    time.sleep(0.5)
+    out, err = process.communicate(timeout=20)
+    assert process.returncode == 0 and "still running" in out
+    assert "parked_worker" in err and "Current thread" in err  # every thread's stack, by function

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import faulthandler
+import signal
 from collections.abc import Callable
 
 import rclpy
@@ -24,10 +26,26 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None, *, nu
     and the exit code stays 0 (on a loaded machine the late interrupt used to exit -2).
     """
     ensure_loopback()
+    install_stack_dump()
     try:
         _init_spin_shutdown(make_node, args, num_threads)
     except KeyboardInterrupt:
         pass
+
+
+STACK_DUMP_SIGNAL = signal.SIGUSR1
+"""``kill -USR1 <pid>`` of a node writes every thread's Python stack to its stderr (its log)."""
+
+
+def install_stack_dump() -> None:
+    """Let a node that stopped answering be asked where its threads are, without stopping it.
+
+    Why: once, in a 300-trial study, an orchestrator answered no goal for 30 min and logged
+    nothing (docs/reliability.md, "An orchestrator that stopped answering"). The worker now
+    restarts such a node, and sends this signal first, so the next occurrence leaves the
+    stacks of its threads in the log instead of nothing. ``faulthandler`` writes from its
+    C signal handler: it works even when every Python thread is blocked on a lock."""
+    faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True, chain=False)
 
 
 def _init_spin_shutdown(make_node: Callable[[], Node], args: list[str] | None, num_threads: int) -> None:

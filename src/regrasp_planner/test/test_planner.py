@@ -211,6 +211,16 @@ def test_retreat_from_a_table_contact_and_a_start_just_beyond_a_limit(
         assert retreat.success, retreat.message
         _validate(robot, retreat.approach, stop)
         assert retreat.approach.times[0] > 0
+    far = touching.copy()  # a thumb pushed ~1 rad past its limit by a grasp's contacts (seen in studies)
+    thumb = robot.joint_names.index("thumb_joint_1")
+    far[thumb] = robot.upper_limits[thumb] + 1.0
+    retreat = planner.plan_retreat(far, None)
+    assert retreat.success, retreat.message
+    _validate(robot, retreat.approach, far)
+    back_in = 1.0 / (planner.config.speed_scale * robot.velocity_limits[thumb])  # [s] to drive the thumb back
+    assert retreat.approach.positions[0, thumb] == robot.upper_limits[thumb]
+    assert retreat.approach.times[0] >= back_in - 1e-9
+    assert "outside its limits" in planner.plan_grasp(far, _beliefs(1, seed=3)[0], MODE_PLAIN).message
 
 
 def test_retreat_goes_through_the_roadmap_when_the_direct_way_home_is_blocked(

@@ -35,6 +35,7 @@ then go home, directly if that segment is free, else through the arm roadmap.
 from __future__ import annotations
 
 import logging
+import math
 import time
 import zlib
 from collections.abc import Callable
@@ -267,7 +268,11 @@ class GraspPlanner:
         try:
             if not (np.isfinite(lift) and 0.0 < lift <= 1.0):
                 raise PlanningFailure(f"lift height must be in (0, 1] m, got {lift}")
-            q0 = self._checked_start(start)
+            # Any finite hand state: a grasp's contacts can push a finger far past its limit in
+            # pybullet (thumb_joint_1 at 2.57 rad, ~1 rad past, after failed grasps of the IG
+            # study); refusing the retreat left only the sim's teleport (reset_robot), which a
+            # real robot does not have. The hand is driven back to its limits first (delay).
+            q0 = self._checked_start(start, hand_slack=math.inf)
             deadline = t0 + budget
             p1 = belief.p1 if belief is not None else None
             rng = self._query_rng(q0, p1)
@@ -310,7 +315,7 @@ class GraspPlanner:
 
     # ------------------------------------------------------------------ steps
 
-    def _checked_start(self, start: FloatArray) -> FloatArray:
+    def _checked_start(self, start: FloatArray, *, hand_slack: float = _HAND_START_LIMIT_SLACK) -> FloatArray:
         q = np.asarray(start, dtype=np.float64).reshape(-1)
         n = self.model.num_joints
         if q.shape != (n,):
@@ -318,7 +323,7 @@ class GraspPlanner:
         if not np.all(np.isfinite(q)):
             raise PlanningFailure("start has non-finite joint positions")
         slack = np.full(n, _START_LIMIT_SLACK)
-        slack[NUM_ARM_JOINTS:] = _HAND_START_LIMIT_SLACK
+        slack[NUM_ARM_JOINTS:] = hand_slack
         outside = (q < self._lower - slack) | (q > self._upper + slack)
         if np.any(outside):
             j = int(np.flatnonzero(outside)[0])
