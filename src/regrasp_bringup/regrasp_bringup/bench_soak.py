@@ -25,6 +25,7 @@ import os
 import statistics
 import tempfile
 import time
+from typing import Any
 from pathlib import Path
 
 REQUIRED_KEYS: tuple[str, ...] = ("trials",)
@@ -92,31 +93,40 @@ def bench(*, quick: bool, trials: int | None = None) -> tuple[dict[str, float], 
             figures[f"rss_warm_mb_{name}"] = series[min(warmup, len(series) - 1)]
             figures[f"rss_end_mb_{name}"] = series[-1]
             figures[f"rss_max_mb_{name}"] = max(series)
+    for t, reason in enumerate(reasons):
+        if reason.startswith(("timeout", "internal")):
+            notes.append(f"trial {t} ({STRATEGIES[t % len(STRATEGIES)]}) failed: {reason}")
     worst = max(((n, figures[f"rss_growth_fraction_{n}"]) for n in rss), key=lambda kv: kv[1])
     notes.append(f"RSS growth from trial {warmup} to {len(walls)}: largest {worst[0]} {100 * worst[1]:+.1f} % "
                  f"(target <= +10 % each)")
-    global last_series
-    last_series = rss
+    last_run.clear()
+    last_run.update(rss=rss, walls=walls, reasons=reasons)
     return figures, notes
 
 
-last_series: dict[str, list[float]] = {}
-"""The RSS series [MiB] per node of the latest :func:`bench` run (for :func:`write_outputs`)."""
+last_run: dict[str, Any] = {}
+"""The latest :func:`bench` run's per-trial series (for :func:`write_outputs`): ``rss`` (MiB
+per node), ``walls`` [s] and ``reasons`` (each trial's failure_reason, "" = success)."""
 
 
 def write_outputs(figures: dict[str, float], json_path: Path) -> list[Path]:
     """The latest run's RSS series as ``.csv`` and ``.png`` beside the JSON file."""
-    series = last_series
+    series: dict[str, list[float]] = last_run.get("rss", {})
     if not series:
         return []
+    walls: list[float] = last_run.get("walls", [])
+    reasons: list[str] = last_run.get("reasons", [])
     csv_path, png_path = json_path.with_suffix(".csv"), json_path.with_suffix(".png")
     csv_path.parent.mkdir(parents=True, exist_ok=True)
     count = max(len(v) for v in series.values())
     with csv_path.open("w", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow(["trial", *(f"rss_mb_{n}" for n in series)])
+        writer.writerow(["trial", "strategy", "wall_s", "failure_reason", *(f"rss_mb_{n}" for n in series)])
         for t in range(count):
-            writer.writerow([t, *(f"{v[t]:.2f}" if t < len(v) else "" for v in series.values())])
+            wall = f"{walls[t]:.2f}" if t < len(walls) else ""
+            reason = reasons[t] if t < len(reasons) else ""
+            writer.writerow([t, STRATEGIES[t % len(STRATEGIES)], wall, reason,
+                             *(f"{v[t]:.2f}" if t < len(v) else "" for v in series.values())])
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

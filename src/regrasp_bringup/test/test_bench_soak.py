@@ -39,4 +39,6 @@ def test_two_soak_trials_through_the_graph_write_figures_csv_and_plot(tmp_path: 
     with path.with_suffix(".csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 2 and all(float(rows[-1][f"rss_mb_{n}"]) > 0 for n in ALL_NODES)
+    assert [r["strategy"] for r in rows] == ["single", "regrasp"]  # the strategies in turn
+    assert all(float(r["wall_s"]) > 0 and "failure_reason" in r for r in rows)
     assert path.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
