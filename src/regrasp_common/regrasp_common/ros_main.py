@@ -8,6 +8,7 @@ from collections.abc import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from regrasp_common.ros_env import ensure_loopback
@@ -32,6 +33,8 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None, *, nu
     except KeyboardInterrupt:
         pass
 
+
+_RCLError = _rclpy.RCLError
 
 STACK_DUMP_SIGNAL = signal.SIGUSR1
 """``kill -USR1 <pid>`` of a node writes every thread's Python stack to its stderr (its log)."""
@@ -58,6 +61,12 @@ def _init_spin_shutdown(make_node: Callable[[], Node], args: list[str] | None, n
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _RCLError:
+        # SIGINT's shutdown can invalidate the context while the executor builds its wait set
+        # ("failed to initialize wait set: the given context is not valid"): a stop like the
+        # others (seen once in the suite as exit code 1). With the context still valid it is a real error.
+        if rclpy.ok():
+            raise
     finally:
         _uninterrupted(executor.shutdown)
         if node is not None:
