@@ -1,4 +1,4 @@
-"""The ``regrasp`` command: ``graph``, ``demo``, ``experiment``, ``report``, ``merge``, ``compare`` and ``bench``."""
+"""The ``regrasp`` command: ``graph``, ``demo``, ``experiment``, ``report``, ``merge``, ``compare``, ``object`` and ``bench``."""
 
 from __future__ import annotations
 
@@ -14,6 +14,8 @@ from regrasp_common.ros_env import ensure_loopback
 
 
 def _parser() -> argparse.ArgumentParser:
+    from regrasp_bringup.object_new import DEFAULT_DENSITY
+
     parser = argparse.ArgumentParser(prog="regrasp", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -72,8 +74,30 @@ def _parser() -> argparse.ArgumentParser:
     merge.add_argument("out", type=Path, help="directory of the whole study (new, or an earlier merge of it)")
     merge.add_argument("dirs", type=Path, nargs="+", help="shard directories (regrasp experiment --shard I/N)")
 
-    obj = sub.add_parser("object", help="user objects: check an object.yaml")
+    obj = sub.add_parser("object", help="user objects: make an object.yaml for a mesh, or check one")
     obj_sub = obj.add_subparsers(dest="object_command", required=True)
+    new = obj_sub.add_parser("new", help="write DIR/object.yaml (+ the mesh, a PNG) with grasps synthesised for "
+                                         "this hand; one line and exit 1 on bad input (nothing written)")
+    new.add_argument("mesh", type=Path, help="a watertight (or repairable) mesh in metres, z up (.obj, .stl, .ply, ...)")
+    new.add_argument("--name", required=True, help="object name (also names the mesh copy NAME.obj)")
+    new.add_argument("--out", type=Path, required=True, help="directory to write (object.yaml, NAME.obj, pregrasp.png)")
+    new.add_argument("--density", type=float, default=DEFAULT_DENSITY,
+                     help="[kg/m^3] mass = solid volume x density (default 700: the shipped objects' 600-650, "
+                          "for mostly hollow household objects)")
+    new.add_argument("--symmetry", default=None, metavar="none|continuous|discrete:N",
+                     help="symmetry about the mesh's z axis (default: detected)")
+    new.add_argument("--approaches", default="top,side", help="comma-separated, from top,side (default: both)")
+    new.add_argument("--poses", type=int, default=6,
+                     help="pre-grasps (best by epsilon with the reference closing) given every closing (default 6)")
+    new.add_argument("--shortlist", type=int, default=4,
+                     help="candidates given the reachability check and the capture probe (default 4)")
+    new.add_argument("--attempts", type=int, default=4,
+                     help="straight attempts per 1 cm band (0-4 cm) of the search's capture probe (default 4)")
+    new.add_argument("--keep", type=int, default=3, help="grasps written: the best and KEEP-1 alternatives")
+    new.add_argument("--seed", type=int, default=0)
+    new.add_argument("--force", action="store_true", help="replace an existing DIR/object.yaml")
+    new.add_argument("--no-png", action="store_true", help="skip the picture of the pre-grasp")
+    new.add_argument("--no-progress", action="store_true", help="no progress bars")
     check = obj_sub.add_parser("check", help="is DIR/object.yaml ready for trials? one line per problem, exit 1 on any")
     check.add_argument("path", type=Path, help="an object.yaml (or a shipped object's name)")
     check.add_argument("--attempts", type=int, default=2,
@@ -174,6 +198,22 @@ def main(argv: list[str] | None = None) -> int:
             args.out.parent.mkdir(parents=True, exist_ok=True)
             args.out.write_text(table + "\n")
         return 0
+    if args.command == "object" and args.object_command == "new":
+        from regrasp_bringup.core.grasp_synthesis import SearchSpace
+        from regrasp_bringup.object_new import NewObjectOptions
+        from regrasp_bringup.object_new import main as new_main
+        from regrasp_common.core.errors import InvalidInputError
+
+        try:
+            space = SearchSpace(approaches=tuple(a.strip() for a in args.approaches.split(",") if a.strip()))
+        except InvalidInputError as exc:
+            print(f"regrasp object new: --approaches: {exc}", file=sys.stderr)
+            return 1
+        options = NewObjectOptions(name=args.name, out=args.out, density=args.density, symmetry=args.symmetry,
+                                   space=space, poses=args.poses, shortlist=args.shortlist, attempts=args.attempts,
+                                   keep=args.keep, seed=args.seed, force=args.force, render=not args.no_png,
+                                   progress=not args.no_progress)
+        return new_main(args.mesh, options, command=["regrasp", *(sys.argv[1:] if argv is None else argv)])
     if args.command == "object" and args.object_command == "check":
         from regrasp_bringup.object_check import main as check_main
 

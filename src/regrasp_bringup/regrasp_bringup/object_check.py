@@ -12,7 +12,8 @@ Checks, in order (each problem is one line naming what it is about; exit 1 on an
    reachable by IK, and every hand link clears the object (the planner's conservative
    sphere model; a penetration names the link and its depth);
 6. reachability from the arm over the trial workspace (x 0.55-0.65 m, y ±0.08 m, eight
-   yaws): every pre-grasp and its backed-off approach start;
+   yaws): a pre-grasp and its backed-off approach start, of the spec's own or of one of the
+   equivalent pre-grasps the planner may choose (the two facing the arm most squarely);
 7. the closing at the nominal pose in the sim: force closure and Ferrari-Canny ε > 0;
 8. the capture region: one straight guarded approach + close per seeded believed pose in
    1 cm bands of position error (``regrasp bench grasp``'s probe); a problem when the
@@ -24,10 +25,12 @@ functions (``check_*``) that return problem lines, so tests can call each one.
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -35,9 +38,13 @@ from regrasp_common.core.errors import RegraspError
 from regrasp_common.core.grasping import backed_off, pregrasp_wrist_pose, solve_pregrasp
 from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.link_spheres import LinkSpheres, build_link_spheres, sphere_centers
-from regrasp_common.core.object_model import ObjectModel, load_object
+from regrasp_common.core.grasp_quality import GraspQuality
+from regrasp_common.core.object_model import GraspSpec, ObjectModel, load_object
 from regrasp_common.core.robot_model import PALM_LINK
 from regrasp_common.core.se3 import Pose
+
+if TYPE_CHECKING:
+    from regrasp_sim.core.world import HandSim
 
 MIN_EXTENT = 0.02
 """[m] Largest mesh extent below this: too small for the hand (a mesh in km or dm?)."""
@@ -93,7 +100,7 @@ def check_mesh(where: str, mesh: object, report: CheckReport) -> bool:
     where = f"mesh {where}"
     if not mesh.is_watertight:  # type: ignore[attr-defined]
         report.problems.append(
-            f"{where}: not watertight ({_open_edges(mesh)} open edge(s)): the distance field's inside/outside "
+            f"{where}: not watertight ({open_edges(mesh)} open edge(s)): the distance field's inside/outside "
             "sign is unreliable; close it (e.g. trimesh.repair.fill_holes) or give a watertight collision mesh")
     extents = np.asarray(mesh.extents, dtype=np.float64)  # type: ignore[attr-defined]
     largest = float(np.max(extents))
@@ -111,7 +118,7 @@ def check_mesh(where: str, mesh: object, report: CheckReport) -> bool:
     return True
 
 
-def _open_edges(mesh: object) -> int:
+def open_edges(mesh: object) -> int:
     """Edges used by exactly one face (trimesh)."""
     import trimesh
 
@@ -192,9 +199,42 @@ MAX_REACH_FAILURES = 4
 """The reachability check stops after this many unreachable poses (a failing IK costs seconds)."""
 
 
+MAX_ENTRIES_TRIED = 2
+"""Entries (equivalent pre-grasps) tried per workspace pose, those facing the arm first."""
+
+
+def facing_the_arm(pose: Pose, grasps: Sequence[GraspSpec], kin: Kinematics) -> list[GraspSpec]:
+    """``grasps`` (entries of one spec) ordered by how squarely the hand comes from the arm's
+    side of the object at ``pose`` (the horizontal part of the palm's approach axis along the
+    base-to-object direction); equal ones (every top entry) keep their order."""
+    outward = pose.position[:2] - kin.base_pose.position[:2]
+    outward = outward / max(float(np.linalg.norm(outward)), 1e-9)
+
+    def alignment(grasp: GraspSpec) -> float:
+        approach = pregrasp_wrist_pose(pose, grasp).rotation.apply([0.0, 0.0, 1.0])
+        return round(float(approach[:2] @ outward), 6)
+
+    return sorted(grasps, key=lambda grasp: -alignment(grasp))
+
+
+def planner_entries(obj: ObjectModel) -> list[GraspSpec]:
+    """The pre-grasps the planner offers for ``obj`` (its default ``entry_yaw_step``)."""
+    if obj.grasp is None:
+        return []
+    from regrasp_common.core.grasping import grasp_entries
+    from regrasp_planner.core.config import PlannerConfig
+
+    return [e.grasp for e in grasp_entries(obj.grasp, obj.symmetry, yaw_step=PlannerConfig().entry_yaw_step)]
+
+
 def check_reachability(obj: ObjectModel, kin: Kinematics, report: CheckReport, rng: np.random.Generator,
-                       poses: list[Pose] | None = None) -> None:
-    """The pre-grasp and its approach start for each of ``poses`` (default ``workspace_poses``)."""
+                       poses: list[Pose] | None = None, entries: Sequence[GraspSpec] | None = None) -> None:
+    """The pre-grasp and its approach start for each of ``poses`` (default ``workspace_poses``).
+
+    With ``entries`` (the spec's equivalent pre-grasps, ``grasping.grasp_entries``, of which the
+    planner may choose any), a pose counts as reachable when one of the ``MAX_ENTRIES_TRIED``
+    entries facing the arm most squarely is; without, only the spec's own pre-grasp is tried.
+    """
     grasp = obj.grasp
     if grasp is None:
         return
@@ -205,15 +245,25 @@ def check_reachability(obj: ObjectModel, kin: Kinematics, report: CheckReport, r
     tried = 0
     for pose in poses:
         tried += 1
-        wrist = pregrasp_wrist_pose(pose, grasp)
-        for what, target in (("pre-grasp", wrist), ("approach start", backed_off(wrist, grasp.approach_offset))):
-            ik = kin.solve_ik(target, rng=rng, hand_q=hand, seeds=seeds, max_restarts=15)
-            if not ik.success:
-                x, y, _ = pose.position
-                yaw = math.degrees(2.0 * math.atan2(pose.quaternion[2], pose.quaternion[3]))
-                failures.append(f"{what} at x={x:.2f} y={y:+.2f} yaw={yaw:+.0f} deg ({ik.position_error * 100:.1f} cm off)")
+        options = [grasp] if not entries else facing_the_arm(pose, entries, kin)[:MAX_ENTRIES_TRIED]
+        first_failure = ""
+        for option in options:
+            wrist = pregrasp_wrist_pose(pose, option)
+            failure = ""
+            for what, target in (("pre-grasp", wrist), ("approach start", backed_off(wrist, option.approach_offset))):
+                ik = kin.solve_ik(target, rng=rng, hand_q=hand, seeds=seeds, max_restarts=15)
+                if not ik.success:
+                    x, y, _ = pose.position
+                    yaw = math.degrees(2.0 * math.atan2(pose.quaternion[2], pose.quaternion[3]))
+                    failure = f"{what} at x={x:.2f} y={y:+.2f} yaw={yaw:+.0f} deg ({ik.position_error * 100:.1f} cm off)"
+                    break
+                seeds = np.vstack([ik.q[None, :7], kin.model.home[None, :7]])
+            if not failure:
                 break
-            seeds = np.vstack([ik.q[None, :7], kin.model.home[None, :7]])
+            first_failure = first_failure or failure
+        else:
+            failures.append(first_failure + (f" (and {len(options) - 1} other entr{'y' if len(options) == 2 else 'ies'})"
+                                             if len(options) > 1 else ""))
         if len(failures) >= MAX_REACH_FAILURES:
             break
     report.figures["reachable_fraction"] = 1.0 - len(failures) / tried
@@ -223,36 +273,71 @@ def check_reachability(obj: ObjectModel, kin: Kinematics, report: CheckReport, r
 
 
 # -- simulation -----------------------------------------------------------------------------------
-def check_closing_and_capture(obj: ObjectModel, kin: Kinematics, report: CheckReport, *, attempts: int,
-                              rng: np.random.Generator) -> None:
-    """Force closure and ε of the closing at the nominal pose, then the capture probe."""
-    if obj.grasp is None:
-        return
-    from regrasp_sim.core.nominal import nominal_grasp_quality
-    from regrasp_sim.core.tolerance import AttemptOutcome, band_offsets, single_attempts, success_by_error
+def with_grasp(obj: ObjectModel, grasp: GraspSpec) -> ObjectModel:
+    """``obj`` with ``grasp`` as its spec (a candidate of ``regrasp object new``); nothing else changes."""
+    return dataclasses.replace(obj, grasp=grasp)
+
+
+def open_sim(obj: ObjectModel, kin: Kinematics) -> HandSim:
+    """A headless world for the checks of ``obj`` (the caller closes it; ``check_closing`` and
+    ``check_capture`` take another spec of the same mesh through ``with_grasp``)."""
     from regrasp_sim.core.world import HandSim
 
-    sim = HandSim(kin.model, obj, rng=np.random.default_rng(0))
-    try:
-        truth = nominal_pose(obj)
-        sim.reset_robot(kin.model.home)
-        sim.place_object(truth)
-        quality = nominal_grasp_quality(sim, kin, mu=0.5)
-        report.figures["nominal_epsilon"] = float(quality.epsilon)
-        report.figures["nominal_contacts"] = float(quality.num_contacts)
-        if not quality.force_closure or not (math.isfinite(quality.epsilon) and quality.epsilon > 0):
-            report.problems.append(f"closing at the nominal pose: no force closure ({quality.num_contacts} contact(s), "
-                                   f"epsilon {quality.epsilon:.4f}): change closed_fingers or the pre-grasp")
-            return
-        if attempts <= 0:
-            return
-        offsets = band_offsets(CAPTURE_EDGES, attempts, 0.2, rng)
-        _, tries = single_attempts(sim, kin, truth, offsets)
-    finally:
-        sim.close()
-    rows = success_by_error(tries, CAPTURE_EDGES)
+    return HandSim(kin.model, obj, rng=np.random.default_rng(0))
+
+
+def check_closing(obj: ObjectModel, kin: Kinematics, report: CheckReport, *, sim: HandSim) -> GraspQuality | None:
+    """Force closure and ε of ``obj``'s closing at the nominal pose in ``sim`` (a world of the same
+    mesh); the quality, None without a spec. A problem line when it does not close."""
+    if obj.grasp is None:
+        return None
+    from regrasp_sim.core.nominal import nominal_grasp_quality
+
+    sim.object_model = obj
+    sim.reset_robot(kin.model.home)
+    sim.place_object(nominal_pose(obj))
+    quality = nominal_grasp_quality(sim, kin, mu=0.5)
+    report.figures["nominal_epsilon"] = float(quality.epsilon)
+    report.figures["nominal_contacts"] = float(quality.num_contacts)
+    if not quality.force_closure or not (math.isfinite(quality.epsilon) and quality.epsilon > 0):
+        report.problems.append(f"closing at the nominal pose: no force closure ({quality.num_contacts} contact(s), "
+                               f"epsilon {quality.epsilon:.4f}): change closed_fingers or the pre-grasp")
+    return quality
+
+
+def check_capture(obj: ObjectModel, kin: Kinematics, report: CheckReport, *, sim: HandSim, attempts: int,
+                  rng: np.random.Generator, edges: tuple[float, ...] = CAPTURE_EDGES,
+                  ) -> list[tuple[float, float, int, int]]:
+    """The capture probe of ``obj``'s spec in ``sim``: ``attempts`` straight attempts per band of
+    ``edges`` [m]; its rows (low, high, successes, attempts), figures and problem (``capture_problem``)."""
+    from regrasp_sim.core.tolerance import AttemptOutcome, band_offsets, single_attempts, success_by_error
+
+    if obj.grasp is None or attempts <= 0:
+        return []
+    sim.object_model = obj
+    offsets = band_offsets(edges, attempts, 0.2, rng)
+    _, tries = single_attempts(sim, kin, nominal_pose(obj), offsets)
+    rows = success_by_error(tries, edges)
     failures = sorted({a.outcome.value for a in tries if a.outcome is not AttemptOutcome.SUCCESS})
     capture_problem(rows, failures, report)
+    return rows
+
+
+def check_closing_and_capture(obj: ObjectModel, kin: Kinematics, report: CheckReport, *, attempts: int,
+                              rng: np.random.Generator, sim: HandSim | None = None) -> None:
+    """Force closure and ε of the closing at the nominal pose, then the capture probe (in ``sim``,
+    else in a world of its own)."""
+    if obj.grasp is None:
+        return
+    world = open_sim(obj, kin) if sim is None else sim
+    try:
+        quality = check_closing(obj, kin, report, sim=world)
+        if quality is None or not (quality.force_closure and math.isfinite(quality.epsilon) and quality.epsilon > 0):
+            return
+        check_capture(obj, kin, report, sim=world, attempts=attempts, rng=rng)
+    finally:
+        if sim is None:
+            world.close()
 
 
 def capture_problem(rows: list[tuple[float, float, int, int]], failures: list[str], report: CheckReport) -> None:
@@ -297,7 +382,7 @@ def check_object(path: str, *, attempts: int = 2, seed: int = 0,
     say("pre-grasp clearance")
     q = check_pregrasp(obj, kin, build_link_spheres(robot), report, rng)
     say("reachability over the workspace")
-    check_reachability(obj, kin, report, rng)
+    check_reachability(obj, kin, report, rng, entries=planner_entries(obj))
     if q is not None:
         say(f"closing and capture region in the sim ({attempts} attempt(s) per band)")
         check_closing_and_capture(obj, kin, report, attempts=attempts, rng=rng)

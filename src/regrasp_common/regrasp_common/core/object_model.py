@@ -286,6 +286,12 @@ def _solid_centroid(field_: DistanceField) -> tuple[FloatArray, float]:
     return center, total * field_.spacing ** 3
 
 
+def solid_volume(field_: DistanceField) -> float:
+    """Volume [m^3] of the solid inside ``field_`` (weighted as in ``_solid_centroid``: the union
+    of overlapping pieces counted once); the mass of a new object is this times a density."""
+    return _solid_centroid(field_)[1]
+
+
 def _assemble(*, name: str, mesh_path: Path, visual_path: Path, mass: float | None,
               symmetry: Symmetry, grasp: GraspSpec | None, body_axis: FloatArray | None,
               spacing: float, padding: float, cache: Path) -> ObjectModel:

@@ -15,6 +15,9 @@ G is a group of rotations about one ``axis`` through the object-frame origin:
 Only rotations about the axis are modelled; a flip (a 180 degree turn about an axis
 perpendicular to it, e.g. a box or cylinder upside down) is not a symmetry about the
 origin of a frame placed at the bottom of the object, and is not included.
+
+``detect_z_symmetry`` finds the group of a sampled surface about a vertical axis (for a user's
+mesh, ``regrasp object new``): the largest group whose turns map the surface onto itself.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from regrasp_common.core.errors import InvalidInputError
@@ -128,3 +132,51 @@ def symmetric_quaternion_distance(q_est: ArrayLike, q_true: ArrayLike, symmetry:
     ``1 - cos(symmetric_rotation_error / 2)``; shapes as in ``symmetric_rotation_error``.
     """
     return 1.0 - np.cos(0.5 * symmetric_rotation_error(q_est, q_true, symmetry))
+
+
+# -- detection ---------------------------------------------------------------------------------
+CONTINUOUS_TEST_ANGLES: tuple[float, ...] = (0.37, 1.13, 2.71)
+"""Turns [rad] about z that a continuously symmetric surface must map onto itself (none of
+them is a multiple of 2π/n for an order n up to 16, so a discrete shape fails at least one)."""
+DISCRETE_ORDERS: tuple[int, ...] = (12, 8, 6, 5, 4, 3, 2)
+"""Orders tried, largest first (a square passes 4 and 2: it is order 4)."""
+
+
+def turn_residual(tree: cKDTree, probe: FloatArray, angle: float, center_xy: ArrayLike, *,
+                  quantile: float = 0.99) -> float:
+    """How far [m] the surface points ``probe`` (M, 3), turned by ``angle`` [rad] about the vertical
+    axis through ``center_xy`` (2,), land from the surface whose dense samples ``tree`` holds: the
+    ``quantile`` of their nearest-sample distances (a high quantile, so that a handle, a few
+    per cent of the surface, is not averaged away)."""
+    c = np.zeros(3)
+    c[:2] = np.asarray(center_xy, dtype=np.float64).reshape(2)
+    turned = (np.asarray(probe, dtype=np.float64) - c) @ Rotation.from_euler("z", angle).as_matrix().T + c
+    distances, _ = tree.query(turned)
+    return float(np.quantile(distances, quantile))
+
+
+def detect_z_symmetry(reference: ArrayLike, probe: ArrayLike, *, tolerance: float,
+                      center_xy: ArrayLike = (0.0, 0.0)) -> Symmetry:
+    """The rotational symmetry about the vertical axis through ``center_xy`` [m] of a surface
+    sampled densely as ``reference`` (N, 3) and sparsely as ``probe`` (M, 3), object frame [m].
+
+    ``continuous`` when every turn of ``CONTINUOUS_TEST_ANGLES`` maps the probe within
+    ``tolerance`` [m] of the surface (``turn_residual``), else ``discrete`` of the largest order
+    of ``DISCRETE_ORDERS`` whose turn 2π/n does, else ``none``. Only turns about z are tried
+    (objects stand upright on the table; flips are not modelled, module docstring). The
+    returned axis is z; it passes through ``center_xy``, which the caller must make the
+    object-frame origin for the symmetry to hold as ``Symmetry`` defines it.
+    """
+    ref = np.asarray(reference, dtype=np.float64)
+    pts = np.asarray(probe, dtype=np.float64)
+    if ref.ndim != 2 or ref.shape[1] != 3 or pts.ndim != 2 or pts.shape[1] != 3 or len(ref) == 0 or len(pts) == 0:
+        raise InvalidInputError(f"need (N, 3) and (M, 3) samples, got {ref.shape} and {pts.shape}")
+    if not (np.isfinite(tolerance) and tolerance > 0):
+        raise InvalidInputError(f"tolerance must be positive, got {tolerance}")
+    tree = cKDTree(ref)
+    if all(turn_residual(tree, pts, a, center_xy) <= tolerance for a in CONTINUOUS_TEST_ANGLES):
+        return Symmetry(kind="continuous")
+    for order in DISCRETE_ORDERS:
+        if turn_residual(tree, pts, 2.0 * np.pi / order, center_xy) <= tolerance:
+            return Symmetry(kind="discrete", order=order)
+    return Symmetry()

@@ -1,0 +1,417 @@
+"""``regrasp object new MESH --name NAME --out DIR``: an ``object.yaml`` with a grasp made for this hand.
+
+What it does, in order (any problem before the search is one line on stderr, exit 1, and
+nothing is written):
+
+1. reads the mesh; one that is not watertight is repaired (trimesh ``merge_vertices``,
+   ``fill_holes``, ``fix_normals``) or refused; its scale is checked as ``object check`` does
+   (a mesh in millimetres is refused with the scale to apply);
+2. symmetry about the vertical axis: given (``--symmetry``) or detected
+   (``symmetry.detect_z_symmetry`` about the frame's origin, the bounding box's centre or the
+   surface centroid; a symmetric mesh whose axis misses the origin is moved onto it, since the
+   yaml's symmetry is about the origin, and the copy says so);
+3. mass = the solid's volume (distance field, ``object_model.solid_volume``) × ``--density``;
+4. the grasp search (``core.grasp_synthesis`` family, ``grasp_evaluation`` verdicts), three
+   stages: every pre-grasp of the family with the reference closing (screened for a
+   collision-free cage, then closed in the sim at the nominal pose); every closing of the
+   family on the ``--poses`` pre-grasps that closed with the highest ε; then, for the
+   ``--shortlist`` closed candidates of highest ε (at most two per pre-grasp), reachability
+   over the trial workspace and the capture probe (``--attempts`` straight attempts per 1 cm
+   band, 0-4 cm). Candidates are ranked by capture tolerance, capture rate, then ε;
+5. writes ``DIR/object.yaml`` (the best as ``grasp:``, the next ones as
+   ``grasp_alternatives:``, which ``load_object`` ignores), ``DIR/NAME.obj`` and
+   ``DIR/pregrasp.png``; prints the summary (ε, clearance per finger, capture region).
+
+Why 700 kg/m³ by default: the shipped objects' masses over their solid volumes are 600-650
+(box 0.3 kg / 5.0e-4 m³, cylinder 0.4 kg / 6.2e-4 m³); household objects are mostly hollow
+or partly filled, so a solid volume times water's density overstates them. The mass only
+matters for a ``free_object`` (the object is glued by default).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+import shutil
+import sys
+import tempfile
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from regrasp_bringup import object_check as oc
+from regrasp_bringup.core import grasp_synthesis as gs
+from regrasp_common.core.errors import RegraspError
+from regrasp_common.core.object_model import GraspSpec, ObjectModel, load_object, solid_volume
+from regrasp_common.core.symmetry import Symmetry, detect_z_symmetry
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_DENSITY = 700.0
+"""[kg/m^3] (module docstring)."""
+SEARCH_EDGES: tuple[float, ...] = (0.0, 0.01, 0.02, 0.03, 0.04)
+"""[m] Position-error bands of the search's capture probe."""
+SYMMETRY_TOLERANCE = 0.003
+"""[m] Smallest tolerance of the symmetry test (else 1.5 % of the largest extent)."""
+NAME_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+
+
+class ObjectNewError(RegraspError):
+    """A reason ``object new`` stops, as one line."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class NewObjectOptions:
+    """``regrasp object new``'s options (``--help`` has each)."""
+
+    name: str
+    out: Path
+    density: float = DEFAULT_DENSITY
+    symmetry: str | None = None
+    """``none``, ``continuous``, ``discrete:N``; None = detect."""
+    space: gs.SearchSpace = field(default_factory=gs.SearchSpace)
+    poses: int = 6
+    shortlist: int = 4
+    attempts: int = 4
+    keep: int = 3
+    """Grasps written (the best and ``keep - 1`` alternatives)."""
+    seed: int = 0
+    force: bool = False
+    render: bool = True
+    progress: bool = True
+
+
+@dataclass(frozen=True)
+class NewObject:
+    """What ``new_object`` wrote and measured."""
+
+    yaml_path: Path
+    mesh_path: Path
+    png_path: Path | None
+    symmetry: Symmetry
+    symmetry_source: str
+    volume: float
+    mass: float
+    ranked: list[gs.Evaluation]
+    rejected: Counter[str]
+    searched: int
+
+
+# -- input -------------------------------------------------------------------------------------
+def read_mesh(path: Path) -> tuple[Any, list[str]]:
+    """The mesh (trimesh) at ``path`` and the repairs made; ``ObjectNewError`` when it is missing,
+    unreadable, not a triangle mesh, not watertight after repair, or of the wrong scale."""
+    import trimesh
+
+    if not path.is_file():
+        raise ObjectNewError(f"{path}: no such file")
+    try:
+        mesh = trimesh.load(path, force="mesh")
+    except Exception as exc:  # trimesh raises many kinds for unreadable files
+        raise ObjectNewError(f"{path}: cannot read a mesh: {exc}") from exc
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ObjectNewError(f"{path}: holds no triangles")
+    repairs: list[str] = []
+    if not mesh.is_watertight:
+        open_before = oc.open_edges(mesh)
+        mesh.merge_vertices()
+        trimesh.repair.fill_holes(mesh)
+        trimesh.repair.fix_normals(mesh)
+        if not mesh.is_watertight:
+            raise ObjectNewError(f"{path}: not watertight ({oc.open_edges(mesh)} open edge(s) left of {open_before} after "
+                                 "trimesh merge_vertices, fill_holes, fix_normals): close the surface or give a "
+                                 "watertight collision mesh")
+        repairs.append(f"closed {open_before} open edge(s) (trimesh merge_vertices, fill_holes, fix_normals)")
+    report = oc.CheckReport()
+    if not oc.check_mesh(str(path), mesh, report) or report.problems:
+        raise ObjectNewError(report.problems[0].removeprefix("mesh "))
+    return mesh, repairs
+
+
+def parse_symmetry(text: str) -> Symmetry:
+    """``none``, ``continuous`` or ``discrete:N`` (about the object frame's z axis)."""
+    kind, _, order = text.strip().partition(":")
+    if kind in ("none", "continuous") and not order:
+        return Symmetry(kind=kind)  # type: ignore[arg-type]
+    if kind == "discrete" and order.isdigit() and int(order) >= 2:
+        return Symmetry(kind="discrete", order=int(order))
+    raise ObjectNewError(f"--symmetry {text!r}: expected none, continuous or discrete:N (N >= 2)")
+
+
+def detect_symmetry(mesh: Any, *, seed: int) -> tuple[Symmetry, np.ndarray]:
+    """The symmetry about z and the xy (2,) of its axis: the first of the frame's origin, the
+    bounding box's centre and the surface centroid about which one is found (else ``none``
+    about the origin)."""
+    import trimesh
+
+    reference, _ = trimesh.sample.sample_surface(mesh, 30_000, seed=seed)
+    probe, _ = trimesh.sample.sample_surface(mesh, 2_000, seed=seed + 1)
+    tolerance = max(SYMMETRY_TOLERANCE, 0.015 * float(np.max(mesh.extents)))
+    centers = [np.zeros(2), 0.5 * (mesh.bounds[0, :2] + mesh.bounds[1, :2]), np.asarray(mesh.centroid[:2])]
+    for center in centers:
+        symmetry = detect_z_symmetry(reference, probe, tolerance=tolerance, center_xy=center)
+        if symmetry.kind != "none":
+            return symmetry, np.asarray(center, dtype=np.float64)
+    return Symmetry(), np.zeros(2)
+
+
+# -- the search --------------------------------------------------------------------------------
+def _toward_arm(obj: ObjectModel, evaluator_base_xy: np.ndarray) -> float:
+    """Object-frame direction [rad] from the object towards the arm's base at the nominal pose."""
+    x, y, yaw = oc.NOMINAL_XY_YAW
+    return float(math.atan2(evaluator_base_xy[1] - y, evaluator_base_xy[0] - x) - yaw)
+
+
+def synthesise(obj: ObjectModel, symmetry: Symmetry, options: NewObjectOptions, *,
+               say: Callable[[str], None], png: Path | None = None,
+               ) -> tuple[list[gs.Evaluation], Counter[str], int]:
+    """The search of the module docstring: candidates ranked best first, the rejection reasons
+    (counted) and the number of candidates tried; with ``png``, a picture of the best's pre-grasp."""
+    import trimesh
+    from tqdm import tqdm
+
+    from regrasp_bringup.grasp_evaluation import GraspEvaluator
+    from regrasp_sim.bench import tolerance_of
+
+    space = options.space
+    rejected: Counter[str] = Counter()
+    bar = {"disable": not options.progress, "file": sys.stderr, "leave": False}
+    points, _ = trimesh.sample.sample_surface(obj.mesh, 4000, seed=options.seed)
+    shape = gs.object_shape(obj, points=np.vstack([points, obj.mesh.vertices]),
+                            symmetric_axis=symmetry.kind != "none")
+    with GraspEvaluator(obj, seed=options.seed) as evaluator:
+        hand = evaluator.kin.model.hand
+        pre = gs.pre_grasps(shape, symmetry, hand, space,
+                            toward_arm=_toward_arm(obj, evaluator.kin.base_pose.position[:2]))
+        say(f"{len(pre)} pre-grasps ({sum(p.approach == 'top' for p in pre)} top, "
+            f"{sum(p.approach == 'side' for p in pre)} side); body axis at "
+            f"({shape.body_center[0] * 100:.1f}, {shape.body_center[1] * 100:.1f}) cm")
+        tried = 0
+        closed: list[gs.Evaluation] = []
+
+        def try_candidate(candidate: gs.Candidate) -> None:
+            nonlocal tried
+            tried += 1
+            screened = evaluator.screen(candidate)
+            if isinstance(screened, str):
+                rejected[_reason_class(screened)] += 1
+                return
+            evaluation = evaluator.close_grasp(candidate, screened)
+            if math.isfinite(evaluation.epsilon):
+                closed.append(evaluation)
+            else:
+                rejected["no force closure at the nominal pose"] += 1
+
+        for pre_grasp in tqdm(pre, desc="pre-grasps (reference closing)", unit="pose", **bar):
+            try_candidate(gs.candidate(pre_grasp, space.reference, space))
+        best_poses = gs.best_pre_grasps(closed, options.poses)
+        others = gs.closings(space)[1:]
+        work = [(p, c) for p in best_poses for c in others]
+        for pre_grasp, closing in tqdm(work, desc=f"closings on the best {len(best_poses)} pre-grasps",
+                                       unit="grasp", **bar):
+            try_candidate(gs.candidate(pre_grasp, closing, space))
+        say(f"{tried} candidates tried, {len(closed)} caging and closing at the nominal pose")
+        probed: list[gs.Evaluation] = []
+        queue = gs.shortlist(closed, len(closed))
+        progress = tqdm(total=min(options.shortlist, len(queue)), desc="reachability + capture probe", unit="grasp",
+                        **bar)
+        for evaluation in queue:
+            if len(probed) >= options.shortlist:
+                break
+            grasp = evaluation.candidate.grasp
+            fraction, problems = evaluator.reachable(grasp, oc.planner_entries(oc.with_grasp(obj, grasp)))
+            if problems:
+                rejected["unreachable in the trial workspace"] += 1
+                continue
+            rows = evaluator.capture(grasp, attempts=options.attempts, edges=SEARCH_EDGES,
+                                     rng=np.random.default_rng(options.seed + 1))
+            probed.append(gs.Evaluation(evaluation.candidate, evaluation.epsilon, clearance=evaluation.clearance,
+                                        capture=tuple(rows), tolerance=tolerance_of(rows) if rows else math.nan,
+                                        reachable_fraction=fraction))
+            progress.update(1)
+        progress.close()
+        ranked = gs.rank(probed)
+        if ranked and png is not None:
+            best = ranked[0]
+            evaluator.render(best.candidate.grasp, png,
+                             title=f"{obj.name}: {best.candidate.pre_grasp.label}\n"
+                                   f"nominal eps {best.epsilon:.3f}; capture {capture_line(best)}")
+        return ranked, rejected, tried
+
+
+def _reason_class(reason: str) -> str:
+    """A rejection reason without its numbers, for the summary's counts."""
+    if "penetrates the object" in reason:
+        return "pre-grasp penetrates the object"
+    if "unreachable" in reason:
+        return "pre-grasp unreachable at the nominal pose"
+    if "above the table" in reason:
+        return "hand too close to the table"
+    if "from the object" in reason:
+        return "pre-grasp too close to the object"
+    if "misses the object" in reason or "meet the object" in reason:
+        return "closing would miss the object (no cage)"
+    return reason
+
+
+# -- output ------------------------------------------------------------------------------------
+def _round(values: Sequence[float], digits: int) -> list[float]:
+    return [round(float(v), digits) + 0.0 for v in values]
+
+
+def grasp_dict(grasp: GraspSpec) -> dict[str, Any]:
+    """The yaml form of a grasp spec (``object_model._parse_grasp`` reads it)."""
+    return {"description": grasp.description,
+            "pregrasp_wrist": {"position": _round(grasp.pregrasp_wrist.position, 5),
+                               "quaternion_xyzw": _round(grasp.pregrasp_wrist.quaternion, 6)},
+            "pregrasp_fingers": {k: round(v, 4) for k, v in grasp.pregrasp_fingers.items()},
+            "closed_fingers": {k: round(v, 4) for k, v in grasp.closed_fingers.items()},
+            "approach_offset": round(grasp.approach_offset, 4)}
+
+
+def figures_dict(evaluation: gs.Evaluation) -> dict[str, Any]:
+    """What the search measured of a written grasp (the yaml's ``synthesis`` entries)."""
+    return {"nominal_epsilon": round(evaluation.epsilon, 4),
+            "clearance_mm": {k: round(v * 1000, 1) for k, v in evaluation.clearance.items()},
+            "capture": [f"{low * 100:.0f}-{high * 100:.0f} cm: {wins}/{tried}"
+                        for low, high, wins, tried in evaluation.capture],
+            "capture_tolerance_m": round(evaluation.tolerance, 3) if math.isfinite(evaluation.tolerance) else None,
+            "reachable_fraction": round(evaluation.reachable_fraction, 3)}
+
+
+def capture_line(evaluation: gs.Evaluation) -> str:
+    bands = ", ".join(f"{low * 100:.0f}-{high * 100:.0f} cm {wins}/{tried}" for low, high, wins, tried
+                      in evaluation.capture)
+    return f"{bands} -> tolerance {evaluation.tolerance:.2f} m"
+
+
+def clearance_line(evaluation: gs.Evaluation) -> str:
+    return ", ".join(f"{k} {v * 1000:.0f}" for k, v in evaluation.clearance.items())
+
+
+def object_yaml(*, name: str, mesh_file: str, mass: float, volume: float, density: float, symmetry: Symmetry,
+                symmetry_source: str, ranked: Sequence[gs.Evaluation], keep: int, header: Sequence[str]) -> str:
+    """The text of ``object.yaml``: a comment header, then the spec."""
+    import yaml
+
+    best = ranked[0]
+    spec: dict[str, Any] = {
+        "name": name, "mesh": mesh_file, "mass": round(mass, 4),
+        "symmetry": {"type": symmetry.kind, "axis": [0.0, 0.0, 1.0], "order": int(symmetry.order)},
+        "grasp": grasp_dict(best.candidate.grasp),
+        "grasp_alternatives": [grasp_dict(e.candidate.grasp) | {"synthesis": figures_dict(e)}
+                               for e in ranked[1:keep]],
+        "synthesis": figures_dict(best),
+    }
+    if not spec["grasp_alternatives"]:
+        del spec["grasp_alternatives"]
+    lines = [f"# {line}" for line in header]
+    lines += [f"# mass {mass:.4f} kg = solid volume {volume:.4g} m^3 x density {density:g} kg/m^3",
+              f"# symmetry {symmetry.kind}{f' order {symmetry.order}' if symmetry.kind == 'discrete' else ''} "
+              f"about z ({symmetry_source})",
+              "# grasp: the best candidate of the search; grasp_alternatives: the next ones, same form (not read",
+              "# by load_object: move one to grasp: to use it); synthesis: what the search measured of each.",
+              ""]
+    return "\n".join(lines) + yaml.safe_dump(spec, sort_keys=False, width=110)
+
+
+def new_object(mesh_path: Path, options: NewObjectOptions, *, say: Callable[[str], None] | None = None,
+               command: Sequence[str] = ()) -> NewObject:
+    """Everything of the module docstring; ``ObjectNewError`` (nothing written) on bad input or
+    when no candidate survives."""
+    import trimesh
+
+    say = say or (lambda _text: None)
+    if not NAME_PATTERN.match(options.name):
+        raise ObjectNewError(f"--name {options.name!r}: use letters, digits, '_', '-' or '.' (it names the mesh file)")
+    if not (math.isfinite(options.density) and options.density > 0):
+        raise ObjectNewError(f"--density {options.density}: must be a positive density [kg/m^3]")
+    target = options.out / "object.yaml"
+    if target.exists() and not options.force:
+        raise ObjectNewError(f"{target} exists (--force replaces it)")
+    mesh, repairs = read_mesh(mesh_path)
+    for line in repairs:
+        say(f"{mesh_path}: {line}")
+    notes = list(repairs)
+    if options.symmetry is not None:
+        symmetry, center, source = parse_symmetry(options.symmetry), np.zeros(2), "given"
+    else:
+        symmetry, center = detect_symmetry(mesh, seed=options.seed)
+        source = "detected"
+    moved = symmetry.kind != "none" and float(np.linalg.norm(center)) > 1e-6
+    if moved:
+        mesh.apply_translation([-center[0], -center[1], 0.0])
+        notes.append(f"moved by ({-center[0]:.4f}, {-center[1]:.4f}, 0) m so that the symmetry axis is the frame's z axis")
+        say(f"symmetry axis at ({center[0]:.4f}, {center[1]:.4f}) m: the copy is moved onto it")
+    mesh_name = f"{options.name}.obj"
+    with tempfile.TemporaryDirectory(prefix="regrasp_object_new_") as staging_dir:
+        staging = Path(staging_dir)
+        staged_mesh = staging / mesh_name
+        if repairs or moved or mesh_path.suffix.lower() != ".obj":
+            mesh.export(staged_mesh)
+        else:
+            shutil.copyfile(mesh_path, staged_mesh)
+        (staging / "object.yaml").write_text(
+            f"name: {options.name}\nmesh: {mesh_name}\nmass: 1.0\nsymmetry: {{type: {symmetry.kind}, "
+            f"axis: [0.0, 0.0, 1.0], order: {symmetry.order}}}\n")
+        say("distance field (built once per mesh, cached)")
+        try:
+            bare = load_object(str(staging / "object.yaml"))
+        except RegraspError as exc:
+            raise ObjectNewError(f"{mesh_path}: {exc}") from exc
+        volume = solid_volume(bare.field)
+        mass = volume * options.density
+        say(f"{symmetry.kind} symmetry ({source}); mass {mass:.3f} kg = {volume:.3g} m^3 x {options.density:g} kg/m^3")
+        png = staging / "pregrasp.png" if options.render else None
+        ranked, rejected, tried = synthesise(bare, symmetry, options, say=say, png=png)
+        if not ranked:
+            reasons = ", ".join(f"{reason} {count}" for reason, count in rejected.most_common()) or "none tried"
+            raise ObjectNewError(f"{mesh_path}: no grasp of the family cages, closes, is reachable and probed "
+                                 f"({tried} tried; rejected: {reasons})")
+        header = [f"Made by `regrasp object new` ({' '.join(command) or 'regrasp_bringup.object_new'}).",
+                  f"Mesh: {mesh_path.name}" + (f"; {'; '.join(notes)}" if notes else "") + "."]
+        text = object_yaml(name=options.name, mesh_file=mesh_name, mass=mass, volume=volume, density=options.density,
+                           symmetry=symmetry, symmetry_source=source, ranked=ranked, keep=max(options.keep, 1),
+                           header=header)
+        options.out.mkdir(parents=True, exist_ok=True)
+        out_mesh = options.out / mesh_name
+        shutil.copyfile(staged_mesh, out_mesh)
+        out_png = None
+        if png is not None and png.is_file():
+            out_png = options.out / "pregrasp.png"
+            shutil.copyfile(png, out_png)
+        target.write_text(text)
+    return NewObject(yaml_path=target, mesh_path=out_mesh, png_path=out_png, symmetry=symmetry,
+                     symmetry_source=source, volume=volume, mass=mass, ranked=ranked, rejected=rejected,
+                     searched=tried)
+
+
+def main(mesh_path: Path, options: NewObjectOptions, *, command: Sequence[str] = ()) -> int:
+    """The CLI: progress and the summary on stdout, one line on stderr and exit 1 on a problem."""
+    def say(text: str) -> None:
+        print(f"[new] {text}", flush=True)
+
+    try:
+        made = new_object(mesh_path, options, say=say, command=command)
+    except ObjectNewError as exc:
+        print(f"regrasp object new: {exc}", file=sys.stderr)
+        return 1
+    best = made.ranked[0]
+    if made.rejected:
+        say("rejected: " + ", ".join(f"{reason} {count}" for reason, count in made.rejected.most_common()))
+    say(f"best of {len(made.ranked)} probed: {best.candidate.grasp.description}")
+    print(f"  nominal epsilon: {best.epsilon:.4f}")
+    print(f"  clearance at the pre-grasp [mm]: {clearance_line(best)}")
+    print(f"  capture (straight attempts per band): {capture_line(best)}")
+    print(f"  reachable: {best.reachable_fraction * 100:.0f} % of the workspace poses")
+    for index, other in enumerate(made.ranked[1:], start=2):
+        print(f"  #{index}: eps {other.epsilon:.4f}, capture {capture_line(other)}: {other.candidate.pre_grasp.label}; "
+              f"{other.candidate.closing.label}")
+    wrote = [made.yaml_path, made.mesh_path] + ([made.png_path] if made.png_path else [])
+    say("wrote " + ", ".join(str(p) for p in wrote))
+    return 0
