@@ -30,7 +30,6 @@ matters for a ``free_object`` (the object is glued by default).
 
 from __future__ import annotations
 
-import logging
 import math
 import re
 import shutil
@@ -49,8 +48,6 @@ from regrasp_bringup.core import grasp_synthesis as gs
 from regrasp_common.core.errors import RegraspError
 from regrasp_common.core.object_model import GraspSpec, ObjectModel, load_object, solid_volume
 from regrasp_common.core.symmetry import Symmetry, detect_z_symmetry
-
-logger = logging.getLogger(__name__)
 
 DEFAULT_DENSITY = 700.0
 """[kg/m^3] (module docstring)."""
@@ -324,8 +321,6 @@ def new_object(mesh_path: Path, options: NewObjectOptions, *, say: Callable[[str
                command: Sequence[str] = ()) -> NewObject:
     """Everything of the module docstring; ``ObjectNewError`` (nothing written) on bad input or
     when no candidate survives."""
-    import trimesh
-
     say = say or (lambda _text: None)
     if not NAME_PATTERN.match(options.name):
         raise ObjectNewError(f"--name {options.name!r}: use letters, digits, '_', '-' or '.' (it names the mesh file)")

@@ -81,7 +81,9 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
     figures: dict[str, float] = {}
     notes = []
     for index, name in enumerate(names):
-        per_band = 1 if quick else PER_BAND.get(name, 12)
+        # By the object's own name, so a spec of the mug made elsewhere (`regrasp object new
+        # --name mug`) gets the mug's attempts and the same seeded offsets as the shipped one.
+        per_band = 1 if quick else PER_BAND.get(load_object(name).name, 12)
         suffix = "" if index == 0 else f"_{name}"
         for key, value in object_figures(name, per_band=per_band).items():
             figures[key + suffix] = value
