@@ -17,7 +17,9 @@ nothing is written):
    family on the ``--poses`` pre-grasps that closed with the highest ε; then, for the
    ``--shortlist`` closed candidates of highest ε (at most two per pre-grasp), reachability
    over the trial workspace and the capture probe (``--attempts`` straight attempts per 1 cm
-   band, 0-4 cm). Candidates are ranked by capture tolerance, capture rate, then ε;
+   band, 0-4 cm). Candidates are ranked by capture tolerance, capture rate, then ε; for an
+   object without a symmetry, the quarter turns of a written grasp that still cage and close
+   become its ``entry_yaws_deg`` (the planner's other entries);
 5. writes ``DIR/object.yaml`` (the best as ``grasp:``, the next ones as
    ``grasp_alternatives:``, which ``load_object`` ignores), ``DIR/NAME.obj`` and
    ``DIR/pregrasp.png``; prints the summary (ε, clearance per finger, capture region).
@@ -30,6 +32,7 @@ matters for a ``free_object`` (the object is glued by default).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import shutil
@@ -42,11 +45,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from regrasp_bringup import object_check as oc
 from regrasp_bringup.core import grasp_synthesis as gs
 from regrasp_common.core.errors import RegraspError
 from regrasp_common.core.object_model import GraspSpec, ObjectModel, load_object, solid_volume
+from regrasp_common.core.se3 import Pose
 from regrasp_common.core.symmetry import Symmetry, detect_z_symmetry
 
 DEFAULT_DENSITY = 700.0
@@ -233,12 +238,42 @@ def synthesise(obj: ObjectModel, symmetry: Symmetry, options: NewObjectOptions, 
             progress.update(1)
         progress.close()
         ranked = gs.rank(probed)
+        if symmetry.kind == "none":
+            ranked = [with_entries(evaluator, e) for e in ranked[:max(options.keep, 1)]] + ranked[max(options.keep, 1):]
         if ranked and png is not None:
             best = ranked[0]
             evaluator.render(best.candidate.grasp, png,
                              title=f"{obj.name}: {best.candidate.pre_grasp.label}\n"
                                    f"nominal eps {best.epsilon:.3f}; capture {capture_line(best)}")
         return ranked, rejected, tried
+
+
+ENTRY_TURNS: tuple[float, ...] = (0.5 * math.pi, math.pi, 1.5 * math.pi)
+ENTRY_EPSILON_FRACTION = 0.8
+"""A turned pre-grasp is an equivalent entry when it cages and closes with at least this
+fraction of the spec's own nominal ε."""
+
+
+def with_entries(evaluator: Any, evaluation: gs.Evaluation) -> gs.Evaluation:
+    """``evaluation`` with the spec's ``entry_yaws``: the quarter turns about the object's z axis
+    whose pre-grasp still cages and closes (ε ≥ ``ENTRY_EPSILON_FRACTION`` of the spec's), the
+    planner's other entries for an object without a symmetry (a mug: the side opposite)."""
+    grasp = evaluation.candidate.grasp
+    turns = [0.0]
+    for yaw in ENTRY_TURNS:
+        turn = Pose(np.zeros(3), Rotation.from_euler("z", yaw).as_quat())
+        turned = dataclasses.replace(evaluation.candidate,
+                                     grasp=dataclasses.replace(grasp, pregrasp_wrist=turn @ grasp.pregrasp_wrist))
+        screened = evaluator.screen(turned)
+        if isinstance(screened, str):
+            continue
+        closed = evaluator.close_grasp(turned, screened)
+        if math.isfinite(closed.epsilon) and closed.epsilon >= ENTRY_EPSILON_FRACTION * evaluation.epsilon:
+            turns.append(yaw)
+    if len(turns) == 1:
+        return evaluation
+    candidate = dataclasses.replace(evaluation.candidate, grasp=dataclasses.replace(grasp, entry_yaws=tuple(turns)))
+    return dataclasses.replace(evaluation, candidate=candidate)
 
 
 def _reason_class(reason: str) -> str:
@@ -268,7 +303,8 @@ def grasp_dict(grasp: GraspSpec) -> dict[str, Any]:
                                "quaternion_xyzw": _round(grasp.pregrasp_wrist.quaternion, 6)},
             "pregrasp_fingers": {k: round(v, 4) for k, v in grasp.pregrasp_fingers.items()},
             "closed_fingers": {k: round(v, 4) for k, v in grasp.closed_fingers.items()},
-            "approach_offset": round(grasp.approach_offset, 4)}
+            "approach_offset": round(grasp.approach_offset, 4)} | (
+        {"entry_yaws_deg": [round(math.degrees(y), 3) for y in grasp.entry_yaws]} if grasp.entry_yaws else {})
 
 
 def figures_dict(evaluation: gs.Evaluation) -> dict[str, Any]:
