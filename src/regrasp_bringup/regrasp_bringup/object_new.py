@@ -3,8 +3,9 @@
 What it does, in order (any problem before the search is one line on stderr, exit 1, and
 nothing is written):
 
-1. reads the mesh; one that is not watertight is repaired (trimesh ``merge_vertices``,
-   ``fill_holes``, ``fix_normals``) or refused; its scale is checked as ``object check`` does
+1. reads the mesh; one that is not watertight (and not a union of closed bodies, which the
+   distance field takes as it is) is repaired (trimesh ``merge_vertices``, ``fill_holes``,
+   ``fix_normals``) or refused; its scale is checked as ``object check`` does
    (a mesh in millimetres is refused with the scale to apply);
 2. symmetry about the vertical axis: given (``--symmetry``) or detected
    (``symmetry.detect_z_symmetry`` about the frame's origin, the bounding box's centre or the
@@ -38,6 +39,7 @@ import re
 import shutil
 import sys
 import tempfile
+import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -119,7 +121,8 @@ def read_mesh(path: Path) -> tuple[Any, list[str]]:
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ObjectNewError(f"{path}: holds no triangles")
     repairs: list[str] = []
-    if not mesh.is_watertight:
+    union = not mesh.is_watertight and closed_bodies(path)
+    if not mesh.is_watertight and not union:
         open_before = oc.open_edges(mesh)
         mesh.merge_vertices()
         trimesh.repair.fill_holes(mesh)
@@ -130,9 +133,27 @@ def read_mesh(path: Path) -> tuple[Any, list[str]]:
                                  "watertight collision mesh")
         repairs.append(f"closed {open_before} open edge(s) (trimesh merge_vertices, fill_holes, fix_normals)")
     report = oc.CheckReport()
-    if not oc.check_mesh(str(path), mesh, report) or report.problems:
-        raise ObjectNewError(report.problems[0].removeprefix("mesh "))
+    scale_ok = oc.check_mesh(str(path), mesh, report)
+    problems = [line for line in report.problems if not (union and "not watertight" in line)]
+    if not scale_ok or problems:
+        raise ObjectNewError(problems[0].removeprefix("mesh "))
     return mesh, repairs
+
+
+def closed_bodies(path: Path) -> bool:
+    """True when the file, read without merging vertices, is a union of closed bodies (as
+    pybullet_data's ``mug_col.obj``, six overlapping convex pieces): the distance field takes
+    such a union as it is (``distance_field`` module docstring), so it needs no repair."""
+    import trimesh
+
+    try:
+        raw = trimesh.load(path, force="mesh", process=False)
+    except Exception:  # unreadable: the caller has read it once already
+        return False
+    if not isinstance(raw, trimesh.Trimesh) or len(raw.faces) == 0:
+        return False
+    bodies = raw.split(only_watertight=False)
+    return bool(len(bodies)) and all(body.is_watertight for body in bodies)
 
 
 def parse_symmetry(text: str) -> Symmetry:
@@ -427,6 +448,7 @@ def main(mesh_path: Path, options: NewObjectOptions, *, command: Sequence[str] =
     def say(text: str) -> None:
         print(f"[new] {text}", flush=True)
 
+    started = time.monotonic()
     try:
         made = new_object(mesh_path, options, say=say, command=command)
     except ObjectNewError as exc:
@@ -444,5 +466,5 @@ def main(mesh_path: Path, options: NewObjectOptions, *, command: Sequence[str] =
         print(f"  #{index}: eps {other.epsilon:.4f}, capture {capture_line(other)}: {other.candidate.pre_grasp.label}; "
               f"{other.candidate.closing.label}")
     wrote = [made.yaml_path, made.mesh_path] + ([made.png_path] if made.png_path else [])
-    say("wrote " + ", ".join(str(p) for p in wrote))
+    say("wrote " + ", ".join(str(p) for p in wrote) + f" ({made.searched} candidates, {time.monotonic() - started:.0f} s)")
     return 0
