@@ -4,8 +4,8 @@ What it does, in order (any problem before the search is one line on stderr, exi
 nothing is written):
 
 1. reads the mesh; one that is not watertight (and not a union of closed bodies, which the
-   distance field takes as it is) is repaired (trimesh ``merge_vertices``, ``fill_holes``,
-   ``fix_normals``) or refused; its scale is checked as ``object check`` does
+   distance field takes as it is) is repaired (vertices merged, holes of up to 8 edges
+   filled, ``close_small_holes``) or refused; its scale is checked as ``object check`` does
    (a mesh in millimetres is refused with the scale to apply);
 2. symmetry about the vertical axis: given (``--symmetry``) or detected
    (``symmetry.detect_z_symmetry`` about the frame's origin, the bounding box's centre or the
@@ -125,19 +125,64 @@ def read_mesh(path: Path) -> tuple[Any, list[str]]:
     if not mesh.is_watertight and not union:
         open_before = oc.open_edges(mesh)
         mesh.merge_vertices()
-        trimesh.repair.fill_holes(mesh)
-        trimesh.repair.fix_normals(mesh)
+        filled = close_small_holes(mesh)
         if not mesh.is_watertight:
             raise ObjectNewError(f"{path}: not watertight ({oc.open_edges(mesh)} open edge(s) left of {open_before} after "
-                                 "trimesh merge_vertices, fill_holes, fix_normals): close the surface or give a "
-                                 "watertight collision mesh")
-        repairs.append(f"closed {open_before} open edge(s) (trimesh merge_vertices, fill_holes, fix_normals)")
+                                 f"merging vertices and closing holes of up to {MAX_HOLE_EDGES} edges): close the "
+                                 "surface or give a watertight collision mesh")
+        if mesh.volume < 0:
+            mesh.invert()
+        repairs.append(f"closed {open_before} open edge(s) (merged vertices, filled {filled} hole(s))")
     report = oc.CheckReport()
     scale_ok = oc.check_mesh(str(path), mesh, report)
     problems = [line for line in report.problems if not (union and "not watertight" in line)]
     if not scale_ok or problems:
         raise ObjectNewError(problems[0].removeprefix("mesh "))
     return mesh, repairs
+
+
+MAX_HOLE_EDGES = 8
+"""Largest hole (boundary loop) ``close_small_holes`` fills; a larger opening is a design, not a defect."""
+
+
+def close_small_holes(mesh: Any) -> int:
+    """Fill each boundary loop of at most ``MAX_HOLE_EDGES`` edges of ``mesh`` (trimesh, vertices
+    merged) with a fan of triangles wound like its neighbours; the number filled. (trimesh's own
+    ``fill_holes`` needs networkx, which is not a dependency.)"""
+    import trimesh
+
+    edges = mesh.edges  # directed, three per face, in face order
+    single = trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1)
+    if len(single) == 0:
+        return 0
+    successor: dict[int, int] = {}
+    for a, b in edges[single]:
+        if int(b) in successor:
+            return 0  # two open edges leave one vertex: not simple holes
+        successor[int(b)] = int(a)  # the filling faces run each open edge backwards
+    new_faces: list[list[int]] = []
+    seen: set[int] = set()
+    filled = 0
+    for start in list(successor):
+        if start in seen:
+            continue
+        loop = [start]
+        while True:
+            following = successor.get(loop[-1])
+            if following is None or following in seen or len(loop) > MAX_HOLE_EDGES:
+                loop = []
+                break
+            if following == start:
+                break
+            loop.append(following)
+        seen.update(loop or [start])
+        if len(loop) < 3:
+            continue
+        new_faces += [[loop[0], loop[i], loop[i + 1]] for i in range(1, len(loop) - 1)]
+        filled += 1
+    if new_faces:
+        mesh.faces = np.vstack([mesh.faces, np.asarray(new_faces, dtype=np.int64)])
+    return filled
 
 
 def closed_bodies(path: Path) -> bool:
@@ -152,7 +197,7 @@ def closed_bodies(path: Path) -> bool:
         return False
     if not isinstance(raw, trimesh.Trimesh) or len(raw.faces) == 0:
         return False
-    bodies = raw.split(only_watertight=False)
+    bodies = raw.split(only_watertight=False, repair=False)
     return bool(len(bodies)) and all(body.is_watertight for body in bodies)
 
 

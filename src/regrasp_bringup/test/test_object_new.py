@@ -93,7 +93,7 @@ def test_a_small_hole_is_repaired(tmp_path: Path) -> None:
     mesh.update_faces(np.arange(len(mesh.faces)) != 0)  # one triangle of a face gone
     mesh.export(tmp_path / "holed.obj")
     repaired, repairs = on.read_mesh(tmp_path / "holed.obj")
-    assert repaired.is_watertight and len(repairs) == 1 and "closed 3 open edge(s)" in repairs[0]
+    assert repaired.is_watertight and repaired.volume > 0 and repairs == ["closed 3 open edge(s) (merged vertices, filled 1 hole(s))"]
 
 
 def test_the_symmetry_option_is_parsed_or_refused() -> None:
