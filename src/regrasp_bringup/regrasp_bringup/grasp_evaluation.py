@@ -96,10 +96,13 @@ class GraspEvaluator:
         return report.figures.get("reachable_fraction", math.nan), report.problems
 
     def capture(self, grasp: GraspSpec, *, attempts: int, edges: tuple[float, ...],
-                rng: np.random.Generator) -> list[tuple[float, float, int, int]]:
-        """The capture probe's rows (low, high, successes, attempts) per band of ``edges`` [m]."""
-        return oc.check_capture(oc.with_grasp(self.obj, grasp), self.kin, oc.CheckReport(), sim=self.sim,
+                rng: np.random.Generator) -> tuple[list[tuple[float, float, int, int]], list[str]]:
+        """The capture probe's rows (low, high, successes, attempts) per band of ``edges`` [m], and
+        its problem (the first band succeeding less than half the time, with the failures' kinds)."""
+        report = oc.CheckReport()
+        rows = oc.check_capture(oc.with_grasp(self.obj, grasp), self.kin, report, sim=self.sim,
                                 attempts=attempts, rng=rng, edges=edges)
+        return rows, report.problems
 
     def render(self, grasp: GraspSpec, path: Path, *, title: str = "", size: tuple[int, int] = (640, 480)) -> Path:
         """A PNG of the pre-grasp at the nominal pose, seen from the side across the closing axis."""

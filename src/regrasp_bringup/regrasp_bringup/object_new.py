@@ -285,23 +285,29 @@ def synthesise(obj: ObjectModel, symmetry: Symmetry, options: NewObjectOptions, 
             try_candidate(gs.candidate(pre_grasp, closing, space))
         say(f"{tried} candidates tried, {len(closed)} caging and closing at the nominal pose")
         probed: list[gs.Evaluation] = []
-        queue = gs.shortlist(closed, len(closed))
+        probes_failed: list[gs.Evaluation] = []
+        queue = gs.balanced_queue(closed)
         progress = tqdm(total=min(options.shortlist, len(queue)), desc="reachability + capture probe", unit="grasp",
                         **bar)
         for evaluation in queue:
-            if len(probed) >= options.shortlist:
+            if len(probed) + len(probes_failed) >= options.shortlist:
                 break
             grasp = evaluation.candidate.grasp
             fraction, problems = evaluator.reachable(grasp, oc.planner_entries(oc.with_grasp(obj, grasp)))
             if problems:
                 rejected["unreachable in the trial workspace"] += 1
                 continue
-            rows = evaluator.capture(grasp, attempts=options.attempts, edges=SEARCH_EDGES,
-                                     rng=np.random.default_rng(options.seed + 1))
+            rows, problems = evaluator.capture(grasp, attempts=options.attempts, edges=SEARCH_EDGES,
+                                               rng=np.random.default_rng(options.seed + 1))
+            progress.update(1)
+            if problems:
+                rejected[f"{evaluation.candidate.pre_grasp.approach}: {problems[0].split(' straight')[0].split(':')[0]}"
+                         f" under 50 % within 1 cm ({problems[0].rsplit('failures: ', 1)[-1].rstrip(')')})"] += 1
+                probes_failed.append(evaluation)
+                continue
             probed.append(gs.Evaluation(evaluation.candidate, evaluation.epsilon, clearance=evaluation.clearance,
                                         capture=tuple(rows), tolerance=tolerance_of(rows) if rows else math.nan,
                                         reachable_fraction=fraction))
-            progress.update(1)
         progress.close()
         ranked = gs.rank(probed)
         if symmetry.kind == "none":

@@ -428,6 +428,18 @@ def shortlist(evaluations: Sequence[Evaluation], count: int, *, per_pre_grasp: i
     return out
 
 
+def balanced_queue(evaluations: Sequence[Evaluation]) -> list[Evaluation]:
+    """The closed candidates in the order the expensive checks take them: one per wrist pose
+    (its highest ε), the approaches (top, side) taking turns, each in order of ε; so a few
+    probes see several poses of each approach rather than one pose's closings."""
+    per_approach = {a: shortlist([e for e in evaluations if e.candidate.pre_grasp.approach == a],
+                                 len(evaluations), per_pre_grasp=1) for a in APPROACHES}
+    out: list[Evaluation] = []
+    for index in range(max((len(v) for v in per_approach.values()), default=0)):
+        out += [queue[index] for queue in per_approach.values() if index < len(queue)]
+    return out
+
+
 def best_pre_grasps(evaluations: Sequence[Evaluation], count: int) -> list[PreGrasp]:
     """The ``count`` wrist poses whose (reference-closing) evaluation has the highest ε > 0."""
     closed = [e for e in evaluations if math.isfinite(e.epsilon) and e.epsilon > 0]
