@@ -174,3 +174,16 @@ def test_symmetry_detection_about_z(mesh: trimesh.Trimesh, kind: str, order: int
     reference, probe = _samples(shifted)
     assert detect_z_symmetry(reference, probe, tolerance=0.003).kind == "none"
     assert (detect_z_symmetry(reference, probe, tolerance=0.003, center_xy=(0.02, 0.0)).kind == kind)
+
+
+def test_the_probe_queue_takes_one_candidate_per_pose_top_and_side_in_turn() -> None:
+    def side(label: str, epsilon: float) -> gs.Evaluation:
+        evaluation = _evaluation(label, epsilon)
+        pre = dataclasses.replace(evaluation.candidate.pre_grasp, approach="side")
+        return dataclasses.replace(evaluation, candidate=dataclasses.replace(evaluation.candidate, pre_grasp=pre))
+
+    closed = [side("s1", 0.09), side("s1", 0.08), side("s2", 0.07), _evaluation("t1", 0.05), _evaluation("t1", 0.06),
+              _evaluation("t2", 0.04), _evaluation("t3", 0.03)]
+    queue = gs.balanced_queue(closed)
+    assert [(e.candidate.pre_grasp.label, e.epsilon) for e in queue] == [
+        ("t1", 0.06), ("s1", 0.09), ("t2", 0.04), ("s2", 0.07), ("t3", 0.03)]
