@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>regrasp_common</exec_depend>
+  <exec_depend>python3-networkx</exec_depend>
   <!-- The graph script starts every node package's node; the benchmarks import them. -->
   <exec_depend>regrasp_sim</exec_depend>
   <exec_depend>regrasp_perception</exec_depend>

@@ -5,7 +5,7 @@ nothing is written):
 
 1. reads the mesh; one that is not watertight (and not a union of closed bodies, which the
    distance field takes as it is) is repaired (vertices merged, holes of up to 8 edges
-   filled, ``close_small_holes``) or refused; its scale is checked as ``object check`` does
+   filled, ``close_small_holes``: trimesh's repair) or refused; its scale is checked as ``object check`` does
    (a mesh in millimetres is refused with the scale to apply);
 2. symmetry about the vertical axis: given (``--symmetry``) or detected
    (``symmetry.detect_z_symmetry`` about the frame's origin, the bounding box's centre or the
@@ -146,43 +146,18 @@ MAX_HOLE_EDGES = 8
 
 
 def close_small_holes(mesh: Any) -> int:
-    """Fill each boundary loop of at most ``MAX_HOLE_EDGES`` edges of ``mesh`` (trimesh, vertices
-    merged) with a fan of triangles wound like its neighbours; the number filled. (trimesh's own
-    ``fill_holes`` needs networkx, which is not a dependency.)"""
+    """Fill the holes (boundary loops) of ``mesh`` (trimesh, vertices merged) with fans wound like
+    their neighbours (``trimesh.repair.fill_holes(use_fan=True)``, then ``fix_normals``), when
+    every hole has at most ``MAX_HOLE_EDGES`` edges; the number of holes filled (0: none, or a
+    larger opening, which is left for the caller to refuse)."""
     import trimesh
 
-    edges = mesh.edges  # directed, three per face, in face order
-    single = trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1)
-    if len(single) == 0:
+    holes = [len(entity.points) - 1 for entity in mesh.outline().entities]
+    if not holes or max(holes) > MAX_HOLE_EDGES:
         return 0
-    successor: dict[int, int] = {}
-    for a, b in edges[single]:
-        if int(b) in successor:
-            return 0  # two open edges leave one vertex: not simple holes
-        successor[int(b)] = int(a)  # the filling faces run each open edge backwards
-    new_faces: list[list[int]] = []
-    seen: set[int] = set()
-    filled = 0
-    for start in list(successor):
-        if start in seen:
-            continue
-        loop = [start]
-        while True:
-            following = successor.get(loop[-1])
-            if following is None or following in seen or len(loop) > MAX_HOLE_EDGES:
-                loop = []
-                break
-            if following == start:
-                break
-            loop.append(following)
-        seen.update(loop or [start])
-        if len(loop) < 3:
-            continue
-        new_faces += [[loop[0], loop[i], loop[i + 1]] for i in range(1, len(loop) - 1)]
-        filled += 1
-    if new_faces:
-        mesh.faces = np.vstack([mesh.faces, np.asarray(new_faces, dtype=np.int64)])
-    return filled
+    trimesh.repair.fill_holes(mesh, use_fan=True)
+    trimesh.repair.fix_normals(mesh)
+    return len(holes)
 
 
 def closed_bodies(path: Path) -> bool:
