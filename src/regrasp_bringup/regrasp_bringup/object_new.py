@@ -51,8 +51,8 @@ from scipy.spatial.transform import Rotation
 
 from regrasp_bringup import object_check as oc
 from regrasp_bringup.core import grasp_synthesis as gs
-from regrasp_common.core.errors import RegraspError
-from regrasp_common.core.object_model import GraspSpec, ObjectModel, load_object, solid_volume
+from regrasp_common.core.errors import ModelError, RegraspError
+from regrasp_common.core.object_model import GraspSpec, ObjectModel, load_object, load_triangle_mesh, solid_volume
 from regrasp_common.core.se3 import Pose
 from regrasp_common.core.symmetry import Symmetry, detect_z_symmetry
 
@@ -110,16 +110,12 @@ class NewObject:
 def read_mesh(path: Path) -> tuple[Any, list[str]]:
     """The mesh (trimesh) at ``path`` and the repairs made; ``ObjectNewError`` when it is missing,
     unreadable, not a triangle mesh, not watertight after repair, or of the wrong scale."""
-    import trimesh
-
     if not path.is_file():
         raise ObjectNewError(f"{path}: no such file")
     try:
-        mesh = trimesh.load(path, force="mesh")
-    except Exception as exc:  # trimesh raises many kinds for unreadable files
-        raise ObjectNewError(f"{path}: cannot read a mesh: {exc}") from exc
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise ObjectNewError(f"{path}: holds no triangles")
+        mesh = load_triangle_mesh(path)
+    except ModelError as exc:
+        raise ObjectNewError(str(exc)) from exc
     repairs: list[str] = []
     union = not mesh.is_watertight and closed_bodies(path)
     if not mesh.is_watertight and not union:

@@ -223,13 +223,19 @@ def _parse_grasp(spec: dict[str, Any]) -> GraspSpec:
                      entry_yaws=tuple(float(np.radians(float(y))) for y in spec.get("entry_yaws_deg") or ()))
 
 
-def _load_mesh(path: Path) -> trimesh.Trimesh:
+def load_triangle_mesh(path: Path) -> trimesh.Trimesh:
+    """The triangle mesh in ``path``; ModelError if it cannot be read or holds no triangles."""
     try:
         mesh = trimesh.load(path, force="mesh")
     except Exception as error:  # trimesh raises many kinds for unreadable files
         raise ModelError(f"cannot load mesh {path}: {error}") from error
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ModelError(f"{path} holds no triangles")
+    return mesh
+
+
+def _load_mesh(path: Path) -> trimesh.Trimesh:
+    mesh = load_triangle_mesh(path)
     if not mesh.is_watertight:
         logger.warning("%s is not watertight; the distance field's sign may be unreliable", path)
     return mesh
