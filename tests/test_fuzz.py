@@ -492,7 +492,8 @@ def _update_request(rng: np.random.Generator, i: int) -> UpdateBelief.Request:
         request.stop_state = _bad_state(rng)
     elif kind == 4:
         path = _trajectory()
-        _t_nan(path, rng) if rng.random() < 0.5 else _t_missing_joint(path, rng)
+        corrupt = _t_nan if rng.random() < 0.5 else _t_missing_joint
+        corrupt(path, rng)
         request.executed_path = path
     elif kind == 5:
         _wrong_frame(request.contacts, rng)
