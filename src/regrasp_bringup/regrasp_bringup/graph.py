@@ -266,13 +266,10 @@ class Graph:
         """The params file's values for ``node`` (its ``/**`` section, then its own)."""
         import yaml
 
+        from regrasp_bringup.experiment.overrides import node_parameters
+
         tree = yaml.safe_load(self.params_file.read_text()) or {}
-        merged: dict[str, Any] = {}
-        for key in ("/**", node, f"/{node}"):
-            section = tree.get(key) if isinstance(tree, dict) else None
-            if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
-                merged.update(section["ros__parameters"])
-        return merged
+        return node_parameters(tree, node) if isinstance(tree, dict) else {}
 
     def _overrides_file(self, spec: NodeSpec, overrides: dict[str, Any]) -> Path:
         """A params file with ``overrides`` under the node's own name, given after the main one.

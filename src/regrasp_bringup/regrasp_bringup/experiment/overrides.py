@@ -67,14 +67,19 @@ def not_in_params(overrides: Mapping[str, str], params_text: str) -> list[str]:
         return list(overrides)
     if not isinstance(tree, Mapping):
         return list(overrides)
+    return [key for key in overrides if key.split(".", 1)[1] not in node_parameters(tree, key.split(".", 1)[0])]
 
-    def listed(node: str) -> set[str]:
-        body = tree.get(node) or {}
-        params = body.get("ros__parameters") if isinstance(body, Mapping) else None
-        return set(params) if isinstance(params, Mapping) else set()
 
-    shared = listed("/**")
-    return [key for key in overrides if key.split(".", 1)[1] not in listed(key.split(".", 1)[0]) | shared]
+def node_parameters(tree: Mapping[str, object], node: str) -> dict[str, object]:
+    """The values a params-file tree gives ``node``: its ``/**`` section, then its own
+    (``node`` or ``/node``), later ones winning."""
+    merged: dict[str, object] = {}
+    for key in ("/**", node, f"/{node}"):
+        section = tree.get(key)
+        params = section.get("ros__parameters") if isinstance(section, Mapping) else None
+        if isinstance(params, Mapping):
+            merged.update(params)
+    return merged
 
 
 def normalized(value: object) -> Overrides:
