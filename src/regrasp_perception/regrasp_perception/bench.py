@@ -53,11 +53,11 @@ REQUIRED_KEYS: tuple[str, ...] = (
     "miscalibrated_induced_error_m", "miscalibrated_truth_error_m",
     "centroid_icp_median_translation_error_m", "yaw_search_median_translation_error_m", "mug_table_build_s",
     "distinct_fit_fraction", "mug_fits_50_cpu_s",
-    *(f"{key}_{regime}" for regime in REGIMES for key in ("fit_spread_m", "fit_error_m", "truth_near_fit_fraction",
-                                                          "fit_yaw_spread_deg")),
+    *(f"{key}_{regime}" for regime in REGIMES for key in ("fit_spread_m", "fit_error_m", "fit_yaw_spread_deg")),
 )
-"""Figures ``regrasp bench perception --json`` always writes (finite; positive but the
-``truth_near_fit_fraction_*``, which may be 0)."""
+"""Figures ``regrasp bench perception --json`` always writes (finite and positive);
+``truth_near_fit_fraction_<regime>`` is written too, but may honestly be 0 (a miscalibrated
+camera's fits all miss the truth)."""
 NEAR_TRANSLATION = 0.01
 """A fit this close to the truth [m] (and ``NEAR_ROTATION_DEG``) holds it (the proxy for the belief's support)."""
 NEAR_ROTATION_DEG = 10.0
