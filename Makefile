@@ -9,7 +9,11 @@ SETUP_INPUTS := requirements.txt constraints.txt scripts/bootstrap.sh scripts/fi
 	src/regrasp_interfaces/msg/* src/regrasp_interfaces/srv/* src/regrasp_interfaces/action/*)
 
 .PHONY: setup demo test bench clean
+# The packages are editable installs, which pip does not byte-compile; with
+# PYTHONDONTWRITEBYTECODE set (as on our CI machines) every process would compile ~1.2 MB of
+# our sources again (0.6 CPU-s, serial in the graph's start-up). Incremental: only changed files.
 setup: $(VENV)/.setup-done
+	@$(VENV)/bin/python -m compileall -q -j 0 src tests > /dev/null
 
 $(VENV)/.setup-done: $(SETUP_INPUTS)
 	bash scripts/bootstrap.sh
@@ -22,7 +26,7 @@ test: setup
 	$(VENV)/bin/python -m pytest
 
 bench: setup
-	for part in sim perception belief planner grasp; do \
+	for part in sim perception belief planner grasp graph; do \
 		$(VENV)/bin/regrasp bench $$part --json out/bench/$$part.json || exit 1; done
 
 clean:

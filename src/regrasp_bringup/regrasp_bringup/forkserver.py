@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import atexit
 import importlib
+import inspect
 import json
 import os
 import runpy
@@ -56,6 +57,30 @@ def _set_command_line(words: list[str]) -> None:
     room = end - start
     text = "\0".join(words).encode()[:room - 1]
     ctypes.memmove(start, text + b"\0" * (room - len(text)), room)
+
+
+def warm_shared_caches() -> None:
+    """Do once, before forking, the work every node would repeat on its own (shared copy-on-write).
+
+    - rclpy's logger finds its caller with ``inspect.getframeinfo``, whose first call maps
+      every loaded module to its file (a ``realpath`` of each of ~1500 modules): 0.3-0.6
+      CPU-s at each node's first log line.
+    - The first publisher, service or action of a message type imports its C type support
+      (``__import_type_support__``, a shared library each): ~0.1 CPU-s per node.
+    Nothing here initialises ROS (no context, no DDS participant).
+    """
+    inspect.getframeinfo(sys._getframe())
+    for name, module in list(sys.modules.items()):
+        parts = name.split(".")
+        if len(parts) != 3 or parts[1] not in ("msg", "srv", "action") or not parts[2].startswith("_"):
+            continue  # generated messages live in <package>.<msg|srv|action>._<type>
+        for value in list(vars(module).values()):
+            importer = getattr(type(value), "__import_type_support__", None)
+            if isinstance(value, type) and importer is not None and getattr(value, "_TYPE_SUPPORT", 0) is None:
+                try:
+                    importer()
+                except Exception:  # a node that uses the type reports it properly
+                    pass
 
 
 def _child(request: dict[str, Any], close_fds: list[int]) -> None:
@@ -168,6 +193,7 @@ def serve(reply_fd: int) -> int:
                 except BaseException as exc:  # the plain process reports it properly
                     send({"name": request["name"], "error": f"{type(exc).__name__}: {exc}"})
                     continue
+                warm_shared_caches()
                 sys.stdout.flush()
                 sys.stderr.flush()
                 pid = os.fork()

@@ -145,6 +145,17 @@ def test_save_load_round_trip(tmp_path: Path, box_field: DistanceField) -> None:
     assert loaded.spacing == box_field.spacing
     assert np.array_equal(loaded.origin, box_field.origin)
     assert np.array_equal(loaded.values, box_field.values)
+    assert np.array_equal(loaded._table, box_field._table)
+    with np.load(path) as data:  # stored uncompressed: every node loads it at start-up
+        assert all(info.compress_type == 0 for info in data.zip.infolist())
+
+
+def test_lookup_table_is_the_distance_and_its_gradient(box_field: DistanceField) -> None:
+    table = box_field._table
+    assert table.dtype == np.float32 and table.shape == (*box_field.shape, 4)
+    assert np.array_equal(table[..., 0], box_field.values)
+    for axis, gradient in enumerate(np.gradient(box_field.values, box_field.spacing), start=1):
+        assert np.array_equal(table[..., axis], gradient)
 
 
 def test_bad_inputs_raise(tmp_path: Path, box_field: DistanceField) -> None:

@@ -174,3 +174,13 @@ def test_default_cache_dir(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> N
     assert object_model.default_cache_dir() == tmp_path / "regrasp"
     monkeypatch.delenv("XDG_CACHE_HOME")
     assert object_model.default_cache_dir() == Path.home() / ".cache" / "regrasp"
+
+
+def test_solid_centroid_is_the_inside_weighted_mean_of_the_nodes(shipped: dict[str, ObjectModel]) -> None:
+    field_ = shipped["mug"].field
+    weight = np.clip(0.5 - field_.values.astype(np.float64) / field_.spacing, 0.0, 1.0)
+    nodes = field_.origin + field_.spacing * np.indices(field_.shape).reshape(3, -1).T
+    expected = (nodes * weight.reshape(-1, 1)).sum(axis=0) / weight.sum()
+    center, volume = object_model._solid_centroid(field_)
+    assert np.allclose(center, expected, rtol=0.0, atol=1e-12)
+    assert volume == pytest.approx(weight.sum() * field_.spacing ** 3, rel=1e-12)

@@ -54,7 +54,7 @@ from regrasp_common.core.errors import InvalidInputError, ModelError
 FloatArray = NDArray[np.float64]
 logger = logging.getLogger(__name__)
 
-FIELD_FORMAT_VERSION = 1
+FIELD_FORMAT_VERSION = 2
 """Bumped whenever ``build`` changes what it computes; part of the on-disk cache key."""
 
 _WINDING_CHUNK = 20_000
@@ -219,8 +219,10 @@ class DistanceField:
             raise InvalidInputError(f"values must be a 3-D grid at least 2 nodes wide, got {values.shape}")
         if not np.all(np.isfinite(values)):
             raise InvalidInputError("values must be finite")
-        gradient = np.gradient(values, float(self.spacing))
-        table = np.stack([values, *gradient], axis=-1).astype(np.float32)
+        table = np.empty((*values.shape, 4), dtype=np.float32)
+        table[..., 0] = values
+        for axis, gradient in enumerate(np.gradient(values, float(self.spacing)), start=1):
+            table[..., axis] = gradient
         for array in (origin, values, table):
             array.setflags(write=False)
         object.__setattr__(self, "origin", origin)
@@ -411,8 +413,9 @@ class DistanceField:
         return dist, normals
 
     def save(self, path: str | Path) -> None:
-        """Write the field to an ``.npz`` file."""
-        np.savez_compressed(Path(path), version=FIELD_FORMAT_VERSION, origin=self.origin,
+        """Write the field to an ``.npz`` file (uncompressed: every node loads it at start-up,
+        and inflating ~5 MB cost a tenth of a CPU-second each time)."""
+        np.savez(Path(path), version=FIELD_FORMAT_VERSION, origin=self.origin,
                             spacing=self.spacing, values=self.values)
 
     @classmethod

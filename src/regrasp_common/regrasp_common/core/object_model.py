@@ -155,9 +155,13 @@ def load_object(name_or_path: str, *, cache_dir: Path | None = None) -> ObjectMo
                      spacing=DEFAULT_SPACING, padding=DEFAULT_PADDING, cache=cache)
 
 
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+"""libyaml's safe loader where PyYAML was built with it (the same documents, ten times faster)."""
+
+
 def _load_yaml(path: Path, cache: Path) -> ObjectModel:
     try:
-        spec = yaml.safe_load(path.read_text())
+        spec = yaml.load(path.read_text(), Loader=_YAML_LOADER)
     except (OSError, yaml.YAMLError) as error:
         raise ModelError(f"cannot read {path}: {error}") from error
     if not isinstance(spec, dict):
@@ -286,8 +290,10 @@ def _solid_centroid(field_: DistanceField) -> tuple[FloatArray, float]:
     total = float(weight.sum())
     if total <= 0.0:
         raise ModelError("the distance field has no inside nodes (open or tiny mesh?)")
-    index = np.indices(field_.shape).reshape(3, -1)
-    center = field_.origin + field_.spacing * (index @ weight.reshape(-1)) / total
+    # Node index i along each axis, weighted by the weight summed over the other two axes.
+    marginals = (weight.sum(axis=(1, 2)), weight.sum(axis=(0, 2)), weight.sum(axis=(0, 1)))
+    moments = np.array([np.arange(m.size) @ m for m in marginals])
+    center = field_.origin + field_.spacing * moments / total
     center.setflags(write=False)
     return center, total * field_.spacing ** 3
 
