@@ -13,11 +13,11 @@ import time
 from pathlib import Path
 
 from regrasp_bringup.client import GraphClient
-from regrasp_bringup.core.trials import trial_seed
 from regrasp_bringup.experiment.records import CSV_COLUMNS
 from regrasp_bringup.graph import ALL_NODES, Graph
 from regrasp_bringup.runner import format_record, mcap_path, run_one
 from regrasp_common import names
+from regrasp_common.core.trials import trial_seed
 
 
 def _log_tail(log_dir: Path) -> str:

@@ -22,10 +22,10 @@ from typing import Any
 import pytest
 
 from regrasp_bringup.client import GraphClient
-from regrasp_bringup.core.trials import trial_seed
 from regrasp_bringup.experiment.records import WALL_TIME_FIELDS, record_differences
 from regrasp_bringup.graph import ALL_NODES, Graph
 from regrasp_bringup.runner import run_one
+from regrasp_common.core.trials import trial_seed
 
 STUDY_SEED = 2027
 TRIALS: tuple[tuple[int, str], ...] = ((0, "regrasp_ig"), (1, "regrasp"), (2, "single"), (3, "regrasp_ig"),

@@ -21,13 +21,12 @@
   <exec_depend>python3-scipy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <!-- Tests, scenario.py and the benchmark (regrasp bench belief) only; the node never imports
-       them: regrasp_sim renders scenes, regrasp_perception's core fits them, regrasp_bringup's
-       trial generator draws them (imported lazily; regrasp_bringup's CLI runs the bench and
-       imports this package, so an exec_depend would be a cycle), matplotlib plots them. -->
+  <!-- Tests, scenario.py and the benchmark (regrasp bench belief) only, imported lazily; the
+       node never imports them: regrasp_sim renders scenes, regrasp_perception's core fits them
+       (regrasp_common's trial generator draws them), matplotlib plots them. regrasp bench belief
+       runs from regrasp_bringup's CLI, which depends on every package. -->
   <test_depend>regrasp_sim</test_depend>
   <test_depend>regrasp_perception</test_depend>
-  <test_depend>regrasp_bringup</test_depend>
   <test_depend>python3-matplotlib</test_depend>
 
   <export>

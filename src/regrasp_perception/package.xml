@@ -10,9 +10,9 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>regrasp_common</exec_depend>
   <exec_depend>regrasp_interfaces</exec_depend>
-  <!-- the benchmark (regrasp bench perception) renders clouds with the sim and draws trials -->
+  <!-- the benchmark (regrasp bench perception) renders its clouds with the sim; its trials
+       come from regrasp_common's generator -->
   <exec_depend>regrasp_sim</exec_depend>
-  <exec_depend>regrasp_bringup</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -24,10 +24,6 @@
   <exec_depend>python3-opencv</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <!-- Benchmark and tests only: the regime clouds come from the sim's renderer and the trial
-       generator (regrasp_bringup starts this package's node, so an exec_depend would be a cycle). -->
-  <test_depend>regrasp_sim</test_depend>
-  <test_depend>regrasp_bringup</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

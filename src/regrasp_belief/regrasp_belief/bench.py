@@ -17,7 +17,7 @@
   1000-particle belief with two clusters of fits; ``initialize_cpu_ms_n1000``: one
   ``initialize`` from 50 fits.
 
-**Evidence** (``evidence``), per regime of ``regrasp_bringup.core.trials.REGIMES``, over
+**Evidence** (``evidence``), per regime of ``regrasp_common.core.trials.REGIMES``, over
 seeded trials of the trial generator: the sim renders the true scene (``HandSim``,
 depth noise, the spec's occluders and depth dropout), perception's core fits it
 (``sample_poses``, 50 fits, the believed miscalibrated extrinsic), the belief is
@@ -78,7 +78,7 @@ SUPPORT_ANGLE_DEG = 10.0
 
 
 def _regimes() -> tuple[str, ...]:
-    from regrasp_bringup.core.trials import REGIMES
+    from regrasp_common.core.trials import REGIMES
 
     return tuple(REGIMES)
 
@@ -236,7 +236,7 @@ def evidence(robot: Any, geometry: HandGeometry, *, trials: int, num_fits: int,
     ``regimes``: None = every regime; ``seed``: the study seed of the trials. The belief is
     told the regime's stated calibration accuracy (``TrialConfig.calibration_position_std``,
     as the orchestrator's InitBelief does), not the trial's error."""
-    from regrasp_bringup.core.trials import belief_seed, generate_trial, regime_config, trial_seed
+    from regrasp_common.core.trials import belief_seed, generate_trial, regime_config, trial_seed
     from regrasp_perception.core.icp import DepthView
     from regrasp_perception.core.model import ModelConfig, build_template
     from regrasp_perception.core.sampler import SamplerConfig, sample_poses

@@ -13,12 +13,12 @@ from regrasp_belief.core.belief import BeliefConfig, ParticleBelief
 from regrasp_belief.core.kernel import silverman_factor
 from regrasp_belief.core.modes import ModeConfig, hypotheses, mean_shift, twist_yaw
 from regrasp_belief.core.particles import ParticleSet
-from regrasp_bringup.core.trials import Occluder
 from regrasp_common.core.contacts import SensedContact, TactileObservation
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.object_model import load_object
 from regrasp_common.core.se3 import Pose
 from regrasp_common.core.symmetry import NO_SYMMETRY, Symmetry
+from regrasp_common.core.trials import Occluder
 
 
 def _belief(obj, geometry, seed: int = 0, **config: object) -> ParticleBelief:

@@ -181,9 +181,9 @@ def _trials(client: Any, repeats: int) -> tuple[list[dict[str, Any]], list[float
     """The records, wall times [s] and wall time per orchestrator state [s, summed over repeats]."""
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from regrasp_bringup.core.trials import trial_seed
     from regrasp_bringup.runner import run_one
     from regrasp_common import qos
+    from regrasp_common.core.trials import trial_seed
 
     steps: list[tuple[float, str]] = []
 

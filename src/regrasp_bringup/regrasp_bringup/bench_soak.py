@@ -53,9 +53,9 @@ def growth_fraction(series: list[float], warmup: int) -> float:
 
 def bench(*, quick: bool, trials: int | None = None) -> tuple[dict[str, float], list[str]]:
     from regrasp_bringup.client import GraphClient
-    from regrasp_bringup.core.trials import trial_seed
     from regrasp_bringup.graph import ALL_NODES, Graph
     from regrasp_bringup.runner import run_one
+    from regrasp_common.core.trials import trial_seed
     from regrasp_common.ros_env import isolated_domain
 
     count = trials if trials is not None else (4 if quick else DEFAULT_TRIALS)

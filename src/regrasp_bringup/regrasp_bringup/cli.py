@@ -8,7 +8,7 @@ from pathlib import Path
 
 from regrasp_bringup.bench import BENCH_PARTS
 from regrasp_bringup.core.episode import STRATEGIES
-from regrasp_bringup.core.trials import DEFAULT_REGIME, REGIMES
+from regrasp_common.core.trials import DEFAULT_REGIME, REGIMES
 from regrasp_common.ros_env import ensure_loopback
 
 

@@ -42,7 +42,6 @@ from std_srvs.srv import Trigger
 from regrasp_bringup import validation
 from regrasp_bringup.core import episode_machine as em
 from regrasp_bringup.core.episode import wire_record
-from regrasp_bringup.core.trials import DEFAULT_REGIME
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
 from regrasp_common.action_client import LockedActionClient
@@ -51,6 +50,7 @@ from regrasp_common.core.errors import InvalidInputError, RegraspError
 from regrasp_common.core.object_model import load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
+from regrasp_common.core.trials import DEFAULT_REGIME
 from regrasp_common.ros_main import run_node
 from regrasp_common.ros_params import declare
 from regrasp_common.ros_status import StatusReporter

@@ -31,7 +31,6 @@ import numpy as np
 
 from regrasp_bringup.client import CallTimeout, GraphClient
 from regrasp_bringup.core.episode import STRATEGIES, TrialRecord, pose_list, record_from_wire, subsample
-from regrasp_bringup.core.trials import DEFAULT_REGIME, regime_config, trial_seed
 from regrasp_bringup.experiment.overrides import Overrides, not_in_params
 from regrasp_bringup.experiment.records import StoreError, TrialStore
 from regrasp_bringup.experiment.report import write_report
@@ -40,6 +39,7 @@ from regrasp_bringup.graph import DEFAULT_PARAMS, NODES, Graph, NodeDied
 from regrasp_common import conversions as cv
 from regrasp_common import names
 from regrasp_common.core.errors import InvalidInputError, RegraspError
+from regrasp_common.core.trials import DEFAULT_REGIME, regime_config, trial_seed
 from regrasp_common.ros_env import DOMAIN_VAR
 from regrasp_interfaces.action import RunTrial
 

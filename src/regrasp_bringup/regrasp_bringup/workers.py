@@ -52,12 +52,12 @@ from pathlib import Path
 from typing import IO, Any
 
 from regrasp_bringup.core.schedule import Key, Schedule
-from regrasp_bringup.core.trials import trial_seed
 from regrasp_bringup.experiment.overrides import as_cli
 from regrasp_bringup.experiment.records import DuplicateRecordError, TrialStore
 from regrasp_bringup.graph import _die_with_parent
 from regrasp_bringup.runner import REFUSED_REASON, TRIAL_TIMEOUT, _failed_record, format_record, run_one
 from regrasp_common.core.errors import InvalidInputError
+from regrasp_common.core.trials import trial_seed
 from regrasp_common.ros_env import DOMAIN_VAR, _domain_ports_free, ensure_loopback
 
 MAX_ATTEMPTS = 2

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from regrasp_bringup.bench import REQUIRED_SIM_KEYS, run_bench
+from regrasp_sim.core.tolerance import AttemptOutcome
 
 
 def test_bench_sim_quick_writes_every_figure(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
@@ -29,3 +30,14 @@ def test_bench_sim_quick_writes_every_figure(tmp_path: Path, monkeypatch: pytest
 
 def test_bench_unknown_part_fails() -> None:
     assert run_bench("nope", json_path=None) == 2
+
+
+def test_bench_grasp_quick(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("REGRASP_BENCH_QUICK", "1")
+    path = tmp_path / "grasp.json"
+    assert run_bench("grasp", json_path=path) == 0
+    figures = json.loads(path.read_text())
+    assert figures["grasp_attempts"] == 6.0
+    assert sum(figures[f"grasp_{o.value}"] for o in AttemptOutcome) == 6.0
+    assert 0.0 <= figures["grasp_tolerance_m"] <= 0.07
+    assert all(0.0 <= figures[f"grasp_success_{a}_{b}cm"] <= 1.0 for a, b in ((0, 1), (1, 2), (2, 3), (5, 7)))

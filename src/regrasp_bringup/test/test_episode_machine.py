@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from regrasp_bringup.core import episode_machine as em
-from regrasp_bringup.core.trials import DEFAULT_REGIME, generate_trial, regime_config
 from regrasp_common.core.camera_mount import CameraMount
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
+from regrasp_common.core.trials import DEFAULT_REGIME, generate_trial, regime_config
 
 CAMERA = CameraMount().optical_pose()
 HOME = build_robot_model().home

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from regrasp_bringup.core.trials import DEFAULT_REGIME, REGIMES
 from regrasp_bringup.runner import LEGACY_REGIME, run_experiment
+from regrasp_common.core.trials import DEFAULT_REGIME, REGIMES
 
 
 def _run(out: Path, **kwargs: object) -> int:

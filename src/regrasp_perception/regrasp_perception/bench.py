@@ -10,7 +10,7 @@ whose pose no other fit shares to 1 um / 1 urad). Then a miscalibrated camera (5
 centroid, and a brute-force search over 36 yaws with ICP from each, best score), and the
 pair-table build time.
 
-Per trial regime (``regrasp_bringup.core.trials.REGIMES``): mug trials drawn by
+Per trial regime (``regrasp_common.core.trials.REGIMES``): mug trials drawn by
 ``generate_trial`` + ``regime_config``, rendered by a ``HandSim`` with the trial's noise,
 dropout and occluders, fitted with the trial's believed extrinsic: the spread of the
 fits' positions (``fit_spread_m_<regime>``), the distance of their mean to the truth
@@ -36,11 +36,11 @@ from regrasp_common.core.object_model import ObjectModel, load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
 from regrasp_common.core.symmetry import Symmetry, symmetric_rotation_error
+from regrasp_common.core.trials import REGIMES, generate_trial, regime_config, trial_seed
 from regrasp_perception.core.icp import DepthView, IcpConfig, refine
 from regrasp_perception.core.model import ModelConfig, ObjectTemplate, build_template
 from regrasp_perception.core.sampler import SampleResult, SamplerConfig, sample_poses
 from regrasp_perception.core.scene import extract_object
-from regrasp_bringup.core.trials import REGIMES, generate_trial, regime_config, trial_seed
 from regrasp_sim.core.camera import CameraConfig
 from regrasp_sim.core.world import HandSim
 

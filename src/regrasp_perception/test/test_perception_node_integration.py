@@ -285,7 +285,7 @@ def _occluder_points(cloud: PointCloud2, centre: np.ndarray, size: np.ndarray) -
 def test_occluder_of_a_setup_is_seen_not_fitted_and_gone_at_the_next(harness: Harness) -> None:
     from geometry_msgs.msg import Vector3
 
-    from regrasp_bringup.core.trials import generate_trial, regime_config
+    from regrasp_common.core.trials import generate_trial, regime_config
 
     h = harness
     spec = generate_trial(0, 11, Pose(np.array(DEFAULT_CAMERA_XYZ), np.array(DEFAULT_CAMERA_QUAT_XYZW)),

@@ -180,22 +180,3 @@ def test_expected_contacts_follow_the_paper_on_every_observed_link(costs: CostMo
         assert np.allclose(h[:, i], reference, atol=model.floor)
         assert np.allclose(model.probability(h[:, i]), model.probability(reference), atol=1e-9)
     assert np.any(h > 0.1)
-
-
-def test_params_yaml_carries_every_planner_default() -> None:
-    from dataclasses import fields
-    from pathlib import Path
-
-    import yaml
-
-    import regrasp_bringup
-
-    path = Path(regrasp_bringup.__file__).parent / "params" / "regrasp.yaml"
-    section = yaml.safe_load(path.read_text())["planner"]["ros__parameters"]
-    defaults = PlannerConfig()
-    for f in fields(PlannerConfig):
-        if f.name == "roadmap_half_widths":  # not a ROS parameter (a config-level constant)
-            continue
-        assert section[f.name] == getattr(defaults, f.name), f.name
-        assert type(section[f.name]) is type(getattr(defaults, f.name)), f.name
-    assert section["object"] == "mug"

@@ -1,16 +1,13 @@
-"""The grasp-capture probe: an exact belief succeeds, a 6 cm error does not; the bench writes its figures."""
+"""The grasp-capture probe: an exact belief succeeds, a 6 cm error does not (the grasp bench's test is regrasp_bringup's)."""
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 
-import pytest
+import numpy as np
 
 from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.se3 import Pose
-import numpy as np
 
 from regrasp_sim.bench import tolerance_of
 from regrasp_sim.core.tolerance import Attempt, AttemptOutcome, band_offsets, single_attempts, success_by_error
@@ -48,16 +45,3 @@ def test_tolerance_stops_at_the_first_band_under_half() -> None:
     assert tolerance_of(rows) == 0.02
     assert tolerance_of([(0.0, 0.01, 4, 10), (0.01, 0.02, 10, 10)]) == 0.0
     assert tolerance_of([(0.0, 0.01, 3, 3), (0.01, 0.02, 0, 0)]) == 0.01  # an empty band ends it
-
-
-def test_bench_grasp_quick(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from regrasp_bringup.bench import run_bench
-
-    monkeypatch.setenv("REGRASP_BENCH_QUICK", "1")
-    path = tmp_path / "grasp.json"
-    assert run_bench("grasp", json_path=path) == 0
-    figures = json.loads(path.read_text())
-    assert figures["grasp_attempts"] == 6.0
-    assert sum(figures[f"grasp_{o.value}"] for o in AttemptOutcome) == 6.0
-    assert 0.0 <= figures["grasp_tolerance_m"] <= 0.07
-    assert all(0.0 <= figures[f"grasp_success_{a}_{b}cm"] <= 1.0 for a, b in ((0, 1), (1, 2), (2, 3), (5, 7)))

@@ -150,7 +150,7 @@ class TrialRecord:
     strategy: str
     object: str
     regime: str = ""
-    """The trial regime the spec was drawn from (``core.trials.REGIMES``; "" = unknown)."""
+    """The trial regime the spec was drawn from (``regrasp_common.core.trials.REGIMES``; "" = unknown)."""
     params: dict[str, object] = field(default_factory=dict)
     graded_contact: bool | None = None
     """The orchestrator's ``graded_contact`` for this trial (None: not recorded)."""

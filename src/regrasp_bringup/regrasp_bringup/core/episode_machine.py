@@ -48,13 +48,13 @@ import numpy as np
 
 from regrasp_bringup.core.episode import IterationRecord, LoopConfig, Next, TrialRecord, pose_errors, pose_list, \
     subsample
-from regrasp_bringup.core.trials import Occluder, TrialSpec, belief_seed, generate_trial, regime_config
 from regrasp_common import names
 from regrasp_common.core.errors import InvalidInputError, RegraspError
 from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.object_model import ObjectModel
 from regrasp_common.core.robot_model import PALM_LINK, build_robot_model
 from regrasp_common.core.se3 import FloatArray, Pose
+from regrasp_common.core.trials import Occluder, TrialSpec, belief_seed, generate_trial, regime_config
 
 # -- motion outcomes (ExecuteTrajectory.Result.OUTCOME_* names, lower case) -------------------
 COMPLETED, CONTACT, TRACKING_ERROR = "completed", "contact", "tracking_error"

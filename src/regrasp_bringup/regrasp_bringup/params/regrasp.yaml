@@ -156,7 +156,7 @@ orchestrator:
     # same grasp executed at the true pose (the sim computes it on every set-up).
     epsilon_min_fraction: 0.5
     object: mug
-    # Trial regime of a goal that names none (core/trials.py REGIMES; docs/experiment.md). The
+    # Trial regime of a goal that names none (regrasp_common/core/trials.py REGIMES; docs/experiment.md). The
     # regime sets the generator's ranges; object_x_range, object_y_range, object_yaw_range,
     # depth_noise_std, induced_error_range and camera_rotation_range_deg replace the regime's
     # value only when set here (their default, NaN, means "the regime's"). Default

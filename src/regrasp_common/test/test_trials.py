@@ -1,4 +1,4 @@
-"""The trial generator and the loop's decisions (no ROS)."""
+"""The seeded trial generator (regrasp_common.core.trials; no ROS)."""
 
 from __future__ import annotations
 
@@ -8,14 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from regrasp_bringup.core.episode import IterationRecord, LoopConfig, Next, TrialRecord, pose_errors
-from regrasp_bringup.core.trials import TrialConfig, belief_seed, generate_trial, trial_seed
+from regrasp_common.core.camera_mount import CameraMount
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.se3 import Pose
-from regrasp_common.core.symmetry import Symmetry
-from regrasp_sim.core.camera import CameraConfig
+from regrasp_common.core.trials import TrialConfig, belief_seed, generate_trial, trial_seed
 
-CAMERA = CameraConfig().optical_pose()
+CAMERA = CameraMount().optical_pose()
 
 
 def _perceived(point: np.ndarray, believed: Pose, true: Pose) -> np.ndarray:
@@ -57,41 +55,6 @@ def test_trial_config_rejects_nonsense() -> None:
             TrialConfig(calibration_position_std=bad)
 
 
-def test_loop_decisions() -> None:
-    single, ig = LoopConfig(strategy="single"), LoopConfig(strategy="regrasp_ig", max_iterations=3)
-    assert single.plan_mode == "regrasp" and ig.plan_mode == "regrasp_ig"
-    assert LoopConfig(strategy="regrasp").plan_mode == "regrasp"
-    assert single.after_failure(1) is Next.GIVE_UP
-    assert [ig.after_failure(i) for i in (1, 2, 3)] == [Next.REPLAN, Next.REPLAN, Next.GIVE_UP]
-    assert ig.epsilon_min(0.08) == pytest.approx(0.04)
-    assert ig.epsilon_min(math.nan) == ig.epsilon_min_absolute
-    assert ig.grasp_succeeded(True, 0.05, 0.08) and not ig.grasp_succeeded(True, 0.03, 0.08)
-    assert not ig.grasp_succeeded(False, 0.08, 0.08) and not ig.grasp_succeeded(True, math.nan, 0.08)
-    with pytest.raises(InvalidInputError, match="unknown strategy"):
-        LoopConfig(strategy="greedy")
-
-
-def test_pose_errors_modulo_symmetry() -> None:
-    truth = Pose(np.array([0.6, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, 1.0]))
-    yawed = Pose(np.array([0.63, 0.04, 0.0]), np.array([0.0, 0.0, math.sin(0.5), math.cos(0.5)]))
-    linear, dot_error, deg = pose_errors(yawed, truth, Symmetry())
-    assert linear == pytest.approx(0.05) and dot_error == pytest.approx(1 - math.cos(0.5))
-    assert deg == pytest.approx(math.degrees(1.0))
-    _, _, deg_sym = pose_errors(yawed, truth, Symmetry(kind="continuous"))
-    assert deg_sym == pytest.approx(0.0, abs=1e-6)
-
-
-def test_record_counts_planned_attempts_and_summarises_plan_times() -> None:
-    record = TrialRecord(trial=1, seed=2, strategy="regrasp", object="mug")
-    record.iteration_log += [IterationRecord(iteration=1, plan_success=True, plan_time_s=0.4),
-                             IterationRecord(iteration=2, plan_success=True, plan_time_s=0.6),
-                             IterationRecord(iteration=3, plan_success=False, plan_time_s=0.2)]
-    out = record.as_dict()
-    assert out["iterations"] == 2
-    assert out["plan_time_mean_s"] == pytest.approx(0.4) and out["plan_time_max_s"] == pytest.approx(0.6)
-    assert isinstance(out["iteration_log"], list) and out["iteration_log"][0]["iteration"] == 1
-
-
 def test_belief_seed_is_stable_non_zero_and_not_the_trial_seed() -> None:
     seeds = [trial_seed(2013, t) for t in range(200)]
     derived = [belief_seed(s) for s in seeds]
@@ -100,17 +63,8 @@ def test_belief_seed_is_stable_non_zero_and_not_the_trial_seed() -> None:
     assert all(0 < d < 2**63 for d in derived)  # fits InitBelief.seed (int64)
 
 
-def test_recorded_particles_are_a_rounded_ordered_subset() -> None:
-    from regrasp_bringup.core.episode import RECORD_DECIMALS, subsample
-    rows = [[i + 0.123456789, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0] for i in range(50)]
-    kept = subsample(rows, 10, np.random.default_rng(0))
-    assert len(kept) == 10 and [r[0] for r in kept] == sorted(r[0] for r in kept)
-    assert all(r[0] == round(r[0], RECORD_DECIMALS) and abs(r[0] % 1 - 0.12346) < 1e-9 for r in kept)
-    assert len(subsample(rows[:5], 10, np.random.default_rng(0))) == 5
-
-
 def test_regimes_are_seeded_and_unknown_ones_refused() -> None:
-    from regrasp_bringup.core.trials import DEFAULT_REGIME, REGIMES, regime_config
+    from regrasp_common.core.trials import DEFAULT_REGIME, REGIMES, regime_config
 
     assert DEFAULT_REGIME in REGIMES and {"miscalibrated", "ambiguous"} <= set(REGIMES)
     for regime in REGIMES:
@@ -127,7 +81,7 @@ def test_regimes_are_seeded_and_unknown_ones_refused() -> None:
 
 
 def test_miscalibrated_regime_is_the_clean_view_of_before() -> None:
-    from regrasp_bringup.core.trials import regime_config
+    from regrasp_common.core.trials import regime_config
 
     spec = generate_trial(0, 7, CAMERA, regime_config("miscalibrated"))
     assert spec.occluders == () and spec.depth_dropout == 0.0
@@ -138,7 +92,7 @@ def test_miscalibrated_regime_is_the_clean_view_of_before() -> None:
 
 @pytest.mark.parametrize("seed", range(10))
 def test_ambiguous_regime_puts_an_occluder_between_camera_and_object(seed: int) -> None:
-    from regrasp_bringup.core.trials import regime_config
+    from regrasp_common.core.trials import regime_config
 
     config = regime_config("ambiguous")
     spec = generate_trial(0, seed, CAMERA, config)
@@ -158,7 +112,7 @@ def test_ambiguous_regime_puts_an_occluder_between_camera_and_object(seed: int) 
 
 
 def test_the_miscalibrated_regimes_with_a_stated_accuracy_draw_the_4_7_cm_error_it_describes() -> None:
-    from regrasp_bringup.core.trials import STATED_CALIBRATION_STD, regime_config
+    from regrasp_common.core.trials import STATED_CALIBRATION_STD, regime_config
 
     ambiguous, miscalibrated = regime_config("ambiguous"), regime_config("miscalibrated")
     stated = regime_config("miscalibrated_stated")
