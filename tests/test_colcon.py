@@ -4,7 +4,7 @@ colcon comes from PyPI (pinned in requirements.txt) and sees the same packages a
 ``ros2_ws/src`` links to the repository's ``src``. The build test builds the six ament_python
 packages (about 40 s here) and runs their entry points from the install tree, against the
 venv's regrasp_interfaces. The ament_cmake + rosidl regrasp_interfaces build through colcon
-takes about 7 minutes on this machine, so it runs only with ``REGRASP_COLCON_FULL=1``
+takes 4-7 minutes on this machine, so it runs only with ``REGRASP_COLCON_FULL=1``
 (the same cmake build bootstrap.sh runs on every setup; ros2_ws/README.md has a measured run).
 """
 
@@ -121,7 +121,8 @@ def _check_install(install: Path, packages: list[str]) -> None:
     # The install tree alone (its setup.sh, no worktree PYTHONPATH) runs every node's module.
     probe = "import importlib; print('\\n'.join(importlib.import_module(m).__file__ for m in " \
             f"{NODE_MODULES!r}))"
-    shell = f". '{install}/setup.sh' && python -c \"{probe}\" && '{install}/regrasp_bringup/lib/regrasp_bringup/regrasp' --help"
+    regrasp = install / "regrasp_bringup" / "lib" / "regrasp_bringup" / "regrasp"
+    shell = f". '{install}/setup.sh' && python -c \"{probe}\" && '{regrasp}' --help"
     out = _run(["bash", "-c", shell], cwd=install, timeout=120).stdout
     files = [line for line in out.splitlines() if line.endswith(".py")]
     assert len(files) == len(NODE_MODULES) and all(f.startswith(str(install)) for f in files), files
@@ -136,7 +137,8 @@ def test_colcon_builds_the_python_packages(tmp_path: Path) -> None:
 
 
 @pytest.mark.skipif(os.environ.get("REGRASP_COLCON_FULL") != "1",
-                    reason="the colcon build of regrasp_interfaces (rosidl) takes ~7 min: REGRASP_COLCON_FULL=1 runs it")
+                    reason="the colcon build of regrasp_interfaces (rosidl) takes 4-7 min: "
+                           "REGRASP_COLCON_FULL=1 runs it")
 @pytest.mark.timeout(3000)
 def test_colcon_builds_the_whole_workspace(tmp_path: Path) -> None:
     args = [str(_colcon()), "--log-base", str(tmp_path / "log"), "build",
