@@ -97,7 +97,8 @@ def test_every_cross_package_import_is_declared(name: str) -> None:
 
 def test_colcon_orders_the_workspace_without_a_cycle() -> None:
     assert (WORKSPACE / "src").resolve() == ROOT / "src"
-    out = _run([str(_colcon()), "list", "--topological-order"], cwd=WORKSPACE, timeout=120).stdout
+    colcon = [str(_colcon()), "--log-base", os.devnull]  # no log/ in the repository
+    out = _run([*colcon, "list", "--topological-order"], cwd=WORKSPACE, timeout=120).stdout
     rows = [line.split("\t") for line in out.splitlines() if line.strip()]
     order = [row[0] for row in rows]
     types = {row[0]: row[2] for row in rows}
@@ -105,7 +106,7 @@ def test_colcon_orders_the_workspace_without_a_cycle() -> None:
     assert types["regrasp_interfaces"] == "(ros.ament_cmake)"
     assert all(types[name] == "(ros.ament_python)" for name in PYTHON_PACKAGES)
     assert order[:2] == ["regrasp_interfaces", "regrasp_common"] and order[-1] == "regrasp_bringup"
-    graph = _run([str(_colcon()), "graph"], cwd=WORKSPACE, timeout=120).stdout
+    graph = _run([*colcon, "graph"], cwd=WORKSPACE, timeout=120).stdout
     assert {line.split()[0] for line in graph.splitlines() if line.strip()} == set(PACKAGES)
 
 
