@@ -298,6 +298,13 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
 
     Returns:
         ``LinkReadings``; the same inputs give the same numbers in every caller.
+
+    With a box, the pruning runs in two stages with the same outcome as testing every probe:
+    a link whose frame origin is outside the box grown by its probes' farthest reach
+    (``_link_extent``) cannot have a probe inside its own grown box, so only the probes of
+    the (configuration, link, pose) triples left are transformed and tested one by one.
+    Everything is elementwise numpy (no BLAS call whose threads would cost more than they
+    save on these small products).
     """
     frames = np.asarray(link_frames, dtype=np.float64)
     poses = np.asarray(object_poses, dtype=np.float64)
@@ -308,53 +315,88 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
         raise InvalidInputError(f"object_poses must be (K, 4, 4), got {poses.shape}")
     c, k, p = frames.shape[0], poses.shape[0], probes.radii.shape[0]
     normals_needed = with_normals or model.normal_test
-    # Probe centres in world (C, P, 3), then in every object frame: coordinate i of
-    # R^T (x - t) is x . R[:, i] - t . R[:, i], one matrix product (C*P, 3) @ (3, 3K)
-    # laid out (C, P, 3, K), minus t . R[:, i] (3, K).
-    own = frames[:, probes.owner]  # (C, P, 4, 4)
-    world = ((own[..., :3, :3] @ probes.centers[:, :, None])[..., 0] + own[..., :3, 3]).reshape(c * p, 3)
     rot, trans = poses[:, :3, :3], poses[:, :3, 3]
-    local = (world @ rot.transpose(1, 2, 0).reshape(3, 3 * k)).reshape(c, p, 3, k)
-    local -= (trans[:, 0, None] * rot[:, 0] + trans[:, 1, None] * rot[:, 1] + trans[:, 2, None] * rot[:, 2]).T
+    starts = probes.starts
+    sizes = np.diff(np.append(starts, p))
+    # Probe centres in world (C, P, 3), link by link: x = R c + t.
+    world = np.empty((c, p, 3))
+    for row in range(count):
+        start, stop = int(starts[row]), int(starts[row]) + int(sizes[row])
+        linear, offset = frames[:, row, :3, :3], frames[:, row, None, :3, 3]
+        centres = probes.centers[start:stop]
+        world[:, start:stop] = (linear[:, None, :, 0] * centres[None, :, 0, None]
+                                + linear[:, None, :, 1] * centres[None, :, 1, None]
+                                + linear[:, None, :, 2] * centres[None, :, 2, None]) + offset
+    # The (configuration, link, pose) triples to look at, c-major; all of them without a box.
     if object_box is None:
-        flat = np.arange(c * p * k)
+        triples = np.ones((c, count, k), dtype=bool)
     else:
         box = np.asarray(object_box, dtype=np.float64)
         center, half = 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
         cut = model.d_max if reach is None else min(float(reach), model.d_max)
-        grown = half + (probes.radii + cut + PRUNE_SLACK)[:, None]  # (P, 3)
-        near = np.abs(local[:, :, 0] - center[0]) <= grown[:, 0, None]  # (C, P, K)
-        near &= np.abs(local[:, :, 1] - center[1]) <= grown[:, 1, None]
-        near &= np.abs(local[:, :, 2] - center[2]) <= grown[:, 2, None]
-        flat = np.flatnonzero(near)  # into (C, P, K)
-    # (C, P, K) index f -> (C, P, 3, K) index of coordinate 0: f + (f // K) * 2K.
-    first = flat + (flat // k) * (2 * k) if k else flat
-    raveled = local.reshape(-1)
-    coords = [raveled.take(first + i * k) for i in range(3)]
-    dist = np.full(c * p * k, np.inf)
-    normal_obj = np.zeros((c * p * k, 3)) if normals_needed else None
-    if normal_obj is not None:
-        d_near, normal_obj[flat] = field.query(np.stack(coords, axis=1))
+        rel = frames[:, :, None, :3, 3] - trans  # (C, L, K, 3) link origins relative to each pose
+        grown = half + (_link_extent(probes) + cut + PRUNE_SLACK + _ROUNDING)[:, None]  # (L, 3)
+        triples = np.ones((c, count, k), dtype=bool)
+        for axis in range(3):  # object-frame coordinate i of R^T (x - t) = sum_j (x - t)_j R[j, i]
+            local = rel[..., 0] * rot[:, 0, axis] + rel[..., 1] * rot[:, 1, axis] + rel[..., 2] * rot[:, 2, axis]
+            triples &= np.abs(local - center[axis]) <= grown[None, :, None, axis]
+    tc, tl, tk = np.nonzero(triples)
+    # Every probe of every triple left: entry m belongs to triple owner[m], probe index probe[m].
+    per = sizes[tl]
+    first_entry = np.cumsum(per) - per
+    owner = np.repeat(np.arange(tl.size), per)
+    probe = starts[tl][owner] + (np.arange(owner.size) - first_entry[owner])
+    pose_of = tk[owner]
+    rel_probe = world[tc[owner], probe] - trans[pose_of]  # (M, 3)
+    local_probe = np.empty_like(rel_probe)
+    for axis in range(3):
+        columns = rot[:, :, axis]  # (K, 3): R[j, axis]
+        local_probe[:, axis] = (rel_probe[:, 0] * columns[pose_of, 0] + rel_probe[:, 1] * columns[pose_of, 1]
+                                + rel_probe[:, 2] * columns[pose_of, 2])
+    if object_box is None:
+        looked = np.arange(owner.size)
     else:
-        d_near = field.distance_xyz(*coords)
-    dist[flat] = d_near
-    dist = dist.reshape(c, p, k)
-    dist -= probes.radii[:, None]
-    starts = probes.starts
-    stops = np.append(starts[1:], p)
-    link_distance = np.zeros((c, k, count))  # (C, K, L)
-    for row, (start, stop) in enumerate(zip(starts, stops)):
-        np.min(dist[:, start:stop], axis=1, out=link_distance[:, :, row])
-    pad_world = (frames[..., :3, :3] @ probes.pad_normals[:, :, None])[..., 0]
-    surface = np.zeros((c, k, count, 3))
+        near = np.ones(owner.size, dtype=bool)
+        pad = probes.radii[probe] + (cut + PRUNE_SLACK)
+        for axis in range(3):
+            near &= np.abs(local_probe[:, axis] - center[axis]) <= half[axis] + pad
+        looked = np.flatnonzero(near)
+    dist = np.full(owner.size, np.inf)
+    normal_obj = np.zeros((owner.size, 3)) if normals_needed else None
     if normal_obj is not None:
-        normal_obj = normal_obj.reshape(c, p, k, 3)
-        for row, (start, stop) in enumerate(zip(starts, stops)):
-            best = start + np.argmin(dist[:, start:stop, :], axis=1)  # (C, K)
-            picked = np.take_along_axis(normal_obj, best[:, None, :, None], axis=1)[:, 0]  # (C, K, 3)
-            surface[:, :, row] = (rot[None] @ picked[..., None])[..., 0]
+        d_near, normal_obj[looked] = field.query(local_probe[looked])
+    else:
+        d_near = field.distance_xyz(local_probe[looked, 0], local_probe[looked, 1], local_probe[looked, 2])
+    dist[looked] = d_near
+    dist -= probes.radii[probe]
+    link_distance = np.full((c, k, count), np.inf)  # (C, K, L)
+    surface = np.zeros((c, k, count, 3))
+    if tl.size:
+        closest = np.minimum.reduceat(dist, first_entry)
+        link_distance[tc, tk, tl] = closest
+        if normal_obj is not None:
+            # The first probe of each triple at its smallest distance (np.argmin's choice).
+            candidate = np.where(dist == closest[owner], np.arange(owner.size), owner.size)
+            picked = normal_obj[np.minimum.reduceat(candidate, first_entry)]  # (T, 3) object frame
+            pose_rot = rot[tk]
+            surface[tc, tk, tl] = (pose_rot[:, :, 0] * picked[:, 0, None] + pose_rot[:, :, 1] * picked[:, 1, None]
+                                   + pose_rot[:, :, 2] * picked[:, 2, None])
+    pads = probes.pad_normals
+    linear = frames[..., :3, :3]
+    pad_world = linear[..., 0] * pads[:, 0, None] + linear[..., 1] * pads[:, 1, None] + linear[..., 2] * pads[:, 2, None]
     expected = model.expected_contact(link_distance, surface, pad_world[:, None, :, :])
     return LinkReadings(link_distance, surface, pad_world, np.asarray(expected))
+
+
+_ROUNDING = 1e-9
+"""[m] added to the link-level pruning bound: covers float rounding between the two stages."""
+
+
+def _link_extent(probes: LinkProbes) -> FloatArray:
+    """(L,) farthest reach of each link's probes from its frame origin: max ‖centre‖ + radius [m]."""
+    extent = np.zeros(len(probes.links))
+    np.maximum.at(extent, probes.owner, np.linalg.norm(probes.centers, axis=1) + probes.radii)
+    return extent
 
 
 def object_bounds(vertices: ArrayLike) -> FloatArray:

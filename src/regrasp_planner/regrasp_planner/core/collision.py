@@ -33,6 +33,8 @@ from regrasp_common.core.se3 import FloatArray, Pose
 BoolArray = NDArray[np.bool_]
 TABLE_EXEMPT_LINKS = ("lbr_iiwa_link_0", "lbr_iiwa_link_1")
 """Links standing on the table (their spheres dip below z = 0 by construction)."""
+_POSE_CACHE_SIZE = 64
+"""Object poses whose transform terms ``CollisionChecker`` keeps (cleared when full)."""
 
 
 @dataclass(frozen=True)
@@ -107,6 +109,7 @@ class CollisionChecker:
     _object_center: FloatArray = field(init=False, repr=False)
     _object_radius: float = field(init=False, repr=False)
     _palm_index: int = field(init=False, repr=False)
+    _pose_cache: dict[Pose, tuple[FloatArray, FloatArray, FloatArray]] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         model = self.kin.model
@@ -124,6 +127,7 @@ class CollisionChecker:
         object.__setattr__(self, "_object_center", center)
         object.__setattr__(self, "_object_radius", float(np.max(np.linalg.norm(vertices - center, axis=1))))
         object.__setattr__(self, "_palm_index", model.link_names.index(PALM_LINK))
+        object.__setattr__(self, "_pose_cache", {})
 
     def centers(self, q: FloatArray) -> FloatArray:
         """World sphere centres (N, S, 3) for configurations (N, 21)."""
@@ -142,16 +146,38 @@ class CollisionChecker:
     def penetration(self, centers: FloatArray, object_pose: Pose) -> FloatArray:
         """(N, S) sphere clearance from the object at ``object_pose`` minus the margin [m]
         (+inf for spheres too far to matter; negative = penetrating)."""
-        radii = np.broadcast_to(self.spheres.radii, centers.shape[:2])
-        reach = radii + self.object_margin
+        reach = self.spheres.radii + self.object_margin  # (S,)
         out = np.full(centers.shape[:2], np.inf)
         # Only spheres that can touch the object's bounding sphere need a field lookup.
-        center_world = object_pose.transform_points(self._object_center)
-        near = np.sum((centers - center_world) ** 2, axis=2) < (reach + self._object_radius) ** 2
+        center_world, inverse_rotation, inverse_position = self._pose_terms(object_pose)
+        # Squared distances summed x, y, z in order: np.sum's result over the last axis, bit for
+        # bit, without the (N, S, 3) temporaries.
+        gap = centers[..., 0] - center_world[0]
+        square = gap * gap
+        for axis in (1, 2):
+            np.subtract(centers[..., axis], center_world[axis], out=gap)
+            gap *= gap
+            square += gap
+        near = square < (reach + self._object_radius) ** 2
         if np.any(near):
-            local = object_pose.inverse().transform_points(centers[near])
-            out[near] = self.obj.field.distance(local) - reach[near]
+            local = centers[near] @ inverse_rotation.T + inverse_position
+            out[near] = self.obj.field.distance(local) - np.broadcast_to(reach, near.shape)[near]
         return out
+
+    def _pose_terms(self, object_pose: Pose) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(object centre in world (3,), R⁻¹ (3, 3), p⁻¹ (3,)) of ``object_pose``, memoised by pose
+        (the same numbers ``transform_points`` and ``inverse`` give; scipy's rotations cost
+        ~0.1 ms a call, and a plan checks the same few hypotheses hundreds of times)."""
+        cache = self._pose_cache
+        terms = cache.get(object_pose)
+        if terms is None:
+            inverse = object_pose.inverse()
+            terms = (object_pose.transform_points(self._object_center), inverse.rotation.as_matrix(),
+                     inverse.position)
+            if len(cache) >= _POSE_CACHE_SIZE:
+                cache.clear()
+            cache[object_pose] = terms
+        return terms
 
     def object_free(self, centers: FloatArray, obstacle: Obstacle, palm: FloatArray | None = None) -> BoolArray:
         """(N,) configurations clear of the object: one pose, or the belief's chance constraint

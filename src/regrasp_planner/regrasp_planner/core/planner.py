@@ -56,7 +56,8 @@ from regrasp_planner.core.belief import PlanningBelief
 from regrasp_planner.core.collision import BeliefConstraint, CollisionChecker, Obstacle, densify
 from regrasp_planner.core.config import MODE_IG, MODE_PLAIN, PlannerConfig
 from regrasp_planner.core.costs import CostModel, PalmPoses, palm_subset
-from regrasp_planner.core.search import BudgetExceeded, EdgeMemo, cost_to_go, knn_graph, lazy_search
+from regrasp_planner.core.search import (BudgetExceeded, EdgeMemo, cost_to_go, knn_graph, lazy_search,
+                                         unique_first_inverse)
 
 _LOG = logging.getLogger(__name__)
 _DESCENT_STEPS = 5
@@ -520,7 +521,7 @@ class GraspPlanner:
             if np.any(informative):
                 lo = np.minimum(sources, targets)[informative]
                 hi = np.maximum(sources, targets)[informative]
-                keys, first, inverse = np.unique(lo * q.shape[0] + hi, return_index=True, return_inverse=True)
+                _, first, inverse = unique_first_inverse(lo * q.shape[0] + hi)
                 a, b = lo[first], hi[first]
                 values = self.costs.edge_jbar(q[a], q[b], belief, ends=(terms.h[a], terms.h[b]))
                 jbar[informative] = values[inverse.reshape(-1)]

@@ -63,11 +63,37 @@ def knn_graph(points: FloatArray, k: int, *, usable: NDArray[np.bool_] | None = 
         pairs.append(np.asarray(extra_pairs, dtype=np.int64).reshape(-1, 2))
     both = np.concatenate(pairs)
     both = both[both[:, 0] != both[:, 1]]
-    keys = np.unique(np.concatenate([both[:, 0] * n + both[:, 1], both[:, 1] * n + both[:, 0]]))
+    keys = unique_keys(np.concatenate([both[:, 0] * n + both[:, 1], both[:, 1] * n + both[:, 0]]))
     src, dst = keys // n, keys % n
     indptr = np.zeros(n + 1, np.int64)
-    np.add.at(indptr, src + 1, 1)
-    return Graph(np.cumsum(indptr), dst.astype(np.int64))
+    indptr[1:] = np.cumsum(np.bincount(src, minlength=n))
+    return Graph(indptr, dst.astype(np.int64))
+
+
+def unique_keys(keys: IntArray) -> IntArray:
+    """The sorted distinct values of integer ``keys`` (M,): ``np.unique(keys)``, by one sort.
+
+    numpy 2's ``np.unique`` hashes first and sorts after, ~30x slower on the 50k graph keys
+    of a plan (35 vs 1 ms); this is the same result.
+    """
+    ordered = np.sort(np.asarray(keys, dtype=np.int64).reshape(-1))
+    if ordered.size < 2:
+        return ordered
+    return ordered[np.concatenate([[True], ordered[1:] != ordered[:-1]])]
+
+
+def unique_first_inverse(keys: IntArray) -> tuple[IntArray, IntArray, IntArray]:
+    """``np.unique(keys, return_index=True, return_inverse=True)`` for integer keys (M,), by one
+    stable sort: the distinct values, the index of each one's first occurrence, and the index
+    into the distinct values of every key."""
+    flat = np.asarray(keys, dtype=np.int64).reshape(-1)
+    order = np.argsort(flat, kind="stable")
+    ordered = flat[order]
+    start = np.ones(flat.size, dtype=bool)
+    start[1:] = ordered[1:] != ordered[:-1]
+    inverse = np.empty(flat.size, dtype=np.int64)
+    inverse[order] = np.cumsum(start) - 1
+    return ordered[start], order[start], inverse
 
 
 @dataclass
