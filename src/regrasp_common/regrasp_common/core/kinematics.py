@@ -239,11 +239,17 @@ class Kinematics:
         n = transforms.shape[1]
         jac = np.zeros((n, 6, NUM_ARM_JOINTS))
         tip = transforms[link_index, :, :3, 3]
-        for j, col in columns:
+        z = np.empty((len(columns), n, 3))
+        lever = np.empty((len(columns), n, 3))
+        for row, (j, _col) in enumerate(columns):
             frame = transforms[self._table.child[j]]
-            z = frame[:, :3, :3] @ self._table.axes[j]
-            jac[:, :3, col] = np.cross(z, tip - frame[:, :3, 3])
-            jac[:, 3:, col] = z
+            z[row] = frame[:, :3, :3] @ self._table.axes[j]
+            lever[row] = tip - frame[:, :3, 3]
+        # One cross product for every column (the same elementwise arithmetic as one per column).
+        linear = np.cross(z, lever)
+        for row, (_j, col) in enumerate(columns):
+            jac[:, :3, col] = linear[row]
+            jac[:, 3:, col] = z[row]
         return jac
 
     def jacobian(self, q: ArrayLike, link: str) -> FloatArray:

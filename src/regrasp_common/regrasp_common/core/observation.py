@@ -318,28 +318,32 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
     rot, trans = poses[:, :3, :3], poses[:, :3, 3]
     starts = probes.starts
     sizes = np.diff(np.append(starts, p))
-    # Probe centres in world (C, P, 3), link by link: x = R c + t.
-    world = np.empty((c, p, 3))
+    # Probe centres in world, coordinate-major (3, C, P), link by link: x = R c + t, as
+    # (3·C, 4) @ (4, n) products in chunks of _WORLD_CHUNK configurations (small enough for
+    # OpenBLAS to stay on one thread: its threads cost more than they save on these).
+    world = np.empty((3, c, p))
+    homogeneous = np.concatenate([probes.centers, np.ones((p, 1))], axis=1).T  # (4, P)
     for row in range(count):
         start, stop = int(starts[row]), int(starts[row]) + int(sizes[row])
-        linear, offset = frames[:, row, :3, :3], frames[:, row, None, :3, 3]
-        centres = probes.centers[start:stop]
-        world[:, start:stop] = (linear[:, None, :, 0] * centres[None, :, 0, None]
-                                + linear[:, None, :, 1] * centres[None, :, 1, None]
-                                + linear[:, None, :, 2] * centres[None, :, 2, None]) + offset
+        for first in range(0, c, _WORLD_CHUNK):
+            last = min(c, first + _WORLD_CHUNK)
+            block = frames[first:last, row, :3, :].reshape(3 * (last - first), 4) @ homogeneous[:, start:stop]
+            world[:, first:last, start:stop] = block.reshape(last - first, 3, stop - start).transpose(1, 0, 2)
+    # Object-frame coordinate i of R^T (x - t) is sum_j (x - t)_j R[j, i].
+    rot_columns = rot.reshape(k, 9).T  # (9, K): row 3 j + i is R[j, i]
     # The (configuration, link, pose) triples to look at, c-major; all of them without a box.
-    if object_box is None:
-        triples = np.ones((c, count, k), dtype=bool)
-    else:
+    triples = np.ones((c, count, k), dtype=bool)
+    if object_box is not None:
         box = np.asarray(object_box, dtype=np.float64)
         center, half = 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
         cut = model.d_max if reach is None else min(float(reach), model.d_max)
-        rel = frames[:, :, None, :3, 3] - trans  # (C, L, K, 3) link origins relative to each pose
         grown = half + (_link_extent(probes) + cut + PRUNE_SLACK + _ROUNDING)[:, None]  # (L, 3)
-        triples = np.ones((c, count, k), dtype=bool)
-        for axis in range(3):  # object-frame coordinate i of R^T (x - t) = sum_j (x - t)_j R[j, i]
-            local = rel[..., 0] * rot[:, 0, axis] + rel[..., 1] * rot[:, 1, axis] + rel[..., 2] * rot[:, 2, axis]
-            triples &= np.abs(local - center[axis]) <= grown[None, :, None, axis]
+        # Link origins relative to each pose (C, L, K), per world axis.
+        rel = [frames[:, :, j, 3, None] - trans[:, j] for j in range(3)]
+        for axis in range(3):
+            local = rel[0] * rot_columns[axis] + rel[1] * rot_columns[3 + axis] + rel[2] * rot_columns[6 + axis]
+            local -= center[axis]
+            triples &= np.abs(local) <= grown[None, :, None, axis]
     tc, tl, tk = np.nonzero(triples)
     # Every probe of every triple left: entry m belongs to triple owner[m], probe index probe[m].
     per = sizes[tl]
@@ -347,12 +351,13 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
     owner = np.repeat(np.arange(tl.size), per)
     probe = starts[tl][owner] + (np.arange(owner.size) - first_entry[owner])
     pose_of = tk[owner]
-    rel_probe = world[tc[owner], probe] - trans[pose_of]  # (M, 3)
-    local_probe = np.empty_like(rel_probe)
+    where = tc[owner] * p + probe
+    rel_probe = [world[j].reshape(-1).take(where) - trans[:, j].take(pose_of) for j in range(3)]  # 3 x (M,)
+    local_probe = np.empty((owner.size, 3))
     for axis in range(3):
-        columns = rot[:, :, axis]  # (K, 3): R[j, axis]
-        local_probe[:, axis] = (rel_probe[:, 0] * columns[pose_of, 0] + rel_probe[:, 1] * columns[pose_of, 1]
-                                + rel_probe[:, 2] * columns[pose_of, 2])
+        local_probe[:, axis] = (rel_probe[0] * rot_columns[axis].take(pose_of)
+                                + rel_probe[1] * rot_columns[3 + axis].take(pose_of)
+                                + rel_probe[2] * rot_columns[6 + axis].take(pose_of))
     if object_box is None:
         looked = np.arange(owner.size)
     else:
@@ -389,6 +394,9 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
 
 
 _ROUNDING = 1e-9
+_WORLD_CHUNK = 1024
+"""Configurations per probe-centre product in ``evaluate_links``: (3·1024, 4) @ (4, ≤ 16) stays
+below OpenBLAS's threading threshold (its threads cost more than they save here)."""
 """[m] added to the link-level pruning bound: covers float rounding between the two stages."""
 
 
