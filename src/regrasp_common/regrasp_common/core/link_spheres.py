@@ -40,6 +40,8 @@ _MESH_SAMPLES = 4000
 _PAD = 1e-6
 """Added to every radius [m], so that points exactly on a sphere count as inside."""
 _CACHE_VERSION = 1
+_FRAME_CHUNK = 1024
+"""Configurations per product in ``sphere_centers_from_frames``."""
 logger = logging.getLogger(__name__)
 
 
@@ -100,9 +102,13 @@ def sphere_centers_from_frames(frames: ArrayLike, spheres: LinkSpheres) -> Float
     for link, start, stop in zip(links, starts, stops):
         local = np.ones((4, stop - start))
         local[:3] = spheres.centers[start:stop].T
-        frame = t[:, link]
-        world = (frame.reshape(n * 4, 4) @ local).reshape(n, 4, stop - start)
-        out[:, start:stop] = world[:, :3].transpose(0, 2, 1)
+        # (4·rows, 4) @ (4, s) in blocks of _FRAME_CHUNK configurations: small enough for
+        # OpenBLAS to stay on one thread (its threads cost more CPU than they save here).
+        for first in range(0, n, _FRAME_CHUNK):
+            last = min(n, first + _FRAME_CHUNK)
+            frame = t[first:last, link]
+            world = (frame.reshape((last - first) * 4, 4) @ local).reshape(last - first, 4, stop - start)
+            out[first:last, start:stop] = world[:, :3].transpose(0, 2, 1)
     return out
 
 

@@ -66,8 +66,13 @@ class PlanningBelief:
                               None if self.weights is None else self.weights[order])
 
     def matrices(self) -> FloatArray:
-        """(k, 4, 4) hypothesis poses as matrices."""
-        return np.array([p.matrix() for p in self.hypotheses])
+        """(k, 4, 4) hypothesis poses as matrices (computed once per belief: a fresh copy each call)."""
+        cached = self.__dict__.get("_matrices")
+        if cached is None:
+            cached = np.array([p.matrix() for p in self.hypotheses])
+            cached.setflags(write=False)
+            object.__setattr__(self, "_matrices", cached)
+        return cached.copy()
 
     @classmethod
     def point(cls, pose: Pose) -> PlanningBelief:

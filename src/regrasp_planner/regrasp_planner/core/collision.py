@@ -34,6 +34,12 @@ BoolArray = NDArray[np.bool_]
 TABLE_EXEMPT_LINKS = ("lbr_iiwa_link_0", "lbr_iiwa_link_1")
 """Links standing on the table (their spheres dip below z = 0 by construction)."""
 _POSE_CACHE_SIZE = 64
+_ROW_CHUNK = 8192
+"""Points per (M, 3) @ (3, 3) product: OpenBLAS runs larger ones on several threads, whose
+spinning cost more CPU than they saved (measured: the roadmap's object checks)."""
+_SAMPLE_CHUNK = 2048
+"""Edge samples per batch in ``edges_free`` (keeps the kinematics' and the sphere centres'
+products on one OpenBLAS thread and the (N, S, 3) centres small)."""
 """Object poses whose transform terms ``CollisionChecker`` keeps (cleared when full)."""
 
 
@@ -160,7 +166,11 @@ class CollisionChecker:
             square += gap
         near = square < (reach + self._object_radius) ** 2
         if np.any(near):
-            local = centers[near] @ inverse_rotation.T + inverse_position
+            points = centers[near]
+            local = np.empty_like(points)
+            for start in range(0, points.shape[0], _ROW_CHUNK):  # one OpenBLAS thread (see _ROW_CHUNK)
+                stop = start + _ROW_CHUNK
+                local[start:stop] = points[start:stop] @ inverse_rotation.T + inverse_position
             out[near] = self.obj.field.distance(local) - np.broadcast_to(reach, near.shape)[near]
         return out
 
@@ -213,15 +223,18 @@ class CollisionChecker:
         link = self.kin.model.link_names[int(self.spheres.link_indices[flat % gaps.shape[1]])]
         return link, -depth
 
-    def centers_and_palm(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """World sphere centres (N, S, 3) and palm positions (N, 3) of configurations (N, 21)."""
-        frames = self.kin.forward(q)
+    def centers_and_palm(self, q: FloatArray, *, frames: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+        """World sphere centres (N, S, 3) and palm positions (N, 3) of configurations (N, 21)
+        (``frames``: their ``Kinematics.forward`` when already computed)."""
+        frames = self.kin.forward(q) if frames is None else frames
         return sphere_centers_from_frames(frames, self.spheres), frames[:, self._palm_index, :3, 3]
 
-    def configurations_free(self, q: FloatArray, object_pose: Obstacle) -> BoolArray:
-        """(N,) configurations clear of the table and of the object (``Obstacle``)."""
+    def configurations_free(self, q: FloatArray, object_pose: Obstacle, *,
+                            frames: FloatArray | None = None) -> BoolArray:
+        """(N,) configurations clear of the table and of the object (``Obstacle``); ``frames``:
+        ``Kinematics.forward(q)`` when already computed."""
         q = self._checked(q)
-        c, palm = self.centers_and_palm(q)
+        c, palm = self.centers_and_palm(q, frames=frames)
         return self.arm_table_free(c) & self.hand_table_free(c) & self.object_free(c, object_pose, palm)
 
     def edges_free(self, qa: FloatArray, qb: FloatArray, object_pose: Obstacle, *,
@@ -236,9 +249,13 @@ class CollisionChecker:
         if qa.shape[0] == 0:
             return np.zeros(0, bool), np.zeros(0, bool)
         samples, owner = densify(qa, qb, resolution)
-        c, palm = self.centers_and_palm(samples)
-        arm = self.arm_table_free(c)
-        rest = self.hand_table_free(c) & self.object_free(c, object_pose, palm)
+        arm = np.empty(samples.shape[0], dtype=bool)
+        rest = np.empty(samples.shape[0], dtype=bool)
+        for start in range(0, samples.shape[0], _SAMPLE_CHUNK):
+            stop = start + _SAMPLE_CHUNK
+            c, palm = self.centers_and_palm(samples[start:stop])
+            arm[start:stop] = self.arm_table_free(c)
+            rest[start:stop] = self.hand_table_free(c) & self.object_free(c, object_pose, palm)
         edges = qa.shape[0]
         arm_ok = np.bincount(owner, weights=~arm, minlength=edges) == 0
         all_ok = np.bincount(owner, weights=~(arm & rest), minlength=edges) == 0

@@ -130,9 +130,19 @@ class CostModel:
         object.__setattr__(self, "_radius", float(np.max(np.linalg.norm(vertices - center, axis=1))))
 
     # -- per configuration -------------------------------------------------------------
-    def palm_poses(self, q: FloatArray) -> PalmPoses:
-        frames = self.kin.link_poses(q, [PALM_LINK])[:, 0]
-        return PalmPoses(frames[:, :3, 3].copy(), Rotation.from_matrix(frames[:, :3, :3]).as_quat())
+    def palm_poses(self, q: FloatArray, *, frames: FloatArray | None = None) -> PalmPoses:
+        """Palm frames of configurations q (N, 21); ``frames``: their ``Kinematics.forward``
+        (N, all links, 4, 4) when already computed (the same numbers, bit for bit)."""
+        palm = self.kin.link_poses(q, [PALM_LINK])[:, 0] if frames is None \
+            else frames[:, self.kin.link_index(PALM_LINK)]
+        return PalmPoses(palm[:, :3, 3].copy(), Rotation.from_matrix(palm[:, :3, :3]).as_quat())
+
+    def _probe_frames(self, q: FloatArray, frames: FloatArray | None) -> FloatArray:
+        """World frames (N, L, 4, 4) of the observed links: from ``frames`` (``Kinematics.forward``,
+        N × all links) when given, else by forward kinematics of q (the same numbers)."""
+        if frames is None:
+            return self.kin.link_poses(q, self.probes.links)
+        return frames[:, [self.kin.link_index(link) for link in self.probes.links]]
 
     def expected_contacts(self, q: FloatArray, belief: PlanningBelief) -> FloatArray:
         """h(x, p^i): (N, k, L) expected contact of every observed link for configurations (N, 21).
@@ -150,10 +160,11 @@ class CostModel:
                                                         ).expected
         return out
 
-    def contacts(self, q: FloatArray, belief: PlanningBelief) -> FloatArray:
+    def contacts(self, q: FloatArray, belief: PlanningBelief, *, frames: FloatArray | None = None) -> FloatArray:
         """h (N, k, L) like ``expected_contacts``, zero without a lookup for configurations none of
         whose observed links (origin ± its probes' extent) comes within d_max of any
-        hypothesis' bounding sphere (h = 0 there exactly)."""
+        hypothesis' bounding sphere (h = 0 there exactly). ``frames``: ``Kinematics.forward(q)``
+        when already computed."""
         q = np.asarray(q, dtype=np.float64).reshape(-1, self.kin.model.num_joints)
         n = q.shape[0]
         out = np.zeros((n, len(belief.hypotheses), len(self.probes.links)))
@@ -162,15 +173,23 @@ class CostModel:
         matrices = belief.matrices()
         centres = np.einsum("kij,j->ki", matrices[:, :3, :3], self._center) + matrices[:, :3, 3]
         limit = self._link_extent + self._radius + self.observation.d_max  # (L,)
+        limit_sq = limit * limit
         poses = matrices
         for start in range(0, n, H_CHUNK):
-            frames = self.kin.link_poses(q[start:start + H_CHUNK], self.probes.links)  # (C, L, 4, 4)
-            origins = frames[:, :, :3, 3]
-            gaps = np.linalg.norm(origins[:, :, None, :] - centres[None, None], axis=3)  # (C, L, K)
-            near = np.flatnonzero(np.any(gaps < limit[None, :, None], axis=(1, 2)))
+            chunk = self._probe_frames(q[start:start + H_CHUNK],
+                                       None if frames is None else frames[start:start + H_CHUNK])  # (C, L, 4, 4)
+            origins = chunk[:, :, :3, 3]
+            # Squared distances of the link origins to every hypothesis' centre (C, L, K).
+            gap = origins[:, :, None, 0] - centres[:, 0]
+            square = gap * gap
+            for axis in (1, 2):
+                np.subtract(origins[:, :, None, axis], centres[:, axis], out=gap)
+                gap *= gap
+                square += gap
+            near = np.flatnonzero(np.any(square < limit_sq[None, :, None], axis=(1, 2)))
             if near.size:
                 out[start + near] = evaluate_links(self.observation, self.probes, self.obj.field, self._box,
-                                                   frames[near], poses,
+                                                   chunk[near], poses,
                                                    reach=self.observation.informative_distance).expected
         return out
 
@@ -283,12 +302,14 @@ class CostModel:
             return None
         return weights
 
-    def node_terms(self, q: FloatArray, belief: PlanningBelief | None, goal: PalmPoses, mode: str) -> NodeTerms:
+    def node_terms(self, q: FloatArray, belief: PlanningBelief | None, goal: PalmPoses, mode: str, *,
+                   frames: FloatArray | None = None) -> NodeTerms:
+        """Per-configuration terms of q (N, 21); ``frames``: ``Kinematics.forward(q)`` when already computed."""
         if mode not in (MODE_PLAIN, MODE_IG):
             raise InvalidInputError(f"unknown cost mode {mode!r}")
         model = self.kin.model
-        palm = self.palm_poses(q)
-        h = self.contacts(q, belief) if belief is not None and len(belief.hypotheses) > 1 else None
+        palm = self.palm_poses(q, frames=frames)
+        h = self.contacts(q, belief, frames=frames) if belief is not None and len(belief.hypotheses) > 1 else None
         jbar = self.jbar_of(h) if h is not None else np.ones(q.shape[0])
         arm = slice(0, NUM_ARM_JOINTS)
         d_cfg = limit_penalty(q[:, arm], model.lower_limits[arm], model.upper_limits[arm], self.config.limit_fraction)

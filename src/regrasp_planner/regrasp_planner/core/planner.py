@@ -73,6 +73,9 @@ _HAND_START_LIMIT_SLACK = 0.6  # [rad]
 _START_DELAY = 0.1  # [s] first point of approaches and retreats: the controller starts from its current state
 _MIN_LIFT = 0.05  # [m] a retreat lift cut short by IK still counts from this height
 _INFORMATIVE = 0.99
+STATISTICS_RESOLUTION = 0.2
+"""[rad] spacing of the approach samples whose J̄ ``mean_jbar``/``sum_jbar`` report: one measure
+for both modes and every ``cost_resolution`` (the search's own J̄ sampling along edges)."""
 """An edge whose ends both have J̄ >= this is taken as uninformative (J̄ = 1, no samples along it)."""
 
 
@@ -506,10 +509,12 @@ class GraspPlanner:
         return np.concatenate([arm, hand], axis=1)
 
     def _edge_costs(self, q: FloatArray, sources: np.ndarray, targets: np.ndarray, belief: PlanningBelief | None,
-                    mode: str, goal_palms: PalmPoses) -> tuple[np.ndarray, np.ndarray, PalmPoses]:
-        """Directed entry costs (2E,), the unscaled heuristic β·min_goal D (N,) and the palm poses of nodes q (N, 21)."""
+                    mode: str, goal_palms: PalmPoses, frames: FloatArray | None = None,
+                    ) -> tuple[np.ndarray, np.ndarray, PalmPoses]:
+        """Directed entry costs (2E,), the unscaled heuristic β·min_goal D (N,) and the palm poses of nodes q (N, 21)
+        (``frames``: ``Kinematics.forward(q)`` when already computed)."""
         use_ig = mode == MODE_IG and belief is not None
-        terms = self.costs.node_terms(q, belief if use_ig else None, goal_palms, mode)
+        terms = self.costs.node_terms(q, belief if use_ig else None, goal_palms, mode, frames=frames)
         d_bound = self.costs.d_bound(q[sources], q[targets], palm_subset(terms.palm, sources),
                                      palm_subset(terms.palm, targets))
         jbar = np.ones(sources.size)
@@ -578,7 +583,8 @@ class GraspPlanner:
         for ids, chain in zip(chain_ids, chains):
             q[ids] = chain
         first_sample = int(offsets[-1])
-        centers, palm = self.checker.centers_and_palm(q)
+        frames = self.kin.forward(q)  # shared by the collision checks and the node costs
+        centers, palm = self.checker.centers_and_palm(q, frames=frames)
         usable = self.checker.hand_table_free(centers) & self.checker.object_free(centers, obstacle, palm)
         usable[first_sample:] &= self.checker.arm_table_free(centers[first_sample:])
         usable[start_id] = True
@@ -587,7 +593,8 @@ class GraspPlanner:
         links = np.concatenate([np.stack([ids[:-1], ids[1:]], axis=1) for ids in chain_ids]).reshape(-1, 2)
         graph = knn_graph(arm, c.k_nearest, usable=usable, extra_pairs=links)
         sources, targets = graph.sources(), graph.indices
-        cost, estimate, palm_poses = self._edge_costs(q, sources, targets, belief, mode, goal_palms)
+        cost, estimate, palm_poses = self._edge_costs(q, sources, targets, belief, mode, goal_palms, frames)
+        del frames, centers
         heuristic = cost_to_go(graph, cost, goal_ids, terminal=terminal)
         # How far the paper's cost-to-go estimate β·D is from the exact one (> 1: it overestimates).
         reach = np.isfinite(heuristic) & (heuristic > 0)
@@ -645,12 +652,14 @@ class GraspPlanner:
                                 np.full(self.model.num_joints - NUM_ARM_JOINTS, c.tube_hand_sigma)])
         tube = np.clip(centres + rng.normal(0.0, 1.0, size=centres.shape) * sigma, self._lower, self._upper)
         q = np.concatenate([waypoints, tube])
+        frames = self.kin.forward(q)  # shared by the collision check and the node costs
         usable = np.ones(q.shape[0], dtype=bool)
-        usable[w:] = self.checker.configurations_free(tube, obstacle)
+        usable[w:] = self.checker.configurations_free(tube, obstacle, frames=frames[w:])
         chain = np.stack([np.arange(w - 1), np.arange(1, w)], axis=1)
         graph = knn_graph(q, c.k_nearest, usable=usable, extra_pairs=chain)
         sources, targets = graph.sources(), graph.indices
-        cost, _, _ = self._edge_costs(q, sources, targets, belief, mode, goal_palm)
+        cost, _, _ = self._edge_costs(q, sources, targets, belief, mode, goal_palm, frames)
+        del frames
         heuristic = cost_to_go(graph, cost, w - 1)
         # Consecutive waypoints are pieces of verified arm-roadmap edges (collision-free, and
         # inside the d_bound balls since their whole edge was), so the arm path survives here.
@@ -748,7 +757,7 @@ class GraspPlanner:
 
     def _statistics(self, approach: FloatArray, q0: FloatArray, belief: PlanningBelief, mode: str,
                     goal_palm: PalmPoses, goal_term: float) -> tuple[dict[str, float], FloatArray, tuple[int, ...]]:
-        points, _ = densify(approach[:-1], approach[1:], self.config.cost_resolution)
+        points, _ = densify(approach[:-1], approach[1:], STATISTICS_RESOLUTION)
         jbar = self.costs.jbar(points, belief)
         palm = self.costs.palm_poses(points)
         d_cfg = self.costs.node_terms(points, None, goal_palm, MODE_PLAIN).d_cfg

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import heapq
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -175,18 +176,22 @@ def astar(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: int, goa
 
     Returns the node path (start … the goal reached; or None) and the number of expansions.
     """
-    n = graph.num_nodes
+    usable = (~blocked) & np.isfinite(cost)
+    return _astar_lists(graph.indptr.tolist(), graph.indices.tolist(), np.where(usable, cost, np.inf).tolist(),
+                        heuristic.tolist() + [0.0], start, goal, terminal)
+
+
+def _astar_lists(indptr: list[int], indices: list[int], cost_list: list[float], h: list[float], start: int,
+                 goal: int | IntArray, terminal: FloatArray | None) -> tuple[list[int] | None, int]:
+    """``astar`` on the graph as Python lists (blocked entries already +inf in ``cost_list``;
+    ``h`` has the virtual goal's 0 appended), so lazy rounds convert the arrays only once."""
+    n = len(indptr) - 1
     goals = np.atleast_1d(np.asarray(goal, dtype=np.int64))
     extra = np.zeros(goals.size) if terminal is None else np.asarray(terminal, dtype=np.float64).reshape(-1)
     if extra.shape != goals.shape:
         raise InvalidInputError("one terminal cost per goal")
     goal_cost = {int(g): float(t) for g, t in zip(goals.tolist(), extra.tolist())}
     virtual = n
-    indptr = graph.indptr.tolist()
-    indices = graph.indices.tolist()
-    usable = (~blocked) & np.isfinite(cost)
-    cost_list = np.where(usable, cost, np.inf).tolist()
-    h = heuristic.tolist() + [0.0]
     g = [float("inf")] * (n + 1)
     parent = [-1] * (n + 1)
     closed = [False] * (n + 1)
@@ -247,10 +252,15 @@ def lazy_search(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: in
         raise InvalidInputError("start or goal is not a node of the graph")
     blocked = np.zeros(graph.indices.size, dtype=bool) if blocked is None else np.array(blocked, dtype=bool)
     expanded = checked = 0
+    # The graph as Python lists once for all rounds; entries found blocked become +inf in place
+    # (what ``astar`` would rebuild from ``blocked`` every round).
+    indptr, indices = graph.indptr.tolist(), graph.indices.tolist()
+    cost_list = np.where((~blocked) & np.isfinite(cost), cost, np.inf).tolist()
+    h = heuristic.tolist() + [0.0]
     for round_index in range(1, max_rounds + 1):
         if time.monotonic() > deadline:
             raise BudgetExceeded("time budget exceeded during the roadmap search")
-        path, count = astar(graph, cost, heuristic, start, goals, blocked, terminal=terminal)
+        path, count = _astar_lists(indptr, indices, cost_list, h, start, goals, terminal)
         expanded += count
         if path is None:
             return SearchResult(None, expanded, round_index, checked, "no collision-free path in the roadmap")
@@ -270,4 +280,5 @@ def lazy_search(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: in
                 lo, hi = graph.indptr[u], graph.indptr[u + 1]
                 pos = lo + int(np.searchsorted(graph.indices[lo:hi], v))
                 blocked[pos] = True
+                cost_list[pos] = math.inf
     return SearchResult(None, expanded, max_rounds, checked, f"no verified path after {max_rounds} lazy rounds")
