@@ -136,7 +136,7 @@ planner:
     table_margin: 0.01
     object_margin: 0.005
     resolution: 0.03
-    cost_resolution: 0.2
+    cost_resolution: 0.4
     limit_fraction: 0.1
     lazy_iterations: 200
     # issue #13 (docs/planner.md): entry choice, chance constraint, J-bar form, first contacts
