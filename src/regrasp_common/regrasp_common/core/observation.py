@@ -301,10 +301,10 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
 
     With a box, the pruning runs in two stages with the same outcome as testing every probe:
     a link whose frame origin is outside the box grown by its probes' farthest reach
-    (``_link_extent``) cannot have a probe inside its own grown box, so only the probes of
+    (``link_extent``) cannot have a probe inside its own grown box, so only the probes of
     the (configuration, link, pose) triples left are transformed and tested one by one.
-    Everything is elementwise numpy (no BLAS call whose threads would cost more than they
-    save on these small products).
+    The only BLAS products (probe centres, per link) stay below OpenBLAS's threading size: its
+    threads cost more CPU than they save on these small products.
     """
     frames = np.asarray(link_frames, dtype=np.float64)
     poses = np.asarray(object_poses, dtype=np.float64)
@@ -337,7 +337,7 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
         box = np.asarray(object_box, dtype=np.float64)
         center, half = 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
         cut = model.d_max if reach is None else min(float(reach), model.d_max)
-        grown = half + (_link_extent(probes) + cut + PRUNE_SLACK + _ROUNDING)[:, None]  # (L, 3)
+        grown = half + (link_extent(probes) + cut + PRUNE_SLACK + _ROUNDING)[:, None]  # (L, 3)
         # Link origins relative to each pose (C, L, K), per world axis.
         rel = [frames[:, :, j, 3, None] - trans[:, j] for j in range(3)]
         for axis in range(3):
@@ -394,13 +394,13 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
 
 
 _ROUNDING = 1e-9
+"""[m] added to the link-level pruning bound: covers float rounding between the two stages."""
 _WORLD_CHUNK = 1024
 """Configurations per probe-centre product in ``evaluate_links``: (3·1024, 4) @ (4, ≤ 16) stays
 below OpenBLAS's threading threshold (its threads cost more than they save here)."""
-"""[m] added to the link-level pruning bound: covers float rounding between the two stages."""
 
 
-def _link_extent(probes: LinkProbes) -> FloatArray:
+def link_extent(probes: LinkProbes) -> FloatArray:
     """(L,) farthest reach of each link's probes from its frame origin: max ‖centre‖ + radius [m]."""
     extent = np.zeros(len(probes.links))
     np.maximum.at(extent, probes.owner, np.linalg.norm(probes.centers, axis=1) + probes.radii)

@@ -37,7 +37,7 @@ from regrasp_common.core.object_model import ObjectModel
 from regrasp_common.core.robot_model import PALM_LINK, RobotModel
 from regrasp_common.core.se3 import FloatArray
 from regrasp_common.core.observation import (LinkProbes, ObservationModel, build_link_probes, evaluate_links,
-                                                object_bounds)
+                                                link_extent, object_bounds)
 
 from regrasp_planner.core.belief import PlanningBelief
 from regrasp_planner.core.collision import densify
@@ -119,9 +119,7 @@ class CostModel:
 
     def __post_init__(self) -> None:
         probes = build_link_probes(self.kin.model, self.observation)
-        extent = np.zeros(len(probes.links))
-        np.maximum.at(extent, probes.owner, np.linalg.norm(probes.centers, axis=1) + probes.radii)
-        object.__setattr__(self, "_link_extent", extent)
+        object.__setattr__(self, "_link_extent", link_extent(probes))
         vertices = np.asarray(self.obj.mesh.vertices, dtype=np.float64)
         center = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
         object.__setattr__(self, "probes", probes)

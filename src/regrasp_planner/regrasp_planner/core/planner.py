@@ -73,10 +73,10 @@ _HAND_START_LIMIT_SLACK = 0.6  # [rad]
 _START_DELAY = 0.1  # [s] first point of approaches and retreats: the controller starts from its current state
 _MIN_LIFT = 0.05  # [m] a retreat lift cut short by IK still counts from this height
 _INFORMATIVE = 0.99
+"""An edge whose ends both have J̄ >= this is taken as uninformative (J̄ = 1, no samples along it)."""
 STATISTICS_RESOLUTION = 0.2
 """[rad] spacing of the approach samples whose J̄ ``mean_jbar``/``sum_jbar`` report: one measure
 for both modes and every ``cost_resolution`` (the search's own J̄ sampling along edges)."""
-"""An edge whose ends both have J̄ >= this is taken as uninformative (J̄ = 1, no samples along it)."""
 
 
 class PlanningFailure(Exception):
