@@ -33,6 +33,14 @@ from regrasp_common.core.se3 import FloatArray, Pose
 BoolArray = NDArray[np.bool_]
 TABLE_EXEMPT_LINKS = ("lbr_iiwa_link_0", "lbr_iiwa_link_1")
 """Links standing on the table (their spheres dip below z = 0 by construction)."""
+_POSE_CACHE_SIZE = 64
+_ROW_CHUNK = 8192
+"""Points per (M, 3) @ (3, 3) product: OpenBLAS runs larger ones on several threads, whose
+spinning cost more CPU than they saved (measured: the roadmap's object checks)."""
+_SAMPLE_CHUNK = 2048
+"""Edge samples per batch in ``edges_free`` (keeps the kinematics' and the sphere centres'
+products on one OpenBLAS thread and the (N, S, 3) centres small)."""
+"""Object poses whose transform terms ``CollisionChecker`` keeps (cleared when full)."""
 
 
 @dataclass(frozen=True)
@@ -107,6 +115,7 @@ class CollisionChecker:
     _object_center: FloatArray = field(init=False, repr=False)
     _object_radius: float = field(init=False, repr=False)
     _palm_index: int = field(init=False, repr=False)
+    _pose_cache: dict[Pose, tuple[FloatArray, FloatArray, FloatArray]] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         model = self.kin.model
@@ -124,6 +133,7 @@ class CollisionChecker:
         object.__setattr__(self, "_object_center", center)
         object.__setattr__(self, "_object_radius", float(np.max(np.linalg.norm(vertices - center, axis=1))))
         object.__setattr__(self, "_palm_index", model.link_names.index(PALM_LINK))
+        object.__setattr__(self, "_pose_cache", {})
 
     def centers(self, q: FloatArray) -> FloatArray:
         """World sphere centres (N, S, 3) for configurations (N, 21)."""
@@ -142,16 +152,42 @@ class CollisionChecker:
     def penetration(self, centers: FloatArray, object_pose: Pose) -> FloatArray:
         """(N, S) sphere clearance from the object at ``object_pose`` minus the margin [m]
         (+inf for spheres too far to matter; negative = penetrating)."""
-        radii = np.broadcast_to(self.spheres.radii, centers.shape[:2])
-        reach = radii + self.object_margin
+        reach = self.spheres.radii + self.object_margin  # (S,)
         out = np.full(centers.shape[:2], np.inf)
         # Only spheres that can touch the object's bounding sphere need a field lookup.
-        center_world = object_pose.transform_points(self._object_center)
-        near = np.sum((centers - center_world) ** 2, axis=2) < (reach + self._object_radius) ** 2
+        center_world, inverse_rotation, inverse_position = self._pose_terms(object_pose)
+        # Squared distances summed x, y, z in order: np.sum's result over the last axis, bit for
+        # bit, without the (N, S, 3) temporaries.
+        gap = centers[..., 0] - center_world[0]
+        square = gap * gap
+        for axis in (1, 2):
+            np.subtract(centers[..., axis], center_world[axis], out=gap)
+            gap *= gap
+            square += gap
+        near = square < (reach + self._object_radius) ** 2
         if np.any(near):
-            local = object_pose.inverse().transform_points(centers[near])
-            out[near] = self.obj.field.distance(local) - reach[near]
+            points = centers[near]
+            local = np.empty_like(points)
+            for start in range(0, points.shape[0], _ROW_CHUNK):  # one OpenBLAS thread (see _ROW_CHUNK)
+                stop = start + _ROW_CHUNK
+                local[start:stop] = points[start:stop] @ inverse_rotation.T + inverse_position
+            out[near] = self.obj.field.distance(local) - np.broadcast_to(reach, near.shape)[near]
         return out
+
+    def _pose_terms(self, object_pose: Pose) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(object centre in world (3,), R⁻¹ (3, 3), p⁻¹ (3,)) of ``object_pose``, memoised by pose
+        (the same numbers ``transform_points`` and ``inverse`` give; scipy's rotations cost
+        ~0.1 ms a call, and a plan checks the same few hypotheses hundreds of times)."""
+        cache = self._pose_cache
+        terms = cache.get(object_pose)
+        if terms is None:
+            inverse = object_pose.inverse()
+            terms = (object_pose.transform_points(self._object_center), inverse.rotation.as_matrix(),
+                     inverse.position)
+            if len(cache) >= _POSE_CACHE_SIZE:
+                cache.clear()
+            cache[object_pose] = terms
+        return terms
 
     def object_free(self, centers: FloatArray, obstacle: Obstacle, palm: FloatArray | None = None) -> BoolArray:
         """(N,) configurations clear of the object: one pose, or the belief's chance constraint
@@ -187,15 +223,18 @@ class CollisionChecker:
         link = self.kin.model.link_names[int(self.spheres.link_indices[flat % gaps.shape[1]])]
         return link, -depth
 
-    def centers_and_palm(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """World sphere centres (N, S, 3) and palm positions (N, 3) of configurations (N, 21)."""
-        frames = self.kin.forward(q)
+    def centers_and_palm(self, q: FloatArray, *, frames: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+        """World sphere centres (N, S, 3) and palm positions (N, 3) of configurations (N, 21)
+        (``frames``: their ``Kinematics.forward`` when already computed)."""
+        frames = self.kin.forward(q) if frames is None else frames
         return sphere_centers_from_frames(frames, self.spheres), frames[:, self._palm_index, :3, 3]
 
-    def configurations_free(self, q: FloatArray, object_pose: Obstacle) -> BoolArray:
-        """(N,) configurations clear of the table and of the object (``Obstacle``)."""
+    def configurations_free(self, q: FloatArray, object_pose: Obstacle, *,
+                            frames: FloatArray | None = None) -> BoolArray:
+        """(N,) configurations clear of the table and of the object (``Obstacle``); ``frames``:
+        ``Kinematics.forward(q)`` when already computed."""
         q = self._checked(q)
-        c, palm = self.centers_and_palm(q)
+        c, palm = self.centers_and_palm(q, frames=frames)
         return self.arm_table_free(c) & self.hand_table_free(c) & self.object_free(c, object_pose, palm)
 
     def edges_free(self, qa: FloatArray, qb: FloatArray, object_pose: Obstacle, *,
@@ -210,9 +249,13 @@ class CollisionChecker:
         if qa.shape[0] == 0:
             return np.zeros(0, bool), np.zeros(0, bool)
         samples, owner = densify(qa, qb, resolution)
-        c, palm = self.centers_and_palm(samples)
-        arm = self.arm_table_free(c)
-        rest = self.hand_table_free(c) & self.object_free(c, object_pose, palm)
+        arm = np.empty(samples.shape[0], dtype=bool)
+        rest = np.empty(samples.shape[0], dtype=bool)
+        for start in range(0, samples.shape[0], _SAMPLE_CHUNK):
+            stop = start + _SAMPLE_CHUNK
+            c, palm = self.centers_and_palm(samples[start:stop])
+            arm[start:stop] = self.arm_table_free(c)
+            rest[start:stop] = self.hand_table_free(c) & self.object_free(c, object_pose, palm)
         edges = qa.shape[0]
         arm_ok = np.bincount(owner, weights=~arm, minlength=edges) == 0
         all_ok = np.bincount(owner, weights=~(arm & rest), minlength=edges) == 0

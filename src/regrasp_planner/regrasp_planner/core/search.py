@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import heapq
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -63,11 +64,37 @@ def knn_graph(points: FloatArray, k: int, *, usable: NDArray[np.bool_] | None = 
         pairs.append(np.asarray(extra_pairs, dtype=np.int64).reshape(-1, 2))
     both = np.concatenate(pairs)
     both = both[both[:, 0] != both[:, 1]]
-    keys = np.unique(np.concatenate([both[:, 0] * n + both[:, 1], both[:, 1] * n + both[:, 0]]))
+    keys = unique_keys(np.concatenate([both[:, 0] * n + both[:, 1], both[:, 1] * n + both[:, 0]]))
     src, dst = keys // n, keys % n
     indptr = np.zeros(n + 1, np.int64)
-    np.add.at(indptr, src + 1, 1)
-    return Graph(np.cumsum(indptr), dst.astype(np.int64))
+    indptr[1:] = np.cumsum(np.bincount(src, minlength=n))
+    return Graph(indptr, dst.astype(np.int64))
+
+
+def unique_keys(keys: IntArray) -> IntArray:
+    """The sorted distinct values of integer ``keys`` (M,): ``np.unique(keys)``, by one sort.
+
+    numpy 2's ``np.unique`` hashes first and sorts after, ~30x slower on the 50k graph keys
+    of a plan (35 vs 1 ms); this is the same result.
+    """
+    ordered = np.sort(np.asarray(keys, dtype=np.int64).reshape(-1))
+    if ordered.size < 2:
+        return ordered
+    return ordered[np.concatenate([[True], ordered[1:] != ordered[:-1]])]
+
+
+def unique_first_inverse(keys: IntArray) -> tuple[IntArray, IntArray, IntArray]:
+    """``np.unique(keys, return_index=True, return_inverse=True)`` for integer keys (M,), by one
+    stable sort: the distinct values, the index of each one's first occurrence, and the index
+    into the distinct values of every key."""
+    flat = np.asarray(keys, dtype=np.int64).reshape(-1)
+    order = np.argsort(flat, kind="stable")
+    ordered = flat[order]
+    start = np.ones(flat.size, dtype=bool)
+    start[1:] = ordered[1:] != ordered[:-1]
+    inverse = np.empty(flat.size, dtype=np.int64)
+    inverse[order] = np.cumsum(start) - 1
+    return ordered[start], order[start], inverse
 
 
 @dataclass
@@ -149,18 +176,22 @@ def astar(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: int, goa
 
     Returns the node path (start … the goal reached; or None) and the number of expansions.
     """
-    n = graph.num_nodes
+    usable = (~blocked) & np.isfinite(cost)
+    return _astar_lists(graph.indptr.tolist(), graph.indices.tolist(), np.where(usable, cost, np.inf).tolist(),
+                        heuristic.tolist() + [0.0], start, goal, terminal)
+
+
+def _astar_lists(indptr: list[int], indices: list[int], cost_list: list[float], h: list[float], start: int,
+                 goal: int | IntArray, terminal: FloatArray | None) -> tuple[list[int] | None, int]:
+    """``astar`` on the graph as Python lists (blocked entries already +inf in ``cost_list``;
+    ``h`` has the virtual goal's 0 appended), so lazy rounds convert the arrays only once."""
+    n = len(indptr) - 1
     goals = np.atleast_1d(np.asarray(goal, dtype=np.int64))
     extra = np.zeros(goals.size) if terminal is None else np.asarray(terminal, dtype=np.float64).reshape(-1)
     if extra.shape != goals.shape:
         raise InvalidInputError("one terminal cost per goal")
     goal_cost = {int(g): float(t) for g, t in zip(goals.tolist(), extra.tolist())}
     virtual = n
-    indptr = graph.indptr.tolist()
-    indices = graph.indices.tolist()
-    usable = (~blocked) & np.isfinite(cost)
-    cost_list = np.where(usable, cost, np.inf).tolist()
-    h = heuristic.tolist() + [0.0]
     g = [float("inf")] * (n + 1)
     parent = [-1] * (n + 1)
     closed = [False] * (n + 1)
@@ -221,10 +252,15 @@ def lazy_search(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: in
         raise InvalidInputError("start or goal is not a node of the graph")
     blocked = np.zeros(graph.indices.size, dtype=bool) if blocked is None else np.array(blocked, dtype=bool)
     expanded = checked = 0
+    # The graph as Python lists once for all rounds; entries found blocked become +inf in place
+    # (what ``astar`` would rebuild from ``blocked`` every round).
+    indptr, indices = graph.indptr.tolist(), graph.indices.tolist()
+    cost_list = np.where((~blocked) & np.isfinite(cost), cost, np.inf).tolist()
+    h = heuristic.tolist() + [0.0]
     for round_index in range(1, max_rounds + 1):
         if time.monotonic() > deadline:
             raise BudgetExceeded("time budget exceeded during the roadmap search")
-        path, count = astar(graph, cost, heuristic, start, goals, blocked, terminal=terminal)
+        path, count = _astar_lists(indptr, indices, cost_list, h, start, goals, terminal)
         expanded += count
         if path is None:
             return SearchResult(None, expanded, round_index, checked, "no collision-free path in the roadmap")
@@ -244,4 +280,5 @@ def lazy_search(graph: Graph, cost: FloatArray, heuristic: FloatArray, start: in
                 lo, hi = graph.indptr[u], graph.indptr[u + 1]
                 pos = lo + int(np.searchsorted(graph.indices[lo:hi], v))
                 blocked[pos] = True
+                cost_list[pos] = math.inf
     return SearchResult(None, expanded, max_rounds, checked, f"no verified path after {max_rounds} lazy rounds")
