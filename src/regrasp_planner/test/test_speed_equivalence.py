@@ -214,3 +214,29 @@ def test_cost_resolution_sets_the_edge_samples_not_the_jbar_statistics(kin: Kine
     stats_default = planner._statistics(path, start, belief, MODE_IG, fine_costs.palm_poses(q[:1]), 0.0)[0]
     stats_fine = other._statistics(path, start, belief, MODE_IG, fine_costs.palm_poses(q[:1]), 0.0)[0]
     assert stats_default["mean_jbar"] == stats_fine["mean_jbar"] < 1.0
+
+
+def test_both_evaluate_links_layouts_give_the_same_numbers(kinematics: Kinematics, robot: RobotModel,
+                                                           mug: ObjectModel) -> None:
+    """``evaluate_links`` picks the probe-major layout for many poses per configuration (the
+    belief) and the triple-pruned one otherwise (the planner): either must do for any call."""
+    from regrasp_common.core.observation import _distances_by_pose, _distances_by_triple
+
+    rng = np.random.default_rng(11)
+    model = ObservationModel()
+    probes = build_link_probes(robot, model)
+    hypotheses = _hypotheses(rng, 4)
+    q = _near_configurations(kinematics, mug, hypotheses, rng, 30)
+    frames = kinematics.link_poses(q, probes.links)
+    box = object_bounds(mug.mesh.vertices)
+    for configurations, poses in ((frames, np.array([p.matrix() for p in hypotheses])),
+                                  (frames[:1], np.array([p.matrix() for p in _hypotheses(rng, 200)]))):
+        for object_box, normals, reach in ((None, True, None), (box, False, model.informative_distance),
+                                           (box, True, None)):
+            d1, n1 = _distances_by_pose(model, probes, mug.field, object_box, configurations, poses, normals, reach)
+            d2, n2 = _distances_by_triple(model, probes, mug.field, object_box, configurations, poses, normals, reach)
+            assert np.array_equal(np.isinf(d1), np.isinf(d2))
+            finite = np.isfinite(d1)
+            assert finite.any()
+            assert np.allclose(d1[finite], d2[finite], rtol=0, atol=1e-12)
+            assert np.allclose(n1, n2, rtol=0, atol=1e-12)

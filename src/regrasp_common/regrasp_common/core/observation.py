@@ -299,7 +299,8 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
     Returns:
         ``LinkReadings``; the same inputs give the same numbers in every caller.
 
-    With a box, the pruning runs in two stages with the same outcome as testing every probe:
+    With a box and more configurations than poses, the pruning runs in two stages with the
+    same outcome as testing every probe:
     a link whose frame origin is outside the box grown by its probes' farthest reach
     (``link_extent``) cannot have a probe inside its own grown box, so only the probes of
     the (configuration, link, pose) triples left are transformed and tested one by one.
@@ -313,8 +314,81 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
         raise InvalidInputError(f"link_frames must be (C, {count}, 4, 4), got {frames.shape}")
     if poses.ndim != 3 or poses.shape[1:] != (4, 4):
         raise InvalidInputError(f"object_poses must be (K, 4, 4), got {poses.shape}")
-    c, k, p = frames.shape[0], poses.shape[0], probes.radii.shape[0]
     normals_needed = with_normals or model.normal_test
+    # Two layouts, the same numbers (to rounding; regrasp_planner/test/test_speed_equivalence.py): many poses
+    # per configuration (the belief: one stop, N particles) is fastest probe-major with one
+    # product over all poses; many configurations per pose (the planner: roadmap and edge
+    # samples against k hypotheses) is fastest pruned link by link first.
+    fill = _distances_by_pose if poses.shape[0] > frames.shape[0] else _distances_by_triple
+    link_distance, surface = fill(model, probes, field, object_box, frames, poses, normals_needed, reach)
+    pads = probes.pad_normals
+    linear = frames[..., :3, :3]
+    pad_world = linear[..., 0] * pads[:, 0, None] + linear[..., 1] * pads[:, 1, None] + linear[..., 2] * pads[:, 2, None]
+    expected = model.expected_contact(link_distance, surface, pad_world[:, None, :, :])
+    return LinkReadings(link_distance, surface, pad_world, np.asarray(expected))
+
+
+def _distances_by_pose(model: ObservationModel, probes: LinkProbes, field: DistanceField,
+                       object_box: ArrayLike | None, frames: FloatArray, poses: FloatArray,
+                       normals_needed: bool, reach: float | None) -> tuple[FloatArray, FloatArray]:
+    """``evaluate_links``'s (C, K, L) distances and (C, K, L, 3) surface normals, probe-major:
+    every probe in every object frame by one product, then pruned per probe."""
+    c, k, p = frames.shape[0], poses.shape[0], probes.radii.shape[0]
+    count = len(probes.links)
+    # Probe centres in world (C, P, 3), then in every object frame: coordinate i of
+    # R^T (x - t) is x . R[:, i] - t . R[:, i], one matrix product (C*P, 3) @ (3, 3K)
+    # laid out (C, P, 3, K), minus t . R[:, i] (3, K).
+    own = frames[:, probes.owner]  # (C, P, 4, 4)
+    world = ((own[..., :3, :3] @ probes.centers[:, :, None])[..., 0] + own[..., :3, 3]).reshape(c * p, 3)
+    rot, trans = poses[:, :3, :3], poses[:, :3, 3]
+    local = (world @ rot.transpose(1, 2, 0).reshape(3, 3 * k)).reshape(c, p, 3, k)
+    local -= (trans[:, 0, None] * rot[:, 0] + trans[:, 1, None] * rot[:, 1] + trans[:, 2, None] * rot[:, 2]).T
+    if object_box is None:
+        flat = np.arange(c * p * k)
+    else:
+        box = np.asarray(object_box, dtype=np.float64)
+        center, half = 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
+        cut = model.d_max if reach is None else min(float(reach), model.d_max)
+        grown = half + (probes.radii + cut + PRUNE_SLACK)[:, None]  # (P, 3)
+        near = np.abs(local[:, :, 0] - center[0]) <= grown[:, 0, None]  # (C, P, K)
+        near &= np.abs(local[:, :, 1] - center[1]) <= grown[:, 1, None]
+        near &= np.abs(local[:, :, 2] - center[2]) <= grown[:, 2, None]
+        flat = np.flatnonzero(near)  # into (C, P, K)
+    # (C, P, K) index f -> (C, P, 3, K) index of coordinate 0: f + (f // K) * 2K.
+    first = flat + (flat // k) * (2 * k) if k else flat
+    raveled = local.reshape(-1)
+    coords = [raveled.take(first + i * k) for i in range(3)]
+    dist = np.full(c * p * k, np.inf)
+    normal_obj = np.zeros((c * p * k, 3)) if normals_needed else None
+    if normal_obj is not None:
+        d_near, normal_obj[flat] = field.query(np.stack(coords, axis=1))
+    else:
+        d_near = field.distance_xyz(*coords)
+    dist[flat] = d_near
+    dist = dist.reshape(c, p, k)
+    dist -= probes.radii[:, None]
+    starts = probes.starts
+    stops = np.append(starts[1:], p)
+    link_distance = np.zeros((c, k, count))  # (C, K, L)
+    for row, (start, stop) in enumerate(zip(starts, stops)):
+        np.min(dist[:, start:stop], axis=1, out=link_distance[:, :, row])
+    surface = np.zeros((c, k, count, 3))
+    if normal_obj is not None:
+        normal_obj = normal_obj.reshape(c, p, k, 3)
+        for row, (start, stop) in enumerate(zip(starts, stops)):
+            best = start + np.argmin(dist[:, start:stop, :], axis=1)  # (C, K)
+            picked = np.take_along_axis(normal_obj, best[:, None, :, None], axis=1)[:, 0]  # (C, K, 3)
+            surface[:, :, row] = (rot[None] @ picked[..., None])[..., 0]
+    return link_distance, surface
+
+
+def _distances_by_triple(model: ObservationModel, probes: LinkProbes, field: DistanceField,
+                         object_box: ArrayLike | None, frames: FloatArray, poses: FloatArray,
+                         normals_needed: bool, reach: float | None) -> tuple[FloatArray, FloatArray]:
+    """``evaluate_links``'s (C, K, L) distances and (C, K, L, 3) surface normals, pruned per
+    (configuration, link, pose) triple first (see ``evaluate_links``)."""
+    c, k, p = frames.shape[0], poses.shape[0], probes.radii.shape[0]
+    count = len(probes.links)
     rot, trans = poses[:, :3, :3], poses[:, :3, 3]
     starts = probes.starts
     sizes = np.diff(np.append(starts, p))
@@ -386,11 +460,7 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
             pose_rot = rot[tk]
             surface[tc, tk, tl] = (pose_rot[:, :, 0] * picked[:, 0, None] + pose_rot[:, :, 1] * picked[:, 1, None]
                                    + pose_rot[:, :, 2] * picked[:, 2, None])
-    pads = probes.pad_normals
-    linear = frames[..., :3, :3]
-    pad_world = linear[..., 0] * pads[:, 0, None] + linear[..., 1] * pads[:, 1, None] + linear[..., 2] * pads[:, 2, None]
-    expected = model.expected_contact(link_distance, surface, pad_world[:, None, :, :])
-    return LinkReadings(link_distance, surface, pad_world, np.asarray(expected))
+    return link_distance, surface
 
 
 _ROUNDING = 1e-9
