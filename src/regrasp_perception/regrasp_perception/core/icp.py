@@ -6,8 +6,9 @@ current gate and if the normals agree (the mug's wall is 5 mm thick: its inner a
 surfaces differ by their normals, not by distance). Each step solves the linearised
 ``n . (s - (q + w x q + t)) = 0`` in the object frame by damped least squares; the planar
 mode keeps only ``w_z, t_x, t_y`` (the object stays on its support plane, upright).
-``refine_batch`` runs many such ICPs at once, each on its own scene points (one KD-tree
-query per iteration for all of them).
+``refine_batch`` runs many such ICPs at once, each on its own scene points: one padded block
+per ICP, one lookup-grid query per iteration for all of them (``ObjectTemplate.nearest_approx``;
+the final score uses the exact KD-tree).
 """
 
 from __future__ import annotations
@@ -87,20 +88,33 @@ class DepthView:
         """Fraction of the posed model's camera-facing points (object frame (M, 3)) in the
         image with a valid depth that lie more than ``margin`` in front of the observed
         surface: the camera looked through where the model says there is material."""
-        t = self.world_to_camera @ pose
-        p = model_points @ t[:3, :3].T + t[:3, 3]
-        n = model_normals @ t[:3, :3].T
-        facing = (np.sum(n * p, axis=1) < 0) & (p[:, 2] > 1e-3)
-        p = p[facing]
-        u = np.rint(self.intrinsics[0, 0] * p[:, 0] / p[:, 2] + self.intrinsics[0, 2]).astype(np.int64)
-        v = np.rint(self.intrinsics[1, 1] * p[:, 1] / p[:, 2] + self.intrinsics[1, 2]).astype(np.int64)
+        return float(self.see_through_fractions(model_points, model_normals, np.asarray(pose)[None])[0])
+
+    def see_through_fractions(self, model_points: FloatArray, model_normals: FloatArray, poses: FloatArray, *,
+                              chunk: int = 64) -> FloatArray:
+        """``see_through_fraction`` of each pose (B, 4, 4) at once (B,), ``chunk`` poses per pass."""
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+        out = np.zeros(poses.shape[0])
         h, w = self.depth.shape
-        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-        observed = self.depth[v[inside], u[inside]]
-        valid = np.isfinite(observed)
-        if not np.any(valid):
-            return 0.0
-        return float(np.mean(observed[valid] > p[inside][valid, 2] + self.margin))
+        for start in range(0, poses.shape[0], chunk):
+            t = self.world_to_camera @ poses[start:start + chunk]
+            rot_t = np.swapaxes(t[:, :3, :3], 1, 2)
+            p = model_points @ rot_t + t[:, None, :3, 3]
+            n = model_normals @ rot_t
+            facing = (np.einsum("bmi,bmi->bm", n, p) < 0) & (p[..., 2] > 1e-3)
+            owner, row = np.nonzero(facing)
+            p = p[owner, row]
+            u = np.rint(self.intrinsics[0, 0] * p[:, 0] / p[:, 2] + self.intrinsics[0, 2]).astype(np.int64)
+            v = np.rint(self.intrinsics[1, 1] * p[:, 1] / p[:, 2] + self.intrinsics[1, 2]).astype(np.int64)
+            inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+            observed = self.depth[v[inside], u[inside]]
+            valid = np.isfinite(observed)
+            owner = owner[inside][valid]
+            through = observed[valid] > p[inside][valid, 2] + self.margin
+            count = np.bincount(owner, minlength=t.shape[0])
+            hits = np.bincount(owner, weights=through, minlength=t.shape[0])
+            out[start:start + t.shape[0]] = np.where(count > 0, hits / np.maximum(count, 1), 0.0)
+        return out
 
 
 @dataclass(frozen=True)
@@ -143,17 +157,13 @@ def _to_object_frames(poses: FloatArray, owner: IntArray, points: FloatArray,
 
 
 def _correspond(template: ObjectTemplate, poses: FloatArray, points: FloatArray, normals: FloatArray,
-                owner: IntArray, gate: float, agreement: float, *, exact: bool = True
+                owner: IntArray, gate: float, agreement: float
                 ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
     """Scene points (P, 3) in their owner's object frame (``poses[owner]``), their nearest dense
-    model samples and normals (the kept ones), and the mask of kept points. ``exact`` False
-    uses the template's lookup grid (``ObjectTemplate.nearest_approx``)."""
+    model samples (exact, KD-tree) and normals (the kept ones: within ``gate``, normals
+    agreeing), and the mask of kept points."""
     local, local_normals = _to_object_frames(poses, owner, points, normals)
-    if exact:
-        dist, index = template.tree.query(local, k=1, distance_upper_bound=gate)
-    else:
-        dist, index = template.nearest_approx(local, upper_bound=gate)
-        dist = np.where(dist <= gate, dist, np.inf)
+    dist, index = template.tree.query(local, k=1, distance_upper_bound=gate)
     found = np.isfinite(dist)
     index = np.where(found, index, 0)
     model_normals = template.dense_normals[index]
@@ -161,50 +171,86 @@ def _correspond(template: ObjectTemplate, poses: FloatArray, points: FloatArray,
     return local[ok], template.dense_points[index[ok]], model_normals[ok], ok
 
 
-def _segment_sums(values: FloatArray, owner: IntArray, count: int) -> FloatArray:
-    """Per-owner sums (count, ...) of ``values`` (K, ...) (rows of any owner order)."""
-    flat = values.reshape(values.shape[0], -1)
-    out = np.stack([np.bincount(owner, weights=flat[:, c], minlength=count) for c in range(flat.shape[1])], axis=1)
-    return out.reshape((count,) + values.shape[1:])
+def _pad_by_owner(points: FloatArray, normals: FloatArray, owner: IntArray,
+                  count: int) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    """Rows (P, 3) regrouped as (count, K, 3) blocks, block b holding ``owner == b``'s rows in
+    their order, K the largest block; the padding repeats the block's first row (or is zero
+    for an empty block). Returns points, normals and the (count, K) mask of real rows."""
+    sizes = np.bincount(owner, minlength=count)
+    width = max(int(sizes.max(initial=0)), 1)
+    order = np.argsort(owner, kind="stable")
+    sorted_owner = owner[order]
+    firsts = np.cumsum(sizes) - sizes
+    slot = np.arange(owner.size) - firsts[sorted_owner]
+    real = np.zeros((count, width), dtype=bool)
+    real[sorted_owner, slot] = True
+    source = np.zeros((count, width), dtype=np.int64)
+    source[sorted_owner, slot] = order
+    source[~real] = np.broadcast_to(source[:, :1], real.shape)[~real]  # the block's first row
+    if owner.size == 0:
+        return np.zeros((count, width, 3)), np.zeros((count, width, 3)), real
+    return points[source], normals[source], real
 
 
 def refine_batch(template: ObjectTemplate, poses: FloatArray, points: FloatArray, normals: FloatArray,
                  owner: IntArray, *, planar: bool, config: IcpConfig,
                  view: DepthView | None = None) -> list[IcpResult]:
     """Refine B poses (B, 4, 4) at once, pose b on the scene surflets ``points[owner == b]``
-    (with ``normals``): B independent ICPs, vectorised (one KD-tree query per iteration)."""
+    (with ``normals``): B independent ICPs, vectorised. The rows are regrouped into one
+    padded (B, K, 3) block per pose (``_pad_by_owner``), so an iteration is a batched
+    transform, one grid lookup for every row and batched normal equations (the padding
+    weighs nothing)."""
     current = np.array(poses, dtype=np.float64).reshape(-1, 4, 4)
     count = current.shape[0]
+    points = np.asarray(points, dtype=np.float64)
+    normals = np.asarray(normals, dtype=np.float64)
     owner = np.asarray(owner, dtype=np.int64)
+    block_p, block_n, real = _pad_by_owner(points, normals, owner, count)
+    width = real.shape[1]
     columns = [2, 3, 4] if planar else [0, 1, 2, 3, 4, 5]
     active = np.ones(count, dtype=bool)
     eye = np.eye(len(columns))
     for it in range(config.iterations):
-        if not np.any(active):
+        live = np.flatnonzero(active)
+        if live.size == 0:
             break
         ratio = it / max(config.iterations - 1, 1)
         gate = config.max_distance * (config.min_distance / config.max_distance) ** ratio
-        rows = active[owner]
-        s, q, n, ok = _correspond(template, current, points[rows], normals[rows], owner[rows], gate,
-                                  config.normal_agreement, exact=False)
-        who = owner[rows][ok]
-        found = np.bincount(who, minlength=count)
-        active &= found >= 6
-        jac = np.concatenate([np.cross(q, n), n], axis=1)[:, columns]
-        residual = np.sum(n * (s - q), axis=1)
-        h = _segment_sums(jac[:, :, None] * jac[:, None, :], who, count)
-        g = _segment_sums(jac * residual[:, None], who, count)
+        rot = current[live, :3, :3]
+        local = np.matmul(block_p[live] - current[live, None, :3, 3], rot).reshape(-1, 3)
+        local_n = np.matmul(block_n[live], rot).reshape(-1, 3)
+        dist, index = template.nearest_approx(local, upper_bound=gate)
+        model_n = template.dense_normals.take(index, axis=0)
+        model_p = template.dense_points.take(index, axis=0)
+        ok = real[live].reshape(-1) & (dist <= gate)
+        ok &= np.einsum("ij,ij->i", local_n, model_n) >= config.normal_agreement
+        found = ok.reshape(live.size, width).sum(axis=1)
+        residual = np.einsum("ij,ij->i", model_n, local - model_p)
+        if planar:  # w_z, t_x, t_y: (q x n)_z, n_x, n_y
+            jac = np.stack([model_p[:, 0] * model_n[:, 1] - model_p[:, 1] * model_n[:, 0],
+                            model_n[:, 0], model_n[:, 1]], axis=1)
+        else:
+            jac = np.concatenate([np.cross(model_p, model_n), model_n], axis=1)
+        jac = jac.reshape(live.size, width, len(columns))
+        weighted = jac * ok.reshape(live.size, width, 1)
+        h = np.matmul(np.swapaxes(weighted, 1, 2), jac)
+        g = np.matmul(np.swapaxes(weighted, 1, 2), residual.reshape(live.size, width, 1))[:, :, 0]
+        keep = found >= 6
+        active[live[~keep]] = False
+        live, h, g = live[keep], h[keep], g[keep]
+        if live.size == 0:
+            break
         trace = np.maximum(np.trace(h, axis1=1, axis2=2), 1e-12)
         h += config.damping * trace[:, None, None] * eye
-        solved = np.linalg.solve(h[active], g[active][:, :, None])[:, :, 0]
-        delta = np.zeros((int(active.sum()), 6))
+        solved = np.linalg.solve(h, g[:, :, None])[:, :, 0]
+        delta = np.zeros((live.size, 6))
         delta[:, columns] = solved
-        step = np.tile(np.eye(4), (delta.shape[0], 1, 1))
+        step = np.tile(np.eye(4), (live.size, 1, 1))
         step[:, :3, :3] = Rotation.from_rotvec(delta[:, :3]).as_matrix()
         step[:, :3, 3] = delta[:, 3:]
-        current[active] = current[active] @ step
+        current[live] = current[live] @ step
         still = (np.linalg.norm(delta[:, :3], axis=1) >= 1e-5) | (np.linalg.norm(delta[:, 3:], axis=1) >= 1e-6)
-        active[np.flatnonzero(active)] = still
+        active[live] = still
     return score_batch(template, current, points, normals, owner, config=config, view=view)
 
 
@@ -227,13 +273,14 @@ def score_batch(template: ObjectTemplate, poses: FloatArray, points: FloatArray,
     inliers = np.bincount(who, minlength=count)
     total = np.bincount(owner, minlength=count)
     squared = np.bincount(who, weights=np.sum(n * (s - q), axis=1) ** 2, minlength=count)
+    see_through = np.zeros(count) if view is None else view.see_through_fractions(template.points,
+                                                                                  template.normals, poses)
     out = []
     for b in range(count):
         fraction = float(inliers[b]) / max(int(total[b]), 1)
         rms = float(np.sqrt(squared[b] / inliers[b])) if inliers[b] else float("inf")
-        see_through = 0.0 if view is None else view.see_through_fraction(template.points, template.normals,
-                                                                         poses[b])
-        out.append(IcpResult(pose=poses[b].copy(), inlier_fraction=fraction, see_through=see_through, rms=rms))
+        out.append(IcpResult(pose=poses[b].copy(), inlier_fraction=fraction, see_through=float(see_through[b]),
+                             rms=rms))
     return out
 
 

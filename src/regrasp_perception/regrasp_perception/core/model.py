@@ -43,6 +43,10 @@ GRID_MARGIN = 0.03
 GRID_REACH = 0.02
 """Cells with no sample this close [m] store none (their points are past any ICP gate; the
 KD-tree answers them)."""
+GRID_EXACT_BOUND = GRID_REACH - 0.5 * np.sqrt(3.0) * GRID_CELL
+"""Bound [m] up to which the grid alone answers ``nearest_approx`` (see there): a point of an
+empty cell is at most half a cell diagonal from the cell centre, which has no sample within
+``GRID_REACH``."""
 
 
 @dataclass(frozen=True)
@@ -101,16 +105,22 @@ class ObjectTemplate:
 
     def nearest_approx(self, local: FloatArray, upper_bound: float = np.inf) -> tuple[FloatArray, NDArray[np.int64]]:
         """Distance [m] and index (N,) of a dense sample near each object-frame point (N, 3): the
-        one nearest the point's grid cell centre (at most a half cell diagonal, 1.7 mm, farther
-        than the nearest), exact KD-tree answers for points outside the grid or in cells
-        farther than ``GRID_REACH`` from the surface. Used by ICP's
-        iterations; the final score uses the exact tree.
+        one nearest the point's grid cell centre (at most a cell diagonal, 3.5 mm, farther than
+        the nearest), exact KD-tree answers for points outside the grid or in cells farther than
+        ``GRID_REACH`` from the surface. Used by ICP's iterations; the final score uses the exact
+        tree.
 
         ``upper_bound`` [m]: the caller keeps only samples this close, so the KD-tree answers
         stop there (distance inf, index 0 beyond it; the grid's answers are returned as they are).
+        With ``upper_bound <= GRID_EXACT_BOUND`` (every ICP gate) the tree is not asked at all:
+        a point outside the grid or in an empty cell has no sample within the bound (the grid
+        reaches ``GRID_MARGIN`` past the samples, an empty cell's points are more than
+        ``GRID_EXACT_BOUND`` from every sample), so its distance is inf — the same answer.
         """
-        cell = np.floor((local - self.grid_origin) / GRID_CELL).astype(np.int64)
         nx, ny, nz = self.grid_index.shape
+        if upper_bound <= GRID_EXACT_BOUND:
+            return self._nearest_in_grid(local, upper_bound)
+        cell = np.floor((local - self.grid_origin) / GRID_CELL).astype(np.int64)
         inside = (cell[:, 0] >= 0) & (cell[:, 0] < nx)
         inside &= (cell[:, 1] >= 0) & (cell[:, 1] < ny)
         inside &= (cell[:, 2] >= 0) & (cell[:, 2] < nz)
@@ -126,6 +136,26 @@ class ObjectTemplate:
             far = missing[beyond]
         distance = np.linalg.norm(local - self.dense_points[index], axis=1)
         distance[far] = np.inf
+        return distance, index
+
+    def _nearest_in_grid(self, local: FloatArray, upper_bound: float) -> tuple[FloatArray, NDArray[np.int64]]:
+        """``nearest_approx`` for ``upper_bound <= GRID_EXACT_BOUND``: grid answers only; distance
+        inf (index 0) for answers farther than the bound, points outside the grid (clamped into
+        its border cells, whose samples are more than ``GRID_MARGIN`` away from them) and empty cells."""
+        nx, ny, nz = self.grid_index.shape
+        cell = np.floor((local - self.grid_origin) / GRID_CELL).astype(np.int64)
+        np.clip(cell, 0, np.array([nx - 1, ny - 1, nz - 1]), out=cell)
+        flat = cell[:, 0] * ny
+        flat += cell[:, 1]
+        flat *= nz
+        flat += cell[:, 2]
+        index = self.grid_index.reshape(-1).take(flat).astype(np.int64)
+        empty = index < 0
+        index[empty] = 0
+        diff = local - self.dense_points.take(index, axis=0)
+        squared = np.einsum("ij,ij->i", diff, diff)
+        distance = np.sqrt(squared)
+        distance[empty | (squared > upper_bound * upper_bound)] = np.inf
         return distance, index
 
 

@@ -24,6 +24,8 @@ from regrasp_common.core.se3 import FloatArray
 
 IntArray = NDArray[np.int64]
 _X = np.array([1.0, 0.0, 0.0])
+_WRAP_GUARD = 1e-9
+"""Wrapped angles in bin units stay this far below ``alpha_bins`` (so ``A_m - A_s + bins < 2 bins``)."""
 
 
 @dataclass(frozen=True)
@@ -163,13 +165,26 @@ class PairTable:
             object.__setattr__(self, "_buckets", cached)
         return cached
 
-    def alpha64(self) -> FloatArray:
-        """``alpha`` as float64 (P,), derived once (voting subtracts the scene's alpha in float64)."""
-        cached = self.__dict__.get("_alpha64")
+    def alpha_units(self) -> FloatArray:
+        """``alpha`` in voting-bin units shifted by half a turn, ``(alpha + pi) / (2 pi) * bins``
+        wrapped to ``[0, bins)`` (P,) float64, derived once: ``vote`` bins theta from it."""
+        cached = self.__dict__.get("_alpha_units")
         if cached is None:
-            cached = self.alpha.astype(np.float64)
+            bins = self.quantisation.alpha_bins
+            cached = (self.alpha.astype(np.float64) + np.pi) * (bins / (2.0 * np.pi))
+            np.mod(cached, bins, out=cached)
+            np.minimum(cached, bins - _WRAP_GUARD, out=cached)
             cached.setflags(write=False)
-            object.__setattr__(self, "_alpha64", cached)
+            object.__setattr__(self, "_alpha_units", cached)
+        return cached
+
+    def reference_cells(self) -> IntArray:
+        """``reference * alpha_bins`` (P,) int64, derived once: each pair's first accumulator cell."""
+        cached = self.__dict__.get("_reference_cells")
+        if cached is None:
+            cached = self.reference.astype(np.int64) * self.quantisation.alpha_bins
+            cached.setflags(write=False)
+            object.__setattr__(self, "_reference_cells", cached)
         return cached
 
 
@@ -183,14 +198,42 @@ class VoteCandidates:
     """Votes (R, K) of each candidate."""
 
 
+def scene_pair_keys(p1: FloatArray, n1: FloatArray, p2: FloatArray, n2: FloatArray,
+                    q: PpfQuantisation) -> tuple[IntArray, NDArray[np.bool_]]:
+    """``feature_keys(pair_features(...))`` for *unit* normals n1, n2 (N, 3), in fewer passes:
+    the angles from the cosines (``arccos`` of dot products) instead of ``atan2`` of cross and
+    dot products. The two differ by rounding only (1e-8 rad at most, near 0 and pi, far from
+    any bin edge but the first and last), which can move a pair lying on a bin edge."""
+    d = p2 - p1
+    dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+    inverse = 1.0 / np.maximum(dist, 1e-12)
+    cosines = np.empty((d.shape[0], 3))
+    np.multiply(np.einsum("ij,ij->i", n1, d), inverse, out=cosines[:, 0])
+    np.multiply(np.einsum("ij,ij->i", n2, d), inverse, out=cosines[:, 1])
+    cosines[:, 2] = np.einsum("ij,ij->i", n1, n2)
+    np.clip(cosines, -1.0, 1.0, out=cosines)
+    angles = np.arccos(cosines, out=cosines)
+    angles *= q.angle_bins / np.pi
+    bins = np.minimum(angles.astype(np.int64), q.angle_bins - 1)
+    distance = np.floor(dist / q.distance_step).astype(np.int64)
+    valid = (dist > 1e-9) & (distance < q.distance_bins)
+    a = q.angle_bins
+    keys = ((distance * a + bins[:, 0]) * a + bins[:, 1]) * a + bins[:, 2]
+    return keys, valid
+
+
 def vote(table: PairTable, model_points: FloatArray, model_normals: FloatArray, scene_points: FloatArray,
          scene_normals: FloatArray, reference_index: IntArray, *, peaks: int = 2,
          segments: IntArray | None = None, chunk: int = 16) -> VoteCandidates:
-    """Hough voting for each scene reference point (indices into the scene), vectorised per chunk.
+    """Hough voting for each scene reference point (indices into the scene), vectorised.
 
     ``segments`` (R, 2) gives each reference the ``[start, stop)`` range of scene points it
     pairs with (several independent scenes stacked in one array, one per fit); None pairs
-    every reference with the whole scene.
+    every reference with the whole scene. Every reference's pair features, alpha_s and table
+    rows are found in one pass; the accumulators are filled ``chunk`` references at a time.
+    The voting angle ``theta = alpha_m - alpha_s`` is binned as ``A_m - A_s`` of the angles in
+    bin units, each wrapped to ``[0, bins)`` once (the table's in ``PairTable.alpha_units``):
+    the same bins as ``floor(mod(theta + pi, 2 pi) / (2 pi) * bins)`` up to rounding.
     """
     q = table.quantisation
     m = model_points.shape[0]
@@ -200,60 +243,64 @@ def vote(table: PairTable, model_points: FloatArray, model_normals: FloatArray, 
     segments = np.asarray(segments, dtype=np.int64)
     if segments.shape != (reference_index.size, 2):
         raise InvalidInputError(f"segments must have shape ({reference_index.size}, 2), got {segments.shape}")
-    model_aligned = align_to_x(model_points, model_normals)
-    scene_aligned = align_to_x(scene_points[reference_index], scene_normals[reference_index])
-    unique_keys, bucket_start = table.buckets()
-    alpha_m = table.alpha64()
-    if unique_keys.size == 0:
-        return VoteCandidates(poses=np.tile(np.eye(4), (reference_index.size, peaks, 1, 1)),
-                              votes=np.zeros((reference_index.size, peaks)))
+    reference_index = np.asarray(reference_index, dtype=np.int64)
     poses = np.tile(np.eye(4), (reference_index.size, peaks, 1, 1))
     votes = np.zeros((reference_index.size, peaks))
-    for start in range(0, reference_index.size, chunk):
+    unique_keys, bucket_start = table.buckets()
+    if unique_keys.size == 0 or reference_index.size == 0:
+        return VoteCandidates(poses=poses, votes=votes)
+    scene_normals = scene_normals / np.linalg.norm(scene_normals, axis=1, keepdims=True)
+    model_aligned = align_to_x(model_points, model_normals)
+    scene_aligned = align_to_x(scene_points[reference_index], scene_normals[reference_index])
+    alpha_m = table.alpha_units()
+    reference_cells = table.reference_cells()
+    wrap = np.arange(2 * bins, dtype=np.int64) % bins  # a lookup, not a mask: no branch per match
+    # Every (reference, scene point) pair of every reference, grouped by reference.
+    lengths = segments[:, 1] - segments[:, 0]
+    pair_ref = np.repeat(np.arange(reference_index.size), lengths)
+    other = np.repeat(segments[:, 0] - np.cumsum(lengths) + lengths, lengths) + np.arange(int(lengths.sum()))
+    keep = reference_index[pair_ref] != other
+    pair_ref, other = pair_ref[keep], other[keep]
+    first = reference_index[pair_ref]
+    keys, valid = scene_pair_keys(scene_points[first], scene_normals[first], scene_points[other],
+                                  scene_normals[other], q)
+    pair_ref, other, keys = pair_ref[valid], other[valid], keys[valid]
+    # alpha_s in bin units, wrapped to [0, bins), minus bins: theta + bins = A_m - (A_s - bins) in (0, 2 bins).
+    aligned = scene_aligned[pair_ref]
+    v = np.einsum("nij,nj->ni", aligned[:, 1:3, :3], scene_points[other]) + aligned[:, 1:3, 3]
+    alpha_s = np.arctan2(v[:, 1], v[:, 0])
+    alpha_s *= bins / (2.0 * np.pi)
+    np.mod(alpha_s, bins, out=alpha_s)
+    np.minimum(alpha_s, bins - _WRAP_GUARD, out=alpha_s)
+    alpha_s -= bins
+    # Each key's [lo, hi) rows of the table (lo = hi for a key the model lacks).
+    slot = np.searchsorted(unique_keys, keys, side="left")
+    np.minimum(slot, unique_keys.size - 1, out=slot)
+    known = unique_keys[slot] == keys
+    lo = np.where(known, bucket_start[slot], 0)
+    counts = np.where(known, bucket_start[slot + 1] - bucket_start[slot], 0)
+    bounds = np.searchsorted(pair_ref, np.arange(0, reference_index.size + chunk, chunk), side="left")
+    for c, start in enumerate(range(0, reference_index.size, chunk)):
         local = np.arange(start, min(start + chunk, reference_index.size))
-        r = reference_index[local]
-        lengths = segments[local, 1] - segments[local, 0]
-        rr_local = np.repeat(np.arange(local.size), lengths)
-        ii = np.repeat(segments[local, 0] - np.cumsum(lengths) + lengths, lengths) + np.arange(int(lengths.sum()))
-        rr = r[rr_local]
-        off = rr != ii
-        rr_local, rr, ii = rr_local[off], rr[off], ii[off]
-        keys, valid = feature_keys(pair_features(scene_points[rr], scene_normals[rr], scene_points[ii],
-                                                 scene_normals[ii]), q)
-        rr_local, ii, keys = rr_local[valid], ii[valid], keys[valid]
-        alpha_s = pair_alpha(scene_aligned[local[rr_local]], scene_points[ii])
-        # Each key's [lo, hi) rows of the table (lo = hi for a key the model lacks).
-        slot = np.searchsorted(unique_keys, keys, side="left")
-        slot_ok = np.minimum(slot, unique_keys.size - 1)
-        known = unique_keys[slot_ok] == keys
-        lo = np.where(known, bucket_start[slot_ok], 0)
-        counts = np.where(known, bucket_start[slot_ok + 1] - bucket_start[slot_ok], 0)
-        total = int(counts.sum())
+        rows = slice(int(bounds[c]), int(bounds[c + 1]))
+        count = counts[rows]
+        total = int(count.sum())
         if total == 0:
             continue
-        # Match j of key i is table row lo_i + (j - first match of i).
-        match = np.arange(total) + np.repeat(lo - (np.cumsum(counts) - counts), counts)
-        # theta_bin = floor(mod(theta + pi, 2 pi) / (2 pi) * bins) % bins, in place (the
-        # non-negative value truncates to its floor; only mod's rounding up to 2 pi wraps).
-        theta = alpha_m.take(match)
-        theta -= np.repeat(alpha_s, counts)
-        theta += np.pi
-        np.mod(theta, 2 * np.pi, out=theta)
-        theta /= 2 * np.pi
-        theta *= bins
-        theta_bin = theta.astype(np.int64)
-        theta_bin[theta_bin >= bins] -= bins
-        cell = np.repeat(rr_local * m, counts)
-        cell += table.reference[match]
-        cell *= bins
-        cell += theta_bin
+        # Match j of pair i is table row lo_i + (j - first match of i).
+        match = np.arange(total) + np.repeat(lo[rows] - (np.cumsum(count) - count), count)
+        theta = alpha_m.take(match, mode="clip")  # (valid rows: "clip" only skips the bounds branch)
+        theta -= np.repeat(alpha_s[rows], count)
+        cell = np.repeat((pair_ref[rows] - start) * (m * bins), count)
+        cell += reference_cells.take(match, mode="clip")
+        cell += wrap.take(theta.astype(np.int32), mode="clip")  # theta + bins in [0, 2 bins) -> bin
         acc = np.bincount(cell, minlength=local.size * m * bins).reshape(local.size, m * bins)
-        rows = np.arange(local.size)
+        at = np.arange(local.size)
         top = np.zeros((local.size, peaks), dtype=np.int64)
         for k in range(peaks):  # argmax per peak: far faster than argpartition for a few peaks
             top[:, k] = np.argmax(acc, axis=1)
-            votes[local, k] = acc[rows, top[:, k]]
-            acc[rows, top[:, k]] = -1
+            votes[local, k] = acc[at, top[:, k]]
+            acc[at, top[:, k]] = -1
         model_ref, theta_idx = np.divmod(top, bins)
         theta_c = -np.pi + (theta_idx + 0.5) * (2 * np.pi / bins)
         cos, sin = np.cos(-theta_c), np.sin(-theta_c)

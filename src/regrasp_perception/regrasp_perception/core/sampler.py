@@ -139,18 +139,37 @@ def _snap_upright(poses: FloatArray, plane: Plane, rest_z: float, max_tilt: floa
     return out, keep
 
 
+def _closeness(poses: FloatArray, quats: FloatArray, groups: list[IntArray], template: ObjectTemplate,
+               config: SamplerConfig) -> list[NDArray[np.bool_]]:
+    """For each group of candidate indices (n_g,), the (n_g, n_g) mask of its pairs within the
+    pose-clustering thresholds (translation, rotation modulo the object's symmetry), with the
+    pairs of every group computed in one batch. ``quats``: the candidates' xyzw quaternions."""
+    sizes = [g.size for g in groups]
+    if not groups or sum(sizes) == 0:
+        return [np.zeros((n, n), dtype=bool) for n in sizes]
+    first = np.concatenate([np.repeat(g, g.size) for g in groups])
+    second = np.concatenate([np.tile(g, g.size) for g in groups])
+    close = np.linalg.norm(poses[first, :3, 3] - poses[second, :3, 3], axis=1) < config.cluster_distance
+    close &= symmetric_rotation_error(quats[first], quats[second], template.symmetry) < np.radians(
+        config.cluster_angle_deg)
+    bounds = np.cumsum([0] + [n * n for n in sizes])
+    return [close[bounds[k]:bounds[k + 1]].reshape(n, n) for k, n in enumerate(sizes)]
+
+
 def _best_clusters(poses: FloatArray, votes: FloatArray, template: ObjectTemplate,
-                   config: SamplerConfig, quats: FloatArray | None = None) -> list[tuple[FloatArray, float]]:
+                   config: SamplerConfig, quats: FloatArray | None = None,
+                   close: NDArray[np.bool_] | None = None) -> list[tuple[FloatArray, float]]:
     """Greedy pose clustering in vote order; the ``clusters_per_fit`` heaviest clusters, each as
     its top pose with the clusters' vote-weighted mean position, and its votes. ``quats``: the
-    poses' rotations as quaternions (N, 4) xyzw, when the caller has them."""
+    poses' rotations as quaternions (N, 4) xyzw, when the caller has them; ``close``: the
+    (N, N) mask of the pairs within the thresholds *in vote order* (``_closeness`` of the
+    poses in ``np.argsort(votes)[::-1]`` order), when the caller has it."""
     order = np.argsort(votes)[::-1]
     poses, votes = poses[order], votes[order]
-    quats = Rotation.from_matrix(poses[:, :3, :3]).as_quat() if quats is None else quats[order]
     n = poses.shape[0]
-    close_t = np.linalg.norm(poses[:, None, :3, 3] - poses[None, :, :3, 3], axis=2) < config.cluster_distance
-    angles = symmetric_rotation_error(quats[:, None, :], quats[None, :, :], template.symmetry)
-    close = close_t & (angles < np.radians(config.cluster_angle_deg))
+    if close is None:
+        quats = Rotation.from_matrix(poses[:, :3, :3]).as_quat() if quats is None else quats[order]
+        close = _closeness(poses, quats, [np.arange(n)], template, config)[0]
     label = np.full(n, -1)
     for i in range(n):
         if label[i] < 0:
@@ -237,11 +256,14 @@ def sample_poses(points_camera: NDArray[np.floating], extrinsic: Pose, template:
     start_votes: list[float] = []
     start_fit: list[int] = []
     quats = Rotation.from_matrix(poses[:, :3, :3]).as_quat()  # every candidate's, once
-    for f in range(num_fits):
-        mask = usable & (candidate_fit == f)
-        if not np.any(mask):
+    groups = [np.flatnonzero(usable & (candidate_fit == f)) for f in range(num_fits)]
+    ordered = [g[np.argsort(votes[g])[::-1]] for g in groups]  # each fit's candidates in vote order
+    closeness = _closeness(poses, quats, ordered, template, config)
+    for f, mask in enumerate(groups):
+        if mask.size == 0:
             continue
-        for initial, cluster_votes in _best_clusters(poses[mask], votes[mask], template, config, quats[mask]):
+        for initial, cluster_votes in _best_clusters(poses[mask], votes[mask], template, config,
+                                                     close=closeness[f]):
             starts.append(initial)
             start_votes.append(cluster_votes)
             start_fit.append(f)
