@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.se3 import FloatArray
-from regrasp_perception.core.model import ObjectTemplate
+from regrasp_perception.core.model import GRID_EXACT_BOUND, ObjectTemplate
 
 IntArray = NDArray[np.int64]
 
@@ -217,15 +217,24 @@ def refine_batch(template: ObjectTemplate, poses: FloatArray, points: FloatArray
         ratio = it / max(config.iterations - 1, 1)
         gate = config.max_distance * (config.min_distance / config.max_distance) ** ratio
         rot = current[live, :3, :3]
-        local = np.matmul(block_p[live] - current[live, None, :3, 3], rot).reshape(-1, 3)
-        local_n = np.matmul(block_n[live], rot).reshape(-1, 3)
-        dist, index = template.nearest_approx(local, upper_bound=gate)
-        model_n = template.dense_normals.take(index, axis=0)
-        model_p = template.dense_points.take(index, axis=0)
-        ok = real[live].reshape(-1) & (dist <= gate)
+        rows_p, rows_n = (block_p, block_n) if live.size == count else (block_p[live], block_n[live])
+        local = np.matmul(rows_p - current[live, None, :3, 3], rot).reshape(-1, 3)
+        local_n = np.matmul(rows_n, rot).reshape(-1, 3)
+        if gate <= GRID_EXACT_BOUND:  # the grid alone (ObjectTemplate.grid_lookup)
+            index = template.grid_lookup(local)
+            ok = index >= 0
+            np.maximum(index, 0, out=index)
+        else:
+            dist, index = template.nearest_approx(local, upper_bound=gate)
+            ok = dist <= gate
+        model_n = template.dense_normals.take(index, axis=0, mode="clip")
+        model_p = template.dense_points.take(index, axis=0, mode="clip")
+        diff = local - model_p
+        ok &= np.einsum("ij,ij->i", diff, diff) <= gate * gate
+        ok &= real.reshape(-1) if live.size == count else real[live].reshape(-1)
         ok &= np.einsum("ij,ij->i", local_n, model_n) >= config.normal_agreement
         found = ok.reshape(live.size, width).sum(axis=1)
-        residual = np.einsum("ij,ij->i", model_n, local - model_p)
+        residual = np.einsum("ij,ij->i", model_n, diff)
         if planar:  # w_z, t_x, t_y: (q x n)_z, n_x, n_y
             jac = np.stack([model_p[:, 0] * model_n[:, 1] - model_p[:, 1] * model_n[:, 0],
                             model_n[:, 0], model_n[:, 1]], axis=1)

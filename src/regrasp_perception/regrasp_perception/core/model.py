@@ -140,16 +140,8 @@ class ObjectTemplate:
 
     def _nearest_in_grid(self, local: FloatArray, upper_bound: float) -> tuple[FloatArray, NDArray[np.int64]]:
         """``nearest_approx`` for ``upper_bound <= GRID_EXACT_BOUND``: grid answers only; distance
-        inf (index 0) for answers farther than the bound, points outside the grid (clamped into
-        its border cells, whose samples are more than ``GRID_MARGIN`` away from them) and empty cells."""
-        nx, ny, nz = self.grid_index.shape
-        cell = np.floor((local - self.grid_origin) / GRID_CELL).astype(np.int64)
-        np.clip(cell, 0, np.array([nx - 1, ny - 1, nz - 1]), out=cell)
-        flat = cell[:, 0] * ny
-        flat += cell[:, 1]
-        flat *= nz
-        flat += cell[:, 2]
-        index = self.grid_index.reshape(-1).take(flat).astype(np.int64)
+        inf (index 0) for answers farther than the bound, points outside the grid and empty cells."""
+        index = self.grid_lookup(local)
         empty = index < 0
         index[empty] = 0
         diff = local - self.dense_points.take(index, axis=0)
@@ -157,6 +149,26 @@ class ObjectTemplate:
         distance = np.sqrt(squared)
         distance[empty | (squared > upper_bound * upper_bound)] = np.inf
         return distance, index
+
+    def grid_lookup(self, local: FloatArray) -> NDArray[np.int64]:
+        """The grid's dense sample (N,) for each object-frame point (N, 3), -1 for an empty cell.
+        Points outside the grid take its nearest border cell's answer, a sample more than
+        ``GRID_MARGIN`` from them: a caller that bounds the distance by at most
+        ``GRID_EXACT_BOUND`` (and checks it) gets the same answers as ``nearest_approx``."""
+        flat_index = self.__dict__.get("_flat_grid_index")
+        if flat_index is None:
+            flat_index = self.grid_index.astype(np.int64).reshape(-1)
+            flat_index.setflags(write=False)
+            object.__setattr__(self, "_flat_grid_index", flat_index)
+        nx, ny, nz = self.grid_index.shape
+        # truncation, not floor: the two differ only below the grid's lower corner, clamped to 0 anyway
+        cell = ((local - self.grid_origin) / GRID_CELL).astype(np.int64)
+        np.clip(cell, 0, np.array([nx - 1, ny - 1, nz - 1]), out=cell)
+        flat = cell[:, 0] * ny
+        flat += cell[:, 1]
+        flat *= nz
+        flat += cell[:, 2]
+        return flat_index.take(flat, mode="clip")
 
 
 def _surface_samples(obj: ObjectModel, rng: np.random.Generator) -> tuple[Path, FloatArray, FloatArray]:

@@ -197,16 +197,20 @@ def _fit_scenes(cluster: ObjectCluster, num_fits: int, fraction: float, voxel: f
     fit, point = np.nonzero(rng.random((num_fits, n)) < fraction)
     offsets = rng.uniform(0.0, voxel, size=(num_fits, 3))
     cells = np.floor((cluster.points[point] + offsets[fit]) / voxel).astype(np.int64)
-    keys = np.concatenate([fit[:, None], cells], axis=1)
-    unique, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
+    # (fit, cell) as one integer, in the lexicographic order of the rows (fit first): the
+    # surflets come out in the same order as a row-wise unique would give them.
+    cells -= cells.min(axis=0, initial=0)
+    extent = cells.max(axis=0, initial=0) + 1
+    keys = ((fit * extent[0] + cells[:, 0]) * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]
+    unique_keys, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    cell_fit = unique_keys // (extent[0] * extent[1] * extent[2])
     sums = np.stack([np.bincount(inverse, weights=cluster.points[point, c], minlength=counts.size)
                      for c in range(3)], axis=1)
     nsums = np.stack([np.bincount(inverse, weights=cluster.normals[point, c], minlength=counts.size)
                       for c in range(3)], axis=1)
     norms = np.linalg.norm(nsums, axis=1)
     keep = norms > 1e-6
-    owner = unique[keep, 0]
+    owner = cell_fit[keep]
     points, normals = sums[keep] / counts[keep, None], nsums[keep] / norms[keep, None]
     stops = np.searchsorted(owner, np.arange(num_fits), side="right")
     starts = np.searchsorted(owner, np.arange(num_fits), side="left")
@@ -280,8 +284,10 @@ def sample_poses(points_camera: NDArray[np.floating], extrinsic: Pose, template:
     for f, result, cluster_votes in zip(start_fit, results, start_votes):
         if f not in best or result.score > best[f][0].score:
             best[f] = (result, cluster_votes)
-    fits = [PoseFit(pose=Pose.from_matrix(r.pose), score=r.score, votes=v, rms=r.rms)
-            for r, v in best.values() if r.score > 0 and np.isfinite(r.rms)]
+    kept = [(r, v) for r, v in best.values() if r.score > 0 and np.isfinite(r.rms)]
+    kept_quats = Rotation.from_matrix(np.array([r.pose[:3, :3] for r, _ in kept]).reshape(-1, 3, 3)).as_quat()
+    fits = [PoseFit(pose=Pose(r.pose[:3, 3].copy(), quat), score=r.score, votes=v, rms=r.rms)
+            for (r, v), quat in zip(kept, kept_quats)]
     if not fits:
         raise InvalidInputError(f"all {num_fits} fits failed: no fit has an inlier within "
                                 f"{config.icp.inlier_threshold * 1000:.1f} mm of the cluster")
