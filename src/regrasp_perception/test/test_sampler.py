@@ -13,7 +13,7 @@ from regrasp_common.core.se3 import Pose
 from regrasp_common.core.symmetry import Symmetry, symmetric_rotation_error
 from regrasp_perception.core.icp import DepthView
 from regrasp_perception.core.model import ModelConfig, ObjectTemplate, build_template
-from regrasp_perception.core.sampler import SampleResult, SamplerConfig, sample_poses
+from regrasp_perception.core.sampler import SampleResult, SamplerConfig, _closeness, _fit_scenes, sample_poses
 from regrasp_sim.core.camera import CameraConfig
 
 CAMERA = CameraConfig()
@@ -176,3 +176,58 @@ def test_object_cut_by_the_image_border_is_refused(render, templates) -> None:
     with pytest.raises(ValueError, match="cut by the image border"):
         sample_poses(cloud, TRUE_EXTRINSIC, templates["mug"], num_fits=4, config=SamplerConfig(),
                      rng=np.random.default_rng(0), view=view)
+
+
+def test_seeded_request_is_repeatable(render, templates) -> None:
+    cloud = render("mug", _yaw_pose(0.58, -0.05, 1.9), NOISE)
+    view = DepthView.from_cloud(cloud, CAMERA.intrinsic_matrix(), CAMERA.width, CAMERA.height, TRUE_EXTRINSIC.matrix())
+    runs = [sample_poses(cloud, TRUE_EXTRINSIC, templates["mug"], num_fits=10, config=SamplerConfig(),
+                         rng=np.random.default_rng(33), view=view) for _ in range(2)]
+    first, second = ([np.concatenate([f.pose.position, f.pose.quaternion, [f.score, f.rms, f.votes]])
+                      for f in run.fits] for run in runs)
+    np.testing.assert_array_equal(np.array(first), np.array(second))
+
+
+def test_fit_scenes_average_each_fits_own_voxels(render, templates) -> None:
+    """Each fit's surflets are the voxel means of its own draw, as a row-wise (fit, cell) unique
+    of the drawn points gives them, in that order."""
+    cluster = sample_poses(render("mug", _yaw_pose(0.6, 0.05, 0.8), NOISE), TRUE_EXTRINSIC, templates["mug"],
+                           num_fits=1, config=SamplerConfig(), rng=np.random.default_rng(0)).cluster
+    voxel = 0.006
+    points, normals, segments = _fit_scenes(cluster, 7, 0.5, voxel, np.random.default_rng(5))
+    rng = np.random.default_rng(5)  # the same draws, by definition
+    fit, point = np.nonzero(rng.random((7, cluster.points.shape[0])) < 0.5)
+    offsets = rng.uniform(0.0, voxel, size=(7, 3))
+    cells = np.floor((cluster.points[point] + offsets[fit]) / voxel).astype(np.int64)
+    rows, inverse = np.unique(np.concatenate([fit[:, None], cells], axis=1), axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    for f in range(7):
+        expected = [cluster.points[point[inverse == k]].mean(axis=0) for k in np.flatnonzero(rows[:, 0] == f)]
+        np.testing.assert_allclose(points[segments[f, 0]:segments[f, 1]], expected, atol=1e-12)
+    assert np.all(segments[1:, 0] == segments[:-1, 1]) and segments[-1, 1] == points.shape[0]
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0)
+
+
+def test_closeness_of_candidate_groups(templates) -> None:
+    rng = np.random.default_rng(6)
+    poses = np.tile(np.eye(4), (30, 1, 1))
+    poses[:, :3, 3] = rng.normal(0, 0.012, (30, 3))
+    rotations = Rotation.from_euler("z", rng.normal(0, 0.4, (30, 1)))
+    poses[:, :3, :3] = rotations.as_matrix()
+    quats = rotations.as_quat()
+    groups = [np.array([3, 1, 7, 9]), np.array([], dtype=np.int64), np.arange(10, 30)]
+    config = SamplerConfig()
+    checked = 0
+    for name in ("mug", "box", "cylinder"):
+        template = templates[name]
+        for group, close in zip(groups, _closeness(poses, quats, groups, template, config)):
+            if group.size == 0:
+                assert close.shape == (0, 0)
+                continue
+            positions = poses[group, :3, 3]
+            moved = np.linalg.norm(positions[:, None] - positions[None], axis=2)
+            turned = symmetric_rotation_error(quats[group, None], quats[None, group], template.symmetry)
+            expected = (moved < config.cluster_distance) & (turned < np.radians(config.cluster_angle_deg))
+            np.testing.assert_array_equal(close, expected)
+            checked += int(expected.sum() - group.size) if name == "mug" else 0
+    assert checked > 10  # some pairs are close, some are not
