@@ -239,10 +239,13 @@ def build_template(obj: ObjectModel, *, config: ModelConfig, cache_dir: Path | N
         _save(cache_file, points=points, normals=normals, keys=table.keys, reference=table.reference,
               alpha=table.alpha, grid_origin=grid_origin, grid_index=grid_index)
     logger.info("%s template: %d surflets, %d pairs", obj.name, points.shape[0], len(table))
-    return ObjectTemplate(name=obj.name, points=points, normals=normals, dense_points=dense,
-                          dense_normals=dense_normals, table=table, diameter=diameter, rest_z=obj.rest_z,
-                          symmetry=obj.symmetry, body_axis=obj.body_axis, tree=tree,
-                          grid_origin=grid_origin, grid_index=grid_index)
+    table.buckets(), table.alpha_units(), table.reference_cells()  # derived once here, not in a request
+    template = ObjectTemplate(name=obj.name, points=points, normals=normals, dense_points=dense,
+                              dense_normals=dense_normals, table=table, diameter=diameter, rest_z=obj.rest_z,
+                              symmetry=obj.symmetry, body_axis=obj.body_axis, tree=tree,
+                              grid_origin=grid_origin, grid_index=grid_index)
+    template.grid_lookup(np.zeros((1, 3)))  # derives the flat grid index
+    return template
 
 
 def _lookup_grid(tree: cKDTree) -> tuple[FloatArray, NDArray[np.int32]]:

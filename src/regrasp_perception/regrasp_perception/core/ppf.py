@@ -178,11 +178,11 @@ class PairTable:
             object.__setattr__(self, "_alpha_units", cached)
         return cached
 
-    def reference_cells(self) -> IntArray:
-        """``reference * alpha_bins`` (P,) int64, derived once: each pair's first accumulator cell."""
+    def reference_cells(self) -> NDArray[np.int32]:
+        """``reference * alpha_bins`` (P,) int32, derived once: each pair's first accumulator cell."""
         cached = self.__dict__.get("_reference_cells")
         if cached is None:
-            cached = self.reference.astype(np.int64) * self.quantisation.alpha_bins
+            cached = self.reference.astype(np.int32) * np.int32(self.quantisation.alpha_bins)
             cached.setflags(write=False)
             object.__setattr__(self, "_reference_cells", cached)
         return cached
@@ -254,7 +254,7 @@ def vote(table: PairTable, model_points: FloatArray, model_normals: FloatArray, 
     scene_aligned = align_to_x(scene_points[reference_index], scene_normals[reference_index])
     alpha_m = table.alpha_units()
     reference_cells = table.reference_cells()
-    wrap = np.arange(2 * bins, dtype=np.int64) % bins  # a lookup, not a mask: no branch per match
+    wrap = np.arange(2 * bins, dtype=np.int32) % bins  # a lookup, not a mask: no branch per match
     # Every (reference, scene point) pair of every reference, grouped by reference.
     lengths = segments[:, 1] - segments[:, 0]
     pair_ref = np.repeat(np.arange(reference_index.size), lengths)
@@ -280,6 +280,7 @@ def vote(table: PairTable, model_points: FloatArray, model_normals: FloatArray, 
     lo = np.where(known, bucket_start[slot], 0)
     counts = np.where(known, bucket_start[slot + 1] - bucket_start[slot], 0)
     bounds = np.searchsorted(pair_ref, np.arange(0, reference_index.size + chunk, chunk), side="left")
+    counter = np.arange(int(max(counts[bounds[c]:bounds[c + 1]].sum() for c in range(bounds.size - 1))))
     for c, start in enumerate(range(0, reference_index.size, chunk)):
         local = np.arange(start, min(start + chunk, reference_index.size))
         rows = slice(int(bounds[c]), int(bounds[c + 1]))
@@ -288,7 +289,8 @@ def vote(table: PairTable, model_points: FloatArray, model_normals: FloatArray, 
         if total == 0:
             continue
         # Match j of pair i is table row lo_i + (j - first match of i).
-        match = np.arange(total) + np.repeat(lo[rows] - (np.cumsum(count) - count), count)
+        match = np.repeat(lo[rows] - (np.cumsum(count) - count), count)
+        match += counter[:total]
         theta = alpha_m.take(match, mode="clip")  # (valid rows: "clip" only skips the bounds branch)
         theta -= np.repeat(alpha_s[rows], count)
         cell = np.repeat((pair_ref[rows] - start) * (m * bins), count)
