@@ -43,6 +43,10 @@ GRID_MARGIN = 0.03
 GRID_REACH = 0.02
 """Cells with no sample this close [m] store none (their points are past any ICP gate; the
 KD-tree answers them)."""
+GRID_EXACT_BOUND = GRID_REACH - 0.5 * np.sqrt(3.0) * GRID_CELL
+"""Bound [m] up to which the grid alone answers ``nearest_approx`` (see there): a point of an
+empty cell is at most half a cell diagonal from the cell centre, which has no sample within
+``GRID_REACH``."""
 
 
 @dataclass(frozen=True)
@@ -101,16 +105,22 @@ class ObjectTemplate:
 
     def nearest_approx(self, local: FloatArray, upper_bound: float = np.inf) -> tuple[FloatArray, NDArray[np.int64]]:
         """Distance [m] and index (N,) of a dense sample near each object-frame point (N, 3): the
-        one nearest the point's grid cell centre (at most a half cell diagonal, 1.7 mm, farther
-        than the nearest), exact KD-tree answers for points outside the grid or in cells
-        farther than ``GRID_REACH`` from the surface. Used by ICP's
-        iterations; the final score uses the exact tree.
+        one nearest the point's grid cell centre (at most a cell diagonal, 3.5 mm, farther than
+        the nearest), exact KD-tree answers for points outside the grid or in cells farther than
+        ``GRID_REACH`` from the surface. Used by ICP's iterations; the final score uses the exact
+        tree.
 
         ``upper_bound`` [m]: the caller keeps only samples this close, so the KD-tree answers
         stop there (distance inf, index 0 beyond it; the grid's answers are returned as they are).
+        With ``upper_bound <= GRID_EXACT_BOUND`` (every ICP gate) the tree is not asked at all:
+        a point outside the grid or in an empty cell has no sample within the bound (the grid
+        reaches ``GRID_MARGIN`` past the samples, an empty cell's points are more than
+        ``GRID_EXACT_BOUND`` from every sample), so its distance is inf — the same answer.
         """
-        cell = np.floor((local - self.grid_origin) / GRID_CELL).astype(np.int64)
         nx, ny, nz = self.grid_index.shape
+        if upper_bound <= GRID_EXACT_BOUND:
+            return self._nearest_in_grid(local, upper_bound)
+        cell = np.floor((local - self.grid_origin) / GRID_CELL).astype(np.int64)
         inside = (cell[:, 0] >= 0) & (cell[:, 0] < nx)
         inside &= (cell[:, 1] >= 0) & (cell[:, 1] < ny)
         inside &= (cell[:, 2] >= 0) & (cell[:, 2] < nz)
@@ -127,6 +137,38 @@ class ObjectTemplate:
         distance = np.linalg.norm(local - self.dense_points[index], axis=1)
         distance[far] = np.inf
         return distance, index
+
+    def _nearest_in_grid(self, local: FloatArray, upper_bound: float) -> tuple[FloatArray, NDArray[np.int64]]:
+        """``nearest_approx`` for ``upper_bound <= GRID_EXACT_BOUND``: grid answers only; distance
+        inf (index 0) for answers farther than the bound, points outside the grid and empty cells."""
+        index = self.grid_lookup(local)
+        empty = index < 0
+        index[empty] = 0
+        diff = local - self.dense_points.take(index, axis=0)
+        squared = np.einsum("ij,ij->i", diff, diff)
+        distance = np.sqrt(squared)
+        distance[empty | (squared > upper_bound * upper_bound)] = np.inf
+        return distance, index
+
+    def grid_lookup(self, local: FloatArray) -> NDArray[np.int64]:
+        """The grid's dense sample (N,) for each object-frame point (N, 3), -1 for an empty cell.
+        Points outside the grid take its nearest border cell's answer, a sample more than
+        ``GRID_MARGIN`` from them: a caller that bounds the distance by at most
+        ``GRID_EXACT_BOUND`` (and checks it) gets the same answers as ``nearest_approx``."""
+        flat_index = self.__dict__.get("_flat_grid_index")
+        if flat_index is None:
+            flat_index = self.grid_index.astype(np.int64).reshape(-1)
+            flat_index.setflags(write=False)
+            object.__setattr__(self, "_flat_grid_index", flat_index)
+        nx, ny, nz = self.grid_index.shape
+        # truncation, not floor: the two differ only below the grid's lower corner, clamped to 0 anyway
+        cell = ((local - self.grid_origin) / GRID_CELL).astype(np.int64)
+        np.clip(cell, 0, np.array([nx - 1, ny - 1, nz - 1]), out=cell)
+        flat = cell[:, 0] * ny
+        flat += cell[:, 1]
+        flat *= nz
+        flat += cell[:, 2]
+        return flat_index.take(flat, mode="clip")
 
 
 def _surface_samples(obj: ObjectModel, rng: np.random.Generator) -> tuple[Path, FloatArray, FloatArray]:
@@ -197,10 +239,13 @@ def build_template(obj: ObjectModel, *, config: ModelConfig, cache_dir: Path | N
         _save(cache_file, points=points, normals=normals, keys=table.keys, reference=table.reference,
               alpha=table.alpha, grid_origin=grid_origin, grid_index=grid_index)
     logger.info("%s template: %d surflets, %d pairs", obj.name, points.shape[0], len(table))
-    return ObjectTemplate(name=obj.name, points=points, normals=normals, dense_points=dense,
-                          dense_normals=dense_normals, table=table, diameter=diameter, rest_z=obj.rest_z,
-                          symmetry=obj.symmetry, body_axis=obj.body_axis, tree=tree,
-                          grid_origin=grid_origin, grid_index=grid_index)
+    table.buckets(), table.alpha_units(), table.reference_cells()  # derived once here, not in a request
+    template = ObjectTemplate(name=obj.name, points=points, normals=normals, dense_points=dense,
+                              dense_normals=dense_normals, table=table, diameter=diameter, rest_z=obj.rest_z,
+                              symmetry=obj.symmetry, body_axis=obj.body_axis, tree=tree,
+                              grid_origin=grid_origin, grid_index=grid_index)
+    template.grid_lookup(np.zeros((1, 3)))  # derives the flat grid index
+    return template
 
 
 def _lookup_grid(tree: cKDTree) -> tuple[FloatArray, NDArray[np.int32]]:
