@@ -219,10 +219,10 @@ class DistanceField:
             raise InvalidInputError(f"values must be a 3-D grid at least 2 nodes wide, got {values.shape}")
         if not np.all(np.isfinite(values)):
             raise InvalidInputError("values must be finite")
-        table = np.empty((*values.shape, 4), dtype=np.float32)
-        table[..., 0] = values
-        for axis, gradient in enumerate(np.gradient(values, float(self.spacing)), start=1):
-            table[..., axis] = gradient
+        # np.stack, not an np.empty table filled column by column: the lookups in the filled
+        # one ran ~40 % slower in the belief's update (measured, cause not found; session 8).
+        gradient = np.gradient(values, float(self.spacing))
+        table = np.stack([values, *gradient], axis=-1).astype(np.float32)
         for array in (origin, values, table):
             array.setflags(write=False)
         object.__setattr__(self, "origin", origin)
