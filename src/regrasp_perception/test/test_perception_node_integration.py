@@ -179,7 +179,11 @@ def test_malformed_clouds_are_refused_on_arrival_and_the_last_good_one_is_kept(h
     h.cloud_pub.publish(msg)
     h.wait_for(lambda: reason in h.last_status().message, what="the rejection status")
     assert h.last_status().level == DiagnosticStatus.ERROR
-    assert h.perception._cloud is kept
+    # The set-up's cloud is still the one held (compared by content: the sim may deliver its
+    # latched frame again, as a new message object with the same stamp and data).
+    held = h.perception._cloud
+    assert held.header.stamp == kept.header.stamp and held.header.frame_id == kept.header.frame_id
+    assert bytes(held.data) == bytes(kept.data) and held.width == kept.width
 
 
 def _truncated(stamp_s: float) -> PointCloud2:
