@@ -280,17 +280,13 @@ class HandSim:
         self._apply_motors(velocity if velocity is not None else np.zeros_like(self.target))
 
     def _apply_motors(self, velocity: FloatArray) -> None:
-        # Called every physics step: the gain lists are made once per config.
-        cached = getattr(self, "_motor_gains", None)
-        if cached is None or cached[0] is not self.config:
-            gains = np.where(np.arange(self.robot.num_joints) < 7, self.config.arm_position_gain,
-                             self.config.hand_position_gain)
-            cached = self._motor_gains = (self.config, gains.tolist(), [1.0] * self.robot.num_joints)
+        gains = np.where(np.arange(self.robot.num_joints) < 7, self.config.arm_position_gain,
+                         self.config.hand_position_gain)
         p.setJointMotorControlArray(
             self.robot_id, self._bullet_joints, p.POSITION_CONTROL,
             targetPositions=self.target.tolist(), targetVelocities=np.asarray(velocity).tolist(),
-            forces=self.efforts.tolist(), positionGains=cached[1],
-            velocityGains=cached[2], physicsClientId=self.client_id)
+            forces=self.efforts.tolist(), positionGains=gains.tolist(),
+            velocityGains=[1.0] * self.robot.num_joints, physicsClientId=self.client_id)
 
     def step(self, count: int = 1) -> None:
         """Advance physics ``count`` steps and refresh the sensed state."""
