@@ -416,7 +416,7 @@ class DistanceField:
         """Write the field to an ``.npz`` file (uncompressed: every node loads it at start-up,
         and inflating ~5 MB cost a tenth of a CPU-second each time)."""
         np.savez(Path(path), version=FIELD_FORMAT_VERSION, origin=self.origin,
-                            spacing=self.spacing, values=self.values)
+                 spacing=self.spacing, values=self.values)
 
     @classmethod
     def load(cls, path: str | Path) -> DistanceField:
