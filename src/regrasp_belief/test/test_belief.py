@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from regrasp_belief.core.belief import BeliefConfig, ParticleBelief, pose_error
-from regrasp_belief.core.likelihood import contact_log_likelihood, reading_groups, swept_penetration
+from regrasp_belief.core.likelihood import contact_log_likelihood, reading_groups, swept_penetration, swept_samples
 from regrasp_belief.core.particles import (
     ParticleSet,
     low_variance_indices,
@@ -84,6 +84,25 @@ def test_no_contact_evidence_removes_penetrating_particles(kinematics, mug, geom
     ablated.particles = ParticleSet.uniform(positions, np.tile(truth.quaternion, (100, 1)))
     skipped = ablated.update(observation, q, None)
     assert not skipped.updated and "no evidence" in skipped.reason
+
+
+def _swept_samples_by_definition(centers: np.ndarray, step: float) -> list[int]:
+    kept = [0]
+    for i in range(1, len(centers)):
+        if np.sqrt(np.max(np.sum((centers[i] - centers[kept[-1]]) ** 2, axis=1))) >= step:
+            kept.append(i)
+    return kept
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 80), st.integers(1, 5), st.floats(0.0005, 0.02), st.integers(0, 2**32 - 1))
+def test_swept_samples_keeps_each_sample_that_moved_a_step_from_the_last_kept(m: int, spheres: int, step: float,
+                                                                               seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    # Mixed motion: pauses, slow creeps and jumps (the band and the search beyond it).
+    speed = rng.choice([0.0, 0.0005, 0.002, 0.03], size=m)
+    centers = np.cumsum(speed[:, None, None] * rng.normal(size=(m, spheres, 3)), axis=0)
+    assert swept_samples(centers, step=step).tolist() == _swept_samples_by_definition(centers, step)
 
 
 def test_swept_path_rules_out_poses_the_hand_passed_through(kinematics, mug, geometry) -> None:

@@ -6,13 +6,15 @@ background thread, so it never touches the global context nor another node's exe
 
 from __future__ import annotations
 
+import sys
 import threading
+import traceback
 from collections.abc import Callable
 from typing import Any
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, ShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.task import Future
@@ -39,13 +41,27 @@ class GraphClient:
         self._counts: dict[str, int] = {}
         self._lock = threading.Lock()
         self._arrived = threading.Condition(self._lock)
+        self._closing = False
+        self.callback_errors = 0
+        """Exceptions raised out of this client's callbacks (each printed to stderr)."""
         self._thread.start()
 
     def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # shutdown races end the thread quietly
-            pass
+        """Spin until closed. An exception out of a callback ends ``executor.spin()``; were that
+        the end of this thread, every later call and subscription of the client would go deaf
+        with no word why (CI, stop 18: the fuzz test's client stopped hearing statuses after
+        ~200 messages and every later request timed out). It is printed, and spinning resumes."""
+        while not self._closing and self.context.ok():
+            try:
+                self.executor.spin()
+            except (ExternalShutdownException, ShutdownException):
+                return
+            except Exception:
+                if self._closing or not self.context.ok():
+                    return  # a race with close(): the thread ends quietly
+                self.callback_errors += 1
+                print(f"[{self.node.get_name()}] a callback raised; spinning on:\n{traceback.format_exc()}",
+                      file=sys.stderr, flush=True)
 
     # -- topics -------------------------------------------------------------------------
     def watch(self, topic: str, msg_type: Any, qos: QoSProfile | int = 10,
@@ -127,6 +143,7 @@ class GraphClient:
         raise AssertionError("unreachable")
 
     def close(self) -> None:
+        self._closing = True
         self.executor.shutdown()
         self.node.destroy_node()
         self.context.try_shutdown()

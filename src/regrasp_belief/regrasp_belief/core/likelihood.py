@@ -221,28 +221,54 @@ PAD32 = 1e-5
 """Slack [m] of the float32 coarse test (positions of ~1 m carry ~1e-7 m of rounding)."""
 
 
+SWEPT_SAMPLE_BAND = 8
+"""Sample offsets ``swept_samples`` compares at once (the next kept sample is nearly always
+one to three samples on)."""
+
+
 def swept_samples(centers: FloatArray, *, step: float = SWEPT_PATH_STEP) -> NDArray[np.int64]:
     """Indices of the path samples the swept test uses, from sphere centres (M, S, 3) [m]:
     the first, then each sample where some sphere moved ``step`` or more since the last
     kept one (so a dropped sample's spheres lie within ``step`` of a kept sample's)."""
-    # From the last kept sample, the next samples' largest sphere displacement, a few at a
-    # time (the next kept one is usually among them); sqrt of the largest squared distance
-    # is the largest distance.
     m = centers.shape[0]
+    if m <= 1:
+        return np.zeros(m, dtype=np.int64)
+    # For every sample i, the first offset o <= band whose sample i + o lies ``step`` or
+    # more from it (0: none); sqrt of the largest squared distance is the largest distance.
+    band = min(SWEPT_SAMPLE_BAND, m - 1)
+    later = np.arange(m)[None, :] + np.arange(1, band + 1)[:, None]  # (band, M): sample i + o
+    d = centers[np.minimum(later, m - 1)] - centers[None, :]  # (band, M, S, 3)
+    squared = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
+    moved = (np.sqrt(np.max(squared, axis=2)) >= step) & (later < m)
+    next_offset = np.where(moved.any(axis=0), moved.argmax(axis=0) + 1, 0).tolist()
     kept = [0]
-    last, begin, ahead = 0, 1, 4
+    last = 0
+    while True:
+        offset = next_offset[last]
+        if offset:
+            last += offset
+        else:
+            # Nothing within the band: the samples beyond it, a few at a time.
+            later = _next_moved(centers, last, last + band + 1, step)
+            if later is None:
+                break
+            last = later
+        kept.append(last)
+    return np.array(kept, dtype=np.int64)
+
+
+def _next_moved(centers: FloatArray, last: int, begin: int, step: float) -> int | None:
+    """The first sample from ``begin`` on with a sphere ``step`` or more from sample ``last``'s."""
+    m, ahead = centers.shape[0], 4
     while begin < m:
         stop = min(begin + ahead, m)
         d = centers[begin:stop] - centers[last]
         squared = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
         later = np.flatnonzero(np.sqrt(np.max(squared, axis=1)) >= step)
         if later.size:
-            last = begin + int(later[0])
-            kept.append(last)
-            begin, ahead = last + 1, 4
-        else:
-            begin, ahead = stop, 2 * ahead
-    return np.array(kept, dtype=np.int64)
+            return begin + int(later[0])
+        begin, ahead = stop, 2 * ahead
+    return None
 
 
 def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: FloatArray, *, margin: float,
