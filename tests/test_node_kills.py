@@ -46,6 +46,12 @@ def _logs(g: Graph) -> str:
     return "\n".join(f"--- {p.name}\n{p.read_text()[-1200:]}" for p in sorted(Path(g.log_dir).glob("*.log")))
 
 
+def _why(g: Graph, record: dict[str, Any]) -> str:
+    """The nodes' log tails, then the record's failure (last: a CI report keeps the end)."""
+    return (f"{_logs(g)}\n--- the record: iterations {record.get('iterations')}, "
+            f"failure_reason {record.get('failure_reason')!r}")
+
+
 @pytest.mark.parametrize("victim", list(ALL_NODES))
 def test_a_node_killed_mid_trial_fails_that_trial_and_the_next_one_runs(graph: tuple[Graph, GraphClient],
                                                                         victim: str,
@@ -75,7 +81,7 @@ def test_a_node_killed_mid_trial_fails_that_trial_and_the_next_one_runs(graph: t
         timer.cancel()
     assert kill.get("in_flight"), "the trial ended before the kill"
     pid, killed_at = kill["pid"], kill["at"]
-    assert record["failure_reason"] == f"node_died:{victim}", f"{record['failure_reason']}\n{_logs(g)}"
+    assert record["failure_reason"] == f"node_died:{victim}", _why(g, record)
     assert record["success"] is False and record["trial"] == trial
     assert g.restarts[victim] == restarts + 1 and g.processes[victim].pid != pid
     assert g.restarted_at[victim] - killed_at <= 2.0  # noticed (and restarted) within 2 s
@@ -85,5 +91,5 @@ def test_a_node_killed_mid_trial_fails_that_trial_and_the_next_one_runs(graph: t
     # The experiment goes on: the next trial runs to its end on the revived graph.
     after = _run_watched(g, client, trial=10 + trial, strategy="single", seed=200 + trial, goal=GOAL)
     assert after["iterations"] == 1 and not after["failure_reason"].startswith(
-        ("node_died", "timeout", "internal", "perception")), f"{after['failure_reason']}\n{_logs(g)}"
+        ("node_died", "timeout", "internal", "perception")), _why(g, after)
     assert g.restarts[victim] == restarts + 1
