@@ -63,7 +63,7 @@ def _errors(h: Harness, status: list[DiagnosticArray]) -> int:
 
 def test_guarded_contact_moves_the_estimate_toward_the_truth(harness: Harness) -> None:
     h = harness
-    joints = h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+    joints = h.watch(names.JOINT_STATES, JointState, qos.STREAMS)
     hypotheses = h.watch(names.BELIEF_HYPOTHESES, PoseArray, qos.LATCHED)
     estimates = h.watch(names.BELIEF_ESTIMATE, PoseWithCovarianceStamped, qos.LATCHED)
     particles = h.watch(names.BELIEF_PARTICLES, PoseArray, qos.LATCHED)

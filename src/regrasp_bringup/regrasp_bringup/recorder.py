@@ -39,9 +39,8 @@ SEPARATOR = "=" * 80
 _LATCHED_READER = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
 """Matches the latched publishers (and any reliable one); deep enough for a trial's bursts."""
-_STREAM_READER = QoSProfile(depth=200, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                            durability=DurabilityPolicy.VOLATILE)
-"""/joint_states and /hand/contacts (reliable, volatile)."""
+_STREAM_READER = qos.STREAMS
+"""/joint_states and /hand/contacts (reliable, volatile, deep)."""
 
 TRUE_OBJECT_POSE = "/recorder/object_pose/truth"
 """PoseStamped world→object, the sim's ground truth (a copy of /sim/ground_truth/object_pose)."""

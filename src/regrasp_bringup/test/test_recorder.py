@@ -40,7 +40,7 @@ def test_recorded_trial_reads_back_with_topics_counts_and_content(tmp_path: Path
         node = graph.client
         path = tmp_path / "trial.mcap"
         recorder = TrialRecorder(node, path, metadata={"trial": 3, "strategy": "regrasp_ig"})
-        pubs = {topic: node.create_publisher(t, topic, qos.LATCHED if topic != names.JOINT_STATES else qos.COMMANDS)
+        pubs = {topic: node.create_publisher(t, topic, qos.LATCHED if topic != names.JOINT_STATES else qos.STREAMS)
                 for topic, t in ((names.BELIEF_HYPOTHESES, PoseArray), (names.GROUND_TRUTH_OBJECT_POSE, PoseStamped),
                                  (names.HAND_CONTACTS, ContactArray), (names.JOINT_STATES, JointState),
                                  (names.POSE_SAMPLE_SCORES, PoseScores), (names.BELIEF_MARKERS, MarkerArray))}

@@ -67,3 +67,14 @@ def test_sample_interpolates_and_holds() -> None:
     assert np.allclose(trajectory.sample(0.5), [0.5, 2.0])
     assert np.allclose(trajectory.sample(5.0), [1.0, 3.0])
 
+
+def test_sample_is_np_interp_per_joint_to_the_bit() -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        count = int(rng.integers(2, 30))
+        times = np.cumsum(rng.uniform(0.001, 0.5, count)) - 0.2
+        positions = rng.normal(size=(count, 21))
+        trajectory = Trajectory(tuple(f"joint_{k}" for k in range(21)), times, positions)
+        for t in np.concatenate([rng.uniform(times[0] - 0.1, times[-1] + 0.1, 40), times]):
+            expected = np.array([np.interp(t, times, positions[:, k]) for k in range(21)])
+            assert np.array_equal(trajectory.sample(float(t)), expected)

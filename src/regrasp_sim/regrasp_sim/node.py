@@ -81,11 +81,11 @@ class SimNode(Node):  # type: ignore[misc]
 
         self._pub_clock = publisher(Clock, names.CLOCK, qos.CLOCK)
         self._pub_description = self.create_publisher(String, names.ROBOT_DESCRIPTION, qos.LATCHED)
-        self._pub_joints = publisher(JointState, names.JOINT_STATES, qos.COMMANDS)
+        self._pub_joints = publisher(JointState, names.JOINT_STATES, qos.STREAMS)
         self._pub_depth = publisher(Image, names.DEPTH_IMAGE, qos.FRAMES)
         self._pub_info = publisher(CameraInfo, names.DEPTH_CAMERA_INFO, qos.FRAMES)
         self._pub_points = publisher(PointCloud2, names.DEPTH_POINTS, qos.FRAMES)
-        self._pub_contacts = publisher(ContactArray, names.HAND_CONTACTS, qos.COMMANDS)
+        self._pub_contacts = publisher(ContactArray, names.HAND_CONTACTS, qos.STREAMS)
         self._pub_truth = self.create_publisher(PoseStamped, names.GROUND_TRUTH_OBJECT_POSE, qos.LATCHED)
         self._streams = {names.CLOCK: self._pub_clock, names.JOINT_STATES: self._pub_joints,
                             names.DEPTH_IMAGE: self._pub_depth, names.DEPTH_CAMERA_INFO: self._pub_info,

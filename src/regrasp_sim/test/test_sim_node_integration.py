@@ -86,7 +86,7 @@ def _execute(h: Harness, trajectory: JointTrajectory, guarded: bool = True) -> E
 def test_description_joint_states_and_cloud(harness: Harness) -> None:
     h = harness
     description = h.watch(names.ROBOT_DESCRIPTION, String, qos.LATCHED)
-    joints = h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+    joints = h.watch(names.JOINT_STATES, JointState, qos.STREAMS)
     clouds = h.watch(names.DEPTH_POINTS, PointCloud2, qos.SENSOR)
     truth = _setup(h, 0.6, 0.08)
     now = _sim_now_ns(h)
@@ -110,7 +110,7 @@ def test_description_joint_states_and_cloud(harness: Harness) -> None:
 
 def test_guarded_move_into_the_object_stops_with_contacts(harness: Harness) -> None:
     h = harness
-    joints = h.messages.get(names.JOINT_STATES) or h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+    joints = h.messages.get(names.JOINT_STATES) or h.watch(names.JOINT_STATES, JointState, qos.STREAMS)
     truth = _setup(h, 0.6, 0.0)
     obj = load_object("mug")
     assert obj.grasp is not None
@@ -139,8 +139,8 @@ def test_guarded_move_that_lands_the_palm_on_the_object_reports_the_palm(harness
     from regrasp_interfaces.msg import ContactArray
 
     h = harness
-    joints = h.messages.get(names.JOINT_STATES) or h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
-    contacts = h.watch(names.HAND_CONTACTS, ContactArray, qos.COMMANDS)
+    joints = h.messages.get(names.JOINT_STATES) or h.watch(names.JOINT_STATES, JointState, qos.STREAMS)
+    contacts = h.watch(names.HAND_CONTACTS, ContactArray, qos.STREAMS)
     height = 0.15  # a thin post: the open fingers pass beside it and the palm lands on top
     post = trimesh.creation.box(extents=(0.02, 0.02, height))
     post.apply_translation((0.0, 0.0, height / 2))
@@ -175,7 +175,7 @@ def test_guarded_move_that_lands_the_palm_on_the_object_reports_the_palm(harness
 
 def test_grasp_at_the_true_pose_reports_force_closure(harness: Harness) -> None:
     h = harness
-    joints = h.messages.get(names.JOINT_STATES) or h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+    joints = h.messages.get(names.JOINT_STATES) or h.watch(names.JOINT_STATES, JointState, qos.STREAMS)
     truth = _setup(h, 0.62, -0.05, yaw=0.3)
     obj = load_object("mug")
     assert obj.grasp is not None
@@ -205,7 +205,7 @@ def test_grasp_at_the_true_pose_reports_force_closure(harness: Harness) -> None:
 
 def test_bad_trajectory_is_rejected_and_the_robot_does_not_move(harness: Harness) -> None:
     h = harness
-    joints = h.messages.get(names.JOINT_STATES) or h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+    joints = h.messages.get(names.JOINT_STATES) or h.watch(names.JOINT_STATES, JointState, qos.STREAMS)
     statuses = h.watch(names.status_topic(names.SIM_NODE), DiagnosticArray, qos.LATCHED)
     _setup(h, 0.6, 0.3)  # robot home, at rest, nothing in the hand
     before = _current_q(h, joints)
@@ -245,7 +245,7 @@ def test_each_setup_is_stamped_after_everything_published_before_it(harness: Har
     from geometry_msgs.msg import PoseStamped
 
     h = harness
-    joints = h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+    joints = h.watch(names.JOINT_STATES, JointState, qos.STREAMS)
     clouds = h.watch(names.DEPTH_POINTS, PointCloud2, qos.SENSOR)
     clocks = h.watch(names.CLOCK, Clock, qos.CLOCK)
     truths = h.watch(names.GROUND_TRUTH_OBJECT_POSE, PoseStamped, qos.LATCHED)
@@ -279,7 +279,7 @@ def _hand_wave(h: Harness, start: np.ndarray, duration: float) -> JointTrajector
 def test_idle_sim_publishes_nothing_and_time_advances_by_the_executed_duration(harness: Harness) -> None:
     h = harness
     clocks = h.watch(names.CLOCK, Clock, qos.CLOCK)
-    joints = h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
+    joints = h.watch(names.JOINT_STATES, JointState, qos.STREAMS)
     _setup(h, 0.6, 0.1)
     start = _current_q(h, joints)
     now = _sim_now_ns(h)
@@ -311,8 +311,8 @@ def test_idle_sim_publishes_nothing_and_time_advances_by_the_executed_duration(h
 
 def test_the_same_setup_and_trajectory_give_bit_identical_states_and_contacts(harness: Harness) -> None:
     h = harness
-    joints = h.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
-    contacts = h.watch(names.HAND_CONTACTS, ContactArray, qos.COMMANDS)
+    joints = h.watch(names.JOINT_STATES, JointState, qos.STREAMS)
+    contacts = h.watch(names.HAND_CONTACTS, ContactArray, qos.STREAMS)
     obj = load_object("mug")
     assert obj.grasp is not None
     kin = Kinematics(h.sim.robot)

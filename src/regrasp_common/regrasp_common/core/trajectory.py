@@ -39,10 +39,15 @@ class Trajectory:
 
     def sample(self, t: float) -> FloatArray:
         """Positions at time t [s], linear between waypoints, held after the end."""
-        if self.times.size == 1:
-            return self.positions[0].copy()
-        return np.array([np.interp(t, self.times, self.positions[:, j])
-                         for j in range(self.positions.shape[1])])
+        times, positions = self.times, self.positions
+        if times.size == 1 or t >= times[-1]:
+            return positions[-1].copy()
+        if t <= times[0]:
+            return positions[0].copy()
+        # np.interp's arithmetic for every joint at once (the sim samples every physics step)
+        j = int(np.searchsorted(times, t, side="right")) - 1
+        slope = (positions[j + 1] - positions[j]) / (times[j + 1] - times[j])
+        return slope * (t - times[j]) + positions[j]
 
     def reordered(self, joint_names: tuple[str, ...]) -> Trajectory:
         """The same motion with columns in ``joint_names`` order (must be the same set)."""
