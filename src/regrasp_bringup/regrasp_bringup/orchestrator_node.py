@@ -47,7 +47,7 @@ from regrasp_common import names, qos
 from regrasp_common.action_client import LockedActionClient
 from regrasp_common.core.camera_mount import CameraMount
 from regrasp_common.core.errors import InvalidInputError, RegraspError
-from regrasp_common.core.object_model import load_object
+from regrasp_common.core.object_model import ObjectModel, load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
 from regrasp_common.core.trials import DEFAULT_REGIME
@@ -102,6 +102,9 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         self._lock = threading.RLock()
         self._latest: dict[str, Any] = {}
         self._trial: _Trial | None = None
+        self._object: tuple[str, ObjectModel] | None = None
+        """The last trial's object (as named, and its model), reused while the trials name the
+        same one (loading it, field and mesh, cost ~0.1 CPU-s of every trial)."""
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
 
         # Every client and timer in one mutually exclusive group (the answers are cheap; the
@@ -192,6 +195,12 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         several objects, ``regrasp experiment --objects``)."""
         return str(self.get_parameter("object").value)
 
+    def _load_object(self, name: str) -> ObjectModel:
+        """``load_object(name)``, the previous trial's model when it names the same object."""
+        if self._object is None or self._object[0] != name:
+            self._object = (name, load_object(name))
+        return self._object[1]
+
     def camera_true(self) -> Pose:
         return Pose(np.asarray(self.p_camera_xyz, float), np.asarray(self.p_camera_quat, float))
 
@@ -240,7 +249,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
                 object_name=self.object_name(), camera_true=self.camera_true(),
                 epsilon_min_fraction=self.p_eps_fraction, graded_contact=self.p_graded_contact,
                 overrides=self.trial_overrides())
-            object_model = load_object(spec.object_name)
+            object_model = self._load_object(spec.object_name)
         except RegraspError as exc:
             self.status.error(f"rejected run_trial: {exc}", state="IDLE")
             goal_handle.abort()

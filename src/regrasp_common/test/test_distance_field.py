@@ -182,3 +182,21 @@ def test_winding_number_counts_overlapping_bodies() -> None:
     field = DistanceField.build(union, spacing=0.005, padding=0.02, num_samples=50_000)
     # Inside the overlap the nearest true surface is 0.05 m away, not the internal faces.
     assert field.distance(np.array([0.025, 0.0, 0.0])) == pytest.approx(-0.05, abs=2e-3)
+
+
+def test_the_gradient_table_is_built_on_the_first_normal_query_only(sphere_field: DistanceField) -> None:
+    field = DistanceField(origin=sphere_field.origin, spacing=sphere_field.spacing, values=sphere_field.values)
+    rng = np.random.default_rng(3)
+    inside_grid = rng.uniform(-0.03, 0.03, size=(200, 3))
+    distances = field.distance_xyz(*inside_grid.T)
+    assert field._gradient_table is None  # distances inside the grid need no gradients
+    d, normals = field.query(inside_grid)
+    table = field._gradient_table
+    assert table is not None and table.shape == (*field.shape, 4) and not table.flags.writeable
+    np.testing.assert_allclose(table[..., 1:], np.stack(np.gradient(field.values, field.spacing), axis=-1),
+                               rtol=0, atol=1e-6)
+    np.testing.assert_allclose(d, distances, rtol=0, atol=1e-12)
+    reference_d, reference_normals = sphere_field.query(inside_grid)
+    np.testing.assert_array_equal(normals, reference_normals)
+    field.prepare_normals()
+    assert field._gradient_table is table  # built once

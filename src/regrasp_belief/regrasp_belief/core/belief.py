@@ -171,6 +171,7 @@ class ParticleBelief:
     def __init__(self, obj: ObjectModel, geometry: HandGeometry, *, config: BeliefConfig,
                  rng: np.random.Generator) -> None:
         self.object = obj
+        obj.field.prepare_normals()  # re-seeding queries normals: build their table now, not mid-trial
         self.geometry = geometry
         self.config = config
         self.rng = rng

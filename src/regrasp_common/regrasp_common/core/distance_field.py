@@ -203,8 +203,8 @@ class DistanceField:
     values: NDArray[np.float32]
     """Signed distance at the nodes [m], shape (nx, ny, nz); node (i, j, k) sits at
     ``origin + spacing * (i, j, k)``."""
-    _table: NDArray[np.float32] = field(init=False, repr=False)
-    """Distance and its gradient per node, shape (nx, ny, nz, 4) (derived)."""
+    _gradient_table: NDArray[np.float32] | None = field(init=False, repr=False, compare=False)
+    """Distance and its gradient per node, shape (nx, ny, nz, 4) (derived on first use: ``_table``)."""
     _bounds: FloatArray = field(init=False, repr=False)
     """``bounds`` (derived)."""
 
@@ -219,19 +219,35 @@ class DistanceField:
             raise InvalidInputError(f"values must be a 3-D grid at least 2 nodes wide, got {values.shape}")
         if not np.all(np.isfinite(values)):
             raise InvalidInputError("values must be finite")
-        # np.stack, not an np.empty table filled column by column: the lookups in the filled
-        # one ran ~40 % slower in the belief's update (measured, cause not found; session 8).
-        gradient = np.gradient(values, float(self.spacing))
-        table = np.stack([values, *gradient], axis=-1).astype(np.float32)
-        for array in (origin, values, table):
+        for array in (origin, values):
             array.setflags(write=False)
         object.__setattr__(self, "origin", origin)
         object.__setattr__(self, "spacing", float(self.spacing))
         object.__setattr__(self, "values", values)
-        object.__setattr__(self, "_table", table)
+        object.__setattr__(self, "_gradient_table", None)
         bounds = np.stack([origin, origin + float(self.spacing) * (np.asarray(values.shape) - 1)])
         bounds.setflags(write=False)
         object.__setattr__(self, "_bounds", bounds)
+
+    @property
+    def _table(self) -> NDArray[np.float32]:
+        """Distance and gradient per node (nx, ny, nz, 4), built on first use: only lookups
+        with normals (``query``, points outside the grid) need it, and a node that never
+        asks for one (the orchestrator loads the object for its symmetry) skips the ~0.1 s.
+        Concurrent first uses build equal tables; one of them is kept."""
+        table = self._gradient_table
+        if table is None:
+            # np.stack, not an np.empty table filled column by column: the lookups in the filled
+            # one ran ~40 % slower in the belief's update (measured, cause not found; session 8).
+            gradient = np.gradient(self.values, float(self.spacing))
+            table = np.stack([self.values, *gradient], axis=-1).astype(np.float32)
+            table.setflags(write=False)
+            object.__setattr__(self, "_gradient_table", table)
+        return table
+
+    def prepare_normals(self) -> None:
+        """Build the gradient table now (a node that will query normals, at start-up)."""
+        self._table  # noqa: B018  (the property builds it)
 
     @property
     def shape(self) -> tuple[int, int, int]:

@@ -143,6 +143,8 @@ class GraspPlanner:
             raise InvalidInputError(f"object {obj.name!r} has no grasp spec to plan for")
         self.kin = kin
         self.obj = obj
+        if observation is not None and observation.normal_test:
+            obj.field.prepare_normals()  # every evaluation queries normals: build their table now
         self.config = config
         self.model = kin.model
         self.checker = CollisionChecker(kin, obj, table_margin=config.table_margin,
