@@ -26,6 +26,10 @@ class CallTimeout(TimeoutError):
     pass
 
 
+_ERRORS_IN_FULL = 5
+"""Callback exceptions a client prints with their traceback before it only counts them."""
+
+
 class GraphClient:
     def __init__(self, name: str = "regrasp_client", *, domain: int | None = None) -> None:
         self.context = Context()
@@ -60,8 +64,14 @@ class GraphClient:
                 if self._closing or not self.context.ok():
                     return  # a race with close(): the thread ends quietly
                 self.callback_errors += 1
-                print(f"[{self.node.get_name()}] a callback raised; spinning on:\n{traceback.format_exc()}",
-                      file=sys.stderr, flush=True)
+                # The first few in full; then a line per hundred (a callback failing on every
+                # message of a 50 Hz stream must not flood the log).
+                if self.callback_errors <= _ERRORS_IN_FULL:
+                    print(f"[{self.node.get_name()}] a callback raised; spinning on:\n{traceback.format_exc()}",
+                          file=sys.stderr, flush=True)
+                elif self.callback_errors % 100 == 0:
+                    print(f"[{self.node.get_name()}] {self.callback_errors} callback exceptions so far; last: "
+                          f"{traceback.format_exc().strip().splitlines()[-1]}", file=sys.stderr, flush=True)
 
     # -- topics -------------------------------------------------------------------------
     def watch(self, topic: str, msg_type: Any, qos: QoSProfile | int = 10,
