@@ -29,6 +29,7 @@ from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.link_spheres import LinkSpheres, build_link_spheres, sphere_centers_from_frames
 from regrasp_common.core.observation import (LinkProbes, ObservationModel, build_link_probes, evaluate_links)
 from regrasp_common.core.robot_model import PALM_LINK, RobotModel
+from regrasp_common.core.unique import unique_first_inverse
 
 FloatArray = NDArray[np.float64]
 
@@ -324,8 +325,7 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     cells = np.floor(centers / SWEPT_CELL).astype(np.int64)
     cells -= cells.min(axis=0)
     span = cells.max(axis=0) + 1
-    _, group = np.unique((cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2], return_inverse=True)
-    group = group.reshape(-1)
+    _, _, group = unique_first_inverse((cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2])
     order = np.argsort(group, kind="stable")
     centers, radii, group, late = centers[order], radii[order], group[order], late[order]
     count = int(group[-1]) + 1

@@ -33,6 +33,7 @@ from regrasp_common.core.errors import InvalidInputError, ModelError
 from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.robot_model import RobotModel
 from regrasp_common.core.se3 import FloatArray, Pose
+from regrasp_common.core.unique import unique_first_inverse
 
 _MAX_SPHERES_PER_MESH = 8
 _MAX_GRID_CELLS_PER_AXIS = 8
@@ -97,7 +98,7 @@ def sphere_centers_from_frames(frames: ArrayLike, spheres: LinkSpheres) -> Float
         raise InvalidInputError("spheres refer to links beyond the frames given")
     n = t.shape[0]
     out = np.empty((n, spheres.count, 3))
-    links, starts = np.unique(spheres.link_indices, return_index=True)
+    links, starts, _ = unique_first_inverse(spheres.link_indices)
     stops = np.append(starts[1:], spheres.count)
     for link, start, stop in zip(links, starts, stops):
         local = np.ones((4, stop - start))

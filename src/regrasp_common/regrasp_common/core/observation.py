@@ -369,9 +369,8 @@ def _distances_by_pose(model: ObservationModel, probes: LinkProbes, field: Dista
     dist -= probes.radii[:, None]
     starts = probes.starts
     stops = np.append(starts[1:], p)
-    link_distance = np.zeros((c, k, count))  # (C, K, L)
-    for row, (start, stop) in enumerate(zip(starts, stops)):
-        np.min(dist[:, start:stop], axis=1, out=link_distance[:, :, row])
+    # Each link's smallest probe distance (C, K, L): one reduceat over the probe axis.
+    link_distance = np.ascontiguousarray(np.minimum.reduceat(dist, starts, axis=1).transpose(0, 2, 1))
     surface = np.zeros((c, k, count, 3))
     if normal_obj is not None:
         normal_obj = normal_obj.reshape(c, p, k, 3)

@@ -25,6 +25,7 @@ from scipy.spatial import cKDTree
 
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.se3 import FloatArray
+from regrasp_common.core.unique import unique_first_inverse, unique_keys  # noqa: F401  (re-exported)
 
 _LOG = logging.getLogger(__name__)
 IntArray = NDArray[np.int64]
@@ -69,32 +70,6 @@ def knn_graph(points: FloatArray, k: int, *, usable: NDArray[np.bool_] | None = 
     indptr = np.zeros(n + 1, np.int64)
     indptr[1:] = np.cumsum(np.bincount(src, minlength=n))
     return Graph(indptr, dst.astype(np.int64))
-
-
-def unique_keys(keys: IntArray) -> IntArray:
-    """The sorted distinct values of integer ``keys`` (M,): ``np.unique(keys)``, by one sort.
-
-    numpy 2's ``np.unique`` hashes first and sorts after, ~30x slower on the 50k graph keys
-    of a plan (35 vs 1 ms); this is the same result.
-    """
-    ordered = np.sort(np.asarray(keys, dtype=np.int64).reshape(-1))
-    if ordered.size < 2:
-        return ordered
-    return ordered[np.concatenate([[True], ordered[1:] != ordered[:-1]])]
-
-
-def unique_first_inverse(keys: IntArray) -> tuple[IntArray, IntArray, IntArray]:
-    """``np.unique(keys, return_index=True, return_inverse=True)`` for integer keys (M,), by one
-    stable sort: the distinct values, the index of each one's first occurrence, and the index
-    into the distinct values of every key."""
-    flat = np.asarray(keys, dtype=np.int64).reshape(-1)
-    order = np.argsort(flat, kind="stable")
-    ordered = flat[order]
-    start = np.ones(flat.size, dtype=bool)
-    start[1:] = ordered[1:] != ordered[:-1]
-    inverse = np.empty(flat.size, dtype=np.int64)
-    inverse[order] = np.cumsum(start) - 1
-    return ordered[start], order[start], inverse
 
 
 @dataclass
