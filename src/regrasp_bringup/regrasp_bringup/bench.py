@@ -80,8 +80,17 @@ def run_bench(part: str, *, json_path: Path | None, trials: int | None = None) -
           f"nproc={os.cpu_count()}  {platform.machine()} {platform.python_version()}"
           f"{'  [QUICK: figures not meaningful]' if quick else ''}")
     wall_start = time.perf_counter()
+    cpu_start = cpu_ticks()
     figures, notes = module.bench(quick=quick, **options)
     figures.setdefault("wall_s", time.perf_counter() - wall_start)
+    steal = steal_fraction(cpu_start, cpu_ticks())
+    if steal is not None:
+        # On a virtual machine the host may run other guests on "our" cores (top's %st): every timing
+        # of the run is then slower by about this share (measured 0.67 at one moment here).
+        figures["cpu_steal_fraction"] = steal
+        if steal > STEAL_WARNING:
+            notes.append(f"the hypervisor took {steal:.0%} of the CPU time during this run "
+                         f"(/proc/stat steal): its timings are not comparable with a quiet run's")
     finished = datetime.now(timezone.utc)
     _print_table(figures)
     for note in notes:
@@ -99,6 +108,29 @@ def run_bench(part: str, *, json_path: Path | None, trials: int | None = None) -
         print(f"WARNING: missing or non-positive figures: {', '.join(missing)}")
         return 1
     return 0
+
+
+STEAL_WARNING = 0.05
+"""Share of CPU time stolen by the hypervisor above which a run's timings are flagged."""
+
+
+def cpu_ticks() -> tuple[int, int] | None:
+    """(all, steal) CPU ticks of the machine since boot, from /proc/stat; None where there is none."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+    except OSError:
+        return None
+    if len(fields) < 9 or fields[0] != "cpu":
+        return None
+    ticks = [int(v) for v in fields[1:9]]  # user nice system idle iowait irq softirq steal
+    return sum(ticks), ticks[7]
+
+
+def steal_fraction(before: tuple[int, int] | None, after: tuple[int, int] | None) -> float | None:
+    """Share of the machine's CPU ticks between two ``cpu_ticks`` readings that were stolen."""
+    if before is None or after is None or after[0] <= before[0]:
+        return None
+    return (after[1] - before[1]) / (after[0] - before[0])
 
 
 def _positive(value: Any) -> bool:

@@ -41,3 +41,13 @@ def test_bench_grasp_quick(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> N
     assert sum(figures[f"grasp_{o.value}"] for o in AttemptOutcome) == 6.0
     assert 0.0 <= figures["grasp_tolerance_m"] <= 0.07
     assert all(0.0 <= figures[f"grasp_success_{a}_{b}cm"] <= 1.0 for a, b in ((0, 1), (1, 2), (2, 3), (5, 7)))
+
+
+def test_steal_fraction_is_the_stolen_share_of_the_ticks_between_two_readings() -> None:
+    from regrasp_bringup.bench import cpu_ticks, steal_fraction
+
+    reading = cpu_ticks()
+    assert reading is not None and reading[0] >= reading[1] >= 0  # Linux: /proc/stat is there
+    assert steal_fraction((1000, 10), (1400, 110)) == 0.25
+    assert steal_fraction((1000, 10), (1000, 10)) is None  # no ticks between them
+    assert steal_fraction(None, reading) is None
