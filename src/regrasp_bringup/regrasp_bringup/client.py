@@ -9,15 +9,18 @@ from __future__ import annotations
 import sys
 import threading
 import traceback
+import uuid
 from collections.abc import Callable
 from typing import Any
 
 import rclpy
+from action_msgs.msg import GoalStatus
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, ShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.task import Future
+from unique_identifier_msgs.msg import UUID
 
 from regrasp_common.action_client import LockedActionClient
 
@@ -125,9 +128,14 @@ class GraphClient:
         SIGKILL stays on the DDS graph until its lease expires, so ``wait_for_server`` can
         return at once while the new client's request writer has not yet matched the
         restarted server's reader; a volatile request sent then reaches nobody and would
-        hang for the whole result ``timeout``. Resending is safe for our servers: a goal
-        that did arrive is running, and one sent again while it runs is rejected (never
-        run twice)."""
+        hang for the whole result ``timeout``. Every attempt sends the same goal id, so the
+        server never runs it twice (rclpy's server refuses an id it knows). A refused resend
+        may mean that an earlier send did arrive and runs, its acceptance lost on the way
+        back (a server just restarted, discovery slow under load: seen in
+        tests/test_node_kills.py, docs/reliability.md). So the client then asks the server
+        for that goal's result: a goal it runs answers when it ends; one it never heard of
+        answers at once with an unknown status, and the goal counts as refused."""
+        goal_id = UUID(uuid=list(uuid.uuid4().bytes))
         for attempt in range(1, attempts + 1):
             client = LockedActionClient(self.node, action_type, name)
             try:
@@ -135,7 +143,7 @@ class GraphClient:
                     raise CallTimeout(f"action {name} is not available")
                 callback = (lambda fb: feedback(fb.feedback)) if feedback else None
                 try:
-                    handle = self._wait(client.send_goal_async(goal, feedback_callback=callback),
+                    handle = self._wait(client.send_goal_async(goal, feedback_callback=callback, goal_uuid=goal_id),
                                         min(accept_timeout, timeout), f"action {name} goal")
                 except CallTimeout:
                     if attempt == attempts:
@@ -144,9 +152,12 @@ class GraphClient:
                         f"action {name}: no answer to goal {attempt} of {attempts} within "
                         f"{accept_timeout:.0f} s; sending it again")
                     continue
-                if not handle.accepted:
+                if not handle.accepted and attempt == 1:
                     return False, None, 0
+                # Accepted, or a resend refused: this goal id's result either way (see above).
                 response = self._wait(handle.get_result_async(), timeout, f"action {name} result")
+                if not handle.accepted and response.status == GoalStatus.STATUS_UNKNOWN:
+                    return False, None, 0  # the server never had it: a real refusal
                 return True, response.result, response.status
             finally:
                 client.destroy()

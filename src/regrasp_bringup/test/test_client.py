@@ -52,3 +52,48 @@ def test_a_latest_value_that_never_comes_times_out_with_the_topic_named(ros_doma
             assert "/test_client/silent" in str(exc)
         else:
             raise AssertionError("latest() returned without a message")
+
+
+def test_a_goal_whose_acceptance_came_too_late_is_not_refused_nor_run_twice(ros_domain: int) -> None:
+    """The first send's acceptance misses ``accept_timeout`` (its client is gone when it
+    comes, as when a response is lost after a restart); the resend carries the same goal
+    id, is refused as known, and the client gets the first goal's result."""
+    import threading as _threading
+
+    from rclpy.action import ActionServer, GoalResponse
+    from rclpy.executors import MultiThreadedExecutor
+
+    from regrasp_interfaces.action import RunTrial
+
+    calls = {"goal": 0, "execute": 0}
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    server_node = rclpy.create_node("test_client_slow_server", context=context)
+
+    def on_goal(_goal: RunTrial.Goal) -> GoalResponse:
+        calls["goal"] += 1
+        time.sleep(1.0)  # slower than the client's accept_timeout
+        return GoalResponse.ACCEPT
+
+    def execute(handle: object) -> RunTrial.Result:
+        calls["execute"] += 1
+        time.sleep(0.2)
+        handle.succeed()  # type: ignore[attr-defined]
+        return RunTrial.Result(record_json='{"ran": 1}')
+
+    server = ActionServer(server_node, RunTrial, "/test_client/slow", execute_callback=execute, goal_callback=on_goal)
+    executor = MultiThreadedExecutor(num_threads=2, context=context)
+    executor.add_node(server_node)
+    spinner = _threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        with GraphClient("test_client_goals", domain=ros_domain) as client:
+            accepted, result, _status = client.send_goal(RunTrial, "/test_client/slow", RunTrial.Goal(seed=1),
+                                                        timeout=30.0, accept_timeout=0.6, attempts=3)
+        assert accepted and result.record_json == '{"ran": 1}'
+        assert calls == {"goal": 1, "execute": 1}
+    finally:
+        server.destroy()
+        executor.shutdown()
+        server_node.destroy_node()
+        context.try_shutdown()
