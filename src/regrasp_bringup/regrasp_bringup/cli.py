@@ -93,6 +93,11 @@ def _parser() -> argparse.ArgumentParser:
                      help="candidates given the reachability check and the capture probe (default 4)")
     new.add_argument("--attempts", type=int, default=4,
                      help="straight attempts per 1 cm band (0-4 cm) of the search's capture probe (default 4)")
+    new.add_argument("--screen", type=int, default=12,
+                     help="reachable candidates given the capture screen (a few attempts at 1-3 cm), the "
+                          "best SHORTLIST of which get the probe (default 12; 0: no screen)")
+    new.add_argument("--screen-attempts", type=int, default=3,
+                     help="straight attempts per 1 cm band (1-3 cm) of the capture screen (default 3)")
     new.add_argument("--keep", type=int, default=3, help="grasps written: the best and KEEP-1 alternatives")
     new.add_argument("--seed", type=int, default=0)
     new.add_argument("--force", action="store_true", help="replace an existing DIR/object.yaml")
@@ -211,6 +216,7 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         options = NewObjectOptions(name=args.name, out=args.out, density=args.density, symmetry=args.symmetry,
                                    space=space, poses=args.poses, shortlist=args.shortlist, attempts=args.attempts,
+                                   screen=args.screen, screen_attempts=args.screen_attempts,
                                    keep=args.keep, seed=args.seed, force=args.force, render=not args.no_png,
                                    progress=not args.no_progress)
         return new_main(args.mesh, options, command=["regrasp", *(sys.argv[1:] if argv is None else argv)])

@@ -16,9 +16,11 @@ nothing is written):
    stages: every pre-grasp of the family with the reference closing (screened for a
    collision-free cage, then closed in the sim at the nominal pose); every closing of the
    family on the ``--poses`` pre-grasps that closed with the highest ε; then, for the
-   ``--shortlist`` closed candidates of highest ε (at most two per pre-grasp), reachability
-   over the trial workspace and the capture probe (``--attempts`` straight attempts per 1 cm
-   band, 0-4 cm). Candidates are ranked by capture tolerance, capture rate, then ε; for an
+   closed candidates one per pre-grasp (its highest ε, top and side in turn), reachability
+   over the trial workspace and, for the first ``--screen`` reachable ones, a capture screen
+   (``--screen-attempts`` straight attempts per 1 cm band, 1-3 cm); the ``--shortlist`` with
+   the most screen successes (then the highest ε) get the capture probe (``--attempts``
+   straight attempts per 1 cm band, 0-4 cm). Candidates are ranked by capture tolerance, capture rate, then ε; for an
    object without a symmetry, the quarter turns of a written grasp that still cage and close
    become its ``entry_yaws_deg`` (the planner's other entries);
 5. writes ``DIR/object.yaml`` (the best as ``grasp:``, the next ones as
@@ -60,6 +62,9 @@ DEFAULT_DENSITY = 700.0
 """[kg/m^3] (module docstring)."""
 SEARCH_EDGES: tuple[float, ...] = (0.0, 0.01, 0.02, 0.03, 0.04)
 """[m] Position-error bands of the search's capture probe."""
+SCREEN_EDGES: tuple[float, ...] = (0.01, 0.02, 0.03)
+"""[m] Bands of the capture screen: 1-3 cm, where the shipped grasps' capture differs (within
+1 cm nearly every candidate succeeds; beyond 3 cm nearly none)."""
 SYMMETRY_TOLERANCE = 0.003
 """[m] Smallest tolerance of the symmetry test (else 1.5 % of the largest extent)."""
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
@@ -82,6 +87,11 @@ class NewObjectOptions:
     poses: int = 6
     shortlist: int = 4
     attempts: int = 4
+    screen: int = 12
+    """Reachable candidates given the capture screen before the probe (0: no screen, the probe
+    takes the first ``shortlist`` of the queue)."""
+    screen_attempts: int = 3
+    """Straight attempts per band of ``SCREEN_EDGES`` in the screen."""
     keep: int = 3
     """Grasps written (the best and ``keep - 1`` alternatives)."""
     seed: int = 0
@@ -258,16 +268,38 @@ def synthesise(obj: ObjectModel, symmetry: Symmetry, options: NewObjectOptions, 
         probed: list[gs.Evaluation] = []
         probes_failed: list[gs.Evaluation] = []
         queue = gs.balanced_queue(closed)
-        progress = tqdm(total=min(options.shortlist, len(queue)), desc="reachability + capture probe", unit="grasp",
-                        **bar)
+        # The capture screen: a few straight attempts at 1-3 cm for more candidates than the
+        # probe can afford; the probe takes the best of them (nominal ε does not predict the
+        # capture region: docs/grasp.md, "On the shipped meshes").
+        wanted = max(options.screen, options.shortlist) if options.screen > 0 else options.shortlist
+        reachable: list[tuple[gs.Evaluation, float, int]] = []
+        progress = tqdm(total=min(wanted, len(queue)), desc="reachability + capture screen", unit="grasp", **bar)
         for evaluation in queue:
-            if len(probed) + len(probes_failed) >= options.shortlist:
+            if len(reachable) >= wanted:
                 break
             grasp = evaluation.candidate.grasp
             fraction, problems = evaluator.reachable(grasp, oc.planner_entries(oc.with_grasp(obj, grasp)))
             if problems:
                 rejected["unreachable in the trial workspace"] += 1
                 continue
+            wins = 0
+            if options.screen > 0:
+                rows, _ = evaluator.capture(grasp, attempts=options.screen_attempts, edges=SCREEN_EDGES,
+                                            rng=np.random.default_rng(options.seed + 2))
+                wins = sum(row[2] for row in rows)
+            reachable.append((evaluation, fraction, wins))
+            progress.update(1)
+        progress.close()
+        if options.screen > 0:
+            say(f"capture screen ({options.screen_attempts} straight attempts at each of 1-2, 2-3 cm): "
+                + ", ".join(f"{e.candidate.pre_grasp.label} {w}/{2 * options.screen_attempts}"
+                            for e, _, w in reachable))
+        chosen = gs.screen_order([(e, w) for e, _, w in reachable])[:options.shortlist]
+        fractions = {id(e): f for e, f, _ in reachable}
+        progress = tqdm(total=len(chosen), desc="capture probe", unit="grasp", **bar)
+        for evaluation in chosen:
+            grasp = evaluation.candidate.grasp
+            fraction = fractions[id(evaluation)]
             rows, problems = evaluator.capture(grasp, attempts=options.attempts, edges=SEARCH_EDGES,
                                                rng=np.random.default_rng(options.seed + 1))
             progress.update(1)
@@ -405,6 +437,9 @@ def new_object(mesh_path: Path, options: NewObjectOptions, *, say: Callable[[str
         raise ObjectNewError(f"--name {options.name!r}: use letters, digits, '_', '-' or '.' (it names the mesh file)")
     if not (math.isfinite(options.density) and options.density > 0):
         raise ObjectNewError(f"--density {options.density}: must be a positive density [kg/m^3]")
+    if options.screen < 0 or (options.screen > 0 and options.screen_attempts < 1):
+        raise ObjectNewError(f"--screen {options.screen} --screen-attempts {options.screen_attempts}: need a screen "
+                             f">= 0 and, with a screen, at least one attempt per band")
     target = options.out / "object.yaml"
     if target.exists() and not options.force:
         raise ObjectNewError(f"{target} exists (--force replaces it)")

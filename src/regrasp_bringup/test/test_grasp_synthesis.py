@@ -187,3 +187,12 @@ def test_the_probe_queue_takes_one_candidate_per_pose_top_and_side_in_turn() -> 
     queue = gs.balanced_queue(closed)
     assert [(e.candidate.pre_grasp.label, e.epsilon) for e in queue] == [
         ("t1", 0.06), ("s1", 0.09), ("t2", 0.04), ("s2", 0.07), ("t3", 0.03)]
+
+
+def test_the_capture_screen_orders_by_its_successes_then_epsilon_then_the_queue() -> None:
+    low_eps_catches = _evaluation("a", 0.05)
+    high_eps_misses = _evaluation("b", 0.12)
+    tie_first, tie_second = _evaluation("c", 0.08), _evaluation("d", 0.08)
+    order = gs.screen_order([(high_eps_misses, 1), (tie_first, 3), (low_eps_catches, 5), (tie_second, 3)])
+    assert [e.candidate.pre_grasp.label for e in order] == ["a", "c", "d", "b"]
+    assert gs.screen_order([]) == []

@@ -440,6 +440,13 @@ def balanced_queue(evaluations: Sequence[Evaluation]) -> list[Evaluation]:
     return out
 
 
+def screen_order(screened: Sequence[tuple[Evaluation, int]]) -> list[Evaluation]:
+    """Candidates of the capture screen, best first: most screen successes, then nominal ε;
+    ties keep the input (queue) order."""
+    ranked = sorted(enumerate(screened), key=lambda item: (-item[1][1], -_finite(item[1][0].epsilon), item[0]))
+    return [evaluation for _, (evaluation, _) in ranked]
+
+
 def best_pre_grasps(evaluations: Sequence[Evaluation], count: int) -> list[PreGrasp]:
     """The ``count`` wrist poses whose (reference-closing) evaluation has the highest ε > 0."""
     closed = [e for e in evaluations if math.isfinite(e.epsilon) and e.epsilon > 0]
