@@ -294,7 +294,9 @@ def synthesise(obj: ObjectModel, symmetry: Symmetry, options: NewObjectOptions, 
             say(f"capture screen ({options.screen_attempts} straight attempts at each of 1-2, 2-3 cm): "
                 + ", ".join(f"{e.candidate.pre_grasp.label} {w}/{2 * options.screen_attempts}"
                             for e, _, w in reachable))
-        chosen = gs.screen_order([(e, w) for e, _, w in reachable])[:options.shortlist]
+        # Without a screen, the queue's own order (as before the screen existed).
+        chosen = (gs.screen_order([(e, w) for e, _, w in reachable]) if options.screen > 0
+                  else [e for e, _, _ in reachable])[:options.shortlist]
         fractions = {id(e): f for e, f, _ in reachable}
         progress = tqdm(total=len(chosen), desc="capture probe", unit="grasp", **bar)
         for evaluation in chosen:
