@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import sys
 import threading
+import time
 import traceback
 import uuid
 from collections.abc import Callable
@@ -29,6 +30,8 @@ class CallTimeout(TimeoutError):
     pass
 
 
+_ABANDON_POLL = 0.2
+"""[s] how often a waiting call looks at its ``abandon`` event."""
 _ERRORS_IN_FULL = 5
 """Callback exceptions a client prints with their traceback before it only counts them."""
 
@@ -102,11 +105,18 @@ class GraphClient:
             return self._latest[topic]
 
     # -- calls --------------------------------------------------------------------------
-    def _wait(self, future: Future, timeout: float, what: str) -> Any:
+    def _wait(self, future: Future, timeout: float, what: str, *, abandon: threading.Event | None = None,
+              on_abandon: Callable[[], Any] | None = None) -> Any:
         done = threading.Event()
         future.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout):
-            raise CallTimeout(f"{what} did not answer within {timeout:.1f} s")
+        deadline = time.monotonic() + timeout
+        while not done.wait(min(_ABANDON_POLL, max(0.0, deadline - time.monotonic()))):
+            if abandon is not None and abandon.is_set():
+                if on_abandon is not None:
+                    on_abandon()
+                raise CallTimeout(f"{what}: abandoned")
+            if time.monotonic() >= deadline:
+                raise CallTimeout(f"{what} did not answer within {timeout:.1f} s")
         return future.result()
 
     def call(self, srv_type: Any, name: str, request: Any, *, timeout: float = 30.0) -> Any:
@@ -120,7 +130,7 @@ class GraphClient:
 
     def send_goal(self, action_type: Any, name: str, goal: Any, *, timeout: float = 120.0,
                   feedback: Callable[[Any], None] | None = None, accept_timeout: float = 30.0,
-                  attempts: int = 3) -> tuple[bool, Any, int]:
+                  attempts: int = 3, abandon: threading.Event | None = None) -> tuple[bool, Any, int]:
         """Send a goal and wait for its result: (accepted, result, status).
 
         A goal whose acceptance does not come back within ``accept_timeout`` is sent again,
@@ -134,7 +144,13 @@ class GraphClient:
         back (a server just restarted, discovery slow under load: seen in
         tests/test_node_kills.py, docs/reliability.md). So the client then asks the server
         for that goal's result: a goal it runs answers when it ends; one it never heard of
-        answers at once with an unknown status, and the goal counts as refused."""
+        answers at once with an unknown status, and the goal counts as refused.
+
+        ``abandon``: once set (a worker gave up on this call: its server died and was
+        restarted), nothing more is sent and a goal already accepted is cancelled; the call
+        raises CallTimeout. Without it, a call still waiting for ``wait_for_server`` when its
+        server was restarted sent its goal to the new server, which then ran that stale goal
+        and refused the worker's next one (tests/test_node_kills.py, docs/reliability.md)."""
         goal_id = UUID(uuid=list(uuid.uuid4().bytes))
         for attempt in range(1, attempts + 1):
             client = LockedActionClient(self.node, action_type, name)
@@ -142,6 +158,8 @@ class GraphClient:
                 if not client.wait_for_server(timeout_sec=min(timeout, 30.0)):
                     raise CallTimeout(f"action {name} is not available")
                 callback = (lambda fb: feedback(fb.feedback)) if feedback else None
+                if abandon is not None and abandon.is_set():
+                    raise CallTimeout(f"action {name}: abandoned before the goal was sent")
                 try:
                     handle = self._wait(client.send_goal_async(goal, feedback_callback=callback, goal_uuid=goal_id),
                                         min(accept_timeout, timeout), f"action {name} goal")
@@ -155,7 +173,8 @@ class GraphClient:
                 if not handle.accepted and attempt == 1:
                     return False, None, 0
                 # Accepted, or a resend refused: this goal id's result either way (see above).
-                response = self._wait(handle.get_result_async(), timeout, f"action {name} result")
+                response = self._wait(handle.get_result_async(), timeout, f"action {name} result",
+                                      abandon=abandon, on_abandon=handle.cancel_goal_async)
                 if not handle.accepted and response.status == GoalStatus.STATUS_UNKNOWN:
                     return False, None, 0  # the server never had it: a real refusal
                 return True, response.result, response.status

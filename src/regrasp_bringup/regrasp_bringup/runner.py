@@ -292,7 +292,7 @@ def _run_all(client: GraphClient, graph: Graph | None, store: TrialStore, todo: 
 
 def run_one(client: GraphClient, *, trial: int, strategy: str, seed: int, max_iterations: int,
             regime: str = "", objects: Sequence[str] = (), overrides: Mapping[str, str] | None = None,
-            record_dir: str | None = None) -> dict[str, Any]:
+            record_dir: str | None = None, abandon: threading.Event | None = None) -> dict[str, Any]:
     """One trial through the orchestrator's action; the record with its trial number and the
     study's ``overrides``. ``regime`` "" = the orchestrator's ``regime`` parameter; with
     ``objects`` the orchestrator's ``object`` parameter is first set to the trial's
@@ -304,7 +304,7 @@ def run_one(client: GraphClient, *, trial: int, strategy: str, seed: int, max_it
     record: dict[str, Any] | None = None
     try:
         record = _run_goal(client, goal, particles, trial=trial, seed=seed, strategy=strategy, regime=regime,
-                           objects=objects, overrides=overrides)
+                           objects=objects, overrides=overrides, abandon=abandon)
     finally:
         if recorder is not None:
             time.sleep(0.2)  # the last messages of the trial (published before the result) land
@@ -332,8 +332,8 @@ def _start_recorder(client: GraphClient, record_dir: str | None, **meta: Any) ->
 
 
 def _run_goal(client: GraphClient, goal: Any, particles: ParticleLog, *, trial: int, seed: int, strategy: str,
-              regime: str, objects: Sequence[str] = (), overrides: Mapping[str, str] | None = None
-              ) -> dict[str, Any]:
+              regime: str, objects: Sequence[str] = (), overrides: Mapping[str, str] | None = None,
+              abandon: threading.Event | None = None) -> dict[str, Any]:
     started = time.monotonic()
     object_name = trial_object(objects, trial)
 
@@ -350,7 +350,8 @@ def _run_goal(client: GraphClient, goal: Any, particles: ParticleLog, *, trial: 
         if problem:
             return failed(f"setup: the orchestrator refused object {object_name!r}: {problem}")
     try:
-        accepted, result, _ = client.send_goal(RunTrial, names.RUN_TRIAL, goal, timeout=TRIAL_TIMEOUT)
+        accepted, result, _ = client.send_goal(RunTrial, names.RUN_TRIAL, goal, timeout=TRIAL_TIMEOUT,
+                                               abandon=abandon)
     except CallTimeout as exc:
         return failed(f"timeout: {exc}")
     if not accepted:

@@ -432,19 +432,23 @@ def _run_watched(graph: Any, client: Any, *, trial: int, strategy: str, seed: in
         _revive(graph)
     started = time.monotonic()
     result: dict[str, Any] = {}
+    abandon = threading.Event()
+    """Set when this trial is given up: its thread, left behind, must send nothing to the
+    revived graph (a goal it sent there would run and block the next trial)."""
 
     def died() -> dict[str, Any] | None:
         if not graph.dead():
             return None
         if not restart:
             graph.check_alive()
+        abandon.set()
         dead = _revive(graph, also=[names.ORCHESTRATOR_NODE])
         return _failed_record(trial, seed, strategy, f"node_died:{dead[0]}", time.monotonic() - started,
                               str(goal.get("regime", "")), goal.get("overrides"))
 
     def target() -> None:
         try:
-            result["record"] = run_one(client, trial=trial, strategy=strategy, seed=seed, **goal)
+            result["record"] = run_one(client, trial=trial, strategy=strategy, seed=seed, abandon=abandon, **goal)
         except BaseException as exc:  # re-raised in the main thread
             result["error"] = exc
 

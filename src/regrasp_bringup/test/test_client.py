@@ -97,3 +97,52 @@ def test_a_goal_whose_acceptance_came_too_late_is_not_refused_nor_run_twice(ros_
         executor.shutdown()
         server_node.destroy_node()
         context.try_shutdown()
+
+
+def test_an_abandoned_call_sends_no_goal(ros_domain: int) -> None:
+    """A worker that gave up on a trial (its node died and was restarted) sets ``abandon``:
+    the call left behind must not send its goal to the revived server."""
+    import threading as _threading
+
+    from rclpy.action import ActionServer, GoalResponse
+    from rclpy.executors import MultiThreadedExecutor
+
+    from regrasp_interfaces.action import RunTrial
+
+    goals: list[int] = []
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    server_node = rclpy.create_node("test_client_abandon_server", context=context)
+
+    def on_goal(goal: RunTrial.Goal) -> GoalResponse:
+        goals.append(int(goal.seed))
+        return GoalResponse.ACCEPT
+
+    def execute(handle: object) -> RunTrial.Result:
+        handle.succeed()  # type: ignore[attr-defined]
+        return RunTrial.Result(record_json="{}")
+
+    server = ActionServer(server_node, RunTrial, "/test_client/abandon", execute_callback=execute,
+                          goal_callback=on_goal)
+    executor = MultiThreadedExecutor(num_threads=2, context=context)
+    executor.add_node(server_node)
+    _threading.Thread(target=executor.spin, daemon=True).start()
+    try:
+        with GraphClient("test_client_abandon", domain=ros_domain) as client:
+            abandon = _threading.Event()
+            abandon.set()
+            try:
+                client.send_goal(RunTrial, "/test_client/abandon", RunTrial.Goal(seed=5), timeout=10.0,
+                                 abandon=abandon)
+            except CallTimeout as exc:
+                assert "abandoned" in str(exc)
+            else:
+                raise AssertionError("an abandoned call returned")
+            accepted, _, _ = client.send_goal(RunTrial, "/test_client/abandon", RunTrial.Goal(seed=6), timeout=10.0,
+                                              abandon=_threading.Event())
+        assert accepted and goals == [6]
+    finally:
+        server.destroy()
+        executor.shutdown()
+        server_node.destroy_node()
+        context.try_shutdown()

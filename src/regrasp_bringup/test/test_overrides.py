@@ -179,7 +179,8 @@ class FakeClient:
         self.calls.append((name, request.parameters[0].value.string_value))
         return SimpleNamespace(results=[SimpleNamespace(successful=not self.refuse, reason=self.refuse)])
 
-    def send_goal(self, _action: Any, _name: str, goal: Any, *, timeout: float) -> tuple[bool, Any, int]:
+    def send_goal(self, _action: Any, _name: str, goal: Any, *, timeout: float,
+                  abandon: Any = None) -> tuple[bool, Any, int]:
         record = {"trial": -1, "seed": goal.seed, "strategy": goal.strategy, "object": self.calls[-1][1],
                   "success": True, "iterations": 1}
         return True, SimpleNamespace(record_json=json.dumps(record), failure_reason=""), 4
