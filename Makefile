@@ -12,8 +12,11 @@ SETUP_INPUTS := requirements.txt constraints.txt scripts/bootstrap.sh scripts/fi
 # The packages are editable installs, which pip does not byte-compile; with
 # PYTHONDONTWRITEBYTECODE set (as on our CI machines) every process would compile ~1.2 MB of
 # our sources again (0.6 CPU-s, serial in the graph's start-up). Incremental: only changed files.
+# numba compiles the belief's kernels into their on-disk cache once here (~10 s on a fresh
+# checkout, ~1 s after), not in the first test or node that runs them.
 setup: $(VENV)/.setup-done
 	@$(VENV)/bin/python -m compileall -q -j 0 src tests > /dev/null
+	@$(VENV)/bin/python -m regrasp_common.core.field_kernels
 
 $(VENV)/.setup-done: $(SETUP_INPUTS)
 	bash scripts/bootstrap.sh

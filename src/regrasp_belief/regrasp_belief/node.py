@@ -91,6 +91,9 @@ class BeliefNode(Node):  # type: ignore[misc]
         self.create_service(Trigger, names.BELIEF_RESET, self._reset, callback_group=group)
         self.status.ok("ready: waiting for pose samples", object=self.object.name, initialized=False,
                        num_particles=0)
+        # The update's compiled kernels: import numba and load them (~0.6 s) beside the start-up,
+        # not in it, and not in the first update (which waits on the import lock if it comes first).
+        threading.Thread(target=warm_up_kernels, name="kernel-warm-up", daemon=True).start()
         self.get_logger().info(f"belief ready: N={config.num_particles}, k={config.num_hypotheses}, "
                                f"object {self.object.name!r}")
 
@@ -374,6 +377,12 @@ class BeliefNode(Node):  # type: ignore[misc]
             self._report("reset: waiting for pose samples")
         response.success, response.message = True, "belief reset (uninitialised)"
         return response
+
+
+def warm_up_kernels() -> None:
+    """Compile or load the belief update's numba kernels (imported here: numba costs ~0.5 s)."""
+    from regrasp_common.core import field_kernels
+    field_kernels.warm_up()
 
 
 def main(args: list[str] | None = None) -> None:

@@ -20,7 +20,7 @@ from regrasp_belief.core.particles import (
     weighted_moments,
 )
 from regrasp_belief.scenario import guarded_scenario
-from regrasp_common.core.contacts import SOURCE_ENVIRONMENT, SensedContact, TactileObservation
+from regrasp_common.core.contacts import SOURCE_ENVIRONMENT, SOURCE_OBJECT, SensedContact, TactileObservation
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.grasping import solve_pregrasp, straight_approach
 from regrasp_common.core.object_model import load_object
@@ -125,6 +125,54 @@ def test_swept_path_rules_out_poses_the_hand_passed_through(kinematics, mug, geo
     outcome = belief.update(TactileObservation((), ()), q, path)
     assert outcome.updated and outcome.swept_rejected == 1
     assert belief.particles.weights[0] > 0.99 or outcome.resampled
+
+
+def _swept_hits_by_definition(geometry, field, path, positions, rotations, margin: float) -> np.ndarray:
+    """Every sphere at every kept sample against every particle, looked up in numpy."""
+    from regrasp_common.core.link_spheres import sphere_centers_from_frames
+    centers = sphere_centers_from_frames(geometry.kinematics.forward(path), geometry.spheres)
+    world = centers[swept_samples(centers)].reshape(-1, 3)
+    radii = np.tile(geometry.spheres.radii, world.shape[0] // geometry.spheres.count)
+    local = np.einsum("nji,nsj->nsi", rotations, world[None] - positions[:, None])  # R^T (x - t)
+    depth = field.distance(local.reshape(-1, 3)).reshape(local.shape[:2]) - radii
+    return np.any(depth < -margin, axis=1)
+
+
+def test_compiled_swept_test_matches_the_definition(kinematics, mug, geometry) -> None:
+    truth = _truth()
+    waypoints = straight_approach(kinematics, kinematics.model.home, truth, mug.grasp,
+                                  rng=np.random.default_rng(0))
+    path = np.concatenate([np.linspace(a, b, 5, endpoint=False) for a, b in zip(waypoints[1:-1], waypoints[2:])]
+                          + [waypoints[-1:]])
+    rng = np.random.default_rng(5)
+    n = 400
+    positions = truth.position + rng.normal(0.0, 0.03, size=(n, 3))
+    rotations = Rotation.from_rotvec(rng.normal(0.0, 0.3, size=(n, 3))).as_matrix() @ truth.rotation.as_matrix()
+    belief = _belief(mug, geometry)
+    hit = swept_penetration(geometry, mug.field, path, margin=0.005, object_box=belief.object_box,
+                            positions=positions, rotations=rotations)
+    expected = _swept_hits_by_definition(geometry, mug.field, path, positions, rotations, 0.005)
+    assert 0 < expected.sum() < n  # both outcomes occur
+    assert hit.tolist() == expected.tolist()
+
+
+def test_the_kernels_warm_up_compiles_the_types_an_update_passes(kinematics, mug, geometry) -> None:
+    from regrasp_common.core import field_kernels
+    field_kernels.warm_up()
+    before = {kernel: len(kernel.signatures) for kernel in (field_kernels.probe_link_distances,
+                                                            field_kernels.swept_cell_hits)}
+    truth = _truth()
+    q = _pregrasp_q(kinematics, mug, truth)
+    belief = _belief(mug, geometry)
+    rng = np.random.default_rng(2)
+    belief.particles = ParticleSet.uniform(truth.position + rng.normal(0.0, 0.02, size=(300, 3)),
+                                           np.tile(truth.quaternion, (300, 1)))
+    frame = kinematics.link_poses(q, ["thumb_link_1"])[0, 0]
+    contact = SensedContact("thumb_link_1", frame[:3, 3], frame[:3, 0], 1.0, 10.0, SOURCE_OBJECT)
+    belief.update(TactileObservation((contact,), geometry.links), q, np.linspace(kinematics.model.home, q, 20))
+    # No new specialisation: the update's calls hit what warm_up compiled (so a node's first
+    # update after warm_up compiles nothing).
+    assert {kernel: len(kernel.signatures) for kernel in before} == before
 
 
 def test_contact_on_a_proximal_joint_is_evidence_for_its_distal_links(geometry) -> None:

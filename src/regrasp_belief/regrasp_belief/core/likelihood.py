@@ -214,14 +214,8 @@ reported the contact are not tested there (the palm's cover bulges up to 9 mm)."
 SWEPT_PATH_STEP = 0.003
 """Path samples are kept when some hand sphere moved at least this far [m] since the
 last kept one: a dropped sample's spheres lie within it of a kept one's."""
-SWEPT_LATE_SAMPLES = 3
-"""The last kept path samples tested first (the hand is at the object there)."""
 SWEPT_CELL = 0.015
 """Cell size [m] the swept spheres are grouped by for the per-particle coarse test."""
-PAD32 = 1e-5
-"""Slack [m] of the float32 coarse test (positions of ~1 m carry ~1e-7 m of rounding)."""
-
-
 SWEPT_SAMPLE_BAND = 8
 """Sample offsets ``swept_samples`` compares at once (the next kept sample is nearly always
 one to three samples on)."""
@@ -307,7 +301,7 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     count = geometry.spheres.count
     centers = all_centers[samples].reshape(-1, 3)[keep]
     radii = np.tile(geometry.spheres.radii, samples.size)[keep]
-    late = np.repeat(np.arange(samples.size) >= samples.size - SWEPT_LATE_SAMPLES, count)[keep]
+    sample_of = np.repeat(np.arange(samples.size), count)[keep]
     box_center = 0.5 * (object_box[0] + object_box[1])
     box_half = 0.5 * (object_box[1] - object_box[0])
     # Every particle's object lies in a ball of ``bound`` around its box centre; these
@@ -317,7 +311,7 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     low, high = object_centers.min(axis=0), object_centers.max(axis=0)
     gap = np.linalg.norm(np.maximum(np.maximum(low - centers, centers - high), 0.0), axis=1)
     near = gap <= bound + radii - margin
-    centers, radii, late = centers[near], radii[near], late[near]
+    centers, radii, sample_of = centers[near], radii[near], sample_of[near]
     if centers.shape[0] == 0:
         return hit
     # Spheres in cells of SWEPT_CELL, each cell bounded by one ball: a (particle, cell)
@@ -327,62 +321,20 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     span = cells.max(axis=0) + 1
     _, _, group = unique_first_inverse((cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2])
     order = np.argsort(group, kind="stable")
-    centers, radii, group, late = centers[order], radii[order], group[order], late[order]
+    centers, radii, group, sample_of = centers[order], radii[order], group[order], sample_of[order]
     count = int(group[-1]) + 1
     starts = np.searchsorted(group, np.arange(count))
     sizes = np.diff(np.append(starts, group.size))
     ball_center = np.add.reduceat(centers, starts, axis=0) / sizes[:, None]
     ball_radius = np.maximum.reduceat(np.linalg.norm(centers - ball_center[group], axis=1) + radii, starts)
-    # float32 in the coarse stages: memory-bound, and 1e-7 relative error is far below the
-    # field's accuracy (the balls are conservative by PAD32 more). Coordinate i of every
-    # ball centre in every particle's frame, (b - t) . R[:, i], is one matrix product
-    # (G, 3) @ (3, 3N) minus t . R[:, i].
-    r32 = rotations.astype(np.float32)
-    local_ball = (ball_center.astype(np.float32) @ r32.transpose(1, 2, 0).reshape(3, 3 * n)).reshape(-1, 3, n)
-    shift = positions[:, 0, None] * rotations[:, 0] + positions[:, 1, None] * rotations[:, 1] \
-        + positions[:, 2, None] * rotations[:, 2]  # (N, 3): t . R[:, i]
-    local_ball -= (shift + box_center).T.astype(np.float32)
-    reach = (box_half[None, :] + (ball_radius - margin + PAD32)[:, None]).astype(np.float32)  # (G, 3)
-    np.abs(local_ball, out=local_ball)
-    close = local_ball[:, 0] <= reach[:, 0, None]  # (G, N)
-    close &= local_ball[:, 1] <= reach[:, 1, None]
-    close &= local_ball[:, 2] <= reach[:, 2, None]
-    particle, cell = np.nonzero(close.T)
-    if particle.size == 0:
-        return hit
-    # Every sphere of every passing cell for its particle, then the exact box and field tests.
-    repeat = sizes[cell]
-    particle = np.repeat(particle, repeat)
-    first = np.repeat(starts[cell] - np.cumsum(repeat) + repeat, repeat)
-    sphere = first + np.arange(particle.size)
-    # The hand's last samples first (most penetrating particles are found there), then the
-    # earlier ones for the particles not hit yet.
-    first_pass = late[sphere]
-    for pass_pairs in (first_pass, ~first_pass):
-        pairs = pass_pairs & ~hit[particle]
-        _strike(field, centers, radii, positions, rotations, box_center, box_half, margin,
-                particle[pairs], sphere[pairs], hit)
-    return hit
-
-
-def _strike(field: DistanceField, centers: FloatArray, radii: FloatArray, positions: FloatArray,
-            rotations: FloatArray, box_center: FloatArray, box_half: FloatArray, margin: float,
-            particle: NDArray[np.int64], sphere: NDArray[np.int64], hit: NDArray[np.bool_]) -> None:
-    """Mark in ``hit`` the particles whose paired sphere penetrates their object deeper than ``margin``."""
-    if particle.size == 0:
-        return
-    offset = centers[sphere] - positions[particle]  # (M, 3)
-    frame = rotations[particle]  # (M, 3, 3)
-    local = [offset[:, 0] * frame[:, 0, i] + offset[:, 1] * frame[:, 1, i] + offset[:, 2] * frame[:, 2, i]
-             for i in range(3)]  # R^T (x - t), by coordinate
-    grown = radii[sphere] - margin
-    inside = np.abs(local[0] - box_center[0]) <= box_half[0] + grown
-    inside &= np.abs(local[1] - box_center[1]) <= box_half[1] + grown
-    inside &= np.abs(local[2] - box_center[2]) <= box_half[2] + grown
-    if not np.any(inside):
-        return
-    depth = field.distance_xyz(*(axis[inside] for axis in local)) - radii[sphere[inside]]
-    hit[particle[inside][depth < -margin]] = True
+    # Per particle: the cells whose ball meets its object box, then their spheres, stopping
+    # at the first penetrating one (compiled: regrasp_common.core.field_kernels). Cells of the
+    # path's last samples first: the hand is at the object there, most hits are found there.
+    from regrasp_common.core.field_kernels import field_arguments, swept_cell_hits  # numba: imported on use
+    latest_first = np.argsort(-np.maximum.reduceat(sample_of, starts), kind="stable")
+    return swept_cell_hits(centers, radii, np.append(starts, group.size).astype(np.int64), latest_first,
+                           ball_center, ball_radius, np.ascontiguousarray(positions), np.ascontiguousarray(rotations),
+                           box_center, box_half, float(margin), *field_arguments(field))
 
 
 def validate_configuration(q: FloatArray, num_joints: int, what: str) -> FloatArray:

@@ -205,6 +205,8 @@ class DistanceField:
     ``origin + spacing * (i, j, k)``."""
     _gradient_table: NDArray[np.float32] | None = field(init=False, repr=False, compare=False)
     """Distance and its gradient per node, shape (nx, ny, nz, 4) (derived on first use: ``_table``)."""
+    _quad_table: NDArray[np.complex128] | None = field(init=False, repr=False, compare=False)
+    """Per node the distances of its 2 x 2 (y, z) cell face, packed (derived on first use: ``_quads``)."""
     _bounds: FloatArray = field(init=False, repr=False)
     """``bounds`` (derived)."""
 
@@ -225,6 +227,7 @@ class DistanceField:
         object.__setattr__(self, "spacing", float(self.spacing))
         object.__setattr__(self, "values", values)
         object.__setattr__(self, "_gradient_table", None)
+        object.__setattr__(self, "_quad_table", None)
         bounds = np.stack([origin, origin + float(self.spacing) * (np.asarray(values.shape) - 1)])
         bounds.setflags(write=False)
         object.__setattr__(self, "_bounds", bounds)
@@ -244,6 +247,25 @@ class DistanceField:
             table.setflags(write=False)
             object.__setattr__(self, "_gradient_table", table)
         return table
+
+    @property
+    def _quads(self) -> NDArray[np.complex128]:
+        """Per node ``i`` (flat index) the float32 distances at ``i, i + 1, i + nz, i + nz + 1``
+        (its cell's face towards +y, +z), packed into one 16-byte element, built on first use.
+
+        A trilinear lookup then gathers its 8 corners with two element takes instead of eight
+        scalar ones: ~25 % less time in the belief's update lookups (session 10), for twice
+        the memory of the grid (the mug: 24 MB).
+        """
+        quads = self._quad_table
+        if quads is None:
+            _, _, nz = self.shape
+            flat = self.values.reshape(-1)
+            index = np.minimum(np.arange(flat.size)[:, None] + np.array([0, 1, nz, nz + 1]), flat.size - 1)
+            quads = np.ascontiguousarray(flat[index]).view(np.complex128).reshape(-1)
+            quads.setflags(write=False)
+            object.__setattr__(self, "_quad_table", quads)
+        return quads
 
     def prepare_normals(self) -> None:
         """Build the gradient table now (a node that will query normals, at start-up)."""
@@ -370,24 +392,21 @@ class DistanceField:
         base += cell[1]
         base *= nz
         base += cell[2]
-        values = self.values.reshape(-1)
+        quads = self._quads
         tx, ty, tz = grid
 
-        def along_z(offset: int) -> FloatArray:
-            low = values.take(base + offset).astype(np.float64)
-            high = values.take(base + (offset + 1)).astype(np.float64)
-            high -= low
-            high *= tz
-            high += low
-            return high
-
         def lerp(low: FloatArray, high: FloatArray, weight: FloatArray) -> FloatArray:
-            high -= low
+            high = high - low
             high *= weight
             high += low
             return high
 
-        dist = lerp(lerp(along_z(0), along_z(nz), ty), lerp(along_z(ny * nz), along_z(ny * nz + nz), ty), tx)
+        def face(offset: int) -> FloatArray:
+            """The cell face at x offset ``offset`` (0 or ny nz), interpolated in z then y."""
+            corners = quads.take(base + offset).view(np.float32).reshape(-1, 4).astype(np.float64)
+            return lerp(lerp(corners[:, 0], corners[:, 1], tz), lerp(corners[:, 2], corners[:, 3], tz), ty)
+
+        dist = lerp(face(0), face(ny * nz), tx)
         bounds = self._bounds
         outside = np.zeros(m, dtype=bool)
         for axis, c in enumerate(columns):

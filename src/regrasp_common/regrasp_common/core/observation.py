@@ -29,6 +29,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import asdict, dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -266,6 +267,8 @@ def build_link_probes(robot: RobotModel, model: ObservationModel) -> LinkProbes:
 class LinkReadings:
     """What ``evaluate_links`` found for C robot configurations × K object poses × L links."""
 
+    model: ObservationModel
+    """The model the readings were taken with (``expected`` is its h)."""
     distance: FloatArray
     """(C, K, L) signed distance of each link's surface (closest probe) to the object [m];
     +inf (given an object box) where no probe is within d_max + radius + PRUNE_SLACK of the object's box."""
@@ -274,8 +277,12 @@ class LinkReadings:
     computed or pruned)."""
     pad_normal: FloatArray
     """(C, L, 3) world pad normals of the links."""
-    expected: FloatArray
-    """(C, K, L) the paper's h."""
+
+    @cached_property
+    def expected(self) -> FloatArray:
+        """(C, K, L) the paper's h (computed on first use: the belief reads distances only)."""
+        return np.asarray(self.model.expected_contact(self.distance, self.surface_normal,
+                                                      self.pad_normal[:, None, :, :]))
 
 
 def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceField,
@@ -324,8 +331,7 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
     pads = probes.pad_normals
     linear = frames[..., :3, :3]
     pad_world = linear[..., 0] * pads[:, 0, None] + linear[..., 1] * pads[:, 1, None] + linear[..., 2] * pads[:, 2, None]
-    expected = model.expected_contact(link_distance, surface, pad_world[:, None, :, :])
-    return LinkReadings(link_distance, surface, pad_world, np.asarray(expected))
+    return LinkReadings(model, link_distance, surface, pad_world)
 
 
 def _distances_by_pose(model: ObservationModel, probes: LinkProbes, field: DistanceField,
@@ -341,15 +347,26 @@ def _distances_by_pose(model: ObservationModel, probes: LinkProbes, field: Dista
     own = frames[:, probes.owner]  # (C, P, 4, 4)
     world = ((own[..., :3, :3] @ probes.centers[:, :, None])[..., 0] + own[..., :3, 3]).reshape(c * p, 3)
     rot, trans = poses[:, :3, :3], poses[:, :3, 3]
-    local = (world @ rot.transpose(1, 2, 0).reshape(3, 3 * k)).reshape(c, p, 3, k)
-    local -= (trans[:, 0, None] * rot[:, 0] + trans[:, 1, None] * rot[:, 1] + trans[:, 2, None] * rot[:, 2]).T
-    if object_box is None:
-        flat = np.arange(c * p * k)
-    else:
-        box = np.asarray(object_box, dtype=np.float64)
+    box = None if object_box is None else np.asarray(object_box, dtype=np.float64)
+    if box is not None:
         center, half = 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
         cut = model.d_max if reach is None else min(float(reach), model.d_max)
         grown = half + (probes.radii + cut + PRUNE_SLACK)[:, None]  # (P, 3)
+    if not normals_needed:
+        # The same distances point by point, compiled (field_kernels: no temporaries). Imported
+        # here: numba costs ~0.5 s to import, and most processes that load this module never get here.
+        from regrasp_common.core.field_kernels import field_arguments, probe_link_distances
+        link_distance = probe_link_distances(
+            world.reshape(c, p, 3), probes.radii, np.append(probes.starts, p).astype(np.int64),
+            np.ascontiguousarray(rot), np.ascontiguousarray(trans),
+            np.zeros(3) if box is None else center, np.zeros((p, 3)) if box is None else grown,
+            box is not None, *field_arguments(field))
+        return link_distance, np.zeros((c, k, count, 3))
+    local = (world @ rot.transpose(1, 2, 0).reshape(3, 3 * k)).reshape(c, p, 3, k)
+    local -= (trans[:, 0, None] * rot[:, 0] + trans[:, 1, None] * rot[:, 1] + trans[:, 2, None] * rot[:, 2]).T
+    if box is None:
+        flat = np.arange(c * p * k)
+    else:
         near = np.abs(local[:, :, 0] - center[0]) <= grown[:, 0, None]  # (C, P, K)
         near &= np.abs(local[:, :, 1] - center[1]) <= grown[:, 1, None]
         near &= np.abs(local[:, :, 2] - center[2]) <= grown[:, 2, None]

@@ -1,0 +1,207 @@
+"""Compiled inner loops (numba) of the distance-field tests the belief's update runs.
+
+The belief's update asks, for each of ~1000 particles, how far ~60 link probes are from
+the object and whether any of ~700 swept hand spheres dips into it. As numpy, that is
+some 150 array operations per update, each over a fresh temporary, and their overhead
+was more than half of the update's time (``regrasp bench belief``: ``update_ms_n1000``
+24 ms with numpy, see docs/belief.md "Compiled kernels"). These loops do the same
+arithmetic point by point, with no temporaries, and stop a particle's swept test at its
+first penetrating sphere.
+
+Every function here is a loop version of a numpy function that stays the reference
+(``tests`` compare them): ``field_distance`` of ``DistanceField.distance_xyz`` (the same
+operations in the same order inside the grid, so the same doubles),
+``probe_link_distances`` of ``observation._distances_by_pose`` without normals,
+``swept_cell_hits`` of the per-(particle, cell) stage of ``likelihood.swept_penetration``.
+
+Compiled on first use and cached on disk next to this file (``cache=True``; a clean
+checkout compiles once, ~2 s, then loads in ~0.1 s).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from regrasp_common.core.distance_field import DistanceField
+
+FloatArray = NDArray[np.float64]
+
+_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+
+
+def field_arguments(field: DistanceField) -> tuple[NDArray[np.float32], NDArray[np.float32], tuple[int, int, int],
+                                                   FloatArray, float]:
+    """The ``quads, table, shape, origin, spacing`` arguments of the kernels for ``field``."""
+    return field._quads.view(np.float32).reshape(-1, 4), field._table, field.shape, field.origin, field.spacing
+
+
+@numba.njit(inline="always", **_JIT)
+def _lerp(low: float, high: float, weight: float) -> float:
+    # (high - low) * weight + low, the order distance_xyz uses (no fused multiply-add).
+    return (high - low) * weight + low
+
+
+@numba.njit(inline="always", **_JIT)
+def field_distance(quads: NDArray[np.float32], table: NDArray[np.float32], shape: tuple[int, int, int],
+                   origin: FloatArray, spacing: float, x: float, y: float, z: float) -> float:
+    """Signed distance [m] at one object-frame point: ``DistanceField.distance_xyz``.
+
+    Inside the grid, its trilinear lookup with the same operations in the same order (so
+    the same doubles), reading the corners from ``quads`` (``DistanceField._quads`` as
+    float32 (nodes, 4): two loads per point instead of eight; half the time). Outside, its
+    extension (``_lookup`` + ``_extend``), reading the gradient ``table`` (nx, ny, nz, 4).
+    """
+    nx, ny, nz = shape
+    inv = 1.0 / spacing
+    ux, uy, uz = (x - origin[0]) * inv, (y - origin[1]) * inv, (z - origin[2]) * inv
+    if ux < 0.0 or uy < 0.0 or uz < 0.0 or ux > nx - 1 or uy > ny - 1 or uz > nz - 1:
+        return _extended_distance(table, origin, spacing, x, y, z)
+    i, j, k = min(int(ux), nx - 2), min(int(uy), ny - 2), min(int(uz), nz - 2)
+    tx, ty, tz = ux - i, uy - j, uz - k
+    near = quads[(i * ny + j) * nz + k]  # corners (i, j, k), (i, j, k+1), (i, j+1, k), (i, j+1, k+1)
+    far = quads[((i + 1) * ny + j) * nz + k]  # the same at i + 1
+    # np.float64, not float(): numba's float() of a float32 stays float32 (then 1e-11 m off numpy).
+    n0, n1, n2, n3 = np.float64(near[0]), np.float64(near[1]), np.float64(near[2]), np.float64(near[3])
+    f0, f1, f2, f3 = np.float64(far[0]), np.float64(far[1]), np.float64(far[2]), np.float64(far[3])
+    low = _lerp(_lerp(n0, n1, tz), _lerp(n2, n3, tz), ty)
+    high = _lerp(_lerp(f0, f1, tz), _lerp(f2, f3, tz), ty)
+    return _lerp(low, high, tx)
+
+
+@numba.njit(**_JIT)
+def _extended_distance(table: NDArray[np.float32], origin: FloatArray, spacing: float,
+                       x: float, y: float, z: float) -> float:
+    """Outside the grid: clamp to it, read distance d and gradient there, and return the distance
+    to the estimated closest surface point c - d n (``DistanceField._extend``)."""
+    nx, ny, nz = table.shape[0], table.shape[1], table.shape[2]
+    point = np.array([x, y, z])
+    upper = origin + spacing * (np.array([nx, ny, nz]) - 1.0)
+    clamped = np.minimum(np.maximum(point, origin), upper)
+    u = (clamped - origin) / spacing
+    i, j, k = min(int(u[0]), nx - 2), min(int(u[1]), ny - 2), min(int(u[2]), nz - 2)
+    tx, ty, tz = u[0] - i, u[1] - j, u[2] - k
+    result = np.zeros(4)
+    for dx in range(2):
+        wx = tx if dx else 1.0 - tx
+        for dy in range(2):
+            wy = ty if dy else 1.0 - ty
+            wxy = wx * wy
+            for c in range(4):
+                result[c] += (wxy * (1.0 - tz)) * table[i + dx, j + dy, k, c]
+                result[c] += (wxy * tz) * table[i + dx, j + dy, k + 1, c]
+    norm = math.sqrt(result[1] * result[1] + result[2] * result[2] + result[3] * result[3])
+    normal = np.array([0.0, 0.0, 1.0])
+    if norm > 1e-9:
+        normal = result[1:4] / norm
+    v = point - clamped + result[0] * normal
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+@numba.njit(**_JIT)
+def probe_link_distances(world: FloatArray, radii: FloatArray, starts: NDArray[np.int64],
+                         rotations: FloatArray, translations: FloatArray, box_center: FloatArray,
+                         grown: FloatArray, use_box: bool, quads: NDArray[np.float32],
+                         table: NDArray[np.float32], shape: tuple[int, int, int], origin: FloatArray,
+                         spacing: float) -> FloatArray:
+    """(C, K, L) signed distance of each link's surface (its closest probe) to each object pose.
+
+    Args:
+        world: (C, P, 3) probe centres in world [m], probes grouped by link.
+        radii: (P,) probe radii [m]; starts: (L + 1,) first probe of each link, then P.
+        rotations, translations: (K, 3, 3), (K, 3) object poses in world.
+        box_center, grown: the object box's centre (3,) and, per probe, its half-extent
+            grown by the probe's reach (P, 3): probes outside skip the lookup (+inf).
+        use_box: prune by the box (False: every probe is looked up).
+        quads, table, shape, origin, spacing: the ``DistanceField``'s (``field_arguments``).
+    """
+    c_count, k_count, l_count = world.shape[0], rotations.shape[0], starts.shape[0] - 1
+    out = np.full((c_count, k_count, l_count), np.inf)
+    for c in range(c_count):
+        for k in range(k_count):
+            r = rotations[k]
+            tx, ty, tz = translations[k, 0], translations[k, 1], translations[k, 2]
+            for link in range(l_count):
+                best = np.inf
+                for p in range(starts[link], starts[link + 1]):
+                    dx, dy, dz = world[c, p, 0] - tx, world[c, p, 1] - ty, world[c, p, 2] - tz
+                    lx = dx * r[0, 0] + dy * r[1, 0] + dz * r[2, 0]  # R^T (x - t)
+                    ly = dx * r[0, 1] + dy * r[1, 1] + dz * r[2, 1]
+                    lz = dx * r[0, 2] + dy * r[1, 2] + dz * r[2, 2]
+                    if use_box and (abs(lx - box_center[0]) > grown[p, 0] or abs(ly - box_center[1]) > grown[p, 1]
+                                    or abs(lz - box_center[2]) > grown[p, 2]):
+                        continue
+                    d = field_distance(quads, table, shape, origin, spacing, lx, ly, lz) - radii[p]
+                    if d < best:
+                        best = d
+                out[c, k, link] = best
+    return out
+
+
+@numba.njit(**_JIT)
+def swept_cell_hits(centers: FloatArray, radii: FloatArray, cell_starts: NDArray[np.int64],
+                    cell_order: NDArray[np.int64], ball_centers: FloatArray, ball_radii: FloatArray,
+                    positions: FloatArray, rotations: FloatArray, box_center: FloatArray, box_half: FloatArray, margin: float,
+                    quads: NDArray[np.float32], table: NDArray[np.float32], shape: tuple[int, int, int],
+                    origin: FloatArray, spacing: float) -> NDArray[np.bool_]:
+    """(N,) whether some sphere penetrates each particle's object deeper than ``margin``.
+
+    Spheres (S, 3), radii (S,) come grouped in cells (``cell_starts`` (G + 1,)), each cell
+    bounded by a ball (``ball_centers`` (G, 3), ``ball_radii`` (G,)), visited in ``cell_order``
+    (G,) (where hits are likeliest first; the result does not depend on it). Per particle, a cell
+    whose ball misses the object box grown by ``-margin`` is skipped whole; a sphere whose
+    centre is outside the box grown by ``radius - margin`` is skipped; the others look the
+    field up, and the particle stops at its first penetrating sphere.
+    """
+    n = positions.shape[0]
+    hit = np.zeros(n, dtype=np.bool_)
+    slack = 1e-9  # the cell test is a bound: rounding must not drop a pair on its edge
+    for i in range(n):
+        r = rotations[i]
+        t = positions[i]
+        for g in cell_order:
+            dx, dy, dz = ball_centers[g, 0] - t[0], ball_centers[g, 1] - t[1], ball_centers[g, 2] - t[2]
+            reach = ball_radii[g] - margin + slack
+            if (abs(dx * r[0, 0] + dy * r[1, 0] + dz * r[2, 0] - box_center[0]) > box_half[0] + reach
+                    or abs(dx * r[0, 1] + dy * r[1, 1] + dz * r[2, 1] - box_center[1]) > box_half[1] + reach
+                    or abs(dx * r[0, 2] + dy * r[1, 2] + dz * r[2, 2] - box_center[2]) > box_half[2] + reach):
+                continue
+            for s in range(cell_starts[g], cell_starts[g + 1]):
+                dx, dy, dz = centers[s, 0] - t[0], centers[s, 1] - t[1], centers[s, 2] - t[2]
+                lx = dx * r[0, 0] + dy * r[1, 0] + dz * r[2, 0]
+                ly = dx * r[0, 1] + dy * r[1, 1] + dz * r[2, 1]
+                lz = dx * r[0, 2] + dy * r[1, 2] + dz * r[2, 2]
+                grown = radii[s] - margin
+                if (abs(lx - box_center[0]) > box_half[0] + grown or abs(ly - box_center[1]) > box_half[1] + grown
+                        or abs(lz - box_center[2]) > box_half[2] + grown):
+                    continue
+                if field_distance(quads, table, shape, origin, spacing, lx, ly, lz) - radii[s] < -margin:
+                    hit[i] = True
+                    break
+            if hit[i]:
+                break
+    return hit
+
+
+def warm_up() -> None:
+    """Compile (or load from the disk cache) every kernel for the argument types the belief's
+    update passes: a node calls this at start-up, off its critical path (the first update
+    then runs at full speed), and ``make setup`` once, so that no test compiles."""
+    grid = np.linspace(-1.0, 1.0, 27).reshape(3, 3, 3)
+    field = DistanceField(origin=np.zeros(3), spacing=0.5, values=grid)
+    quads, table, shape, origin, spacing = field_arguments(field)
+    rotations, translations = np.eye(3)[None].copy(), np.zeros((1, 3))
+    probe_link_distances(np.zeros((1, 2, 3)), np.full(2, 0.1), np.array([0, 2]), rotations, translations, np.zeros(3),
+                         np.ones((2, 3)), True, quads, table, shape, origin, spacing)
+    positions = np.zeros((1, 3))
+    positions.setflags(write=False)  # a ParticleSet's arrays are read-only
+    swept_cell_hits(np.zeros((2, 3)), np.full(2, 0.1), np.array([0, 2]), np.array([0]), np.zeros((1, 3)),
+                    np.full(1, 0.2), positions, rotations, np.zeros(3), np.ones(3), 0.001, quads, table, shape,
+                    origin, spacing)
+
+
+if __name__ == "__main__":
+    warm_up()
