@@ -68,7 +68,8 @@ class SimNode(Node):  # type: ignore[misc]
         self.sim.place_object(Pose(np.array([self.p_object_x, self.p_object_y, obj.rest_z]),
                                    _yaw_quaternion(self.p_object_yaw)))
         self.sim.faults = self._touch_faults(self.p_seed)
-        self.epsilon_nominal = float("nan")
+        self._nominal: Future[float] | None = None
+        """The nominal ε of the current set-up (``_setup_trial``), computed as the worker's next job."""
         self.status = StatusReporter(self)
 
         # Latest message of each stream, re-sent once to a subscriber that joins later.
@@ -389,11 +390,10 @@ class SimNode(Node):  # type: ignore[misc]
             sim.reset_robot(self.robot.home)
             sim.faults = faults  # this trial's fault draws, from its seed
             placed = sim.place_object(pose, free=request.free_object)
-            self.epsilon_nominal = nominal_grasp_quality(sim, self.kinematics, mu=self.p_friction).epsilon
-            # One step first: the quality check rewinds the clock, so without it this set-up's
-            # stamp could equal that of the idle frame published just before (the previous
-            # trial's scene), and a client asking for a cloud stamped at or after the truth
-            # could be handed that stale frame (seen in a study: hand on the mug in view).
+            # One step first: without it this set-up's stamp could equal that of the idle
+            # frame published just before (the previous trial's scene), and a client asking
+            # for a cloud stamped at or after the truth could be handed that stale frame (seen
+            # in a study: hand on the mug in view).
             sim.step()
             # Same stamp for the truth and the first cloud of this set-up: a client can ask
             # perception for a cloud stamped at or after the truth it saw.
@@ -409,13 +409,34 @@ class SimNode(Node):  # type: ignore[misc]
             return response
         with self._motion_lock:
             placed = self._run_job(setup)
+            # The grasp's quality at the true pose is wanted only by the closing's reply: it is
+            # the worker's next job, done while perception and the planner work (it restores
+            # the world and its clock, so the world the next job sees is the same either way).
+            self._nominal = self.worker.submit(self._nominal_quality)
         response.success = True
-        response.message = f"object {obj.name!r} placed; nominal epsilon {self.epsilon_nominal:.4f}"
+        response.message = f"object {obj.name!r} placed"
         if faults is not None:
             response.message += f"; {faults.describe()}"
         response.object_pose = cv.pose_to_ros(placed)
-        self.status.ok(response.message, epsilon_nominal=self.epsilon_nominal)
+        self.status.ok(response.message)
         return response
+
+    def _nominal_quality(self, sim: HandSim) -> float:
+        epsilon = float(nominal_grasp_quality(sim, self.kinematics, mu=self.p_friction).epsilon)
+        self.status.update(epsilon_nominal=epsilon)
+        return epsilon
+
+    @property
+    def epsilon_nominal(self) -> float:
+        """The current set-up's nominal ε (NaN before a set-up, or if its check failed). Read
+        after a job queued behind it (the closing), it never waits."""
+        if self._nominal is None:
+            return float("nan")
+        try:
+            return float(self._nominal.result())
+        except Exception as exc:  # noqa: BLE001  (reported, then NaN: the trial's success test says why)
+            self.get_logger().error(f"nominal grasp quality failed: {exc}")
+            return float("nan")
 
     def _reset_robot(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         def reset(sim: HandSim) -> None:

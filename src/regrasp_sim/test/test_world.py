@@ -161,8 +161,9 @@ def test_pregrasp_wrist_is_above_the_object(world: HandSim) -> None:
 
 
 def test_a_rebuilt_world_repeats_a_fresh_one_bit_for_bit(robot) -> None:
-    """Lockstep determinism: set-up (rebuild + place + nominal epsilon + settle step) and the
-    same guarded approach give identical results in a fresh world and after another trial."""
+    """Lockstep determinism: set-up (rebuild + place + settle step, then the nominal epsilon, as
+    the node runs them) and the same guarded approach give identical results in a fresh world
+    and after another trial."""
     kin = Kinematics(robot)
     pose = Pose(np.array([0.61, 0.03, 0.0]), Rotation.from_euler("z", 0.8).as_quat())
 
@@ -170,9 +171,8 @@ def test_a_rebuilt_world_repeats_a_fresh_one_bit_for_bit(robot) -> None:
         sim.rebuild(with_object=False)
         sim.reset_robot(robot.home)
         sim.place_object(Pose(pose.position + [0, 0, sim.object_model.rest_z], pose.quaternion))
-        epsilon = nominal_grasp_quality(sim, kin, mu=0.5).epsilon
         sim.step()
-        return epsilon
+        return nominal_grasp_quality(sim, kin, mu=0.5).epsilon
 
     def attempt(sim: HandSim) -> tuple[float, object]:
         epsilon = setup(sim)

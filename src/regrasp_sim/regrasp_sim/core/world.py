@@ -98,6 +98,8 @@ class HandSim:
         self.client_id = p.connect(p.DIRECT)
         self._tmp = tempfile.TemporaryDirectory(prefix="regrasp_sim_")
         self.time = 0.0
+        self._hypothetical = False
+        """Inside ``saved()``: steps do not advance ``time``."""
         self.object_pose = Pose(np.array([0.6, 0.0, obj.rest_z]))
         self.free_object = self.config.free_object
         self.depth_noise_std = self.config.depth_noise_std
@@ -292,7 +294,8 @@ class HandSim:
         """Advance physics ``count`` steps and refresh the sensed state."""
         for _ in range(count):
             p.stepSimulation(physicsClientId=self.client_id)
-            self.time += self.config.time_step
+            if not self._hypothetical:
+                self.time += self.config.time_step
         self._sense()
         if self.on_step is not None:
             self.on_step(self)
@@ -475,21 +478,24 @@ class HandSim:
     def saved(self) -> Iterator[None]:
         """Restore the physics state (and the motors' targets) on exit, like WorldSaver.
 
-        What happens inside is hypothetical: ``on_step`` is muted, so /clock never runs
-        ahead and then jumps back.
+        What happens inside is hypothetical: ``on_step`` is muted and ``time`` does not move,
+        so /clock never runs ahead and then jumps back, and another thread reading ``time``
+        meanwhile (the node stamps messages with it) never sees a hypothetical one.
         """
         state = p.saveState(physicsClientId=self.client_id)
-        target, efforts, time = self.target.copy(), self.efforts.copy(), self.time
+        target, efforts = self.target.copy(), self.efforts.copy()
         velocity = self._velocity.copy()
         on_step, self.on_step = self.on_step, None
+        self._hypothetical = True
         try:
             yield
         finally:
             p.restoreState(stateId=state, physicsClientId=self.client_id)
             p.removeState(state, physicsClientId=self.client_id)
-            self.target, self.efforts, self.time = target, efforts, time
+            self.target, self.efforts = target, efforts
             self._velocity = velocity
             self.on_step = on_step
+            self._hypothetical = False
             self._apply_motors(np.zeros_like(target))
             self._sense()
 
