@@ -38,6 +38,7 @@ from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.object_model import load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
+from regrasp_common.kernel_warmup import start_kernel_warm_up
 from regrasp_common.ros_main import run_node
 from regrasp_common.ros_params import (LiveParameters, config_from_values, declare, declare_observation_model,
                                        observation_model_from)
@@ -91,9 +92,7 @@ class BeliefNode(Node):  # type: ignore[misc]
         self.create_service(Trigger, names.BELIEF_RESET, self._reset, callback_group=group)
         self.status.ok("ready: waiting for pose samples", object=self.object.name, initialized=False,
                        num_particles=0)
-        # The update's compiled kernels: import numba and load them (~0.6 s) beside the start-up,
-        # not in it, and not in the first update (which waits on the import lock if it comes first).
-        threading.Thread(target=warm_up_kernels, name="kernel-warm-up", daemon=True).start()
+        start_kernel_warm_up()  # the update's compiled kernels, beside the start-up
         self.get_logger().info(f"belief ready: N={config.num_particles}, k={config.num_hypotheses}, "
                                f"object {self.object.name!r}")
 
@@ -377,12 +376,6 @@ class BeliefNode(Node):  # type: ignore[misc]
             self._report("reset: waiting for pose samples")
         response.success, response.message = True, "belief reset (uninitialised)"
         return response
-
-
-def warm_up_kernels() -> None:
-    """Compile or load the belief update's numba kernels (imported here: numba costs ~0.5 s)."""
-    from regrasp_common.core import field_kernels
-    field_kernels.warm_up()
 
 
 def main(args: list[str] | None = None) -> None:

@@ -45,6 +45,7 @@ from regrasp_common.ros_main import run_node
 from regrasp_common.core.observation import ObservationModel
 from regrasp_common.ros_params import (LiveParameters, config_from_values, declare, declare_observation_model,
                                        observation_model_from)
+from regrasp_common.kernel_warmup import start_kernel_warm_up
 from regrasp_common.ros_status import StatusReporter
 from regrasp_interfaces.action import PlanGrasp
 from regrasp_interfaces.msg import PoseWeights
@@ -116,6 +117,7 @@ class PlannerNode(Node):  # type: ignore[misc]
         self.live = LiveParameters(self, self._config_from, applied=self._parameters_set, ignore=("object",))
         self.status.ok("ready: waiting for a belief", roadmap_samples=int(self.planner.roadmap_arm.shape[0]),
                        object=self.p_object)
+        start_kernel_warm_up()  # its one-configuration checks against the hypotheses run them
 
     def _on_set_parameters(self, parameters: list[Any]) -> SetParametersResult:
         """``object``: load it, keep the roadmap (the other settable parameters: ``self.live``)."""
