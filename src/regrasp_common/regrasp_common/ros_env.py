@@ -10,22 +10,31 @@ from __future__ import annotations
 import os
 import random
 import socket
+from pathlib import Path
 from collections.abc import Iterator
 from contextlib import contextmanager
 
 DISCOVERY_RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 DOMAIN_VAR = "ROS_DOMAIN_ID"
+PROFILES_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+"""Fast DDS's default-profile variables (2.x reads the first; 3.x the second)."""
+FASTDDS_PROFILE = Path(__file__).resolve().parent / "data" / "fastdds_profile.xml"
+"""regrasp's participant profile: discovery announcements every 0.5 s (the file says why)."""
 # Domains whose Fast DDS ports stay below the ephemeral port range (ROS 2 docs: 0-101
 # on Linux); 0 is everyone's default, so we never pick it.
 _FREE_DOMAIN_RANGE = range(1, 101)
 
 
 def ensure_loopback(environ: dict[str, str] | None = None) -> None:
-    """Set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless the user chose a range."""
+    """Set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless the user chose a range, and point
+    Fast DDS at regrasp's participant profile (``FASTDDS_PROFILE``) unless the user set one."""
     env = os.environ if environ is None else environ
     if not env.get(DISCOVERY_RANGE_VAR):
         env[DISCOVERY_RANGE_VAR] = "LOCALHOST"
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    # Our participant profile, unless the user brings one (then theirs alone applies).
+    if not any(env.get(var) for var in PROFILES_VARS) and FASTDDS_PROFILE.is_file():
+        env[PROFILES_VARS[0]] = str(FASTDDS_PROFILE)
 
 
 def _domain_ports_free(domain: int) -> bool:

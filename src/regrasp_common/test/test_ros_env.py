@@ -1,0 +1,72 @@
+"""ensure_loopback: the discovery range, the rmw and regrasp's Fast DDS profile."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ElementTree
+from pathlib import Path
+
+from regrasp_common.ros_env import DISCOVERY_RANGE_VAR, FASTDDS_PROFILE, PROFILES_VARS, ensure_loopback, pick_free_domain
+
+NS = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+
+
+def test_an_empty_environment_gets_loopback_fastrtps_and_our_profile() -> None:
+    env: dict[str, str] = {}
+    ensure_loopback(env)
+    assert env[DISCOVERY_RANGE_VAR] == "LOCALHOST" and env["RMW_IMPLEMENTATION"] == "rmw_fastrtps_cpp"
+    assert env[PROFILES_VARS[0]] == str(FASTDDS_PROFILE)
+
+
+def test_the_profile_sets_only_the_announcement_period() -> None:
+    root = ElementTree.parse(FASTDDS_PROFILE).getroot()
+    (participant,) = root.findall("f:participant", NS)
+    assert participant.get("is_default_profile") == "true"
+    lease = participant.find("f:rtps/f:builtin/f:discovery_config/f:leaseAnnouncement", NS)
+    assert lease is not None
+    assert int(lease.find("f:sec", NS).text) + int(lease.find("f:nanosec", NS).text) * 1e-9 == 0.5
+    # Nothing about transports or peers: those stay rmw_fastrtps's, for the discovery range.
+    leaves = {element.tag.split("}")[1] for element in participant.iter() if len(element) == 0}
+    assert leaves == {"sec", "nanosec"}
+
+
+def test_a_users_choices_are_kept() -> None:
+    for var in PROFILES_VARS:
+        env = {var: "/home/me/profile.xml", DISCOVERY_RANGE_VAR: "SUBNET"}
+        ensure_loopback(env)
+        assert env[var] == "/home/me/profile.xml" and env[DISCOVERY_RANGE_VAR] == "SUBNET"
+        assert not any(env.get(other) for other in PROFILES_VARS if other != var)
+
+
+def _multicast_groups() -> set[tuple[str, str]]:
+    """(interface, group) joined on this machine, from /proc/net/igmp."""
+    groups, device = set(), ""
+    for line in Path("/proc/net/igmp").read_text().splitlines()[1:]:
+        if not line.startswith("\t"):
+            device = line.split()[1]
+        else:
+            groups.add((device, line.split()[0]))
+    return groups
+
+
+def test_a_participant_with_our_environment_joins_no_multicast_group() -> None:
+    # Fast DDS's default discovery joins 239.255.0.1 (0100FFEF in /proc/net/igmp) on the
+    # machine's interfaces; with the loopback settings and our profile it must join nothing.
+    env = {k: v for k, v in os.environ.items() if k not in (DISCOVERY_RANGE_VAR, *PROFILES_VARS)}
+    env["ROS_DOMAIN_ID"] = str(pick_free_domain())
+    ensure_loopback(env)
+    before = _multicast_groups()
+    code = ("import rclpy, time; rclpy.init(); n = rclpy.create_node('igmp_probe'); "
+            "print('up', flush=True); time.sleep(3); n.destroy_node(); rclpy.shutdown()")
+    proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "up"
+        time.sleep(1.0)
+        joined = _multicast_groups() - before
+    finally:
+        proc.wait(timeout=30)
+    assert proc.returncode == 0
+    assert joined == set()
