@@ -22,7 +22,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from regrasp_common.core.errors import InvalidInputError, KinematicsError
@@ -86,6 +86,26 @@ class _JointTable:
     """(J, 3): unit joint axes in the child frame (= frame before the joint rotation)."""
 
 
+@dataclass(frozen=True)
+class _JacobianLayout:
+    """Index arrays of one ``link_frames_and_jacobians`` link list (``Kinematics._jacobian_layout``)."""
+
+    indices: NDArray[np.int64]
+    """(A,) the links' indices in ``model.link_names``."""
+    needed: list[int]
+    """Table joints whose transforms the links need (sorted: parents first)."""
+    joints: list[int]
+    """The arm joints (table rows) that move some link, each once."""
+    joint_children: NDArray[np.int64]
+    """(U,) each such joint's child link."""
+    pair_rows: NDArray[np.int64]
+    """(P,) per (link, arm joint) pair: the link's row in the list..."""
+    pair_joint: NDArray[np.int64]
+    """(P,) ... the joint's position in ``joints`` ..."""
+    pair_cols: NDArray[np.int64]
+    """(P,) ... and its arm column (0-6)."""
+
+
 @dataclass(frozen=True, eq=False)
 class Kinematics:
     """Forward kinematics, Jacobians and IK of a ``RobotModel`` placed at ``base_pose``.
@@ -99,6 +119,8 @@ class Kinematics:
     _table: _JointTable = field(init=False, repr=False, compare=False)
     _link_index: dict[str, int] = field(init=False, repr=False, compare=False)
     _ancestors: dict[str, tuple[int, ...]] = field(init=False, repr=False, compare=False)
+    _layouts: dict[tuple[str, ...], _JacobianLayout] = field(init=False, repr=False, compare=False,
+                                                             default_factory=dict)
 
     def __post_init__(self) -> None:
         names = self.model.link_names
@@ -271,6 +293,27 @@ class Kinematics:
         transforms = self._propagate(configurations, self._ancestors[link])
         return self._jacobians(transforms, index, self._arm_columns(link))[0]
 
+    def _jacobian_layout(self, names: tuple[str, ...]) -> _JacobianLayout:
+        """What ``link_frames_and_jacobians`` needs of ``names`` besides q, memoised."""
+        layout = self._layouts.get(names)
+        if layout is None:
+            table = self._table
+            pairs = [(row, j, col) for row, name in enumerate(names) for j, col in self._arm_columns(name)]
+            joints = list(dict.fromkeys(j for _row, j, _col in pairs))
+            position = {j: k for k, j in enumerate(joints)}
+            layout = _JacobianLayout(
+                indices=np.array([self.link_index(name) for name in names], dtype=np.int64),
+                needed=sorted({j for name in names for j in self._ancestors[name]}),
+                joints=joints,
+                joint_children=np.array([table.child[j] for j in joints], dtype=np.int64),
+                pair_rows=np.array([row for row, _j, _col in pairs], dtype=np.int64),
+                pair_joint=np.array([position[j] for _row, j, _col in pairs], dtype=np.int64),
+                pair_cols=np.array([col for _row, _j, col in pairs], dtype=np.int64))
+            if len(self._layouts) > 64:
+                self._layouts.clear()
+            self._layouts[names] = layout
+        return layout
+
     def link_frames_and_jacobians(self, q: ArrayLike, names: Sequence[str]) -> tuple[FloatArray, FloatArray]:
         """``link_poses(q, names)[0]`` and ``[jacobian(q, name) for name in names]`` at once.
 
@@ -286,26 +329,20 @@ class Kinematics:
         if array.shape != (self.model.num_joints,):
             raise InvalidInputError(f"q must have shape ({self.model.num_joints},), got {array.shape}")
         configurations = self._as_configurations(array)
-        indices = [self.link_index(name) for name in names]
-        needed = sorted({j for name in names for j in self._ancestors[name]})
-        transforms = self._propagate(configurations, needed)
+        layout = self._jacobian_layout(tuple(names))
+        transforms = self._propagate(configurations, layout.needed)
         table = self._table
-        axes: dict[int, FloatArray] = {}
-        pairs: list[tuple[int, int, int]] = []  # (row in names, table joint, arm column)
-        for row, name in enumerate(names):
-            for j, col in self._arm_columns(name):
-                if j not in axes:
-                    axes[j] = transforms[table.child[j]][:, :3, :3] @ table.axes[j]
-                pairs.append((row, j, col))
         jac = np.zeros((len(names), 6, NUM_ARM_JOINTS))
-        if pairs:
-            z = np.stack([axes[j][0] for _row, j, _col in pairs])
-            lever = np.stack([transforms[indices[row], 0, :3, 3] - transforms[table.child[j], 0, :3, 3]
-                              for row, j, _col in pairs])
-            linear = np.cross(z, lever)
-            for k, (row, _j, col) in enumerate(pairs):
-                jac[row, :3, col] = linear[k]
-                jac[row, 3:, col] = z[k]
+        if layout.pair_rows.size:
+            # Each joint axis once, then every (link, joint) pair by index: the same
+            # operations on the same operands as the one-link calls, without a Python loop.
+            axes = np.stack([(transforms[table.child[j]][:, :3, :3] @ table.axes[j])[0] for j in layout.joints])
+            z = axes[layout.pair_joint]
+            lever = (transforms[layout.indices[layout.pair_rows], 0, :3, 3]
+                     - transforms[layout.joint_children[layout.pair_joint], 0, :3, 3])
+            jac[layout.pair_rows, :3, layout.pair_cols] = np.cross(z, lever)
+            jac[layout.pair_rows, 3:, layout.pair_cols] = z
+        indices = layout.indices
         return transforms[indices, 0], jac
 
     # ------------------------------------------------------------------ inverse kinematics

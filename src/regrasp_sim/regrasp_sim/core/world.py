@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pybullet as p
+from numpy.typing import NDArray
 
 from regrasp_common.core.contacts import SOURCE_ENVIRONMENT, SOURCE_OBJECT, SOURCE_UNKNOWN, SensedContact
 from regrasp_common.core.errors import InvalidInputError
@@ -100,6 +101,8 @@ class HandSim:
         self.time = 0.0
         self._hypothetical = False
         """Inside ``saved()``: steps do not advance ``time``."""
+        self._arm_candidate_memo: dict[frozenset[str], tuple[tuple[str, ...], NDArray[np.int64], FloatArray,
+                                                              FloatArray]] = {}
         self.object_pose = Pose(np.array([0.6, 0.0, obj.rest_z]))
         self.free_object = self.config.free_object
         self.depth_noise_std = self.config.depth_noise_std
@@ -367,26 +370,38 @@ class HandSim:
             contacts.append(wrist)
         return contacts
 
+    def _arm_candidates(self, flagged_links: frozenset[str]) -> tuple[tuple[str, ...], NDArray[np.int64],
+                                                                      FloatArray, FloatArray]:
+        """The candidate links of ``_arm_contact`` given the flagged phalanges, each candidate
+        point's link (into them) and its position and normal in that link's frame; memoised
+        (a closing asks ~40 times per second with the same flags)."""
+        memo = self._arm_candidate_memo
+        found = memo.get(flagged_links)
+        if found is None:
+            surface = self._surface
+            flagged = set()
+            for link in flagged_links:
+                finger, index = link.rsplit("_link_", 1)
+                flagged |= {other for other in surface.links
+                            if other.startswith(f"{finger}_link_") and int(other.rsplit("_", 1)[1]) >= int(index)}
+            rows = [i for i, link in enumerate(surface.links) if link in self._arm_links or link in flagged]
+            pick = np.isin(surface.owner, rows)
+            found = (tuple(surface.links[i] for i in rows), np.searchsorted(rows, surface.owner[pick]),
+                     surface.points[pick], surface.normals[pick])
+            memo[flagged_links] = found
+        return found
+
     def _arm_contact(self, fingers: list[LinkContact]) -> LinkContact | None:
         """The palm/wrist contact the arm's residual shows, or None if the fingers explain it.
 
         Candidates: the surface points of the palm and links 7/6, and of each flagged
         phalanx and the phalanges distal to it (a finger contact loads the arm too)."""
-        surface = self._surface
-        flagged = set()
-        for contact in fingers:
-            finger, index = contact.link.rsplit("_link_", 1)
-            flagged |= {link for link in surface.links
-                        if link.startswith(f"{finger}_link_") and int(link.rsplit("_", 1)[1]) >= int(index)}
-        rows = [i for i, link in enumerate(surface.links) if link in self._arm_links or link in flagged]
-        links = tuple(surface.links[i] for i in rows)
-        pick = np.isin(surface.owner, rows)
-        owner = np.searchsorted(rows, surface.owner[pick])  # into ``links``
+        links, owner, local_points, local_normals = self._arm_candidates(frozenset(c.link for c in fingers))
         q = self._positions
         frames, jac = self.kinematics.link_frames_and_jacobians(q, links)  # (A, 4, 4), (A, 6, 7)
         rot = frames[owner, :3, :3]
-        points = np.einsum("qij,qj->qi", rot, surface.points[pick]) + frames[owner, :3, 3]
-        normals = np.einsum("qij,qj->qi", rot, surface.normals[pick])
+        points = np.einsum("qij,qj->qi", rot, local_points) + frames[owner, :3, 3]
+        normals = np.einsum("qij,qj->qi", rot, local_normals)
         arm = slice(0, NUM_ARM_JOINTS)
         fit = fit_point_contact(self.signed_residual[arm],
                                 point_jacobians(jac[owner], frames[owner, :3, 3], points), normals, points)
