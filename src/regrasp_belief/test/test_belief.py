@@ -105,14 +105,19 @@ def test_swept_samples_keeps_each_sample_that_moved_a_step_from_the_last_kept(m:
     assert swept_samples(centers, step=step).tolist() == _swept_samples_by_definition(centers, step)
 
 
-def test_swept_path_rules_out_poses_the_hand_passed_through(kinematics, mug, geometry) -> None:
-    truth = _truth()
-    # The scripted approach to the true pose is free (the demo grasps the mug with it).
+def _approach_path(kinematics, mug, truth: Pose) -> np.ndarray:
+    """The scripted straight approach to ``truth``'s pre-grasp, 5 samples per segment (free:
+    the demo grasps the mug with it)."""
     waypoints = straight_approach(kinematics, kinematics.model.home, truth, mug.grasp,
                                   rng=np.random.default_rng(0))
-    path = np.concatenate([np.linspace(a, b, 5, endpoint=False) for a, b in zip(waypoints[1:-1], waypoints[2:])]
+    return np.concatenate([np.linspace(a, b, 5, endpoint=False) for a, b in zip(waypoints[1:-1], waypoints[2:])]
                           + [waypoints[-1:]])
-    q = waypoints[-1]
+
+
+def test_swept_path_rules_out_poses_the_hand_passed_through(kinematics, mug, geometry) -> None:
+    truth = _truth()
+    path = _approach_path(kinematics, mug, truth)
+    q = path[-1]
     palm = kinematics.link_poses(q, ["hand_palm"])[0, 0]
     inside_hand = Pose(palm[:3, 3] + 0.06 * palm[:3, 2] - np.array([0.0, 0.0, 0.05]), truth.quaternion)
     positions = np.array([truth.position, inside_hand.position])
@@ -140,10 +145,7 @@ def _swept_hits_by_definition(geometry, field, path, positions, rotations, margi
 
 def test_compiled_swept_test_matches_the_definition(kinematics, mug, geometry) -> None:
     truth = _truth()
-    waypoints = straight_approach(kinematics, kinematics.model.home, truth, mug.grasp,
-                                  rng=np.random.default_rng(0))
-    path = np.concatenate([np.linspace(a, b, 5, endpoint=False) for a, b in zip(waypoints[1:-1], waypoints[2:])]
-                          + [waypoints[-1:]])
+    path = _approach_path(kinematics, mug, truth)
     rng = np.random.default_rng(5)
     n = 400
     positions = truth.position + rng.normal(0.0, 0.03, size=(n, 3))
