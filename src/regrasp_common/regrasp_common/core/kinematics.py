@@ -342,7 +342,8 @@ class Kinematics:
                      - transforms[layout.joint_children[layout.pair_joint], 0, :3, 3])
             jac[layout.pair_rows, :3, layout.pair_cols] = np.cross(z, lever)
             jac[layout.pair_rows, 3:, layout.pair_cols] = z
-        return transforms[layout.indices, 0], jac
+        indices = layout.indices
+        return transforms[indices, 0], jac
 
     # ------------------------------------------------------------------ inverse kinematics
 
