@@ -20,7 +20,8 @@ nothing is written):
    over the trial workspace and, for the first ``--screen`` reachable ones, a capture screen
    (``--screen-attempts`` straight attempts per 1 cm band, 1-3 cm); the ``--shortlist`` with
    the most screen successes (then the highest ε) get the capture probe (``--attempts``
-   straight attempts per 1 cm band, 0-4 cm). Candidates are ranked by capture tolerance, capture rate, then ε; for an
+   straight attempts per 1 cm band, 0-4 cm). Candidates are ranked by capture rate, the ones
+   within one standard error of the best rate by ε (``core.grasp_synthesis.rank``); for an
    object without a symmetry, the quarter turns of a written grasp that still cage and close
    become its ``entry_yaws_deg`` (the planner's other entries);
 5. writes ``DIR/object.yaml`` (the best as ``grasp:``, the next ones as

@@ -98,15 +98,28 @@ def _evaluation(label: str, epsilon: float, tolerance: float = math.nan,
     return gs.Evaluation(gs.candidate(pre, space.reference, space), epsilon, capture=capture, tolerance=tolerance)
 
 
-def test_ranking_puts_capture_tolerance_first_then_rate_then_epsilon() -> None:
-    wide_weak = _evaluation("a", 0.05, 0.03, ((0.0, 0.01, 4, 4), (0.01, 0.02, 4, 4), (0.02, 0.03, 2, 4)))
-    wide_strong = _evaluation("b", 0.09, 0.03, ((0.0, 0.01, 4, 4), (0.01, 0.02, 4, 4), (0.02, 0.03, 2, 4)))
-    wide_often = _evaluation("c", 0.04, 0.03, ((0.0, 0.01, 4, 4), (0.01, 0.02, 4, 4), (0.02, 0.03, 3, 4)))
-    narrow = _evaluation("d", 0.20, 0.01, ((0.0, 0.01, 4, 4), (0.01, 0.02, 1, 4), (0.02, 0.03, 0, 4)))
-    unprobed = _evaluation("e", 0.30)
-    ranked = gs.rank([narrow, unprobed, wide_weak, wide_strong, wide_often])
-    assert [e.candidate.pre_grasp.label for e in ranked] == ["c", "b", "a", "d", "e"]
-    assert wide_often.capture_rate == pytest.approx(11 / 12) and unprobed.capture_rate == 0.0
+def _rows(*successes: int, attempts: int = 4) -> tuple[gs.CaptureRow, ...]:
+    return tuple((0.01 * band, 0.01 * (band + 1), hits, attempts) for band, hits in enumerate(successes))
+
+
+def test_ranking_takes_the_highest_epsilon_among_captures_within_one_standard_error_of_the_best() -> None:
+    # The session-9 cylinder probe (4 attempts a band): the 3 cm-tolerance candidate's 10/16
+    # is within one standard error (0.12) of the 9/16 of the others, so ε decides.
+    tolerant = _evaluation("bias", 0.081, 0.03, _rows(4, 3, 3, 0))
+    strong = _evaluation("root1", 0.098, 0.02, _rows(4, 4, 1, 0))
+    similar = _evaluation("palm3", 0.094, 0.02, _rows(4, 4, 1, 0))
+    weak = _evaluation("weak", 0.20, 0.01, _rows(4, 1, 0, 0))  # 5/16: outside, ranked by rate after
+    weaker = _evaluation("weaker", 0.30, 0.01, _rows(2, 0, 0, 0))
+    unprobed = _evaluation("none", 0.50)
+    ranked = gs.rank([weaker, unprobed, tolerant, weak, similar, strong])
+    assert [e.candidate.pre_grasp.label for e in ranked] == ["root1", "palm3", "bias", "weak", "weaker", "none"]
+    assert tolerant.capture_rate == pytest.approx(10 / 16) and unprobed.capture_rate == 0.0
+    assert gs.capture_standard_error(tolerant) == pytest.approx(math.sqrt(0.625 * 0.375 / 16))
+    # A clear capture lead is not traded for ε: 16/16 has no sampling error, 15/16 falls out.
+    best = _evaluation("all", 0.05, 0.04, _rows(4, 4, 4, 4))
+    assert [e.candidate.pre_grasp.label for e in gs.rank([strong, _evaluation("most", 0.09, 0.04, _rows(4, 4, 4, 3)), best])] \
+        == ["all", "most", "root1"]
+    assert [e.candidate.pre_grasp.label for e in gs.rank([unprobed, weaker])] == ["weaker", "none"]
 
 
 def test_the_shortlist_takes_the_highest_epsilon_a_few_per_pregrasp() -> None:

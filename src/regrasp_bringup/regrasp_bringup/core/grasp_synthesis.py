@@ -29,9 +29,13 @@ object and the table, and closing the hand from it (the arm held, the hand joint
 interpolated to the closing) sweeps the thumb and at least two fingers into the object: the
 object is between the row and the thumb, where the closing meets it.
 
-Ranking (``rank``): largest capture tolerance first (the error up to which every 1 cm band
-of the straight-attempt probe succeeds at least half the time), then the probe's overall
-success rate, then the nominal ε.
+Ranking (``rank``): the probe's overall success rate (straight attempts over the 0-4 cm
+bands: the area under the capture curve) decides, within its sampling error: every candidate
+whose rate is within one standard error of the best rate counts as capturing as well as the
+best (the one-standard-error rule of model selection, Breiman et al. 1984), and among those
+the highest nominal ε comes first; the others follow by rate, then ε. Why not the capture
+tolerance (the error up to which every band succeeds at least half the time, still reported):
+with 4 or 12 attempts a band a single attempt moves it by 1 cm (docs/grasp.md, session 11).
 """
 
 from __future__ import annotations
@@ -392,18 +396,38 @@ class Evaluation:
     @property
     def capture_rate(self) -> float:
         """Successes / attempts over every band (0 without attempts)."""
-        tried = sum(row[3] for row in self.capture)
+        tried = self.capture_attempts
         return sum(row[2] for row in self.capture) / tried if tried else 0.0
+
+    @property
+    def capture_attempts(self) -> int:
+        return sum(row[3] for row in self.capture)
 
 
 def _finite(value: float) -> float:
     return value if math.isfinite(value) else -math.inf
 
 
+def capture_standard_error(evaluation: Evaluation) -> float:
+    """Binomial standard error of ``evaluation.capture_rate`` (0 without attempts)."""
+    tried = evaluation.capture_attempts
+    rate = evaluation.capture_rate
+    return math.sqrt(rate * (1.0 - rate) / tried) if tried else 0.0
+
+
 def rank(evaluations: Sequence[Evaluation]) -> list[Evaluation]:
-    """Best first: capture tolerance, then capture rate, then nominal ε (module docstring);
-    ties keep the input order."""
-    return sorted(evaluations, key=lambda e: (-_finite(e.tolerance), -e.capture_rate, -_finite(e.epsilon)))
+    """Best first (module docstring): the candidates whose capture rate is within one standard
+    error of the best rate, by nominal ε; then the others by rate, then ε; ties keep the input
+    order."""
+    probed = [e for e in evaluations if e.capture_attempts]
+    if not probed:
+        return sorted(evaluations, key=lambda e: -_finite(e.epsilon))
+    best = max(probed, key=lambda e: e.capture_rate)
+    floor = best.capture_rate - capture_standard_error(best) - 1e-12
+    top = sorted((e for e in probed if e.capture_rate >= floor), key=lambda e: (-_finite(e.epsilon), -e.capture_rate))
+    chosen = {id(e) for e in top}
+    rest = sorted((e for e in evaluations if id(e) not in chosen), key=lambda e: (-e.capture_rate, -_finite(e.epsilon)))
+    return top + rest
 
 
 def shortlist(evaluations: Sequence[Evaluation], count: int, *, per_pre_grasp: int = 2) -> list[Evaluation]:
