@@ -411,7 +411,7 @@ class SimNode(Node):  # type: ignore[misc]
             placed = self._run_job(setup)
             # The grasp's quality at the true pose is wanted only by the closing's reply: it is
             # the worker's next job, done while perception and the planner work (it restores
-            # the world and its clock, so the world the next job sees is the same either way).
+            # the world and never moves the clock, so the next job sees the same world either way).
             self._nominal = self.worker.submit(self._nominal_quality)
         response.success = True
         response.message = f"object {obj.name!r} placed"

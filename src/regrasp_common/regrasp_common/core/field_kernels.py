@@ -15,7 +15,7 @@ operations in the same order inside the grid, so the same doubles),
 ``swept_cell_hits`` of the per-(particle, cell) stage of ``likelihood.swept_penetration``.
 
 Compiled on first use and cached on disk next to this file (``cache=True``; a clean
-checkout compiles once, ~2 s, then loads in ~0.1 s).
+checkout compiles once, ~11 s, in ``make setup``; a process then loads them in ~0.5 s).
 """
 
 from __future__ import annotations
@@ -144,7 +144,8 @@ def probe_link_distances(world: FloatArray, radii: FloatArray, starts: NDArray[n
 @numba.njit(**_JIT)
 def swept_cell_hits(centers: FloatArray, radii: FloatArray, cell_starts: NDArray[np.int64],
                     cell_order: NDArray[np.int64], ball_centers: FloatArray, ball_radii: FloatArray,
-                    positions: FloatArray, rotations: FloatArray, box_center: FloatArray, box_half: FloatArray, margin: float,
+                    positions: FloatArray, rotations: FloatArray, box_center: FloatArray, box_half: FloatArray,
+                    margin: float,
                     quads: NDArray[np.float32], table: NDArray[np.float32], shape: tuple[int, int, int],
                     origin: FloatArray, spacing: float) -> NDArray[np.bool_]:
     """(N,) whether some sphere penetrates each particle's object deeper than ``margin``.

@@ -342,8 +342,7 @@ class Kinematics:
                      - transforms[layout.joint_children[layout.pair_joint], 0, :3, 3])
             jac[layout.pair_rows, :3, layout.pair_cols] = np.cross(z, lever)
             jac[layout.pair_rows, 3:, layout.pair_cols] = z
-        indices = layout.indices
-        return transforms[indices, 0], jac
+        return transforms[layout.indices, 0], jac
 
     # ------------------------------------------------------------------ inverse kinematics
 
