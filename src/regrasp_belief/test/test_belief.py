@@ -102,7 +102,10 @@ def test_swept_samples_keeps_each_sample_that_moved_a_step_from_the_last_kept(m:
     # Mixed motion: pauses, slow creeps and jumps (the band and the search beyond it).
     speed = rng.choice([0.0, 0.0005, 0.002, 0.03], size=m)
     centers = np.cumsum(speed[:, None, None] * rng.normal(size=(m, spheres, 3)), axis=0)
-    assert swept_samples(centers, step=step).tolist() == _swept_samples_by_definition(centers, step)
+    expected = _swept_samples_by_definition(centers, step)
+    assert swept_samples(centers, step=step).tolist() == expected
+    from regrasp_common.core.field_kernels import kept_samples  # the compiled sample choice the update uses
+    assert kept_samples(centers, step).tolist() == expected
 
 
 def _approach_path(kinematics, mug, truth: Pose) -> np.ndarray:
@@ -161,8 +164,8 @@ def test_compiled_swept_test_matches_the_definition(kinematics, mug, geometry) -
 def test_the_kernels_warm_up_compiles_the_types_an_update_passes(kinematics, mug, geometry) -> None:
     from regrasp_common.core import field_kernels
     field_kernels.warm_up()
-    before = {kernel: len(kernel.signatures) for kernel in (field_kernels.probe_link_distances,
-                                                            field_kernels.swept_cell_hits)}
+    kernels = (field_kernels.probe_link_distances, field_kernels.swept_cells, field_kernels.swept_cell_hits)
+    before = {kernel: len(kernel.signatures) for kernel in kernels}
     truth = _truth()
     q = _pregrasp_q(kinematics, mug, truth)
     belief = _belief(mug, geometry)

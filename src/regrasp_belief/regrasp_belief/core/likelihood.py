@@ -29,7 +29,6 @@ from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.link_spheres import LinkSpheres, build_link_spheres, sphere_centers_from_frames
 from regrasp_common.core.observation import (LinkProbes, ObservationModel, build_link_probes, evaluate_links)
 from regrasp_common.core.robot_model import PALM_LINK, RobotModel
-from regrasp_common.core.unique import unique_first_inverse
 
 FloatArray = NDArray[np.float64]
 
@@ -293,15 +292,8 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
         return hit
     frames = geometry.kinematics.forward(path_q) if path_frames is None else path_frames
     all_centers = sphere_centers_from_frames(frames, geometry.spheres)  # (M, S, 3)
-    samples = swept_samples(all_centers, step=step)
-    at_stop = np.max(np.linalg.norm(all_centers[samples] - all_centers[-1], axis=2), axis=1) < stop_band
     names = geometry.kinematics.model.link_names
     touched = np.isin(geometry.spheres.link_indices, [names.index(link) for link in contact_links if link in names])
-    keep = ~(at_stop[:, None] & touched[None, :]).reshape(-1)
-    count = geometry.spheres.count
-    centers = all_centers[samples].reshape(-1, 3)[keep]
-    radii = np.tile(geometry.spheres.radii, samples.size)[keep]
-    sample_of = np.repeat(np.arange(samples.size), count)[keep]
     box_center = 0.5 * (object_box[0] + object_box[1])
     box_half = 0.5 * (object_box[1] - object_box[0])
     # Every particle's object lies in a ball of ``bound`` around its box centre; these
@@ -309,31 +301,17 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     bound = float(np.linalg.norm(box_half))
     object_centers = positions + rotations @ box_center
     low, high = object_centers.min(axis=0), object_centers.max(axis=0)
-    gap = np.linalg.norm(np.maximum(np.maximum(low - centers, centers - high), 0.0), axis=1)
-    near = gap <= bound + radii - margin
-    centers, radii, sample_of = centers[near], radii[near], sample_of[near]
-    if centers.shape[0] == 0:
+    # Compiled (regrasp_common.core.field_kernels; numba, imported on use): the samples
+    # (``swept_samples``), the spheres near the particles, grouped in cells of SWEPT_CELL each
+    # bounded by a ball; then per particle the cells whose ball meets its object box (grown by
+    # -margin), their spheres, stopping at the first penetrating one. Cells of the path's last
+    # samples first: the hand is at the object there, most hits are found there.
+    from regrasp_common.core.field_kernels import field_arguments, swept_cell_hits, swept_cells
+    cells = swept_cells(all_centers, geometry.spheres.radii, touched, low, high, bound - float(margin), float(step),
+                        float(stop_band), SWEPT_CELL)
+    if cells[0].shape[0] == 0:
         return hit
-    # Spheres in cells of SWEPT_CELL, each cell bounded by one ball: a (particle, cell)
-    # pair whose ball misses the particle's object box (grown by -margin) is skipped whole.
-    cells = np.floor(centers / SWEPT_CELL).astype(np.int64)
-    cells -= cells.min(axis=0)
-    span = cells.max(axis=0) + 1
-    _, _, group = unique_first_inverse((cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2])
-    order = np.argsort(group, kind="stable")
-    centers, radii, group, sample_of = centers[order], radii[order], group[order], sample_of[order]
-    count = int(group[-1]) + 1
-    starts = np.searchsorted(group, np.arange(count))
-    sizes = np.diff(np.append(starts, group.size))
-    ball_center = np.add.reduceat(centers, starts, axis=0) / sizes[:, None]
-    ball_radius = np.maximum.reduceat(np.linalg.norm(centers - ball_center[group], axis=1) + radii, starts)
-    # Per particle: the cells whose ball meets its object box, then their spheres, stopping
-    # at the first penetrating one (compiled: regrasp_common.core.field_kernels). Cells of the
-    # path's last samples first: the hand is at the object there, most hits are found there.
-    from regrasp_common.core.field_kernels import field_arguments, swept_cell_hits  # numba: imported on use
-    latest_first = np.argsort(-np.maximum.reduceat(sample_of, starts), kind="stable")
-    return swept_cell_hits(centers, radii, np.append(starts, group.size).astype(np.int64), latest_first,
-                           ball_center, ball_radius, np.ascontiguousarray(positions), np.ascontiguousarray(rotations),
+    return swept_cell_hits(*cells, np.ascontiguousarray(positions), np.ascontiguousarray(rotations),
                            box_center, box_half, float(margin), *field_arguments(field))
 
 

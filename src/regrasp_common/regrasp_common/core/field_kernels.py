@@ -12,7 +12,11 @@ Every function here is a loop version of a numpy function that stays the referen
 (``tests`` compare them): ``field_distance`` of ``DistanceField.distance_xyz`` (the same
 operations in the same order inside the grid, so the same doubles),
 ``probe_link_distances`` of ``observation._distances_by_pose`` without normals,
-``swept_cell_hits`` of the per-(particle, cell) stage of ``likelihood.swept_penetration``.
+``kept_samples`` of ``likelihood.swept_samples``; ``swept_cells`` (which spheres of the path
+can touch a particle's object, grouped in cells) and ``swept_cell_hits`` (per particle, the
+cells and spheres that do) are the two stages of ``likelihood.swept_penetration``, whose
+reference is its definition: every sphere of every kept sample looked up for every particle
+(``regrasp_belief/test/test_belief.py``).
 
 Compiled on first use and cached on disk next to this file (``cache=True``; a clean
 checkout compiles once, ~11 s, in ``make setup``; a process then loads them in ~0.5 s).
@@ -187,6 +191,129 @@ def swept_cell_hits(centers: FloatArray, radii: FloatArray, cell_starts: NDArray
     return hit
 
 
+@numba.njit(**_JIT)
+def kept_samples(centers: FloatArray, step: float) -> NDArray[np.int64]:
+    """``likelihood.swept_samples``: the first sample of ``centers`` (M, S, 3), then each one
+    with a sphere ``step`` or more from the last kept sample's (the same comparison)."""
+    m, count = centers.shape[0], centers.shape[1]
+    kept = np.empty(m, dtype=np.int64)
+    if m == 0:
+        return kept
+    kept[0], size, last = 0, 1, 0
+    for i in range(1, m):
+        worst = 0.0
+        for s in range(count):
+            dx = centers[i, s, 0] - centers[last, s, 0]
+            dy = centers[i, s, 1] - centers[last, s, 1]
+            dz = centers[i, s, 2] - centers[last, s, 2]
+            squared = dx * dx + dy * dy + dz * dz
+            if squared > worst:
+                worst = squared
+        if math.sqrt(worst) >= step:
+            kept[size] = i
+            size += 1
+            last = i
+    return kept[:size]
+
+
+@numba.njit(**_JIT)
+def swept_cells(centers: FloatArray, radii: FloatArray, touched: NDArray[np.bool_], low: FloatArray,
+                high: FloatArray, reach: float, step: float, stop_band: float,
+                cell: float) -> tuple[FloatArray, FloatArray, NDArray[np.int64], NDArray[np.int64], FloatArray, FloatArray]:
+    """The spheres ``swept_cell_hits`` tests, grouped in cells: its first six arguments.
+
+    Args:
+        centers: (M, S, 3) world sphere centres of the path's samples; radii (S,).
+        touched: (S,) spheres of the links that reported the stop's contact: left out at the
+            samples within ``stop_band`` of the last one.
+        low, high: the box of every particle's object centre; ``reach``: the object's bounding
+            radius minus the margin. A sphere farther from the box than ``reach`` + its radius
+            cannot touch any particle's object and is left out.
+        step: ``kept_samples``'s; cell: the cells' size [m].
+
+    The same spheres as ``likelihood.swept_penetration``'s numpy preparation did (one pass,
+    no temporaries), in cells of ``cell`` (spheres of a cell in sample order), each bounded by
+    a ball (centre: the mean of its spheres'; radius: the farthest sphere's reach from it),
+    visited latest sample first.
+    """
+    samples = kept_samples(centers, step)
+    last = centers.shape[0] - 1
+    count = centers.shape[1]
+    total = samples.shape[0] * count
+    picked = np.empty((total, 3))
+    picked_radii = np.empty(total)
+    picked_sample = np.empty(total, dtype=np.int64)
+    size = 0
+    for j in range(samples.shape[0]):
+        m = samples[j]
+        worst = 0.0
+        for s in range(count):
+            dx = centers[m, s, 0] - centers[last, s, 0]
+            dy = centers[m, s, 1] - centers[last, s, 1]
+            dz = centers[m, s, 2] - centers[last, s, 2]
+            worst = max(worst, math.sqrt(dx * dx + dy * dy + dz * dz))
+        at_stop = worst < stop_band
+        for s in range(count):
+            if at_stop and touched[s]:
+                continue
+            gap = 0.0
+            for a in range(3):
+                outside = max(low[a] - centers[m, s, a], centers[m, s, a] - high[a], 0.0)
+                gap += outside * outside
+            if math.sqrt(gap) > reach + radii[s] + 1e-9:  # slack: a bound, rounding must not drop a sphere
+                continue
+            picked[size] = centers[m, s]
+            picked_radii[size] = radii[s]
+            picked_sample[size] = j
+            size += 1
+    if size == 0:
+        empty = np.empty(0, dtype=np.int64)
+        return np.empty((0, 3)), np.empty(0), np.zeros(1, dtype=np.int64), empty, np.empty((0, 3)), np.empty(0)
+    keys = np.empty(size, dtype=np.int64)
+    lowest = np.full(3, np.iinfo(np.int64).max)
+    index = np.empty((size, 3), dtype=np.int64)
+    for i in range(size):
+        for a in range(3):
+            index[i, a] = int(math.floor(picked[i, a] / cell))
+            lowest[a] = min(lowest[a], index[i, a])
+    span = np.zeros(3, dtype=np.int64)
+    for i in range(size):
+        for a in range(3):
+            index[i, a] -= lowest[a]
+            span[a] = max(span[a], index[i, a] + 1)
+    for i in range(size):
+        keys[i] = (index[i, 0] * span[1] + index[i, 1]) * span[2] + index[i, 2]
+    order = np.argsort(keys, kind="mergesort")
+    out_centers = picked[order]
+    out_radii = picked_radii[order]
+    starts = np.empty(size + 1, dtype=np.int64)
+    cells = 0
+    for i in range(size):
+        if i == 0 or keys[order[i]] != keys[order[i - 1]]:
+            starts[cells] = i
+            cells += 1
+    starts[cells] = size
+    starts = starts[:cells + 1].copy()
+    ball_centers = np.zeros((cells, 3))
+    ball_radii = np.zeros(cells)
+    latest = np.zeros(cells, dtype=np.int64)
+    for g in range(cells):
+        begin, end = starts[g], starts[g + 1]
+        for i in range(begin, end):
+            for a in range(3):
+                ball_centers[g, a] += out_centers[i, a]
+            latest[g] = max(latest[g], picked_sample[order[i]])
+        for a in range(3):
+            ball_centers[g, a] /= end - begin
+        for i in range(begin, end):
+            dx = out_centers[i, 0] - ball_centers[g, 0]
+            dy = out_centers[i, 1] - ball_centers[g, 1]
+            dz = out_centers[i, 2] - ball_centers[g, 2]
+            ball_radii[g] = max(ball_radii[g], math.sqrt(dx * dx + dy * dy + dz * dz) + out_radii[i] + 1e-9)
+    visit = np.argsort(-latest, kind="mergesort")
+    return out_centers, out_radii, starts, visit, ball_centers, ball_radii
+
+
 def warm_up() -> None:
     """Compile (or load from the disk cache) every kernel for the argument types the belief's
     update passes: a node calls this at start-up, off its critical path (the first update
@@ -199,9 +326,9 @@ def warm_up() -> None:
                          np.ones((2, 3)), True, quads, table, shape, origin, spacing)
     positions = np.zeros((1, 3))
     positions.setflags(write=False)  # a ParticleSet's arrays are read-only
-    swept_cell_hits(np.zeros((2, 3)), np.full(2, 0.1), np.array([0, 2]), np.array([0]), np.zeros((1, 3)),
-                    np.full(1, 0.2), positions, rotations, np.zeros(3), np.ones(3), 0.001, quads, table, shape,
-                    origin, spacing)
+    cells = swept_cells(np.zeros((2, 2, 3)), np.full(2, 0.1), np.zeros(2, dtype=np.bool_), np.zeros(3), np.ones(3),
+                        0.5, 0.003, 0.01, 0.015)
+    swept_cell_hits(*cells, positions, rotations, np.zeros(3), np.ones(3), 0.001, quads, table, shape, origin, spacing)
 
 
 if __name__ == "__main__":
