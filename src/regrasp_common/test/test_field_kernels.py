@@ -41,3 +41,19 @@ def test_modules_that_load_observation_do_not_import_numba() -> None:
             "print('numba' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
     assert out.stdout.strip() == "False"
+
+
+def test_sphere_centers_are_sphere_centers_from_frames() -> None:
+    from regrasp_common.core.kinematics import Kinematics
+    from regrasp_common.core.link_spheres import build_link_spheres, sphere_centers_from_frames
+    from regrasp_common.core.robot_model import build_robot_model
+
+    robot = build_robot_model()
+    kin = Kinematics(robot)
+    spheres = build_link_spheres(robot)
+    rng = np.random.default_rng(4)
+    q = robot.home + rng.normal(0.0, 0.3, size=(25, robot.num_joints))
+    frames = kin.forward(q)
+    compiled = field_kernels.sphere_centers(frames, spheres.link_indices, spheres.centers)
+    assert compiled.shape == (25, spheres.count, 3)
+    assert np.allclose(compiled, sphere_centers_from_frames(frames, spheres), rtol=0, atol=1e-14)

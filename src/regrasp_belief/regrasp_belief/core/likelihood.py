@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from regrasp_common.core.distance_field import DistanceField
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.kinematics import Kinematics
-from regrasp_common.core.link_spheres import LinkSpheres, build_link_spheres, sphere_centers_from_frames
+from regrasp_common.core.link_spheres import LinkSpheres, build_link_spheres
 from regrasp_common.core.observation import (LinkProbes, ObservationModel, build_link_probes, evaluate_links)
 from regrasp_common.core.robot_model import PALM_LINK, RobotModel
 
@@ -291,7 +291,6 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     if path_q.shape[0] == 0:
         return hit
     frames = geometry.kinematics.forward(path_q) if path_frames is None else path_frames
-    all_centers = sphere_centers_from_frames(frames, geometry.spheres)  # (M, S, 3)
     names = geometry.kinematics.model.link_names
     touched = np.isin(geometry.spheres.link_indices, [names.index(link) for link in contact_links if link in names])
     box_center = 0.5 * (object_box[0] + object_box[1])
@@ -307,7 +306,8 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     # -margin), their spheres, stopping at the first penetrating one. Cells of the path's last
     # samples first: the hand is at the object there, most hits are found there.
     from regrasp_common.core.field_kernels import field_arguments, swept_cell_hits, swept_cells
-    cells = swept_cells(all_centers, geometry.spheres.radii, touched, low, high, bound - float(margin), float(step),
+    spheres = geometry.spheres
+    cells = swept_cells(frames, spheres.link_indices, spheres.centers, spheres.radii, touched, low, high, bound - float(margin), float(step),
                         float(stop_band), SWEPT_CELL)
     if cells[0].shape[0] == 0:
         return hit

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from regrasp_common.core.distance_field import DistanceField
+from regrasp_common.core.link_spheres import LinkSpheres
 
 FloatArray = NDArray[np.float64]
 
@@ -217,13 +218,30 @@ def kept_samples(centers: FloatArray, step: float) -> NDArray[np.int64]:
 
 
 @numba.njit(**_JIT)
-def swept_cells(centers: FloatArray, radii: FloatArray, touched: NDArray[np.bool_], low: FloatArray,
-                high: FloatArray, reach: float, step: float, stop_band: float,
+def sphere_centers(frames: FloatArray, link_indices: NDArray[np.int64], local: FloatArray) -> FloatArray:
+    """``link_spheres.sphere_centers_from_frames``: world centres (M, S, 3) of spheres at
+    ``local`` (S, 3) in links ``link_indices`` (S,), from link frames (M, L, 4, 4)."""
+    m, count = frames.shape[0], link_indices.shape[0]
+    out = np.empty((m, count, 3))
+    for i in range(m):
+        for s in range(count):
+            f = frames[i, link_indices[s]]
+            x, y, z = local[s, 0], local[s, 1], local[s, 2]
+            for a in range(3):
+                out[i, s, a] = f[a, 0] * x + f[a, 1] * y + f[a, 2] * z + f[a, 3]
+    return out
+
+
+@numba.njit(**_JIT)
+def swept_cells(frames: FloatArray, link_indices: NDArray[np.int64], local: FloatArray, radii: FloatArray,
+                touched: NDArray[np.bool_], low: FloatArray, high: FloatArray, reach: float, step: float,
+                stop_band: float,
                 cell: float) -> tuple[FloatArray, FloatArray, NDArray[np.int64], NDArray[np.int64], FloatArray, FloatArray]:
     """The spheres ``swept_cell_hits`` tests, grouped in cells: its first six arguments.
 
     Args:
-        centers: (M, S, 3) world sphere centres of the path's samples; radii (S,).
+        frames: (M, L, 4, 4) link frames of the path's samples (``Kinematics.forward``);
+            link_indices (S,), local (S, 3), radii (S,): the hand spheres (``LinkSpheres``).
         touched: (S,) spheres of the links that reported the stop's contact: left out at the
             samples within ``stop_band`` of the last one.
         low, high: the box of every particle's object centre; ``reach``: the object's bounding
@@ -236,6 +254,7 @@ def swept_cells(centers: FloatArray, radii: FloatArray, touched: NDArray[np.bool
     a ball (centre: the mean of its spheres'; radius: the farthest sphere's reach from it),
     visited latest sample first.
     """
+    centers = sphere_centers(frames, link_indices, local)
     samples = kept_samples(centers, step)
     last = centers.shape[0] - 1
     count = centers.shape[1]
@@ -326,8 +345,10 @@ def warm_up() -> None:
                          np.ones((2, 3)), True, quads, table, shape, origin, spacing)
     positions = np.zeros((1, 3))
     positions.setflags(write=False)  # a ParticleSet's arrays are read-only
-    cells = swept_cells(np.zeros((2, 2, 3)), np.full(2, 0.1), np.zeros(2, dtype=np.bool_), np.zeros(3), np.ones(3),
-                        0.5, 0.003, 0.01, 0.015)
+    frames = np.tile(np.eye(4), (1, 2, 1, 1)).transpose(1, 0, 2, 3)  # Kinematics.forward's layout
+    spheres = LinkSpheres(np.zeros(2, dtype=np.int64), np.zeros((2, 3)), np.full(2, 0.1))
+    cells = swept_cells(frames, spheres.link_indices, spheres.centers, spheres.radii, np.zeros(2, dtype=np.bool_),
+                        np.zeros(3), np.ones(3), 0.5, 0.003, 0.01, 0.015)
     swept_cell_hits(*cells, positions, rotations, np.zeros(3), np.ones(3), 0.001, quads, table, shape, origin, spacing)
 
 
