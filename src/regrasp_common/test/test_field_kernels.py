@@ -21,6 +21,14 @@ def _distances(quads, table, shape, origin, spacing, points):  # type: ignore[no
     return out
 
 
+@numba.njit
+def _grid_distances(quads, shape, origin, spacing, points):  # type: ignore[no-untyped-def]
+    out = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        out[i] = field_kernels.grid_distance(quads, shape, origin, spacing, points[i, 0], points[i, 1], points[i, 2])
+    return out
+
+
 def test_field_distance_is_distance_xyz_inside_the_grid_and_its_extension_outside(mug: ObjectModel) -> None:
     field = mug.field
     low, high = field.bounds
@@ -31,6 +39,7 @@ def test_field_distance_is_distance_xyz_inside_the_grid_and_its_extension_outsid
     arguments = field_kernels.field_arguments(field)
     # Inside: the same operations in the same order, so the same doubles.
     assert np.array_equal(_distances(*arguments, inside), field.distance(inside))
+    assert np.array_equal(_grid_distances(*field_kernels.grid_arguments(field), inside), field.distance(inside))
     assert outside.shape[0] > 1000
     assert np.allclose(_distances(*arguments, outside), field.distance(outside), rtol=0, atol=1e-12)
 
@@ -57,3 +66,11 @@ def test_sphere_centers_are_sphere_centers_from_frames() -> None:
     compiled = field_kernels.sphere_centers(frames, spheres.link_indices, spheres.centers)
     assert compiled.shape == (25, spheres.count, 3)
     assert np.allclose(compiled, sphere_centers_from_frames(frames, spheres), rtol=0, atol=1e-14)
+
+
+def test_probes_inside_grid_tells_which_grown_boxes_the_grid_holds(mug: ObjectModel) -> None:
+    low, high = mug.field.bounds
+    center = 0.5 * (low + high)
+    half = 0.5 * (high - low)
+    grown = np.array([0.5 * half, half - 1e-3, half, [half[0] + 0.01, 0.0, 0.0]])
+    assert field_kernels.probes_inside_grid(mug.field, center, grown).tolist() == [True, True, False, False]

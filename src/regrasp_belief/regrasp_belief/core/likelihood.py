@@ -305,14 +305,16 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     # bounded by a ball; then per particle the cells whose ball meets its object box (grown by
     # -margin), their spheres, stopping at the first penetrating one. Cells of the path's last
     # samples first: the hand is at the object there, most hits are found there.
-    from regrasp_common.core.field_kernels import field_arguments, swept_cell_hits, swept_cells
+    from regrasp_common.core.field_kernels import field_arguments, probes_inside_grid, swept_cell_hits, swept_cells
     spheres = geometry.spheres
     cells = swept_cells(frames, spheres.link_indices, spheres.centers, spheres.radii, touched, low, high, bound - float(margin), float(step),
                         float(stop_band), SWEPT_CELL)
     if cells[0].shape[0] == 0:
         return hit
+    widest = box_half + (float(np.max(cells[1])) - float(margin))
+    inside = bool(probes_inside_grid(field, box_center, widest[None])[0])
     return swept_cell_hits(*cells, np.ascontiguousarray(positions), np.ascontiguousarray(rotations),
-                           box_center, box_half, float(margin), *field_arguments(field))
+                           box_center, box_half, float(margin), inside, *field_arguments(field))
 
 
 def validate_configuration(q: FloatArray, num_joints: int, what: str) -> FloatArray:

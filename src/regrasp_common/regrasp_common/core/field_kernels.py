@@ -41,7 +41,14 @@ _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 def field_arguments(field: DistanceField) -> tuple[NDArray[np.float32], NDArray[np.float32], tuple[int, int, int],
                                                    FloatArray, float]:
     """The ``quads, table, shape, origin, spacing`` arguments of the kernels for ``field``."""
-    return field._quads.view(np.float32).reshape(-1, 4), field._table, field.shape, field.origin, field.spacing
+    quads, shape, origin, spacing = grid_arguments(field)
+    return quads, field._table, shape, origin, spacing
+
+
+def grid_arguments(field: DistanceField) -> tuple[NDArray[np.float32], tuple[int, int, int], FloatArray, float]:
+    """The ``quads, shape, origin, spacing`` arguments of ``grid_distance`` for ``field`` (without
+    the gradient table of the outside extension: 24 MB and 0.1 s for the mug, built on first use)."""
+    return field._quads.view(np.float32).reshape(-1, 4), field.shape, field.origin, field.spacing
 
 
 @numba.njit(inline="always", **_JIT)
@@ -51,20 +58,18 @@ def _lerp(low: float, high: float, weight: float) -> float:
 
 
 @numba.njit(inline="always", **_JIT)
-def field_distance(quads: NDArray[np.float32], table: NDArray[np.float32], shape: tuple[int, int, int],
-                   origin: FloatArray, spacing: float, x: float, y: float, z: float) -> float:
-    """Signed distance [m] at one object-frame point: ``DistanceField.distance_xyz``.
+def grid_distance(quads: NDArray[np.float32], shape: tuple[int, int, int], origin: FloatArray, spacing: float,
+                  x: float, y: float, z: float) -> float:
+    """``field_distance`` at a point the caller knows to be inside the grid (no test: a point
+    outside reads a wrong cell, or beyond the array more than a cell out).
 
-    Inside the grid, its trilinear lookup with the same operations in the same order (so
-    the same doubles), reading the corners from ``quads`` (``DistanceField._quads`` as
-    float32 (nodes, 4): two loads per point instead of eight; half the time). Outside, its
-    extension (``_lookup`` + ``_extend``), reading the gradient ``table`` (nx, ny, nz, 4).
+    ``DistanceField.distance_xyz``'s trilinear lookup with the same operations in the same
+    order (so the same doubles), reading the corners from ``quads`` (``DistanceField._quads``
+    as float32 (nodes, 4): two loads per point instead of eight; half the time).
     """
     nx, ny, nz = shape
     inv = 1.0 / spacing
     ux, uy, uz = (x - origin[0]) * inv, (y - origin[1]) * inv, (z - origin[2]) * inv
-    if ux < 0.0 or uy < 0.0 or uz < 0.0 or ux > nx - 1 or uy > ny - 1 or uz > nz - 1:
-        return _extended_distance(table, origin, spacing, x, y, z)
     i, j, k = min(int(ux), nx - 2), min(int(uy), ny - 2), min(int(uz), nz - 2)
     tx, ty, tz = ux - i, uy - j, uz - k
     near = quads[(i * ny + j) * nz + k]  # corners (i, j, k), (i, j, k+1), (i, j+1, k), (i, j+1, k+1)
@@ -75,6 +80,24 @@ def field_distance(quads: NDArray[np.float32], table: NDArray[np.float32], shape
     low = _lerp(_lerp(n0, n1, tz), _lerp(n2, n3, tz), ty)
     high = _lerp(_lerp(f0, f1, tz), _lerp(f2, f3, tz), ty)
     return _lerp(low, high, tx)
+
+
+@numba.njit(inline="always", **_JIT)
+def field_distance(quads: NDArray[np.float32], table: NDArray[np.float32], shape: tuple[int, int, int],
+                   origin: FloatArray, spacing: float, x: float, y: float, z: float) -> float:
+    """Signed distance [m] at one object-frame point: ``DistanceField.distance_xyz``.
+
+    Inside the grid, ``grid_distance``. Outside, its extension (``_lookup`` + ``_extend``),
+    reading the gradient ``table`` (nx, ny, nz, 4). The test costs a third of a lookup in a
+    loop (the call it guards keeps the loop from being optimised as well): kernels whose
+    points are known to be inside use ``grid_distance``.
+    """
+    nx, ny, nz = shape
+    inv = 1.0 / spacing
+    ux, uy, uz = (x - origin[0]) * inv, (y - origin[1]) * inv, (z - origin[2]) * inv
+    if ux < 0.0 or uy < 0.0 or uz < 0.0 or ux > nx - 1 or uy > ny - 1 or uz > nz - 1:
+        return _extended_distance(table, origin, spacing, x, y, z)
+    return grid_distance(quads, shape, origin, spacing, x, y, z)
 
 
 @numba.njit(**_JIT)
@@ -106,10 +129,32 @@ def _extended_distance(table: NDArray[np.float32], origin: FloatArray, spacing: 
     return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
 
+def probes_inside_grid(field: DistanceField, box_center: FloatArray, grown: FloatArray) -> NDArray[np.bool_]:
+    """(P,) whether every point within ``grown[p]`` (P, 3) of ``box_center`` (3,) is inside
+    ``field``'s grid (with 1 µm to spare): ``probe_link_distances`` looks those probes up
+    without the outside test."""
+    bounds = field.bounds
+    low = np.all(box_center - grown >= bounds[0] + 1e-6, axis=1)
+    return np.asarray(low & np.all(box_center + grown <= bounds[1] - 1e-6, axis=1))
+
+
+@numba.njit(inline="always", **_JIT)
+def _local_in_box(x: float, y: float, z: float, r: FloatArray, tx: float, ty: float, tz: float,
+                  box_center: FloatArray, gx: float, gy: float, gz: float) -> tuple[bool, float, float, float]:
+    """World point (x, y, z) in the object frame (R, t): R^T (x - t), and whether it is within
+    (gx, gy, gz) of ``box_center`` along each axis."""
+    dx, dy, dz = x - tx, y - ty, z - tz
+    lx = dx * r[0, 0] + dy * r[1, 0] + dz * r[2, 0]
+    ly = dx * r[0, 1] + dy * r[1, 1] + dz * r[2, 1]
+    lz = dx * r[0, 2] + dy * r[1, 2] + dz * r[2, 2]
+    inside = abs(lx - box_center[0]) <= gx and abs(ly - box_center[1]) <= gy and abs(lz - box_center[2]) <= gz
+    return inside, lx, ly, lz
+
+
 @numba.njit(**_JIT)
 def probe_link_distances(world: FloatArray, radii: FloatArray, starts: NDArray[np.int64],
                          rotations: FloatArray, translations: FloatArray, box_center: FloatArray,
-                         grown: FloatArray, use_box: bool, quads: NDArray[np.float32],
+                         grown: FloatArray, grid_links: NDArray[np.bool_], quads: NDArray[np.float32],
                          table: NDArray[np.float32], shape: tuple[int, int, int], origin: FloatArray,
                          spacing: float) -> FloatArray:
     """(C, K, L) signed distance of each link's surface (its closest probe) to each object pose.
@@ -120,7 +165,9 @@ def probe_link_distances(world: FloatArray, radii: FloatArray, starts: NDArray[n
         rotations, translations: (K, 3, 3), (K, 3) object poses in world.
         box_center, grown: the object box's centre (3,) and, per probe, its half-extent
             grown by the probe's reach (P, 3): probes outside skip the lookup (+inf).
-        use_box: prune by the box (False: every probe is looked up).
+        grid_links: (L,) links whose grown boxes are all inside the grid
+            (``probes_inside_grid``): their probes are looked up without the outside test,
+            in a loop of their own (a third faster: the test's call slows the whole loop).
         quads, table, shape, origin, spacing: the ``DistanceField``'s (``field_arguments``).
     """
     c_count, k_count, l_count = world.shape[0], rotations.shape[0], starts.shape[0] - 1
@@ -131,17 +178,19 @@ def probe_link_distances(world: FloatArray, radii: FloatArray, starts: NDArray[n
             tx, ty, tz = translations[k, 0], translations[k, 1], translations[k, 2]
             for link in range(l_count):
                 best = np.inf
-                for p in range(starts[link], starts[link + 1]):
-                    dx, dy, dz = world[c, p, 0] - tx, world[c, p, 1] - ty, world[c, p, 2] - tz
-                    lx = dx * r[0, 0] + dy * r[1, 0] + dz * r[2, 0]  # R^T (x - t)
-                    ly = dx * r[0, 1] + dy * r[1, 1] + dz * r[2, 1]
-                    lz = dx * r[0, 2] + dy * r[1, 2] + dz * r[2, 2]
-                    if use_box and (abs(lx - box_center[0]) > grown[p, 0] or abs(ly - box_center[1]) > grown[p, 1]
-                                    or abs(lz - box_center[2]) > grown[p, 2]):
-                        continue
-                    d = field_distance(quads, table, shape, origin, spacing, lx, ly, lz) - radii[p]
-                    if d < best:
-                        best = d
+                if grid_links[link]:
+                    for p in range(starts[link], starts[link + 1]):
+                        inside, lx, ly, lz = _local_in_box(world[c, p, 0], world[c, p, 1], world[c, p, 2], r, tx, ty,
+                                                           tz, box_center, grown[p, 0], grown[p, 1], grown[p, 2])
+                        if inside:
+                            best = min(best, grid_distance(quads, shape, origin, spacing, lx, ly, lz) - radii[p])
+                else:
+                    for p in range(starts[link], starts[link + 1]):
+                        inside, lx, ly, lz = _local_in_box(world[c, p, 0], world[c, p, 1], world[c, p, 2], r, tx, ty,
+                                                           tz, box_center, grown[p, 0], grown[p, 1], grown[p, 2])
+                        if inside:
+                            best = min(best, field_distance(quads, table, shape, origin, spacing, lx, ly, lz)
+                                       - radii[p])
                 out[c, k, link] = best
     return out
 
@@ -150,9 +199,8 @@ def probe_link_distances(world: FloatArray, radii: FloatArray, starts: NDArray[n
 def swept_cell_hits(centers: FloatArray, radii: FloatArray, cell_starts: NDArray[np.int64],
                     cell_order: NDArray[np.int64], ball_centers: FloatArray, ball_radii: FloatArray,
                     positions: FloatArray, rotations: FloatArray, box_center: FloatArray, box_half: FloatArray,
-                    margin: float,
-                    quads: NDArray[np.float32], table: NDArray[np.float32], shape: tuple[int, int, int],
-                    origin: FloatArray, spacing: float) -> NDArray[np.bool_]:
+                    margin: float, inside: bool, quads: NDArray[np.float32], table: NDArray[np.float32],
+                    shape: tuple[int, int, int], origin: FloatArray, spacing: float) -> NDArray[np.bool_]:
     """(N,) whether some sphere penetrates each particle's object deeper than ``margin``.
 
     Spheres (S, 3), radii (S,) come grouped in cells (``cell_starts`` (G + 1,)), each cell
@@ -160,7 +208,8 @@ def swept_cell_hits(centers: FloatArray, radii: FloatArray, cell_starts: NDArray
     (G,) (where hits are likeliest first; the result does not depend on it). Per particle, a cell
     whose ball misses the object box grown by ``-margin`` is skipped whole; a sphere whose
     centre is outside the box grown by ``radius - margin`` is skipped; the others look the
-    field up, and the particle stops at its first penetrating sphere.
+    field up, and the particle stops at its first penetrating sphere. ``inside``: every such
+    box lies inside the grid (``probes_inside_grid``), so lookups skip the outside test.
     """
     n = positions.shape[0]
     hit = np.zeros(n, dtype=np.bool_)
@@ -175,18 +224,25 @@ def swept_cell_hits(centers: FloatArray, radii: FloatArray, cell_starts: NDArray
                     or abs(dx * r[0, 1] + dy * r[1, 1] + dz * r[2, 1] - box_center[1]) > box_half[1] + reach
                     or abs(dx * r[0, 2] + dy * r[1, 2] + dz * r[2, 2] - box_center[2]) > box_half[2] + reach):
                 continue
-            for s in range(cell_starts[g], cell_starts[g + 1]):
-                dx, dy, dz = centers[s, 0] - t[0], centers[s, 1] - t[1], centers[s, 2] - t[2]
-                lx = dx * r[0, 0] + dy * r[1, 0] + dz * r[2, 0]
-                ly = dx * r[0, 1] + dy * r[1, 1] + dz * r[2, 1]
-                lz = dx * r[0, 2] + dy * r[1, 2] + dz * r[2, 2]
-                grown = radii[s] - margin
-                if (abs(lx - box_center[0]) > box_half[0] + grown or abs(ly - box_center[1]) > box_half[1] + grown
-                        or abs(lz - box_center[2]) > box_half[2] + grown):
-                    continue
-                if field_distance(quads, table, shape, origin, spacing, lx, ly, lz) - radii[s] < -margin:
-                    hit[i] = True
-                    break
+            # Two loops, one per lookup: the outside test's call slows a loop it is in.
+            if inside:
+                for s in range(cell_starts[g], cell_starts[g + 1]):
+                    grown = radii[s] - margin
+                    near, lx, ly, lz = _local_in_box(centers[s, 0], centers[s, 1], centers[s, 2], r, t[0], t[1], t[2],
+                                                     box_center, box_half[0] + grown, box_half[1] + grown,
+                                                     box_half[2] + grown)
+                    if near and grid_distance(quads, shape, origin, spacing, lx, ly, lz) - radii[s] < -margin:
+                        hit[i] = True
+                        break
+            else:
+                for s in range(cell_starts[g], cell_starts[g + 1]):
+                    grown = radii[s] - margin
+                    near, lx, ly, lz = _local_in_box(centers[s, 0], centers[s, 1], centers[s, 2], r, t[0], t[1], t[2],
+                                                     box_center, box_half[0] + grown, box_half[1] + grown,
+                                                     box_half[2] + grown)
+                    if near and field_distance(quads, table, shape, origin, spacing, lx, ly, lz) - radii[s] < -margin:
+                        hit[i] = True
+                        break
             if hit[i]:
                 break
     return hit
@@ -342,14 +398,15 @@ def warm_up() -> None:
     quads, table, shape, origin, spacing = field_arguments(field)
     rotations, translations = np.eye(3)[None].copy(), np.zeros((1, 3))
     probe_link_distances(np.zeros((1, 2, 3)), np.full(2, 0.1), np.array([0, 2]), rotations, translations, np.zeros(3),
-                         np.ones((2, 3)), True, quads, table, shape, origin, spacing)
+                         np.ones((2, 3)), np.ones(1, dtype=np.bool_), quads, table, shape, origin, spacing)
     positions = np.zeros((1, 3))
     positions.setflags(write=False)  # a ParticleSet's arrays are read-only
     frames = np.tile(np.eye(4), (1, 2, 1, 1)).transpose(1, 0, 2, 3)  # Kinematics.forward's layout
     spheres = LinkSpheres(np.zeros(2, dtype=np.int64), np.zeros((2, 3)), np.full(2, 0.1))
     cells = swept_cells(frames, spheres.link_indices, spheres.centers, spheres.radii, np.zeros(2, dtype=np.bool_),
                         np.zeros(3), np.ones(3), 0.5, 0.003, 0.01, 0.015)
-    swept_cell_hits(*cells, positions, rotations, np.zeros(3), np.ones(3), 0.001, quads, table, shape, origin, spacing)
+    swept_cell_hits(*cells, positions, rotations, np.zeros(3), np.ones(3), 0.001, True, quads, table, shape, origin,
+                    spacing)
 
 
 if __name__ == "__main__":

@@ -355,12 +355,15 @@ def _distances_by_pose(model: ObservationModel, probes: LinkProbes, field: Dista
     if not normals_needed:
         # The same distances point by point, compiled (field_kernels: no temporaries). Imported
         # here: numba costs ~0.5 s to import, and most processes that load this module never get here.
-        from regrasp_common.core.field_kernels import field_arguments, probe_link_distances
-        link_distance = probe_link_distances(
-            world.reshape(c, p, 3), probes.radii, np.append(probes.starts, p).astype(np.int64),
-            np.ascontiguousarray(rot), np.ascontiguousarray(trans),
-            np.zeros(3) if box is None else center, np.zeros((p, 3)) if box is None else grown,
-            box is not None, *field_arguments(field))
+        from regrasp_common.core import field_kernels
+        if box is None:
+            center, grown = np.zeros(3), np.full((p, 3), np.inf)  # every probe passes the box test
+        starts = np.append(probes.starts, p).astype(np.int64)
+        inside = field_kernels.probes_inside_grid(field, center, grown)
+        grid_links = np.logical_and.reduceat(inside, probes.starts) if p else np.zeros(count, dtype=bool)
+        link_distance = field_kernels.probe_link_distances(
+            world.reshape(c, p, 3), probes.radii, starts, np.ascontiguousarray(rot), np.ascontiguousarray(trans),
+            center, grown, grid_links, *field_kernels.field_arguments(field))
         return link_distance, np.zeros((c, k, count, 3))
     local = (world @ rot.transpose(1, 2, 0).reshape(3, 3 * k)).reshape(c, p, 3, k)
     local -= (trans[:, 0, None] * rot[:, 0] + trans[:, 1, None] * rot[:, 1] + trans[:, 2, None] * rot[:, 2]).T
