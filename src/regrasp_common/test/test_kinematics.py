@@ -117,6 +117,16 @@ def test_link_poses_and_fingertips_agree_with_forward(model, kin, rng) -> None:
     np.testing.assert_allclose(tips, frames[:, [kin.link_index(t) for t in model.fingertip_links]], atol=1e-12)
 
 
+def test_the_compiled_forward_is_forward(model, rng) -> None:
+    base = Pose(np.array([0.1, -0.2, 0.3]), np.array([0.0, 0.0, np.sin(0.3), np.cos(0.3)]))
+    for kin in (Kinematics(model), Kinematics(model, base_pose=base)):
+        q = random_q(model, rng, 40)
+        compiled = kin.forward_compiled(q)
+        assert compiled.shape == (40, kin.num_links, 4, 4) and compiled.flags.c_contiguous
+        np.testing.assert_allclose(compiled, kin.forward(q), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(kin.forward_compiled(q[0])[0], kin.forward(q[0])[0], rtol=0, atol=1e-14)
+
+
 def test_pad_normals_face_the_grasp(model) -> None:
     kin = Kinematics(model)
     q = np.zeros(model.num_joints)

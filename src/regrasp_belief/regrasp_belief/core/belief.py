@@ -404,7 +404,7 @@ class ParticleBelief:
         # One forward kinematics for the path and the stop (link poses do not depend on the particles).
         path_frames = stop_frames = None
         if path is not None:
-            frames = self.geometry.kinematics.forward(np.vstack([path, q[None]]))
+            frames = self.geometry.kinematics.forward_compiled(np.vstack([path, q[None]]))
             path_frames, stop_frames = frames[:-1], frames[-1]
         if observed:
             contact = np.asarray(flags, dtype=bool)

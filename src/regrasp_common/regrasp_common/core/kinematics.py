@@ -121,6 +121,8 @@ class Kinematics:
     _ancestors: dict[str, tuple[int, ...]] = field(init=False, repr=False, compare=False)
     _layouts: dict[tuple[str, ...], _JacobianLayout] = field(init=False, repr=False, compare=False,
                                                              default_factory=dict)
+    _chain_arrays: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], FloatArray, FloatArray] | None = \
+        field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
         names = self.model.link_names
@@ -234,6 +236,21 @@ class Kinematics:
         """
         configurations = self._as_configurations(q)
         return self._propagate(configurations, range(len(self._table.child))).transpose(1, 0, 2, 3)
+
+    def forward_compiled(self, q: ArrayLike) -> FloatArray:
+        """``forward`` (to rounding, 1e-15 m) as a compiled loop (``field_kernels.chain_frames``):
+        (N, L, 4, 4), C-contiguous. For tens of configurations it is ~20x faster (numpy's
+        per-joint calls dominate there); imports numba on first use."""
+        from regrasp_common.core.field_kernels import chain_frames
+
+        table = self._table
+        arrays = self._chain_arrays
+        if arrays is None:
+            arrays = (np.array(table.parent, dtype=np.int64), np.array(table.child, dtype=np.int64),
+                      np.array(table.q_index, dtype=np.int64),
+                      np.ascontiguousarray(table.factors.reshape(-1, 3, 16)), self.base_pose.matrix())
+            object.__setattr__(self, "_chain_arrays", arrays)
+        return chain_frames(self._as_configurations(q), *arrays, self.num_links)
 
     def link_poses(self, q: ArrayLike, names: Sequence[str]) -> FloatArray:
         """World transforms (N, len(names), 4, 4) of the named links; computes only their chains."""
