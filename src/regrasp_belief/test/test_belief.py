@@ -164,7 +164,8 @@ def test_compiled_swept_test_matches_the_definition(kinematics, mug, geometry) -
 def test_the_kernels_warm_up_compiles_the_types_an_update_passes(kinematics, mug, geometry) -> None:
     from regrasp_common.core import field_kernels
     field_kernels.warm_up()
-    kernels = (field_kernels.probe_link_distances, field_kernels.swept_cells, field_kernels.swept_cell_hits)
+    kernels = (field_kernels.probe_link_distances, field_kernels.swept_cells, field_kernels.swept_cell_hits,
+               field_kernels.chain_frames)
     before = {kernel: len(kernel.signatures) for kernel in kernels}
     truth = _truth()
     q = _pregrasp_q(kinematics, mug, truth)
@@ -174,7 +175,8 @@ def test_the_kernels_warm_up_compiles_the_types_an_update_passes(kinematics, mug
                                            np.tile(truth.quaternion, (300, 1)))
     frame = kinematics.link_poses(q, ["thumb_link_1"])[0, 0]
     contact = SensedContact("thumb_link_1", frame[:3, 3], frame[:3, 0], 1.0, 10.0, SOURCE_OBJECT)
-    belief.update(TactileObservation((contact,), geometry.links), q, np.linspace(kinematics.model.home, q, 20))
+    path = np.asfortranarray(np.linspace(kinematics.model.home, q, 20))  # as a message's path arrives
+    belief.update(TactileObservation((contact,), geometry.links), q, path)
     # No new specialisation: the update's calls hit what warm_up compiled (so a node's first
     # update after warm_up compiles nothing).
     assert {kernel: len(kernel.signatures) for kernel in before} == before

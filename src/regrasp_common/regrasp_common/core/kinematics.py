@@ -250,7 +250,9 @@ class Kinematics:
                       np.array(table.q_index, dtype=np.int64),
                       np.ascontiguousarray(table.factors.reshape(-1, 3, 16)), self.base_pose.matrix())
             object.__setattr__(self, "_chain_arrays", arrays)
-        return chain_frames(self._as_configurations(q), *arrays, self.num_links)
+        # C order whatever the caller's layout (a message's path arrives Fortran-ordered): one
+        # compiled specialisation, the one field_kernels.warm_up compiles.
+        return chain_frames(np.ascontiguousarray(self._as_configurations(q)), *arrays, self.num_links)
 
     def link_poses(self, q: ArrayLike, names: Sequence[str]) -> FloatArray:
         """World transforms (N, len(names), 4, 4) of the named links; computes only their chains."""
