@@ -117,8 +117,8 @@ def test_ranking_takes_the_highest_epsilon_among_captures_within_one_standard_er
     assert gs.capture_standard_error(tolerant) == pytest.approx(math.sqrt(0.625 * 0.375 / 16))
     # A clear capture lead is not traded for ε: 16/16 has no sampling error, 15/16 falls out.
     best = _evaluation("all", 0.05, 0.04, _rows(4, 4, 4, 4))
-    assert [e.candidate.pre_grasp.label for e in gs.rank([strong, _evaluation("most", 0.09, 0.04, _rows(4, 4, 4, 3)), best])] \
-        == ["all", "most", "root1"]
+    most = _evaluation("most", 0.09, 0.04, _rows(4, 4, 4, 3))
+    assert [e.candidate.pre_grasp.label for e in gs.rank([strong, most, best])] == ["all", "most", "root1"]
     assert [e.candidate.pre_grasp.label for e in gs.rank([unprobed, weaker])] == ["weaker", "none"]
 
 

@@ -279,7 +279,7 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
             sphere/particle pairs outside it (grown by the radius) skip the field query.
         contact_links: links that reported the contact the motion stopped on: their
             spheres are skipped in the samples within ``stop_band`` of the stop.
-        path_frames: (M, L_all, 4, 4) ``kinematics.forward(path_q)`` when the caller has it.
+        path_frames: (M, L_all, 4, 4) ``kinematics.forward_compiled(path_q)`` when the caller has it.
 
     Exact up to the sample choice: spheres are pruned against every particle's bounding
     ball at once, then per (particle, cell of ``SWEPT_CELL``) by the cell's bounding ball
@@ -290,7 +290,7 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     hit = np.zeros(n, dtype=bool)
     if path_q.shape[0] == 0:
         return hit
-    frames = geometry.kinematics.forward(path_q) if path_frames is None else path_frames
+    frames = geometry.kinematics.forward_compiled(path_q) if path_frames is None else path_frames
     names = geometry.kinematics.model.link_names
     touched = np.isin(geometry.spheres.link_indices, [names.index(link) for link in contact_links if link in names])
     box_center = 0.5 * (object_box[0] + object_box[1])
@@ -307,8 +307,8 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     # samples first: the hand is at the object there, most hits are found there.
     from regrasp_common.core.field_kernels import field_arguments, probes_inside_grid, swept_cell_hits, swept_cells
     spheres = geometry.spheres
-    cells = swept_cells(frames, spheres.link_indices, spheres.centers, spheres.radii, touched, low, high, bound - float(margin), float(step),
-                        float(stop_band), SWEPT_CELL)
+    cells = swept_cells(np.ascontiguousarray(frames), spheres.link_indices, spheres.centers, spheres.radii, touched,
+                        low, high, bound - float(margin), float(step), float(stop_band), SWEPT_CELL)
     if cells[0].shape[0] == 0:
         return hit
     widest = box_half + (float(np.max(cells[1])) - float(margin))

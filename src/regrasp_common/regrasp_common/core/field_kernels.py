@@ -292,8 +292,8 @@ def sphere_centers(frames: FloatArray, link_indices: NDArray[np.int64], local: F
 @numba.njit(**_JIT)
 def swept_cells(frames: FloatArray, link_indices: NDArray[np.int64], local: FloatArray, radii: FloatArray,
                 touched: NDArray[np.bool_], low: FloatArray, high: FloatArray, reach: float, step: float,
-                stop_band: float,
-                cell: float) -> tuple[FloatArray, FloatArray, NDArray[np.int64], NDArray[np.int64], FloatArray, FloatArray]:
+                stop_band: float, cell: float) -> tuple[FloatArray, FloatArray, NDArray[np.int64],
+                                                        NDArray[np.int64], FloatArray, FloatArray]:
     """The spheres ``swept_cell_hits`` tests, grouped in cells: its first six arguments.
 
     Args:
