@@ -25,10 +25,12 @@ Starts every node in its own process with the graph start code (``graph.Graph``)
 * ``idle_cpu_after_trials_core_fraction``: the idle figure again after the trials;
 * ``workers_speedup_2``: trials per wall second of ``regrasp experiment --workers 2`` over
   ``--workers 1`` on the same 12 trials (whole command, graph start-up included), if the
-  CLI has ``--workers`` (else a note); ``workers_speedup_2_after_up`` the same from the
-  moment the last worker reported its graph up to the end (steady-state throughput), and
-  ``experiment_workers<N>_cpu_s`` the CPU seconds of each whole run (runner, workers and
-  their nodes: ``RUSAGE_CHILDREN``).
+  CLI has ``--workers`` (else a note): the median of ``WORKER_PAIRS`` (3) paired runs that
+  alternate which command runs first (``_min``/``_max`` the extreme pairs);
+  ``workers_speedup_2_after_up`` the same from the moment the last worker reported its graph
+  up to the end (steady-state throughput), and ``experiment_workers<N>_{wall,cpu}_s`` the
+  medians of each command's wall time and CPU seconds (runner, workers and their nodes:
+  ``RUSAGE_CHILDREN``).
 
 The machine may be shared: CPU fractions are per process and include only the graph's
 nodes; wall figures are noisy.
@@ -238,45 +240,75 @@ def _children_cpu() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
+WORKER_PAIRS = 3
+"""Paired runs (``--workers 1`` and ``--workers 2``, one after the other) of the workers figure;
+the pairs alternate which runs first, and the figure is the median of their ratios."""
+
+
+def _experiment_run(workers: int, trials: int) -> tuple[float, float, float | None, str | None]:
+    """One ``regrasp experiment`` run of ``trials`` regrasp_ig trials: (wall [s], CPU [s], when its
+    last worker reported up [s from the start] or None, an error text or None)."""
+    with tempfile.TemporaryDirectory(prefix=f"regrasp_bench_workers{workers}_") as out:
+        command = [sys.executable, "-m", "regrasp_bringup.cli", "experiment", "--trials", str(trials),
+                   "--strategies", "regrasp_ig", "--seed", str(_TRIAL_SEED), "--workers", str(workers),
+                   "--out", str(Path(out) / "study"), "--max-iterations", "10"]
+        cpu0 = _children_cpu()
+        t0 = time.perf_counter()
+        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                   env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        assert process.stdout is not None
+        lines: list[str] = []
+        up: list[float] = []
+        for line in process.stdout:  # tqdm's bar goes to stderr too: lines of the runner's messages
+            lines.append(line)
+            if re.search(r"\[experiment\] worker \d+ up", line):
+                up.append(time.perf_counter() - t0)
+        code = process.wait()
+        wall = time.perf_counter() - t0
+        if code != 0:
+            return wall, 0.0, None, f"--workers {workers} exited {code}: {''.join(lines)[-300:]}"
+        return wall, _children_cpu() - cpu0, max(up) if len(up) == workers else None, None
+
+
 def _workers_speedup(figures: dict[str, float], notes: list[str], *, quick: bool) -> None:
-    """Throughput of ``regrasp experiment --workers 2`` over ``--workers 1``."""
+    """Throughput of ``regrasp experiment --workers 2`` over ``--workers 1``: the median ratio of
+    ``WORKER_PAIRS`` paired runs. Why pairs: the two commands run minutes apart, and a shared
+    machine like this one changes speed by up to 1.6x between minutes (docs/orchestrator.md,
+    "Session 11"); the ratio of two single runs inherits both swings, the median of alternated
+    pairs much less."""
     help_text = subprocess.run([sys.executable, "-m", "regrasp_bringup.cli", "experiment", "--help"],
                                capture_output=True, text=True).stdout
     if "--workers" not in help_text:
         notes.append("workers_speedup_2 left out: `regrasp experiment` has no --workers option in this tree")
         return
     trials = 2 if quick else WORKER_TRIALS
-    throughput, after_up = {}, {}
-    for workers in (1, 2):
-        with tempfile.TemporaryDirectory(prefix=f"regrasp_bench_workers{workers}_") as out:
-            command = [sys.executable, "-m", "regrasp_bringup.cli", "experiment", "--trials", str(trials),
-                       "--strategies", "regrasp_ig", "--seed", str(_TRIAL_SEED), "--workers", str(workers),
-                       "--out", str(Path(out) / "study"), "--max-iterations", "10"]
-            cpu0 = _children_cpu()
-            t0 = time.perf_counter()
-            process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                       env=dict(os.environ, PYTHONUNBUFFERED="1"))
-            assert process.stdout is not None
-            lines: list[str] = []
-            up: list[float] = []
-            for line in process.stdout:  # tqdm's bar goes to stderr too: lines of the runner's messages
-                lines.append(line)
-                if re.search(r"\[experiment\] worker \d+ up", line):
-                    up.append(time.perf_counter())
-            code = process.wait()
-            wall = time.perf_counter() - t0
-            if code != 0:
-                notes.append(f"workers_speedup_2 left out: --workers {workers} exited {code}: "
-                             f"{''.join(lines)[-300:]}")
+    pairs = 1 if quick else WORKER_PAIRS
+    runs: dict[int, list[tuple[float, float, float | None]]] = {1: [], 2: []}
+    ratios, after_up = [], []
+    for pair in range(pairs):
+        result: dict[int, tuple[float, float, float | None]] = {}
+        for workers in ((1, 2) if pair % 2 == 0 else (2, 1)):
+            wall, cpu, up, error = _experiment_run(workers, trials)
+            if error is not None:
+                notes.append(f"workers_speedup_2 left out: {error}")
                 return
-            throughput[workers] = trials / wall
-            figures[f"experiment_workers{workers}_wall_s"] = wall
-            figures[f"experiment_workers{workers}_cpu_s"] = _children_cpu() - cpu0
-            if len(up) == workers:
-                figures[f"experiment_workers{workers}_up_s"] = max(up) - t0
-                after_up[workers] = trials / (t0 + wall - max(up))
-    figures["workers_speedup_2"] = throughput[2] / throughput[1]
-    if len(after_up) == 2:
-        figures["workers_speedup_2_after_up"] = after_up[2] / after_up[1]
-    notes.append(f"workers_speedup_2 from {trials} regrasp_ig trials per run, whole command wall time "
-                 f"(graph start-up included); _after_up from the last worker's 'up' to the end")
+            result[workers] = (wall, cpu, up)
+            runs[workers].append(result[workers])
+        ratios.append(result[1][0] / result[2][0])  # throughputs trials / wall: their ratio
+        up1, up2 = result[1][2], result[2][2]
+        if up1 is not None and up2 is not None:
+            after_up.append((result[1][0] - up1) / (result[2][0] - up2))
+    for workers, measured in runs.items():
+        figures[f"experiment_workers{workers}_wall_s"] = statistics.median(m[0] for m in measured)
+        figures[f"experiment_workers{workers}_cpu_s"] = statistics.median(m[1] for m in measured)
+        ups = [m[2] for m in measured if m[2] is not None]
+        if ups:
+            figures[f"experiment_workers{workers}_up_s"] = statistics.median(ups)
+    figures["workers_speedup_2"] = statistics.median(ratios)
+    figures["workers_speedup_2_min"], figures["workers_speedup_2_max"] = min(ratios), max(ratios)
+    figures["workers_speedup_2_pairs"] = float(len(ratios))
+    if after_up:
+        figures["workers_speedup_2_after_up"] = statistics.median(after_up)
+    notes.append(f"workers_speedup_2: median of {len(ratios)} paired runs (alternating which runs first) of "
+                 f"{trials} regrasp_ig trials each, whole command wall time (graph start-up included): "
+                 + ", ".join(f"{r:.2f}" for r in ratios) + "; _after_up from the last worker's 'up' to the end")
