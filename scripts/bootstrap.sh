@@ -31,8 +31,16 @@ pip=("$venv/bin/python" -m pip --disable-pip-version-check -q)
 deps_hash="$(hash_of requirements.txt constraints.txt)"
 if [ "$(cat "$venv/.deps-hash" 2>/dev/null)" != "$deps_hash" ]; then
   log "installing pinned dependencies (requirements.txt + constraints.txt)"
-  # The ROS wheels' index prints 'Location file:///... is ignored'; it is harmless.
-  "${pip[@]}" install -r requirements.txt -c constraints.txt 2>&1 | grep -v "is ignored" || true
+  # The ROS wheels' index prints 'Location file:///... is ignored'; it is harmless. A download can
+  # arrive corrupted (pip's hash check then refuses it: seen once on a clean clone): one retry.
+  install_deps() {
+    "${pip[@]}" install -r requirements.txt -c constraints.txt 2>&1 | grep -v "is ignored"
+    return "${PIPESTATUS[0]}"
+  }
+  if ! install_deps; then
+    log "pip install failed; retrying once"
+    install_deps || { log "pip install failed twice: see the errors above"; exit 1; }
+  fi
   "${pip[@]}" check >/dev/null 2>&1 || "${pip[@]}" check
   "$venv/bin/python" "$root/scripts/fix_rosidl_cmake_paths.py" "$venv"
   echo "$deps_hash" > "$venv/.deps-hash"
