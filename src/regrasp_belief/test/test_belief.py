@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from regrasp_belief.core.belief import BeliefConfig, ParticleBelief, pose_error
-from regrasp_belief.core.likelihood import contact_log_likelihood, reading_groups, swept_penetration, swept_samples
+from regrasp_belief.core.likelihood import SWEPT_PATH_STEP, contact_log_likelihood, reading_groups, swept_penetration
 from regrasp_belief.core.particles import (
     ParticleSet,
     low_variance_indices,
@@ -102,10 +102,8 @@ def test_swept_samples_keeps_each_sample_that_moved_a_step_from_the_last_kept(m:
     # Mixed motion: pauses, slow creeps and jumps (the band and the search beyond it).
     speed = rng.choice([0.0, 0.0005, 0.002, 0.03], size=m)
     centers = np.cumsum(speed[:, None, None] * rng.normal(size=(m, spheres, 3)), axis=0)
-    expected = _swept_samples_by_definition(centers, step)
-    assert swept_samples(centers, step=step).tolist() == expected
-    from regrasp_common.core.field_kernels import kept_samples  # the compiled sample choice the update uses
-    assert kept_samples(centers, step).tolist() == expected
+    from regrasp_common.core.field_kernels import kept_samples  # the sample choice the update uses
+    assert kept_samples(centers, step).tolist() == _swept_samples_by_definition(centers, step)
 
 
 def _approach_path(kinematics, mug, truth: Pose) -> np.ndarray:
@@ -139,7 +137,7 @@ def _swept_hits_by_definition(geometry, field, path, positions, rotations, margi
     """Every sphere at every kept sample against every particle, looked up in numpy."""
     from regrasp_common.core.link_spheres import sphere_centers_from_frames
     centers = sphere_centers_from_frames(geometry.kinematics.forward(path), geometry.spheres)
-    world = centers[swept_samples(centers)].reshape(-1, 3)
+    world = centers[_swept_samples_by_definition(centers, SWEPT_PATH_STEP)].reshape(-1, 3)
     radii = np.tile(geometry.spheres.radii, world.shape[0] // geometry.spheres.count)
     local = np.einsum("nji,nsj->nsi", rotations, world[None] - positions[:, None])  # R^T (x - t)
     depth = field.distance(local.reshape(-1, 3)).reshape(local.shape[:2]) - radii

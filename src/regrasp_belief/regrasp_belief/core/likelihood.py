@@ -215,56 +215,6 @@ SWEPT_PATH_STEP = 0.003
 last kept one: a dropped sample's spheres lie within it of a kept one's."""
 SWEPT_CELL = 0.015
 """Cell size [m] the swept spheres are grouped by for the per-particle coarse test."""
-SWEPT_SAMPLE_BAND = 8
-"""Sample offsets ``swept_samples`` compares at once (the next kept sample is nearly always
-one to three samples on)."""
-
-
-def swept_samples(centers: FloatArray, *, step: float = SWEPT_PATH_STEP) -> NDArray[np.int64]:
-    """Indices of the path samples the swept test uses, from sphere centres (M, S, 3) [m]:
-    the first, then each sample where some sphere moved ``step`` or more since the last
-    kept one (so a dropped sample's spheres lie within ``step`` of a kept sample's)."""
-    m = centers.shape[0]
-    if m <= 1:
-        return np.zeros(m, dtype=np.int64)
-    # For every sample i, the first offset o <= band whose sample i + o lies ``step`` or
-    # more from it (0: none); sqrt of the largest squared distance is the largest distance.
-    band = min(SWEPT_SAMPLE_BAND, m - 1)
-    later = np.arange(m)[None, :] + np.arange(1, band + 1)[:, None]  # (band, M): sample i + o
-    d = centers[np.minimum(later, m - 1)] - centers[None, :]  # (band, M, S, 3)
-    squared = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
-    moved = (np.sqrt(np.max(squared, axis=2)) >= step) & (later < m)
-    next_offset = np.where(moved.any(axis=0), moved.argmax(axis=0) + 1, 0).tolist()
-    kept = [0]
-    last = 0
-    while True:
-        offset = next_offset[last]
-        if offset:
-            last += offset
-        else:
-            # Nothing within the band: the samples beyond it, a few at a time.
-            later = _next_moved(centers, last, last + band + 1, step)
-            if later is None:
-                break
-            last = later
-        kept.append(last)
-    return np.array(kept, dtype=np.int64)
-
-
-def _next_moved(centers: FloatArray, last: int, begin: int, step: float) -> int | None:
-    """The first sample from ``begin`` on with a sphere ``step`` or more from sample ``last``'s."""
-    m, ahead = centers.shape[0], 4
-    while begin < m:
-        stop = min(begin + ahead, m)
-        d = centers[begin:stop] - centers[last]
-        squared = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
-        later = np.flatnonzero(np.sqrt(np.max(squared, axis=1)) >= step)
-        if later.size:
-            return begin + int(later[0])
-        begin, ahead = stop, 2 * ahead
-    return None
-
-
 def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: FloatArray, *, margin: float,
                       object_box: FloatArray, positions: FloatArray, rotations: FloatArray,
                       contact_links: tuple[str, ...] = (), stop_band: float = SWEPT_STOP_BAND,
@@ -273,7 +223,7 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
 
     Args:
         path_q: (M, 21) configurations of the executed path [rad]; the samples used are
-            ``swept_samples`` (near-duplicates left out).
+            ``field_kernels.kept_samples`` (near-duplicates left out).
         margin: penetration depth tolerated [m] (sphere-cover bulge, field error).
         object_box: (2, 3) axis-aligned bounds of the object in its frame [m]:
             sphere/particle pairs outside it (grown by the radius) skip the field query.
@@ -301,7 +251,7 @@ def swept_penetration(geometry: HandGeometry, field: DistanceField, path_q: Floa
     object_centers = positions + rotations @ box_center
     low, high = object_centers.min(axis=0), object_centers.max(axis=0)
     # Compiled (regrasp_common.core.field_kernels; numba, imported on use): the samples
-    # (``swept_samples``), the spheres near the particles, grouped in cells of SWEPT_CELL each
+    # (``kept_samples``), the spheres near the particles, grouped in cells of SWEPT_CELL each
     # bounded by a ball; then per particle the cells whose ball meets its object box (grown by
     # -margin), their spheres, stopping at the first penetrating one. Cells of the path's last
     # samples first: the hand is at the object there, most hits are found there.

@@ -12,7 +12,7 @@ Every function here is a loop version of a numpy function that stays the referen
 (``tests`` compare them): ``field_distance`` of ``DistanceField.distance_xyz`` (the same
 operations in the same order inside the grid, so the same doubles),
 ``probe_link_distances`` of ``observation._distances_by_pose`` without normals,
-``kept_samples`` of ``likelihood.swept_samples``; ``swept_cells`` (which spheres of the path
+``kept_samples`` of the swept test's sample choice; ``swept_cells`` (which spheres of the path
 can touch a particle's object, grouped in cells) and ``swept_cell_hits`` (per particle, the
 cells and spheres that do) are the two stages of ``likelihood.swept_penetration``, whose
 reference is its definition: every sphere of every kept sample looked up for every particle
@@ -251,8 +251,9 @@ def swept_cell_hits(centers: FloatArray, radii: FloatArray, cell_starts: NDArray
 
 @numba.njit(**_JIT)
 def kept_samples(centers: FloatArray, step: float) -> NDArray[np.int64]:
-    """``likelihood.swept_samples``: the first sample of ``centers`` (M, S, 3), then each one
-    with a sphere ``step`` or more from the last kept sample's (the same comparison)."""
+    """The swept test's samples: the first of ``centers`` (M, S, 3), then each one with a sphere
+    ``step`` or more from the last kept sample's (so a dropped sample's spheres lie within
+    ``step`` of a kept one's)."""
     m, count = centers.shape[0], centers.shape[1]
     kept = np.empty(m, dtype=np.int64)
     if m == 0:
@@ -297,7 +298,7 @@ def swept_cells(frames: FloatArray, link_indices: NDArray[np.int64], local: Floa
     """The spheres ``swept_cell_hits`` tests, grouped in cells: its first six arguments.
 
     Args:
-        frames: (M, L, 4, 4) link frames of the path's samples (``Kinematics.forward``);
+        frames: (M, L, 4, 4) link frames of the path's samples (``Kinematics.forward_compiled``);
             link_indices (S,), local (S, 3), radii (S,): the hand spheres (``LinkSpheres``).
         touched: (S,) spheres of the links that reported the stop's contact: left out at the
             samples within ``stop_band`` of the last one.
