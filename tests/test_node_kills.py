@@ -13,17 +13,22 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 
 from regrasp_bringup import runner
 from regrasp_bringup.client import GraphClient
 from regrasp_bringup.graph import ALL_NODES, Graph
 from regrasp_bringup.workers import _run_watched
 from regrasp_common import names
+from regrasp_common.qos import LATCHED
 
 GOAL = {"max_iterations": 1}
 """Short trials: one attempt of the plain strategy."""
-KILL_AFTER_S = 2.0
-"""[s] after the trial's goal is sent (set-up, sensing, belief, planning or motion is running)."""
+KILL_WHEN = {names.SIM_NODE: "EXECUTE_APPROACH", names.PERCEPTION_NODE: "SENSE",
+             names.BELIEF_NODE: "INIT_BELIEF", names.PLANNER_NODE: "PLAN", names.ORCHESTRATOR_NODE: "SENSE"}
+"""The victim is killed when the orchestrator's status enters the trial state in which the
+victim works. A kill on a timer after the goal (2 s, until stop 20) missed the trial once a
+one-attempt trial became shorter than that on a fast machine."""
 TRIAL_TIMEOUT_S = 200.0
 """[s] a trial here takes ~10 s: a hang becomes a "timeout" record (with the logs) well
 inside the test's time limit, instead of the runner's 900 s."""
@@ -61,25 +66,29 @@ def test_a_node_killed_mid_trial_fails_that_trial_and_the_next_one_runs(graph: t
     trial = ALL_NODES.index(victim)
     restarts = g.restarts.get(victim, 0)
     kill: dict[str, Any] = {}
-    running = threading.Event()
+    running, heard = threading.Event(), threading.Event()
 
-    def kill_victim() -> None:
-        kill["in_flight"] = running.is_set()
+    def kill_victim(msg: DiagnosticArray) -> None:
+        heard.set()
+        state = {kv.key: kv.value for kv in msg.status[0].values}.get("state") if msg.status else None
+        if not running.is_set() or "pid" in kill or state != KILL_WHEN[victim]:
+            return
         kill["pid"] = g.processes[victim].pid
         kill["at"] = time.monotonic()
         os.kill(kill["pid"], signal.SIGKILL)
 
+    status = client.node.create_subscription(DiagnosticArray, names.status_topic(names.ORCHESTRATOR_NODE),
+                                             kill_victim, LATCHED)
+    assert heard.wait(10.0), "the orchestrator's latched status never arrived"  # matched before the goal
     # The trial runs in this (main) thread: the graph restarts nodes from it, and a child's
     # PDEATHSIG fires when the thread that started it ends.
-    timer = threading.Timer(KILL_AFTER_S, kill_victim)
     running.set()
-    timer.start()
     try:
         record = _run_watched(g, client, trial=trial, strategy="single", seed=100 + trial, goal=GOAL)
     finally:
         running.clear()
-        timer.cancel()
-    assert kill.get("in_flight"), "the trial ended before the kill"
+        client.node.destroy_subscription(status)
+    assert "pid" in kill, f"the trial never entered {KILL_WHEN[victim]}: {_why(g, record)}"
     pid, killed_at = kill["pid"], kill["at"]
     assert record["failure_reason"] == f"node_died:{victim}", _why(g, record)
     assert record["success"] is False and record["trial"] == trial
