@@ -604,7 +604,9 @@ class StatusCounts:
 def fuzzed_graph(tmp_path_factory: pytest.TempPathFactory, ros_domain: int) -> Iterator[tuple[Graph, GraphClient,
                                                                                             StatusCounts]]:
     log_dir = tmp_path_factory.mktemp("fuzz")
-    with Graph(list(ALL_NODES), domain=ros_domain, log_dir=log_dir) as graph:
+    # The belief also listens to the samples topic (as it does without an orchestrator): fuzzed too.
+    with Graph(list(ALL_NODES), domain=ros_domain, log_dir=log_dir,
+               extra_args={names.BELIEF_NODE: ["init_from_topic:=true"]}) as graph:
         graph.wait_ready(timeout=240.0)
         client = GraphClient("test_fuzz_client", domain=ros_domain)
         try:

@@ -49,11 +49,18 @@ def test_a_dying_node_is_reported(tmp_path: Path, ros_domain: int) -> None:
             graph.check_alive()
 
 
+def test_regrasp_graph_refuses_an_override_of_a_node_it_does_not_start() -> None:
+    done = subprocess.run([sys.executable, "-m", "regrasp_bringup.cli", "graph", "--nodes", "sim",
+                           "--set", "belief.init_from_topic=true"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert "unknown node 'belief'" in done.stderr and done.stderr.count("\n") == 1, done.stderr
+
+
 def test_regrasp_graph_command_stops_cleanly_on_sigint(tmp_path: Path, ros_domain: int) -> None:
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain))
     env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)  # the command must set it by itself
     proc = subprocess.Popen([sys.executable, "-m", "regrasp_bringup.cli", "graph", "--nodes", "sim",
-                             "--log-dir", str(tmp_path)], env=env, stdout=subprocess.PIPE,
+                             "--set", "sim.clock_rate=5.0", "--log-dir", str(tmp_path)], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     assert proc.stdout is not None
     deadline = time.monotonic() + 120.0

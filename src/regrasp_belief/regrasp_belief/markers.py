@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from geometry_msgs.msg import Point, Vector3
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
@@ -28,7 +30,7 @@ def belief_markers(particles: ParticleSet | None, modes: list[Mode], estimate: E
     points = Marker(header=header, ns=NAMESPACE, id=1, type=Marker.POINTS, action=Marker.ADD,
                     scale=Vector3(x=0.003, y=0.003, z=0.0), color=ColorRGBA(r=0.2, g=0.6, b=1.0, a=0.8))
     points.pose.orientation.w = 1.0
-    points.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in particles.positions]
+    points.points = [Point(x=x, y=y, z=z) for x, y, z in np.asarray(particles.positions, dtype=np.float64).tolist()]
     spread = max(2.0 * estimate.position_spread, 0.005)
     mean = Marker(header=header, ns=NAMESPACE, id=2, type=Marker.SPHERE, action=Marker.ADD,
                   pose=cv.pose_to_ros(estimate.mean), scale=Vector3(x=spread, y=spread, z=spread),

@@ -79,10 +79,11 @@ class BeliefNode(Node):  # type: ignore[misc]
         self._pub_estimate = self.create_publisher(PoseWithCovarianceStamped, names.BELIEF_ESTIMATE, qos.LATCHED)
         self._pub_markers = self.create_publisher(MarkerArray, names.BELIEF_MARKERS, qos.LATCHED)
         group = MutuallyExclusiveCallbackGroup()  # one belief: every change in one queue
-        self.create_subscription(PoseArray, names.POSE_SAMPLES, self._on_samples, qos.LATCHED,
-                                 callback_group=group)
-        self.create_subscription(PoseScores, names.POSE_SAMPLE_SCORES, self._on_scores, qos.LATCHED,
-                                 callback_group=group)
+        if self.p_init_from_topic:
+            self.create_subscription(PoseArray, names.POSE_SAMPLES, self._on_samples, qos.LATCHED,
+                                     callback_group=group)
+            self.create_subscription(PoseScores, names.POSE_SAMPLE_SCORES, self._on_scores, qos.LATCHED,
+                                     callback_group=group)
         # Samples whose scores (same stamp) have not arrived yet wait this long [s, steady clock].
         self._pending: PoseArray | None = None
         self._pending_timer = self.create_timer(_SCORES_WAIT, self._on_scores_timeout, callback_group=group,
@@ -105,6 +106,12 @@ class BeliefNode(Node):  # type: ignore[misc]
         self.p_seed = declare(self, "seed", 0, "Seed of the belief's random generator", value_range=(0, 2**31 - 1),
                               read_only=True, why="the node's random stream is seeded once at start-up "
                                                   "(InitBelief.seed re-seeds one trial)")
+        self.p_init_from_topic = declare(
+            self, "init_from_topic", True,
+            f"Initialise from new {names.POSE_SAMPLES} (paired with {names.POSE_SAMPLE_SCORES}); off where "
+            f"a caller initialises through {names.BELIEF_INIT} (the orchestrator, with the trial's seed), so "
+            "the same samples are not drawn into a second, discarded belief",
+            read_only=True, why="its subscriptions are made at start-up")
         values = {
             "num_particles": declare(self, "num_particles", d.num_particles, "Particles N",
                                      value_range=(10, 100_000), read_only=True,
@@ -235,8 +242,8 @@ class BeliefNode(Node):  # type: ignore[misc]
         else:
             modes = self.belief.modes()
             estimate = self.belief.estimate()
-            poses = [Pose(p, q) for p, q in zip(particles.positions, particles.quaternions)]
-            self._pub_particles.publish(cv.pose_array_to_ros(poses, header))
+            self._pub_particles.publish(cv.pose_rows_to_ros(np.hstack([particles.positions, particles.quaternions]),
+                                                            header))
             self._pub_hypotheses.publish(cv.pose_array_to_ros([m.pose for m in modes], header))
             self._pub_estimate.publish(cv.pose_with_covariance_to_ros(estimate.mean, estimate.covariance, header))
         self._pub_weights.publish(PoseWeights(header=header, weights=[float(m.weight) for m in modes]))

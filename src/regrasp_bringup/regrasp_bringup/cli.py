@@ -26,6 +26,9 @@ def _parser() -> argparse.ArgumentParser:
     graph.add_argument("--log-dir", type=Path, default=None, help="write each node's output to DIR/<node>.log")
     graph.add_argument("--restart", choices=("always", "never"), default="never",
                        help="a node that dies: start it again (always) or stop the graph (never, the default)")
+    graph.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", dest="overrides",
+                       help="override a node parameter on top of the params file (repeatable, e.g. "
+                            "--set belief.init_from_topic=true)")
 
     demo = sub.add_parser("demo", help="start the whole graph and run one headless re-grasp trial")
     demo.add_argument("--seed", type=int, default=7, help="study seed of the trial (default: 7)")
@@ -130,8 +133,17 @@ def main(argv: list[str] | None = None) -> int:
 
         from regrasp_bringup.graph import ALL_NODES
 
+        from regrasp_bringup.experiment.overrides import extra_args, parse_overrides
+        from regrasp_common.core.errors import InvalidInputError
+
         nodes = list(ALL_NODES) if args.nodes == "all" else [n.strip() for n in args.nodes.split(",") if n.strip()]
-        return run_graph(nodes, params_file=args.params, log_dir=args.log_dir, restart=args.restart)
+        try:
+            overrides = parse_overrides(args.overrides, nodes)
+        except InvalidInputError as exc:
+            print(f"regrasp graph: {exc}", file=sys.stderr)
+            return 2
+        return run_graph(nodes, params_file=args.params, log_dir=args.log_dir, restart=args.restart,
+                         extra_args=extra_args(overrides))
     if args.command == "demo":
         from regrasp_bringup.runner import run_demo
 

@@ -475,12 +475,12 @@ class Graph:
 
 
 def run_graph(nodes: list[str], *, params_file: Path | None, log_dir: Path | None = None,
-              restart: str = "never") -> int:
+              restart: str = "never", extra_args: dict[str, list[str]] | None = None) -> int:
     """``regrasp graph``: start the nodes, wait for Ctrl-C/SIGTERM or a death, stop all; with
     ``restart="always"`` a node that dies is started again (noticed within ``WATCH_PERIOD``)."""
     if restart not in RESTART_POLICIES:
         raise ValueError(f"restart policy {restart!r}: choose from {RESTART_POLICIES}")
-    graph = Graph(nodes, params_file=params_file, log_dir=log_dir)
+    graph = Graph(nodes, params_file=params_file, log_dir=log_dir, extra_args=extra_args)
     stopping = False
 
     def request_stop(signum: int, _frame: object) -> None:

@@ -530,7 +530,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
             return None
         estimate, particles, hypotheses = msgs
         return em.BeliefReply(estimate=cv.pose_from_ros(estimate.pose.pose),
-                              particles=cv.pose_array_from_ros(particles),
+                              particles=cv.pose_rows_from_ros(particles.poses),
                               hypotheses=cv.pose_array_from_ros(hypotheses), stamp_ns=_stamp_ns(particles.header.stamp))
 
 

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from regrasp_bringup.client import CallTimeout, GraphClient
-from regrasp_bringup.core.episode import STRATEGIES, TrialRecord, pose_list, record_from_wire, subsample
+from regrasp_bringup.core.episode import STRATEGIES, TrialRecord, record_from_wire, subsample
 from regrasp_bringup.experiment.overrides import Overrides, not_in_params
 from regrasp_bringup.experiment.records import StoreError, TrialStore
 from regrasp_bringup.experiment.report import write_report
@@ -388,14 +388,14 @@ class ParticleLog:
         from geometry_msgs.msg import PoseArray
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-        self._versions: dict[int, list[list[float]]] = {}
+        self._versions: dict[int, np.ndarray] = {}
         self._arrived = threading.Condition()
         profile = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         client.node.create_subscription(PoseArray, names.BELIEF_PARTICLES, self._on_particles, profile)
 
     def _on_particles(self, msg: Any) -> None:
-        rows = [pose_list(p) for p in cv.pose_array_from_ros(msg)]
+        rows = cv.pose_rows_from_ros(msg.poses)  # checked by the orchestrator, which reads the same versions
         with self._arrived:
             self._versions[int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)] = rows
             self._arrived.notify_all()
@@ -410,7 +410,7 @@ class ParticleLog:
             for it, stamp in zip(record.get("iteration_log", []), stamps):
                 rows = self._versions.get(stamp, []) if stamp else []
                 rng = np.random.default_rng([seed, int(it.get("iteration", 0))])
-                it["particles"] = subsample(rows, RECORD_PARTICLES, rng) if rows else []
+                it["particles"] = subsample(rows, RECORD_PARTICLES, rng) if len(rows) else []
             latest = max(self._versions, default=None)
             self._versions = {latest: self._versions[latest]} if latest is not None else {}
 

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from regrasp_common import conversions as cv
 from regrasp_common import names
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.validation import MAX_POSES, checked_header, checked_length
@@ -18,9 +19,7 @@ WORLD = ("", names.WORLD_FRAME)
 
 def _poses_are_sane(poses: Any, what: str) -> None:
     """Every pose finite, with a quaternion of norm well above 0 (vectorised: particles are many)."""
-    values = np.array([(p.position.x, p.position.y, p.position.z,
-                        p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w) for p in poses],
-                      dtype=np.float64).reshape(-1, 7)
+    values = cv.pose_rows_from_ros(poses)
     finite = np.all(np.isfinite(values), axis=1)
     unit = np.linalg.norm(np.where(np.isfinite(values[:, 3:]), values[:, 3:], 0.0), axis=1) > 1e-6
     bad = np.flatnonzero(~(finite & unit))

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from regrasp_bringup.core import episode_machine as em
+from regrasp_bringup.core.episode import pose_list
 from regrasp_common.core.camera_mount import CameraMount
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.robot_model import build_robot_model
@@ -66,7 +67,7 @@ class FakeGraph:
             case em.AwaitBelief():
                 assert self.truth is not None
                 off = Pose(self.truth.position + np.array([0.05, 0.0, 0.0]), self.truth.quaternion)
-                return em.BeliefReply(estimate=off, particles=[off] * 5, hypotheses=[off, self.truth])
+                return em.BeliefReply(estimate=off, particles=np.array([pose_list(off)] * 5), hypotheses=[off, self.truth])
             case em.PlanGrasp():
                 if not self.plan_ok:
                     return em.PlanReply(success=False, message="no IK for any hypothesis", plan_time_s=0.3)

@@ -75,6 +75,29 @@ def pose_array_from_ros(msg: PoseArray) -> list[Pose]:
     return [pose_from_ros(p) for p in msg.poses]
 
 
+# Particles are a thousand poses: a ``Pose`` per row (validated, normalised) costs ~40 µs and
+# a message built from it ~25 µs more, 60 ms per belief version in each node that touches it.
+# Rows go straight between the message and an (N, 7) array instead.
+def pose_rows_to_ros(rows: np.ndarray, header: Header) -> PoseArray:
+    """A PoseArray of (N, 7) rows [x y z qx qy qz qw], sent as they are."""
+    poses = []
+    for x, y, z, qx, qy, qz, qw in np.asarray(rows, dtype=np.float64).reshape(-1, 7).tolist():
+        pose = PoseMsg()
+        position, orientation = pose.position, pose.orientation
+        position.x, position.y, position.z = x, y, z
+        orientation.x, orientation.y, orientation.z, orientation.w = qx, qy, qz, qw
+        poses.append(pose)
+    return PoseArray(header=header, poses=poses)
+
+
+def pose_rows_from_ros(poses: Sequence[PoseMsg]) -> FloatArray:
+    """(N, 7) rows [x y z qx qy qz qw] of a PoseArray's ``poses``, as received: not validated,
+    not normalised (``validation`` checks them where a node must)."""
+    return np.array([(p.position.x, p.position.y, p.position.z,
+                      p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w) for p in poses],
+                    dtype=np.float64).reshape(-1, 7)
+
+
 def point_to_ros(xyz: FloatArray) -> Point:
     return Point(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]))
 

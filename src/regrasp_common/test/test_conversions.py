@@ -36,6 +36,19 @@ def test_nan_pose_is_rejected() -> None:
         cv.pose_from_ros(msg)
 
 
+def test_pose_rows_round_trip_bit_for_bit_and_agree_with_the_pose_conversion() -> None:
+    rng = np.random.default_rng(7)
+    rows = np.hstack([rng.normal(size=(300, 3)), rng.normal(size=(300, 4))])
+    rows[:, 3:] /= np.linalg.norm(rows[:, 3:], axis=1, keepdims=True)
+    header = Header(frame_id="world")
+    msg = cv.pose_rows_to_ros(rows, header)
+    assert msg.header.frame_id == "world" and len(msg.poses) == 300
+    assert np.array_equal(cv.pose_rows_from_ros(msg.poses), rows)  # float64 both ways: exact
+    poses = [Pose(r[:3], r[3:]) for r in rows]
+    assert np.allclose(cv.pose_rows_from_ros(cv.pose_array_to_ros(poses, header).poses), rows, atol=1e-15)
+    assert cv.pose_rows_from_ros([]).shape == (0, 7)
+
+
 def test_trajectory_round_trip() -> None:
     trajectory = Trajectory(("a", "b"), np.array([0.0, 0.25, 1.5]), np.arange(6.0).reshape(3, 2))
     back = cv.trajectory_from_ros(cv.trajectory_to_ros(trajectory))

@@ -148,9 +148,17 @@ class SimNode(Node):  # type: ignore[misc]
         self.p_state_rate = declare(self, "joint_state_rate", 50.0,
                                     "Joint states and contacts per sim second while executing [Hz]",
                                     value_range=(1.0, 1000.0))
-        self.p_clock_rate = declare(self, "clock_rate", 10.0,
+        # Each /clock message wakes every use_sim_time node's executor (about 1 ms of rclpy per
+        # wake), and action feedback wakes its client: at 10 Hz they were a fifth of a trial's
+        # CPU (docs/orchestrator.md, "Session 12"). Replies never depend on them: every job ends
+        # with the exact clock and state, whatever these rates.
+        self.p_clock_rate = declare(self, "clock_rate", 2.0,
                                     "/clock messages per sim second while executing [Hz] (and one at the end "
-                                    "of every job that moved time)", value_range=(1.0, 1000.0))
+                                    "of every job that moved time); raise it for a smoother RViz",
+                                    value_range=(0.1, 1000.0))
+        self.p_feedback_rate = declare(self, "feedback_rate", 2.0,
+                                       "ExecuteTrajectory feedback messages per sim second [Hz]",
+                                       value_range=(0.1, 1000.0))
         self.p_friction = declare(self, "grasp_friction", 0.5, "Friction coefficient of the grasp-quality metric",
                                   value_range=(0.01, 2.0))
         # Faulty touch (core/faults.py; docs/reliability.md): read at every set-up, so a
@@ -277,8 +285,8 @@ class SimNode(Node):  # type: ignore[misc]
                                                 message=f"rejected: {exc}",
                                                 stop_state=self._state_msg())
             options = ExecutionOptions(
-                guarded=request.guarded,
-                watched_links=watched, threshold_scale=threshold_scale)
+                guarded=request.guarded, watched_links=watched, threshold_scale=threshold_scale,
+                feedback_period=1.0 / self.p_feedback_rate)
 
             def feedback(fraction: float, q: np.ndarray, links: list[str]) -> None:
                 goal_handle.publish_feedback(ExecuteTrajectory.Feedback(

@@ -15,6 +15,7 @@ from typing import Any
 from enum import Enum
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.se3 import Pose
@@ -211,10 +212,10 @@ RECORD_DECIMALS = 5
 far below the belief's spread, and it keeps records.jsonl about half the size."""
 
 
-def subsample(rows: list[list[float]], count: int, rng: np.random.Generator) -> list[list[float]]:
-    """At most ``count`` of ``rows`` (for plotting the belief), in their original order, rounded
-    to ``RECORD_DECIMALS``."""
-    if len(rows) > count:
-        keep = np.sort(rng.choice(len(rows), size=count, replace=False))
-        rows = [rows[i] for i in keep]
-    return [[round(float(v), RECORD_DECIMALS) for v in row] for row in rows]
+def subsample(rows: ArrayLike, count: int, rng: np.random.Generator) -> list[list[float]]:
+    """At most ``count`` of ``rows`` (an (N, 7) array or list of rows; for plotting the belief),
+    in their original order, rounded to ``RECORD_DECIMALS``."""
+    table = np.asarray(rows, dtype=np.float64)
+    if len(table) > count:
+        table = table[np.sort(rng.choice(len(table), size=count, replace=False))]
+    return [[round(v, RECORD_DECIMALS) for v in row] for row in table.tolist()]

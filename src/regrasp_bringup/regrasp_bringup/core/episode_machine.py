@@ -45,6 +45,7 @@ from functools import cache
 from typing import Any, ClassVar
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from regrasp_bringup.core.episode import IterationRecord, LoopConfig, Next, TrialRecord, pose_errors, pose_list, \
     subsample
@@ -178,7 +179,9 @@ class InitBelief(Request):
 @dataclass(frozen=True, kw_only=True)
 class BeliefReply:
     estimate: Pose
-    particles: Sequence[Pose]
+    particles: ArrayLike
+    """(N, 7) rows [x y z qx qy qz qw] (``conversions.pose_rows_from_ros``): kept only in the
+    record, where ``options.record_particles`` of them go."""
     hypotheses: Sequence[Pose]
     """p1 first."""
     stamp_ns: int = 0
@@ -571,7 +574,7 @@ class EpisodeMachine:
         linear, dot_error, angular = pose_errors(belief.estimate, self._truth, self.object_model.symmetry)
         it = self.current
         it.belief_linear_error_m, it.belief_angular_error_deg = linear, angular
-        it.particles = subsample([pose_list(p) for p in belief.particles], self.options.record_particles, self._rng)
+        it.particles = subsample(belief.particles, self.options.record_particles, self._rng)
         it.p1 = pose_list(belief.hypotheses[0]) if belief.hypotheses else []
         it.belief_stamp_ns = belief.stamp_ns
         if self.iteration == 1:

@@ -40,7 +40,8 @@ sim:
     # Lockstep time: the sim steps only while it executes; these rates are per SIM second.
     camera_rate: 0.0        # depth frames while executing (0: one per set-up)
     joint_state_rate: 50.0
-    clock_rate: 10.0
+    clock_rate: 2.0         # each /clock wakes 4 nodes: raise it for a smoother RViz
+    feedback_rate: 2.0      # ExecuteTrajectory feedback
     grasp_friction: 0.5
     # Injected touch faults per link and reading (guarded motion or closing), drawn from
     # (contact_fault_seed, the set-up's seed); 0 = none (docs/reliability.md).
@@ -78,6 +79,10 @@ belief:
     use_sim_time: true
     object: mug
     seed: 0
+    # The orchestrator initialises through /belief/initialize with the trial's seed; from the
+    # samples topic too, every trial drew a second belief it then replaced. A graph without an
+    # orchestrator (your own pipeline) sets true.
+    init_from_topic: false
     # N >= 500 as in the paper; 1000 fits the 50 ms update budget (docs/belief.md).
     num_particles: 1000
     # k = 5, the authors' implementation's value: the 5 heaviest mean-shift modes (p1 first),
