@@ -33,7 +33,6 @@ from regrasp_bringup.client import CallTimeout, GraphClient
 from regrasp_bringup.core.episode import STRATEGIES, TrialRecord, record_from_wire, subsample
 from regrasp_bringup.experiment.overrides import Overrides, not_in_params
 from regrasp_bringup.experiment.records import StoreError, TrialStore
-from regrasp_bringup.experiment.report import write_report
 from regrasp_bringup.experiment.shards import RESUME_KEYS, Shard, StudyMismatch, differences, study_id
 from regrasp_bringup.graph import DEFAULT_PARAMS, NODES, Graph, NodeDied
 from regrasp_common import conversions as cv
@@ -207,6 +206,7 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
               f"{f' on {len(domains)} worker' + 's' * (len(domains) > 1) if attach_domain is None else ''})", flush=True)
         if todo:
             previous_handler = _interrupt_on_sigterm()
+            _import_in_background("regrasp_bringup.experiment.report")  # while the graphs start
             try:
                 if reservation is not None:
                     run_workers(store, todo, study_seed=seed,
@@ -234,9 +234,21 @@ def run_experiment(*, trials: int, strategies: Sequence[str], seed: int, out: Pa
     finally:
         if reservation is not None:
             reservation.close()
+    from regrasp_bringup.experiment.report import write_report
+
     report = write_report(out)
     print(f"[experiment] report: {report}", flush=True)
     return 0
+
+
+def _import_in_background(module: str) -> None:
+    """Import ``module`` in a daemon thread. The report's imports (matplotlib, scipy.stats:
+    ~1.5 s) were paid before the first graph started and the study's wall clock waited for
+    them; while the graphs start and run, the runner only waits on its workers. An ``import``
+    of the same module elsewhere waits for this one (the import lock), so it is never half done."""
+    import importlib
+
+    threading.Thread(target=importlib.import_module, args=(module,), name=f"import {module}", daemon=True).start()
 
 
 def _check_objects(objects: Sequence[str], overrides: Mapping[str, str]) -> str:
