@@ -407,7 +407,13 @@ class ParticleLog:
         client.node.create_subscription(PoseArray, names.BELIEF_PARTICLES, self._on_particles, profile)
 
     def _on_particles(self, msg: Any) -> None:
-        rows = cv.pose_rows_from_ros(msg.poses)  # checked by the orchestrator, which reads the same versions
+        from regrasp_bringup.validation import checked_pose_rows
+
+        try:
+            rows = checked_pose_rows(cv.pose_rows_from_ros(msg.poses), names.BELIEF_PARTICLES)
+        except InvalidInputError as exc:  # kept out of the record; the orchestrator rejects it too
+            print(f"[regrasp] particles not logged: {exc}", file=sys.stderr, flush=True)
+            return
         with self._arrived:
             self._versions[int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)] = rows
             self._arrived.notify_all()

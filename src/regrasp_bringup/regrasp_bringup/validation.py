@@ -18,14 +18,19 @@ WORLD = ("", names.WORLD_FRAME)
 
 
 def _poses_are_sane(poses: Any, what: str) -> None:
-    """Every pose finite, with a quaternion of norm well above 0 (vectorised: particles are many)."""
-    values = cv.pose_rows_from_ros(poses)
+    checked_pose_rows(cv.pose_rows_from_ros(poses), what)
+
+
+def checked_pose_rows(values: np.ndarray, what: str) -> np.ndarray:
+    """``values`` ((N, 7) pose rows) if every pose is finite with a quaternion of norm well
+    above 0 (vectorised: particles are many); else InvalidInputError naming the first bad one."""
     finite = np.all(np.isfinite(values), axis=1)
     unit = np.linalg.norm(np.where(np.isfinite(values[:, 3:]), values[:, 3:], 0.0), axis=1) > 1e-6
     bad = np.flatnonzero(~(finite & unit))
     if bad.size:
         raise InvalidInputError(f"{what}: pose {int(bad[0])} (of {len(values)}) is non-finite or has a zero quaternion"
                                 + (f"; {bad.size - 1} more" if bad.size > 1 else ""))
+    return values
 
 
 def check_topic_message(topic: str, msg: Any) -> None:
