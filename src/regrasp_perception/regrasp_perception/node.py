@@ -107,7 +107,8 @@ class PerceptionNode(Node):  # type: ignore[misc]
         self.p_num_fits = declare(self, "num_fits", 50, "Fits per request when the request asks for 0",
                                   value_range=(1, validation.MAX_FITS))
         self.p_cloud_wait = declare(self, "cloud_wait_timeout", 5.0,
-                                    "Wall time to wait for a (new enough) cloud [s]", value_range=(0.0, 120.0))
+                                    "Wall time to wait for a (new enough) cloud and the camera_info [s]",
+                                    value_range=(0.0, 120.0))
         self.p_voxel_size = declare(self, "voxel_size", 0.006, "Surflet spacing of model and scene [m]",
                                     value_range=(0.002, 0.03), read_only=True)
         self.p_angle_bins = declare(self, "angle_bins", 15, "Pair-feature bins per angle over [0, pi]",
@@ -195,34 +196,40 @@ class PerceptionNode(Node):  # type: ignore[misc]
         except InvalidInputError as exc:
             self.status.error(f"rejected camera_info: {exc}")
             return
-        self._camera = _Camera(k=k, width=width, height=height)
+        with self._cloud_ready:
+            self._camera = _Camera(k=k, width=width, height=height)
+            self._cloud_ready.notify_all()
 
-    def _wait_for_cloud(self, min_stamp: float, timeout: float) -> PointCloud2:
+    def _wait_for_cloud(self, min_stamp: float, timeout: float) -> tuple[PointCloud2, _Camera]:
+        """A cloud stamped at or after ``min_stamp`` and the camera's intrinsics. Both wait: the
+        two topics are separate DDS readers, matched and delivered independently (across two
+        hosts the cloud once came first and a sample failed for want of a camera_info)."""
         deadline = time.monotonic() + timeout
         with self._cloud_ready:
             while True:
-                cloud = self._cloud
-                if cloud is not None and cv.time_from_ros(cloud.header.stamp) >= min_stamp:
-                    return cloud
+                cloud, camera = self._cloud, self._camera
+                fresh = cloud is not None and cv.time_from_ros(cloud.header.stamp) >= min_stamp
+                if fresh and camera is not None:
+                    return cloud, camera
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
+                    if fresh:
+                        raise InvalidInputError(f"no camera_info received on {names.DEPTH_CAMERA_INFO} "
+                                                f"within {timeout:.1f} s")
                     if cloud is None:
                         raise InvalidInputError(f"no depth cloud received on {names.DEPTH_POINTS} "
                                                 f"within {timeout:.1f} s")
                     raise InvalidInputError(
                         f"no depth cloud stamped at or after {min_stamp:.3f} s within {timeout:.1f} s "
                         f"(latest: {cv.time_from_ros(cloud.header.stamp):.3f} s)")
-                self._cloud_ready.wait(remaining)  # woken by each new cloud; steady-clock deadline
+                self._cloud_ready.wait(remaining)  # woken by each cloud and camera_info; steady-clock deadline
 
     # -- the service --------------------------------------------------------------------
     def _sample(self, request: SamplePoses.Request, response: SamplePoses.Response) -> SamplePoses.Response:
         started = time.perf_counter()
         try:
             num_fits, min_stamp = validation.sample_request(request, int(self.p_num_fits))
-            cloud = self._wait_for_cloud(min_stamp, float(self.p_cloud_wait))  # validated on arrival
-            camera = self._camera
-            if camera is None:
-                raise InvalidInputError(f"no camera_info received on {names.DEPTH_CAMERA_INFO}")
+            cloud, camera = self._wait_for_cloud(min_stamp, float(self.p_cloud_wait))  # validated on arrival
             points = cv.points_from_ros(cloud)
             with self._lock:
                 template, config, extrinsic = self._template, self._config, self._extrinsic
