@@ -17,13 +17,28 @@ from std_msgs.msg import String
 from regrasp_common import names, qos
 from regrasp_bringup.client import GraphClient
 from regrasp_bringup.scripted import scripted_grasp
-from regrasp_bringup.graph import Graph, NodeDied
+from regrasp_bringup.graph import BLAS_THREAD_VARS, Graph, NodeDied, one_blas_thread
+
+
+def test_nodes_get_one_blas_thread_unless_the_user_chose_a_count() -> None:
+    env: dict[str, str] = {}
+    one_blas_thread(env)
+    assert env == {"OPENBLAS_NUM_THREADS": "1"}
+    for var in BLAS_THREAD_VARS:
+        chosen = {var: "4"}
+        one_blas_thread(chosen)
+        assert chosen == {var: "4"}, f"the user's {var} must stand alone"
 
 
 def test_sim_process_serves_topics_and_a_scripted_grasp(tmp_path: Path, ros_domain: int) -> None:
     with Graph([names.SIM_NODE], domain=ros_domain, log_dir=tmp_path) as graph:
         graph.wait_ready(timeout=120.0)
         assert graph.env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+        # The node process itself runs with the graph's BLAS thread count (one, unless the
+        # user chose one), set before its numpy was imported.
+        environ = Path(f"/proc/{graph.processes[names.SIM_NODE].pid}/environ").read_bytes().split(b"\0")
+        expected = [f"{var}={graph.env[var]}".encode() for var in BLAS_THREAD_VARS if var in graph.env]
+        assert expected and all(line in environ for line in expected)
         with GraphClient("test_graph_client", domain=ros_domain) as client:
             client.watch(names.JOINT_STATES, JointState, qos.COMMANDS)
             client.watch(names.ROBOT_DESCRIPTION, String, qos.LATCHED)

@@ -75,6 +75,23 @@ class NodeDied(RuntimeError):
     pass
 
 
+BLAS_THREAD_VARS: tuple[str, ...] = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
+"""The variables OpenBLAS reads for its thread count, in its order."""
+
+
+def one_blas_thread(env: dict[str, str]) -> None:
+    """``OPENBLAS_NUM_THREADS=1`` for the node processes, unless the user set a BLAS thread count.
+
+    Why: numpy's OpenBLAS starts a thread per core, and after each call its idle threads spin
+    before they sleep. The graph is already five processes on a few cores: in the planner and
+    perception that thread cost 0.2-0.3 CPU-s per trial and shortened nothing (their arrays
+    are small), and beside a second graph (``--workers 2``) it took the other graph's core
+    (docs/orchestrator.md, "Session 13"). Must be in the environment before numpy is imported
+    (the fork server imports it), so it is set here, not in the node."""
+    if not any(env.get(var) for var in BLAS_THREAD_VARS):
+        env[BLAS_THREAD_VARS[0]] = "1"
+
+
 FORKSERVER_VAR = "REGRASP_GRAPH_FORKSERVER"
 """Set to ``0`` to start every node as a plain ``python -m`` process."""
 
@@ -218,6 +235,7 @@ class Graph:
             raise FileNotFoundError(f"parameter file {self.params_file} does not exist")
         self.env = dict(os.environ)
         ensure_loopback(self.env)
+        one_blas_thread(self.env)
         if domain is not None:
             self.env[DOMAIN_VAR] = str(domain)
         elif not self.env.get(DOMAIN_VAR):
