@@ -28,12 +28,13 @@ import time
 from typing import Any
 from pathlib import Path
 
+from regrasp_bringup.experiment import STRATEGIES
+
 REQUIRED_KEYS: tuple[str, ...] = ("trials",)
 
 SOAK_SEED = 7070
 DEFAULT_TRIALS = 200
 WARMUP_TRIALS = 10
-STRATEGIES = ("single", "regrasp", "regrasp_ig")
 
 
 def rss_mb(pid: int) -> float:

@@ -6,16 +6,16 @@ import argparse
 import sys
 from pathlib import Path
 
+# Only cheap imports here: every command pays them before it starts (the experiment's
+# graphs wait for them). The rest is imported by the command that needs it.
 from regrasp_bringup.bench import BENCH_PARTS
-from regrasp_bringup.core.episode import STRATEGIES
+from regrasp_bringup.experiment import STRATEGIES
 from regrasp_common.core.trials import DEFAULT_REGIME, REGIMES
 from regrasp_common.ros_env import ensure_loopback
 
 
 
 def _parser() -> argparse.ArgumentParser:
-    from regrasp_bringup.object_new import DEFAULT_DENSITY
-
     parser = argparse.ArgumentParser(prog="regrasp", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -84,7 +84,7 @@ def _parser() -> argparse.ArgumentParser:
     new.add_argument("mesh", type=Path, help="a watertight (or repairable) mesh in metres, z up (.obj, .stl, .ply, ...)")
     new.add_argument("--name", required=True, help="object name (also names the mesh copy NAME.obj)")
     new.add_argument("--out", type=Path, required=True, help="directory to write (object.yaml, NAME.obj, pregrasp.png)")
-    new.add_argument("--density", type=float, default=DEFAULT_DENSITY,
+    new.add_argument("--density", type=float, default=None,
                      help="[kg/m^3] mass = solid volume x density (default 700: the shipped objects' 600-650, "
                           "for mostly hollow household objects)")
     new.add_argument("--symmetry", default=None, metavar="none|continuous|discrete:N",
@@ -217,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.command == "object" and args.object_command == "new":
         from regrasp_bringup.core.grasp_synthesis import SearchSpace
-        from regrasp_bringup.object_new import NewObjectOptions
+        from regrasp_bringup.object_new import DEFAULT_DENSITY, NewObjectOptions
         from regrasp_bringup.object_new import main as new_main
         from regrasp_common.core.errors import InvalidInputError
 
@@ -226,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
         except InvalidInputError as exc:
             print(f"regrasp object new: --approaches: {exc}", file=sys.stderr)
             return 1
-        options = NewObjectOptions(name=args.name, out=args.out, density=args.density, symmetry=args.symmetry,
+        options = NewObjectOptions(name=args.name, out=args.out, density=DEFAULT_DENSITY if args.density is None else args.density, symmetry=args.symmetry,
                                    space=space, poses=args.poses, shortlist=args.shortlist, attempts=args.attempts,
                                    screen=args.screen, screen_attempts=args.screen_attempts,
                                    keep=args.keep, seed=args.seed, force=args.force, render=not args.no_png,

@@ -30,7 +30,8 @@ from typing import Any
 import numpy as np
 
 from regrasp_bringup.client import CallTimeout, GraphClient
-from regrasp_bringup.core.episode import STRATEGIES, TrialRecord, record_from_wire, subsample
+from regrasp_bringup.core.episode import TrialRecord, record_from_wire, subsample
+from regrasp_bringup.experiment import STRATEGIES
 from regrasp_bringup.experiment.overrides import Overrides, not_in_params
 from regrasp_bringup.experiment.records import StoreError, TrialStore
 from regrasp_bringup.experiment.shards import RESUME_KEYS, Shard, StudyMismatch, differences, study_id

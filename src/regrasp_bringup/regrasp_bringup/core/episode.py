@@ -17,13 +17,10 @@ from enum import Enum
 import numpy as np
 from numpy.typing import ArrayLike
 
+from regrasp_bringup.experiment import STRATEGIES
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.se3 import Pose
 from regrasp_common.core.symmetry import Symmetry, symmetric_rotation_error
-
-STRATEGIES = ("single", "regrasp", "regrasp_ig")
-"""``single``: one plain attempt (the paper's baseline); ``regrasp``: re-plan with the plain
-cost after each failure; ``regrasp_ig``: re-plan with the information-gain cost."""
 
 
 class Next(Enum):

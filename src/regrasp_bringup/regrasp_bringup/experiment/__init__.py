@@ -13,4 +13,6 @@ is only loaded by :mod:`.plots`).
 """
 
 STRATEGIES: tuple[str, ...] = ("single", "regrasp", "regrasp_ig")
-"""The strategies of the study, in the order tables and plots list them."""
+"""The strategies of the study, in the order tables and plots list them: ``single``, one plain
+attempt (the paper's baseline); ``regrasp``, re-plan with the plain cost after each failure;
+``regrasp_ig``, re-plan with the information-gain cost."""
