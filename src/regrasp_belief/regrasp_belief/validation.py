@@ -23,7 +23,9 @@ WORLD = ("", names.WORLD_FRAME)
 def samples_from_ros(msg: Any) -> list[Pose]:
     """The poses of a PoseArray of samples (world frame); names the first bad one."""
     checked_header(msg.header, "pose samples", WORLD)
-    checked_length(msg.poses, "pose samples", maximum=MAX_POSES)  # none at all: the core's "at least one" error
+    checked_length(msg.poses, "pose samples", maximum=MAX_POSES)
+    if not msg.poses:  # refused here, not after the topic's wait for scores (the core says the same)
+        raise InvalidInputError("need at least one pose sample")
     samples = []
     for i, pose in enumerate(msg.poses):
         try:

@@ -24,6 +24,7 @@ from rclpy.task import Future
 from unique_identifier_msgs.msg import UUID
 
 from regrasp_common.action_client import LockedActionClient
+from regrasp_common.ros_main import short_gil_switch_interval
 
 
 class CallTimeout(TimeoutError):
@@ -44,6 +45,7 @@ class GraphClient:
         else:
             rclpy.init(context=self.context, domain_id=domain)
         self.node: Node = rclpy.create_node(name, context=self.context)
+        short_gil_switch_interval()  # its executor's spin thread and the caller's threads answer in ms, not 100s of ms
         self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import faulthandler
 import signal
+import sys
 from collections.abc import Callable
 
 import rclpy
@@ -28,6 +29,7 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None, *, nu
     """
     ensure_loopback()
     install_stack_dump()
+    short_gil_switch_interval()
     try:
         _init_spin_shutdown(make_node, args, num_threads)
     except KeyboardInterrupt:
@@ -35,6 +37,21 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None, *, nu
 
 
 _RCLError = _rclpy.RCLError
+
+GIL_SWITCH_INTERVAL_S = 0.0001
+"""How long a thread that wants the GIL waits before the holder must hand it over (CPython's
+default is 5 ms). rclpy's MultiThreadedExecutor runs its wait loop in Python on one thread and
+each callback on a pool thread; they pass the GIL back and forth several times per message,
+and at 5 ms a turn one message in and one out took 3-20 ms (median) and up to 5 s on an idle
+machine, against 0.6 ms with a SingleThreadedExecutor. At 0.1 ms: 1.2 ms median, 28 ms at most
+(docs/architecture.md, "Session 13"). A thread that no other thread waits for is not interrupted."""
+
+
+def short_gil_switch_interval() -> None:
+    """Lower this process's GIL switch interval to ``GIL_SWITCH_INTERVAL_S`` (never raise it):
+    every process that spins a MultiThreadedExecutor calls it (each node, ``GraphClient``)."""
+    if sys.getswitchinterval() > GIL_SWITCH_INTERVAL_S:
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
 
 STACK_DUMP_SIGNAL = signal.SIGUSR1
 """``kill -USR1 <pid>`` of a node writes every thread's Python stack to its stderr (its log)."""

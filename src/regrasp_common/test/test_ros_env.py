@@ -1,4 +1,4 @@
-"""ensure_loopback: the discovery range, the rmw and regrasp's Fast DDS profile."""
+"""ensure_loopback (the discovery range, the rmw, regrasp's Fast DDS profile) and the nodes' GIL switch interval."""
 
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ import sys
 import time
 import xml.etree.ElementTree as ElementTree
 from pathlib import Path
+
+import pytest
 
 from regrasp_common.ros_env import DISCOVERY_RANGE_VAR, FASTDDS_PROFILE, PROFILES_VARS, ensure_loopback, pick_free_domain
 
@@ -70,3 +72,20 @@ def test_a_participant_with_our_environment_joins_no_multicast_group() -> None:
         proc.wait(timeout=30)
     assert proc.returncode == 0
     assert joined == set()
+
+
+def test_the_gil_switch_interval_is_lowered_never_raised() -> None:
+    import sys
+
+    from regrasp_common.ros_main import GIL_SWITCH_INTERVAL_S, short_gil_switch_interval
+
+    before = sys.getswitchinterval()
+    try:
+        sys.setswitchinterval(0.005)
+        short_gil_switch_interval()
+        assert sys.getswitchinterval() == pytest.approx(GIL_SWITCH_INTERVAL_S)
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S / 2)  # a user's lower choice stands
+        short_gil_switch_interval()
+        assert sys.getswitchinterval() == pytest.approx(GIL_SWITCH_INTERVAL_S / 2)
+    finally:
+        sys.setswitchinterval(before)
