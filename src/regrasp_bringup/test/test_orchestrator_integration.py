@@ -46,6 +46,7 @@ class Harness:
 
     def close(self) -> None:
         self.executor.shutdown()
+        self._thread.join(timeout=10.0)  # spin() has returned before the context goes
         self.action.destroy()
         self.node.destroy_node()
         self.client.destroy_node()

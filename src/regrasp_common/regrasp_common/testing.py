@@ -60,6 +60,8 @@ class InProcessGraph:
 
     def close(self) -> None:
         self.executor.shutdown()
+        # Until spin() has returned: a context shut down under it fails its next wait-set build.
+        self._thread.join(timeout=10.0)
         for node in (*self.nodes, self.client):
             node.destroy_node()
         self.context.try_shutdown()
