@@ -226,7 +226,8 @@ def main(argv: list[str] | None = None) -> int:
         except InvalidInputError as exc:
             print(f"regrasp object new: --approaches: {exc}", file=sys.stderr)
             return 1
-        options = NewObjectOptions(name=args.name, out=args.out, density=DEFAULT_DENSITY if args.density is None else args.density, symmetry=args.symmetry,
+        density = DEFAULT_DENSITY if args.density is None else args.density
+        options = NewObjectOptions(name=args.name, out=args.out, density=density, symmetry=args.symmetry,
                                    space=space, poses=args.poses, shortlist=args.shortlist, attempts=args.attempts,
                                    screen=args.screen, screen_attempts=args.screen_attempts,
                                    keep=args.keep, seed=args.seed, force=args.force, render=not args.no_png,

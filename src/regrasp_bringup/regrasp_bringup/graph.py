@@ -84,7 +84,7 @@ def one_blas_thread(env: dict[str, str]) -> None:
 
     Why: numpy's OpenBLAS starts a thread per core, and after each call its idle threads spin
     before they sleep. The graph is already five processes on a few cores: in the planner and
-    perception that thread cost 0.2-0.3 CPU-s per trial and shortened nothing (their arrays
+    perception that thread cost 0.3-1.5 CPU-s per 4-6 trials and shortened nothing (their arrays
     are small), and beside a second graph (``--workers 2``) it took the other graph's core
     (docs/orchestrator.md, "Session 13"). Must be in the environment before numpy is imported
     (the fork server imports it), so it is set here, not in the node."""
