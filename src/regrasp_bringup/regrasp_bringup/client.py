@@ -71,15 +71,20 @@ class GraphClient:
             except Exception:
                 if self._closing or not self.context.ok():
                     return  # a race with close(): the thread ends quietly
-                self.callback_errors += 1
-                # The first few in full; then a line per hundred (a callback failing on every
-                # message of a 50 Hz stream must not flood the log).
-                if self.callback_errors <= _ERRORS_IN_FULL:
-                    print(f"[{self.node.get_name()}] a callback raised; spinning on:\n{traceback.format_exc()}",
-                          file=sys.stderr, flush=True)
-                elif self.callback_errors % 100 == 0:
-                    print(f"[{self.node.get_name()}] {self.callback_errors} callback exceptions so far; last: "
-                          f"{traceback.format_exc().strip().splitlines()[-1]}", file=sys.stderr, flush=True)
+                self._report_callback_error("spinning on")
+
+    def _report_callback_error(self, then: str) -> None:
+        """Count the exception being handled; print the first few in full, then a line per
+        hundred (a callback failing on every message of a 50 Hz stream must not flood the log)."""
+        with self._lock:
+            self.callback_errors += 1
+            count = self.callback_errors
+        if count <= _ERRORS_IN_FULL:
+            print(f"[{self.node.get_name()}] a callback raised; {then}:\n{traceback.format_exc()}",
+                  file=sys.stderr, flush=True)
+        elif count % 100 == 0:
+            print(f"[{self.node.get_name()}] {count} callback exceptions so far; last: "
+                  f"{traceback.format_exc().strip().splitlines()[-1]}", file=sys.stderr, flush=True)
 
     # -- topics -------------------------------------------------------------------------
     def watch(self, topic: str, msg_type: Any, qos: QoSProfile | int = 10,
@@ -90,7 +95,12 @@ class GraphClient:
                 self._counts[topic] = self._counts.get(topic, 0) + 1
                 self._arrived.notify_all()
             if callback is not None:
-                callback(msg)
+                # Reported here, in the callback's thread: rclpy's MultiThreadedExecutor re-raises
+                # a callback's exception only when it next hands out work, which may be never.
+                try:
+                    callback(msg)
+                except Exception:
+                    self._report_callback_error("the subscription stays")
 
         self.node.create_subscription(msg_type, topic, store, qos)
 
