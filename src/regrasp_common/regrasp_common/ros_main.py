@@ -42,9 +42,9 @@ GIL_SWITCH_INTERVAL_S = 0.0001
 """How long a thread that wants the GIL waits before the holder must hand it over (CPython's
 default is 5 ms). rclpy's MultiThreadedExecutor runs its wait loop in Python on one thread and
 each callback on a pool thread; they pass the GIL back and forth several times per message,
-and at 5 ms a turn one message in and one out took 3-20 ms (median) and up to 5 s on an idle
+and at 5 ms a turn one message in and one out took 3-21 ms (median) and up to 5 s on an idle
 machine, against 0.6 ms with a SingleThreadedExecutor. At 0.1 ms: 1.2 ms median, 28 ms at most
-(docs/architecture.md, "Session 13"). A thread that no other thread waits for is not interrupted."""
+(docs/architecture.md, "Executors and the GIL"). A thread that no other thread waits for is not interrupted."""
 
 
 def short_gil_switch_interval() -> None:

@@ -75,8 +75,6 @@ def test_a_participant_with_our_environment_joins_no_multicast_group() -> None:
 
 
 def test_the_gil_switch_interval_is_lowered_never_raised() -> None:
-    import sys
-
     from regrasp_common.ros_main import GIL_SWITCH_INTERVAL_S, short_gil_switch_interval
 
     before = sys.getswitchinterval()
