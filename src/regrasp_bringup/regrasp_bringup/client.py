@@ -39,37 +39,62 @@ _ERRORS_IN_FULL = 5
 
 class GraphClient:
     def __init__(self, name: str = "regrasp_client", *, domain: int | None = None) -> None:
-        self.context = Context()
-        if domain is None:
-            rclpy.init(context=self.context)
-        else:
-            rclpy.init(context=self.context, domain_id=domain)
-        self.node: Node = rclpy.create_node(name, context=self.context)
-        short_gil_switch_interval()  # its executor's spin thread and the caller's threads answer in ms, not 100s of ms
-        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._name = name
+        self._domain = domain
         self._latest: dict[str, Any] = {}
         self._counts: dict[str, int] = {}
         self._lock = threading.Lock()
         self._arrived = threading.Condition(self._lock)
-        self._closing = False
+        self._watches: list[tuple[str, Any, QoSProfile | int, Callable[[Any], None] | None]] = []
         self.callback_errors = 0
         """Exceptions raised out of this client's callbacks (each printed to stderr)."""
+        self.reconnects = 0
+        """How often ``reconnect`` gave this client a new DDS participant."""
+        self._connect()
+
+    def _connect(self) -> None:
+        """A context (one DDS participant) of its own, a node, and an executor spinning them."""
+        self.context = Context()
+        if self._domain is None:
+            rclpy.init(context=self.context)
+        else:
+            rclpy.init(context=self.context, domain_id=self._domain)
+        self.node: Node = rclpy.create_node(self._name, context=self.context)
+        short_gil_switch_interval()  # its executor's spin thread and the caller's threads answer in ms, not 100s of ms
+        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
+        self.executor.add_node(self.node)
+        # Per connection: a spin thread of an old connection must never spin the new one.
+        self._closing = threading.Event()
+        self._thread = threading.Thread(target=self._spin, args=(self.executor, self.context, self._closing),
+                                        daemon=True)
         self._thread.start()
 
-    def _spin(self) -> None:
+    def reconnect(self) -> None:
+        """Replace this client's DDS participant by a new one, with every watched topic
+        subscribed again (latest values and counts are kept: ``latest(newer_than=...)`` waits
+        for a message of the new participant). Why: a peer killed with SIGKILL can leave a
+        live participant's Fast DDS shared-memory port unusable, and that participant then
+        hears nobody, for good (Fast DDS 2.14; reproduced, docs/reliability.md "A killed node
+        can deafen its peers"); a new participant hears everyone. A call in flight on the old
+        participant fails."""
+        self._disconnect()
+        self._connect()
+        for topic, msg_type, qos, callback in self._watches:
+            self._subscribe(topic, msg_type, qos, callback)
+        self.reconnects += 1
+
+    def _spin(self, executor: MultiThreadedExecutor, context: Context, closing: threading.Event) -> None:
         """Spin until closed. An exception out of a callback ends ``executor.spin()``; were that
         the end of this thread, every later call and subscription of the client would go deaf
         with no word why (CI, stop 18: the fuzz test's client stopped hearing statuses after
         ~200 messages and every later request timed out). It is printed, and spinning resumes."""
-        while not self._closing and self.context.ok():
+        while not closing.is_set() and context.ok():
             try:
-                self.executor.spin()
+                executor.spin()
             except (ExternalShutdownException, ShutdownException):
                 return
             except Exception:
-                if self._closing or not self.context.ok():
+                if closing.is_set() or not context.ok():
                     return  # a race with close(): the thread ends quietly
                 self._report_callback_error("spinning on")
 
@@ -89,6 +114,11 @@ class GraphClient:
     # -- topics -------------------------------------------------------------------------
     def watch(self, topic: str, msg_type: Any, qos: QoSProfile | int = 10,
               callback: Callable[[Any], None] | None = None) -> None:
+        self._watches.append((topic, msg_type, qos, callback))
+        self._subscribe(topic, msg_type, qos, callback)
+
+    def _subscribe(self, topic: str, msg_type: Any, qos: QoSProfile | int,
+                   callback: Callable[[Any], None] | None) -> None:
         def store(msg: Any) -> None:
             with self._arrived:
                 self._latest[topic] = msg
@@ -194,12 +224,15 @@ class GraphClient:
                 client.destroy()
         raise AssertionError("unreachable")
 
-    def close(self) -> None:
-        self._closing = True
+    def _disconnect(self) -> None:
+        self._closing.set()
         self.executor.shutdown()
         self.node.destroy_node()
         self.context.try_shutdown()
         self._thread.join(timeout=5.0)
+
+    def close(self) -> None:
+        self._disconnect()
 
     def __enter__(self) -> GraphClient:
         return self

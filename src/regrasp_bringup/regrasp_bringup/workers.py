@@ -370,26 +370,32 @@ def run_workers(store: TrialStore, todo: Sequence[Key], *, study_seed: int, goal
 # --------------------------------------------------------------------------------------
 # Worker side
 # --------------------------------------------------------------------------------------
-def _revive(graph: Any, also: Sequence[str] = ()) -> list[str]:
-    """Restart every dead node of ``graph`` (and ``also``, if any died), wait until they are
-    up; the dead ones, in start-up order."""
-    from regrasp_bringup.graph import ALL_NODES, NODES
-    from regrasp_common import names
+def _revive(graph: Any, client: Any = None) -> list[str]:
+    """After a node died: start every node of ``graph`` again (the dead ones first), give
+    ``client`` (a GraphClient, if any) a new DDS participant, and wait until the nodes are up;
+    the dead ones, in start-up order (none died: nothing is done).
+
+    Why every node and the client, not the dead one alone: a process killed by a signal
+    can leave a live peer's Fast DDS shared-memory port unusable, and that peer then hears
+    nobody, for good (Fast DDS 2.14: reproduced with ``scripts/shm_kill_repro.py``; CI of
+    5c62941: the test's client never heard the revived orchestrator, though a fresh
+    participant did). Which peer it hits cannot be told from outside, and a deaf node
+    would fail every later trial. Besides, a new sim's /clock starts again at 0, which every
+    use_sim_time node would see jump backwards. Every node restarts cleanly (SIGINT), so no
+    new damage is done; a death costs one graph start-up (a few seconds)."""
+    from regrasp_bringup.graph import ALL_NODES
 
     dead = graph.dead()
     if not dead:
         return []
     order = [n for n in ALL_NODES if n in dead]
-    also = list(also)
-    if names.SIM_NODE in dead:
-        # A new sim's /clock starts again at 0: every use_sim_time node would see its time
-        # jump backwards (stamps compared against older ones never arrive), so they restart too.
-        also += [n for n in ALL_NODES if NODES[n].sim_time]
-    revive = order + [n for n in dict.fromkeys(also) if n not in dead and n in graph.processes]
+    revive = order + [n for n in ALL_NODES if n not in dead and n in graph.processes]
     for name in revive:
-        why = f"died (exit code {dead[name]})" if name in dead else "restarted to end the trial in flight"
+        why = f"died (exit code {dead[name]})" if name in dead else f"restarted after {order[0]}'s death"
         print(f"[worker] node {name} {why}; restarting it", file=sys.stderr, flush=True)
         graph.restart(name)
+    if client is not None:
+        client.reconnect()
     graph.wait_restarted(revive, timeout=READY_TIMEOUT_S)
     return order
 
@@ -404,9 +410,10 @@ def orchestrator_unresponsive(record: Mapping[str, Any]) -> bool:
     return (reason.startswith("timeout:") and names.RUN_TRIAL in reason) or reason == REFUSED_REASON
 
 
-def _reset_orchestrator(graph: Any, record: Mapping[str, Any]) -> None:
+def _reset_orchestrator(graph: Any, record: Mapping[str, Any], client: Any = None) -> None:
     """Dump a stuck orchestrator's thread stacks to its log, then restart it (its state is
-    one trial's only, so nothing is lost); the failed record stands."""
+    one trial's only, so nothing is lost), and give ``client`` a new DDS participant: the
+    one that heard no answer may be the deaf one (see ``_revive``). The failed record stands."""
     from regrasp_common import names
 
     name = names.ORCHESTRATOR_NODE
@@ -414,6 +421,8 @@ def _reset_orchestrator(graph: Any, record: Mapping[str, Any]) -> None:
           f"the {name}'s thread stacks go to its log, and it restarts", file=sys.stderr, flush=True)
     graph.dump_stacks(name)
     graph.restart(name)
+    if client is not None:
+        client.reconnect()
     graph.wait_restarted([name], timeout=READY_TIMEOUT_S)
 
 
@@ -421,15 +430,15 @@ def _run_watched(graph: Any, client: Any, *, trial: int, strategy: str, seed: in
                  goal: Mapping[str, Any], restart: bool = True) -> dict[str, Any]:
     """One trial on this worker's graph, watching its nodes (a death is noticed within
     ``graph.WATCH_PERIOD``). Without ``restart`` a node that exits raises NodeDied. With it
-    (``regrasp experiment``), the dead node is started again, and the orchestrator with it
-    (which ends the trial in flight; its state is a trial's only), and the record is a
-    failure ``node_died:<name>``: never a success, never a hang; the next trial runs on the
-    revived graph. A node found dead before the trial starts is revived first."""
+    (``regrasp experiment``), every node is started again, the dead one first (which ends the
+    trial in flight; the orchestrator's state is a trial's only), ``client`` gets a new DDS
+    participant (``_revive``: why), and the record is a failure ``node_died:<name>``: never a
+    success, never a hang; the next trial runs on the revived graph. A node found dead
+    before the trial starts is revived first."""
     from regrasp_bringup.graph import WATCH_PERIOD
-    from regrasp_common import names
 
     if restart:
-        _revive(graph)
+        _revive(graph, client)
     started = time.monotonic()
     result: dict[str, Any] = {}
     abandon = threading.Event()
@@ -442,7 +451,7 @@ def _run_watched(graph: Any, client: Any, *, trial: int, strategy: str, seed: in
         if not restart:
             graph.check_alive()
         abandon.set()
-        dead = _revive(graph, also=[names.ORCHESTRATOR_NODE])
+        dead = _revive(graph, client)
         return _failed_record(trial, seed, strategy, f"node_died:{dead[0]}", time.monotonic() - started,
                               str(goal.get("regime", "")), goal.get("overrides"))
 
@@ -464,9 +473,9 @@ def _run_watched(graph: Any, client: Any, *, trial: int, strategy: str, seed: in
         if failed is not None:
             return failed
     elif restart:
-        _revive(graph)  # died after the trial's record came back: that record stands
+        _revive(graph, client)  # died after the trial's record came back: that record stands
         if orchestrator_unresponsive(result["record"]):
-            _reset_orchestrator(graph, result["record"])
+            _reset_orchestrator(graph, result["record"], client)
     else:
         graph.check_alive()
     if "error" in result:

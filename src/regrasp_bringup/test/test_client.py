@@ -146,3 +146,36 @@ def test_an_abandoned_call_sends_no_goal(ros_domain: int) -> None:
         executor.shutdown()
         server_node.destroy_node()
         context.try_shutdown()
+
+
+def test_a_reconnected_client_is_a_new_participant_that_still_hears_its_watched_topics(ros_domain: int) -> None:
+    """``reconnect`` (after a node's death: docs/reliability.md) replaces the client's DDS
+    participant; every watched topic is subscribed again and counts go on."""
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    sender = rclpy.create_node("test_client_reconnect_sender", context=context)
+    topic = "/test_client/reconnect"
+    publisher = sender.create_publisher(String, topic, 10)
+
+    def publish_until(client: GraphClient, data: str, newer_than: int) -> String:
+        deadline = time.monotonic() + 20.0
+        while True:  # volatile: publish until the (new) subscription has one
+            publisher.publish(String(data=data))
+            try:
+                return client.latest(topic, timeout=0.2, newer_than=newer_than)
+            except CallTimeout:
+                assert time.monotonic() < deadline, f"{data!r} never reached the client"
+
+    with GraphClient("test_client_reconnect", domain=ros_domain) as client:
+        try:
+            client.watch(topic, String)
+            assert publish_until(client, "before", 0).data == "before"
+            old_context, old_node, count = client.context, client.node, client.count(topic)
+            client.reconnect()
+            assert client.reconnects == 1 and not old_context.ok()
+            assert client.context is not old_context and client.node is not old_node
+            assert publish_until(client, "after", count).data == "after"
+            assert client.count(topic) > count
+        finally:
+            sender.destroy_node()
+            context.try_shutdown()

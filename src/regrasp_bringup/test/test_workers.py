@@ -161,23 +161,37 @@ def test_study_meta_records_shard_workers_and_identity() -> None:
 
 
 class _FakeGraph:
-    """What ``_run_watched`` uses of a Graph: nodes never die; restarts and dumps are logged."""
+    """What ``_run_watched`` uses of a Graph: nodes die only as ``deaths`` says (each death
+    seen until that node is restarted); restarts, waits and dumps are logged."""
 
-    def __init__(self) -> None:
+    def __init__(self, deaths: dict[str, int] | None = None) -> None:
+        from regrasp_bringup.graph import ALL_NODES
+
         self.log: list[tuple[str, str]] = []
+        self.processes = dict.fromkeys(ALL_NODES)
+        self._dead = dict(deaths or {})
 
     def dead(self) -> dict[str, int]:
-        return {}
+        return dict(self._dead)
 
     def dump_stacks(self, name: str) -> bool:
         self.log.append(("dump", name))
         return True
 
     def restart(self, name: str) -> None:
+        self._dead.pop(name, None)
         self.log.append(("restart", name))
 
     def wait_restarted(self, nodes: list[str], timeout: float) -> None:
         self.log.append(("wait", ",".join(nodes)))
+
+
+class _FakeClient:
+    def __init__(self, graph: _FakeGraph) -> None:
+        self.graph = graph
+
+    def reconnect(self) -> None:
+        self.graph.log.append(("reconnect", "client"))
 
 
 @pytest.mark.parametrize("reason, stuck", [
@@ -195,11 +209,32 @@ def test_a_stuck_orchestrator_is_dumped_and_restarted_after_its_trial(
     record = {"trial": 77, "strategy": "regrasp", "success": False, "failure_reason": reason}
     monkeypatch.setattr(workers, "run_one", lambda _client, **_kw: dict(record))
     graph = _FakeGraph()
-    returned = workers._run_watched(graph, None, trial=77, strategy="regrasp", seed=1, goal={})
+    returned = workers._run_watched(graph, _FakeClient(graph), trial=77, strategy="regrasp", seed=1, goal={})
     assert returned == record  # the failed record stands, whatever happens to the node
     assert workers.orchestrator_unresponsive(record) is stuck
-    expected = [("dump", "orchestrator"), ("restart", "orchestrator"), ("wait", "orchestrator")] if stuck else []
+    # The client that heard no answer may be the deaf one: it gets a new participant too.
+    expected = [("dump", "orchestrator"), ("restart", "orchestrator"), ("reconnect", "client"),
+                ("wait", "orchestrator")] if stuck else []
     assert graph.log == expected
+
+
+@pytest.mark.parametrize("victim", ["sim", "perception", "orchestrator"])
+def test_after_a_death_every_node_restarts_dead_one_first_and_the_client_reconnects(
+        monkeypatch: pytest.MonkeyPatch, victim: str) -> None:
+    """A killed process can deafen any live peer's shared-memory port (docs/reliability.md):
+    the whole graph and the client start afresh, not the dead node alone."""
+    from regrasp_bringup import workers
+    from regrasp_bringup.graph import ALL_NODES
+
+    ran: list[int] = []
+    monkeypatch.setattr(workers, "run_one", lambda _client, **kw: ran.append(kw["trial"]) or
+                        {"trial": kw["trial"], "success": True, "failure_reason": ""})
+    graph = _FakeGraph({victim: -9})  # found dead before the trial starts
+    record = workers._run_watched(graph, _FakeClient(graph), trial=5, strategy="single", seed=1, goal={})
+    assert record["success"] and ran == [5]  # revived first, then the trial ran
+    others = [n for n in ALL_NODES if n != victim]
+    assert graph.log == ([("restart", victim)] + [("restart", n) for n in others]
+                         + [("reconnect", "client"), ("wait", ",".join([victim, *others]))])
 
 
 def test_a_node_writes_its_thread_stacks_on_sigusr1_and_keeps_running(tmp_path: Path) -> None:

@@ -4,12 +4,13 @@
   points FASTRTPS_DEFAULT_PROFILES_FILE here unless the user set a profile file).
 
   Only the period of the participants' discovery announcements changes: 0.5 s instead of
-  Fast DDS's 3 s. With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST a participant's initial
-  peers are the ports of participant ids 0-3 on 127.0.0.1 (Fast DDS's
-  s_maximumInitialPeersRange). A graph of five nodes and a client has ids 0-5, and one
-  with id 4 or 5 was found by the others only at their next periodic announcement: up to
-  3 s late, in about half of the graph start-ups (docs/architecture.md, "Start-up").
-  Transports, peers and the discovery range stay rmw_fastrtps's (loopback only).
+  Fast DDS's 3 s. Six graph start-ups with it took 3.5-4.6 s until every node was seen
+  ready; six without it, 6.5-7.5 s in five (one or two nodes found only at the next
+  periodic announcement; docs/architecture.md, "Start-up", with a session-14 correction
+  of the explanation given then).
+  Transports, peers and the discovery range stay rmw_fastrtps's (loopback only). For
+  LOCALHOST, rmw_fastrtps 8.4 sets them itself, a shared-memory and a UDPv4 transport,
+  whatever a profile says (docs/reliability.md, "A killed node can deafen its peers").
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="regrasp_participant" is_default_profile="true">
