@@ -90,3 +90,56 @@ def test_regrasp_graph_command_stops_cleanly_on_sigint(tmp_path: Path, ros_domai
     out, _ = proc.communicate(timeout=60.0)
     assert proc.returncode == 0, out
     assert "stopped: {'sim': 0}" in out
+
+
+def _children(pid: int) -> dict[str, int]:
+    """The node processes started by process ``pid`` (plain ``python -m`` ones), by module."""
+    found = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+        except (FileNotFoundError, ProcessLookupError, IndexError):
+            continue
+        if ppid == pid and b"-m" in argv:
+            found[argv[argv.index(b"-m") + 1].decode()] = int(entry.name)
+    return found
+
+
+def test_regrasp_graph_restart_always_restarts_every_node_after_a_kill(tmp_path: Path, ros_domain: int) -> None:
+    """A killed node can deafen a live peer (docs/reliability.md): ``--restart always``
+    restarts every node, the dead one first, and the command still exits 0 on Ctrl-C."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), REGRASP_GRAPH_FORKSERVER="0")
+    proc = subprocess.Popen([sys.executable, "-m", "regrasp_bringup.cli", "graph", "--nodes", "sim,belief",
+                             "--restart", "always", "--log-dir", str(tmp_path)], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    assert proc.stdout is not None
+    lines: list[str] = []
+    try:
+        deadline = time.monotonic() + 180.0
+        while not any("up:" in line for line in lines):
+            assert time.monotonic() < deadline and proc.poll() is None, lines
+            lines.append(proc.stdout.readline())
+        before = _children(proc.pid)
+        assert set(before) == {"regrasp_sim.node", "regrasp_belief.node"}, before
+        os.kill(before["regrasp_belief.node"], signal.SIGKILL)
+        deadline = time.monotonic() + 60.0
+        while "restarting every node" not in lines[-1]:
+            assert time.monotonic() < deadline, lines
+            lines.append(proc.stdout.readline())
+        deadline = time.monotonic() + 60.0
+        while True:
+            after = _children(proc.pid)
+            if set(after) == set(before) and not set(after.values()) & set(before.values()):
+                break  # both nodes are new processes
+            assert time.monotonic() < deadline, (before, after)
+            time.sleep(0.2)
+        assert "restart 1 of sim" in (tmp_path / "sim.log").read_text()
+        assert "restart 1 of belief" in (tmp_path / "belief.log").read_text()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60.0)
+    assert proc.returncode == 0, "".join(lines) + out  # not the killed node's -9
+    assert "node belief died (exit code -9); restarting every node" in "".join(lines)

@@ -495,7 +495,8 @@ class Graph:
 def run_graph(nodes: list[str], *, params_file: Path | None, log_dir: Path | None = None,
               restart: str = "never", extra_args: dict[str, list[str]] | None = None) -> int:
     """``regrasp graph``: start the nodes, wait for Ctrl-C/SIGTERM or a death, stop all; with
-    ``restart="always"`` a node that dies is started again (noticed within ``WATCH_PERIOD``)."""
+    ``restart="always"`` a node that dies is started again, and every other node with it
+    (noticed within ``WATCH_PERIOD``)."""
     if restart not in RESTART_POLICIES:
         raise ValueError(f"restart policy {restart!r}: choose from {RESTART_POLICIES}")
     graph = Graph(nodes, params_file=params_file, log_dir=log_dir, extra_args=extra_args)
@@ -516,8 +517,12 @@ def run_graph(nodes: list[str], *, params_file: Path | None, log_dir: Path | Non
         while not stopping:
             dead = graph.dead()
             if dead and restart == "always":
-                for name, code in dead.items():
-                    print(f"[regrasp graph] node {name} died (exit code {code}); restarting it", flush=True)
+                # Every node, the dead first: a killed process can leave a live peer deaf for
+                # good (Fast DDS shared memory; docs/reliability.md), as the workers do.
+                for name, exit_code in dead.items():  # not ``code``: that is this command's own
+                    print(f"[regrasp graph] node {name} died (exit code {exit_code}); restarting every node",
+                          flush=True)
+                for name in [*dead, *(s.name for s in graph.nodes if s.name not in dead)]:
                     graph.restart(name)
             graph.check_alive()
             time.sleep(WATCH_PERIOD)
