@@ -11,8 +11,9 @@ hear?), and finally all-new processes on the same domain (are the same ports usa
 
 Why it matters: regrasp's worker revives a graph after a node dies (docs/reliability.md,
 "A killed node can deafen its peers"). It happened in CI (5c62941: the test's long-lived
-client never heard the revived orchestrator, while a fresh participant did), here it
-took 23-150 kills. Not a test: it is random and slow, and the bug is upstream's.
+client never heard the revived orchestrator, while a fresh participant did); here one
+run went deaf after 26 kills, others not in 150 or 400. Not a test: it is random and
+slow, and the bug is upstream's.
 
     .venv/bin/python scripts/shm_kill_repro.py --kills 300
 """
