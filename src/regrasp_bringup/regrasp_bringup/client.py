@@ -35,6 +35,9 @@ _ABANDON_POLL = 0.2
 """[s] how often a waiting call looks at its ``abandon`` event."""
 _ERRORS_IN_FULL = 5
 """Callback exceptions a client prints with their traceback before it only counts them."""
+_RETIRED_ACTION_CLIENT_S = 5.0
+"""[s] how long a retired action client waits before it is destroyed: by then the executor,
+woken when it was retired, has long built its wait sets without it."""
 
 
 class GraphClient:
@@ -63,6 +66,7 @@ class GraphClient:
         short_gil_switch_interval()  # its executor's spin thread and the caller's threads answer in ms, not 100s of ms
         self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
         self.executor.add_node(self.node)
+        self._retired: list[tuple[float, LockedActionClient]] = []
         # Per connection: a spin thread of an old connection must never spin the new one.
         self._closing = threading.Event()
         self._thread = threading.Thread(target=self._spin, args=(self.executor, self.context, self._closing),
@@ -221,12 +225,28 @@ class GraphClient:
                     return False, None, 0  # the server never had it: a real refusal
                 return True, response.result, response.status
             finally:
-                client.destroy()
+                self._retire(client)
         raise AssertionError("unreachable")
+
+    def _retire(self, client: LockedActionClient) -> None:
+        """Take an action client out of the executor's wait sets now and destroy it a few
+        seconds later (``LockedActionClient.retire``: why), with any retired long enough."""
+        client.retire()
+        now = time.monotonic()
+        with self._lock:
+            self._retired.append((now, client))
+            due = [c for t, c in self._retired if now - t >= _RETIRED_ACTION_CLIENT_S]
+            self._retired = [(t, c) for t, c in self._retired if now - t < _RETIRED_ACTION_CLIENT_S]
+        for old in due:
+            old.destroy()
 
     def _disconnect(self) -> None:
         self._closing.set()
         self.executor.shutdown()
+        with self._lock:
+            retired, self._retired = self._retired, []
+        for _t, client in retired:  # the executor has stopped: nothing builds a wait set
+            client.destroy()
         self.node.destroy_node()
         self.context.try_shutdown()
         self._thread.join(timeout=5.0)

@@ -179,3 +179,20 @@ def test_a_reconnected_client_is_a_new_participant_that_still_hears_its_watched_
         finally:
             sender.destroy_node()
             context.try_shutdown()
+
+
+def test_a_retired_action_client_leaves_the_wait_sets_before_it_is_destroyed(ros_domain: int) -> None:
+    """rclpy's ``ActionClient.destroy`` frees the handle before it leaves the node's waitables:
+    a spinning executor then failed to build its wait set ("action client pointer is
+    invalid", in a worker's log). Retired first, it is out of the waitables at once."""
+    from regrasp_common.action_client import LockedActionClient
+    from regrasp_interfaces.action import CloseHand
+
+    with GraphClient("test_client_retire", domain=ros_domain) as client:
+        action_client = LockedActionClient(client.node, CloseHand, "/test_client/close_hand")
+        assert action_client in list(client.node.waitables)
+        action_client.retire()
+        assert action_client not in list(client.node.waitables)
+        time.sleep(0.3)  # the woken executor spins on without it
+        action_client.destroy()
+        assert client.callback_errors == 0

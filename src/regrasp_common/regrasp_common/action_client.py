@@ -7,6 +7,11 @@ server ...") and the future never completes. Seen here: an orchestrator trial ti
 on it. rclpy fixed it upstream (#1308, backported in #1519) with a lock; the wheels
 pinned here predate it, so this subclass takes the same lock around sending and
 processing.
+
+It can also be *retired* before it is destroyed: rclpy's ``destroy`` frees the handle first
+and only then takes the client out of the node's waitables, so an executor thread building
+its wait set at that moment fails ("action client pointer is invalid"; twice in 12 trials
+of one worker's log) or could wait on freed memory.
 """
 
 from __future__ import annotations
@@ -21,6 +26,20 @@ class LockedActionClient(ActionClient):  # type: ignore[misc]
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self._request_lock = threading.RLock()
+        self._retired = False
+
+    def retire(self) -> None:
+        """Leave the node's wait sets (the executor is woken, and its next wait set is built
+        without this client); ``destroy`` it later, once the executor has moved on."""
+        if not self._retired:
+            self._node.remove_waitable(self)
+            self._retired = True
+
+    def destroy(self) -> None:
+        if self._retired:
+            self._client_handle.destroy_when_not_in_use()
+        else:
+            super().destroy()
 
     def send_goal_async(self, *args: Any, **kwargs: Any) -> Any:
         with self._request_lock:
