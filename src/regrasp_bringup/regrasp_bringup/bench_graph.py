@@ -28,7 +28,10 @@ Starts every node in its own process with the graph start code (``graph.Graph``)
   CLI has ``--workers`` (else a note): the median of ``WORKER_PAIRS`` (3) paired runs that
   alternate which command runs first (``_min``/``_max`` the extreme pairs);
   ``workers_speedup_2_after_up`` the same from the moment the last worker reported its graph
-  up to the end (steady-state throughput), and ``experiment_workers<N>_{wall,cpu}_s`` the
+  up to the end, ``workers_speedup_2_steady`` the ratio of the two commands' steady-state
+  trial rates (``steady_rate``: what a study long enough for start-up, the first trials'
+  warm-up, the last trial alone and the report not to count gets), and
+  ``experiment_workers<N>_{wall,cpu}_s`` the
   medians of each command's wall time and CPU seconds (runner, workers and their nodes:
   ``RUSAGE_CHILDREN``).
 
@@ -245,9 +248,28 @@ WORKER_PAIRS = 3
 the pairs alternate which runs first, and the figure is the median of their ratios."""
 
 
-def _experiment_run(workers: int, trials: int) -> tuple[float, float, float | None, str | None]:
+def steady_rate(log_dir: Path) -> float | None:
+    """Trials per second of a ``regrasp experiment`` run in steady state, from its worker logs'
+    per-trial lines (``workers.TRIAL_DONE``): the sum over workers of (trials - 1) / (time from
+    the worker's first trial's end to its last's). Each worker's first trial (start-up warm-up)
+    and everything after its last (the other worker's tail, the report) are left out, as they
+    are from a study long enough for them not to count. None with fewer than 2 trials a worker."""
+    from regrasp_bringup.workers import TRIAL_DONE
+
+    ends: dict[str, list[float]] = {}
+    for log in sorted(log_dir.glob("worker*.log")):
+        for line in log.read_text(errors="replace").splitlines():
+            match = TRIAL_DONE.match(line)
+            if match:
+                ends.setdefault(match["index"], []).append(float(match["at"]))
+    rates = [(len(t) - 1) / (max(t) - min(t)) for t in ends.values() if len(t) >= 2 and max(t) > min(t)]
+    return sum(rates) if rates and len(rates) == len(ends) else None
+
+
+def _experiment_run(workers: int, trials: int) -> tuple[float, float, float | None, str | None, float | None]:
     """One ``regrasp experiment`` run of ``trials`` regrasp_ig trials: (wall [s], CPU [s], when its
-    last worker reported up [s from the start] or None, an error text or None)."""
+    last worker reported up [s from the start] or None, an error text or None, its steady-state
+    rate [trials/s] (``steady_rate``) or None)."""
     with tempfile.TemporaryDirectory(prefix=f"regrasp_bench_workers{workers}_") as out:
         command = [sys.executable, "-m", "regrasp_bringup.cli", "experiment", "--trials", str(trials),
                    "--strategies", "regrasp_ig", "--seed", str(_TRIAL_SEED), "--workers", str(workers),
@@ -266,8 +288,9 @@ def _experiment_run(workers: int, trials: int) -> tuple[float, float, float | No
         code = process.wait()
         wall = time.perf_counter() - t0
         if code != 0:
-            return wall, 0.0, None, f"--workers {workers} exited {code}: {''.join(lines)[-300:]}"
-        return wall, _children_cpu() - cpu0, max(up) if len(up) == workers else None, None
+            return wall, 0.0, None, f"--workers {workers} exited {code}: {''.join(lines)[-300:]}", None
+        return (wall, _children_cpu() - cpu0, max(up) if len(up) == workers else None, None,
+                steady_rate(Path(out) / "study" / "logs"))
 
 
 def _workers_speedup(figures: dict[str, float], notes: list[str], *, quick: bool) -> None:
@@ -284,11 +307,12 @@ def _workers_speedup(figures: dict[str, float], notes: list[str], *, quick: bool
     trials = 2 if quick else WORKER_TRIALS
     pairs = 1 if quick else WORKER_PAIRS
     runs: dict[int, list[tuple[float, float, float | None]]] = {1: [], 2: []}
-    ratios, after_up = [], []
+    ratios, after_up, steady = [], [], []
     for pair in range(pairs):
         result: dict[int, tuple[float, float, float | None]] = {}
+        rates: dict[int, float | None] = {}
         for workers in ((1, 2) if pair % 2 == 0 else (2, 1)):
-            wall, cpu, up, error = _experiment_run(workers, trials)
+            wall, cpu, up, error, rates[workers] = _experiment_run(workers, trials)
             if error is not None:
                 notes.append(f"workers_speedup_2 left out: {error}")
                 return
@@ -298,6 +322,9 @@ def _workers_speedup(figures: dict[str, float], notes: list[str], *, quick: bool
         up1, up2 = result[1][2], result[2][2]
         if up1 is not None and up2 is not None:
             after_up.append((result[1][0] - up1) / (result[2][0] - up2))
+        rate1, rate2 = rates[1], rates[2]
+        if rate1 is not None and rate2 is not None:
+            steady.append(rate2 / rate1)
     for workers, measured in runs.items():
         figures[f"experiment_workers{workers}_wall_s"] = statistics.median(m[0] for m in measured)
         figures[f"experiment_workers{workers}_cpu_s"] = statistics.median(m[1] for m in measured)
@@ -309,6 +336,11 @@ def _workers_speedup(figures: dict[str, float], notes: list[str], *, quick: bool
     figures["workers_speedup_2_pairs"] = float(len(ratios))
     if after_up:
         figures["workers_speedup_2_after_up"] = statistics.median(after_up)
+    if steady:
+        figures["workers_speedup_2_steady"] = statistics.median(steady)
+        figures["workers_speedup_2_steady_min"], figures["workers_speedup_2_steady_max"] = min(steady), max(steady)
     notes.append(f"workers_speedup_2: median of {len(ratios)} paired runs (alternating which runs first) of "
                  f"{trials} regrasp_ig trials each, whole command wall time (graph start-up included): "
-                 + ", ".join(f"{r:.2f}" for r in ratios) + "; _after_up from the last worker's 'up' to the end")
+                 + ", ".join(f"{r:.2f}" for r in ratios) + "; _after_up from the last worker's 'up' to the end; "
+                 "_steady: the workers' summed trial rates, each from its first trial's end to its last's ("
+                 + ", ".join(f"{r:.2f}" for r in steady) + ")")

@@ -39,6 +39,7 @@ import math
 import os
 import queue
 import random
+import re
 import signal
 import socket
 import subprocess
@@ -483,6 +484,18 @@ def _run_watched(graph: Any, client: Any, *, trial: int, strategy: str, seed: in
     return result["record"]
 
 
+TRIAL_DONE = re.compile(r"^\[worker (?P<index>\d+) @ (?P<at>\d+\.\d+)\] trial (?P<trial>\d+) ")
+"""A worker log's line for each trial it sent back (``trial_done_line``): which worker ran which
+trial, and when it ended (epoch seconds), e.g. for ``regrasp bench graph``'s steady-state rate."""
+
+
+def trial_done_line(index: int, record: Mapping[str, Any], now: float | None = None) -> str:
+    outcome = "success" if record.get("success") else f"failure ({record.get('failure_reason') or 'none'})"
+    return (f"[worker {index} @ {time.time() if now is None else now:.3f}] trial {record.get('trial')} "
+            f"{record.get('strategy')}: {outcome}, {record.get('iterations')} iteration(s), "
+            f"{float(record.get('wall_time_s') or 0.0):.2f} s")
+
+
 def worker_main(argv: list[str] | None = None) -> int:
     """``python -m regrasp_bringup.workers``: one graph, trials from stdin, records to the runner."""
     parser = argparse.ArgumentParser(prog="regrasp_bringup.workers", description=worker_main.__doc__)
@@ -530,6 +543,7 @@ def worker_main(argv: list[str] | None = None) -> int:
                 record = _run_watched(graph, client, trial=int(trial), strategy=str(strategy), seed=int(seed),
                                       goal=message.get("goal", {}))
                 send({"event": "record", "record": record})
+                print(trial_done_line(args.index, record), file=sys.stderr, flush=True)
     except (NodeDied, TimeoutError, CallTimeout) as exc:
         code = 1
         print(f"[worker {args.index}] {exc}", file=sys.stderr, flush=True)
