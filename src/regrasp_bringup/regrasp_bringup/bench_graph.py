@@ -23,15 +23,17 @@ Starts every node in its own process with the graph start code (``graph.Graph``)
   graph keeps busy), and ``workers_speedup_2_bound`` = min(2, nproc / that): the most two
   graphs can gain on this machine if each trial costs the same CPU;
 * ``idle_cpu_after_trials_core_fraction``: the idle figure again after the trials;
-* ``workers_speedup_2``: trials per wall second of ``regrasp experiment --workers 2`` over
-  ``--workers 1`` on the same 12 trials (whole command, graph start-up included), if the
-  CLI has ``--workers`` (else a note): the median of ``WORKER_PAIRS`` (3) paired runs that
-  alternate which command runs first (``_min``/``_max`` the extreme pairs);
-  ``workers_speedup_2_after_up`` the same from the moment the last worker reported its graph
-  up to the end, ``workers_speedup_2_steady`` the ratio of the two commands' steady-state
-  trial rates (``steady_rate``: what a study long enough for start-up, the first trials'
-  warm-up, the last trial alone and the report not to count gets), and
-  ``experiment_workers<N>_{wall,cpu}_s`` the
+* ``workers_speedup_2``: the throughput of ``regrasp experiment --workers 2`` over that of
+  ``--workers 1`` (the issue's figure), if the CLI has ``--workers`` (else a note): the ratio
+  of the two commands' steady-state trial rates (``steady_rate``: trials ended per second
+  while every worker is past its first trial and none has ended its last), the median of
+  ``WORKER_PAIRS`` (3) paired runs of 12 trials that alternate which command runs first
+  (``_min``/``_max`` the extreme pairs). It is what a study long enough for the start-up,
+  the first trials' warm-up, the last trial alone and the report not to count gets;
+  ``workers_speedup_2_command`` (and ``_command_min``/``_max``) is the ratio of the whole
+  12-trial commands' wall times, those fixed costs included (until session 14 this was
+  ``workers_speedup_2``), ``workers_speedup_2_after_up`` the same from the moment the last
+  worker reported its graph up to the end, and ``experiment_workers<N>_{wall,cpu}_s`` the
   medians of each command's wall time and CPU seconds (runner, workers and their nodes:
   ``RUSAGE_CHILDREN``).
 
@@ -250,10 +252,12 @@ the pairs alternate which runs first, and the figure is the median of their rati
 
 def steady_rate(log_dir: Path) -> float | None:
     """Trials per second of a ``regrasp experiment`` run in steady state, from its worker logs'
-    per-trial lines (``workers.TRIAL_DONE``): the sum over workers of (trials - 1) / (time from
-    the worker's first trial's end to its last's). Each worker's first trial (start-up warm-up)
-    and everything after its last (the other worker's tail, the report) are left out, as they
-    are from a study long enough for them not to count. None with fewer than 2 trials a worker."""
+    per-trial lines (``workers.TRIAL_DONE``): over the window in which every worker has ended
+    its first trial and none has ended its last, the trials that ended in it per second. So
+    the start-up and each worker's first trial (its warm-up), a worker running alone at the
+    end, and the report are left out, as they are from a study long enough for them not to
+    count. (Each worker's own first-to-last rate, summed, counts the other's start and tail
+    as shared time: 2.40 from two graphs on 2 cores once.) None if the window is empty."""
     from regrasp_bringup.workers import TRIAL_DONE
 
     ends: dict[str, list[float]] = {}
@@ -262,8 +266,11 @@ def steady_rate(log_dir: Path) -> float | None:
             match = TRIAL_DONE.match(line)
             if match:
                 ends.setdefault(match["index"], []).append(float(match["at"]))
-    rates = [(len(t) - 1) / (max(t) - min(t)) for t in ends.values() if len(t) >= 2 and max(t) > min(t)]
-    return sum(rates) if rates and len(rates) == len(ends) else None
+    if not ends:
+        return None
+    start, stop = max(min(t) for t in ends.values()), min(max(t) for t in ends.values())
+    inside = sum(start < end <= stop for t in ends.values() for end in t)
+    return inside / (stop - start) if stop > start and inside else None
 
 
 def _experiment_run(workers: int, trials: int) -> tuple[float, float, float | None, str | None, float | None]:
@@ -331,16 +338,18 @@ def _workers_speedup(figures: dict[str, float], notes: list[str], *, quick: bool
         ups = [m[2] for m in measured if m[2] is not None]
         if ups:
             figures[f"experiment_workers{workers}_up_s"] = statistics.median(ups)
-    figures["workers_speedup_2"] = statistics.median(ratios)
-    figures["workers_speedup_2_min"], figures["workers_speedup_2_max"] = min(ratios), max(ratios)
+    figures["workers_speedup_2_command"] = statistics.median(ratios)
+    figures["workers_speedup_2_command_min"], figures["workers_speedup_2_command_max"] = min(ratios), max(ratios)
     figures["workers_speedup_2_pairs"] = float(len(ratios))
     if after_up:
         figures["workers_speedup_2_after_up"] = statistics.median(after_up)
-    if steady:
-        figures["workers_speedup_2_steady"] = statistics.median(steady)
-        figures["workers_speedup_2_steady_min"], figures["workers_speedup_2_steady_max"] = min(steady), max(steady)
+    if len(steady) == len(ratios):
+        figures["workers_speedup_2"] = statistics.median(steady)
+        figures["workers_speedup_2_min"], figures["workers_speedup_2_max"] = min(steady), max(steady)
+    else:
+        notes.append("workers_speedup_2 left out: a run's worker logs had no steady-state window")
     notes.append(f"workers_speedup_2: median of {len(ratios)} paired runs (alternating which runs first) of "
-                 f"{trials} regrasp_ig trials each, whole command wall time (graph start-up included): "
-                 + ", ".join(f"{r:.2f}" for r in ratios) + "; _after_up from the last worker's 'up' to the end; "
-                 "_steady: the workers' summed trial rates, each from its first trial's end to its last's ("
-                 + ", ".join(f"{r:.2f}" for r in steady) + ")")
+                 f"{trials} regrasp_ig trials each, steady-state trial rates (trials ended per second while "
+                 "every worker was past its first trial and none had ended its last): "
+                 + ", ".join(f"{r:.2f}" for r in steady) + "; _command, the whole commands' wall times: "
+                 + ", ".join(f"{r:.2f}" for r in ratios) + "; _after_up from the last worker's 'up' to the end")

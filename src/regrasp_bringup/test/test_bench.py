@@ -53,18 +53,19 @@ def test_steal_fraction_is_the_stolen_share_of_the_ticks_between_two_readings() 
     assert steal_fraction(None, reading) is None
 
 
-def test_steady_rate_sums_each_workers_rate_between_its_first_and_last_trial(tmp_path: Path) -> None:
+def test_steady_rate_counts_the_trials_ended_while_every_worker_is_in_its_stride(tmp_path: Path) -> None:
     from regrasp_bringup.bench_graph import steady_rate
     from regrasp_bringup.workers import trial_done_line
 
     record = {"trial": 0, "strategy": "regrasp_ig", "success": True, "iterations": 2, "wall_time_s": 1.5}
-    # worker 0: trials end at 10, 12, 14, 16 (0.5 /s); worker 1 at 11, 14, 17 (1/3 /s)
-    for index, ends in ((0, [10.0, 12.0, 14.0, 16.0]), (1, [11.0, 14.0, 17.0])):
+    # worker 0's trials end at 10, 12, 14, 16; worker 1's at 11, 14, 17, 20: from 11 (both past
+    # their first) to 16 (worker 0's last), 4 trials end (12, 14, 14, 16) in 5 s
+    for index, ends in ((0, [10.0, 12.0, 14.0, 16.0]), (1, [11.0, 14.0, 17.0, 20.0])):
         lines = ["pybullet build time: ...", "[worker] node sim died (exit code -9); restarting it"]
         lines += [trial_done_line(index, dict(record, trial=k), now=end) for k, end in enumerate(ends)]
         (tmp_path / f"worker{index}.log").write_text("\n".join(lines) + "\n")
-    assert steady_rate(tmp_path) == pytest.approx(0.5 + 1 / 3)
+    assert steady_rate(tmp_path) == pytest.approx(4 / 5)
     assert "failure (node_died:sim)" in trial_done_line(2, dict(record, success=False,
                                                                 failure_reason="node_died:sim"), now=1.0)
     (tmp_path / "worker2.log").write_text(trial_done_line(2, record, now=20.0) + "\n")
-    assert steady_rate(tmp_path) is None  # a worker with one trial has no rate: no figure
+    assert steady_rate(tmp_path) is None  # a worker with one trial: no window, no figure
