@@ -29,7 +29,8 @@ from typing import IO, Any
 
 from regrasp_bringup.forkserver import TITLE_ROOM
 from regrasp_common import names
-from regrasp_common.ros_env import DOMAIN_VAR, ensure_loopback, pick_free_domain
+from regrasp_common.ros_env import (DOMAIN_VAR, SHM_CLEAN_TIMEOUT_S, clean_stale_shared_memory, ensure_loopback,
+                                    pick_free_domain)
 
 
 @dataclass(frozen=True)
@@ -319,8 +320,13 @@ class Graph:
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
         pending = list(self.nodes)
+        # Killed participants' shared-memory files, gone before any node opens a port
+        # (ros_env.clean_stale_shared_memory: why); beside the fork server's imports.
+        cleaning = threading.Thread(target=clean_stale_shared_memory, daemon=True)
+        cleaning.start()
         if self.preload:
             self._server = _ForkServer(self.env)
+            cleaning.join(timeout=SHM_CLEAN_TIMEOUT_S)
             for spec in pending:  # all at once: the server imports and forks them one after another
                 self._server.request(spec.name, spec.module, self.command(spec)[3:], self.log_path(spec))
             plain = []
@@ -331,6 +337,7 @@ class Graph:
                 else:
                     self.processes[spec.name] = ForkedNode(pid, self._server, self.command(spec))
             pending = plain
+        cleaning.join(timeout=SHM_CLEAN_TIMEOUT_S)
         for spec in pending:
             stdout: IO[bytes] | None = None
             log = self.log_path(spec)
@@ -440,6 +447,7 @@ class Graph:
                     break
                 except subprocess.TimeoutExpired:
                     continue
+        clean_stale_shared_memory()  # the old process's files, if it was killed: not for the new one
         stdout: IO[bytes] | None = None
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)

@@ -185,6 +185,24 @@ class TrialRecorder:
             self._subscriptions.append(node.create_subscription(
                 msg_type, topic, self._writes(topic, then), profile, raw=True))
 
+    def unmatched(self) -> list[str]:
+        """The recorded topics none of whose publishers this recorder has matched yet."""
+        return [sub.topic_name for sub in self._subscriptions if sub.get_publisher_count() == 0]
+
+    def wait_matched(self, timeout: float) -> list[str]:
+        """Wait (up to ``timeout`` s) until every recorded topic with a publisher on the graph
+        is matched by this recorder; the topics still unmatched then. Why: a latched message
+        published once a trial (the sim's ground truth at set-up, the pose samples) reaches a
+        reader only once reader and writer have matched each other; a recorder that started
+        its trial after matching one topic only missed the ground truth of 1 trial in ~20
+        (tests/test_episode.py)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            waiting = [t for t in self.unmatched() if self._node.count_publishers(t) > 0]
+            if not waiting or time.monotonic() >= deadline:
+                return waiting
+            time.sleep(0.02)
+
     def _channel(self, topic: str, msg_type: type) -> _Channel:
         name = type_name(msg_type)
         schema_id = self._schemas.get(name)

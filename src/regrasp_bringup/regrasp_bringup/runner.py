@@ -337,10 +337,14 @@ def _start_recorder(client: GraphClient, record_dir: str | None, **meta: Any) ->
     from regrasp_bringup.recorder import TrialRecorder
 
     recorder = TrialRecorder(client.node, mcap_path(record_dir, meta["trial"], meta["strategy"]), metadata=meta)
-    # Matched with the graph before the goal: the latched robot description arrives once it is.
+    # Matched with the graph's publishers before the goal (``wait_matched``: why), and the latched
+    # robot description arrived.
     deadline = time.monotonic() + 5.0
+    unmatched = recorder.wait_matched(timeout=5.0)
     while recorder.counts().get(names.ROBOT_DESCRIPTION, 0) == 0 and time.monotonic() < deadline:
         time.sleep(0.05)
+    if unmatched:
+        client.node.get_logger().warning(f"recorder: not matched within 5 s, may miss messages: {unmatched}")
     return recorder
 
 

@@ -86,3 +86,29 @@ def test_recorded_trial_reads_back_with_topics_counts_and_content(tmp_path: Path
         assert metadata["regrasp"] == {"trial": "3", "strategy": "regrasp_ig"}
         [attachment] = list(reader.iter_attachments())
         assert attachment.name == "record.json" and json.loads(attachment.data) == {"success": True}
+
+
+def test_a_recorder_waits_until_it_matched_every_published_topic(tmp_path: Path) -> None:
+    """``wait_matched``: topics with a publisher on the graph are matched before a trial starts
+    (a latched once-a-trial message is missed otherwise); topics nobody publishes are not waited for."""
+    import rclpy
+    from rclpy.context import Context
+
+    graph = InProcessGraph(lambda _context: [], client_name="recorder_match_test")
+    context = Context()
+    rclpy.init(context=context)  # the session's domain, as the graph's
+    other = rclpy.create_node("recorder_match_publisher", context=context)  # another participant
+    try:
+        other.create_publisher(PoseStamped, names.GROUND_TRUTH_OBJECT_POSE, qos.LATCHED)
+        recorder = TrialRecorder(graph.client, tmp_path / "trial.mcap",
+                                 topics=[(names.GROUND_TRUTH_OBJECT_POSE, PoseStamped, qos.LATCHED),
+                                         ("/nobody/publishes/this", PoseStamped, qos.LATCHED)])
+        graph.wait_for(lambda: graph.client.count_publishers(names.GROUND_TRUTH_OBJECT_POSE) > 0, 20.0,
+                       "the publisher on the graph")
+        assert recorder.wait_matched(timeout=20.0) == []
+        assert recorder.unmatched() == ["/nobody/publishes/this"]
+        recorder.close()
+    finally:
+        other.destroy_node()
+        context.try_shutdown()
+        graph.close()

@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import os
 import random
+import shutil
 import socket
+import subprocess
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -20,6 +23,9 @@ PROFILES_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FIL
 """Fast DDS's default-profile variables (2.x reads the first; 3.x the second)."""
 FASTDDS_PROFILE = Path(__file__).resolve().parent / "data" / "fastdds_profile.xml"
 """regrasp's participant profile: discovery announcements every 0.5 s (the file says why)."""
+SHM_CLEAN_TIMEOUT_S = 30.0
+"""[s] at most for ``fastdds shm clean`` (0.2 s here with ~2000 files in /dev/shm)."""
+
 # Domains whose Fast DDS ports stay below the ephemeral port range (ROS 2 docs: 0-101
 # on Linux); 0 is everyone's default, so we never pick it.
 _FREE_DOMAIN_RANGE = range(1, 101)
@@ -66,3 +72,32 @@ def isolated_domain() -> Iterator[int]:
 
     with domain_coordinator.domain_id() as domain:
         yield int(domain)
+
+
+def fastdds_tool() -> str | None:
+    """Fast DDS's ``fastdds`` command: the one beside this Python (the PyPI wheels install it
+    in the venv's bin/), else the one on PATH (a full ROS install), else None."""
+    beside = Path(sys.executable).with_name("fastdds")
+    return str(beside) if beside.is_file() else shutil.which("fastdds")
+
+
+def clean_stale_shared_memory() -> bool:
+    """Remove the shared-memory files of Fast DDS participants that are gone, with Fast DDS's
+    own ``fastdds shm clean`` (it deletes only ports and segments whose lock file no live
+    process holds, so other running DDS programs are not touched). False if there is no
+    ``fastdds`` command (nothing is done then).
+
+    Why: a participant killed by a signal leaves its shared-memory files behind, and a new
+    process that gets the same participant id on the same domain opens them again. With
+    ~2000 such files in /dev/shm (a day of killed nodes and tests here), a clean-clone suite
+    had 5 failures, each a latched message that never arrived; after ``fastdds shm clean``,
+    632 passed (docs/reliability.md, "A killed node can deafen its peers")."""
+    tool = fastdds_tool()
+    if tool is None:
+        return False
+    try:
+        subprocess.run([tool, "shm", "clean"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                       timeout=SHM_CLEAN_TIMEOUT_S, check=False)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return True

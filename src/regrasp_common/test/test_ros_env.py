@@ -87,3 +87,28 @@ def test_the_gil_switch_interval_is_lowered_never_raised() -> None:
         assert sys.getswitchinterval() == pytest.approx(GIL_SWITCH_INTERVAL_S / 2)
     finally:
         sys.setswitchinterval(before)
+
+
+def test_stale_shared_memory_of_a_dead_participant_is_cleaned_and_a_live_ones_kept(tmp_path) -> None:
+    """``clean_stale_shared_memory`` runs Fast DDS's ``fastdds shm clean``: a port whose lock
+    file nobody holds (its process was killed) goes; one a live process holds stays."""
+    import fcntl
+    from pathlib import Path
+
+    from regrasp_common.ros_env import clean_stale_shared_memory, fastdds_tool
+
+    assert fastdds_tool() is not None  # the wheels install it beside this Python
+    shm = Path("/dev/shm")
+    dead, live = shm / "fastrtps_port65531", shm / "fastrtps_port65533"
+    files = [dead, Path(f"{dead}_el"), live, Path(f"{live}_el")]
+    for path in files:
+        path.write_bytes(b"")
+    with open(f"{live}_el", "ab") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as a live participant holds its port
+        try:
+            assert clean_stale_shared_memory()
+            assert not dead.exists() and not Path(f"{dead}_el").exists()
+            assert live.exists() and Path(f"{live}_el").exists()
+        finally:
+            for path in files:
+                path.unlink(missing_ok=True)
