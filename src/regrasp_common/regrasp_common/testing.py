@@ -29,8 +29,16 @@ class InProcessGraph:
         for node in (*self.nodes, self.client):
             self.executor.add_node(node)
         self.messages: dict[str, list[Any]] = {}
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._spinning = True
+        self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
+
+    def _spin(self) -> None:
+        # Not executor.spin(): executor.shutdown() from close() destroys the executor's guard
+        # condition while spin() may be building its next wait set ("'NoneType' object has no
+        # attribute 'handle'", a thread exception in a clean-clone suite). This loop ends first.
+        while self._spinning:
+            self.executor.spin_once(timeout_sec=0.05)
 
     def watch(self, topic: str, msg_type: Any, profile: Any) -> list[Any]:
         """Every message on ``topic`` from now on (also kept in ``messages[topic]``)."""
@@ -59,9 +67,11 @@ class InProcessGraph:
         return future.result()
 
     def close(self) -> None:
-        self.executor.shutdown()
-        # Until spin() has returned: a context shut down under it fails its next wait-set build.
+        self._spinning = False
+        # Until the spin loop has returned: an executor or context shut down under it fails its
+        # next wait-set build.
         self._thread.join(timeout=10.0)
+        self.executor.shutdown()
         for node in (*self.nodes, self.client):
             node.destroy_node()
         self.context.try_shutdown()
