@@ -7,6 +7,9 @@ when the rmw initialises, so it must be in ``os.environ`` before ``rclpy.init()`
 
 from __future__ import annotations
 
+import contextlib
+import importlib.util
+import io
 import os
 import random
 import shutil
@@ -24,7 +27,8 @@ PROFILES_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FIL
 FASTDDS_PROFILE = Path(__file__).resolve().parent / "data" / "fastdds_profile.xml"
 """regrasp's participant profile: discovery announcements every 0.5 s (the file says why)."""
 SHM_CLEAN_TIMEOUT_S = 30.0
-"""[s] at most for ``fastdds shm clean`` (0.2 s here with ~2000 files in /dev/shm)."""
+"""[s] at most for the ``fastdds shm clean`` command (0.2 s here with ~2000 files in /dev/shm;
+its module in-process: 3 ms)."""
 
 # Domains whose Fast DDS ports stay below the ephemeral port range (ROS 2 docs: 0-101
 # on Linux); 0 is everyone's default, so we never pick it.
@@ -95,6 +99,21 @@ def clean_stale_shared_memory() -> bool:
     tool = fastdds_tool()
     if tool is None:
         return False
+    # The command is a shell script that runs tools/fastdds/fastdds.py with a new Python
+    # (0.2-0.4 s of a graph's start-up on 2 cores); its clean step is a stdlib-only module,
+    # run here in-process when it is where the wheels and ROS installs put it.
+    module = Path(tool).resolve().parent.parent / "tools" / "fastdds" / "shm" / "clean.py"
+    if module.is_file():
+        try:
+            spec = importlib.util.spec_from_file_location("_fastdds_shm_clean", module)
+            assert spec is not None and spec.loader is not None
+            clean = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(clean)
+            with contextlib.redirect_stdout(io.StringIO()):
+                clean.Clean().run()
+            return True
+        except Exception:  # a tool of another Fast DDS version: run the command instead
+            pass
     try:
         subprocess.run([tool, "shm", "clean"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                        timeout=SHM_CLEAN_TIMEOUT_S, check=False)
