@@ -23,6 +23,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -500,6 +501,16 @@ class Graph:
         self.stop()
 
 
+def restart_order(dead: Iterable[str], running: Iterable[str]) -> list[str]:
+    """The nodes to restart after ``dead`` died, in start-up order: the dead first, then every
+    other node of ``running`` too (a killed process can leave a live peer deaf for good: Fast
+    DDS shared memory, docs/reliability.md). ``regrasp graph --restart always`` and the
+    experiment workers both restart in this order."""
+    dead_set, running_set = set(dead), set(running)
+    return ([n for n in ALL_NODES if n in dead_set]
+            + [n for n in ALL_NODES if n in running_set and n not in dead_set])
+
+
 def run_graph(nodes: list[str], *, params_file: Path | None, log_dir: Path | None = None,
               restart: str = "never", extra_args: dict[str, list[str]] | None = None) -> int:
     """``regrasp graph``: start the nodes, wait for Ctrl-C/SIGTERM or a death, stop all; with
@@ -525,12 +536,10 @@ def run_graph(nodes: list[str], *, params_file: Path | None, log_dir: Path | Non
         while not stopping:
             dead = graph.dead()
             if dead and restart == "always":
-                # Every node, the dead first: a killed process can leave a live peer deaf for
-                # good (Fast DDS shared memory; docs/reliability.md), as the workers do.
                 for name, exit_code in dead.items():  # not ``code``: that is this command's own
                     print(f"[regrasp graph] node {name} died (exit code {exit_code}); restarting every node",
                           flush=True)
-                for name in [*dead, *(s.name for s in graph.nodes if s.name not in dead)]:
+                for name in restart_order(dead, graph.processes):
                     graph.restart(name)
             graph.check_alive()
             time.sleep(WATCH_PERIOD)

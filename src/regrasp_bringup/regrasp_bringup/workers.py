@@ -384,13 +384,13 @@ def _revive(graph: Any, client: Any = None) -> list[str]:
     would fail every later trial. Besides, a new sim's /clock starts again at 0, which every
     use_sim_time node would see jump backwards. Every node restarts cleanly (SIGINT), so no
     new damage is done; a death costs one graph start-up (a few seconds)."""
-    from regrasp_bringup.graph import ALL_NODES
+    from regrasp_bringup.graph import restart_order
 
     dead = graph.dead()
     if not dead:
         return []
-    order = [n for n in ALL_NODES if n in dead]
-    revive = order + [n for n in ALL_NODES if n not in dead and n in graph.processes]
+    revive = restart_order(dead, graph.processes)
+    order = [n for n in revive if n in dead]
     for name in revive:
         why = f"died (exit code {dead[name]})" if name in dead else f"restarted after {order[0]}'s death"
         print(f"[worker] node {name} {why}; restarting it", file=sys.stderr, flush=True)

@@ -258,3 +258,11 @@ def test_a_node_writes_its_thread_stacks_on_sigusr1_and_keeps_running(tmp_path: 
     out, err = process.communicate(timeout=20)
     assert process.returncode == 0 and "still running" in out
     assert "parked_worker" in err and "Current thread" in err  # every thread's stack, by function
+
+
+def test_restart_order_is_the_dead_first_then_every_other_running_node_in_start_up_order() -> None:
+    from regrasp_bringup.graph import restart_order
+
+    assert restart_order({"planner": -9, "sim": -9}, ["orchestrator", "sim", "belief", "planner"]) == [
+        "sim", "planner", "belief", "orchestrator"]
+    assert restart_order(["belief"], ["belief"]) == ["belief"]
