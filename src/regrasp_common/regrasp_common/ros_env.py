@@ -8,6 +8,7 @@ when the rmw initialises, so it must be in ``os.environ`` before ``rclpy.init()`
 from __future__ import annotations
 
 import contextlib
+import functools
 import importlib.util
 import io
 import os
@@ -19,6 +20,7 @@ import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 DISCOVERY_RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 DOMAIN_VAR = "ROS_DOMAIN_ID"
@@ -85,6 +87,25 @@ def fastdds_tool() -> str | None:
     return str(beside) if beside.is_file() else shutil.which("fastdds")
 
 
+@functools.cache
+def _shm_clean_module(tool: str) -> Any:
+    """The ``fastdds`` command's clean step, loaded once, or None. The command is a shell script
+    that runs tools/fastdds/fastdds.py with a new Python (0.2-0.4 s of a graph's start-up on 2
+    cores); its clean step is a stdlib-only module, run in-process when it is where the wheels
+    and ROS installs put it."""
+    module = Path(tool).resolve().parent.parent / "tools" / "fastdds" / "shm" / "clean.py"
+    if not module.is_file():
+        return None
+    try:
+        spec = importlib.util.spec_from_file_location("_fastdds_shm_clean", module)
+        assert spec is not None and spec.loader is not None
+        clean = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(clean)
+    except Exception:  # a tool of another Fast DDS version: the command is run instead
+        return None
+    return clean
+
+
 def clean_stale_shared_memory() -> bool:
     """Remove the shared-memory files of Fast DDS participants that are gone, with Fast DDS's
     own ``fastdds shm clean`` (it deletes only ports and segments whose lock file no live
@@ -99,16 +120,9 @@ def clean_stale_shared_memory() -> bool:
     tool = fastdds_tool()
     if tool is None:
         return False
-    # The command is a shell script that runs tools/fastdds/fastdds.py with a new Python
-    # (0.2-0.4 s of a graph's start-up on 2 cores); its clean step is a stdlib-only module,
-    # run here in-process when it is where the wheels and ROS installs put it.
-    module = Path(tool).resolve().parent.parent / "tools" / "fastdds" / "shm" / "clean.py"
-    if module.is_file():
+    clean = _shm_clean_module(tool)
+    if clean is not None:
         try:
-            spec = importlib.util.spec_from_file_location("_fastdds_shm_clean", module)
-            assert spec is not None and spec.loader is not None
-            clean = importlib.util.module_from_spec(spec)
-            spec.loader.exec_module(clean)
             with contextlib.redirect_stdout(io.StringIO()):
                 clean.Clean().run()
             return True
