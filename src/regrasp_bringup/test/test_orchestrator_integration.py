@@ -3,62 +3,40 @@
 from __future__ import annotations
 
 import json
-import threading
 import time
 from collections.abc import Iterator
 
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.action import ActionClient
-from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 
 from regrasp_bringup.orchestrator_node import OrchestratorNode
 from regrasp_common import names, qos
+from regrasp_common.testing import InProcessGraph, graph_report
 from regrasp_interfaces.action import RunTrial
 
 
-class Harness:
+class Harness(InProcessGraph):
     def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
-        self.node = OrchestratorNode(context=self.context, parameter_overrides=[
-            Parameter("timeout_connect", value=0.5)])
-        self.client = rclpy.create_node("test_orchestrator_client", context=self.context)
-        self.status: list[DiagnosticArray] = []
-        self.client.create_subscription(DiagnosticArray, names.status_topic(names.ORCHESTRATOR_NODE),
-                                        self.status.append, qos.LATCHED)
+        super().__init__(lambda context: [OrchestratorNode(context=context, parameter_overrides=[
+            Parameter("timeout_connect", value=0.5)])], client_name="test_orchestrator_client")
+        self.node = self.nodes[0]
+        self.status = self.watch(names.status_topic(names.ORCHESTRATOR_NODE), DiagnosticArray, qos.LATCHED)
         self.action = ActionClient(self.client, RunTrial, names.RUN_TRIAL)
-        self.executor.add_node(self.node)
-        self.executor.add_node(self.client)
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self._thread.start()
 
     def run(self, goal: RunTrial.Goal, timeout: float = 30.0) -> tuple[bool, RunTrial.Result | None]:
-        assert self.action.wait_for_server(timeout_sec=10.0)
-        handle = _wait(self.action.send_goal_async(goal), timeout)
+        assert self.action.wait_for_server(timeout_sec=10.0), \
+            f"no {names.RUN_TRIAL} server: {graph_report(self.client, names.RUN_TRIAL)}"
+        handle = self.result(self.action.send_goal_async(goal), timeout)
         if not handle.accepted:
             return False, None
-        return True, _wait(handle.get_result_async(), timeout).result
+        return True, self.result(handle.get_result_async(), timeout).result
 
     def close(self) -> None:
-        self.executor.shutdown()
-        self._thread.join(timeout=10.0)  # spin() has returned before the context goes
+        self.stop_spinning()
         self.action.destroy()
-        self.node.destroy_node()
-        self.client.destroy_node()
-        self.context.try_shutdown()
-
-
-def _wait(future, timeout: float):  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while not future.done():
-        assert time.monotonic() < deadline, "no answer in time"
-        time.sleep(0.02)
-    return future.result()
+        super().close()
 
 
 def _refuse_constant(name: str) -> None:
@@ -171,3 +149,15 @@ def test_a_plan_result_gives_the_machine_the_approach_its_duration_and_entry_tim
     assert reply.approach_q is not None and np.allclose(reply.approach_q, positions)
     assert np.allclose(reply.approach_end_q, positions[-1])
     assert _plan_reply(PlanGrasp.Result(success=False)).approach_q is None
+
+
+def test_a_node_tested_alone_is_on_a_domain_of_its_own_and_a_failed_wait_says_what_it_saw(
+        harness: Harness, ros_domain: int) -> None:
+    """No other test's graph (nor a killed node's leftovers) shares the harness's domain; and the
+    message of a wait that failed lists what the client saw of the graph."""
+    assert harness.domain_id != ros_domain
+    assert harness.action.wait_for_server(timeout_sec=10.0)
+    report = graph_report(harness.client, names.RUN_TRIAL)
+    assert f"/{names.ORCHESTRATOR_NODE}" in report and "test_orchestrator_client" in report
+    assert f"{names.RUN_TRIAL}/_action/send_goal (1 servers, 1 clients)" in report
+    assert f"{names.RUN_TRIAL}/_action/status (1 pub, 1 sub)" in report

@@ -96,7 +96,7 @@ def test_a_recorder_waits_until_it_matched_every_published_topic(tmp_path: Path)
 
     graph = InProcessGraph(lambda _context: [], client_name="recorder_match_test")
     context = Context()
-    rclpy.init(context=context)  # the session's domain, as the graph's
+    rclpy.init(context=context, domain_id=graph.domain_id)
     other = rclpy.create_node("recorder_match_publisher", context=context)  # another participant
     try:
         other.create_publisher(PoseStamped, names.GROUND_TRUTH_OBJECT_POSE, qos.LATCHED)

@@ -7,6 +7,7 @@ Test files subclass ``InProcessGraph`` and add their own conveniences.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -17,12 +18,31 @@ from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 
+from regrasp_common.ros_env import isolated_domain
+
+
+def graph_report(node: Node, name: str = "") -> str:
+    """What ``node`` sees of the ROS graph, for the message of a failed wait: the nodes, and the
+    servers, clients, publishers and subscribers of every service and topic under ``name``."""
+    nodes = sorted(f"{ns.rstrip('/')}/{n}" for n, ns in node.get_node_names_and_namespaces())
+    services = [f"{s} ({node.count_services(s)} servers, {node.count_clients(s)} clients)"
+                for s, _ in sorted(node.get_service_names_and_types()) if s.startswith(name)]
+    topics = [f"{t} ({node.count_publishers(t)} pub, {node.count_subscribers(t)} sub)"
+              for t, _ in sorted(node.get_topic_names_and_types()) if t.startswith(name)]
+    return f"nodes {nodes}; services {services}; topics {topics}"
+
 
 class InProcessGraph:
     def __init__(self, make_nodes: Callable[[Context], Sequence[Node]], *, client_name: str = "test_client",
-                 num_threads: int = 4) -> None:
+                 num_threads: int = 4, domain_id: int | None = None) -> None:
+        """``domain_id`` None: a ROS domain of the graph's own (held through domain_coordinator
+        until ``close``), which no other participant of the suite shares: not a graph another
+        test started, nor what its killed nodes left behind. A node tested alone must not hear,
+        nor be counted beside, another test's node of the same name."""
+        self._domain = contextlib.ExitStack()
+        self.domain_id = self._domain.enter_context(isolated_domain()) if domain_id is None else domain_id
         self.context = Context()
-        rclpy.init(context=self.context)
+        rclpy.init(context=self.context, domain_id=self.domain_id)
         self.executor = MultiThreadedExecutor(num_threads=num_threads, context=self.context)
         self.nodes: list[Node] = list(make_nodes(self.context))
         self.client: Node = rclpy.create_node(client_name, context=self.context)
@@ -61,17 +81,21 @@ class InProcessGraph:
 
     def call(self, srv_type: Any, name: str, request: Any, timeout: float = 60.0) -> Any:
         client = self.client.create_client(srv_type, name)
-        assert client.wait_for_service(timeout_sec=10.0), f"no service {name}"
+        assert client.wait_for_service(timeout_sec=10.0), f"no service {name}: {graph_report(self.client, name)}"
         future = client.call_async(request)
         self.wait_for(future.done, timeout, f"a reply from {name}")
         return future.result()
 
-    def close(self) -> None:
+    def stop_spinning(self) -> None:
+        """Return once the spin loop has: from then on, entities can be destroyed safely (an
+        executor, context or action client destroyed under it fails its next wait-set build)."""
         self._spinning = False
-        # Until the spin loop has returned: an executor or context shut down under it fails its
-        # next wait-set build.
         self._thread.join(timeout=10.0)
+
+    def close(self) -> None:
+        self.stop_spinning()
         self.executor.shutdown()
         for node in (*self.nodes, self.client):
             node.destroy_node()
         self.context.try_shutdown()
+        self._domain.close()
