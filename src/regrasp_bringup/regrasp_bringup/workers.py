@@ -59,7 +59,7 @@ from regrasp_bringup.graph import _die_with_parent
 from regrasp_bringup.runner import REFUSED_REASON, TRIAL_TIMEOUT, _failed_record, format_record, run_one
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.trials import trial_seed
-from regrasp_common.ros_env import DOMAIN_VAR, _domain_ports_free, ensure_loopback
+from regrasp_common.ros_env import COORDINATOR_PORT_BASE, DOMAIN_VAR, domain_ports_free, ensure_loopback
 
 MAX_ATTEMPTS = 2
 """A (trial, strategy) lost with its worker this many times is recorded as failed to run."""
@@ -67,9 +67,6 @@ MAX_CONSECUTIVE_FAILURES = 3
 """A worker slot whose worker died this many times in a row (no record in between) is retired."""
 READY_TIMEOUT_S = 240.0
 """[s] a worker's graph must be up within this (else the worker is dead)."""
-DOMAIN_PORT_BASE = 32768
-"""domain_coordinator's convention (launch_testing, our tests): domain D is held by whoever
-has bound TCP port 32768 + D."""
 DOMAIN_CANDIDATES = range(1, 101)
 """ROS_DOMAIN_IDs the runner may pick (as :func:`regrasp_common.ros_env.pick_free_domain`)."""
 
@@ -89,7 +86,7 @@ class WorkersFailed(RuntimeError):
 
 @dataclass
 class DomainReservation:
-    """ROS domain IDs held for a study: one bound TCP port ``DOMAIN_PORT_BASE + D`` on
+    """ROS domain IDs held for a study: one bound TCP port ``COORDINATOR_PORT_BASE + D`` on
     127.0.0.1 per domain, so a concurrent study or test on this machine does not pick it."""
 
     domains: list[int]
@@ -122,11 +119,11 @@ def reserve_domains(count: int, *, preset: int | None = None, candidates: Sequen
             break
         sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         try:
-            sock.bind(("127.0.0.1", DOMAIN_PORT_BASE + domain))
+            sock.bind(("127.0.0.1", COORDINATOR_PORT_BASE + domain))
         except OSError:
             sock.close()
             continue
-        if not _domain_ports_free(domain):
+        if not domain_ports_free(domain):
             sock.close()
             continue
         sockets.append(sock)

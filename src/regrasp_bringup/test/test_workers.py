@@ -15,7 +15,8 @@ from regrasp_bringup.core.schedule import Schedule
 from regrasp_bringup.experiment.records import TrialStore, synthetic_record
 from regrasp_bringup.experiment.shards import Shard
 from regrasp_bringup.runner import run_experiment, study_meta
-from regrasp_bringup.workers import DOMAIN_PORT_BASE, NotEnoughDomains, reserve_domains
+from regrasp_bringup.workers import NotEnoughDomains, reserve_domains
+from regrasp_common.ros_env import COORDINATOR_PORT_BASE
 
 STRATS = ("single", "regrasp")
 
@@ -75,7 +76,7 @@ def test_domains_are_distinct_and_held() -> None:
         assert len(set(held.domains)) == 3 and all(40 <= d < 60 for d in held.domains)
         probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         with pytest.raises(OSError):
-            probe.bind(("127.0.0.1", DOMAIN_PORT_BASE + held.domains[0]))
+            probe.bind(("127.0.0.1", COORDINATOR_PORT_BASE + held.domains[0]))
         probe.close()
         with pytest.raises(NotEnoughDomains):  # the held ones are not free for another study
             reserve_domains(18, candidates=range(40, 60))

@@ -17,7 +17,7 @@ import shutil
 import socket
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -49,10 +49,19 @@ def ensure_loopback(environ: dict[str, str] | None = None) -> None:
         env[PROFILES_VARS[0]] = str(FASTDDS_PROFILE)
 
 
-def _domain_ports_free(domain: int) -> bool:
-    # Fast DDS's discovery port for a domain (RTPS spec: 7400 + 250 * domain, participant 0).
-    port = 7400 + 250 * domain
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+# RTPS well-known ports (DDSI-RTPS 2.x, 9.6.1.1): PB + DG * domain + offset + PG * participant id.
+_PB, _DG, _PG = 7400, 250, 2
+_D0_DISCOVERY_MULTICAST, _D1_DISCOVERY_UNICAST = 0, 10
+PROBED_PARTICIPANT_IDS = range(32)
+"""Participant ids whose discovery port ``domain_ports_free`` tries: rmw_fastrtps's initial
+peers with LOCALHOST (maxInitialPeersRange 32), the ids a LOCALHOST graph can be found at."""
+COORDINATOR_PORT_BASE = 32768
+"""domain_coordinator's convention (launch_testing, our tests, ``regrasp experiment
+--workers``): domain D is held by whoever has bound TCP port 32768 + D."""
+
+
+def _port_free(kind: socket.SocketKind, port: int) -> bool:
+    with socket.socket(socket.AF_INET, kind) as sock:
         try:
             sock.bind(("127.0.0.1", port))
         except OSError:
@@ -60,15 +69,25 @@ def _domain_ports_free(domain: int) -> bool:
     return True
 
 
-def pick_free_domain(rng: random.Random | None = None) -> int:
-    """A ROS_DOMAIN_ID that no local participant seems to use (for tests and demos)."""
-    rng = rng or random.SystemRandom()
-    candidates = list(_FREE_DOMAIN_RANGE)
-    rng.shuffle(candidates)
-    for domain in candidates:
-        if _domain_ports_free(domain):
+def domain_ports_free(domain: int) -> bool:
+    """True if no participant on this machine seems to be on ``domain``: nothing bound to its
+    discovery multicast port (a participant of the default SUBNET range binds it) nor to the
+    discovery unicast port of participant ids 0..31. A LOCALHOST participant binds only the
+    latter, so a probe of the multicast port alone took a live LOCALHOST domain for free."""
+    ports = [_PB + _DG * domain + _D0_DISCOVERY_MULTICAST]
+    ports += [_PB + _DG * domain + _D1_DISCOVERY_UNICAST + _PG * pid for pid in PROBED_PARTICIPANT_IDS]
+    return all(_port_free(socket.SOCK_DGRAM, port) for port in ports)
+
+
+def pick_free_domain(rng: random.Random | None = None, candidates: Sequence[int] = _FREE_DOMAIN_RANGE) -> int:
+    """A ROS_DOMAIN_ID that no local participant seems to use and nobody holds through
+    domain_coordinator (for demos and graphs started without one)."""
+    shuffled = list(candidates)
+    (rng or random.SystemRandom()).shuffle(shuffled)
+    for domain in shuffled:
+        if _port_free(socket.SOCK_STREAM, COORDINATOR_PORT_BASE + domain) and domain_ports_free(domain):
             return domain
-    raise RuntimeError("no free ROS_DOMAIN_ID in 1..100")
+    raise RuntimeError(f"no free ROS_DOMAIN_ID in {min(candidates)}..{max(candidates)}")
 
 
 @contextmanager

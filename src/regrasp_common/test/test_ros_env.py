@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from regrasp_common.ros_env import DISCOVERY_RANGE_VAR, FASTDDS_PROFILE, PROFILES_VARS, ensure_loopback, pick_free_domain
+from regrasp_common.ros_env import (DISCOVERY_RANGE_VAR, FASTDDS_PROFILE, PROFILES_VARS, domain_ports_free,
+                                    ensure_loopback, isolated_domain, pick_free_domain)
 
 NS = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
 
@@ -112,3 +113,24 @@ def test_stale_shared_memory_of_a_dead_participant_is_cleaned_and_a_live_ones_ke
         finally:
             for path in files:
                 path.unlink(missing_ok=True)
+
+
+def test_a_domain_with_a_live_localhost_participant_or_held_by_the_coordinator_is_not_picked() -> None:
+    """A LOCALHOST participant binds no discovery multicast port, only unicast ones
+    (7410 + 250 D + 2 id): a probe of the multicast port alone took its domain for free."""
+    import rclpy
+    from rclpy.context import Context
+
+    with isolated_domain() as domain:
+        with pytest.raises(RuntimeError, match=f"no free ROS_DOMAIN_ID in {domain}..{domain}"):
+            pick_free_domain(candidates=[domain])  # held through domain_coordinator
+        assert domain_ports_free(domain)
+        context = Context()
+        rclpy.init(context=context, domain_id=domain)
+        node = rclpy.create_node("domain_probe_test", context=context)
+        try:
+            assert not domain_ports_free(domain)
+        finally:
+            node.destroy_node()
+            context.try_shutdown()
+    assert domain_ports_free(domain)
