@@ -239,6 +239,14 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         if trial is not None:
             trial.wake.set()
 
+    def destroy_node(self) -> None:
+        # rclpy's destroy_node leaves action servers and clients (waitables) alive, and with them
+        # the node and its participant: an orchestrator "destroyed" in-process stayed on the graph
+        # as a second run_trial server that nobody spins.
+        for action in (self._server, self.a_plan, self.a_execute, self.a_close):
+            action.destroy()
+        super().destroy_node()
+
     def _run_trial(self, goal_handle: Any) -> RunTrial.Result:
         goal = goal_handle.request
         result = RunTrial.Result()

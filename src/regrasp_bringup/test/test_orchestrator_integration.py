@@ -13,7 +13,7 @@ from rclpy.parameter import Parameter
 
 from regrasp_bringup.orchestrator_node import OrchestratorNode
 from regrasp_common import names, qos
-from regrasp_common.testing import InProcessGraph, graph_report
+from regrasp_common.testing import InProcessGraph, graph_report, node_leaves_the_graph
 from regrasp_interfaces.action import RunTrial
 
 
@@ -33,10 +33,6 @@ class Harness(InProcessGraph):
             return False, None
         return True, self.result(handle.get_result_async(), timeout).result
 
-    def close(self) -> None:
-        self.stop_spinning()
-        self.action.destroy()
-        super().close()
 
 
 def _refuse_constant(name: str) -> None:
@@ -161,3 +157,16 @@ def test_a_node_tested_alone_is_on_a_domain_of_its_own_and_a_failed_wait_says_wh
     assert f"/{names.ORCHESTRATOR_NODE}" in report and "test_orchestrator_client" in report
     assert f"{names.RUN_TRIAL}/_action/send_goal (1 servers, 1 clients)" in report
     assert f"{names.RUN_TRIAL}/_action/status (1 pub, 1 sub)" in report
+
+
+def test_a_destroyed_orchestrator_leaves_the_graph_with_its_action_server_and_clients() -> None:
+    from rclpy.action import ActionServer
+    from rclpy.node import Node
+
+    def bare_server(context):  # type: ignore[no-untyped-def]
+        node = Node("bare_action_server", context=context)
+        ActionServer(node, RunTrial, "/bare/run_trial", execute_callback=lambda _handle: RunTrial.Result())
+        return node
+
+    assert not node_leaves_the_graph(bare_server)  # the probe sees what rclpy leaves behind
+    assert node_leaves_the_graph(lambda context: OrchestratorNode(context=context))

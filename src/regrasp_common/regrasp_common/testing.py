@@ -24,7 +24,7 @@ from regrasp_common.ros_env import isolated_domain
 def graph_report(node: Node, name: str = "") -> str:
     """What ``node`` sees of the ROS graph, for the message of a failed wait: the nodes, and the
     servers, clients, publishers and subscribers of every service and topic under ``name``."""
-    nodes = sorted(f"{ns.rstrip('/')}/{n}" for n, ns in node.get_node_names_and_namespaces())
+    nodes = sorted(_node_names(node))
     services = [f"{s} ({node.count_services(s)} servers, {node.count_clients(s)} clients)"
                 for s, _ in sorted(node.get_service_names_and_types()) if s.startswith(name)]
     topics = [f"{t} ({node.count_publishers(t)} pub, {node.count_subscribers(t)} sub)"
@@ -86,16 +86,44 @@ class InProcessGraph:
         self.wait_for(future.done, timeout, f"a reply from {name}")
         return future.result()
 
-    def stop_spinning(self) -> None:
-        """Return once the spin loop has: from then on, entities can be destroyed safely (an
-        executor, context or action client destroyed under it fails its next wait-set build)."""
-        self._spinning = False
-        self._thread.join(timeout=10.0)
-
     def close(self) -> None:
-        self.stop_spinning()
+        self._spinning = False
+        # Until the spin loop has returned: an executor, context or action client destroyed
+        # under it fails its next wait-set build.
+        self._thread.join(timeout=10.0)
+        for waitable in list(self.client.waitables):  # a test's action clients: destroy_node leaves them
+            if hasattr(waitable, "destroy"):
+                waitable.destroy()
         self.executor.shutdown()
         for node in (*self.nodes, self.client):
             node.destroy_node()
         self.context.try_shutdown()
         self._domain.close()
+
+
+def _node_names(node: Node) -> list[str]:
+    return [f"{ns.rstrip('/')}/{n}" for n, ns in node.get_node_names_and_namespaces()]
+
+
+def node_leaves_the_graph(make_node: Callable[[Context], Node], timeout: float = 10.0) -> bool:
+    """Make a node beside a control node on one participant, destroy it, and tell whether another
+    participant then sees the control node without it. rclpy's ``destroy_node`` leaves action
+    servers and clients alive, and with them the node: an in-process test's orchestrator stayed
+    on the graph as a second ``run_trial`` server after its test. Both nodes' names travel in one
+    discovery message of their participant, so seeing the control node means seeing the state
+    after the destruction."""
+    with isolated_domain() as domain:
+        context = Context()
+        rclpy.init(context=context, domain_id=domain)
+        node = make_node(context)
+        name = node.get_fully_qualified_name()
+        control = rclpy.create_node("destroy_control", context=context)
+        node.destroy_node()
+        probe = InProcessGraph(lambda _context: [], client_name="destroy_probe", domain_id=domain)
+        try:
+            probe.wait_for(lambda: "/destroy_control" in _node_names(probe.client), timeout, "the control node")
+            return name not in _node_names(probe.client)
+        finally:
+            probe.close()
+            control.destroy_node()
+            context.try_shutdown()

@@ -20,7 +20,7 @@ from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from regrasp_common.testing import InProcessGraph
+from regrasp_common.testing import InProcessGraph, node_leaves_the_graph
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
 from regrasp_common.core.se3 import Pose
@@ -273,3 +273,8 @@ def test_a_belief_with_another_observation_model_is_refused(harness: Harness) ->
     h.wait_for(lambda: h.planner._belief_digest == ours, what="the matching digest")
     result = h.plan(strategy="regrasp_ig", start=_start(h), time_budget=20.0, belief_min_stamp=cv.time_to_ros(11.0))
     assert result.success, result.message
+
+
+def test_a_destroyed_planner_leaves_the_graph_with_its_action_server() -> None:
+    """rclpy's destroy_node leaves action servers alive, and with them the node on the graph."""
+    assert node_leaves_the_graph(lambda context: PlannerNode(context=context))

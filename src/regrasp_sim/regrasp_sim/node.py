@@ -460,6 +460,9 @@ class SimNode(Node):  # type: ignore[misc]
     def destroy_node(self) -> None:
         self.worker.stop()
         self.sim.close()
+        # rclpy's destroy_node leaves action servers alive, and with them the node on the graph.
+        self._execute_server.destroy()
+        self._close_server.destroy()
         super().destroy_node()
 
 

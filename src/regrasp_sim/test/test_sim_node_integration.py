@@ -19,7 +19,7 @@ from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from regrasp_common.testing import InProcessGraph
+from regrasp_common.testing import InProcessGraph, node_leaves_the_graph
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
 from regrasp_common.core.grasping import straight_approach
@@ -350,3 +350,8 @@ def test_the_same_setup_and_trajectory_give_bit_identical_states_and_contacts(ha
 
     assert felt(contacts_a) == felt(contacts_b) and felt([result_a.contacts]) == felt([result_b.contacts])
     assert felt([result_a.contacts])
+
+
+def test_a_destroyed_sim_leaves_the_graph_with_its_action_servers() -> None:
+    """rclpy's destroy_node leaves action servers alive, and with them the node on the graph."""
+    assert node_leaves_the_graph(lambda context: SimNode(context=context))
