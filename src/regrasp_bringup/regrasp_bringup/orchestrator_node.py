@@ -44,7 +44,7 @@ from regrasp_bringup.core import episode_machine as em
 from regrasp_bringup.core.episode import wire_record
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
-from regrasp_common.action_client import LockedActionClient
+from regrasp_common.action_client import LockedActionClient, destroy_actions
 from regrasp_common.core.camera_mount import CameraMount
 from regrasp_common.core.errors import InvalidInputError, RegraspError
 from regrasp_common.core.object_model import ObjectModel, load_object
@@ -240,11 +240,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
             trial.wake.set()
 
     def destroy_node(self) -> None:
-        # rclpy's destroy_node leaves action servers and clients (waitables) alive, and with them
-        # the node and its participant: an orchestrator "destroyed" in-process stayed on the graph
-        # as a second run_trial server that nobody spins.
-        for action in (self._server, self.a_plan, self.a_execute, self.a_close):
-            action.destroy()
+        destroy_actions(self)
         super().destroy_node()
 
     def _run_trial(self, goal_handle: Any) -> RunTrial.Result:

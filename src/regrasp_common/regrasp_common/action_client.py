@@ -8,6 +8,9 @@ on it. rclpy fixed it upstream (#1308, backported in #1519) with a lock; the whe
 pinned here predate it, so this subclass takes the same lock around sending and
 processing.
 
+``destroy_actions``: rclpy's ``Node.destroy_node`` leaves a node's action servers and
+clients alive, and with them the node on the graph; every node with actions calls it first.
+
 It can also be *retired* before it is destroyed: rclpy's ``destroy`` frees the handle first
 and only then takes the client out of the node's waitables, so an executor thread building
 its wait set at that moment fails ("action client pointer is invalid"; twice in 12 trials
@@ -19,7 +22,19 @@ from __future__ import annotations
 import threading
 from typing import Any
 
-from rclpy.action import ActionClient
+from rclpy.action import ActionClient, ActionServer
+from rclpy.node import Node
+
+
+def destroy_actions(node: Node) -> None:
+    """Destroy every action server and client of ``node``; call it before ``destroy_node``.
+    rclpy's ``destroy_node`` destroys publishers, subscriptions, services, clients and timers,
+    not these (waitables), and they keep the node and its participant alive: every orchestrator
+    an in-process test had destroyed stayed on the graph as a ``run_trial`` server nobody
+    spins (docs/reliability.md, "In-process nodes that outlived their test")."""
+    for waitable in list(node.waitables):  # destroy() takes each out of node.waitables
+        if isinstance(waitable, (ActionServer, ActionClient)):
+            waitable.destroy()
 
 
 class LockedActionClient(ActionClient):  # type: ignore[misc]

@@ -18,6 +18,7 @@ from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 
+from regrasp_common.action_client import destroy_actions
 from regrasp_common.ros_env import isolated_domain
 
 
@@ -91,9 +92,7 @@ class InProcessGraph:
         # Until the spin loop has returned: an executor, context or action client destroyed
         # under it fails its next wait-set build.
         self._thread.join(timeout=10.0)
-        for waitable in list(self.client.waitables):  # a test's action clients: destroy_node leaves them
-            if hasattr(waitable, "destroy"):
-                waitable.destroy()
+        destroy_actions(self.client)  # a test's own action clients
         self.executor.shutdown()
         for node in (*self.nodes, self.client):
             node.destroy_node()

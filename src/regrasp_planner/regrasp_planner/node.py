@@ -36,6 +36,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
+from regrasp_common.action_client import destroy_actions
 from regrasp_common.core.errors import InvalidInputError, RegraspError
 from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.object_model import load_object
@@ -424,7 +425,7 @@ class PlannerNode(Node):  # type: ignore[misc]
 
 
     def destroy_node(self) -> None:
-        self._action.destroy()
+        destroy_actions(self)
         super().destroy_node()
 
 

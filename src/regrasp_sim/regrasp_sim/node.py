@@ -31,6 +31,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
+from regrasp_common.action_client import destroy_actions
 from regrasp_common.core.contacts import TactileObservation
 from regrasp_common.core.errors import InvalidInputError, RegraspError
 from regrasp_common.core.kinematics import Kinematics
@@ -460,9 +461,7 @@ class SimNode(Node):  # type: ignore[misc]
     def destroy_node(self) -> None:
         self.worker.stop()
         self.sim.close()
-        # rclpy's destroy_node leaves action servers alive, and with them the node on the graph.
-        self._execute_server.destroy()
-        self._close_server.destroy()
+        destroy_actions(self)
         super().destroy_node()
 
 
