@@ -135,3 +135,14 @@ def test_the_miscalibrated_regimes_with_a_stated_accuracy_draw_the_4_7_cm_error_
     assert {s.calibration_position_std for s in specs} == {STATED_CALIBRATION_STD}
     assert {s.params()["calibration_position_std"] for s in specs[:3]} == {STATED_CALIBRATION_STD}
     assert float(np.sqrt(np.mean(errors[:, :2] ** 2))) == pytest.approx(STATED_CALIBRATION_STD, rel=0.1)
+
+
+def test_the_small_miscalibration_regime_draws_2_4_cm_errors_and_states_their_spread() -> None:
+    from regrasp_common.core.trials import SMALL_STATED_CALIBRATION_STD, regime_config
+    config = regime_config("miscalibrated_small_stated", object_name="box")
+    assert config.object_name == "box" and config.calibration_position_std == SMALL_STATED_CALIBRATION_STD
+    specs = [generate_trial(t, trial_seed(99, t), CAMERA, config) for t in range(400)]
+    errors = np.array([s.induced_error for s in specs])
+    magnitudes = np.linalg.norm(errors, axis=1)
+    assert np.all((magnitudes > 0.02 - 1e-9) & (magnitudes < 0.04 + 1e-9))
+    assert float(np.sqrt(np.mean(errors[:, :2] ** 2))) == pytest.approx(SMALL_STATED_CALIBRATION_STD, rel=0.15)

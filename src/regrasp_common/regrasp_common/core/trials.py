@@ -36,6 +36,9 @@ Regimes (``REGIMES``, ``regime_config``; docs/perception.md has their measured f
   error and the stated accuracy, any yaw. Measured: in the 4-7 cm band, but where the cloud
   also leaves the yaw open, 1000 particles spread over x, y and yaw rarely land within 1 cm
   and 10 deg of the truth (docs/belief.md), so it is not the default.
+- ``miscalibrated_small_stated``: ``miscalibrated_stated`` with a better calibrated camera, a 2-4
+  cm error and a stated accuracy of 2 cm: the initial belief is sometimes within a grasp's capture
+  region, so first attempts sometimes succeed.
 """
 
 from __future__ import annotations
@@ -166,7 +169,8 @@ class TrialSpec:
         return out
 
 
-REGIMES: tuple[str, ...] = ("miscalibrated", "ambiguous", "miscalibrated_stated", "ambiguous_miscalibrated")
+REGIMES: tuple[str, ...] = ("miscalibrated", "ambiguous", "miscalibrated_stated", "ambiguous_miscalibrated",
+                            "miscalibrated_small_stated")
 """Known regimes; ``regime_config`` gives each one's generator ranges."""
 DEFAULT_REGIME = "miscalibrated_stated"
 STATED_CALIBRATION_STD = 0.04
@@ -176,6 +180,13 @@ std per horizontal world axis of the object-position error its 4-7 cm miscalibra
 (magnitude uniform in 4-7 cm, horizontal direction uniform: sqrt((a² + ab + b²)/6) = 3.9 cm;
 measured over 3000 generated trials 3.9 cm; ``test_trials.py`` checks it), rounded as a
 calibration report would state it. The belief is told this, never a trial's own error."""
+SMALL_INDUCED_ERROR_RANGE = (0.02, 0.04)
+"""[m] The object-position error of ``miscalibrated_small_stated``: a camera calibrated about
+twice as well as the default set-up's, where first attempts sometimes succeed (the paper's
+Table I has 7 of 12 first-attempt successes)."""
+SMALL_STATED_CALIBRATION_STD = 0.02
+"""Stated accuracy [m] of ``miscalibrated_small_stated``: the per-axis std of its 2-4 cm error,
+sqrt((a² + ab + b²)/6) = 2.2 cm for a = 2, b = 4 cm (as for ``STATED_CALIBRATION_STD``), rounded."""
 HANDLE_AWAY_YAW = 2.18
 """Mug yaw [rad] whose handle (object +y) points away from the default camera (from the
 objects' region, the camera lies at azimuth ~ +35 deg)."""
@@ -199,6 +210,9 @@ def regime_config(name: str, *, object_name: str = "mug") -> TrialConfig:
     ``ambiguous_miscalibrated``: ``ambiguous``'s view (dropout, noise, the occluder) with
     ``miscalibrated``'s 4-7 cm error, any yaw (the handle hidden by the cup or the occluder in
     part of the trials), and the stated accuracy.
+
+    ``miscalibrated_small_stated``: ``miscalibrated_stated`` with a camera calibrated twice as
+    well: a 2-4 cm error (half the rotation) and its stated accuracy (2 cm per axis).
     """
     if name == "miscalibrated":
         return TrialConfig(regime=name, object_name=object_name)
@@ -209,6 +223,10 @@ def regime_config(name: str, *, object_name: str = "mug") -> TrialConfig:
                            induced_error_range=(0.0, 0.008), camera_rotation_range_deg=(0.1, 0.4))
     if name == "miscalibrated_stated":
         return TrialConfig(regime=name, object_name=object_name, calibration_position_std=STATED_CALIBRATION_STD)
+    if name == "miscalibrated_small_stated":
+        return TrialConfig(regime=name, object_name=object_name, induced_error_range=SMALL_INDUCED_ERROR_RANGE,
+                           camera_rotation_range_deg=(0.25, 1.0),
+                           calibration_position_std=SMALL_STATED_CALIBRATION_STD)
     if name == "ambiguous_miscalibrated":
         ambiguous = regime_config("ambiguous", object_name=object_name)
         miscalibrated = TrialConfig()
