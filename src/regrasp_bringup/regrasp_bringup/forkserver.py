@@ -210,6 +210,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reply-fd", type=int, required=True)
     parser.add_argument("--title-room", default="", help="padding: room for the children's command lines")
     args = parser.parse_args(argv)  # PDEATHSIG: set by the graph before exec
+    if sys.platform.startswith("linux"):
+        try:  # `ps`/`htop` show a short title, not the padding that keeps room for the children's
+            _set_command_line([sys.executable, "-m", "regrasp_bringup.forkserver"])
+        except (OSError, ValueError, IndexError):
+            pass  # cosmetic only
     return serve(args.reply_fd)
 
 

@@ -36,3 +36,30 @@ def test_warm_shared_caches_is_idempotent() -> None:
     before = dict(inspect.modulesbyfile)
     warm_shared_caches()
     assert inspect.modulesbyfile == before
+
+
+def test_the_server_shows_a_short_command_line_not_its_padding() -> None:
+    import os
+    import time
+
+    from regrasp_bringup.forkserver import TITLE_ROOM
+
+    read_fd, write_fd = os.pipe()
+    server = subprocess.Popen([sys.executable, "-m", "regrasp_bringup.forkserver", "--reply-fd", str(write_fd),
+                               "--title-room", "_" * TITLE_ROOM], stdin=subprocess.PIPE, pass_fds=(write_fd,))
+    os.close(write_fd)
+    try:
+        deadline = time.monotonic() + 20.0
+        words: list[str] = []
+        while time.monotonic() < deadline:
+            with open(f"/proc/{server.pid}/cmdline", "rb") as handle:
+                words = [w.decode() for w in handle.read().split(b"\0") if w]
+            if words and "_" * 16 not in "".join(words):
+                break
+            time.sleep(0.05)
+        assert words[1:] == ["-m", "regrasp_bringup.forkserver"], words[:4]
+    finally:
+        assert server.stdin is not None
+        server.stdin.close()  # the server exits once its stdin is closed and it has no children
+        server.wait(timeout=20)
+        os.close(read_fd)
