@@ -19,10 +19,11 @@ belief or the planner.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,6 +32,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseArray, PoseStamped, PoseWithCovarianceStamped
 from rcl_interfaces.srv import SetParameters
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -41,7 +43,7 @@ from std_srvs.srv import Trigger
 
 from regrasp_bringup import validation
 from regrasp_bringup.core import episode_machine as em
-from regrasp_bringup.core.episode import wire_record
+from regrasp_bringup.core.episode import ON_CONTACT_CHOICES, ContactPolicy, wire_record
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
 from regrasp_common.action_client import LockedActionClient, destroy_actions
@@ -50,6 +52,7 @@ from regrasp_common.core.errors import InvalidInputError, RegraspError
 from regrasp_common.core.object_model import ObjectModel, load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
+from regrasp_common.core.trajectory import Trajectory
 from regrasp_common.core.trials import DEFAULT_REGIME
 from regrasp_common.ros_main import run_node
 from regrasp_common.ros_params import declare
@@ -70,6 +73,9 @@ _RANGE_OVERRIDES = {"object_x_range": "x_range", "object_y_range": "y_range", "o
                     "induced_error_range": "induced_error_range",
                     "camera_rotation_range_deg": "camera_rotation_range_deg"}
 """Node parameter → ``TrialConfig`` field, for the ranges a node may override."""
+
+_CONTACT_PARAMETERS = tuple(f.name for f in dataclasses.fields(ContactPolicy))
+"""Node parameters that make the ``ContactPolicy`` (same names), validated by building it."""
 
 
 @dataclass
@@ -98,7 +104,12 @@ class OrchestratorNode(Node):  # type: ignore[misc]
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(names.ORCHESTRATOR_NODE, **kwargs)
         self._declare_parameters()
+        try:
+            self.contact_policy()
+        except InvalidInputError as exc:  # refused at start-up: the node does not come up
+            raise InvalidInputError(f"{names.ORCHESTRATOR_NODE}: refused at start-up: {exc}") from None
         self.status = StatusReporter(self)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self._lock = threading.RLock()
         self._latest: dict[str, Any] = {}
         self._trial: _Trial | None = None
@@ -177,6 +188,41 @@ class OrchestratorNode(Node):  # type: ignore[misc]
                                   "an object contact at or after the plan's entry_time (the final guarded entry "
                                   "into the caging pre-grasp) closes the hand instead of re-planning; the contact "
                                   "still updates the belief (a plan with entry_time 0: every contact re-plans)")
+        policy = ContactPolicy()
+        # No range in the descriptors: rclpy would refuse out-of-range values before our callback,
+        # silently; ContactPolicy refuses them with a line on the log and the status topic.
+        d("on_contact", policy.on_contact,
+          f"an object contact on the approach before the plan's entry_time: {' or '.join(ON_CONTACT_CHOICES)} "
+          "(update the belief, back off contact_backoff along the executed path, plan again from there, in the "
+          "same attempt); read at each goal")
+        d("max_replans_per_attempt", policy.max_replans_per_attempt,
+          "with replan_from_contact: re-plans from a contact per attempt (>= 0); the next approach contact "
+          "withdraws; read at each goal")
+        d("contact_backoff", policy.contact_backoff,
+          "with replan_from_contact: how far the palm backs off from the contact along the executed path "
+          "[m] (> 0, finite); read at each goal")
+
+    def contact_policy(self, proposed: Sequence[Parameter] = ()) -> ContactPolicy:
+        """The ``ContactPolicy`` of the parameters as they are now (with ``proposed`` applied);
+        raises InvalidInputError naming the bad value."""
+        values = {name: self.get_parameter(name).value for name in _CONTACT_PARAMETERS}
+        values.update({p.name: p.value for p in proposed if p.name in values})
+        return ContactPolicy(**values)
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Refuse a contact-policy value ContactPolicy refuses (one line, log and status); the
+        node keeps its previous value and keeps serving."""
+        if not any(p.name in _CONTACT_PARAMETERS for p in parameters):
+            return SetParametersResult(successful=True)
+        try:
+            self.contact_policy(parameters)
+        except InvalidInputError as exc:
+            listed = ", ".join(f"{p.name}={p.value!r}" for p in parameters if p.name in _CONTACT_PARAMETERS)
+            reason = f"refused {listed}: {exc}"
+            self.get_logger().error(reason)
+            self.status.error(reason)
+            return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
 
     def trial_overrides(self) -> dict[str, Any]:
         """The ``TrialConfig`` fields set on this node (not NaN): they replace the regime's."""
@@ -252,7 +298,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
                 max_iterations=int(goal.max_iterations or self.p_max_iterations), regime=goal.regime or self.p_regime,
                 object_name=self.object_name(), camera_true=self.camera_true(),
                 epsilon_min_fraction=self.p_eps_fraction, graded_contact=self.p_graded_contact,
-                overrides=self.trial_overrides())
+                contact=self.contact_policy(), overrides=self.trial_overrides())
             object_model = self._load_object(spec.object_name)
         except RegraspError as exc:
             self.status.error(f"rejected run_trial: {exc}", state="IDLE")
@@ -487,7 +533,10 @@ class OrchestratorNode(Node):  # type: ignore[misc]
                                       belief_min_stamp=_time_msg(request.belief_min_stamp_ns))
                 self._send_goal(trial, request, self.a_plan, goal, _plan_reply)
             case em.ExecuteMotion():
-                goal = ExecuteTrajectory.Goal(trajectory=request.trajectory, guarded=request.guarded)
+                trajectory = request.trajectory
+                if isinstance(trajectory, Trajectory):  # made by the machine (a back-off)
+                    trajectory = cv.trajectory_to_ros(trajectory, Header(frame_id=names.WORLD_FRAME))
+                goal = ExecuteTrajectory.Goal(trajectory=trajectory, guarded=request.guarded)
                 self._send_goal(trial, request, self.a_execute, goal, _motion_reply)
             case em.MoveHand():
                 goal = CloseHand.Goal(target=_hand_target(request.grasp, 0 if request.open else -1),
@@ -581,10 +630,15 @@ def _plan_reply(result: PlanGrasp.Result) -> em.PlanReply:
 
 
 def _motion_reply(result: ExecuteTrajectory.Result) -> em.MotionReply:
+    try:
+        executed_q = cv.trajectory_from_ros(result.executed_path).reordered(_ROBOT.joint_names).positions
+    except InvalidInputError:
+        executed_q = None
     return em.MotionReply(outcome=_OUTCOMES.get(result.outcome, f"unknown({result.outcome})"), message=result.message,
                           fraction=result.fraction_executed, contacts=_contacts(result.contacts),
                           stop_q=_positions(result.stop_state), stop_state=result.stop_state,
-                          contact_payload=result.contacts, executed_path=result.executed_path)
+                          contact_payload=result.contacts, executed_path=result.executed_path,
+                          executed_q=executed_q)
 
 
 def _hand_reply(result: CloseHand.Result) -> em.HandReply:

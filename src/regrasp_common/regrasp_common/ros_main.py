@@ -12,6 +12,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
+from regrasp_common.core.errors import RegraspError
 from regrasp_common.ros_env import ensure_loopback
 
 
@@ -73,7 +74,12 @@ def _init_spin_shutdown(make_node: Callable[[], Node], args: list[str] | None, n
     node = None
     executor = MultiThreadedExecutor(num_threads=num_threads)
     try:
-        node = make_node()
+        try:
+            node = make_node()
+        except RegraspError as exc:
+            # A parameter value the node refuses at start-up: one line and exit code 2, no traceback.
+            print(str(exc), file=sys.stderr, flush=True)
+            raise SystemExit(2) from None
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -31,6 +31,48 @@ class Next(Enum):
     GIVE_UP = "give_up"
 
 
+WITHDRAW = "withdraw"
+"""``on_contact``: an object contact on the approach before the entry ends the attempt (update the
+belief, open the hand, retreat; the next attempt plans from the retreat's end)."""
+REPLAN_FROM_CONTACT = "replan_from_contact"
+"""``on_contact``: an object contact on the approach before the entry updates the belief, backs
+the palm off along the executed path and plans again from there, within the same attempt."""
+ON_CONTACT_CHOICES: tuple[str, ...] = (WITHDRAW, REPLAN_FROM_CONTACT)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ContactPolicy:
+    """What an object contact on the approach, before the plan's entry time, does."""
+
+    on_contact: str = WITHDRAW
+    """``withdraw`` or ``replan_from_contact`` (``ON_CONTACT_CHOICES``)."""
+    max_replans_per_attempt: int = 2
+    """Re-plans from a contact within one attempt; the next approach contact after that many
+    withdraws. Two: each re-plan adds a contact to the belief and a ~3 cm back-off, and a third
+    contact on the way in says the belief is off by more than a local correction fixes."""
+    contact_backoff: float = 0.03
+    """How far the palm backs off from the contact along the executed path [m] before the
+    re-plan: the planner's final caging descent (``final_descent``, 3 cm), so the re-plan
+    starts where the approach was still clear of the object the contact revealed."""
+
+    def __post_init__(self) -> None:
+        if self.on_contact not in ON_CONTACT_CHOICES:
+            raise InvalidInputError(f"on_contact must be one of {', '.join(ON_CONTACT_CHOICES)}, "
+                                    f"got {self.on_contact!r}")
+        if isinstance(self.max_replans_per_attempt, bool) or not isinstance(self.max_replans_per_attempt, int) \
+                or self.max_replans_per_attempt < 0:
+            raise InvalidInputError(f"max_replans_per_attempt must be an integer >= 0, "
+                                    f"got {self.max_replans_per_attempt!r}")
+        backoff = self.contact_backoff
+        if isinstance(backoff, bool) or not isinstance(backoff, (int, float)) or not math.isfinite(backoff) \
+                or backoff <= 0.0:
+            raise InvalidInputError(f"contact_backoff must be a finite distance > 0 [m], got {backoff!r}")
+
+    @property
+    def replans(self) -> bool:
+        return self.on_contact == REPLAN_FROM_CONTACT
+
+
 @dataclass(frozen=True, kw_only=True)
 class LoopConfig:
     strategy: str = "regrasp_ig"
@@ -44,6 +86,8 @@ class LoopConfig:
     """A stopping object contact at or after the plan's ``entry_time`` (the final guarded entry
     into the caging pre-grasp) closes the hand instead of re-planning; the contact still
     updates the belief. Off, or a plan without an entry time: every approach contact re-plans."""
+    contact: ContactPolicy = ContactPolicy()
+    """What an object contact on the approach before the entry does (withdraw, or re-plan from it)."""
 
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGIES:
@@ -86,8 +130,40 @@ def pose_list(pose: Pose) -> list[float]:
 
 
 @dataclass
+class ReplanRecord:
+    """One re-plan from an approach contact, within an attempt (``on_contact: replan_from_contact``)."""
+
+    contacts: list[str] = field(default_factory=list)
+    """Links in contact where the approach stopped (object, before the entry)."""
+    approach_fraction: float = math.nan
+    """Fraction of that approach's duration executed before the contact."""
+    approach_stop_time_s: float = math.nan
+    approach_remaining_m: float = math.nan
+    """Palm distance from the contact to that approach's planned pre-grasp [m]."""
+    ess: float = math.nan
+    update_message: str = ""
+    """The belief update with the contact (contacts, stop state, swept path)."""
+    backoff: str = ""
+    """``completed``, or why the back-off failed (then the attempt withdrew)."""
+    backoff_m: float = math.nan
+    """Palm distance from the contact to where the back-off ended [m]."""
+    belief_linear_error_m: float = math.nan
+    """Belief mean versus truth before the re-plan (evaluation only)."""
+    belief_angular_error_deg: float = math.nan
+    plan_time_s: float = math.nan
+    plan_success: bool = False
+    plan_message: str = ""
+
+
+@dataclass
 class IterationRecord:
-    """One attempt (plan → approach → grasp → decide)."""
+    """One attempt (plan → approach → grasp → decide).
+
+    With re-plans from approach contacts (``replans`` > 0) an attempt holds several plans and
+    approaches: its belief and plan fields are its first plan's, its approach, contact and grasp
+    fields are its last approach's (the one that ended in a closing or a withdrawal), and
+    ``replan_log`` holds one entry per re-plan in between.
+    """
 
     iteration: int
     belief_linear_error_m: float = math.nan
@@ -130,6 +206,12 @@ class IterationRecord:
     repeated_approach: int = 0
     """≥ 1: this plan's approach equals the one of iteration ``repeated_approach``, which ended in
     an environment contact, so it was not executed."""
+    approach_contacts: int = 0
+    """Approaches of this attempt that stopped on an object contact before the entry time (each
+    re-planned, or withdrew); a graded contact is not one."""
+    replans: int = 0
+    """Re-plans from an approach contact within this attempt (= ``len(replan_log)``)."""
+    replan_log: list[ReplanRecord] = field(default_factory=list)
     grasp_closed: bool = False
     epsilon: float = math.nan
     force_closure: bool = False
@@ -152,6 +234,10 @@ class TrialRecord:
     params: dict[str, object] = field(default_factory=dict)
     graded_contact: bool | None = None
     """The orchestrator's ``graded_contact`` for this trial (None: not recorded)."""
+    on_contact: str | None = None
+    """The orchestrator's ``on_contact`` for this trial (None: not recorded, i.e. ``withdraw``)."""
+    max_replans_per_attempt: int | None = None
+    contact_backoff_m: float | None = None
     true_pose: list[float] = field(default_factory=list)
     success: bool = False
     failure_reason: str = ""
@@ -177,6 +263,9 @@ class TrialRecord:
         plan_times = [it.plan_time_s for it in self.iteration_log if math.isfinite(it.plan_time_s)]
         out["plan_time_mean_s"] = float(np.mean(plan_times)) if plan_times else math.nan
         out["plan_time_max_s"] = float(np.max(plan_times)) if plan_times else math.nan
+        out["replans_total"] = sum(it.replans for it in self.iteration_log)
+        out["approach_contacts_total"] = sum(it.approach_contacts for it in self.iteration_log)
+        out["first_attempt_replans"] = self.iteration_log[0].replans if self.iteration_log else 0
         return out
 
 
@@ -191,6 +280,7 @@ def wire_record(record: Mapping[str, Any]) -> dict[str, Any]:
 _FLOAT_FIELDS = frozenset({f.name for f in fields(TrialRecord) if f.type == "float"}
                           | {"plan_time_mean_s", "plan_time_max_s"})
 _ITERATION_FLOAT_FIELDS = frozenset(f.name for f in fields(IterationRecord) if f.type == "float")
+_REPLAN_FLOAT_FIELDS = frozenset(f.name for f in fields(ReplanRecord) if f.type == "float")
 
 
 def record_from_wire(data: Mapping[str, Any]) -> dict[str, Any]:
@@ -199,8 +289,14 @@ def record_from_wire(data: Mapping[str, Any]) -> dict[str, Any]:
     def floats(obj: Mapping[str, Any], names: frozenset[str]) -> dict[str, Any]:
         return {k: (math.nan if v is None and k in names else v) for k, v in obj.items()}
 
+    def iteration(it: Mapping[str, Any]) -> dict[str, Any]:
+        out = floats(it, _ITERATION_FLOAT_FIELDS)
+        if "replan_log" in out:
+            out["replan_log"] = [floats(entry, _REPLAN_FLOAT_FIELDS) for entry in out["replan_log"]]
+        return out
+
     out = floats(data, _FLOAT_FIELDS)
-    out["iteration_log"] = [floats(it, _ITERATION_FLOAT_FIELDS) for it in data.get("iteration_log", [])]
+    out["iteration_log"] = [iteration(it) for it in data.get("iteration_log", [])]
     return out
 
 

@@ -19,6 +19,12 @@ The loop::
     EXECUTE_APPROACH  guarded approach: completed → GRASP; contact/tracking error → failed attempt;
                  graded contact (an object contact at/after the plan's entry time) → update the
                  belief with it, then GRASP from where the hand stopped
+                 with ``on_contact: replan_from_contact``, an object contact before the entry time
+                 (at most ``max_replans_per_attempt`` per attempt) → REPLAN_FROM_CONTACT
+    REPLAN_FROM_CONTACT  update the belief with the contact; BACK_OFF: retrace the swept path
+                 until the palm is ``contact_backoff`` from the contact (unguarded); await the
+                 updated belief, plan from there → EXECUTE_APPROACH, the same attempt; a failed
+                 back-off or re-plan → RETREAT (the contact's evidence is already in)
                  a plan whose approach already ended in an environment contact is not executed:
                  from a retreat's end → reset the robot home and plan again; from home → DONE
                  (``environment_contact_repeated``)
@@ -47,8 +53,9 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike
 
-from regrasp_bringup.core.episode import IterationRecord, LoopConfig, Next, TrialRecord, pose_errors, pose_list, \
-    subsample
+from regrasp_bringup.core.backoff import backoff_trajectory
+from regrasp_bringup.core.episode import ContactPolicy, IterationRecord, LoopConfig, Next, ReplanRecord, TrialRecord, \
+    pose_errors, pose_list, subsample
 from regrasp_common import names
 from regrasp_common.core.errors import InvalidInputError, RegraspError
 from regrasp_common.core.kinematics import Kinematics
@@ -254,11 +261,15 @@ class MotionReply:
     """payload: the contacts message."""
     executed_path: Any = None
     """payload: the swept path."""
+    executed_q: FloatArray | None = None
+    """The swept path's configurations, shape (samples, joints), robot joint order, the stop last
+    (None: unreadable); a back-off retraces them."""
 
 
 @dataclass(frozen=True, kw_only=True)
 class ExecuteMotion(Request):
     trajectory: Any
+    """payload (a planner's trajectory), or a ``Trajectory`` value the machine made (a back-off)."""
     guarded: bool
     reply: ClassVar[type] = MotionReply
 
@@ -343,6 +354,7 @@ class EpisodeOptions:
 
 def trial_from_goal(*, seed: int, strategy: str, max_iterations: int, regime: str, object_name: str,
                     camera_true: Pose, epsilon_min_fraction: float, graded_contact: bool = True,
+                    contact: ContactPolicy | None = None,
                     overrides: Mapping[str, Any] | None = None) -> tuple[LoopConfig, TrialSpec]:
     """The loop rules and the trial of one run_trial goal, validated.
 
@@ -352,7 +364,7 @@ def trial_from_goal(*, seed: int, strategy: str, max_iterations: int, regime: st
     if seed < 0:
         raise InvalidInputError(f"seed must be >= 0, got {seed}")
     config = LoopConfig(strategy=strategy, max_iterations=max_iterations, epsilon_min_fraction=epsilon_min_fraction,
-                        graded_contact=graded_contact)
+                        graded_contact=graded_contact, contact=contact or ContactPolicy())
     trial_config = regime_config(regime, object_name=object_name)
     if overrides:
         unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(trial_config)})
@@ -403,7 +415,9 @@ class EpisodeMachine:
         self.options = options or EpisodeOptions()
         self.record = TrialRecord(trial=spec.trial, seed=spec.seed, strategy=config.strategy, regime=spec.regime,
                                   object=object_model.name, params=spec.params(),
-                                  graded_contact=config.graded_contact)
+                                  graded_contact=config.graded_contact, on_contact=config.contact.on_contact,
+                                  max_replans_per_attempt=config.contact.max_replans_per_attempt,
+                                  contact_backoff_m=config.contact.contact_backoff)
         self.state = "SETUP"
         self.message = ""
         self.iteration = 0
@@ -627,6 +641,11 @@ class EpisodeMachine:
                 self._environment_hits.append((self.iteration, plan.approach_q))
             if reply.outcome == CONTACT and self._graded(it):
                 return self._entry_contact(reply)
+            if reply.outcome == CONTACT and not it.environment_contact:
+                it.approach_contacts += 1
+                policy = self.config.contact
+                if policy.replans and it.replans < policy.max_replans_per_attempt:
+                    return self._replan_from_contact(reply)
             return self._failed_attempt(
                 reply.contact_payload, reply.stop_state, reply.executed_path,
                 f"unexpected {reply.outcome} on the approach ({', '.join(it.contacts) or 'arm'})")
@@ -662,6 +681,98 @@ class EpisodeMachine:
         return self._ask(UpdateBelief(what="belief/update", timeout_s=self.options.timeout_belief,
                                       contacts=reply.contact_payload, stop_state=reply.stop_state,
                                       executed_path=reply.executed_path), updated)
+
+    # -- REPLAN_FROM_CONTACT ------------------------------------------------------------
+    def _replan_from_contact(self, reply: MotionReply) -> Request:
+        """An object contact before the entry (``on_contact: replan_from_contact``): update the
+        belief with it (the evidence of any approach contact: contacts, stop state, swept path),
+        back off along the swept path, and plan again from there, within the same attempt."""
+        it, policy = self.current, self.config.contact
+        entry = ReplanRecord(contacts=list(it.contacts), approach_fraction=it.approach_fraction,
+                             approach_stop_time_s=it.approach_stop_time_s,
+                             approach_remaining_m=it.approach_remaining_m)
+        it.replan_log.append(entry)
+        it.replans = len(it.replan_log)
+        self._enter("REPLAN_FROM_CONTACT", f"contact on the approach ({', '.join(it.contacts)}) before the entry: "
+                                           f"update, back off {100 * policy.contact_backoff:.1f} cm, re-plan "
+                                           f"{it.replans} of at most {policy.max_replans_per_attempt} in this attempt")
+
+        def updated(update: UpdateReply) -> Request | None:
+            entry.ess, entry.update_message = float(update.ess), update.message
+            it.belief_updated = it.belief_updated or update.updated
+            _require(update.success, f"belief update: {update.message}")
+            if update.updated:
+                self._belief_stamp_ns = update.belief_stamp_ns
+            return self._back_off(reply, entry)
+
+        return self._ask(UpdateBelief(what="belief/update", timeout_s=self.options.timeout_belief,
+                                      contacts=reply.contact_payload, stop_state=reply.stop_state,
+                                      executed_path=reply.executed_path), updated)
+
+    def _back_off(self, contact: MotionReply, entry: ReplanRecord) -> Request | None:
+        """Retrace the swept path until the palm is ``contact_backoff`` from the contact.
+
+        Unguarded: the hand starts against the object, so a guarded motion would stop on that
+        very contact at once; the retraced configurations were all occupied without a contact
+        just before, and the sim's tracking-error abort still stops a push against anything."""
+        try:
+            if contact.executed_q is None:
+                raise InvalidInputError("the swept path is unreadable")
+            backoff = backoff_trajectory(contact.executed_q, self.config.contact.contact_backoff,
+                                         kinematics=_palm_kinematics())
+        except InvalidInputError as exc:
+            entry.backoff = f"not possible: {exc}"
+            return self._withdraw(f"no back-off from the contact: {exc}")
+        self._enter("BACK_OFF", f"{100 * backoff.distance_m:.1f} cm back along the swept path, unguarded")
+
+        def backed_off(reply: MotionReply) -> Request | None:
+            entry.backoff = reply.outcome if reply.outcome == COMPLETED else f"{reply.outcome}: {reply.message}"
+            entry.backoff_m = palm_gap(reply.stop_q, contact.stop_q)
+            if reply.outcome != COMPLETED:
+                return self._withdraw(f"back-off {reply.outcome}: {reply.message}")
+            self._plan_start = reply.stop_state  # the re-plan starts where the back-off ended
+            self._enter("PLAN", "waiting for the updated belief")
+            return self._ask(AwaitBelief(what="belief estimate, particles and hypotheses",
+                                         timeout_s=self.options.timeout_belief, min_stamp_ns=self._belief_stamp_ns),
+                             lambda belief: self._replan(belief, entry))
+
+        return self._ask(ExecuteMotion(what="execute back-off", timeout_s=self.options.timeout_motion,
+                                       trajectory=backoff.trajectory, guarded=False), backed_off)
+
+    def _replan(self, belief: BeliefReply, entry: ReplanRecord) -> Request:
+        """Plan from the back-off's end on the updated belief; a failure withdraws."""
+        assert self._truth is not None
+        self._estimate = belief.estimate  # the final belief error is that of the last plan's belief
+        entry.belief_linear_error_m, _, entry.belief_angular_error_deg = pose_errors(
+            belief.estimate, self._truth, self.object_model.symmetry)
+        self._enter("PLAN", f"{self.config.plan_mode} re-plan from the back-off")
+        budget = self.options.plan_time_budget
+
+        def planned(reply: PlanReply) -> Request | None:
+            entry.plan_time_s, entry.plan_success, entry.plan_message = (reply.plan_time_s, reply.success,
+                                                                         reply.message)
+            if not reply.success:
+                return self._withdraw(f"re-plan failed: {reply.message}")
+            if not (reply.approach_points > 0 and reply.grasp_points > 0):
+                return self._withdraw("re-plan failed: the planner returned an empty trajectory")
+            repeated = next((i for i, q in self._environment_hits if same_approach(q, reply.approach_q)), 0)
+            if repeated:
+                return self._withdraw(f"the re-plan repeats the approach of iteration {repeated}, which hit the "
+                                      "environment")
+            self._plan = reply
+            return self._approach()
+
+        return self._ask(PlanGrasp(what="planner/plan_grasp", timeout_s=budget + 60.0, mode=self.config.plan_mode,
+                                   start_state=self._plan_start, time_budget_s=budget,
+                                   belief_min_stamp_ns=self._belief_stamp_ns), planned)
+
+    def _withdraw(self, why: str) -> Request | None:
+        """End the attempt after a contact whose evidence is already in the belief: give up at the
+        cap (or ``single``), else open the hand and retreat, without a second update."""
+        if self._gave_up(why):
+            return None
+        self._enter("RETREAT", why)
+        return self._open_hand()
 
     def _repeated_approach(self, earlier: int) -> Request | None:
         """The plan repeats an approach that ended in an environment contact: never execute it.
@@ -704,10 +815,7 @@ class EpisodeMachine:
 
     def _failed_attempt(self, contacts: Any, stop_state: Any, path: Any, why: str) -> Request | None:
         """After a failed attempt: give up, or learn from it (update) and retreat."""
-        self.message = why
-        if self.config.after_failure(self.iteration) is Next.GIVE_UP:
-            reason = "single attempt failed" if self.config.strategy == "single" else "max_iterations"
-            self._finish(False, f"{reason}: {why}")
+        if self._gave_up(why):
             return None
         it = self.current
         if it.environment_contact:  # DESIGN.md §1.5: a touch of the table says nothing about the object
@@ -726,6 +834,15 @@ class EpisodeMachine:
 
         return self._ask(UpdateBelief(what="belief/update", timeout_s=self.options.timeout_belief, contacts=contacts,
                                       stop_state=stop_state, executed_path=path), updated)
+
+    def _gave_up(self, why: str) -> bool:
+        """After a failed attempt ``why``: ends the trial (and says so) at the cap or for ``single``."""
+        self.message = why
+        if self.config.after_failure(self.iteration) is Next.GIVE_UP:
+            reason = "single attempt failed" if self.config.strategy == "single" else "max_iterations"
+            self._finish(False, f"{reason}: {why}")
+            return True
+        return False
 
     # -- RETREAT ------------------------------------------------------------------------
     def _open_hand(self) -> Request:

@@ -65,9 +65,12 @@ FloatArray = NDArray[np.float64]
 Key = tuple[int, str]
 """(trial, strategy) — the identity of a record."""
 
-_INT_COLUMNS: tuple[str, ...] = ("trial", "seed", "iterations")
+_COUNT_COLUMNS: tuple[str, ...] = ("replans_total", "approach_contacts_total", "first_attempt_replans")
+"""Per-trial sums over the iteration log (``TrialRecord.as_dict``); 0 where a record or a CSV
+predates them (that loop never re-planned from a contact)."""
+_INT_COLUMNS: tuple[str, ...] = ("trial", "seed", "iterations", *_COUNT_COLUMNS)
 _BOOL_COLUMNS: tuple[str, ...] = ("success",)
-_STR_COLUMNS: tuple[str, ...] = ("strategy", "object", "regime", "failure_reason")
+_STR_COLUMNS: tuple[str, ...] = ("strategy", "object", "regime", "on_contact", "failure_reason")
 _FLOAT_COLUMNS: tuple[str, ...] = (
     "epsilon",
     "epsilon_nominal",
@@ -92,20 +95,28 @@ CSV_COLUMNS: tuple[str, ...] = (
     "success",
     "iterations",
     *_FLOAT_COLUMNS,
+    "on_contact",
+    *_COUNT_COLUMNS,
     "failure_reason",
 )
 """Columns of ``trials.csv``. ``epsilon_relative`` = ε / ε_nominal (NaN unless both are
-finite and ε_nominal > 0); the rest are copied from the record (NaN / "" when absent)."""
+finite and ε_nominal > 0); ``on_contact`` is the orchestrator's (``withdraw`` or
+``replan_from_contact``; "" when not recorded); ``replans_total``, ``approach_contacts_total``:
+re-plans from approach contacts and object contacts on approaches before the entry, over the
+trial's attempts; ``first_attempt_replans``: the first attempt's re-plans; the rest are copied
+from the record (NaN / "" when absent)."""
 
 DEFAULT_META_IGNORE: tuple[str, ...] = ("command", "argv", "commit", "date", "started", "resumed")
 """Keys of ``meta.json`` that :func:`meta_differences` does not compare by default."""
 
 WALL_TIME_FIELDS: tuple[str, ...] = ("wall_time_s", "plan_time_mean_s", "plan_time_max_s",
-                                     "iteration_log.*.plan_time_s")
+                                     "iteration_log.*.plan_time_s", "iteration_log.*.replan_log.*.plan_time_s")
 """The fields of a record measured in wall time (dotted paths, ``*`` = any list index): the
 only ones :func:`record_differences` skips, so a seeded trial must reproduce all the others."""
 
-WALL_TIME_TEXT: dict[str, re.Pattern[str]] = {"iteration_log.*.plan_message": re.compile(r"\d+(?:\.\d+)? s\b")}
+WALL_TIME_TEXT: dict[str, re.Pattern[str]] = {
+    "iteration_log.*.plan_message": re.compile(r"\d+(?:\.\d+)? s\b"),
+    "iteration_log.*.replan_log.*.plan_message": re.compile(r"\d+(?:\.\d+)? s\b")}
 """Text fields that quote a wall time (the planner's "planned (regrasp_ig) in 1.083 s"): compared
 with each match of the pattern masked, the rest of the text must agree."""
 
@@ -179,6 +190,7 @@ def record_to_row(record: Mapping[str, Any]) -> dict[str, Any]:
         "strategy": strategy,
         "object": _one_line(str(record.get("object", ""))),
         "regime": _one_line(str(record.get("regime", "") or "")),
+        "on_contact": _one_line(str(record.get("on_contact", "") or "")),
         "success": bool(success),
         "iterations": _as_int(record, "iterations"),
         "failure_reason": _one_line(str(record.get("failure_reason", "") or "")),
@@ -191,6 +203,8 @@ def record_to_row(record: Mapping[str, Any]) -> dict[str, Any]:
     for name in _FLOAT_COLUMNS:
         if name != "epsilon_relative":
             row[name] = _as_float(record, name)
+    for name in _COUNT_COLUMNS:
+        row[name] = _as_int(record, name) if record.get(name) is not None else 0
     row["epsilon_relative"] = epsilon_relative(row["epsilon"], row["epsilon_nominal"])
     return {name: row[name] for name in CSV_COLUMNS}
 
@@ -226,7 +240,7 @@ def _parse_row(fields: list[str], header: tuple[str, ...] = CSV_COLUMNS) -> dict
     cells = dict(zip(header, fields))
     row: dict[str, Any] = {}
     for name in CSV_COLUMNS:
-        text = cells.get(name, "nan" if name in _FLOAT_COLUMNS else "")
+        text = cells.get(name, "nan" if name in _FLOAT_COLUMNS else "0" if name in _COUNT_COLUMNS else "")
         if name in _INT_COLUMNS:
             row[name] = int(text)
         elif name in _BOOL_COLUMNS:

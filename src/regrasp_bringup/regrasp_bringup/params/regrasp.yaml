@@ -182,3 +182,10 @@ orchestrator:
     # guarded entry into the caging pre-grasp) updates the belief, then the hand closes from there
     # instead of re-planning. A plan with entry_time 0 (not known) re-plans on every contact.
     graded_contact: true
+    # An object contact on the approach before entry_time: withdraw (open the hand, retreat, a new
+    # attempt) or replan_from_contact (update the belief, back the palm off contact_backoff [m]
+    # along the executed path, plan again from there, in the same attempt; at most
+    # max_replans_per_attempt times, then withdraw). docs/orchestrator.md, "Re-plan from the contact".
+    on_contact: withdraw
+    max_replans_per_attempt: 2
+    contact_backoff: 0.03
