@@ -82,7 +82,7 @@ def test_full_study_report_writes_every_file_and_matches_the_csv(tmp_path: Path)
             row = by_key[(trial, strategy)]
             assert success == ("✓" if row["success"] else "✗") and int(iterations) == row["iterations"]
             assert epsilon == ("—" if math.isnan(row["epsilon"]) else f"{row['epsilon']:.3g}")
-    targets = _section(text, "Targets (issue #6)")
+    targets = _section(text, "Targets (acceptance")
     median_wall = statistics.median(r["wall_time_s"] for r in rows)
     assert f"| {median_wall:.1f} s | **met** |" in targets
     assert "≥ 100 paired trials" in targets and "| 12 | **not met** |" in targets
@@ -197,4 +197,44 @@ def test_a_study_of_several_objects_reports_each_group(tmp_path: Path) -> None:
     per_group = _section(text, "Per group (regime / object)")
     assert len(_table_rows(per_group)) == 9 and "`miscalibrated/box`: IG/plain mean attempts" in per_group
     assert "exact McNemar" in _section(text, "Paired tests (same trials)")
-    assert len(summary["targets_issue13"]) == 6 and "Targets (issue #13" in text
+    assert len(summary["targets_information_gain"]) == 6 and "## Targets (information gain, pre-registered" in text
+    floor = _section(text, "Floor and headroom")
+    assert "goes below the floor only by raising first-attempt success" in floor
+    assert [row[0] for row in _table_rows(floor)] == ["all", *summary["groups"]]
+    for block in (summary, *summary["groups"].values()):
+        assert set(block["floor"]) >= {"perfect_recovery_attempts", "floor_ratio", "first_attempt_failures"}
+        assert list(block["headroom_captured"]) == ["single", "regrasp_ig"]
+        for headroom in block["headroom_captured"].values():
+            assert {"value", "low", "high", "dropped_resamples", "method"} <= set(headroom)
+
+
+def _hand_record(trial: int, strategy: str, iterations: int, success: bool = True) -> dict[str, object]:
+    return {"trial": trial, "seed": trial, "strategy": strategy, "object": "mug", "regime": "default",
+            "success": success, "iterations": iterations, "failure_reason": "" if success else "max_iterations"}
+
+
+def test_floor_and_headroom_of_a_hand_made_study(tmp_path: Path) -> None:
+    # Plain fails its first attempt in 3 of 4 trials: perfect recovery 1.75, plain 2.5 attempts.
+    store = TrialStore(tmp_path)
+    plain, ig = [1, 2, 4, 3], [1, 2, 2, 2]
+    for trial, (a, b) in enumerate(zip(plain, ig)):
+        store.append(_hand_record(trial, "regrasp", a))
+        store.append(_hand_record(trial, "regrasp_ig", b))
+    text = write_report(tmp_path, resamples=300).read_text()
+    summary = json.loads((tmp_path / SUMMARY_FILE).read_text())
+    assert summary["floor"]["perfect_recovery_attempts"] == pytest.approx(1.75)
+    assert summary["floor"]["floor_ratio"] == pytest.approx(1.75 / 2.5)
+    assert summary["headroom_captured"]["regrasp_ig"]["value"] == pytest.approx(1.0)
+    row = _table_rows(_section(text, "Floor and headroom"))[0]
+    assert row[:6] == ["all", "4", "3 (75.0%)", "2.500", "1.750", "0.700"] and row[6].startswith("1.00 ")
+
+
+def test_headroom_without_room_is_null_in_the_summary(tmp_path: Path) -> None:
+    store = TrialStore(tmp_path)
+    for trial, (a, b) in enumerate(zip([1, 2, 2], [2, 2, 3])):
+        store.append(_hand_record(trial, "regrasp", a))
+        store.append(_hand_record(trial, "regrasp_ig", b))
+    text = write_report(tmp_path, resamples=200).read_text()
+    headroom = json.loads((tmp_path / SUMMARY_FILE).read_text())["headroom_captured"]["regrasp_ig"]
+    assert headroom["value"] is None and headroom["low"] is None and headroom["method"] == "none"
+    assert "n/a (regrasp needs no more attempts than perfect recovery" in _section(text, "Floor and headroom")

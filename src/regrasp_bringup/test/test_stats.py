@@ -11,14 +11,18 @@ import scipy.stats
 
 from regrasp_bringup.experiment.records import synthetic_record
 from regrasp_bringup.experiment.stats import (
+    DEFAULT_BOOTSTRAP_SEED,
     by_group,
     failure_category,
     group_statistics,
+    headroom_captured,
     mcnemar_first_attempt,
     iteration_ratio,
     median_wall_time_s,
     paired_iterations,
+    paired_ratio_interval,
     plan_times,
+    recovery_floor,
     summarize,
     summarize_all,
     wilcoxon_iterations,
@@ -239,3 +243,101 @@ def test_group_statistics_are_those_of_each_groups_records() -> None:
     assert mug.ratio.high < 1.0  # IG helps on the mug only
     assert mug.wilcoxon.p_value < 0.01
     assert mug.mcnemar.rate_b > mug.mcnemar.rate_a
+
+
+def _strategy_records(strategy: str, attempts: list[int], failed: tuple[int, ...] = ()) -> list[dict[str, Any]]:
+    """One record per trial t with ``attempts[t]`` attempts, a failure where t is in ``failed``."""
+    return [_record(t, strategy, n, success=t not in failed) for t, n in enumerate(attempts)]
+
+
+def test_floor_is_one_plus_the_share_of_failed_first_attempts() -> None:
+    # Plain: 1 first-attempt success in 4 trials with an attempt; trial 3 fails after 3 attempts
+    # (counts as the cap, 10); trial 4 failed before its first plan and is left out, as in the
+    # mean attempts.
+    records = _strategy_records("regrasp", [1, 2, 4, 3, 0], failed=(3, 4))
+    floor = recovery_floor(records, failure_iterations=10)
+    assert (floor.n, floor.first_attempt_failures) == (4, 3)
+    assert floor.perfect_recovery_attempts == pytest.approx(1.75)
+    assert floor.mean_attempts == pytest.approx((1 + 2 + 4 + 10) / 4)
+    assert floor.mean_attempts == pytest.approx(summarize(records, "regrasp").mean_iterations_capped)
+    assert floor.floor_ratio == pytest.approx(1.75 / 4.25)
+    assert recovery_floor(records).mean_attempts == pytest.approx(10 / 4)  # failures at their recorded count
+    empty = recovery_floor(_strategy_records("regrasp_ig", [1, 2]))
+    assert empty.n == 0 and math.isnan(empty.perfect_recovery_attempts) and math.isnan(empty.floor_ratio)
+
+
+def test_headroom_is_one_for_a_strategy_that_always_recovers_at_the_second_attempt() -> None:
+    plain = [1, 3, 2, 5, 10, 1, 4, 2]
+    recovers = [1 if n == 1 else 2 for n in plain]
+    records = _strategy_records("regrasp", plain, failed=(4,)) + _strategy_records("regrasp_ig", recovers)
+    result = headroom_captured(records, strategy="regrasp_ig", resamples=500, failure_iterations=10)
+    assert result.n == 8 and result.value == pytest.approx(1.0)
+    assert result.mean_attempts == pytest.approx(result.perfect_recovery_attempts) == pytest.approx(1 + 6 / 8)
+    # Every resample with room has numerator = denominator: a degenerate interval at 1.
+    assert (result.low, result.high, result.method) == (1.0, 1.0, "degenerate")
+    same = headroom_captured(_strategy_records("regrasp", plain, failed=(4,)) + _strategy_records("single", plain,
+                                                                                                  failed=(4,)),
+                             strategy="single", resamples=500, failure_iterations=10)
+    assert same.value == 0.0
+
+
+def test_headroom_is_not_clipped_and_goes_past_one_only_with_first_attempt_successes() -> None:
+    plain = [2, 2, 3, 2]
+    worse = _strategy_records("regrasp", plain) + _strategy_records("regrasp_ig", [3, 4, 3, 2])
+    result = headroom_captured(worse, strategy="regrasp_ig", resamples=300)
+    # plain 9/4, perfect recovery 2, IG 12/4: (9 - 12) / (9 - 8) = -3.
+    assert result.value == pytest.approx(-3.0)
+    better = _strategy_records("regrasp", plain) + _strategy_records("regrasp_ig", [1, 2, 2, 2])
+    assert headroom_captured(better, strategy="regrasp_ig", resamples=300).value == pytest.approx(2.0)
+
+
+def test_headroom_is_nan_without_room_and_without_pairs() -> None:
+    at_floor = _strategy_records("regrasp", [1, 2, 2, 1]) + _strategy_records("regrasp_ig", [2, 2, 3, 1])
+    result = headroom_captured(at_floor, strategy="regrasp_ig", resamples=300)
+    assert math.isnan(result.value) and math.isnan(result.low) and result.method == "none"
+    assert result.perfect_recovery_attempts == result.reference_mean_attempts == 1.5
+    assert "no headroom" in result.note
+    alone = headroom_captured(_strategy_records("regrasp", [2, 3]), strategy="single", resamples=300)
+    assert alone.n == 0 and math.isnan(alone.value) and "no trial has both" in alone.note
+
+
+def test_headroom_bootstrap_drops_and_counts_resamples_without_room() -> None:
+    # Only trial 3 has room (plain needed 3 attempts): a resample without it has a zero denominator.
+    records = _strategy_records("regrasp", [2, 2, 2, 3]) + _strategy_records("regrasp_ig", [2, 3, 2, 2])
+    resamples = 4000
+    result = headroom_captured(records, strategy="regrasp_ig", resamples=resamples)
+    draws = np.random.default_rng(DEFAULT_BOOTSTRAP_SEED).integers(0, 4, (resamples, 4))
+    without_room = int(np.sum(np.all(draws != 3, axis=1)))
+    assert result.dropped_resamples == without_room
+    assert without_room == pytest.approx(resamples * (3 / 4) ** 4, rel=0.1)
+    assert str(without_room) in result.note
+    assert result.value == pytest.approx(0.0) and result.low <= 0.0 <= result.high
+
+
+def test_paired_ratio_interval_is_scipys_bca_when_no_resample_is_dropped() -> None:
+    rng = np.random.default_rng(2)
+    plain = rng.integers(1, 6, 40).astype(np.float64)
+    other = rng.integers(1, 6, 40).astype(np.float64)
+    x, y = plain - other, plain - 1.0 - (plain > 1)
+    ours = paired_ratio_interval(x, y, resamples=2000, rng=np.random.default_rng(7))
+    want = scipy.stats.bootstrap((x, y), lambda a, b, axis=-1: np.mean(a, axis=axis) / np.mean(b, axis=axis),
+                                 paired=True, vectorized=True, n_resamples=2000, method="BCa",
+                                 rng=np.random.default_rng(7))
+    assert ours.method == "BCa" and ours.dropped_resamples == 0
+    assert (ours.low, ours.high) == pytest.approx((want.confidence_interval.low, want.confidence_interval.high))
+    assert paired_ratio_interval(x, y, resamples=2000) == paired_ratio_interval(x, y, resamples=2000)
+    with pytest.raises(InvalidInputError):
+        paired_ratio_interval(x[:1], y[:1])
+    with pytest.raises(InvalidInputError):
+        paired_ratio_interval(x, y[:3])
+
+
+def test_group_statistics_hold_the_floor_and_every_other_strategys_headroom() -> None:
+    records = (_strategy_records("single", [1, 1, 1], failed=(1, 2)) + _strategy_records("regrasp", [1, 2, 3])
+               + _strategy_records("regrasp_lookahead", [1, 2, 2]))
+    stats = group_statistics(records, resamples=200)
+    assert stats.floor.perfect_recovery_attempts == pytest.approx(1 + 2 / 3)
+    assert list(stats.headroom) == ["single", "regrasp_lookahead"]
+    assert stats.headroom["regrasp_lookahead"].value == pytest.approx(1.0)
+    assert stats.headroom["single"].value == pytest.approx((6 - 21) / (6 - 5))
+    assert group_statistics(_strategy_records("regrasp_ig", [1, 2]), resamples=200).headroom == {}

@@ -1,4 +1,4 @@
-"""``report.md`` of a study directory: header, aggregates, paired tests, targets, paper, per-trial table.
+"""``report.md`` of a study directory: header, targets, aggregates, paired tests, floor and headroom, paper, trials.
 
 :func:`write_report` only reads the store (read-only: safe while a study is still being
 appended to) and writes ``report.md``, ``summary.json`` and the PNG plots next to it. A partial study (a
@@ -30,7 +30,9 @@ from regrasp_bringup.experiment.plots import (
 from regrasp_bringup.experiment.records import StoreError, TrialStore, atomic_write_text
 from regrasp_bringup.experiment.stats import (
     DEFAULT_BOOTSTRAP_SEED,
+    PLAIN_STRATEGY,
     GroupStatistics,
+    HeadroomEstimate,
     McNemarResult,
     RatioEstimate,
     StrategySummary,
@@ -56,7 +58,7 @@ TARGET_SUCCESS_RATE = 0.95
 TARGET_MAX_ITERATIONS = 10
 TARGET_PAIRED_TRIALS = 100
 
-# Issue #13's pre-registered targets (default regime).
+# Targets pre-registered for the information-gain study (default regime).
 IG_TARGET_RATIO = 0.8
 IG_TARGET_P = 0.05
 IG_TARGET_FIRST_ATTEMPT_FACTOR = 1.5
@@ -271,7 +273,8 @@ class TargetCheck:
 
 def target_checks(records: Sequence[Record], summaries: Mapping[str, StrategySummary],
                   ratio: RatioEstimate) -> list[TargetCheck]:
-    """The issue's targets, each stated plainly as met / not met / not measured."""
+    """The study's acceptance targets (wall time, success within the cap, IG/plain ratio, number of
+    pairs), each stated plainly as met / not met / not measured."""
     checks: list[TargetCheck] = []
     wall = median_wall_time_s(records)
     checks.append(TargetCheck(f"median trial wall time ≤ {TARGET_WALL_TIME_S:.0f} s (all records)",
@@ -310,7 +313,8 @@ def target_checks(records: Sequence[Record], summaries: Mapping[str, StrategySum
 
 def _targets(checks: Sequence[TargetCheck]) -> str:
     rows = [(c.target, c.measured, f"**{c.status}**") for c in checks]
-    return "\n".join(["## Targets (issue #6)", "", _table(("target", "this study", "status"), rows)])
+    return "\n".join(["## Targets (acceptance: wall time, success, IG/plain ratio, pairs)", "",
+                      _table(("target", "this study", "status"), rows)])
 
 
 def _paper(summaries: Mapping[str, StrategySummary], ratio: RatioEstimate) -> str:
@@ -345,7 +349,7 @@ def _paper(summaries: Mapping[str, StrategySummary], ratio: RatioEstimate) -> st
 
 
 def ig_target_checks(records: Sequence[Record], stats: GroupStatistics) -> list[TargetCheck]:
-    """Issue #13's pre-registered targets, each met / not met / not measured."""
+    """The information-gain study's pre-registered targets, each met / not met / not measured."""
     checks: list[TargetCheck] = []
     ratio, wilcoxon, mcnemar, summaries = stats.ratio, stats.wilcoxon, stats.mcnemar, stats.summaries
     label = (f"mean attempts {ratio.numerator}/{ratio.denominator} ≤ {IG_TARGET_RATIO}, BCa CI's upper end < 1, "
@@ -390,7 +394,7 @@ def ig_target_checks(records: Sequence[Record], stats: GroupStatistics) -> list[
 
 def _ig_targets(checks: Sequence[TargetCheck]) -> str:
     rows = [(c.target, c.measured, f"**{c.status}**") for c in checks]
-    return "\n".join(["## Targets (issue #13, pre-registered for the default regime)", "",
+    return "\n".join(["## Targets (information gain, pre-registered for the default regime)", "",
                       _table(("target", "this study", "status"), rows)])
 
 
@@ -412,6 +416,46 @@ def _groups(groups: Mapping[str, GroupStatistics]) -> str:
                      f"McNemar p = {_sci(m.p_value)} ({m.only_b} vs {m.only_a} discordant)")
     return "\n".join(["## Per group (regime / object)", "", _table(header, rows), "", "Paired tests per group "
                       "(regrasp_ig vs regrasp, failures at the cap):", "", *tests])
+
+
+def _headroom_cell(h: HeadroomEstimate | None) -> str:
+    if h is None:
+        return "—"
+    if not math.isfinite(h.value):
+        return f"n/a ({h.note})"
+    ci = f" [{_num(h.low)}, {_num(h.high)}]" if math.isfinite(h.low) and math.isfinite(h.high) else ""
+    method = f", {h.method}" if ci and h.method != "BCa" else ""
+    dropped = f", {h.dropped_resamples} of {h.resamples} resamples dropped" if h.dropped_resamples else ""
+    return f"{_num(h.value)}{ci} (n = {h.n}{method}{dropped})"
+
+
+def _floor_headroom(sets: Mapping[str, GroupStatistics], cap: int, resamples: int) -> str:
+    """The floor of better recovery and each strategy's headroom captured, per set of records."""
+    others = list(dict.fromkeys(name for stats in sets.values() for name in stats.headroom))
+    header = ("group", f"{PLAIN_STRATEGY} trials", "first attempt fails", "mean attempts", "perfect recovery",
+              "floor ratio", *(f"headroom captured: {name}" for name in others))
+    rows = []
+    for name, stats in sets.items():
+        f = stats.floor
+        fails = f"{f.first_attempt_failures} ({_pct(f.first_attempt_failures / f.n)})" if f.n else "—"
+        rows.append((name, str(f.n), fails, _num(f.mean_attempts, 3), _num(f.perfect_recovery_attempts, 3),
+                     _num(f.floor_ratio, 3), *(_headroom_cell(stats.headroom.get(other)) for other in others)))
+    return "\n".join([
+        "## Floor and headroom (mean attempts, failures at the cap)", "",
+        f"*Perfect recovery* = 1 + the share of trials whose `{PLAIN_STRATEGY}` first attempt fails: the mean "
+        "attempts of a strategy that only recovers better, every failed first attempt followed by a success at "
+        f"the second. The *floor ratio* is perfect recovery ÷ `{PLAIN_STRATEGY}`'s mean attempts: the lowest "
+        "ratio to plain planning that better recovery alone can reach. **A strategy goes below the floor only by "
+        "raising first-attempt success.**", "",
+        f"*Headroom captured* = ({PLAIN_STRATEGY} − strategy) ÷ ({PLAIN_STRATEGY} − perfect recovery) on mean "
+        "attempts over the paired trials (perfect recovery of those pairs): 1 = as few attempts as perfect "
+        "recovery, 0 = as many as plain, < 0 more, > 1 below the floor (not clipped); n/a without room (plain "
+        "already at perfect recovery). "
+        f"Attempts as in the paired tests: a failure counts as {cap}, records with 0 attempts are left out. CI: "
+        f"paired bootstrap over trials (BCa, {resamples} resamples, seed {DEFAULT_BOOTSTRAP_SEED}); resamples "
+        "without room are dropped and counted.", "",
+        _table(header, rows) if any(stats.floor.n for stats in sets.values()) else
+        f"No `{PLAIN_STRATEGY}` record with an attempt: the floor and the headroom are not measured."])
 
 
 def _write_plots(out_dir: Path, records: Sequence[Record], belief_trial: int | None) -> str:
@@ -495,6 +539,8 @@ def _statistics_json(stats: GroupStatistics) -> dict[str, Any]:
         "wilcoxon_iterations": asdict(stats.wilcoxon),
         "iteration_ratio": asdict(stats.ratio),
         "first_attempt_mcnemar": asdict(stats.mcnemar),
+        "floor": asdict(stats.floor),
+        "headroom_captured": {name: asdict(h) for name, h in stats.headroom.items()},
     }
 
 
@@ -506,7 +552,7 @@ def _summary_json(stats: GroupStatistics, groups: Mapping[str, GroupStatistics],
         **_statistics_json(stats),
         "failure_iterations": cap,
         "targets": [asdict(check) for check in checks],
-        "targets_issue13": [asdict(check) for check in ig_checks],
+        "targets_information_gain": [asdict(check) for check in ig_checks],
         "groups": {name: _statistics_json(g) for name, g in groups.items()},
     }
     return json.dumps(_strict(payload), indent=2, allow_nan=False) + "\n"
@@ -553,6 +599,7 @@ def write_report(out_dir: str | os.PathLike[str], *, belief_trial: int | None = 
         _aggregates(summaries),
         _paired(wilcoxon, ratio, cap, stats.mcnemar),
         *([_groups(groups)] if len(groups) > 1 else []),
+        _floor_headroom({"all": stats, **(groups if len(groups) > 1 else {})}, cap, resamples),
         mechanism_section({"all": records, **(members_of if len(members_of) > 1 else {})}, cap=cap),
         _paper(summaries, ratio),
         _write_plots(out, records, belief_trial),

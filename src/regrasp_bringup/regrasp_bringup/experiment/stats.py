@@ -14,6 +14,13 @@ on a trial is a zero difference). A record that failed before its first plan
 (``iterations == 0``, e.g. a perception timeout) carries no information about the
 strategy: a pair in which either side has 0 iterations is left out, and the number left
 out is reported.
+
+**Floor and headroom.** A strategy that only recovers better than plain planning
+(``regrasp``) can at best succeed at the second attempt of every trial whose first attempt
+fails: :func:`recovery_floor` gives those mean attempts (*perfect recovery*, with the same
+counting as the mean attempts above) and their ratio to plain's; :func:`headroom_captured`
+the share of that room another strategy takes, paired by trial, with a bootstrap CI
+(:func:`paired_ratio_interval`). Only more first-attempt successes go below the floor.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import scipy.special
 import scipy.stats
 from numpy.typing import NDArray
 
@@ -39,6 +47,9 @@ logger = logging.getLogger(__name__)
 
 DEFAULT_BOOTSTRAP_SEED = 20130611
 """Seed of the bootstrap's Generator when none is given (reports are reproducible)."""
+
+PLAIN_STRATEGY = "regrasp"
+"""The reference of the floor and of the headroom: re-grasping without information gain."""
 
 Record = Mapping[str, Any]
 
@@ -485,6 +496,184 @@ def mcnemar_first_attempt(records: Iterable[Record], *, a: str = "regrasp", b: s
                          rate_b=rate_b, rate_ratio=ratio, p_value=p_value, note=note)
 
 
+# -- floor and headroom (how far a better recovery alone can lower plain's mean attempts) ------
+@dataclass(frozen=True)
+class FloorEstimate:
+    """The mean attempts of *perfect recovery* after ``strategy``'s first attempts: every trial
+    whose first attempt fails succeeds at its second. Over the records with ≥ 1 attempt, the
+    ones its mean attempts (failures at the cap) are over."""
+
+    strategy: str
+    n: int
+    """Records with ≥ 1 attempt."""
+    first_attempt_failures: int
+    """Those of them that did not succeed at attempt 1 (a failure at any attempt included)."""
+    mean_attempts: float
+    """Their mean attempts, each failure counted as ``failure_iterations`` (the report's cap)."""
+    perfect_recovery_attempts: float
+    """1 + first_attempt_failures / n: the least mean attempts a strategy reaches by recovering
+    better, without more first-attempt successes. NaN if n == 0."""
+    floor_ratio: float
+    """perfect_recovery_attempts / mean_attempts: the lowest mean-attempt ratio to ``strategy``
+    that better recovery alone can give. NaN if n == 0."""
+
+
+def recovery_floor(records: Iterable[Record], *, strategy: str = PLAIN_STRATEGY,
+                   failure_iterations: int | None = None) -> FloorEstimate:
+    """The :class:`FloorEstimate` of ``strategy`` (``failure_iterations`` as in
+    :func:`paired_iterations`)."""
+    mine = [r for r in records if r["strategy"] == strategy and int(r["iterations"]) > 0]
+    n = len(mine)
+    failures = sum(1 for r in mine if not _first_success(r))
+    mean = _mean(np.array([_counted(r, failure_iterations) for r in mine], dtype=np.float64))
+    perfect = 1.0 + failures / n if n else math.nan
+    return FloorEstimate(strategy=strategy, n=n, first_attempt_failures=failures, mean_attempts=mean,
+                         perfect_recovery_attempts=perfect, floor_ratio=perfect / mean if n else math.nan)
+
+
+@dataclass(frozen=True)
+class BootstrapInterval:
+    """A paired bootstrap CI of a ratio of means, without the resamples whose denominator is 0."""
+
+    low: float
+    high: float
+    method: str
+    """'BCa', 'percentile' (BCa undefined), 'degenerate' (every kept resample equal) or 'none'."""
+    dropped_resamples: int
+    """Resamples left out because their denominator's mean is 0 (the ratio is undefined there)."""
+
+
+def paired_ratio_interval(x: FloatArray, y: FloatArray, *, resamples: int = 10_000, confidence: float = 0.95,
+                          rng: np.random.Generator | None = None) -> BootstrapInterval:
+    """Paired bootstrap CI of ``mean(x) / mean(y)``, ``x`` and ``y`` of shape (n,), n ≥ 2.
+
+    The resampling of :func:`iteration_ratio`: trials drawn with replacement, ``x`` and ``y``
+    of a trial kept together, by the same ``rng.integers(0, n, (resamples, n))`` draw as
+    ``scipy.stats.bootstrap(paired=True)`` with the same Generator (seed
+    :data:`DEFAULT_BOOTSTRAP_SEED` unless ``rng`` is given), and the same BCa interval (z0
+    from the share of resamples below the estimate, acceleration from the jackknife), falling
+    back to the percentile interval where BCa is undefined. Unlike scipy's it drops the
+    resamples (and jackknife samples) whose ``mean(y)`` is 0 and counts them: with them the
+    statistic is undefined, and scipy's interval would be NaN. Without a dropped resample the
+    interval equals scipy's BCa (tested).
+    """
+    if x.shape != y.shape or x.ndim != 1 or x.size < 2:
+        raise InvalidInputError(f"need two arrays of one shape (n,), n ≥ 2, got {x.shape} and {y.shape}")
+    if resamples < 1 or not 0.0 < confidence < 1.0:
+        raise InvalidInputError(f"need resamples ≥ 1 and confidence in (0, 1), got {resamples}, {confidence}")
+    generator = rng if rng is not None else np.random.default_rng(DEFAULT_BOOTSTRAP_SEED)
+    n = x.size
+    index = generator.integers(0, n, (resamples, n))
+    numerators, denominators = np.mean(x[index], axis=-1), np.mean(y[index], axis=-1)
+    kept = denominators != 0.0
+    theta = numerators[kept] / denominators[kept]
+    dropped = resamples - int(theta.size)
+    if theta.size == 0:
+        return BootstrapInterval(low=math.nan, high=math.nan, method="none", dropped_resamples=dropped)
+    if np.all(theta == theta[0]):
+        return BootstrapInterval(low=float(theta[0]), high=float(theta[0]), method="degenerate",
+                                 dropped_resamples=dropped)
+    alpha = (1.0 - confidence) / 2.0
+    levels = _bca_levels(x, y, theta, alpha)
+    method = "BCa"
+    if levels is None:
+        levels, method = (alpha, 1.0 - alpha), "percentile"
+    low, high = np.quantile(theta, levels)
+    return BootstrapInterval(low=float(low), high=float(high), method=method, dropped_resamples=dropped)
+
+
+def _bca_levels(x: FloatArray, y: FloatArray, theta: FloatArray, alpha: float) -> tuple[float, float] | None:
+    """The BCa quantile levels of the bootstrap ratios ``theta`` (Efron & Tibshirani 14.3, as
+    scipy computes them), or None where they are undefined."""
+    estimate = float(np.mean(x) / np.mean(y))
+    share = (np.count_nonzero(theta < estimate) + np.count_nonzero(theta <= estimate)) / (2 * theta.size)
+    z0 = float(scipy.special.ndtri(share))
+    n = x.size
+    jack_y = (np.sum(y) - y) / (n - 1)
+    defined = jack_y != 0.0
+    jackknife = ((np.sum(x) - x) / (n - 1))[defined] / jack_y[defined]
+    m = jackknife.size
+    spread = (m - 1) * (np.mean(jackknife) - jackknife) if m else jackknife
+    squares = float(np.sum(spread ** 2))
+    if m < 2 or squares == 0.0 or not math.isfinite(z0):
+        return None
+    acceleration = float(np.sum(spread ** 3)) / m ** 3 / (6.0 * (squares / m ** 2) ** 1.5)
+    z_alpha = float(scipy.special.ndtri(alpha))
+    levels = tuple(float(scipy.special.ndtr(z0 + (z0 + z) / (1.0 - acceleration * (z0 + z))))
+                   for z in (z_alpha, -z_alpha))
+    if not all(math.isfinite(level) for level in levels):
+        return None
+    return levels[0], levels[1]
+
+
+@dataclass(frozen=True)
+class HeadroomEstimate:
+    """Share of the room between ``reference``'s mean attempts and perfect recovery (its
+    :class:`FloorEstimate`) that ``strategy`` takes, on the trials both ran (paired)."""
+
+    strategy: str
+    reference: str
+    n: int
+    """Pairs used (both sides with ≥ 1 attempt)."""
+    n_excluded: int
+    """Pairs left out because one side failed before its first plan."""
+    reference_mean_attempts: float
+    """Over the pairs, failures at the cap."""
+    mean_attempts: float
+    """``strategy``'s, over the pairs, failures at the cap."""
+    perfect_recovery_attempts: float
+    """1 + the share of the pairs whose ``reference`` first attempt fails."""
+    value: float
+    """Headroom captured: (reference − strategy) / (reference − perfect recovery), on mean
+    attempts. 1 = as few as perfect recovery, 0 = as many as ``reference``, < 0 more, > 1 below
+    the floor (only by more first-attempt successes); not clipped. NaN when the denominator is
+    0 (no room) or there is no pair."""
+    low: float
+    """Lower end of the paired bootstrap CI (NaN without one)."""
+    high: float
+    confidence: float
+    resamples: int
+    dropped_resamples: int
+    """Bootstrap resamples left out because their denominator is 0."""
+    method: str
+    """As :attr:`BootstrapInterval.method`."""
+    note: str
+
+
+def headroom_captured(records: Iterable[Record], *, strategy: str, reference: str = PLAIN_STRATEGY,
+                      resamples: int = 10_000, confidence: float = 0.95, rng: np.random.Generator | None = None,
+                      failure_iterations: int | None = None) -> HeadroomEstimate:
+    """The :class:`HeadroomEstimate` of ``strategy`` against ``reference``, with the CI of
+    :func:`paired_ratio_interval` (per trial: numerator reference − strategy, denominator
+    reference − 1 − [reference's first attempt failed])."""
+    if resamples < 1 or not 0.0 < confidence < 1.0:
+        raise InvalidInputError(f"need resamples ≥ 1 and confidence in (0, 1), got {resamples}, {confidence}")
+    records = list(records)
+    pairs = paired_iterations(records, a=reference, b=strategy, failure_iterations=failure_iterations)
+    first_won = {int(r["trial"]): _first_success(r) for r in records if r["strategy"] == reference}
+    perfect = np.array([1.0 if first_won[t] else 2.0 for t in pairs.trials], dtype=np.float64)
+    n = len(pairs.trials)
+    base = dict(strategy=strategy, reference=reference, n=n, n_excluded=len(pairs.excluded),
+                reference_mean_attempts=_mean(pairs.a), mean_attempts=_mean(pairs.b),
+                perfect_recovery_attempts=_mean(perfect), confidence=confidence, resamples=resamples)
+    gained, room = pairs.a - pairs.b, pairs.a - perfect
+    if n == 0 or float(np.mean(room)) == 0.0:
+        note = (_no_pairs_note(pairs) if n == 0 else
+                f"{reference} needs no more attempts than perfect recovery: there is no headroom")
+        return HeadroomEstimate(**base, value=math.nan, low=math.nan, high=math.nan, dropped_resamples=0,
+                                method="none", note=note)
+    value = float(np.mean(gained) / np.mean(room))
+    if n < 2:
+        return HeadroomEstimate(**base, value=value, low=math.nan, high=math.nan, dropped_resamples=0,
+                                method="none", note="one paired trial: no confidence interval")
+    interval = paired_ratio_interval(gained, room, resamples=resamples, confidence=confidence, rng=rng)
+    note = (f"{interval.dropped_resamples} of {resamples} resamples have no headroom ({reference} = perfect "
+            "recovery) and are left out"
+            if interval.dropped_resamples else "")
+    return HeadroomEstimate(**base, value=value, low=interval.low, high=interval.high,
+                            dropped_resamples=interval.dropped_resamples, method=interval.method, note=note)
+
+
 # -- groups (regime / object) ---------------------------------------------------------------
 def group_key(record: Record) -> str:
     """``"regime/object"`` of a record (``?`` for an empty field)."""
@@ -510,15 +699,25 @@ class GroupStatistics:
     wilcoxon: WilcoxonResult
     ratio: RatioEstimate
     mcnemar: McNemarResult
+    floor: FloorEstimate
+    """Perfect recovery after plain planning's first attempts."""
+    headroom: dict[str, HeadroomEstimate]
+    """Every strategy present but plain's → its headroom captured (empty without plain records)."""
 
 
 def group_statistics(records: Sequence[Record], *, max_iterations: int = 10, failure_iterations: int | None = 10,
                      resamples: int = 10_000) -> GroupStatistics:
-    """Per-strategy summaries and the three paired tests (regrasp vs regrasp_ig) of ``records``."""
+    """Per-strategy summaries, the three paired tests (regrasp vs regrasp_ig), the floor and
+    every other strategy's headroom against plain planning, of ``records``."""
+    strategies = by_strategy(records)
     return GroupStatistics(
         records=len(records),
         summaries=summarize_all(records, max_iterations=max_iterations, failure_iterations=failure_iterations),
         wilcoxon=wilcoxon_iterations(records, failure_iterations=failure_iterations),
         ratio=iteration_ratio(records, resamples=resamples, failure_iterations=failure_iterations),
         mcnemar=mcnemar_first_attempt(records),
+        floor=recovery_floor(records, failure_iterations=failure_iterations),
+        headroom={s: headroom_captured(records, strategy=s, resamples=resamples,
+                                       failure_iterations=failure_iterations)
+                  for s in strategies if s != PLAIN_STRATEGY and PLAIN_STRATEGY in strategies},
     )
