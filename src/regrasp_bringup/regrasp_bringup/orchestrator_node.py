@@ -219,8 +219,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         except InvalidInputError as exc:
             listed = ", ".join(f"{p.name}={p.value!r}" for p in parameters if p.name in _CONTACT_PARAMETERS)
             reason = f"refused {listed}: {exc}"
-            self.get_logger().error(reason)
-            self.status.error(reason)
+            self.status.error(reason)  # one line: the log and the status topic
             return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
 

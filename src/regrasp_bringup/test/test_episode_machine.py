@@ -12,11 +12,13 @@ import numpy as np
 import pytest
 
 from regrasp_bringup.core import episode_machine as em
-from regrasp_bringup.core.episode import pose_list
+from regrasp_bringup.core.backoff import BACKOFF_SPEED_SCALE, START_DELAY, backoff_trajectory
+from regrasp_bringup.core.episode import REPLAN_FROM_CONTACT, WITHDRAW, ContactPolicy, LoopConfig, pose_list
 from regrasp_common.core.camera_mount import CameraMount
 from regrasp_common.core.errors import InvalidInputError
-from regrasp_common.core.robot_model import build_robot_model
+from regrasp_common.core.robot_model import PALM_LINK, build_robot_model
 from regrasp_common.core.se3 import Pose
+from regrasp_common.core.trajectory import Trajectory
 from regrasp_common.core.trials import DEFAULT_REGIME, generate_trial, regime_config
 
 CAMERA = CameraMount().optical_pose()
@@ -39,8 +41,11 @@ class FakeGraph:
     """Answers each request like the nodes would; ``approach``/``grasp`` script the attempts."""
 
     def __init__(self, approach: list[em.MotionReply], grasp: list[em.HandReply], *, plan_ok: bool = True,
-                 retreat_ok: bool = True, plan: Callable[[em.PlanGrasp], em.PlanReply] | None = None) -> None:
+                 retreat_ok: bool = True, plan: Callable[[em.PlanGrasp], em.PlanReply] | None = None,
+                 backoff: list[em.MotionReply] | None = None) -> None:
         self.approach, self.grasp = list(approach), list(grasp)
+        self.backoff = None if backoff is None else list(backoff)
+        """Scripted back-off replies; None: each back-off completes at its last point."""
         self.plan = plan
         self.plan_ok, self.retreat_ok = plan_ok, retreat_ok
         self.requests: list[em.Request] = []
@@ -77,6 +82,11 @@ class FakeGraph:
                                     grasp="grasp", approach_points=30, grasp_points=5, approach_end_q=HOME)
             case em.ExecuteMotion() if request.guarded:
                 return self.approach.pop(0)
+            case em.ExecuteMotion() if request.what == "execute back-off":
+                if self.backoff is not None:
+                    return self.backoff.pop(0)
+                return em.MotionReply(outcome=em.COMPLETED, fraction=1.0, stop_state="backed off",
+                                      stop_q=request.trajectory.positions[-1])
             case em.ExecuteMotion():
                 return em.MotionReply(outcome=em.COMPLETED, stop_state="after retreat", stop_q=HOME)
             case em.MoveHand() if request.open:
@@ -99,7 +109,11 @@ class FakeGraph:
         return machine
 
     def kinds(self) -> list[str]:
-        return [type(r).__name__ + ("(open)" if getattr(r, "open", False) else "") for r in self.requests]
+        def kind(r: em.Request) -> str:
+            if isinstance(r, em.ExecuteMotion) and r.what == "execute back-off":
+                return "BackOff"
+            return type(r).__name__ + ("(open)" if getattr(r, "open", False) else "")
+        return [kind(r) for r in self.requests]
 
 
 COMPLETED = em.MotionReply(outcome=em.COMPLETED, fraction=1.0, stop_q=HOME)
@@ -407,3 +421,206 @@ def test_same_approach_compares_shape_and_tolerance() -> None:
     assert not em.same_approach(PATH_A, PATH_A + 2e-3)
     assert not em.same_approach(PATH_A, PATH_A[:3])
     assert not em.same_approach(None, PATH_A)
+
+
+# -- re-plan from an approach contact (on_contact: replan_from_contact) -------------------
+SWEPT = HOME + np.linspace(0.25, 0.0, 11)[:, None] * (np.arange(21) == 1)
+"""A measured approach: joint 2 (shoulder) sweeps the palm down to HOME, where it stopped."""
+EARLY_TOUCH = dataclasses.replace(TOUCHED, executed_q=SWEPT, stop_q=SWEPT[-1], contact_payload="early contact",
+                                  stop_state="at the contact", executed_path="early path")
+"""An object contact at 6 s of a 10 s approach whose entry starts at 9 s: before the entry."""
+REPLAN_PREFIX = ["ConfigureNode"] * 3 + ["SetUpSim", "AwaitTruth", "SamplePoses", "InitBelief", "AwaitBelief",
+                                         "PlanGrasp", "ExecuteMotion"]
+REPLAN_CYCLE = ["UpdateBelief", "BackOff", "AwaitBelief", "PlanGrasp", "ExecuteMotion"]
+WITHDRAWAL = ["MoveHand(open)", "PlanRetreat", "ExecuteMotion"]
+
+
+def make_replanning(mug: Any, *, strategy: str = "regrasp_ig", max_replans: int = 2,
+                    on_contact: str = REPLAN_FROM_CONTACT) -> em.EpisodeMachine:
+    config, spec = em.trial_from_goal(seed=11, strategy=strategy, max_iterations=10, regime=DEFAULT_REGIME,
+                                      object_name="mug", camera_true=CAMERA, epsilon_min_fraction=0.5,
+                                      contact=ContactPolicy(on_contact=on_contact, max_replans_per_attempt=max_replans,
+                                                            contact_backoff=0.03))
+    ticks = itertools.count()
+    return em.EpisodeMachine(spec, config, mug, options=em.EpisodeOptions(record_particles=3),
+                             clock=lambda: float(next(ticks)))
+
+
+def palm(q: np.ndarray) -> np.ndarray:
+    return em._palm_kinematics().link_poses(np.atleast_2d(q), [PALM_LINK])[:, 0, :3, 3]
+
+
+def test_a_contact_before_the_entry_updates_backs_off_and_replans_within_the_attempt(mug: Any) -> None:
+    graph = FakeGraph([EARLY_TOUCH, COMPLETED], [GOOD], plan=entry_plan(9.0))
+    record = graph.run(make_replanning(mug)).record
+    assert record.success and record.iterations == 1 and len(record.iteration_log) == 1
+    assert graph.kinds() == REPLAN_PREFIX + REPLAN_CYCLE + ["MoveHand"]
+    update = next(r for r in graph.requests if isinstance(r, em.UpdateBelief))
+    assert (update.contacts, update.stop_state, update.executed_path) == ("early contact", "at the contact",
+                                                                           "early path")
+    backoff = next(r for r in graph.requests if isinstance(r, em.ExecuteMotion) and r.what == "execute back-off")
+    assert not backoff.guarded and isinstance(backoff.trajectory, Trajectory)
+    path = backoff.trajectory.positions
+    assert np.allclose(path[0], SWEPT[-1]) and backoff.trajectory.times[0] > 0.0  # from the stop, sim-relative
+    assert np.linalg.norm(palm(path[-1]) - palm(SWEPT[-1])) == pytest.approx(0.03, abs=1e-3)
+    first, second = [r for r in graph.requests if isinstance(r, em.PlanGrasp)]
+    assert first.start_state is None and second.start_state == "backed off"  # from where the back-off ended
+    assert second.belief_min_stamp_ns == 120 > first.belief_min_stamp_ns  # on the updated belief
+    it = record.iteration_log[0]
+    assert it.replans == 1 and it.approach_contacts == 1 and it.approach_outcome == "completed"
+    assert it.grasp_closed and it.belief_updated and it.retreat == "" and it.update_message == ""
+    [entry] = it.replan_log
+    assert entry.contacts == ["index_distal"] and entry.approach_stop_time_s == pytest.approx(6.0)
+    assert entry.ess == 420.0 and entry.backoff == "completed" and entry.plan_success
+    assert entry.backoff_m == pytest.approx(0.03, abs=1e-3) and entry.belief_linear_error_m == pytest.approx(0.05)
+    out = record.as_dict()
+    assert (out["replans_total"], out["approach_contacts_total"], out["first_attempt_replans"]) == (1, 1, 1)
+    assert (record.on_contact, record.max_replans_per_attempt, record.contact_backoff_m) == (
+        REPLAN_FROM_CONTACT, 2, 0.03)
+
+
+def test_after_max_replans_a_further_approach_contact_withdraws_as_before(mug: Any) -> None:
+    graph = FakeGraph([EARLY_TOUCH] * 3 + [COMPLETED], [GOOD], plan=entry_plan(9.0))
+    record = graph.run(make_replanning(mug, max_replans=2)).record
+    assert record.success and record.iterations == 2
+    assert graph.kinds() == (REPLAN_PREFIX + REPLAN_CYCLE * 2 + ["UpdateBelief"] + WITHDRAWAL
+                             + ["AwaitBelief", "PlanGrasp", "ExecuteMotion", "MoveHand"])
+    first, second = record.iteration_log
+    assert (first.replans, first.approach_contacts, first.retreat) == (2, 3, "planned")
+    assert first.update_message == "" and first.ess == 420.0  # the withdrawal's update, as with withdraw
+    assert (second.replans, second.approach_contacts) == (0, 0)
+    assert record.as_dict()["replans_total"] == 2 and record.as_dict()["approach_contacts_total"] == 3
+
+
+def test_zero_replans_per_attempt_withdraws_like_withdraw(mug: Any) -> None:
+    graphs = [FakeGraph([EARLY_TOUCH, COMPLETED], [GOOD], plan=entry_plan(9.0)) for _ in range(2)]
+    capped = graphs[0].run(make_replanning(mug, max_replans=0)).record
+    withdraw = graphs[1].run(make_replanning(mug, on_contact=WITHDRAW)).record
+    assert graphs[0].kinds() == graphs[1].kinds() == REPLAN_PREFIX + ["UpdateBelief"] + WITHDRAWAL + [
+        "AwaitBelief", "PlanGrasp", "ExecuteMotion", "MoveHand"]
+    assert capped.iteration_log == withdraw.iteration_log
+
+
+@pytest.mark.parametrize(("reply", "why"), [
+    (dataclasses.replace(EARLY_TOUCH, contacts=(FINGER, ENV)), "an environment contact"),
+    (dataclasses.replace(EARLY_TOUCH, outcome=em.TRACKING_ERROR), "a tracking error"),
+])
+def test_an_environment_contact_or_a_tracking_error_withdraws_as_before(mug: Any, reply: em.MotionReply,
+                                                                        why: str) -> None:
+    graph = FakeGraph([reply, COMPLETED], [GOOD], plan=entry_plan(9.0))
+    record = graph.run(make_replanning(mug)).record
+    assert record.success and record.iterations == 2, why
+    assert "BackOff" not in graph.kinds() and record.iteration_log[0].replans == 0, why
+    assert record.iteration_log[0].approach_contacts == 0, why
+
+
+def test_a_contact_after_the_entry_stays_a_graded_contact(mug: Any) -> None:
+    graph = FakeGraph([EARLY_TOUCH, LATE_TOUCH], [GOOD], plan=entry_plan(9.0))
+    record = graph.run(make_replanning(mug)).record
+    assert record.success and record.iterations == 1
+    assert graph.kinds() == REPLAN_PREFIX + REPLAN_CYCLE + ["UpdateBelief", "MoveHand"]
+    it = record.iteration_log[0]
+    assert it.replans == 1 and it.approach_contacts == 1 and it.graded_contact and it.entry_ess == 420.0
+
+
+def test_single_replans_within_its_one_attempt(mug: Any) -> None:
+    graph = FakeGraph([EARLY_TOUCH, COMPLETED], [GOOD], plan=entry_plan(9.0))
+    record = graph.run(make_replanning(mug, strategy="single")).record
+    assert record.success and record.iterations == 1 and record.iteration_log[0].replans == 1
+    assert graph.kinds() == REPLAN_PREFIX + REPLAN_CYCLE + ["MoveHand"]
+
+
+def test_a_failed_backoff_withdraws_without_a_second_update(mug: Any) -> None:
+    stuck = em.MotionReply(outcome=em.TRACKING_ERROR, message="arm tracking error 0.2 rad", fraction=0.3,
+                           stop_q=SWEPT[-1], stop_state="stuck")
+    graph = FakeGraph([EARLY_TOUCH, COMPLETED], [GOOD], plan=entry_plan(9.0), backoff=[stuck])
+    record = graph.run(make_replanning(mug)).record
+    assert record.success and record.iterations == 2
+    assert graph.kinds() == REPLAN_PREFIX + ["UpdateBelief", "BackOff"] + WITHDRAWAL + [
+        "AwaitBelief", "PlanGrasp", "ExecuteMotion", "MoveHand"]
+    first = record.iteration_log[0]
+    assert first.replans == 1 and first.replan_log[0].backoff == "tracking_error: arm tracking error 0.2 rad"
+    assert first.retreat == "planned" and not first.replan_log[0].plan_success
+
+
+def test_a_failed_replan_withdraws_and_the_next_attempt_plans_from_the_retreat(mug: Any) -> None:
+    plans = itertools.count()
+
+    def plan(request: em.PlanGrasp) -> em.PlanReply:
+        if next(plans) == 1:  # the re-plan from the back-off
+            return em.PlanReply(success=False, message="start configuration is in collision at p1", plan_time_s=0.1)
+        return entry_plan(9.0)(request)
+
+    graph = FakeGraph([EARLY_TOUCH, COMPLETED], [GOOD], plan=plan)
+    record = graph.run(make_replanning(mug)).record
+    assert record.success and record.iterations == 2
+    assert graph.kinds() == REPLAN_PREFIX + REPLAN_CYCLE[:-1] + WITHDRAWAL + [
+        "AwaitBelief", "PlanGrasp", "ExecuteMotion", "MoveHand"]
+    entry = record.iteration_log[0].replan_log[0]
+    assert not entry.plan_success and entry.plan_message == "start configuration is in collision at p1"
+    assert [r for r in graph.requests if isinstance(r, em.PlanGrasp)][2].start_state == "after retreat"
+    assert sum(isinstance(r, em.UpdateBelief) for r in graph.requests) == 1
+
+
+def test_a_single_attempt_whose_replan_fails_ends_the_trial(mug: Any) -> None:
+    plans = itertools.count()
+
+    def plan(request: em.PlanGrasp) -> em.PlanReply:
+        if next(plans) == 1:
+            return em.PlanReply(success=False, message="no IK for any hypothesis", plan_time_s=0.1)
+        return entry_plan(9.0)(request)
+
+    graph = FakeGraph([EARLY_TOUCH], [], plan=plan)
+    record = graph.run(make_replanning(mug, strategy="single")).record
+    assert not record.success and record.iterations == 1
+    assert record.failure_reason == "single attempt failed: re-plan failed: no IK for any hypothesis"
+    assert graph.kinds() == REPLAN_PREFIX + REPLAN_CYCLE[:-1]  # no retreat after the last attempt
+
+
+def test_the_contact_policy_refuses_bad_values() -> None:
+    assert LoopConfig().contact == ContactPolicy() and ContactPolicy().on_contact == WITHDRAW
+    for bad, match in ((dict(on_contact="sometimes"), "on_contact must be one of withdraw, replan_from_contact"),
+                       (dict(max_replans_per_attempt=-1), "max_replans_per_attempt must be an integer >= 0"),
+                       (dict(contact_backoff=0.0), "contact_backoff must be a finite distance > 0"),
+                       (dict(contact_backoff=-0.01), "contact_backoff"),
+                       (dict(contact_backoff=math.inf), "contact_backoff"),
+                       (dict(contact_backoff=math.nan), "contact_backoff")):
+        with pytest.raises(InvalidInputError, match=match):
+            ContactPolicy(**bad)  # type: ignore[arg-type]
+
+
+def test_the_backoff_retraces_the_swept_path_to_the_asked_distance(kinematics: Any) -> None:
+    robot = kinematics.model
+    backoff = backoff_trajectory(SWEPT, 0.03, kinematics=kinematics)
+    trajectory = backoff.trajectory
+    q = trajectory.positions
+    assert trajectory.joint_names == robot.joint_names and np.allclose(q[0], SWEPT[-1])
+    assert backoff.distance_m == pytest.approx(0.03, abs=1e-3)
+    assert np.linalg.norm(palm(q[-1]) - palm(SWEPT[-1])) == pytest.approx(backoff.distance_m)
+    # every waypoint lies on the swept path (joint 2 only, between the samples it passes)
+    assert np.allclose(np.delete(q, 1, axis=1), np.delete(SWEPT[:len(q)], 1, axis=1))
+    assert np.all(np.diff(q[:, 1]) > 0) and q[-1, 1] < SWEPT[0, 1]
+    speeds = np.abs(np.diff(q, axis=0)) / np.diff(trajectory.times)[:, None]
+    assert np.all(speeds <= robot.velocity_limits * BACKOFF_SPEED_SCALE * (1 + 1e-9))
+    assert trajectory.times[0] >= START_DELAY
+    whole = backoff_trajectory(SWEPT, 5.0, kinematics=kinematics)  # longer than the path: all of it
+    assert np.allclose(whole.trajectory.positions[-1], SWEPT[0])
+    assert whole.distance_m == pytest.approx(float(np.linalg.norm(palm(SWEPT[0]) - palm(SWEPT[-1]))))
+
+
+def test_the_backoff_clips_into_the_limits_and_waits_for_the_clipped_joints(kinematics: Any) -> None:
+    robot = kinematics.model
+    pushed = SWEPT.copy()
+    pushed[:, 20] = robot.upper_limits[20] + 0.3  # a finger pushed past its limit by the contact
+    trajectory = backoff_trajectory(pushed, 0.03, kinematics=kinematics).trajectory
+    assert np.all(trajectory.positions[:, 20] <= robot.upper_limits[20])
+    assert trajectory.times[0] >= 0.3 / (robot.velocity_limits[20] * BACKOFF_SPEED_SCALE) - 1e-9
+
+
+@pytest.mark.parametrize(("path", "match"), [
+    (SWEPT[:1], "T >= 2"), (SWEPT[:, :7], "T >= 2"), (np.tile(HOME, (5, 1)), "does not move"),
+    (np.where(np.arange(21) == 3, math.nan, SWEPT), "non-finite"),
+])
+def test_the_backoff_refuses_a_path_it_cannot_use(kinematics: Any, path: np.ndarray, match: str) -> None:
+    with pytest.raises(InvalidInputError, match=match):
+        backoff_trajectory(path, 0.03, kinematics=kinematics)

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Iterator
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.srv import SetParameters
 from rclpy.action import ActionClient
 from rclpy.parameter import Parameter
 
@@ -170,3 +172,65 @@ def test_a_destroyed_orchestrator_leaves_the_graph_with_its_action_server_and_cl
 
     assert not node_leaves_the_graph(bare_server)  # the probe sees what rclpy leaves behind
     assert node_leaves_the_graph(lambda context: OrchestratorNode(context=context))
+
+
+# -- the contact policy's parameters (on_contact, max_replans_per_attempt, contact_backoff) --
+@pytest.mark.parametrize(("name", "value", "why"), [
+    ("on_contact", "sometimes", "on_contact must be one of withdraw, replan_from_contact, got 'sometimes'"),
+    ("max_replans_per_attempt", -1, "max_replans_per_attempt must be an integer >= 0, got -1"),
+    ("contact_backoff", 0.0, "contact_backoff must be a finite distance > 0 [m], got 0.0"),
+    ("contact_backoff", -0.02, "contact_backoff must be a finite distance > 0 [m], got -0.02"),
+    ("contact_backoff", math.inf, "contact_backoff must be a finite distance > 0 [m], got inf"),
+    ("contact_backoff", math.nan, "contact_backoff must be a finite distance > 0 [m], got nan"),
+])
+def test_a_bad_contact_policy_value_is_refused_on_a_parameter_set_and_the_node_keeps_its_value(
+        harness: Harness, name: str, value: object, why: str) -> None:
+    """What ``ros2 param set /orchestrator NAME VALUE`` sends: the set_parameters service."""
+    before = harness.node.get_parameter(name).value
+    response = harness.call(SetParameters, f"/{names.ORCHESTRATOR_NODE}/set_parameters", SetParameters.Request(
+        parameters=[Parameter(name, value=value).to_parameter_msg()]))
+    [result] = response.results
+    assert not result.successful and result.reason == f"refused {name}={value!r}: {why}"
+    assert "\n" not in result.reason
+    assert harness.node.get_parameter(name).value == before
+    harness.wait_for(lambda: any(s.status and s.status[0].level == DiagnosticStatus.ERROR
+                                 and s.status[0].message == result.reason for s in harness.status),
+                     timeout=5.0, what="the refusal on the status topic")
+    accepted, trial = harness.run(RunTrial.Goal(seed=3, strategy="regrasp", max_iterations=2))  # still serving
+    assert accepted and trial is not None and json.loads(trial.record_json)["on_contact"] == "withdraw"
+
+
+def test_a_contact_policy_set_at_run_time_reaches_the_next_trial_s_record(harness: Harness) -> None:
+    results = harness.node.set_parameters([Parameter("on_contact", value="replan_from_contact"),
+                                           Parameter("max_replans_per_attempt", value=1),
+                                           Parameter("contact_backoff", value=0.05)])
+    assert all(r.successful for r in results)
+    accepted, result = harness.run(RunTrial.Goal(seed=3, strategy="regrasp", max_iterations=2))
+    assert accepted and result is not None
+    record = json.loads(result.record_json)
+    assert (record["on_contact"], record["max_replans_per_attempt"], record["contact_backoff_m"]) == (
+        "replan_from_contact", 1, 0.05)
+    assert (record["replans_total"], record["approach_contacts_total"], record["first_attempt_replans"]) == (0, 0, 0)
+
+
+@pytest.mark.parametrize(("name", "value", "why"), [
+    ("on_contact", "always", "on_contact must be one of withdraw, replan_from_contact, got 'always'"),
+    ("max_replans_per_attempt", -3, "max_replans_per_attempt must be an integer >= 0, got -3"),
+    ("contact_backoff", math.nan, "contact_backoff must be a finite distance > 0 [m], got nan"),
+])
+def test_a_bad_contact_policy_value_is_refused_at_start_up_in_one_line(name: str, value: object, why: str) -> None:
+    import rclpy
+    from rclpy.context import Context
+
+    from regrasp_common.core.errors import InvalidInputError
+    from regrasp_common.ros_env import isolated_domain
+
+    with isolated_domain() as domain:
+        context = Context()
+        rclpy.init(context=context, domain_id=domain)
+        try:
+            with pytest.raises(InvalidInputError) as refused:
+                OrchestratorNode(context=context, parameter_overrides=[Parameter(name, value=value)])
+        finally:
+            context.try_shutdown()
+    assert str(refused.value) == f"{names.ORCHESTRATOR_NODE}: refused at start-up: {why}"
