@@ -194,7 +194,14 @@ class PlannerNode(Node):  # type: ignore[misc]
             entry_yaw_step=p("entry_yaw_step", d.entry_yaw_step,
                              "Yaw step of the entries of a continuously symmetric object [rad]", (0.05, 6.2832)),
             jbar_variant=p("jbar_variant", d.jbar_variant,
-                           "J-bar form: 'paper' (mean of exp(-|h_i - h_1|)) or 'stacked' (exp(-|stacked differences|))"),
+                           "J-bar form: 'paper' (mean of exp(-|h_i - h_1|)), 'stacked' (exp(-|stacked differences|)) "
+                           "or 'stacked_scaled' (that / (k - 1) near the object, the authors' code)"),
+            ig_feature=p("ig_feature", d.ig_feature,
+                         "Readings J-bar compares per link: 'contact' (expected contact h) or 'distance' (distance "
+                         "to each hypothesis' surface, clipped at ig_reach, times ig_scale)"),
+            ig_reach=p("ig_reach", d.ig_reach, "distance feature: distances clipped at this [m]", (1e-3, 1.0)),
+            ig_scale=p("ig_scale", d.ig_scale, "distance feature: readings = clipped distance times this [1/m]",
+                       (1e-3, 1e4)),
             contact_h=p("contact_h", d.contact_h,
                         "Expected contact h at which a link is predicted to touch (first contact along an edge)",
                         (1e-3, 1.0)),

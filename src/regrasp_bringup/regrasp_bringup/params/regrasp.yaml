@@ -151,6 +151,9 @@ planner:
     collision_mass: 0.25
     cage_radius: 0.06
     jbar_variant: paper
+    ig_feature: contact
+    ig_reach: 0.1
+    ig_scale: 10.0
     contact_h: 0.5
 orchestrator:
   ros__parameters:

@@ -271,7 +271,8 @@ class LinkReadings:
     """The model the readings were taken with (``expected`` is its h)."""
     distance: FloatArray
     """(C, K, L) signed distance of each link's surface (closest probe) to the object [m];
-    +inf (given an object box) where no probe is within d_max + radius + PRUNE_SLACK of the object's box."""
+    +inf (given an object box) where no probe is within the reach (d_max by default) + radius +
+    PRUNE_SLACK of the object's box."""
     surface_normal: FloatArray
     """(C, K, L, 3) world outward surface normal at the closest probe (zeros when not
     computed or pruned)."""
@@ -301,7 +302,9 @@ def evaluate_links(model: ObservationModel, probes: LinkProbes, field: DistanceF
         with_normals: also look up surface normals (always done with the normal test on).
         reach: prune probes farther than this (+ radius + PRUNE_SLACK) from the box [m];
             default d_max, which keeps h exact; ``model.informative_distance`` keeps
-            p = ``model.probability(h)`` exact (h may read 0 instead of < floor).
+            p = ``model.probability(h)`` exact (h may read 0 instead of < floor); beyond
+            d_max, h stays exact and the distances are looked up out to ``reach`` (the
+            planner's distance feature).
 
     Returns:
         ``LinkReadings``; the same inputs give the same numbers in every caller.
@@ -350,7 +353,7 @@ def _distances_by_pose(model: ObservationModel, probes: LinkProbes, field: Dista
     box = None if object_box is None else np.asarray(object_box, dtype=np.float64)
     if box is not None:
         center, half = 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
-        cut = model.d_max if reach is None else min(float(reach), model.d_max)
+        cut = model.d_max if reach is None else float(reach)
         grown = half + (probes.radii + cut + PRUNE_SLACK)[:, None]  # (P, 3)
     if not normals_needed:
         # The same distances point by point, compiled (field_kernels: no temporaries). Imported
@@ -429,7 +432,7 @@ def _distances_by_triple(model: ObservationModel, probes: LinkProbes, field: Dis
     if object_box is not None:
         box = np.asarray(object_box, dtype=np.float64)
         center, half = 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
-        cut = model.d_max if reach is None else min(float(reach), model.d_max)
+        cut = model.d_max if reach is None else float(reach)
         grown = half + (link_extent(probes) + cut + PRUNE_SLACK + _ROUNDING)[:, None]  # (L, 3)
         # Link origins relative to each pose (C, L, K), per world axis.
         rel = [frames[:, :, j, 3, None] - trans[:, j] for j in range(3)]

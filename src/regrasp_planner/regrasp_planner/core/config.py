@@ -8,8 +8,12 @@ import numpy as np
 
 from regrasp_common.core.errors import InvalidInputError
 
-JBAR_VARIANTS = ("paper", "stacked")
-"""J̄ forms: the paper's eq. (7) mean of exp(−‖h_i − h_1‖), or exp(−‖stacked differences‖) (the authors' code)."""
+JBAR_VARIANTS = ("paper", "stacked", "stacked_scaled")
+"""J̄ forms: the paper's eq. (7) mean of exp(−‖h_i − h_1‖); exp(−‖stacked differences‖); or that
+divided by k − 1, the authors' code (``CostModel.jbar_of``)."""
+IG_FEATURES = ("contact", "distance")
+"""What J̄ compares per observed link: the contact model's expected contact h, or the link's
+distance to each hypothesis' surface clipped at ``ig_reach`` and scaled by ``ig_scale``."""
 COLLISION_CHECKS = ("belief", "p1")
 """Object collisions: the belief's chance constraint, or the target hypothesis only (the old rule)."""
 MODE_PLAIN = "regrasp"
@@ -97,7 +101,19 @@ class PlannerConfig:
     entry_yaw_step: float = 1.5708
     """Yaw step [rad] of the entries of a continuously symmetric object (the cylinder)."""
     jbar_variant: str = "paper"
-    """``paper``: J̄ = mean_i exp(−‖h_i − h_1‖) (eq. 7); ``stacked``: exp(−‖(h_2 − h_1, …, h_k − h_1)‖)."""
+    """``paper``: J̄ = mean_i exp(−‖h_i − h_1‖) (eq. 7); ``stacked``: exp(−‖(h_2 − h_1, …, h_k − h_1)‖);
+    ``stacked_scaled``: that / (k − 1) within reach of a hypothesis (the authors' code: at most
+    1/(k − 1), so it lowers every edge cost near the object, not only the informative ones)."""
+    ig_feature: str = "contact"
+    """The per-link readings J̄ compares (``IG_FEATURES``): ``contact``, the contact model's h
+    (non-negligible within ~1 cm of a surface); ``distance``, the distance to each hypothesis'
+    surface clipped at ``ig_reach`` × ``ig_scale`` (tells hypotheses apart from a distance)."""
+    ig_reach: float = 0.1
+    """``distance`` feature: distances are clipped at this [m] (the authors' ``dist_max``); a link
+    farther from every hypothesis reads the same under all of them."""
+    ig_scale: float = 10.0
+    """``distance`` feature: readings are the clipped distances times this [1/m]; 1/``ig_reach``
+    puts each link's reading in [0, 1]."""
     contact_h: float = 0.5
     """Expected contact h at which a link is predicted to touch (the guarded move stops there:
     an edge's readings freeze after its first predicted contact)."""
@@ -137,6 +153,13 @@ class PlannerConfig:
         if self.jbar_variant not in JBAR_VARIANTS or self.collision_check not in COLLISION_CHECKS:
             raise InvalidInputError(f"planner config: jbar_variant in {JBAR_VARIANTS}, collision_check in "
                                     f"{COLLISION_CHECKS}; got {self.jbar_variant!r}, {self.collision_check!r}")
+        if self.ig_feature not in IG_FEATURES:
+            raise InvalidInputError(f"planner config: ig_feature must be one of {IG_FEATURES}, got {self.ig_feature!r}")
+        bad_ig = [name for name, value in (("ig_reach", self.ig_reach), ("ig_scale", self.ig_scale))
+                  if not (np.isfinite(value) and value > 0)]
+        if bad_ig:
+            raise InvalidInputError(f"planner config: {bad_ig} must be finite and positive, got "
+                                    f"ig_reach={self.ig_reach!r}, ig_scale={self.ig_scale!r}")
         if not (0.0 <= self.collision_mass <= 1.0 and 0.0 < self.contact_h <= 1.0 and self.entry_yaw_step > 0
                 and self.final_descent >= 0 and self.cage_radius >= 0):
             raise InvalidInputError("planner config: need collision_mass in [0, 1], contact_h in (0, 1], "

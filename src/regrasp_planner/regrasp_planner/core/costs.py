@@ -9,23 +9,30 @@
 * ``d``: d_SE3 from the palm to the goal palm; ``d_A``: the same split into a
   translational and a rotational part, each a Mahalanobis norm with the diagonal
   covariance A normalised to unit mean (so an isotropic A gives exactly ``d``);
-* ``h(x, p)``: expected contact of every observed link (phalanges, palm, last arm
-  links) for the object at p: ``regrasp_common.core.observation.evaluate_links``, the
-  very function and parameters the belief's likelihood uses, and ``J̄(x) = 1/(k−1) Σ_{i≥2} exp(−‖h(x, p^i) − h(x, p^1)‖)``
-  (``jbar_variant`` "paper"; "stacked": exp(−‖(h_2 − h_1, …, h_k − h_1)‖), the authors'
-  code) — 1 when k = 1 (nothing to tell apart) and wherever no observed link is within
-  d_max of any hypothesis (h = 0 under all of them);
+* ``h(x, p)``: the reading of every observed link (phalanges, palm, last arm links) for
+  the object at p, under ``ig_feature``: ``contact``, its expected contact
+  (``regrasp_common.core.observation.evaluate_links``, the very function and parameters the
+  belief's likelihood uses); ``distance``, ``ig_scale``·clip(d, 0, ``ig_reach``) of its
+  distance d to the surface at p (the distances that same function computes for h, looked
+  up out to ``ig_reach``). ``J̄(x) = 1/(k−1) Σ_{i≥2} exp(−‖h(x, p^i) − h(x, p^1)‖)``
+  (``jbar_variant`` "paper"; "stacked": exp(−‖(h_2 − h_1, …, h_k − h_1)‖); "stacked_scaled":
+  that / (k − 1), the authors' code) — 1 when k = 1 (nothing to tell apart) and wherever no
+  observed link is within reach of any hypothesis (the readings are the far value under
+  all of them);
 * an edge's J̄ compares the *expected contact sequence* h_t along it (``edge_jbar``): the
   edge densified at ``cost_resolution``; under each hypothesis the readings freeze at its
   first predicted contact (the first sample where a link reaches h ≥ ``contact_h``: the
-  guarded move stops there, so later readings are that contact's), and the edge's J̄ is
-  the mean over the samples of J̄ of those readings. Hypotheses whose first contacts are
-  different links keep different readings for the rest of the edge (a strong discount);
-  the same first link at about the same place gives none.
+  guarded move stops there, so later readings are that contact's; under the ``distance``
+  feature the same stop, found from the distance at which h reaches ``contact_h``), and the
+  edge's J̄ is the mean over the samples of J̄ of those readings. Hypotheses whose first
+  contacts are different links keep different readings for the rest of the edge (a strong
+  discount); the same first link at about the same place gives none.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,6 +53,17 @@ from regrasp_planner.core.config import MODE_IG, MODE_PLAIN, PlannerConfig
 
 H_CHUNK = 512
 """Configurations per ``evaluate_links`` call in ``expected_contacts`` (bounds the memory)."""
+
+
+def stop_distance(model: ObservationModel, contact_h: float) -> float:
+    """Largest link distance [m] at which the contact model's h = η·exp(−λ·max(d, 0)) (d ≤ d_max;
+    the normal test aside) reaches ``contact_h``: min(d_max, ln(η/contact_h)/λ); −inf when
+    η < contact_h (h never does)."""
+    if model.eta < contact_h:
+        return -math.inf
+    if model.lam == 0.0:
+        return model.d_max
+    return min(model.d_max, math.log(model.eta / contact_h) / model.lam)
 
 
 def fingertip_pad_links(model: RobotModel) -> tuple[str, ...]:
@@ -94,7 +112,7 @@ class NodeTerms:
     jbar: FloatArray
     """(N,) J̄(x) in (0, 1] (all 1 without a belief)."""
     h: FloatArray | None
-    """(N, k, L) expected contacts (None without a belief)."""
+    """(N, k, L) readings under ``ig_feature`` (``CostModel.readings``; None without a belief)."""
     d_cfg: FloatArray
     """(N,) joint-limit penalty."""
     goal: FloatArray
@@ -116,8 +134,12 @@ class CostModel:
     _radius: float = field(init=False, repr=False)
     _link_extent: FloatArray = field(init=False, repr=False)
     """(L,) farthest probe surface from each observed link's frame origin [m]."""
+    _stop: float = field(init=False, repr=False)
+    """``stop_distance`` of the observation model and ``contact_h`` [m]: the ``distance``
+    feature's first predicted contact is where a link comes this close."""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "_stop", stop_distance(self.observation, self.config.contact_h))
         probes = build_link_probes(self.kin.model, self.observation)
         object.__setattr__(self, "_link_extent", link_extent(probes))
         vertices = np.asarray(self.obj.mesh.vertices, dtype=np.float64)
@@ -158,19 +180,46 @@ class CostModel:
                                                         ).expected
         return out
 
+    def readings(self, q: FloatArray, belief: PlanningBelief, *, frames: FloatArray | None = None) -> FloatArray:
+        """The per-link readings (N, k, L) J̄ compares, under ``ig_feature``: ``contact``, h
+        (``contacts``); ``distance``, signed distances [m] (``link_distances``; ``jbar_of``
+        clips and scales them). ``frames``: ``Kinematics.forward(q)`` when already computed."""
+        if self.config.ig_feature == "distance":
+            return self.link_distances(q, belief, frames=frames)
+        return self.contacts(q, belief, frames=frames)
+
     def contacts(self, q: FloatArray, belief: PlanningBelief, *, frames: FloatArray | None = None) -> FloatArray:
         """h (N, k, L) like ``expected_contacts``, zero without a lookup for configurations none of
         whose observed links (origin ± its probes' extent) comes within d_max of any
         hypothesis' bounding sphere (h = 0 there exactly). ``frames``: ``Kinematics.forward(q)``
         when already computed."""
+        reach = self.observation.informative_distance
+        return self._near_lookups(q, belief, frames, self.observation.d_max, 0.0, lambda chunk, poses: evaluate_links(
+            self.observation, self.probes, self.obj.field, self._box, chunk, poses, reach=reach).expected)
+
+    def link_distances(self, q: FloatArray, belief: PlanningBelief, *,
+                       frames: FloatArray | None = None) -> FloatArray:
+        """(N, k, L) signed distance [m] of every observed link's surface (its closest probe) to
+        every hypothesis' surface: ``evaluate_links``' distances (those h is computed from), looked
+        up out to ``ig_reach``; +inf beyond it, without a lookup for configurations none of whose
+        observed links comes within ``ig_reach`` of any hypothesis' bounding sphere."""
+        reach = self.config.ig_reach
+        return self._near_lookups(q, belief, frames, reach, np.inf, lambda chunk, poses: evaluate_links(
+            self.observation, self.probes, self.obj.field, self._box, chunk, poses, reach=reach).distance)
+
+    def _near_lookups(self, q: FloatArray, belief: PlanningBelief, frames: FloatArray | None, reach: float,
+                      far: float, evaluate: Callable[[FloatArray, FloatArray], FloatArray]) -> FloatArray:
+        """(N, k, L) ``evaluate(link frames (C, L, 4, 4), poses (k, 4, 4))`` for the configurations
+        with an observed link (origin ± its probes' extent) within ``reach`` of a hypothesis'
+        bounding sphere, ``far`` for the others, in chunks of ``H_CHUNK``."""
         q = np.asarray(q, dtype=np.float64).reshape(-1, self.kin.model.num_joints)
         n = q.shape[0]
-        out = np.zeros((n, len(belief.hypotheses), len(self.probes.links)))
+        out = np.full((n, len(belief.hypotheses), len(self.probes.links)), far)
         if n == 0:
             return out
         matrices = belief.matrices()
         centres = np.einsum("kij,j->ki", matrices[:, :3, :3], self._center) + matrices[:, :3, 3]
-        limit = self._link_extent + self._radius + self.observation.d_max  # (L,)
+        limit = self._link_extent + self._radius + reach  # (L,)
         limit_sq = limit * limit
         poses = matrices
         for start in range(0, n, H_CHUNK):
@@ -186,35 +235,60 @@ class CostModel:
                 square += gap
             near = np.flatnonzero(np.any(square < limit_sq[None, :, None], axis=(1, 2)))
             if near.size:
-                out[start + near] = evaluate_links(self.observation, self.probes, self.obj.field, self._box,
-                                                   chunk[near], poses,
-                                                   reach=self.observation.informative_distance).expected
+                out[start + near] = evaluate(chunk[near], poses)
         return out
 
+    def compared(self, readings: FloatArray) -> FloatArray:
+        """The values J̄ compares (..., k, L) of ``readings``: h itself (``contact``), or
+        ``ig_scale``·clip(d, 0, ``ig_reach``) (``distance``: [0, ig_scale·ig_reach])."""
+        if self.config.ig_feature == "distance":
+            return self.config.ig_scale * np.clip(readings, 0.0, self.config.ig_reach)
+        return readings
+
     def jbar_of(self, h: FloatArray) -> FloatArray:
-        """J̄ (...,) of readings h (..., k, L) under ``jbar_variant``; 1 when k = 1."""
+        """J̄ (...,) of readings h (..., k, L) (``readings``) under ``jbar_variant``; 1 when k = 1.
+
+        With Δ_i = f_i − f_1 (f = ``compared(h)``, i ≥ 2): ``paper`` mean_i exp(−‖Δ_i‖) and
+        ``stacked`` exp(−‖(Δ_2, …, Δ_k)‖), both 1 for identical readings; ``stacked_scaled``
+        (the authors' code) exp(−‖(Δ_2, …, Δ_k)‖)/(k − 1) where an observed link is within
+        reach of some hypothesis (h > 0, or d < ``ig_reach``) and 1 elsewhere: at most 1/(k − 1)
+        near the object, so it lowers every edge cost there, whatever the edge tells apart.
+        """
         if h.shape[-2] < 2:
             return np.ones(h.shape[:-2])
-        diff = h[..., 1:, :] - h[..., :1, :]
+        f = self.compared(h)
+        diff = f[..., 1:, :] - f[..., :1, :]
+        if self.config.jbar_variant == "paper":
+            return np.mean(np.exp(-np.linalg.norm(diff, axis=-1)), axis=-1)
+        stacked = np.exp(-np.sqrt(np.sum(diff ** 2, axis=(-2, -1))))
         if self.config.jbar_variant == "stacked":
-            return np.exp(-np.sqrt(np.sum(diff ** 2, axis=(-2, -1))))
-        return np.mean(np.exp(-np.linalg.norm(diff, axis=-1)), axis=-1)
+            return stacked
+        within = h < self.config.ig_reach if self.config.ig_feature == "distance" else h > 0.0
+        return np.where(np.any(within, axis=(-2, -1)), stacked / (h.shape[-2] - 1), 1.0)
 
     def jbar(self, q: FloatArray, belief: PlanningBelief) -> FloatArray:
-        """J̄(x) (N,); exactly 1 when k = 1."""
+        """J̄(x) (N,) of the readings at q (no freezing: one configuration each); exactly 1 when k = 1."""
         n = np.asarray(q).reshape(-1, self.kin.model.num_joints).shape[0]
         if len(belief.hypotheses) < 2:
             return np.ones(n)
-        return self.jbar_of(self.contacts(q, belief))
+        return self.jbar_of(self.readings(q, belief))
+
+    def touching(self, h: FloatArray) -> FloatArray:
+        """(..., k) whether readings h (..., k, L) predict a contact (the guarded move's stop): a
+        link with h ≥ ``contact_h`` (``contact``), or within ``stop_distance`` (``distance``:
+        where the contact model's h reaches ``contact_h``, the normal test aside)."""
+        if self.config.ig_feature == "distance":
+            return np.asarray(np.min(h, axis=-1) <= self._stop)
+        return np.asarray(np.max(h, axis=-1) >= self.config.contact_h)
 
     def frozen_readings(self, h: FloatArray, owner: FloatArray) -> FloatArray:
         """Readings (M, k, L) of samples h (M, k, L) grouped by edge (``owner`` (M,), non-decreasing),
-        each hypothesis' frozen from its first predicted contact (h ≥ ``contact_h``) on."""
+        each hypothesis' frozen from its first predicted contact (``touching``) on."""
         m, k = h.shape[0], h.shape[1]
         if m == 0:
             return h
         index = np.arange(m)
-        touch = np.max(h, axis=2) >= self.config.contact_h  # (M, k)
+        touch = self.touching(h)  # (M, k)
         first_sample = np.concatenate([[0], np.flatnonzero(np.diff(owner)) + 1])
         candidate = np.where(touch, index[:, None], m)
         first = np.minimum.reduceat(candidate, first_sample, axis=0)  # (E', k) per run of samples
@@ -247,8 +321,8 @@ class CostModel:
                   ends: tuple[FloatArray, FloatArray] | None = None) -> FloatArray:
         """J̄ of straight edges (E,) over their expected contact sequences (module docstring).
 
-        ``ends`` = (h(qa), h(qb)) (E, k, L) when already known (only the interior samples
-        are then evaluated).
+        ``ends`` = (h(qa), h(qb)) (E, k, L), ``readings`` at the ends, when already known (only the
+        interior samples are then evaluated).
         """
         if qa.shape[0] == 0:
             return np.zeros(0)
@@ -257,7 +331,7 @@ class CostModel:
         samples, owner = densify(qa, qb, self.config.cost_resolution)
         counts = np.bincount(owner, minlength=qa.shape[0])
         if ends is None:
-            h = self.contacts(samples, belief)
+            h = self.readings(samples, belief)
         else:
             first = np.concatenate([[0], np.cumsum(counts)[:-1]])
             last = first + counts - 1
@@ -266,7 +340,7 @@ class CostModel:
             interior[last] = False
             h = np.empty((samples.shape[0],) + ends[0].shape[1:])
             h[first], h[last] = ends[0], ends[1]
-            h[interior] = self.contacts(samples[interior], belief)
+            h[interior] = self.readings(samples[interior], belief)
         per_sample = self.jbar_of(self.frozen_readings(h, owner))
         return np.bincount(owner, weights=per_sample, minlength=qa.shape[0]) / counts
 
@@ -307,7 +381,7 @@ class CostModel:
             raise InvalidInputError(f"unknown cost mode {mode!r}")
         model = self.kin.model
         palm = self.palm_poses(q, frames=frames)
-        h = self.contacts(q, belief, frames=frames) if belief is not None and len(belief.hypotheses) > 1 else None
+        h = self.readings(q, belief, frames=frames) if belief is not None and len(belief.hypotheses) > 1 else None
         jbar = self.jbar_of(h) if h is not None else np.ones(q.shape[0])
         arm = slice(0, NUM_ARM_JOINTS)
         d_cfg = limit_penalty(q[:, arm], model.lower_limits[arm], model.upper_limits[arm], self.config.limit_fraction)
