@@ -35,6 +35,9 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--strategy", default="regrasp_ig", choices=list(STRATEGIES))
     demo.add_argument("--out", type=Path, default=Path("out/demo"), help="records, report and logs (replaced)")
     demo.add_argument("--no-record", action="store_true", help="skip the MCAP recording (OUT/mcap/)")
+    demo.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", dest="overrides",
+                      help="override a node parameter (repeatable, e.g. --set orchestrator.on_contact="
+                           "replan_from_contact)")
 
     experiment = sub.add_parser("experiment", help="paired trials of several strategies, appended as they end")
     experiment.add_argument("--trials", type=int, required=True)
@@ -147,7 +150,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "demo":
         from regrasp_bringup.runner import run_demo
 
-        return run_demo(seed=args.seed, strategy=args.strategy, out=args.out, record=not args.no_record)
+        from regrasp_bringup.experiment.overrides import parse_overrides
+        from regrasp_bringup.graph import ALL_NODES
+        from regrasp_common.core.errors import InvalidInputError
+
+        try:
+            overrides = parse_overrides(args.overrides, ALL_NODES)
+        except InvalidInputError as exc:
+            print(f"regrasp demo: {exc}", file=sys.stderr)
+            return 2
+        return run_demo(seed=args.seed, strategy=args.strategy, out=args.out, record=not args.no_record,
+                        overrides=overrides)
     if args.command == "experiment":
         from regrasp_bringup.runner import run_experiment
 

@@ -474,14 +474,30 @@ def format_record(record: dict[str, Any]) -> str:
             f"{_deg(it['belief_angular_error_deg'])}; plan {it['plan_time_s']:.2f} s "
             f"(mean J {it['mean_jbar']:.3f})"
             + (f" on p{it['target_hypothesis'] + 1} (p1 unreachable)" if it.get("target_hypothesis") else "")
+            + "".join(f"; {_replan_text(k, r)}" for k, r in enumerate(it.get("replan_log") or [], 1))
             + f"; approach {it['approach_outcome']}; contacts {contacts}"
             + (f"; grasp eps {it['epsilon']:.4f} fc={it['force_closure']}" if it["grasp_closed"] else "")
-            + (f"; belief updated (ESS {it['ess']:.0f})" if it["belief_updated"] else "")
+            + ("; belief updated" + (f" (ESS {it['ess']:.0f})" if math.isfinite(it["ess"]) else "")
+               if it["belief_updated"] else "")
             + (f"; retreat {it['retreat']}" if it["retreat"] else ""))
     if math.isfinite(record.get("epsilon", math.nan)):
         lines.append(f"  final epsilon {record['epsilon']:.4f} (nominal {record['epsilon_nominal']:.4f}, "
                      f"min {record['epsilon_min']:.4f})")
     return "\n".join(lines)
+
+
+def _replan_text(number: int, replan: dict[str, Any]) -> str:
+    """One re-plan from an approach contact, within an iteration's log line."""
+    contacts = ", ".join(replan["contacts"]) or "none"
+    if math.isfinite(replan["ess"]):
+        contacts += f" (ESS {replan['ess']:.0f})"
+    if replan["backoff"] != "completed":
+        return f"re-plan {number} after contact {contacts}: back-off {replan['backoff']}"
+    plan = f"plan {replan['plan_time_s']:.2f} s"
+    if not replan["plan_success"]:
+        plan += f" failed ({replan['plan_message']})"
+    return (f"re-plan {number} after contact {contacts}: backed off {_cm(replan['backoff_m'])}, belief error "
+            f"{_cm(replan['belief_linear_error_m'])}, {plan}")
 
 
 def _cm(value: float) -> str:
@@ -492,14 +508,17 @@ def _deg(value: float) -> str:
     return f"{value:.1f} deg" if math.isfinite(value) else "n/a"
 
 
-def run_demo(*, seed: int, strategy: str, out: Path, record: bool = True) -> int:
-    """``make demo``: the whole graph, one trial on a fixed seed, its iteration log and report."""
+def run_demo(*, seed: int, strategy: str, out: Path, record: bool = True, overrides: Overrides | None = None) -> int:
+    """``make demo``: the whole graph, one trial on a fixed seed, its iteration log and report;
+    ``overrides`` as ``regrasp experiment --set``."""
     if out.exists():
         import shutil
 
         shutil.rmtree(out)
+    sets = [f"--set={key}={value}" for key, value in sorted((overrides or {}).items())]
     code = run_experiment(trials=1, strategies=[strategy], seed=seed, out=out, progress=False, record=record,
-                          command=["regrasp", "demo", f"--seed={seed}", f"--strategy={strategy}"])
+                          overrides=overrides,
+                          command=["regrasp", "demo", f"--seed={seed}", f"--strategy={strategy}", *sets])
     store = TrialStore(out)
     for record in store.records():
         print(format_record(record))

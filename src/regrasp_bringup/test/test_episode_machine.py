@@ -471,6 +471,7 @@ def test_a_contact_before_the_entry_updates_backs_off_and_replans_within_the_att
     assert it.grasp_closed and it.belief_updated and it.retreat == "" and it.update_message == ""
     [entry] = it.replan_log
     assert entry.contacts == ["index_distal"] and entry.approach_stop_time_s == pytest.approx(6.0)
+    assert entry.entry_time_s == 9.0 and entry.approach_fraction == 0.6
     assert entry.ess == 420.0 and entry.backoff == "completed" and entry.plan_success
     assert entry.backoff_m == pytest.approx(0.03, abs=1e-3) and entry.belief_linear_error_m == pytest.approx(0.05)
     out = record.as_dict()

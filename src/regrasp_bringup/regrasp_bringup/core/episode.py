@@ -138,6 +138,8 @@ class ReplanRecord:
     approach_fraction: float = math.nan
     """Fraction of that approach's duration executed before the contact."""
     approach_stop_time_s: float = math.nan
+    entry_time_s: float = math.nan
+    """That approach's ``entry_time`` [s] (later than the contact: else it was a graded contact)."""
     approach_remaining_m: float = math.nan
     """Palm distance from the contact to that approach's planned pre-grasp [m]."""
     ess: float = math.nan

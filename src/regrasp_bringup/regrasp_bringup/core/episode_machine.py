@@ -689,7 +689,7 @@ class EpisodeMachine:
         back off along the swept path, and plan again from there, within the same attempt."""
         it, policy = self.current, self.config.contact
         entry = ReplanRecord(contacts=list(it.contacts), approach_fraction=it.approach_fraction,
-                             approach_stop_time_s=it.approach_stop_time_s,
+                             approach_stop_time_s=it.approach_stop_time_s, entry_time_s=it.entry_time_s,
                              approach_remaining_m=it.approach_remaining_m)
         it.replan_log.append(entry)
         it.replans = len(it.replan_log)
