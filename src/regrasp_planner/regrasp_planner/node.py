@@ -199,9 +199,11 @@ class PlannerNode(Node):  # type: ignore[misc]
             ig_feature=p("ig_feature", d.ig_feature,
                          "Readings J-bar compares per link: 'contact' (expected contact h) or 'distance' (distance "
                          "to each hypothesis' surface, clipped at ig_reach, times ig_scale)"),
-            ig_reach=p("ig_reach", d.ig_reach, "distance feature: distances clipped at this [m]", (1e-3, 1.0)),
-            ig_scale=p("ig_scale", d.ig_scale, "distance feature: readings = clipped distance times this [1/m]",
-                       (1e-3, 1e4)),
+            # No descriptor ranges: PlannerConfig refuses a non-positive or non-finite value in one
+            # line, at start-up too (rclpy's range check raises there with a traceback).
+            ig_reach=p("ig_reach", d.ig_reach, "distance feature: distances clipped at this [m] (finite, > 0)"),
+            ig_scale=p("ig_scale", d.ig_scale,
+                       "distance feature: readings = clipped distance times this [1/m] (finite, > 0)"),
             contact_h=p("contact_h", d.contact_h,
                         "Expected contact h at which a link is predicted to touch (first contact along an edge)",
                         (1e-3, 1.0)),
