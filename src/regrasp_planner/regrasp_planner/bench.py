@@ -11,10 +11,16 @@ from the home configuration.  Every approach is re-checked independently with py
 the IG approach's predicted first-contact link under the target hypothesis
 (``PlanResult.first_contacts[0]``) differs from the plain approach's. ``*_cpu_median_s``:
 the same medians in process CPU time (the machine is shared; wall times drift with load).
+
+``ig_distance_*``: the IG mode once more on every belief with ``ig_feature`` "distance" (the
+same roadmap, a planner differing only in that setting); ``ig_distance_plain_ratio`` is its
+median plan time over the plain median.
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import time
 
 import numpy as np
@@ -34,7 +40,7 @@ REQUIRED_KEYS: tuple[str, ...] = (
     "ig_median_s", "ig_p90_s", "plain_median_s", "plain_p90_s", "ig_plain_ratio", "ig_mean_jbar",
     "plain_mean_jbar", "collision_free_fraction", "ig_nodes_expanded", "plain_nodes_expanded",
     "ig_path_length", "plain_path_length", "success_fraction", "roadmap_build_s",
-    "first_contact_differs_fraction",
+    "first_contact_differs_fraction", "ig_distance_median_s", "ig_distance_plain_ratio",
 )
 
 _CLEARANCE_TOLERANCE = -0.002  # [m] pybullet convex hulls vs the sphere cover's mesh points
@@ -66,6 +72,12 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
     t0 = time.perf_counter()
     planner = GraspPlanner(kin, obj, config=config)
     build = time.perf_counter() - t0
+    # The distance feature on the same roadmap samples and table results (for_object shares them).
+    shell = copy.copy(planner)
+    shell.config = dataclasses.replace(config, ig_feature="distance")
+    distance_planner = shell.for_object(obj)
+    distance_times: list[float] = []
+    distance_free = 0
     verifier = PybulletVerifier(model, obj)
     rng = np.random.default_rng(2013)
     trials = 2 if quick else 20
@@ -108,6 +120,17 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
             if len(first) == 2:
                 first_differs.append(first[MODE_IG] != first[MODE_PLAIN])
                 entry_differs.append(chosen[MODE_IG] != chosen[MODE_PLAIN])
+            result = distance_planner.plan_grasp(model.home, belief, MODE_IG, time_budget=30.0)
+            if not result.success or result.approach is None or result.target_pose is None:
+                notes.append(f"{MODE_IG} (ig_feature distance) failed: {result.message}")
+                continue
+            distance_times.append(result.plan_time)
+            table, near = verifier.path_clearance(result.approach.positions, result.target_pose)
+            if min(table, near) >= _CLEARANCE_TOLERANCE:
+                distance_free += 1
+            else:
+                notes.append(f"{MODE_IG} (ig_feature distance): pybullet clearance table {table:.4f} m, "
+                             f"object {near:.4f} m")
     finally:
         verifier.close()
 
@@ -128,6 +151,10 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
         "entries_reachable_median": stat(entries[MODE_PLAIN], 50),
     }
     figures["ig_plain_ratio"] = figures["ig_median_s"] / figures["plain_median_s"]
+    figures["ig_distance_median_s"] = stat(distance_times, 50)
+    figures["ig_distance_plain_ratio"] = figures["ig_distance_median_s"] / figures["plain_median_s"]
+    figures["ig_distance_success_fraction"] = len(distance_times) / trials
+    figures["ig_distance_collision_free_fraction"] = distance_free / max(len(distance_times), 1)
     pairs = [a / b for a, b in zip(times[MODE_IG], times[MODE_PLAIN]) if b > 0]
     if pairs:
         figures["ig_plain_paired_ratio"] = float(np.median(pairs))  # per belief, robust to load drift
@@ -139,7 +166,7 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
         figures["jbar_ig_lower_fraction"] = float(np.mean(np.array(paired) < -1e-9))
         figures["jbar_ig_higher_fraction"] = float(np.mean(np.array(paired) > 1e-9))
         figures["jbar_paired_mean_diff"] = float(np.mean(paired))
-    notes.append(f"{trials} beliefs x 2 modes, {config.arm_nodes} roadmap samples, k={config.k}, "
+    notes.append(f"{trials} beliefs x 2 modes (and regrasp_ig with ig_feature distance), {config.arm_nodes} roadmap samples, k={config.k}, "
                  f"entry_choice={config.entry_choice}, collision_check={config.collision_check}; "
                  "mean_jbar figures are medians over beliefs of the path mean of J-bar (lower = more informative)")
     return figures, notes

@@ -12,4 +12,6 @@ def test_quick_bench_reports_finite_figures() -> None:
     missing = [key for key in bench.REQUIRED_KEYS if key not in figures or not math.isfinite(figures[key])]
     assert missing == []
     assert figures["collision_free_fraction"] == 1.0
+    assert figures["ig_distance_success_fraction"] == 1.0 and figures["ig_distance_collision_free_fraction"] == 1.0
+    assert figures["ig_distance_plain_ratio"] == figures["ig_distance_median_s"] / figures["plain_median_s"]
     assert notes

@@ -150,9 +150,19 @@ class PlannerConfig:
             raise InvalidInputError("planner config: roadmap_half_widths must be 7 positive values [rad]")
         if self.goal_region_nodes < 0 or self.smoothing_iterations < 0 or self.lazy_iterations < 1:
             raise InvalidInputError("planner config: node counts and iterations must be non-negative")
-        if self.jbar_variant not in JBAR_VARIANTS or self.collision_check not in COLLISION_CHECKS:
-            raise InvalidInputError(f"planner config: jbar_variant in {JBAR_VARIANTS}, collision_check in "
-                                    f"{COLLISION_CHECKS}; got {self.jbar_variant!r}, {self.collision_check!r}")
+        if self.jbar_variant not in JBAR_VARIANTS:
+            raise InvalidInputError(f"planner config: jbar_variant must be one of {JBAR_VARIANTS}, "
+                                    f"got {self.jbar_variant!r}")
+        if self.collision_check not in COLLISION_CHECKS:
+            raise InvalidInputError(f"planner config: collision_check must be one of {COLLISION_CHECKS}, "
+                                    f"got {self.collision_check!r}")
+        if self.ig_feature not in IG_FEATURES:
+            raise InvalidInputError(f"planner config: ig_feature must be one of {IG_FEATURES}, got {self.ig_feature!r}")
+        bad_ig = [name for name, value in (("ig_reach", self.ig_reach), ("ig_scale", self.ig_scale))
+                  if not (np.isfinite(value) and value > 0)]
+        if bad_ig:
+            raise InvalidInputError(f"planner config: {bad_ig} must be finite and positive, got "
+                                    f"ig_reach={self.ig_reach!r}, ig_scale={self.ig_scale!r}")
         if self.ig_feature not in IG_FEATURES:
             raise InvalidInputError(f"planner config: ig_feature must be one of {IG_FEATURES}, got {self.ig_feature!r}")
         bad_ig = [name for name, value in (("ig_reach", self.ig_reach), ("ig_scale", self.ig_scale))
