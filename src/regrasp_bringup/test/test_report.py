@@ -237,4 +237,4 @@ def test_headroom_without_room_is_null_in_the_summary(tmp_path: Path) -> None:
     text = write_report(tmp_path, resamples=200).read_text()
     headroom = json.loads((tmp_path / SUMMARY_FILE).read_text())["headroom_captured"]["regrasp_ig"]
     assert headroom["value"] is None and headroom["low"] is None and headroom["method"] == "none"
-    assert "n/a (regrasp needs no more attempts than perfect recovery" in _section(text, "Floor and headroom")
+    assert "n/a: regrasp needs no more attempts than perfect recovery" in _section(text, "Floor and headroom")

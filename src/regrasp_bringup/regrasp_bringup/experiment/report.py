@@ -422,7 +422,7 @@ def _headroom_cell(h: HeadroomEstimate | None) -> str:
     if h is None:
         return "—"
     if not math.isfinite(h.value):
-        return f"n/a ({h.note})"
+        return f"n/a: {h.note}"
     ci = f" [{_num(h.low)}, {_num(h.high)}]" if math.isfinite(h.low) and math.isfinite(h.high) else ""
     method = f", {h.method}" if ci and h.method != "BCa" else ""
     dropped = f", {h.dropped_resamples} of {h.resamples} resamples dropped" if h.dropped_resamples else ""
