@@ -24,6 +24,8 @@ from regrasp_bringup.experiment.report import (
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 SUCCESS = {"single": 0.55, "regrasp": 0.5, "regrasp_ig": 0.7}
+"""Per-attempt success of the synthetic records; a strategy not listed gets OTHER_SUCCESS."""
+OTHER_SUCCESS = 0.6
 PARAMS_YAML = "/**:\n  ros__parameters:\n    use_sim_time: true\nplanner_node:\n  ros__parameters:\n    k: 5\n"
 
 
@@ -35,7 +37,8 @@ def _study(path: Path, trials: int, strategies: tuple[str, ...] = STRATEGIES, se
                       "command": f"regrasp experiment --trials {trials}", "started": "2026-12-13T09:00:00Z"})
     for trial in range(trials):
         for strategy in strategies:
-            store.append(synthetic_record(trial, strategy, rng, per_attempt_success=SUCCESS[strategy]))
+            success = SUCCESS.get(strategy, OTHER_SUCCESS)
+            store.append(synthetic_record(trial, strategy, rng, per_attempt_success=success))
     return store
 
 
@@ -144,7 +147,7 @@ def test_report_is_read_only_and_tolerates_a_torn_csv_and_bad_meta(tmp_path: Pat
     before = (tmp_path / CSV_FILE).read_bytes()
     text = write_report(tmp_path, resamples=200).read_text()
     assert (tmp_path / CSV_FILE).read_bytes() == before
-    assert "meta.json unreadable" in text and "6 records, 2 trials" in text
+    assert "meta.json unreadable" in text and f"{2 * len(STRATEGIES)} records, 2 trials" in text
 
 
 def test_missing_directory_raises(tmp_path: Path) -> None:
@@ -178,7 +181,8 @@ def test_a_study_of_several_objects_reports_each_group(tmp_path: Path) -> None:
     objects = ("mug", "box", "cylinder")
     for trial in range(9):
         for strategy in STRATEGIES:
-            record = synthetic_record(trial, strategy, rng, per_attempt_success=SUCCESS[strategy])
+            success = SUCCESS.get(strategy, OTHER_SUCCESS)
+            record = synthetic_record(trial, strategy, rng, per_attempt_success=success)
             store.append(record | {"object": objects[trial % 3]})
     write_report(tmp_path, resamples=300)
     summary = json.loads((tmp_path / SUMMARY_FILE).read_text())
@@ -186,16 +190,17 @@ def test_a_study_of_several_objects_reports_each_group(tmp_path: Path) -> None:
     rows = store.rows()
     for name, group in summary["groups"].items():
         mine = [r for r in rows if f"miscalibrated/{r['object']}" == name]
-        assert group["records"] == len(mine) == 9
+        assert group["records"] == len(mine) == 3 * len(STRATEGIES)
         for strategy in STRATEGIES:
             won = [r for r in mine if r["strategy"] == strategy and r["success"]]
             assert group["strategies"][strategy]["successes"] == len(won)
             assert group["strategies"][strategy]["first_attempt_successes"] == sum(r["iterations"] == 1 for r in won)
         assert group["iteration_ratio"]["n"] == 3 and group["first_attempt_mcnemar"]["n"] == 3
-    assert summary["first_attempt_mcnemar"]["n"] == 9 and summary["records"] == 27
+    assert summary["first_attempt_mcnemar"]["n"] == 9 and summary["records"] == 9 * len(STRATEGIES)
     text = (tmp_path / REPORT_FILE).read_text()
     per_group = _section(text, "Per group (regime / object)")
-    assert len(_table_rows(per_group)) == 9 and "`miscalibrated/box`: IG/plain mean attempts" in per_group
+    assert len(_table_rows(per_group)) == 3 * len(STRATEGIES)
+    assert "`miscalibrated/box`: IG/plain mean attempts" in per_group
     assert "exact McNemar" in _section(text, "Paired tests (same trials)")
     assert len(summary["targets_information_gain"]) == 6 and "## Targets (information gain, pre-registered" in text
     floor = _section(text, "Floor and headroom")
@@ -203,7 +208,7 @@ def test_a_study_of_several_objects_reports_each_group(tmp_path: Path) -> None:
     assert [row[0] for row in _table_rows(floor)] == ["all", *summary["groups"]]
     for block in (summary, *summary["groups"].values()):
         assert set(block["floor"]) >= {"perfect_recovery_attempts", "floor_ratio", "first_attempt_failures"}
-        assert list(block["headroom_captured"]) == ["single", "regrasp_ig"]
+        assert list(block["headroom_captured"]) == [s for s in STRATEGIES if s != "regrasp"]
         for headroom in block["headroom_captured"].values():
             assert {"value", "low", "high", "dropped_resamples", "method"} <= set(headroom)
 
