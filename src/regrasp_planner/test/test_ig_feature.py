@@ -191,9 +191,10 @@ def test_contact_feature_ignores_the_distance_settings(kin: Kinematics, mug: Obj
     assert a.costs == b.costs and a.first_contacts == b.first_contacts
 
 
-def test_plan_grasp_with_the_distance_feature(kin: Kinematics, mug: ObjectModel, robot: RobotModel,
+@pytest.mark.parametrize("variant", ["paper", "stacked_scaled"])
+def test_plan_grasp_with_the_distance_feature(variant: str, kin: Kinematics, mug: ObjectModel, robot: RobotModel,
                                               verifier: PybulletVerifier) -> None:
-    planner = GraspPlanner(kin, mug, config=PlannerConfig(ig_feature="distance"))
+    planner = GraspPlanner(kin, mug, config=PlannerConfig(ig_feature="distance", jbar_variant=variant))
     for seed in (4, 5):
         _, belief = seeded_belief(np.random.default_rng(seed))
         result = planner.plan_grasp(robot.home, belief, MODE_IG, time_budget=30.0)

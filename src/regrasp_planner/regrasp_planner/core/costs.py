@@ -36,6 +36,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from regrasp_common.core.errors import InvalidInputError
@@ -52,7 +53,7 @@ from regrasp_planner.core.config import MODE_IG, MODE_PLAIN, PlannerConfig
 
 
 H_CHUNK = 512
-"""Configurations per ``evaluate_links`` call in ``expected_contacts`` (bounds the memory)."""
+"""Configurations per ``evaluate_links`` call of ``CostModel`` (bounds the memory)."""
 
 
 def stop_distance(model: ObservationModel, contact_h: float) -> float:
@@ -273,7 +274,7 @@ class CostModel:
             return np.ones(n)
         return self.jbar_of(self.readings(q, belief))
 
-    def touching(self, h: FloatArray) -> FloatArray:
+    def touching(self, h: FloatArray) -> NDArray[np.bool_]:
         """(..., k) whether readings h (..., k, L) predict a contact (the guarded move's stop): a
         link with h ≥ ``contact_h`` (``contact``), or within ``stop_distance`` (``distance``:
         where the contact model's h reaches ``contact_h``, the normal test aside)."""
@@ -301,7 +302,8 @@ class CostModel:
         configuration sequence q (M, 21): at the first sample where a link reaches h ≥ ``contact_h``
         (the link of the largest h there); when none does, at the first sample where a link's
         contact probability rises above the floor (the first link the path brings within reach
-        of the object); −1 when no link ever does."""
+        of the object); −1 when no link ever does. The contact model's h under either
+        ``ig_feature`` (whose stops are the same): one measure for plans of both."""
         h = self.contacts(q, belief)
         floor = self.observation.floor
         out = []
