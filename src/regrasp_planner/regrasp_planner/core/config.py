@@ -163,13 +163,6 @@ class PlannerConfig:
         if bad_ig:
             raise InvalidInputError(f"planner config: {bad_ig} must be finite and positive, got "
                                     f"ig_reach={self.ig_reach!r}, ig_scale={self.ig_scale!r}")
-        if self.ig_feature not in IG_FEATURES:
-            raise InvalidInputError(f"planner config: ig_feature must be one of {IG_FEATURES}, got {self.ig_feature!r}")
-        bad_ig = [name for name, value in (("ig_reach", self.ig_reach), ("ig_scale", self.ig_scale))
-                  if not (np.isfinite(value) and value > 0)]
-        if bad_ig:
-            raise InvalidInputError(f"planner config: {bad_ig} must be finite and positive, got "
-                                    f"ig_reach={self.ig_reach!r}, ig_scale={self.ig_scale!r}")
         if not (0.0 <= self.collision_mass <= 1.0 and 0.0 < self.contact_h <= 1.0 and self.entry_yaw_step > 0
                 and self.final_descent >= 0 and self.cage_radius >= 0):
             raise InvalidInputError("planner config: need collision_mass in [0, 1], contact_h in (0, 1], "
