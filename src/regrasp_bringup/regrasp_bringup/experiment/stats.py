@@ -593,9 +593,11 @@ def _bca_levels(x: FloatArray, y: FloatArray, theta: FloatArray, alpha: float) -
     defined = jack_y != 0.0
     jackknife = ((np.sum(x) - x) / (n - 1))[defined] / jack_y[defined]
     m = jackknife.size
-    spread = (m - 1) * (np.mean(jackknife) - jackknife) if m else jackknife
+    if m < 2 or not math.isfinite(z0):
+        return None
+    spread = (m - 1) * (np.mean(jackknife) - jackknife)
     squares = float(np.sum(spread ** 2))
-    if m < 2 or squares == 0.0 or not math.isfinite(z0):
+    if squares == 0.0:
         return None
     acceleration = float(np.sum(spread ** 3)) / m ** 3 / (6.0 * (squares / m ** 2) ** 1.5)
     z_alpha = float(scipy.special.ndtri(alpha))
