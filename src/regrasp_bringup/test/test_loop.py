@@ -17,6 +17,9 @@ def test_loop_decisions() -> None:
     single, ig = LoopConfig(strategy="single"), LoopConfig(strategy="regrasp_ig", max_iterations=3)
     assert single.plan_mode == "regrasp" and ig.plan_mode == "regrasp_ig"
     assert LoopConfig(strategy="regrasp").plan_mode == "regrasp"
+    lookahead = LoopConfig(strategy="regrasp_lookahead", max_iterations=2)  # re-plans like regrasp
+    assert lookahead.plan_mode == "regrasp_lookahead"
+    assert [lookahead.after_failure(i) for i in (1, 2)] == [Next.REPLAN, Next.GIVE_UP]
     assert single.after_failure(1) is Next.GIVE_UP
     assert [ig.after_failure(i) for i in (1, 2, 3)] == [Next.REPLAN, Next.REPLAN, Next.GIVE_UP]
     assert ig.epsilon_min(0.08) == pytest.approx(0.04)

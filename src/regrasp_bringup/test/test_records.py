@@ -67,7 +67,7 @@ def test_append_then_reopen_round_trips(tmp_path: Path) -> None:
     reopened = TrialStore(tmp_path / "study")
     assert reopened.done() == store.done()
     got = reopened.records()
-    assert len(got) == 12
+    assert len(got) == 4 * len(STRATEGIES)
     original = {(r["trial"], r["strategy"]): r for r in records}
     for record in got:
         want = original[(record["trial"], record["strategy"])]
@@ -148,10 +148,10 @@ def test_torn_last_lines_are_dropped_on_resume(tmp_path: Path, caplog: pytest.Lo
     with caplog.at_level(logging.WARNING):
         store = TrialStore(tmp_path)
     assert "torn" in caplog.text
-    assert len(store.done()) == 6 and (2, "single") not in store.done()
+    assert len(store.done()) == 2 * len(STRATEGIES) and (2, "single") not in store.done()
     assert _csv_keys(tmp_path / CSV_FILE) == _jsonl_keys(tmp_path / RECORDS_FILE)
     store.append(torn)
-    assert TrialStore(tmp_path).done() == store.done() and len(store.done()) == 7
+    assert TrialStore(tmp_path).done() == store.done() and len(store.done()) == 2 * len(STRATEGIES) + 1
     assert _csv_keys(tmp_path / CSV_FILE) == _jsonl_keys(tmp_path / RECORDS_FILE)
 
 
@@ -191,7 +191,7 @@ def test_csv_row_without_record_keeps_its_scalars(tmp_path: Path, caplog: pytest
     with caplog.at_level(logging.WARNING):
         store = TrialStore(tmp_path, readonly=True)
     assert "scalars only" in caplog.text
-    assert len(store.done()) == 6
+    assert len(store.done()) == 2 * len(STRATEGIES)
     assert store.records() == store.rows()
 
 
@@ -201,7 +201,7 @@ def test_readonly_store_never_writes(tmp_path: Path) -> None:
         handle.write("1,1001,sin")
     before = (tmp_path / CSV_FILE).read_bytes()
     store = TrialStore(tmp_path, readonly=True)
-    assert len(store.done()) == 3
+    assert len(store.done()) == len(STRATEGIES)
     assert (tmp_path / CSV_FILE).read_bytes() == before
     with pytest.raises(StoreError):
         store.append(synthetic_record(1, "single", np.random.default_rng(0)))
@@ -219,9 +219,9 @@ def test_corrupt_middle_row_and_duplicate_rows(tmp_path: Path) -> None:
     lines.append(lines[1])
     (tmp_path / CSV_FILE).write_text("".join(lines))
     store = TrialStore(tmp_path)
-    assert len(store.rows()) == 6
+    assert len(store.rows()) == 2 * len(STRATEGIES)
     keys = _csv_keys(tmp_path / CSV_FILE)
-    assert len(keys) == len(set(keys)) == 6
+    assert len(keys) == len(set(keys)) == 2 * len(STRATEGIES)
     assert keys == _jsonl_keys(tmp_path / RECORDS_FILE)
 
 

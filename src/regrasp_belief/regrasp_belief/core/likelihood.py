@@ -27,7 +27,8 @@ from regrasp_common.core.distance_field import DistanceField
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.kinematics import Kinematics
 from regrasp_common.core.link_spheres import LinkSpheres, build_link_spheres
-from regrasp_common.core.observation import (LinkProbes, ObservationModel, build_link_probes, evaluate_links)
+from regrasp_common.core.observation import (LinkProbes, ObservationModel, build_link_probes, evaluate_links,
+                                              reading_groups)
 from regrasp_common.core.robot_model import PALM_LINK, RobotModel
 
 FloatArray = NDArray[np.float64]
@@ -109,39 +110,6 @@ def pose_matrices(positions: FloatArray, rotations: FloatArray) -> FloatArray:
     out[:, :3, 3] = positions
     out[:, 3, 3] = 1.0
     return out
-
-
-def reading_groups(probes: LinkProbes, observed: tuple[str, ...],
-                   contact: NDArray[np.bool_]) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
-    """Which links each reading is about: masks (R, L) over ``probes.links`` and flags (R,).
-
-    A finger joint's torque residual is caused by a contact anywhere distal of the
-    joint, and a finger reports its most distal joint over threshold; so a contact on
-    phalanx k of a finger is evidence that phalanx k *or one distal to it* touches (the
-    closest of them counts). The other phalanges of a finger that reported a contact
-    carry no separate evidence (their joints are loaded by it, or their residual may stay
-    below threshold with a short lever). On a finger without a contact, each observed
-    phalanx is a no-contact reading of its own. The palm and the arm links (localised
-    from the arm's torques) are one reading each.
-    """
-    chains = [probes.chains[probes.index(link)] for link in observed]
-    touched = {chain[0] for chain, c in zip(chains, contact) if c and chain is not None}
-    masks, flags = [], []
-    for link, chain, c in zip(observed, chains, contact):
-        mask = np.zeros(len(probes.links), dtype=bool)
-        if chain is None:
-            mask[probes.index(link)] = True
-        elif c:
-            finger, k = chain
-            mask[[i for i, other in enumerate(probes.chains)
-                  if other is not None and other[0] == finger and other[1] >= k]] = True
-        elif chain[0] in touched:
-            continue
-        else:
-            mask[probes.index(link)] = True
-        masks.append(mask)
-        flags.append(bool(c))
-    return (np.array(masks, dtype=bool).reshape(-1, len(probes.links)), np.array(flags, dtype=bool))
 
 
 def contact_log_likelihood(geometry: HandGeometry, field: DistanceField, model: ObservationModel,

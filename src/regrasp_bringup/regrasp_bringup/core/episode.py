@@ -99,8 +99,8 @@ class LoopConfig:
 
     @property
     def plan_mode(self) -> str:
-        """The planner's cost mode for this strategy."""
-        return "regrasp_ig" if self.strategy == "regrasp_ig" else "regrasp"
+        """The PlanGrasp strategy the planner is asked for (``single`` plans as ``regrasp``)."""
+        return "regrasp" if self.strategy == "single" else self.strategy
 
     def epsilon_min(self, epsilon_nominal: float) -> float:
         if not (math.isfinite(epsilon_nominal) and epsilon_nominal > 0.0):

@@ -12,7 +12,9 @@ Submodules are imported on demand so that importing the package stays cheap (mat
 is only loaded by :mod:`.plots`).
 """
 
-STRATEGIES: tuple[str, ...] = ("single", "regrasp", "regrasp_ig")
+STRATEGIES: tuple[str, ...] = ("single", "regrasp", "regrasp_ig", "regrasp_lookahead")
 """The strategies of the study, in the order tables and plots list them: ``single``, one plain
 attempt (the paper's baseline); ``regrasp``, re-plan with the plain cost after each failure;
-``regrasp_ig``, re-plan with the information-gain cost."""
+``regrasp_ig``, re-plan with the information-gain cost; ``regrasp_lookahead``, re-plan after each
+failure too, choosing the approach by the expected success of the grasp that follows it
+(one step of Bayesian lookahead, docs/planner.md)."""

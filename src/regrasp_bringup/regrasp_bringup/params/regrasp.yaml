@@ -155,6 +155,10 @@ planner:
     ig_reach: 0.1
     ig_scale: 10.0
     contact_h: 0.5
+    # strategy regrasp_lookahead (docs/planner.md, "Lookahead"): truths M, posterior support, route variants
+    lookahead_truths: 16
+    lookahead_particles: 256
+    lookahead_variants: regrasp,regrasp_ig
 orchestrator:
   ros__parameters:
     use_sim_time: true

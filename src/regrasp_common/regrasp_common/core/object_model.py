@@ -15,6 +15,7 @@ Shipped objects live in ``regrasp_common/data/objects/<name>/object.yaml``::
       approach_offset: 0.10                   # [m]
       description: text
       entry_yaws_deg: [0, 180]                # optional: equivalent pre-grasps (turns about z)
+      capture_radius: 0.03                    # optional [m]: the belief error one attempt absorbs
 
 Object frames are each mesh's own frame:
 
@@ -86,6 +87,11 @@ class GraspSpec:
     """Turns [rad] of the pre-grasp about the object's z axis that are grasps as good as the
     spec's own (yaml ``entry_yaws_deg``; empty = derived from the symmetry,
     ``grasping.grasp_entries``)."""
+    capture_radius: float | None = None
+    """Position error [m] of the believed pose that one straight attempt of this grasp still
+    turns into a success: the capture region ``regrasp object check`` measures (its
+    ``capture_radius`` figure; yaml ``capture_radius``). None = not measured (the planner's
+    lookahead then uses its default, ``lookahead.DEFAULT_CAPTURE_RADIUS``)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -220,11 +226,17 @@ def _parse_grasp(spec: dict[str, Any]) -> GraspSpec:
     offset = float(spec["approach_offset"])
     if not (np.isfinite(offset) and offset >= 0.0):
         raise InvalidInputError(f"approach_offset must be >= 0, got {offset}")
+    capture = spec.get("capture_radius")
+    if capture is not None:
+        capture = float(capture)
+        if not (np.isfinite(capture) and capture > 0.0):
+            raise InvalidInputError(f"capture_radius must be a positive distance [m], got {capture}")
     return GraspSpec(pregrasp_wrist=Pose(wrist["position"], wrist["quaternion_xyzw"]),
                      pregrasp_fingers=_joint_map(spec.get("pregrasp_fingers")),
                      closed_fingers=_joint_map(spec.get("closed_fingers")),
                      approach_offset=offset, description=str(spec.get("description", "")),
-                     entry_yaws=tuple(float(np.radians(float(y))) for y in spec.get("entry_yaws_deg") or ()))
+                     entry_yaws=tuple(float(np.radians(float(y))) for y in spec.get("entry_yaws_deg") or ()),
+                     capture_radius=capture)
 
 
 def load_triangle_mesh(path: Path) -> trimesh.Trimesh:

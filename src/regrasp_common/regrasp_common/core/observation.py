@@ -503,3 +503,36 @@ def object_bounds(vertices: ArrayLike) -> FloatArray:
     """(2, 3) axis-aligned bounds (min, max) of an object's mesh vertices in its frame [m]."""
     v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
     return np.stack([v.min(axis=0), v.max(axis=0)])
+
+
+def reading_groups(probes: LinkProbes, observed: tuple[str, ...],
+                   contact: NDArray[np.bool_]) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Which links each reading is about: masks (R, L) over ``probes.links`` and flags (R,).
+
+    A finger joint's torque residual is caused by a contact anywhere distal of the
+    joint, and a finger reports its most distal joint over threshold; so a contact on
+    phalanx k of a finger is evidence that phalanx k *or one distal to it* touches (the
+    closest of them counts). The other phalanges of a finger that reported a contact
+    carry no separate evidence (their joints are loaded by it, or their residual may stay
+    below threshold with a short lever). On a finger without a contact, each observed
+    phalanx is a no-contact reading of its own. The palm and the arm links (localised
+    from the arm's torques) are one reading each.
+    """
+    chains = [probes.chains[probes.index(link)] for link in observed]
+    touched = {chain[0] for chain, c in zip(chains, contact) if c and chain is not None}
+    masks, flags = [], []
+    for link, chain, c in zip(observed, chains, contact):
+        mask = np.zeros(len(probes.links), dtype=bool)
+        if chain is None:
+            mask[probes.index(link)] = True
+        elif c:
+            finger, k = chain
+            mask[[i for i, other in enumerate(probes.chains)
+                  if other is not None and other[0] == finger and other[1] >= k]] = True
+        elif chain[0] in touched:
+            continue
+        else:
+            mask[probes.index(link)] = True
+        masks.append(mask)
+        flags.append(bool(c))
+    return (np.array(masks, dtype=bool).reshape(-1, len(probes.links)), np.array(flags, dtype=bool))

@@ -20,8 +20,15 @@ MODE_PLAIN = "regrasp"
 """Plain cost c2 = α·d_bound + β·d + γ·d_cfg (also used by the "single" strategy)."""
 MODE_IG = "regrasp_ig"
 """Information-gain cost c̄2 = α·J̄·d_bound + β·d_A + γ·d_cfg."""
-STRATEGY_MODES: dict[str, str] = {"single": MODE_PLAIN, "regrasp": MODE_PLAIN, "regrasp_ig": MODE_IG}
+MODE_LOOKAHEAD = "regrasp_lookahead"
+"""One step of Bayesian lookahead (``core.lookahead``): route candidates to every entry under the
+``lookahead_variants`` costs, the one whose predicted first touch leaves the likeliest successful
+next grasp wins; its tube and smoothing use its own cost mode."""
+STRATEGY_MODES: dict[str, str] = {"single": MODE_PLAIN, "regrasp": MODE_PLAIN, "regrasp_ig": MODE_IG,
+                                  "regrasp_lookahead": MODE_LOOKAHEAD}
 """PlanGrasp strategy -> cost mode."""
+ROUTE_MODES = (MODE_PLAIN, MODE_IG)
+"""Cost modes a route can be searched under (the lookahead's variants are a subset)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -131,6 +138,15 @@ class PlannerConfig:
     """Fraction of the joint velocity limits the trajectories use."""
     lazy_iterations: int = 200
     """Largest number of search / edge-check rounds of the lazy PRM."""
+    lookahead_truths: int = 16
+    """``regrasp_lookahead``: M, the truths drawn from the belief's particles per plan (the same
+    ones score every candidate approach)."""
+    lookahead_particles: int = 256
+    """``regrasp_lookahead``: particles the posterior of a predicted touch is computed over (drawn
+    from ``/belief/particles``; the truths are drawn among them)."""
+    lookahead_variants: str = "regrasp,regrasp_ig"
+    """``regrasp_lookahead``: comma-separated cost modes each entry's route is searched under
+    (``regrasp``: the plain route; ``regrasp_ig``: the J̄-weighted one)."""
 
     def __post_init__(self) -> None:
         positive = {"alpha": self.alpha, "beta": self.beta, "r_l": self.r_l, "r": self.r, "rho": self.rho,
@@ -169,3 +185,15 @@ class PlannerConfig:
                                     "entry_yaw_step > 0, final_descent >= 0, cage_radius >= 0")
         if not (0.0 < self.speed_scale <= 1.0 and 0.0 < self.lift_height <= 1.0):
             raise InvalidInputError("planner config: need 0 < speed_scale <= 1 and 0 < lift_height <= 1 m")
+        if not (1 <= self.lookahead_truths <= 1000 and 2 <= self.lookahead_particles <= 10000):
+            raise InvalidInputError(f"planner config: need 1 <= lookahead_truths <= 1000 and 2 <= lookahead_particles "
+                                    f"<= 10000, got {self.lookahead_truths}, {self.lookahead_particles}")
+        variants = self.route_variants
+        if not variants or len(set(variants)) != len(variants) or not set(variants) <= set(ROUTE_MODES):
+            raise InvalidInputError(f"planner config: lookahead_variants must list distinct modes of {ROUTE_MODES} "
+                                    f"separated by commas, got {self.lookahead_variants!r}")
+
+    @property
+    def route_variants(self) -> tuple[str, ...]:
+        """``lookahead_variants`` as a tuple of cost modes."""
+        return tuple(part.strip() for part in str(self.lookahead_variants).split(",") if part.strip())

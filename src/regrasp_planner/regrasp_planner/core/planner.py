@@ -54,10 +54,12 @@ from regrasp_common.core.trajectory import Trajectory, time_parameterize
 
 from regrasp_planner.core.belief import PlanningBelief
 from regrasp_planner.core.collision import BeliefConstraint, CollisionChecker, Obstacle, densify
-from regrasp_planner.core.config import MODE_IG, MODE_PLAIN, PlannerConfig
+from regrasp_planner.core.config import MODE_IG, MODE_LOOKAHEAD, MODE_PLAIN, PlannerConfig
 from regrasp_planner.core.costs import CostModel, PalmPoses, palm_subset
-from regrasp_planner.core.search import (BudgetExceeded, EdgeMemo, cost_to_go, knn_graph, lazy_search,
-                                         unique_first_inverse)
+from regrasp_planner.core.lookahead import (DEFAULT_CAPTURE_RADIUS, CandidateScore, LookaheadScorer, ParticleCloud,
+                                            best_candidate)
+from regrasp_planner.core.search import (BudgetExceeded, EdgeMemo, Graph, IntArray, SearchResult, cost_to_go,
+                                         knn_graph, lazy_search, unique_first_inverse)
 
 _LOG = logging.getLogger(__name__)
 _DESCENT_STEPS = 5
@@ -108,6 +110,23 @@ class PlanResult:
     first_contacts: tuple[str, ...] = ()
     """Per hypothesis (target first): the link it predicts to touch first along the approach
     (``CostModel.first_contacts``; "" = none within d_max)."""
+    candidates: tuple[LookaheadCandidate, ...] = ()
+    """``regrasp_lookahead``: every candidate route scored (empty in the other modes)."""
+
+
+@dataclass(frozen=True)
+class LookaheadCandidate:
+    """One candidate approach of ``regrasp_lookahead``: a route to one entry under one cost mode."""
+
+    entry_index: int
+    """The entry's index in the grasp spec's entries (``GraspEntry.index``)."""
+    variant: str
+    """The cost mode the route was searched under (``MODE_PLAIN`` or ``MODE_IG``)."""
+    cost: float
+    """The route's plain cost (Σ α·d_bound + γ·d_cfg + β·d to its entry): one scale for all
+    candidates, the tie-break between equal expected successes."""
+    score: CandidateScore
+    """Its lookahead score (on the arm route, before the tube and smoothing)."""
 
 
 @dataclass(frozen=True)
@@ -132,6 +151,72 @@ class _Search:
     edges_checked: int
     rounds: int
     edges_sample: FloatArray
+
+
+@dataclass
+class _ArmGraph:
+    """One plan's arm roadmap (``GraspPlanner._arm_graph``), queried once or, by the lookahead,
+    once per candidate (edge results are shared through ``plan_memo`` and the table memo)."""
+
+    q: FloatArray
+    """(N, 21) nodes."""
+    graph: Graph
+    sources: IntArray
+    targets: IntArray
+    persistent: int
+    """Nodes [0, persistent) are the persistent roadmap samples."""
+    start_id: int
+    goal_ids: IntArray
+    """(G,) the last node of each chain (its goal)."""
+    usable: int
+    """Nodes that passed the node collision checks."""
+    obstacle: Obstacle
+    plan_memo: EdgeMemo
+    blocked: np.ndarray
+    """(2E,) entries known blocked before any search (the persistent table results)."""
+    frames: FloatArray | None
+    """``Kinematics.forward(q)`` until the edge costs are computed (then dropped)."""
+
+
+@dataclass(frozen=True)
+class _LookaheadChoice:
+    """What ``GraspPlanner._lookahead_route`` chose: the winning candidate's searches and approach."""
+
+    search: _Search
+    """The chosen candidate's arm route."""
+    tube: _Search
+    """Its tube search."""
+    approach: FloatArray
+    """(T, 21) its approach waypoints (after the smoothing): the approach that was scored."""
+    head_count: int
+    """Smoothed waypoints at the start of ``approach`` (``_tube_and_smoothing``)."""
+    entry: int
+    """Index of its entry among the reachable ones."""
+    mode: str
+    """Its cost mode (the tube, smoothing and costs used it)."""
+    scale: float
+    """``heuristic_overestimate`` of its query."""
+    chosen: int
+    """Its index in ``candidates``."""
+    candidates: tuple[LookaheadCandidate, ...]
+    truths: int
+    support: int
+    capture_radius: float
+
+    def statistics(self) -> dict[str, float]:
+        """The ``lookahead_*`` cost keys (``GraspPlanner.plan_grasp``)."""
+        best = self.candidates[self.chosen].score
+        out = {"lookahead_success": best.expected_success, "lookahead_replan": best.replan_fraction,
+               "lookahead_truths": float(self.truths), "lookahead_support": float(self.support),
+               "lookahead_capture_radius": self.capture_radius,
+               "lookahead_candidates": float(len(self.candidates)), "lookahead_chosen": float(self.chosen),
+               "lookahead_ig": float(self.mode == MODE_IG)}
+        for i, candidate in enumerate(self.candidates):
+            out[f"lookahead_{i}_entry"] = float(candidate.entry_index)
+            out[f"lookahead_{i}_ig"] = float(candidate.variant == MODE_IG)
+            out[f"lookahead_{i}_success"] = candidate.score.expected_success
+            out[f"lookahead_{i}_cost"] = candidate.cost
+        return out
 
 
 class GraspPlanner:
@@ -183,8 +268,14 @@ class GraspPlanner:
 
     def plan_grasp(self, start: FloatArray, belief: PlanningBelief, mode: str, *,
                    time_budget: float | None = None,
-                   progress: Callable[[str], None] | None = None) -> PlanResult:
+                   progress: Callable[[str], None] | None = None,
+                   particles: ParticleCloud | None = None) -> PlanResult:
         """Plan approach + grasp from ``start`` (21,) for ``belief`` under ``mode`` (never raises on failure).
+
+        ``MODE_LOOKAHEAD`` needs ``particles`` (the belief's, stamped as its hypotheses): every
+        entry's route under each of ``lookahead_variants`` is a candidate, scored by
+        ``core.lookahead``; the one with the largest expected success (ties: the lower plain
+        cost) is kept, and its tube, smoothing and costs are those of its own cost mode.
 
         ``costs`` keys: total (Σ edge costs + the terminal goal term), d_bound, goal, d_cfg,
         mean_jbar, sum_jbar, nodes_expanded, roadmap_nodes, tube_nodes, edges_checked,
@@ -194,14 +285,21 @@ class GraspPlanner:
         heuristic_overestimate (largest β·D / exact cost-to-go over the arm roadmap: > 1 means the
         paper's estimate would have overestimated, which the search does not use), entry_time [s],
         first_contact_differs (fraction of the other hypotheses whose predicted first contact
-        along the approach is another link than the target's).
+        along the approach is another link than the target's). ``MODE_LOOKAHEAD`` adds
+        lookahead_success (the final approach's expected success, same truths), lookahead_replan
+        (its fraction of truths that touch before the final entry), lookahead_truths,
+        lookahead_support, lookahead_capture_radius [m], lookahead_candidates, lookahead_chosen,
+        lookahead_ig (1: the J̄-weighted route won) and per candidate i lookahead_<i>_entry,
+        lookahead_<i>_ig, lookahead_<i>_success, lookahead_<i>_cost.
         """
         t0 = time.monotonic()
         budget = self.config.time_budget if not time_budget else float(time_budget)
         report = progress or (lambda _phase: None)
         try:
-            if mode not in (MODE_PLAIN, MODE_IG):
+            if mode not in (MODE_PLAIN, MODE_IG, MODE_LOOKAHEAD):
                 raise PlanningFailure(f"unknown cost mode {mode!r}")
+            if mode == MODE_LOOKAHEAD and particles is None:
+                raise PlanningFailure("regrasp_lookahead needs the belief's particles (none given)")
             if not (np.isfinite(budget) and budget > 0):
                 raise PlanningFailure(f"time budget must be positive, got {budget}")
             q0 = self._checked_start(start)
@@ -216,27 +314,31 @@ class GraspPlanner:
             belief, target_index, entries, obstacle = self._reachable_target(belief, q0, rng)
             goal_palms = self.costs.palm_poses(np.array([e.x_goal for e in entries]))
             start_palm = self.costs.palm_poses(q0[None])
-            use_ig = mode == MODE_IG
-            terminal = self.config.beta * np.array([
-                self.costs.goal_distance(start_palm, palm_subset(goal_palms, slice(g, g + 1)),
-                                         belief if use_ig else None, mode)[0] for g in range(len(entries))])
             self._check_time(deadline, "goal")
             report("arm_roadmap")
-            arm, chosen, scale = self._roadmap_search(q0, [e.descent for e in entries], belief, obstacle, mode,
-                                                      goal_palms, deadline, rng, region=True, terminal=terminal)
+            requested = mode
+            choice: _LookaheadChoice | None = None
+            if mode == MODE_LOOKAHEAD:
+                assert particles is not None
+                choice = self._lookahead_route(q0, entries, belief, obstacle, goal_palms, start_palm, deadline, rng,
+                                               particles, self._query_rng(q0, belief.p1, stream=1), report)
+                arm, chosen, scale, mode = choice.search, choice.entry, choice.scale, choice.mode
+                tube, approach_q, head_count = choice.tube, choice.approach, choice.head_count
+                terminal = self._terminals(start_palm, goal_palms, belief, mode)
+                goal_palm = palm_subset(goal_palms, slice(chosen, chosen + 1))
+            else:
+                terminal = self._terminals(start_palm, goal_palms, belief, mode)
+                arm, chosen, scale = self._roadmap_search(q0, [e.descent for e in entries], belief, obstacle, mode,
+                                                          goal_palms, deadline, rng, region=True, terminal=terminal)
+                goal_palm = palm_subset(goal_palms, slice(chosen, chosen + 1))
+                tube, approach_q, head_count = self._tube_and_smoothing(arm.path, belief, obstacle, mode, goal_palm,
+                                                                        deadline, rng, report)
             entry = entries[chosen]
-            goal_palm = palm_subset(goal_palms, slice(chosen, chosen + 1))
-            report("tube")
-            tube = self._tube_search(arm.path, belief, obstacle, mode, goal_palm, deadline, rng)
-            report("smoothing")
-            inside = self._cage_start(tube.path, goal_palm)
-            head = self._smooth(tube.path[:inside + 1], belief, obstacle, mode, rng, deadline)
-            approach_q = np.concatenate([head, tube.path[inside + 1:]])
             approach = self._from_measured(time_parameterize(approach_q, joint_names=self.model.joint_names,
                                                              velocity_limits=self.model.velocity_limits,
                                                              speed_scale=self.config.speed_scale), start,
                                              min_delay=_START_DELAY)
-            entry_time = self._entry_time(approach.positions, approach.times, head.shape[0] - 1, goal_palm)
+            entry_time = self._entry_time(approach.positions, approach.times, head_count - 1, goal_palm)
             x_goal = entry.x_goal
             closed = x_goal.copy()
             closed[NUM_ARM_JOINTS:] = self.model.hand_vector(entry.entry.grasp.closed_fingers,
@@ -252,14 +354,18 @@ class GraspPlanner:
                          target_hypothesis=float(target_index), entry_index=float(entry.entry.index),
                          entry_yaw=float(entry.entry.yaw), entries=float(len(entries)), heuristic_overestimate=scale,
                          entry_time=entry_time)
+            if choice is not None:
+                costs.update(choice.statistics())
             elapsed = time.monotonic() - t0
             if elapsed > budget:
                 raise PlanningFailure(f"time budget exceeded ({elapsed:.2f} s > {budget:.2f} s)")
             self.plans += 1
             names = self.costs.probes.links
-            return PlanResult(True, f"planned ({mode}) in {elapsed:.3f} s", approach, grasp, belief.p1, elapsed,
+            how = requested if choice is None else f"{requested}, {mode} route to entry {entry.entry.index}"
+            return PlanResult(True, f"planned ({how}) in {elapsed:.3f} s", approach, grasp, belief.p1, elapsed,
                               costs, palm_path, arm.edges_sample, entry_time,
-                              tuple(names[i] if i >= 0 else "" for i in first))
+                              tuple(names[i] if i >= 0 else "" for i in first),
+                              () if choice is None else choice.candidates)
         except BudgetExceeded as exc:
             return PlanResult(False, f"{exc} (budget {budget:.2f} s)", plan_time=time.monotonic() - t0)
         except (PlanningFailure, KinematicsError, InvalidInputError) as exc:
@@ -354,10 +460,21 @@ class GraspPlanner:
         delay = max(float(np.max(gap / speed)), 0.05, min_delay)
         return Trajectory(trajectory.joint_names, trajectory.times + delay, trajectory.positions)
 
-    def _query_rng(self, q0: FloatArray, p1: Pose | None) -> np.random.Generator:
-        """Per-query randomness: the same query gives the same plan (and both modes the same samples)."""
+    def _query_rng(self, q0: FloatArray, p1: Pose | None, *, stream: int = 0) -> np.random.Generator:
+        """Per-query randomness: the same query gives the same plan (and both modes the same samples).
+        ``stream`` > 0: another stream of the same query (the lookahead's truths), so that drawing
+        from it leaves the roadmap's samples as the other modes draw them."""
         data = np.round(q0, 6).tobytes() + (b"" if p1 is None else np.round(p1.matrix(), 6).tobytes())
-        return np.random.default_rng([self.config.seed, zlib.crc32(data)])
+        return np.random.default_rng([self.config.seed, zlib.crc32(data)] + ([stream] if stream else []))
+
+    def _terminals(self, start_palm: PalmPoses, goal_palms: PalmPoses, belief: PlanningBelief,
+                   mode: str) -> FloatArray:
+        """(G,) β·D from the start palm to each entry's palm (D = d_A in the IG mode, else d)."""
+        use_ig = mode == MODE_IG
+        return self.config.beta * np.array([
+            self.costs.goal_distance(start_palm, palm_subset(goal_palms, slice(g, g + 1)),
+                                     belief if use_ig else None, mode)[0]
+            for g in range(goal_palms.positions.shape[0])])
 
     @staticmethod
     def _check_time(deadline: float, phase: str) -> None:
@@ -554,6 +671,19 @@ class GraspPlanner:
         Returns the search, the index of the chain reached and the largest ratio of the
         paper's estimate β·D to that exact cost-to-go (> 1 where β·D would overestimate).
         """
+        arm = self._arm_graph(q0, chains, obstacle, rng, region=region)
+        cost, estimate, palm_poses = self._edge_costs(arm.q, arm.sources, arm.targets, belief, mode, goal_palms,
+                                                      arm.frames)
+        arm.frames = None
+        result, scale = self._arm_route(arm, cost, estimate, np.arange(len(chains)), terminal, deadline)
+        chosen = int(np.flatnonzero(arm.goal_ids == result.path[-1])[0])  # type: ignore[index]
+        return self._arm_result(arm, result, palm_poses, rng), chosen, scale
+
+    def _arm_graph(self, q0: FloatArray, chains: list[FloatArray], obstacle: Obstacle, rng: np.random.Generator,
+                   *, region: bool) -> _ArmGraph:
+        """The roadmap of ``_roadmap_search``: the persistent samples, the per-plan ones (with
+        ``region``), ``q0`` and every chain, their collision checks, the k-NN graph and the chains'
+        edges checked up front (``_ArmGraph``; its edge costs are the caller's)."""
         c = self.config
         persistent = self.roadmap_arm.shape[0]
         chains = [np.asarray(chain).reshape(-1, self.model.num_joints) for chain in chains]
@@ -592,20 +722,36 @@ class GraspPlanner:
         usable[start_id] = True
         for ids in chain_ids:
             usable[ids[-1]] = True  # the goal itself (checked against the target when it was found)
+        del centers
         links = np.concatenate([np.stack([ids[:-1], ids[1:]], axis=1) for ids in chain_ids]).reshape(-1, 2)
         graph = knn_graph(arm, c.k_nearest, usable=usable, extra_pairs=links)
         sources, targets = graph.sources(), graph.indices
-        cost, estimate, palm_poses = self._edge_costs(q, sources, targets, belief, mode, goal_palms, frames)
-        del frames, centers
-        heuristic = cost_to_go(graph, cost, goal_ids, terminal=terminal)
-        # How far the paper's cost-to-go estimate β·D is from the exact one (> 1: it overestimates).
-        reach = np.isfinite(heuristic) & (heuristic > 0)
-        scale = float(np.max(estimate[reach] / heuristic[reach])) if np.any(reach) else 0.0
         plan_memo = EdgeMemo()
         if links.shape[0]:
             free, _ = self.checker.edges_free(q[links[:, 0]], q[links[:, 1]], obstacle, resolution=c.resolution)
             for (x, y), ok in zip(links.tolist(), free.tolist()):
                 plan_memo.set(x, y, bool(ok))
+        both_persistent = (sources < persistent) & (targets < persistent)
+        blocked = np.zeros(sources.size, dtype=bool)
+        blocked[both_persistent] = self.table_memo.blocked_mask(sources[both_persistent], targets[both_persistent])
+        return _ArmGraph(q, graph, sources, targets, persistent, start_id, goal_ids, int(usable.sum()), obstacle,
+                         plan_memo, blocked, frames)
+
+    def _arm_route(self, arm: _ArmGraph, cost: FloatArray, estimate: FloatArray, goals: IntArray,
+                   terminal: FloatArray | None, deadline: float, *, reuse: bool = False) -> tuple[SearchResult, float]:
+        """Lazy A* on ``arm`` under the entry costs ``cost`` to the chain ends ``goals`` (indices
+        into ``arm.goal_ids``) with their ``terminal`` costs; the search and the largest ratio of
+        ``estimate`` (β·D per node) to the exact cost-to-go. With ``reuse`` the edges earlier
+        searches on ``arm`` found blocked are left out from the start (the lookahead's later
+        queries on one graph). Raises ``PlanningFailure`` when no path is found."""
+        c = self.config
+        persistent = arm.persistent
+        goal_ids = arm.goal_ids[np.asarray(goals, dtype=np.int64)]
+        heuristic = cost_to_go(arm.graph, cost, goal_ids, terminal=terminal)
+        # How far the paper's cost-to-go estimate β·D is from the exact one (> 1: it overestimates).
+        reach = np.isfinite(heuristic) & (heuristic > 0)
+        scale = float(np.max(estimate[reach] / heuristic[reach])) if np.any(reach) else 0.0
+        q, plan_memo = arm.q, arm.plan_memo
 
         def known(a: int, b: int) -> bool | None:
             if a < persistent and b < persistent and self.table_memo.get(a, b) is False:
@@ -613,26 +759,99 @@ class GraspPlanner:
             return plan_memo.get(a, b)
 
         def check(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-            free, arm_ok = self.checker.edges_free(q[a], q[b], obstacle, resolution=c.resolution)
+            free, arm_ok = self.checker.edges_free(q[a], q[b], arm.obstacle, resolution=c.resolution)
             for x, y, ok in zip(a.tolist(), b.tolist(), arm_ok.tolist()):
                 if x < persistent and y < persistent:
                     self.table_memo.set(x, y, bool(ok))
             return free
 
-        both_persistent = (sources < persistent) & (targets < persistent)
-        blocked = np.zeros(sources.size, dtype=bool)
-        blocked[both_persistent] = self.table_memo.blocked_mask(sources[both_persistent], targets[both_persistent])
-        result = lazy_search(graph, cost, heuristic, start_id, goal_ids, edge_check=check, known=known,
+        blocked = arm.blocked | plan_memo.blocked_mask(arm.sources, arm.targets) if reuse else arm.blocked
+        result = lazy_search(arm.graph, cost, heuristic, arm.start_id, goal_ids, edge_check=check, known=known,
                              remember=plan_memo.set, max_rounds=c.lazy_iterations, deadline=deadline,
                              blocked=blocked, terminal=terminal)
         if result.path is None:
             raise PlanningFailure(f"arm roadmap: {result.reason}")
-        chosen = int(np.flatnonzero(goal_ids == result.path[-1])[0])
+        return result, scale
+
+    def _arm_result(self, arm: _ArmGraph, result: SearchResult, palm_poses: PalmPoses,
+                    rng: np.random.Generator) -> _Search:
+        """The ``_Search`` of a route on ``arm``, with a sample of its edges for the markers."""
+        sources, targets = arm.sources, arm.targets
+        assert result.path is not None
         pick = rng.choice(sources.size, size=min(_MARKER_EDGES, sources.size), replace=False) if sources.size else []
         edges = np.stack([palm_poses.positions[sources[pick]], palm_poses.positions[targets[pick]]], axis=1) \
             if len(pick) else np.zeros((0, 2, 3))
-        return (_Search(q[result.path], result.expanded, int(usable.sum()), result.edges_checked, result.rounds,
-                        edges), chosen, scale)
+        return _Search(arm.q[result.path], result.expanded, arm.usable, result.edges_checked, result.rounds, edges)
+
+    def _lookahead_route(self, q0: FloatArray, entries: list[_Entry], belief: PlanningBelief, obstacle: Obstacle,
+                         goal_palms: PalmPoses, start_palm: PalmPoses, deadline: float, rng: np.random.Generator,
+                         particles: ParticleCloud, draw_rng: np.random.Generator,
+                         report: Callable[[str], None]) -> _LookaheadChoice:
+        """``regrasp_lookahead``'s candidates and choice (``plan_grasp``'s steps 2-5 for it).
+
+        One arm roadmap for all entries, as the other modes build it; on it, the cheapest route
+        to each entry alone under each of ``lookahead_variants`` (the edges' collision results
+        are shared between the queries); a route found twice is one candidate. Each candidate
+        gets its tube and smoothing under its own cost mode (its own random stream, spawned
+        from the query's), and its approach is scored by ``core.lookahead`` on one draw of
+        truths. The largest expected success wins, ties by the lower plain cost.
+        """
+        c = self.config
+        assert self.obj.grasp is not None
+        radius = self.obj.grasp.capture_radius or DEFAULT_CAPTURE_RADIUS
+        scorer = LookaheadScorer(self.costs, capture_radius=radius, final_descent=c.final_descent)
+        draw = scorer.draw(particles, support=c.lookahead_particles, truths=c.lookahead_truths, rng=draw_rng)
+        arm = self._arm_graph(q0, [e.descent for e in entries], obstacle, rng, region=True)
+        edge_costs = {variant: self._edge_costs(arm.q, arm.sources, arm.targets, belief, variant, goal_palms,
+                                                arm.frames) for variant in c.route_variants}
+        arm.frames = None
+        terminals = {variant: self._terminals(start_palm, goal_palms, belief, variant) for variant in c.route_variants}
+        plain_terminal = self._terminals(start_palm, goal_palms, belief, MODE_PLAIN)
+        found: list[tuple[LookaheadCandidate, int, SearchResult, float, _Search, FloatArray, int]] = []
+        routes: set[tuple[int, ...]] = set()
+        reasons = []
+        for index, entry in enumerate(entries):
+            goal_palm = palm_subset(goal_palms, slice(index, index + 1))
+            for variant in c.route_variants:
+                cost, estimate, _ = edge_costs[variant]
+                try:
+                    result, scale = self._arm_route(arm, cost, estimate, np.array([index]),
+                                                    terminals[variant][index:index + 1], deadline, reuse=True)
+                except PlanningFailure as exc:
+                    reasons.append(f"entry {entry.entry.index} ({variant}): {exc}")
+                    continue
+                assert result.path is not None
+                if tuple(result.path) in routes:
+                    continue
+                routes.add(tuple(result.path))
+                route = arm.q[result.path]
+                tube, approach, head_count = self._tube_and_smoothing(route, belief, obstacle, variant, goal_palm,
+                                                                      deadline, rng.spawn(1)[0], report)
+                fine, _ = densify(approach[:-1], approach[1:], c.resolution)
+                plain = self.path_cost(approach, None, MODE_PLAIN) + float(plain_terminal[index])
+                candidate = LookaheadCandidate(entry.entry.index, variant, plain, scorer.score(fine, draw, belief.p1))
+                found.append((candidate, index, result, scale, tube, approach, head_count))
+                self._check_time(deadline, "lookahead")
+        if not found:
+            raise PlanningFailure(f"arm roadmap: no route to any entry ({'; '.join(reasons)})")
+        best = best_candidate([f[0].score.expected_success for f in found], [f[0].cost for f in found])
+        candidate, index, result, scale, tube, approach, head_count = found[best]
+        search = self._arm_result(arm, result, edge_costs[candidate.variant][2], rng)
+        return _LookaheadChoice(search, tube, approach, head_count, index, candidate.variant, scale, best,
+                                tuple(f[0] for f in found), draw.count, draw.support.size, radius)
+
+    def _tube_and_smoothing(self, arm_path: FloatArray, belief: PlanningBelief, obstacle: Obstacle, mode: str,
+                            goal_palm: PalmPoses, deadline: float, rng: np.random.Generator,
+                            report: Callable[[str], None]) -> tuple[_Search, FloatArray, int]:
+        """Steps 4-5 of ``plan_grasp`` for an arm route: the tube search, then the smoothing of the
+        part before the cage; the tube search, the approach waypoints and the number of smoothed
+        waypoints (the last of them is the last one outside the cage)."""
+        report("tube")
+        tube = self._tube_search(arm_path, belief, obstacle, mode, goal_palm, deadline, rng)
+        report("smoothing")
+        inside = self._cage_start(tube.path, goal_palm)
+        head = self._smooth(tube.path[:inside + 1], belief, obstacle, mode, rng, deadline)
+        return tube, np.concatenate([head, tube.path[inside + 1:]]), int(head.shape[0])
 
     def _tube_search(self, arm_path: FloatArray, belief: PlanningBelief, obstacle: Obstacle, mode: str,
                      goal_palm: PalmPoses, deadline: float, rng: np.random.Generator) -> _Search:

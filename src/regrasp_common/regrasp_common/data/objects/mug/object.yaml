@@ -56,6 +56,10 @@ grasp:
     thumb_joint_0: 0.9
     thumb_joint_1: 1.3
   approach_offset: 0.10  # [m] back-off along the palm's approach axis
+  # Position error [m] of the believed pose one straight attempt still grasps: `regrasp bench grasp`'s
+  # tolerance (24 attempts per 1 cm band, >= 50 % success up to it; `regrasp object check` measures it
+  # too). The planner's regrasp_lookahead scores the next grasp with it.
+  capture_radius: 0.03
   # The equivalent pre-grasps the planner chooses among (issue #13): turned 180° about the
   # cup's axis the handle still points along the finger row, into the gap at its other end
   # (test_grasping.py: same cage clearances); a quarter turn would put it under a finger.
