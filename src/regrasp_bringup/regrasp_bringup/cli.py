@@ -115,6 +115,9 @@ def _parser() -> argparse.ArgumentParser:
                        help="straight attempts per 1 cm error band of the capture probe (0 = skip it)")
 
     bench = sub.add_parser("bench", help="benchmarks that print figures and ratios")
+    factorial = sub.add_parser("factorial", help="analyse a factorial study (DIR/design.json: its cells and "
+                                                 "comparisons) into DIR/analysis.md, analysis.json, map.png")
+    factorial.add_argument("dir", type=Path)
     compare = sub.add_parser("compare", help="several studies side by side (a Markdown table)")
     compare.add_argument("dirs", type=Path, nargs="+", help="study directories; the first is the reference")
     compare.add_argument("--out", type=Path, default=None, help="also write the table to this file")
@@ -209,6 +212,11 @@ def main(argv: list[str] | None = None) -> int:
 
             trial = default_belief_trial(TrialStore(args.dir, readonly=True).records())
             print(f"wrote {write_archive(args.dir, keep_particles_of=trial)}")
+        return 0
+    if args.command == "factorial":
+        from regrasp_bringup.experiment.factorial import write_analysis
+
+        print(f"wrote {write_analysis(args.dir)}")
         return 0
     if args.command == "compare":
         from regrasp_bringup.experiment.compare import compare_table, paired_table

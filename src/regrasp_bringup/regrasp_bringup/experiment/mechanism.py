@@ -94,7 +94,7 @@ def _differs(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
     return math.isfinite(ta) and math.isfinite(tb) and abs(ta - tb) > 1e-3
 
 
-def _first_attempts(records: Sequence[Record]) -> FirstAttempt:
+def first_attempt_summary(records: Sequence[Record]) -> FirstAttempt:
     firsts = [_first(r) for r in records]
     n = max(len(firsts), 1)
     touched = [f for f in firsts if f.get("approach_outcome") == "contact" and not f.get("environment_contact")]
@@ -141,7 +141,7 @@ def mechanism(records: Sequence[Record], *, cap: int) -> Mechanism | None:
         return (float(np.mean([_attempts(a, cap) for a, _ in chosen])),
                 float(np.mean([_attempts(b, cap) for _, b in chosen])))
 
-    return Mechanism(pairs=len(trials), plain=_first_attempts(plain), ig=_first_attempts(ig),
+    return Mechanism(pairs=len(trials), plain=first_attempt_summary(plain), ig=first_attempt_summary(ig),
                      differ=sum(differ) / len(trials), differing_pairs=sum(differ),
                      mean_attempts_when_differ=mean_attempts(differ),
                      mean_attempts_when_same=mean_attempts([not d for d in differ]))
