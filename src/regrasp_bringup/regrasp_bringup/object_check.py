@@ -17,7 +17,10 @@ Checks, in order (each problem is one line naming what it is about; exit 1 on an
 7. the closing at the nominal pose in the sim: force closure and Ferrari-Canny ε > 0;
 8. the capture region: one straight guarded approach + close per seeded believed pose in
    1 cm bands of position error (``regrasp bench grasp``'s probe); a problem when the
-   0-1 cm band succeeds less than half the time.
+   0-1 cm band succeeds less than half the time. Its figure ``capture_radius`` is the
+   region's radius (``regrasp bench grasp``'s tolerance: the upper edge of the last band,
+   counted from 0, that succeeds at least half the time), and the CLI prints the
+   ``capture_radius:`` line for the spec's ``grasp:`` (the planner's lookahead reads it).
 
 Steps 7-8 run pybullet (``--attempts`` per band, default 2: ~1 min). The checks are
 functions (``check_*``) that return problem lines, so tests can call each one.
@@ -67,6 +70,8 @@ class CheckReport:
     problems: list[str] = field(default_factory=list)
     figures: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    grasp: GraspSpec | None = None
+    """The grasp spec checked (None before it loaded)."""
 
 
 def nominal_pose(obj: ObjectModel) -> Pose:
@@ -341,13 +346,36 @@ def check_closing_and_capture(obj: ObjectModel, kin: Kinematics, report: CheckRe
 
 
 def capture_problem(rows: list[tuple[float, float, int, int]], failures: list[str], report: CheckReport) -> None:
-    """Figures per band; a problem when the first band (0-1 cm) succeeds < 50 % of the time."""
+    """Figures per band and ``capture_radius`` [m] (``capture_radius_of``); a problem when the
+    first band (0-1 cm) succeeds < 50 % of the time."""
     for low, high, wins, tried in rows:
         report.figures[f"capture_success_{low * 100:.0f}_{high * 100:.0f}cm"] = wins / tried if tried else math.nan
+    report.figures["capture_radius"] = capture_radius_of(rows)
     low, high, wins, tried = rows[0]
     if tried and wins / tried < 0.5:
         report.problems.append(f"capture region: {wins} of {tried} straight attempts within {high * 100:.0f} cm of "
                                f"the true pose succeed (< 50 %; failures: {', '.join(failures) or 'none'})")
+
+
+def capture_radius_of(rows: list[tuple[float, float, int, int]]) -> float:
+    """The capture region's radius [m] of probe ``rows`` (low, high, successes, attempts): the
+    tolerance of ``regrasp bench grasp`` (``regrasp_sim.bench.tolerance_of``), 0 when the first
+    band already fails."""
+    from regrasp_sim.bench import tolerance_of
+
+    return float(tolerance_of(rows))
+
+
+def capture_radius_line(report: CheckReport, spec: GraspSpec | None) -> str | None:
+    """The line to put under the spec's ``grasp:`` for the measured capture region (None when
+    none was measured or it is 0), noting the spec's own value when that differs."""
+    radius = report.figures.get("capture_radius")
+    if radius is None or not (math.isfinite(radius) and radius > 0):
+        return None
+    stated = spec.capture_radius if spec is not None else None
+    note = "" if stated is None else (" (the spec says the same)" if math.isclose(stated, radius)
+                                      else f" (the spec says {stated:g})")
+    return f"capture_radius: {radius:.2f}  # [m], under grasp: in object.yaml{note}"
 
 
 # -- all of it ----------------------------------------------------------------------------------
@@ -371,6 +399,7 @@ def check_object(path: str, *, attempts: int = 2, seed: int = 0,
     except (RegraspError, OSError, ValueError, KeyError) as exc:
         report.problems.append(f"{path}: cannot load: {exc}")
         return report
+    report.grasp = obj.grasp
     if raw is None:
         check_mesh(obj.collision_mesh_path, obj.mesh, report)
     say("distance field")
@@ -400,6 +429,9 @@ def main(path: Path, *, attempts: int) -> int:
     report = check_object(str(path), attempts=attempts, progress=lambda text: print(f"[check] {text}", flush=True))
     for key, value in report.figures.items():
         print(f"  {key}: {value:.4g}")
+    line = capture_radius_line(report, report.grasp)
+    if line is not None:
+        print(f"[check] measured capture region, the grasp spec's line: {line}")
     for line in report.problems:
         print(f"problem: {line}", file=sys.stderr)
     print(f"[check] {path}: " + ("OK" if not report.problems else f"{len(report.problems)} problem(s)"))

@@ -382,7 +382,18 @@ def grasp_dict(grasp: GraspSpec) -> dict[str, Any]:
             "pregrasp_fingers": {k: round(v, 4) for k, v in grasp.pregrasp_fingers.items()},
             "closed_fingers": {k: round(v, 4) for k, v in grasp.closed_fingers.items()},
             "approach_offset": round(grasp.approach_offset, 4)} | (
-        {"entry_yaws_deg": [round(math.degrees(y), 3) for y in grasp.entry_yaws]} if grasp.entry_yaws else {})
+        {"entry_yaws_deg": [round(math.degrees(y), 3) for y in grasp.entry_yaws]} if grasp.entry_yaws else {}) | (
+        {"capture_radius": round(grasp.capture_radius, 3)} if grasp.capture_radius is not None else {})
+
+
+def measured_grasp(evaluation: gs.Evaluation) -> GraspSpec:
+    """The grasp spec of ``evaluation`` with its probe's capture region as ``capture_radius`` (the
+    tolerance, ``object_check.capture_radius_of`` of its rows; left as it was when not measured
+    or 0)."""
+    grasp = evaluation.candidate.grasp
+    if not (math.isfinite(evaluation.tolerance) and evaluation.tolerance > 0):
+        return grasp
+    return dataclasses.replace(grasp, capture_radius=float(evaluation.tolerance))
 
 
 def figures_dict(evaluation: gs.Evaluation) -> dict[str, Any]:
@@ -414,8 +425,8 @@ def object_yaml(*, name: str, mesh_file: str, mass: float, volume: float, densit
     spec: dict[str, Any] = {
         "name": name, "mesh": mesh_file, "mass": round(mass, 4),
         "symmetry": {"type": symmetry.kind, "axis": [0.0, 0.0, 1.0], "order": int(symmetry.order)},
-        "grasp": grasp_dict(best.candidate.grasp),
-        "grasp_alternatives": [grasp_dict(e.candidate.grasp) | {"synthesis": figures_dict(e)}
+        "grasp": grasp_dict(measured_grasp(best)),
+        "grasp_alternatives": [grasp_dict(measured_grasp(e)) | {"synthesis": figures_dict(e)}
                                for e in ranked[1:keep]],
         "synthesis": figures_dict(best),
     }

@@ -45,6 +45,8 @@ def test_a_cylinder_gets_a_spec_that_loads_and_passes_the_checks(tmp_path: Path)
     assert obj.grasp is not None and obj.grasp.pregrasp_wrist.position[2] == pytest.approx(0.12 + 0.03 + 0.04)
     [best] = made.ranked
     assert best.epsilon > 0 and len(best.capture) == 4 and best.reachable_fraction == 1.0
+    # The probe's capture region is the spec's capture_radius (none when the probe measured 0).
+    assert obj.grasp.capture_radius == (round(best.tolerance, 3) if best.tolerance > 0 else None)
     # The written spec passes object check's clearance and closure steps on its own.
     robot = build_robot_model()
     kin = Kinematics(robot)

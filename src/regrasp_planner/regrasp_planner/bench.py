@@ -15,6 +15,11 @@ the same medians in process CPU time (the machine is shared; wall times drift wi
 ``ig_distance_*``: the IG mode once more on every belief with ``ig_feature`` "distance" (the
 same roadmap, a planner differing only in that setting); ``ig_distance_plain_ratio`` is its
 median plan time over the plain median.
+
+``lookahead_median_s`` / ``lookahead_cpu_median_s``: the same medians for strategy
+``regrasp_lookahead`` on the same beliefs, with particles drawn around their hypotheses
+(``seeded_particles``, from a stream of their own, so the beliefs are those of the other keys);
+``lookahead_success_median``: the median expected success of the approach it chose.
 """
 
 from __future__ import annotations
@@ -32,7 +37,8 @@ from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
 
 from regrasp_planner.core.belief import PlanningBelief
-from regrasp_planner.core.config import MODE_IG, MODE_PLAIN, PlannerConfig
+from regrasp_planner.core.config import MODE_IG, MODE_LOOKAHEAD, MODE_PLAIN, PlannerConfig
+from regrasp_planner.core.lookahead import ParticleCloud
 from regrasp_planner.core.planner import GraspPlanner
 from regrasp_planner.verify import PybulletVerifier
 
@@ -42,6 +48,9 @@ REQUIRED_KEYS: tuple[str, ...] = (
     "ig_path_length", "plain_path_length", "success_fraction", "roadmap_build_s",
     "first_contact_differs_fraction", "ig_distance_median_s", "ig_distance_plain_ratio",
 )
+
+LOOKAHEAD_KEYS: tuple[str, ...] = ("lookahead_median_s", "lookahead_cpu_median_s", "lookahead_success_median")
+"""Figures of strategy ``regrasp_lookahead`` (module docstring)."""
 
 _CLEARANCE_TOLERANCE = -0.002  # [m] pybullet convex hulls vs the sphere cover's mesh points
 
@@ -61,6 +70,18 @@ def seeded_belief(rng: np.random.Generator, *, k: int = 5, spread: float = 0.03)
     cov = np.array([spread ** 2, spread ** 2, 1e-6, 1e-4, 1e-4, np.radians(4.0) ** 2])
     true = Pose(np.r_[true_xy, 0.0], Rotation.from_euler("z", yaw).as_quat())
     return true, PlanningBelief(tuple(hypotheses), cov)
+
+
+def seeded_particles(belief: PlanningBelief, rng: np.random.Generator, *, count: int = 1000,
+                     spread: float = 0.01, yaw_spread: float = float(np.radians(3.0))) -> ParticleCloud:
+    """Particles like the belief node's around its modes: an equal share per hypothesis, upright,
+    positions spread by ``spread`` [m] in x and y, yaws by ``yaw_spread`` [rad]; stamped as the belief."""
+    owner = rng.integers(0, len(belief.hypotheses), count)
+    positions = np.array([belief.hypotheses[i].position for i in owner])
+    positions[:, :2] += rng.normal(0.0, spread, (count, 2))
+    yaws = np.array([Rotation.from_quat(belief.hypotheses[i].quaternion).as_euler("xyz")[2] for i in owner])
+    yaws += rng.normal(0.0, yaw_spread, count)
+    return ParticleCloud(positions, Rotation.from_euler("z", yaws[:, None]).as_quat(), belief.stamp)
 
 
 def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
@@ -91,6 +112,10 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
     first_differs: list[bool] = []
     entry_differs: list[bool] = []
     notes: list[str] = []
+    lookahead_times: list[float] = []
+    lookahead_cpu: list[float] = []
+    lookahead_success: list[float] = []
+    particle_rng = np.random.default_rng(2011)
     try:
         for _ in range(trials):
             _, belief = seeded_belief(rng)
@@ -120,6 +145,15 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
             if len(first) == 2:
                 first_differs.append(first[MODE_IG] != first[MODE_PLAIN])
                 entry_differs.append(chosen[MODE_IG] != chosen[MODE_PLAIN])
+            particles = seeded_particles(belief, particle_rng)
+            c0 = time.process_time()
+            result = planner.plan_grasp(model.home, belief, MODE_LOOKAHEAD, time_budget=30.0, particles=particles)
+            lookahead_cpu.append(time.process_time() - c0)
+            lookahead_times.append(result.plan_time)
+            if result.success:
+                lookahead_success.append(result.costs["lookahead_success"])
+            else:
+                notes.append(f"{MODE_LOOKAHEAD} failed: {result.message}")
             result = distance_planner.plan_grasp(model.home, belief, MODE_IG, time_budget=30.0)
             if not result.success or result.approach is None or result.target_pose is None:
                 notes.append(f"{MODE_IG} (ig_feature distance) failed: {result.message}")
@@ -150,6 +184,8 @@ def bench(*, quick: bool) -> tuple[dict[str, float], list[str]]:
         "ig_cpu_median_s": stat(cpu[MODE_IG], 50), "plain_cpu_median_s": stat(cpu[MODE_PLAIN], 50),
         "entries_reachable_median": stat(entries[MODE_PLAIN], 50),
     }
+    figures.update(lookahead_median_s=stat(lookahead_times, 50), lookahead_cpu_median_s=stat(lookahead_cpu, 50),
+                   lookahead_success_median=stat(lookahead_success, 50))
     figures["ig_plain_ratio"] = figures["ig_median_s"] / figures["plain_median_s"]
     figures["ig_distance_median_s"] = stat(distance_times, 50)
     figures["ig_distance_plain_ratio"] = figures["ig_distance_median_s"] / figures["plain_median_s"]

@@ -3,13 +3,17 @@
 Interface (names in ``regrasp_common.names``):
 
 * action ``/planner/plan_grasp`` (regrasp_interfaces/action/PlanGrasp): strategy "single" |
-  "regrasp" (plain cost) | "regrasp_ig" (information-gain cost), start (21 joints), time
-  budget, belief_min_stamp; result approach + grasp trajectories, p1, plan time, costs;
+  "regrasp" (plain cost) | "regrasp_ig" (information-gain cost) | "regrasp_lookahead" (the
+  candidate approach with the best expected next grasp, ``core.lookahead``), start (21
+  joints), time budget, belief_min_stamp; result approach + grasp trajectories, p1, plan
+  time, costs (the lookahead's scores among them);
 * service ``/planner/plan_retreat`` (regrasp_interfaces/srv/PlanRetreat);
 * subscribes ``/belief/hypotheses`` (PoseArray, poses[0] = p1), ``/belief/estimate``
-  (PoseWithCovarianceStamped, the diagonal is A) and ``/belief/hypothesis_weights``
+  (PoseWithCovarianceStamped, the diagonal is A), ``/belief/hypothesis_weights``
   (PoseWeights, each hypothesis' mass for the chance constraint; used when its stamp and
-  length match the hypotheses'), all latched;
+  length match the hypotheses') and ``/belief/particles`` (PoseArray; ``regrasp_lookahead``
+  plans with the particles stamped as the hypotheses, waiting for them within the budget),
+  all latched;
 * publishes ``/planner/trajectory`` (latched: approach then grasp), ``/planner/markers``
   (latched, ns "planner": DELETEALL, id 0 sampled roadmap edges, id 1 the palm path) and
   ``/planner/status``.
@@ -53,7 +57,8 @@ from regrasp_interfaces.msg import PoseWeights
 from regrasp_interfaces.srv import PlanRetreat
 
 from regrasp_planner.core.belief import PlanningBelief, covariance_from_hypotheses
-from regrasp_planner.core.config import STRATEGY_MODES, PlannerConfig
+from regrasp_planner.core.config import MODE_LOOKAHEAD, STRATEGY_MODES, PlannerConfig
+from regrasp_planner.core.lookahead import ParticleCloud
 from regrasp_planner import validation
 from regrasp_planner.core.planner import GraspPlanner, PlanResult, joined
 
@@ -91,6 +96,8 @@ class PlannerNode(Node):  # type: ignore[misc]
         self._hypotheses_stamp = -1.0
         self._covariance: np.ndarray | None = None
         self._weights: tuple[float, np.ndarray] | None = None
+        self._particles: ParticleCloud | None = None
+        """The latest /belief/particles (None before one, or while the belief is not initialised)."""
         """(stamp [s], weights) of the latest /belief/hypothesis_weights."""
         self._rejected: str | None = None
         """Why the latest hypotheses message was refused (None if it was accepted)."""
@@ -101,6 +108,8 @@ class PlannerNode(Node):  # type: ignore[misc]
         self.create_subscription(PoseArray, names.BELIEF_HYPOTHESES, self._on_hypotheses, qos.LATCHED,
                                  callback_group=latched)
         self.create_subscription(PoseWithCovarianceStamped, names.BELIEF_ESTIMATE, self._on_estimate, qos.LATCHED,
+                                 callback_group=latched)
+        self.create_subscription(PoseArray, names.BELIEF_PARTICLES, self._on_particles, qos.LATCHED,
                                  callback_group=latched)
         self.create_subscription(PoseWeights, names.BELIEF_HYPOTHESIS_WEIGHTS, self._on_weights, qos.LATCHED,
                                  callback_group=latched)
@@ -223,6 +232,15 @@ class PlannerNode(Node):  # type: ignore[misc]
             limit_fraction=p("limit_fraction", d.limit_fraction,
                              "d_cfg penalises this fraction of a joint range at each limit", (1e-3, 0.5)),
             lazy_iterations=p("lazy_iterations", d.lazy_iterations, "Lazy PRM search rounds at most", (1, 100000)),
+            # No descriptor ranges: PlannerConfig refuses a bad value in one line, at start-up too.
+            lookahead_truths=p("lookahead_truths", d.lookahead_truths,
+                               "regrasp_lookahead: truths M drawn from the belief's particles per plan (1-1000)"),
+            lookahead_particles=p("lookahead_particles", d.lookahead_particles,
+                                  "regrasp_lookahead: particles the posterior of a predicted touch is computed "
+                                  "over (2-10000)"),
+            lookahead_variants=p("lookahead_variants", d.lookahead_variants,
+                                 "regrasp_lookahead: comma-separated cost modes of each entry's candidate routes "
+                                 "('regrasp', 'regrasp_ig')"),
         )
 
     # -- runtime parameters (``ros2 param set``: from the next plan) ----------------------
@@ -230,7 +248,11 @@ class PlannerNode(Node):  # type: ignore[misc]
         """Planner config and observation model from parameter values: every PlannerConfig field
         declared as a parameter of the same name, and the ``obs_*`` parameters."""
         config, observation = self._declared
-        return config_from_values(config, values), observation_model_from(values, observation)
+        try:
+            return config_from_values(config, values), observation_model_from(values, observation)
+        except (RegraspError, ValueError, TypeError) as exc:  # a refused ``ros2 param set``: on the status too
+            self.status.error(f"parameters refused, planning with the previous ones: {exc}")
+            raise
 
     def _apply_parameters(self) -> None:
         """Current parameter values into the planner (under ``_plan_lock``, before each plan/retreat);
@@ -310,6 +332,32 @@ class PlannerNode(Node):  # type: ignore[misc]
         with self._belief_lock:
             self._weights = weights
 
+    def _on_particles(self, msg: PoseArray) -> None:
+        try:
+            rows, stamp = validation.particles_from_ros(msg)
+            cloud = ParticleCloud.from_rows(rows, stamp) if rows.shape[0] else None
+        except InvalidInputError as exc:
+            self.status.error(f"rejected {names.BELIEF_PARTICLES}: {exc}")
+            return
+        with self._belief_lock:
+            self._particles = cloud
+            self._belief_changed.notify_all()
+
+    def _particles_for(self, stamp: float, deadline: float) -> ParticleCloud:
+        """The belief's particles stamped as its hypotheses (``stamp``), waiting until ``deadline``
+        (steady clock) for them: the belief publishes both with one stamp, on two topics."""
+        with self._belief_changed:
+            while True:
+                cloud = self._particles
+                if cloud is not None and cloud.stamp == stamp:
+                    return cloud
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or not self.context.ok():
+                    latest = "none yet" if cloud is None else f"the latest stamped {cloud.stamp:.3f} s"
+                    raise InvalidInputError(f"regrasp_lookahead needs {names.BELIEF_PARTICLES} stamped as the "
+                                            f"hypotheses ({stamp:.3f} s): {latest}")
+                self._belief_changed.wait(remaining)
+
     def _wake_belief_waiters(self) -> None:
         with self._belief_changed:
             self._belief_changed.notify_all()
@@ -360,6 +408,7 @@ class PlannerNode(Node):  # type: ignore[misc]
                 self._check_observation_model()
                 start = self._start(request.start)
                 belief = self._belief(min_stamp, t0 + budget)
+                particles = self._particles_for(belief.stamp, t0 + budget) if mode == MODE_LOOKAHEAD else None
             except InvalidInputError as exc:
                 return self._fail(goal_handle, f"plan_grasp refused: {exc}", time.monotonic() - t0)
 
@@ -367,7 +416,8 @@ class PlannerNode(Node):  # type: ignore[misc]
                 goal_handle.publish_feedback(PlanGrasp.Feedback(phase=phase, elapsed=time.monotonic() - t0))
 
             remaining = max(budget - (time.monotonic() - t0), 1e-3)
-            result = self.planner.plan_grasp(start, belief, mode, time_budget=remaining, progress=progress)
+            result = self.planner.plan_grasp(start, belief, mode, time_budget=remaining, progress=progress,
+                                             particles=particles)
         elapsed = time.monotonic() - t0
         if not result.success:
             return self._fail(goal_handle, f"plan_grasp failed ({request.strategy}): {result.message}", elapsed)

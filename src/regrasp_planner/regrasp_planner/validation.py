@@ -39,6 +39,19 @@ def hypotheses_from_ros(msg: Any) -> tuple[list[Pose], float]:
     return poses, stamp
 
 
+def particles_from_ros(msg: Any) -> tuple[np.ndarray, float]:
+    """((N, 7) rows [x y z qx qy qz qw], stamp [s]) of a /belief/particles PoseArray (world frame;
+    N = 0 while the belief is not initialised): finite, non-zero quaternions."""
+    stamp = checked_header(msg.header, names.BELIEF_PARTICLES, WORLD)
+    checked_length(msg.poses, f"{names.BELIEF_PARTICLES} poses", maximum=MAX_POSES)
+    rows = cv.pose_rows_from_ros(msg.poses)
+    bad = np.flatnonzero(~np.all(np.isfinite(rows), axis=1) | (np.linalg.norm(rows[:, 3:], axis=1) < 1e-9))
+    if bad.size:
+        raise InvalidInputError(f"{names.BELIEF_PARTICLES}: {bad.size} of {rows.shape[0]} particles are not finite "
+                                f"poses with a non-zero quaternion (first: poses[{int(bad[0])}])")
+    return rows, stamp
+
+
 def covariance_diagonal_from_ros(msg: Any) -> np.ndarray:
     """The 6 variances of a /belief/estimate (world frame, finite pose, variances >= 0)."""
     checked_header(msg.header, names.BELIEF_ESTIMATE, WORLD)
