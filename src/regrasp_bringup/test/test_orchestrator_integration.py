@@ -203,13 +203,13 @@ def test_a_bad_contact_policy_value_is_refused_on_a_parameter_set_and_the_node_k
 def test_a_contact_policy_set_at_run_time_reaches_the_next_trial_s_record(harness: Harness) -> None:
     results = harness.node.set_parameters([Parameter("on_contact", value="replan_from_contact"),
                                            Parameter("max_replans_per_attempt", value=1),
-                                           Parameter("contact_backoff", value=0.05)])
+                                           Parameter("contact_backoff", value=0.04)])
     assert all(r.successful for r in results)
     accepted, result = harness.run(RunTrial.Goal(seed=3, strategy="regrasp", max_iterations=2))
     assert accepted and result is not None
     record = json.loads(result.record_json)
     assert (record["on_contact"], record["max_replans_per_attempt"], record["contact_backoff_m"]) == (
-        "replan_from_contact", 1, 0.05)
+        "replan_from_contact", 1, 0.04)
     assert (record["replans_total"], record["approach_contacts_total"], record["first_attempt_replans"]) == (0, 0, 0)
 
 

@@ -25,7 +25,7 @@ def _log_tail(log_dir: Path) -> str:
 
 def test_an_approach_contact_before_the_entry_is_replanned_and_the_first_attempt_closes_the_hand(
         tmp_path: Path, ros_domain: int) -> None:
-    overrides = {"orchestrator.on_contact": "replan_from_contact", "orchestrator.contact_backoff": "0.03"}
+    overrides = {"orchestrator.on_contact": "replan_from_contact"}
     with Graph(list(ALL_NODES), domain=ros_domain, log_dir=tmp_path, extra_args=extra_args(overrides)) as graph:
         graph.wait_ready(timeout=240.0)
         with GraphClient("test_replan_client", domain=ros_domain) as client:
@@ -36,6 +36,7 @@ def test_an_approach_contact_before_the_entry_is_replanned_and_the_first_attempt
     assert not record["failure_reason"].startswith(("timeout", "internal", "perception")), \
         f"{record['failure_reason']}\n{_log_tail(tmp_path)}"
     assert record["on_contact"] == "replan_from_contact" and record["max_replans_per_attempt"] == 2
+    backoff = record["contact_backoff_m"]  # the default
     first = record["iteration_log"][0]
     assert first["replans"] >= 1 and first["approach_contacts"] >= first["replans"], first
     # The attempt ended in a closing of the hand, not a withdrawal.
@@ -44,7 +45,7 @@ def test_an_approach_contact_before_the_entry_is_replanned_and_the_first_attempt
     for entry in first["replan_log"]:
         assert entry["contacts"] and not any(link.startswith("lbr_") for link in entry["contacts"]), entry
         assert entry["approach_stop_time_s"] < entry["entry_time_s"], entry  # before the entry
-        assert entry["backoff"] == "completed" and abs(entry["backoff_m"] - 0.03) < 0.005, entry
+        assert entry["backoff"] == "completed" and abs(entry["backoff_m"] - backoff) < 0.005, entry
         assert entry["plan_success"] and entry["ess"] > 0.0, entry
         # The contact told where the mug is: the belief the re-plan used is closer to the truth.
         assert entry["belief_linear_error_m"] < before, (entry["belief_linear_error_m"], before)

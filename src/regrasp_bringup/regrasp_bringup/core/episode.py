@@ -50,10 +50,12 @@ class ContactPolicy:
     """Re-plans from a contact within one attempt; the next approach contact after that many
     withdraws. Two: each re-plan adds a contact to the belief and a ~3 cm back-off, and a third
     contact on the way in says the belief is off by more than a local correction fixes."""
-    contact_backoff: float = 0.03
+    contact_backoff: float = 0.05
     """How far the palm backs off from the contact along the executed path [m] before the
-    re-plan: the planner's final caging descent (``final_descent``, 3 cm), so the re-plan
-    starts where the approach was still clear of the object the contact revealed."""
+    re-plan, which starts there and must be clear of the updated p1 in the planner's
+    conservative model: the caging descent (``final_descent``, 3 cm) plus the belief's error
+    left after one contact (0.2-2.5 cm). After 3 cm, 2 of 17 re-plans of 16 seeded mug trials
+    started "in collision at p1" (1.1 mm deep); after 5 cm none of 15 (docs/orchestrator.md)."""
 
     def __post_init__(self) -> None:
         if self.on_contact not in ON_CONTACT_CHOICES:

@@ -195,4 +195,4 @@ orchestrator:
     # max_replans_per_attempt times, then withdraw). docs/orchestrator.md, "Re-plan from the contact".
     on_contact: withdraw
     max_replans_per_attempt: 2
-    contact_backoff: 0.03
+    contact_backoff: 0.05
