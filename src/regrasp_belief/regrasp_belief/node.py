@@ -62,7 +62,8 @@ class BeliefNode(Node):  # type: ignore[misc]
         self.belief = ParticleBelief(self.object, geometry, config=config, rng=np.random.default_rng(self.p_seed))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.status = StatusReporter(self)
-        self.live = LiveParameters(self, self._config_from, applied=self._parameters_set, ignore=("object",))
+        self.live = LiveParameters(self, self._config_from, applied=self._parameters_set, ignore=("object",),
+                                   status=self.status)
         # The planner refuses to plan when its observation model's digest differs from this one.
         self.observation_digest = config.observation.digest(geometry.probes)
         self.status.update(observation_digest=self.observation_digest)

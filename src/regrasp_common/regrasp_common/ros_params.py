@@ -26,6 +26,7 @@ from rclpy.parameter import Parameter
 from regrasp_common.core.errors import RegraspError
 from regrasp_common.core.observation import ObservationModel, sensed_links
 from regrasp_common.core.robot_model import RobotModel
+from regrasp_common.ros_status import StatusReporter
 
 
 def declare(node: Node, name: str, default: Any, description: str, *,
@@ -139,12 +140,17 @@ class LiveParameters(Generic[C]):
     ``build(values)`` maps every parameter's value ({name: value}) to the node's configuration
     and raises (InvalidInputError, ValueError or TypeError) on values it cannot use; the error's
     text is the refusal's reason. ``applied(config)`` (optional) runs after a change was accepted
-    and set (e.g. to republish a digest). Call after the node declared its parameters.
+    and set (e.g. to republish a digest). ``status`` (optional): a refusal is also published
+    on the node's status topic (``StatusReporter.warn``: the one log line and the status), so a
+    client that only watches the status sees why its ``ros2 param set`` did not take. Call
+    after the node declared its parameters.
     """
 
     def __init__(self, node: Node, build: Callable[[Mapping[str, Any]], C], *,
-                 applied: Callable[[C], None] | None = None, ignore: Iterable[str] = ()) -> None:
+                 applied: Callable[[C], None] | None = None, ignore: Iterable[str] = (),
+                 status: StatusReporter | None = None) -> None:
         self._node = node
+        self._status = status
         self._build = build
         self._ignore = frozenset(ignore)
         self._logger = node.get_logger()
@@ -171,7 +177,10 @@ class LiveParameters(Generic[C]):
         except (RegraspError, ValueError, TypeError) as exc:
             listed = ", ".join(f"{p.name}={p.value!r}" for p in changed)
             reason = f"refused {listed}: {exc}"
-            self._logger.warning(reason)
+            if self._status is not None:
+                self._status.warn(reason)
+            else:
+                self._logger.warning(reason)
             return SetParametersResult(successful=False, reason=reason)
         self._logger.info("set " + ", ".join(f"{p.name}={p.value!r}" for p in changed) + " (from the next plan/update)")
         return SetParametersResult(successful=True)

@@ -65,3 +65,23 @@ def test_a_change_is_validated_by_the_config_and_applies_from_the_next_config(no
     descriptor = node.describe_parameter("size")
     assert descriptor.read_only and descriptor.additional_constraints == "read-only: sized once at start-up"
     assert "sized once at start-up" in descriptor.description
+
+
+def test_a_refused_change_is_published_on_the_status_topic_too(node: Any) -> None:
+    from regrasp_common.ros_status import StatusReporter
+
+    declare(node, "low", 0.0, "lower bound", value_range=(-10.0, 10.0))
+    declare(node, "high", 1.0, "upper bound", value_range=(-10.0, 10.0))
+    declare(node, "widths", [1.0, 2.0], "widths")
+    published: list[tuple[str, str]] = []
+
+    class Recording(StatusReporter):
+        def publish(self, level: str, message: str, **values: object) -> None:
+            published.append((level, message))
+            super().publish(level, message, **values)
+
+    live = LiveParameters(node, lambda values: config_from_values(Window(), values), status=Recording(node))
+    [refused] = node.set_parameters([Parameter("low", value=6.0)])
+    assert not refused.successful and published == [("warn", refused.reason)]
+    assert "need low < high" in published[0][1] and live.config() == Window()
+    assert node.set_parameters([Parameter("high", value=5.0)])[0].successful and len(published) == 1

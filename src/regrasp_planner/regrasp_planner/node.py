@@ -124,7 +124,8 @@ class PlannerNode(Node):  # type: ignore[misc]
                             callback_group=MutuallyExclusiveCallbackGroup())
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._declared = (self.config, self.observation)
-        self.live = LiveParameters(self, self._config_from, applied=self._parameters_set, ignore=("object",))
+        self.live = LiveParameters(self, self._config_from, applied=self._parameters_set, ignore=("object",),
+                                   status=self.status)
         self.status.ok("ready: waiting for a belief", roadmap_samples=int(self.planner.roadmap_arm.shape[0]),
                        object=self.p_object)
         start_kernel_warm_up()  # its one-configuration checks against the hypotheses run them
