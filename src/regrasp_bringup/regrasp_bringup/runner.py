@@ -520,8 +520,8 @@ def run_demo(*, seed: int, strategy: str, out: Path, record: bool = True, overri
                           overrides=overrides,
                           command=["regrasp", "demo", f"--seed={seed}", f"--strategy={strategy}", *sets])
     store = TrialStore(out)
-    for record in store.records():
-        print(format_record(record))
+    for stored in store.records():  # not ``record``: the flag below is the one of this call
+        print(format_record(stored))
     print(f"[demo] records: {out}/trials.csv, {out}/records.jsonl; report and plots: {out}/report.md"
           + (f"; recording: {out}/{RECORD_DIR}/" if record else ""))
     if code != 0:
