@@ -77,7 +77,8 @@ def _init_spin_shutdown(make_node: Callable[[], Node], args: list[str] | None, n
         try:
             node = make_node()
         except RegraspError as exc:
-            # A parameter value the node refuses at start-up: one line and exit code 2, no traceback.
+            # A configuration the node refuses at start-up (a bad parameter value, an object that
+            # does not load): the reason in one line and exit code 2, not a traceback.
             print(str(exc), file=sys.stderr, flush=True)
             raise SystemExit(2) from None
         executor.add_node(node)
