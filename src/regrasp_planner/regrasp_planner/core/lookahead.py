@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.observation import LinkProbes, ObservationModel, evaluate_links, object_bounds, reading_groups
@@ -75,7 +76,7 @@ class ParticleCloud:
     """Stamp of the particles message [s] (matched against the hypotheses')."""
 
     def __post_init__(self) -> None:
-        positions = np.asarray(self.positions, dtype=np.float64)
+        positions = np.array(self.positions, dtype=np.float64)  # a copy: it is made read-only below
         quaternions = np.asarray(self.quaternions, dtype=np.float64)
         if positions.ndim != 2 or positions.shape[1:] != (3,) or quaternions.shape != (positions.shape[0], 4) \
                 or positions.shape[0] < 1:
@@ -105,8 +106,6 @@ class ParticleCloud:
 
     def matrices(self) -> FloatArray:
         """(N, 4, 4) world transforms."""
-        from scipy.spatial.transform import Rotation
-
         out = np.zeros((self.size, 4, 4))
         out[:, :3, :3] = Rotation.from_quat(self.quaternions).as_matrix()
         out[:, :3, 3] = self.positions
@@ -118,8 +117,6 @@ def pairwise_rotation_error(quaternions_a: FloatArray, quaternions_b: FloatArray
     """(A, B) ``symmetry.symmetric_rotation_error`` of every pair of xyzw quaternions (A, 4), (B, 4)
     [rad], by matrix products: for a finite group the angle of R_a⁻¹ R_b S is 2·arccos |<q_a, q_b ⊗ s>|,
     smallest over the elements s; for a continuous one, the angle between the turned axes."""
-    from scipy.spatial.transform import Rotation
-
     qa = np.asarray(quaternions_a, dtype=np.float64).reshape(-1, 4)
     qb = np.asarray(quaternions_b, dtype=np.float64).reshape(-1, 4)
     if symmetry.kind == "continuous":

@@ -23,6 +23,11 @@
 5. approach = the path to the pre-grasp (``entry_time``: where it enters the cage);
    grasp = fingers from the pre-grasp to the spec's ``closed_fingers`` with the arm still.
 
+Strategy ``regrasp_lookahead`` (``MODE_LOOKAHEAD``, ``_lookahead_route``): on the one arm roadmap
+of step 2, the cheapest route to each entry alone under each of ``lookahead_variants``; each
+candidate gets steps 3-4 under its own cost mode, and the one whose approach promises the
+likeliest successful next grasp (``core.lookahead``) is kept.
+
 Collisions (``collision.BeliefConstraint``): the table, the target hypothesis everywhere,
 and before the cage (palm farther than ``cage_radius`` from the pre-grasp) at most
 ``collision_mass`` of the belief's mass (``collision_check``
