@@ -41,6 +41,12 @@ class FirstAttempt:
     """Belief mean error before the second attempt [m] (trials that had one)."""
     median_error_drop_m: float
     """Median of (error before attempt 1) - (error before attempt 2) [m] over those trials."""
+    median_ess_after: float = math.nan
+    """Median effective sample size of the belief after the first attempt's update (trials that had one)."""
+    mean_replans: float = math.nan
+    """Mean re-plans from a contact within the first attempt (``on_contact`` ``replan_from_contact``; 0 otherwise)."""
+    mean_approach_contacts: float = math.nan
+    """Mean object contacts before the entry on the first attempt's approaches."""
 
 
 @dataclass(frozen=True)
@@ -95,6 +101,8 @@ def _differs(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
 
 
 def first_attempt_summary(records: Sequence[Record]) -> FirstAttempt:
+    """Where one strategy's first attempts stopped, what they touched first and what the first
+    touch taught the belief."""
     firsts = [_first(r) for r in records]
     n = max(len(firsts), 1)
     touched = [f for f in firsts if f.get("approach_outcome") == "contact" and not f.get("environment_contact")]
@@ -121,6 +129,10 @@ def first_attempt_summary(records: Sequence[Record]) -> FirstAttempt:
         top_links=tuple(links.most_common(3)),
         median_error_after_m=_median(after),
         median_error_drop_m=_median(drop),
+        median_ess_after=_median([_num(f.get("ess")) for f in firsts if f.get("belief_updated")]),
+        mean_replans=float(np.mean([_num(f.get("replans") or 0) for f in firsts])) if firsts else math.nan,
+        mean_approach_contacts=float(np.mean([_num(f.get("approach_contacts") or 0) for f in firsts]))
+        if firsts else math.nan,
     )
 
 
