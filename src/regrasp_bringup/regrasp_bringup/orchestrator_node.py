@@ -269,8 +269,27 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         return store
 
     # -- the action ---------------------------------------------------------------------
-    def _accept_one(self, _goal: Any) -> GoalResponse:
-        return GoalResponse.REJECT if self._trial is not None else GoalResponse.ACCEPT
+    def _accept_one(self, goal: Any) -> GoalResponse:
+        """One trial at a time; a goal the trial could not run (an unknown strategy or regime, an
+        attempt cap outside [1, 100], a negative seed) is rejected here, with its reason in the log
+        and on the status topic, as Nav2's servers do, instead of being accepted and aborted."""
+        if self._trial is not None:
+            return GoalResponse.REJECT
+        try:
+            self._trial_from(goal)
+        except RegraspError as exc:
+            self.status.error(f"rejected run_trial goal: {exc}", state="IDLE")
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def _trial_from(self, goal: Any) -> tuple[Any, Any]:
+        """The loop config and trial spec of a RunTrial goal (raises RegraspError naming what is wrong)."""
+        return em.trial_from_goal(
+            seed=int(goal.seed), strategy=goal.strategy or self.p_strategy,
+            max_iterations=int(goal.max_iterations or self.p_max_iterations), regime=goal.regime or self.p_regime,
+            object_name=self.object_name(), camera_true=self.camera_true(),
+            epsilon_min_fraction=self.p_eps_fraction, graded_contact=self.p_graded_contact,
+            contact=self.contact_policy(), overrides=self.trial_overrides())
 
     def _on_cancel(self, _goal_handle: Any) -> CancelResponse:
         trial = self._trial
@@ -292,12 +311,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         goal = goal_handle.request
         result = RunTrial.Result()
         try:
-            config, spec = em.trial_from_goal(
-                seed=int(goal.seed), strategy=goal.strategy or self.p_strategy,
-                max_iterations=int(goal.max_iterations or self.p_max_iterations), regime=goal.regime or self.p_regime,
-                object_name=self.object_name(), camera_true=self.camera_true(),
-                epsilon_min_fraction=self.p_eps_fraction, graded_contact=self.p_graded_contact,
-                contact=self.contact_policy(), overrides=self.trial_overrides())
+            config, spec = self._trial_from(goal)  # checked at acceptance; a parameter may have changed since
             object_model = self._load_object(spec.object_name)
         except RegraspError as exc:
             self.status.error(f"rejected run_trial: {exc}", state="IDLE")

@@ -66,19 +66,19 @@ def test_missing_nodes_time_out_with_a_reason_and_the_node_keeps_serving(harness
     (RunTrial.Goal(seed=1, strategy="greedy", max_iterations=1), "unknown strategy 'greedy'"),
     (RunTrial.Goal(seed=1, strategy="regrasp", regime="foggy"), "unknown trial regime 'foggy'"),
     (RunTrial.Goal(seed=-5, strategy="regrasp"), "seed must be >= 0, got -5"),
-    (RunTrial.Goal(seed=1, strategy="regrasp", max_iterations=1000), "max_iterations must be in [1, 100]"),
+    (RunTrial.Goal(seed=1, strategy="regrasp", max_iterations=1000000), "max_iterations must be in [1, 100]"),
 ])
-def test_a_nonsensical_goal_is_refused_with_a_clear_reason(harness: Harness, goal: RunTrial.Goal,
-                                                           reason: str) -> None:
+def test_a_nonsensical_goal_is_rejected_with_a_clear_reason_and_the_node_keeps_serving(
+        harness: Harness, goal: RunTrial.Goal, reason: str) -> None:
     accepted, result = harness.run(goal)
-    assert accepted and result is not None and not result.success
-    assert result.failure_reason.startswith("invalid goal: ") and reason in result.failure_reason
-    assert "\n" not in result.failure_reason and result.record_json == ""
+    assert not accepted and result is None  # rejected in the goal callback, never accepted then aborted
     deadline = time.monotonic() + 5.0
     while not any(s.status and s.status[0].level == DiagnosticStatus.ERROR and reason in s.status[0].message
-                  for s in harness.status):
+                  and "\n" not in s.status[0].message for s in harness.status):
         assert time.monotonic() < deadline, "no error on the status topic"
         time.sleep(0.02)
+    accepted, result = harness.run(RunTrial.Goal(seed=3, strategy="regrasp", max_iterations=1))
+    assert accepted and result is not None and result.failure_reason.startswith("timeout: ")
 
 
 def test_an_idle_orchestrator_runs_no_timer(harness: Harness) -> None:
