@@ -249,11 +249,7 @@ class PlannerNode(Node):  # type: ignore[misc]
         """Planner config and observation model from parameter values: every PlannerConfig field
         declared as a parameter of the same name, and the ``obs_*`` parameters."""
         config, observation = self._declared
-        try:
-            return config_from_values(config, values), observation_model_from(values, observation)
-        except (RegraspError, ValueError, TypeError) as exc:  # a refused ``ros2 param set``: on the status too
-            self.status.error(f"parameters refused, planning with the previous ones: {exc}")
-            raise
+        return config_from_values(config, values), observation_model_from(values, observation)
 
     def _apply_parameters(self) -> None:
         """Current parameter values into the planner (under ``_plan_lock``, before each plan/retreat);

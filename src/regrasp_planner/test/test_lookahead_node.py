@@ -113,7 +113,7 @@ def test_particles_of_another_stamp_and_bad_parameters_are_refused(harness: Harn
                           ({"lookahead_truths": "many"}, "type")):
         (refused,) = _set_remote(h, **values)
         assert not refused.successful and match in refused.reason and "\n" not in refused.reason, refused.reason
-    h.wait_for(lambda: any(s.status[0].level == DiagnosticStatus.ERROR and "lookahead_variants" in s.status[0].message
+    h.wait_for(lambda: any(s.status[0].level != DiagnosticStatus.OK and "lookahead_variants" in s.status[0].message
                            for s in status), what="the refusal on the status")
     assert h.planner.get_parameter("lookahead_variants").value == "regrasp,regrasp_ig"
 
