@@ -103,6 +103,8 @@ def test_particles_of_another_stamp_and_bad_parameters_are_refused(harness: Harn
     h = harness
     status = h.watch(names.status_topic(names.PLANNER_NODE), DiagnosticArray, qos.LATCHED)
     h.publish(9.0, particles, particles_stamp=8.5)
+    h.wait_for(lambda: h.planner._particles is not None and h.planner._particles.stamp == 8.5,
+               what="the particles stamped 8.5 s")  # else the refusal could name the previous ones
     result = h.plan(strategy="regrasp_lookahead", start=_start(h), time_budget=0.5,
                     belief_min_stamp=cv.time_to_ros(9.0))
     assert not result.success and names.BELIEF_PARTICLES in result.message and "8.500" in result.message
