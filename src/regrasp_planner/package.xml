@@ -22,6 +22,7 @@
   <test_depend>python3-pytest</test_depend>
   <!-- regrasp_sim: only its node integration test (planned trajectories executed in the sim); the node itself never imports it. -->
   <test_depend>regrasp_sim</test_depend>
+  <test_depend>regrasp_belief</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
