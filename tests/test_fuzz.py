@@ -113,6 +113,9 @@ def _absurd_poses(msg: Any, _rng: np.random.Generator) -> None:
 
 POSE_ARRAY_DEFECTS: list[Mutation] = [_bad_stamp, _wrong_frame, _in_array(_nan_pose), _in_array(_zero_quaternion),
                                       _no_poses]
+PARTICLES_DEFECTS: list[Mutation] = [d for d in POSE_ARRAY_DEFECTS if d is not _no_poses]
+"""An empty particle set is what the belief publishes before its first initialisation: the planner
+(the lookahead's truths) takes it as "no particles yet", so it is not a defect there."""
 
 
 def _trajectory(start: np.ndarray = HOME) -> JointTrajectory:
@@ -389,8 +392,8 @@ TOPICS: list[tuple[str, Any, Any, tuple[str, ...], Callable[[np.random.Generator
      lambda rng, i: _draw(rng, i, _estimate, ESTIMATE_DEFECTS)),
     (names.BELIEF_HYPOTHESIS_WEIGHTS, PoseWeights, qos.LATCHED, (names.PLANNER_NODE,),
      lambda rng, i: _draw(rng, i, _weights, WEIGHTS_DEFECTS)),
-    (names.BELIEF_PARTICLES, PoseArray, qos.LATCHED, (names.ORCHESTRATOR_NODE,),
-     lambda rng, i: _draw(rng, i, _pose_array, POSE_ARRAY_DEFECTS, _absurd_poses)),
+    (names.BELIEF_PARTICLES, PoseArray, qos.LATCHED, (names.PLANNER_NODE, names.ORCHESTRATOR_NODE),
+     lambda rng, i: _draw(rng, i, _pose_array, PARTICLES_DEFECTS, _absurd_poses)),
     (names.GROUND_TRUTH_OBJECT_POSE, PoseStamped, qos.LATCHED, (names.ORCHESTRATOR_NODE,),
      lambda rng, i: _draw(rng, i, _truth, TRUTH_DEFECTS)),
 ]
@@ -736,7 +739,11 @@ def test_bad_goals_to_every_action_are_refused_with_a_reason(
         for i in range(REQUESTS_PER_ENDPOINT):
             goal = make(rng, i)
             handle = _answer(sender.send_goal_async(goal), f"{action} goal {i}")
-            assert handle.accepted, f"{action} goal {i} rejected at the door, without a reason"
+            if not handle.accepted:
+                # Only the orchestrator checks a goal at the door (its reason goes to the status
+                # topic, counted below); the others accept it and say why in their result.
+                assert action_type is RunTrial, f"{action} goal {i} rejected at the door, without a reason"
+                continue
             result = _answer(handle.get_result_async(), f"{action} result {i}").result
             message = result.failure_reason if action_type is RunTrial else result.message
             failed = not result.success if hasattr(result, "success") else \
