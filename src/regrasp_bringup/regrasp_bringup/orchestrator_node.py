@@ -43,7 +43,7 @@ from std_srvs.srv import Trigger
 
 from regrasp_bringup import validation
 from regrasp_bringup.core import episode_machine as em
-from regrasp_bringup.core.episode import ON_CONTACT_CHOICES, ContactPolicy, wire_record
+from regrasp_bringup.core.episode import ON_CONTACT_CHOICES, ContactPolicy, LoopConfig, wire_record
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
 from regrasp_common.action_client import LockedActionClient, destroy_actions
@@ -53,7 +53,7 @@ from regrasp_common.core.object_model import ObjectModel, load_object
 from regrasp_common.core.robot_model import build_robot_model
 from regrasp_common.core.se3 import Pose
 from regrasp_common.core.trajectory import Trajectory
-from regrasp_common.core.trials import DEFAULT_REGIME
+from regrasp_common.core.trials import DEFAULT_REGIME, regime_config
 from regrasp_common.ros_main import run_node
 from regrasp_common.ros_params import declare
 from regrasp_common.ros_status import StatusReporter
@@ -74,6 +74,12 @@ _RANGE_OVERRIDES = {"object_x_range": "x_range", "object_y_range": "y_range", "o
                     "camera_rotation_range_deg": "camera_rotation_range_deg"}
 """Node parameter → ``TrialConfig`` field, for the ranges a node may override."""
 
+_RANGE_PARAMETERS = (("object_x_range", "true object x [m]"), ("object_y_range", "true object y [m]"),
+                     ("object_yaw_range", "true object yaw [rad]"),
+                     ("induced_error_range", "object-position error the camera miscalibration causes [m]"),
+                     ("camera_rotation_range_deg", "angle of the believed camera rotation about its centre [deg]"))
+_GOAL_DEFAULTS = ("strategy", "regime", "max_iterations", "epsilon_min_fraction", "graded_contact")
+"""Parameters a goal's loop rules and trial are built from, validated together by building them."""
 _CONTACT_PARAMETERS = tuple(f.name for f in dataclasses.fields(ContactPolicy))
 """Node parameters that make the ``ContactPolicy`` (same names), validated by building it."""
 
@@ -100,12 +106,38 @@ class _Trial:
     may not have moved)."""
 
 
+def _live(name: str) -> Any:
+    """The node parameter ``name`` as it is now: every parameter is read where it is used, so a
+    ``ros2 param set`` applies from the next trial."""
+    return property(lambda node: node.get_parameter(name).value, doc=f"the ``{name}`` parameter as it is now")
+
+
 class OrchestratorNode(Node):  # type: ignore[misc]
+    p_strategy = _live("strategy")
+    p_regime = _live("regime")
+    p_max_iterations = _live("max_iterations")
+    p_eps_fraction = _live("epsilon_min_fraction")
+    p_object = _live("object")
+    p_depth_noise = _live("depth_noise_std")
+    p_camera_xyz = _live("camera_true_xyz")
+    p_camera_quat = _live("camera_true_quat_xyzw")
+    p_num_fits = _live("num_fits")
+    p_record_particles = _live("record_particles")
+    p_plan_budget = _live("plan_time_budget")
+    p_timeout_setup = _live("timeout_setup")
+    p_timeout_sense = _live("timeout_sense")
+    p_timeout_belief = _live("timeout_belief")
+    p_timeout_motion = _live("timeout_motion")
+    p_timeout_connect = _live("timeout_connect")
+    p_lift = _live("retreat_lift")
+    p_graded_contact = _live("graded_contact")
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(names.ORCHESTRATOR_NODE, **kwargs)
         self._declare_parameters()
         try:
             self.contact_policy()
+            self.check_goal_defaults()
         except InvalidInputError as exc:  # refused at start-up: the node does not come up
             raise InvalidInputError(f"{names.ORCHESTRATOR_NODE}: refused at start-up: {exc}") from None
         self.status = StatusReporter(self)
@@ -151,40 +183,36 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
         camera = CameraMount().optical_pose()
         unset = "; NaN (default) = the regime's"
-        self.p_strategy = d("strategy", "regrasp_ig", "default strategy when a goal leaves it empty")
-        self.p_regime = d("regime", DEFAULT_REGIME, "default trial regime when a goal leaves it empty")
-        self.p_max_iterations = d("max_iterations", 10, "attempts before a trial fails (goal 0 = this)",
-                                  value_range=(1, 100))
-        self.p_eps_fraction = d("epsilon_min_fraction", 0.5,
+        d("strategy", "regrasp_ig", "default strategy when a goal leaves it empty")
+        d("regime", DEFAULT_REGIME, "default trial regime when a goal leaves it empty")
+        # No ranges in these descriptors (nor in strategy's, regime's): check_goal_defaults refuses a
+        # bad value with one line on the log and the status topic, where rclpy would refuse it silently.
+        d("max_iterations", 10, "attempts before a trial fails, in [1, 100] (goal 0 = this)")
+        d("epsilon_min_fraction", 0.5,
                                 "success needs force closure and epsilon >= this x the nominal epsilon of the "
-                                "same grasp at the true pose", value_range=(0.0, 1.0))
-        self.p_object = d("object", "mug", "object of every trial (shipped name or a user object yaml/mesh)")
-        self.p_ranges = {
-            name: d(name, [math.nan, math.nan], f"{text}, drawn from [low, high]{unset}")
-            for name, text in (("object_x_range", "true object x [m]"), ("object_y_range", "true object y [m]"),
-                               ("object_yaw_range", "true object yaw [rad]"),
-                               ("induced_error_range", "object-position error the camera miscalibration causes [m]"),
-                               ("camera_rotation_range_deg", "angle of the believed camera rotation about its "
-                                                             "centre [deg]"))}
-        self.p_depth_noise = d("depth_noise_std", math.nan, f"depth noise of the sim camera [m]{unset}")
-        self.p_camera_xyz = d("camera_true_xyz", camera.position.tolist(),
+                                "same grasp at the true pose, in [0, 1]")
+        d("object", "mug", "object of every trial (shipped name or a user object yaml/mesh)")
+        for name, text in _RANGE_PARAMETERS:
+            d(name, [math.nan, math.nan], f"{text}, drawn from [low, high]{unset}")
+        d("depth_noise_std", math.nan, f"depth noise of the sim camera [m]{unset}")
+        d("camera_true_xyz", camera.position.tolist(),
                               "true optical-frame origin of the sim camera (evaluator's knowledge) [m]")
-        self.p_camera_quat = d("camera_true_quat_xyzw", camera.quaternion.tolist(),
+        d("camera_true_quat_xyzw", camera.quaternion.tolist(),
                                "true optical-frame orientation of the sim camera (evaluator's knowledge)")
-        self.p_num_fits = d("num_fits", 50, "pose samples requested from perception", value_range=(1, 1000))
-        self.p_record_particles = d("record_particles", 100, "particles kept per iteration in the record",
+        d("num_fits", 50, "pose samples requested from perception", value_range=(1, 1000))
+        d("record_particles", 100, "particles kept per iteration in the record",
                                     value_range=(0, 10000))
-        self.p_plan_budget = d("plan_time_budget", 10.0, "planner time budget per plan [s]", value_range=(0.1, 600.0))
-        self.p_timeout_setup = d("timeout_setup", 120.0, "sim set-up call timeout [s, wall]", value_range=(1.0, 3600.0))
-        self.p_timeout_sense = d("timeout_sense", 60.0, "perception call timeout [s, wall]", value_range=(1.0, 3600.0))
-        self.p_timeout_belief = d("timeout_belief", 30.0, "belief call timeout [s, wall]", value_range=(1.0, 3600.0))
-        self.p_timeout_motion = d("timeout_motion", 300.0, "execute/close-hand timeout [s, wall]",
+        d("plan_time_budget", 10.0, "planner time budget per plan [s]", value_range=(0.1, 600.0))
+        d("timeout_setup", 120.0, "sim set-up call timeout [s, wall]", value_range=(1.0, 3600.0))
+        d("timeout_sense", 60.0, "perception call timeout [s, wall]", value_range=(1.0, 3600.0))
+        d("timeout_belief", 30.0, "belief call timeout [s, wall]", value_range=(1.0, 3600.0))
+        d("timeout_motion", 300.0, "execute/close-hand timeout [s, wall]",
                                   value_range=(1.0, 3600.0))
-        self.p_timeout_connect = d("timeout_connect", 30.0, "wait for a service/action server to appear [s, wall]",
+        d("timeout_connect", 30.0, "wait for a service/action server to appear [s, wall]",
                                    value_range=(0.1, 600.0))
-        self.p_lift = d("retreat_lift", 0.0, "lift of the retreat [m]; 0 = the planner's default",
+        d("retreat_lift", 0.0, "lift of the retreat [m]; 0 = the planner's default",
                         value_range=(0.0, 0.5))
-        self.p_graded_contact = d("graded_contact", True,
+        d("graded_contact", True,
                                   "an object contact at or after the plan's entry_time (the final guarded entry "
                                   "into the caging pre-grasp) closes the hand instead of re-planning; the contact "
                                   "still updates the belief (a plan with entry_time 0: every contact re-plans)")
@@ -209,15 +237,27 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         values.update({p.name: p.value for p in proposed if p.name in values})
         return ContactPolicy(**values)
 
+    def check_goal_defaults(self, proposed: Sequence[Parameter] = ()) -> None:
+        """Raise InvalidInputError unless the goal defaults (with ``proposed`` applied) make a
+        trial: a known strategy and regime, an attempt cap in [1, 100], a criterion in [0, 1]."""
+        values = {name: self.get_parameter(name).value for name in _GOAL_DEFAULTS}
+        values.update({p.name: p.value for p in proposed if p.name in values})
+        LoopConfig(strategy=str(values["strategy"]), max_iterations=int(values["max_iterations"]),
+                   epsilon_min_fraction=float(values["epsilon_min_fraction"]),
+                   graded_contact=bool(values["graded_contact"]))
+        regime_config(str(values["regime"]))
+
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        """Refuse a contact-policy value ContactPolicy refuses (one line, log and status); the
-        node keeps its previous value and keeps serving."""
-        if not any(p.name in _CONTACT_PARAMETERS for p in parameters):
+        """Refuse a contact-policy or goal-default value the trial could not use (one line, log
+        and status); the node keeps its previous value and keeps serving."""
+        checked = _CONTACT_PARAMETERS + _GOAL_DEFAULTS
+        if not any(p.name in checked for p in parameters):
             return SetParametersResult(successful=True)
         try:
             self.contact_policy(parameters)
+            self.check_goal_defaults(parameters)
         except InvalidInputError as exc:
-            listed = ", ".join(f"{p.name}={p.value!r}" for p in parameters if p.name in _CONTACT_PARAMETERS)
+            listed = ", ".join(f"{p.name}={p.value!r}" for p in parameters if p.name in checked)
             reason = f"refused {listed}: {exc}"
             self.status.error(reason)  # one line: the log and the status topic
             return SetParametersResult(successful=False, reason=reason)
@@ -226,7 +266,8 @@ class OrchestratorNode(Node):  # type: ignore[misc]
     def trial_overrides(self) -> dict[str, Any]:
         """The ``TrialConfig`` fields set on this node (not NaN): they replace the regime's."""
         out: dict[str, Any] = {}
-        for name, value in self.p_ranges.items():
+        for name, _text in _RANGE_PARAMETERS:
+            value = self.get_parameter(name).value
             if len(value) != 2:
                 raise InvalidInputError(f"parameter {name} must be [low, high], got {list(value)}")
             if not all(math.isnan(v) for v in value):

@@ -200,6 +200,38 @@ def test_a_bad_contact_policy_value_is_refused_on_a_parameter_set_and_the_node_k
     assert accepted and trial is not None and json.loads(trial.record_json)["on_contact"] == "withdraw"
 
 
+@pytest.mark.parametrize(("name", "value", "why"), [
+    ("strategy", "greedy", "unknown strategy 'greedy'; known: "),
+    ("regime", "foggy", "unknown trial regime 'foggy'; known: "),
+    ("max_iterations", 0, "max_iterations must be in [1, 100], got 0"),
+    ("max_iterations", 1000000, "max_iterations must be in [1, 100], got 1000000"),
+    ("epsilon_min_fraction", 1.5, "epsilon_min_fraction must be in [0, 1], got 1.5"),
+])
+def test_a_goal_default_the_trial_could_not_use_is_refused_on_a_parameter_set(
+        harness: Harness, name: str, value: object, why: str) -> None:
+    before = harness.node.get_parameter(name).value
+    response = harness.call(SetParameters, f"/{names.ORCHESTRATOR_NODE}/set_parameters", SetParameters.Request(
+        parameters=[Parameter(name, value=value).to_parameter_msg()]))
+    [result] = response.results
+    assert not result.successful and result.reason.startswith(f"refused {name}={value!r}: {why}")
+    assert "\n" not in result.reason and harness.node.get_parameter(name).value == before
+    harness.wait_for(lambda: any(s.status and s.status[0].level == DiagnosticStatus.ERROR
+                                 and s.status[0].message == result.reason for s in harness.status),
+                     timeout=5.0, what="the refusal on the status topic")
+
+
+def test_goal_defaults_set_at_run_time_apply_from_the_next_trial(harness: Harness) -> None:
+    """Every orchestrator parameter is read when a trial starts: no restart needed."""
+    results = harness.node.set_parameters([Parameter("strategy", value="single"),
+                                           Parameter("regime", value="miscalibrated"),
+                                           Parameter("epsilon_min_fraction", value=0.8)])
+    assert all(r.successful for r in results)
+    accepted, result = harness.run(RunTrial.Goal(seed=3))  # strategy and regime left to the node
+    assert accepted and result is not None
+    record = json.loads(result.record_json)
+    assert (record["strategy"], record["regime"]) == ("single", "miscalibrated")
+
+
 def test_a_contact_policy_set_at_run_time_reaches_the_next_trial_s_record(harness: Harness) -> None:
     results = harness.node.set_parameters([Parameter("on_contact", value="replan_from_contact"),
                                            Parameter("max_replans_per_attempt", value=1),
@@ -217,8 +249,9 @@ def test_a_contact_policy_set_at_run_time_reaches_the_next_trial_s_record(harnes
     ("on_contact", "always", "on_contact must be one of withdraw, replan_from_contact, got 'always'"),
     ("max_replans_per_attempt", -3, "max_replans_per_attempt must be an integer >= 0, got -3"),
     ("contact_backoff", math.nan, "contact_backoff must be a finite distance > 0 [m], got nan"),
+    ("strategy", "greedy", "unknown strategy 'greedy'; known: single, regrasp, regrasp_ig, regrasp_lookahead"),
 ])
-def test_a_bad_contact_policy_value_is_refused_at_start_up_in_one_line(name: str, value: object, why: str) -> None:
+def test_a_bad_contact_policy_or_goal_default_is_refused_at_start_up_in_one_line(name: str, value: object, why: str) -> None:
     import rclpy
     from rclpy.context import Context
 
