@@ -193,9 +193,8 @@ def bench(*, quick: bool, plot_dir: Path | None = None) -> tuple[dict[str, float
 def apply_trial_scene(sim: Any, spec: Any) -> None:
     """Put a trial's occluders and depth dropout into ``sim`` (a ``HandSim``).
 
-    Written against the HandSim API of the perception helper's branch (h-perception:
-    ``set_occluders([(pose, size), ...])`` and the ``depth_dropout`` attribute), which was
-    not on main when this was written. A sim with that API gets the spec's occluders
+    Uses the HandSim scenery API (``set_occluders([(pose, size), ...])`` and the
+    ``depth_dropout`` attribute). A sim with that API gets the spec's occluders
     (none clears them) and dropout; a spec that needs them on a sim without it raises
     NotImplementedError naming the regime, rather than silently benchmarking a clean
     scene. A spec with neither is a no-op on any sim.

@@ -1,4 +1,4 @@
-"""``regrasp bench <part>``: benchmarks that print figures and ratios (DESIGN.md §6).
+"""``regrasp bench <part>``: benchmarks that print figures and ratios (docs/architecture.md, "Benchmarks").
 
 The CPU is shared and noisy, so every figure is a median of repeats and every ratio is
 of figures measured in the same run. ``sim`` measures the simulator and the primitives

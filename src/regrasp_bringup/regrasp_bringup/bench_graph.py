@@ -1,4 +1,4 @@
-"""``regrasp bench graph``: the whole graph at rest and at work (issue #12).
+"""``regrasp bench graph``: the whole graph at rest and at work.
 
 Starts every node in its own process with the graph start code (``graph.Graph``), then:
 
@@ -24,15 +24,14 @@ Starts every node in its own process with the graph start code (``graph.Graph``)
   graphs can gain on this machine if each trial costs the same CPU;
 * ``idle_cpu_after_trials_core_fraction``: the idle figure again after the trials;
 * ``workers_speedup_2``: the throughput of ``regrasp experiment --workers 2`` over that of
-  ``--workers 1`` (the issue's figure), if the CLI has ``--workers`` (else a note): the ratio
+  ``--workers 1`` (the throughput target), if the CLI has ``--workers`` (else a note): the ratio
   of the two commands' steady-state trial rates (``steady_rate``: trials ended per second
   while every worker is past its first trial and none has ended its last), the median of
   ``WORKER_PAIRS`` (3) paired runs of 12 trials that alternate which command runs first
   (``_min``/``_max`` the extreme pairs). It is what a study long enough for the start-up,
   the first trials' warm-up, the last trial alone and the report not to count gets;
   ``workers_speedup_2_command`` (and ``_command_min``/``_max``) is the ratio of the whole
-  12-trial commands' wall times, those fixed costs included (until session 14 this was
-  ``workers_speedup_2``), ``workers_speedup_2_after_up`` the same from the moment the last
+  12-trial commands' wall times, those fixed costs included, ``workers_speedup_2_after_up`` the same from the moment the last
   worker reported its graph up to the end, and ``experiment_workers<N>_{wall,cpu}_s`` the
   medians of each command's wall time and CPU seconds (runner, workers and their nodes:
   ``RUSAGE_CHILDREN``).
@@ -304,7 +303,7 @@ def _workers_speedup(figures: dict[str, float], notes: list[str], *, quick: bool
     """Throughput of ``regrasp experiment --workers 2`` over ``--workers 1``: the median ratio of
     ``WORKER_PAIRS`` paired runs. Why pairs: the two commands run minutes apart, and a shared
     machine like this one changes speed by up to 1.6x between minutes (docs/orchestrator.md,
-    "Session 11"); the ratio of two single runs inherits both swings, the median of alternated
+    "Two workers on two cores"); the ratio of two single runs inherits both swings, the median of alternated
     pairs much less."""
     help_text = subprocess.run([sys.executable, "-m", "regrasp_bringup.cli", "experiment", "--help"],
                                capture_output=True, text=True).stdout

@@ -1,4 +1,4 @@
-"""``regrasp bench soak --trials N``: a long unattended run of one graph (issue #15, item 5).
+"""``regrasp bench soak --trials N``: a long unattended run of one graph (docs/reliability.md, "Soak").
 
 One graph (every node its own process, ``graph.Graph``) runs N trials through the
 orchestrator's ``run_trial`` action, the strategies in turn (single, regrasp, regrasp_ig),

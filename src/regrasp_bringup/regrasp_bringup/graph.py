@@ -88,7 +88,7 @@ def one_blas_thread(env: dict[str, str]) -> None:
     before they sleep. The graph is already five processes on a few cores: in the planner and
     perception that thread cost 0.3-1.5 CPU-s per 4-6 trials and shortened nothing (their arrays
     are small), and beside a second graph (``--workers 2``) it took the other graph's core
-    (docs/orchestrator.md, "Session 13"). Must be in the environment before numpy is imported
+    (docs/orchestrator.md, "One BLAS thread per node"). Must be in the environment before numpy is imported
     (the fork server imports it), so it is set here, not in the node."""
     if not any(env.get(var) for var in BLAS_THREAD_VARS):
         env[BLAS_THREAD_VARS[0]] = "1"

@@ -1,4 +1,4 @@
-"""``orchestrator_node``: the I/O of the re-grasp loop (DESIGN.md §1).
+"""``orchestrator_node``: the I/O of the re-grasp loop (docs/architecture.md, "The re-grasp loop").
 
 The loop's decisions live in ``core.episode_machine.EpisodeMachine`` (no ROS). This node
 serves ``/orchestrator/run_trial``: it builds the trial from the goal and its parameters,

@@ -298,7 +298,7 @@ def test_the_palm_gap_is_nan_when_unknown_and_zero_at_the_end() -> None:
 
 
 
-# -- graded contact (issue #13 item 6) --------------------------------------------------
+# -- graded contact -----------------------------------------------------------------------
 def entry_plan(entry_time: float, *, duration: float = 10.0) -> Callable[[em.PlanGrasp], em.PlanReply]:
     """A planner whose approach lasts ``duration`` s with its guarded entry from ``entry_time``."""
     def plan(_request: em.PlanGrasp) -> em.PlanReply:

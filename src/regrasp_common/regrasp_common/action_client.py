@@ -4,7 +4,7 @@ rclpy's ``ActionClient`` sends a request and only then records its sequence numb
 server answers fast and another executor thread processes the answer in between, the
 answer is dropped ("Ignoring unexpected goal response. There may be more than one action
 server ...") and the future never completes. Seen here: an orchestrator trial timed out
-on it. rclpy fixed it upstream (#1308, backported in #1519) with a lock; the wheels
+on it. rclpy fixed it upstream (ros2/rclpy#1308, backported in ros2/rclpy#1519) with a lock; the wheels
 pinned here predate it, so this subclass takes the same lock around sending and
 processing.
 

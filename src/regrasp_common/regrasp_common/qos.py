@@ -12,8 +12,8 @@ STREAMS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=Re
                      durability=DurabilityPolicy.VOLATILE)
 """State streams that must not drop: joint states and contacts, on both ends. Reliable is not
 enough: a KEEP_LAST writer (and reader) overwrites the oldest sample its history holds,
-acknowledged or not, so a reader slower than the lockstep sim lost states with depth 10
-(session 8). 1000 samples are 20 s of sim time at 50 Hz, far more than any reader lags."""
+acknowledged or not, so a reader slower than the lockstep sim lost states with depth 10.
+1000 samples are 20 s of sim time at 50 Hz, far more than any reader lags."""
 SENSOR = qos_profile_sensor_data
 """Best-effort camera streams; a RELIABLE subscriber would not match them."""
 FRAMES = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,

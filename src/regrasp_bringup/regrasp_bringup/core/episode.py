@@ -1,4 +1,5 @@
-"""The re-grasp loop's rules and its record, without ROS (DESIGN.md §1 step 5, §5).
+"""The re-grasp loop's rules and its record, without ROS (docs/architecture.md, "The re-grasp loop",
+step 5, and "Trials and studies").
 
 ``LoopConfig`` decides what an outcome means (success, re-plan, give up);
 ``TrialRecord``/``IterationRecord`` are the per-trial record the experiment stores (schema in

@@ -1,4 +1,5 @@
-"""One trial of the re-grasp loop as a pure state machine (DESIGN.md §1): what to ask next,
+"""One trial of the re-grasp loop as a pure state machine (docs/architecture.md, "The re-grasp
+loop"): what to ask next,
 and what each reply means.
 
 Nav2 keeps its behaviour tree apart from its action servers; here ``EpisodeMachine`` is the
@@ -818,7 +819,7 @@ class EpisodeMachine:
         if self._gave_up(why):
             return None
         it = self.current
-        if it.environment_contact:  # DESIGN.md §1.5: a touch of the table says nothing about the object
+        if it.environment_contact:  # the loop's step 5: a touch of the table says nothing about the object
             it.update_message = "environment contact: belief update skipped"
             self._enter("UPDATE_BELIEF", f"{why}; environment contact, no update")
             return self._open_hand()

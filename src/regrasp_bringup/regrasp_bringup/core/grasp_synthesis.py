@@ -35,7 +35,7 @@ whose rate is within one standard error of the best rate counts as capturing as 
 best (the one-standard-error rule of model selection, Breiman et al. 1984), and among those
 the highest nominal ε comes first; the others follow by rate, then ε. Why not the capture
 tolerance (the error up to which every band succeeds at least half the time, still reported):
-with 4 or 12 attempts a band a single attempt moves it by 1 cm (docs/grasp.md, session 11).
+with 4 or 12 attempts a band a single attempt moves it by 1 cm (docs/grasp.md, "Ranking").
 """
 
 from __future__ import annotations

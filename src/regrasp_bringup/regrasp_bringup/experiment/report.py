@@ -70,7 +70,7 @@ PAPER_SINGLE_SUCCESSES, PAPER_TRIALS = 7, 12
 PAPER_MEAN_ITERATIONS = {"regrasp": 2.08, "regrasp_ig": 1.42}
 PAPER_PLAN_TIME_S = {"regrasp": 7.0, "regrasp_ig": 200.0}
 PAPER_PLAN_TIME_RATIO = 28.0
-"""IG / plain planning-time ratio as DESIGN.md §6 quotes the paper (~200 s vs ~7 s)."""
+"""IG / plain planning-time ratio the paper reports (~200 s vs ~7 s; docs/architecture.md, "Benchmarks")."""
 
 
 def _num(value: float, digits: int = 2) -> str:

@@ -144,7 +144,7 @@ planner:
     cost_resolution: 0.4
     limit_fraction: 0.1
     lazy_iterations: 200
-    # issue #13 (docs/planner.md): entry choice, chance constraint, J-bar form, first contacts
+    # Entry choice, chance constraint, J-bar form, first contacts (docs/planner.md)
     entry_choice: true
     entry_yaw_step: 1.5708
     collision_check: belief
@@ -185,7 +185,7 @@ orchestrator:
     timeout_motion: 300.0
     timeout_connect: 30.0
     retreat_lift: 0.0
-    # Graded contact (issue #13): an object contact at or after the plan's entry_time (its final
+    # Graded contact: an object contact at or after the plan's entry_time (its final
     # guarded entry into the caging pre-grasp) updates the belief, then the hand closes from there
     # instead of re-planning. A plan with entry_time 0 (not known) re-plans on every contact.
     graded_contact: true

@@ -241,7 +241,7 @@ class DistanceField:
         table = self._gradient_table
         if table is None:
             # np.stack, not an np.empty table filled column by column: the lookups in the filled
-            # one ran ~40 % slower in the belief's update (measured, cause not found; session 8).
+            # one ran ~40 % slower in the belief's update (measured by swapping this file alone; cause not found).
             gradient = np.gradient(self.values, float(self.spacing))
             table = np.stack([self.values, *gradient], axis=-1).astype(np.float32)
             table.setflags(write=False)
@@ -254,7 +254,7 @@ class DistanceField:
         (its cell's face towards +y, +z), packed into one 16-byte element, built on first use.
 
         A trilinear lookup then gathers its 8 corners with two element takes instead of eight
-        scalar ones: ~25 % less time in the belief's update lookups (session 10), for twice
+        scalar ones: ~25 % less time in the belief's update lookups (measured), for twice
         the memory of the grid (the mug: 24 MB).
         """
         quads = self._quad_table

@@ -2,7 +2,7 @@
 
 Used by the sim's nominal-quality evaluation, the scripted demo grasp and the planner's
 goal configurations. ``grasp_entries`` turns one grasp spec into the set of equivalent
-pre-grasps the planner chooses among (issue #13): the spec's wrist turned about the
+pre-grasps the planner chooses among (docs/planner.md, "Algorithm"): the spec's wrist turned about the
 object's z axis by the yaws its symmetry allows (or the yaml's ``entry_yaws_deg``).
 """
 

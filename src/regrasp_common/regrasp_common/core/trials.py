@@ -1,4 +1,4 @@
-"""The seeded trial generator (DESIGN.md §5): where the object stands and how wrong the camera is.
+"""The seeded trial generator (docs/architecture.md, "Trials and studies"): where the object stands and how wrong the camera is.
 
 A trial is a true object pose on the table, a depth-noise level, and the camera extrinsic
 that perception *believes* (the true mount perturbed). A point ``x`` seen by the camera is

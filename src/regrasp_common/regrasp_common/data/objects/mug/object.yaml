@@ -60,7 +60,7 @@ grasp:
   # tolerance (24 attempts per 1 cm band, >= 50 % success up to it; `regrasp object check` measures it
   # too). The planner's regrasp_lookahead scores the next grasp with it.
   capture_radius: 0.03
-  # The equivalent pre-grasps the planner chooses among (issue #13): turned 180° about the
+  # The equivalent pre-grasps the planner chooses among (docs/planner.md): turned 180° about the
   # cup's axis the handle still points along the finger row, into the gap at its other end
   # (test_grasping.py: same cage clearances); a quarter turn would put it under a finger.
   entry_yaws_deg: [0, 180]
