@@ -1,4 +1,4 @@
-"""Seeded fuzzing of the running multi-process graph (issue #15, item 4).
+"""Seeded fuzzing of the running multi-process graph (docs/reliability.md, "Malformed input").
 
 Every topic a node subscribes to gets ``MESSAGES_PER_TOPIC`` malformed messages, and every
 service and action goal that takes a payload ``REQUESTS_PER_ENDPOINT`` bad ones: NaN/inf,

@@ -1,4 +1,4 @@
-"""Issue #12 point 3: a seeded trial gives the same record whether it runs first or after others.
+"""A seeded trial gives the same record whether it runs first or after others.
 
 Five (seed, strategy) trials run through the real multi-process graph twice, each time in a
 fresh graph and in opposite orders, so each trial has other predecessors (trial 0 runs
@@ -7,10 +7,9 @@ contacts, plan, belief numbers, the final ε — except the wall-time fields
 (``records.WALL_TIME_FIELDS``, the one list of them, and the plan time the planner's message
 quotes, ``records.WALL_TIME_TEXT``).
 
-It needs the lockstep sim (branch h-lean: the world steps only inside jobs, every set-up
-rebuilds it, one reliable depth frame per set-up): with a sim that steps in real time while
-idle, measured states differ from run to run (docs/orchestrator.md). Until that sim is merged
-the test is an expected failure (strict: it fails loudly once the marker is stale).
+It holds because the sim steps in lockstep (the world steps only inside jobs, every set-up
+rebuilds it, one reliable depth frame per set-up; docs/architecture.md, "Time: lockstep"):
+with a sim that steps in real time while idle, measured states differ from run to run.
 """
 
 from __future__ import annotations

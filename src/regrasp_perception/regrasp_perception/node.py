@@ -1,4 +1,5 @@
-"""``perception_node``: pose samples of the known object from the depth cloud (DESIGN.md §1 step 1).
+"""``perception_node``: pose samples of the known object from the depth cloud (docs/architecture.md,
+"The re-grasp loop", step 1).
 
 A thin wrapper: parameters, the latest cloud and camera_info, the ``/perception/sample``
 service, latched outputs and status. The algorithm is ``regrasp_perception.core``.

@@ -1,4 +1,4 @@
-"""``planner_node``: the hierarchical IG-PRM planner as a ROS 2 node (issue #5).
+"""``planner_node``: the hierarchical IG-PRM planner as a ROS 2 node (docs/planner.md).
 
 Interface (names in ``regrasp_common.names``):
 

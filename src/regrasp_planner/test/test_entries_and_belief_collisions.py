@@ -1,4 +1,4 @@
-"""Issue #13 on the real planner: entries as a decision, the chance constraint, contact sequences."""
+"""The real planner: entries as a decision, the chance constraint, contact sequences."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Issue #13 on hand-built graphs: a consistent heuristic, re-opening, the informative detour, multi-goal A*."""
+"""The search on hand-built graphs: a consistent heuristic, re-opening, the informative detour, multi-goal A*."""
 
 from __future__ import annotations
 

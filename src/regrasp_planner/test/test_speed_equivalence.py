@@ -1,4 +1,4 @@
-"""The planner's speed cuts (issue #13) compute the same numbers as the straightforward forms.
+"""The planner's speed cuts (docs/planner.md, "Speed") compute the same numbers as the straightforward forms.
 
 Each test compares a fast path with a direct reference written here: the sort-based unique
 keys, ``evaluate_links`` (two-stage pruning, no BLAS products) against a per-probe loop-free

@@ -1,4 +1,4 @@
-"""``sim_node``: the pybullet world as a ROS 2 node (DESIGN.md §4).
+"""``sim_node``: the pybullet world as a ROS 2 node (docs/architecture.md, "Nodes and names").
 
 Time is lockstep: simulated time advances only while the sim executes something (a
 trajectory, a closing, the settle step of a set-up or a reset), as fast as the CPU allows;
@@ -151,8 +151,8 @@ class SimNode(Node):  # type: ignore[misc]
                                     value_range=(1.0, 1000.0))
         # Each /clock message wakes every use_sim_time node's executor (about 1 ms of rclpy per
         # wake), and action feedback wakes its client: at 10 Hz they were a fifth of a trial's
-        # CPU (docs/orchestrator.md, "Session 12"). Replies never depend on them: every job ends
-        # with the exact clock and state, whatever these rates.
+        # CPU (docs/orchestrator.md, "What a message costs an rclpy node"). Replies never
+        # depend on them: every job ends with the exact clock and state, whatever these rates.
         self.p_clock_rate = declare(self, "clock_rate", 2.0,
                                     "/clock messages per sim second while executing [Hz] (and one at the end "
                                     "of every job that moved time); raise it for a smoother RViz",
@@ -390,7 +390,7 @@ class SimNode(Node):  # type: ignore[misc]
             return response
 
         def setup(sim: HandSim) -> Pose:
-            sim.rebuild(with_object=False)  # lockstep determinism: a fresh world, whatever ran before (issue #12)
+            sim.rebuild(with_object=False)  # lockstep determinism: a fresh world, whatever ran before
             sim.object_model = obj
             sim.depth_noise_std = request.depth_noise_std
             sim.depth_dropout = request.depth_dropout

@@ -4,7 +4,7 @@ The robot is the foundation's conservative sphere cover (``build_link_spheres``)
 configuration is free when every sphere clears the table top (z = 0, except the base
 links ``lbr_iiwa_link_0``/``link_1`` that stand on it) by ``table_margin`` and the object
 by ``object_margin``.  "The object" is either one pose (p1, the old rule) or the belief
-(``BeliefConstraint``, issue #13): the target hypothesis must be cleared everywhere, and
+(``BeliefConstraint``, docs/planner.md, "Collision"): the target hypothesis must be cleared everywhere, and
 before the cage (palm farther than ``entry_radius`` from the pre-grasp palm) the
 hypotheses the configuration penetrates may carry at most ``max_mass`` of the belief's
 mass (a chance constraint); inside the cage, where the guarded entry is meant to touch

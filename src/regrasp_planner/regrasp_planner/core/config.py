@@ -86,7 +86,7 @@ class PlannerConfig:
     """Largest joint step between collision-checked samples of an edge [rad]."""
     cost_resolution: float = 0.4
     """Largest joint step between the points an edge's J̄ is evaluated at (search, smoothing) [rad].
-    0.4 (was 0.2, issue #13's speed item): half the expected-contact lookups along the edges, the
+    0.4 rather than 0.2: half the expected-contact lookups along the edges, the
     IG mode's largest extra cost; ``mean_jbar``/``sum_jbar`` are measured at 0.2 whatever this is
     (``planner.STATISTICS_RESOLUTION``). docs/planner.md has what it changed on the bench."""
     table_margin: float = 0.01

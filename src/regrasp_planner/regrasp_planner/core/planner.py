@@ -1,6 +1,6 @@
 """The hierarchical planner: entries by IK, arm roadmap, full-DoF tube, smoothing, trajectories.
 
-``GraspPlanner.plan_grasp`` (DESIGN.md §1 step 3, issue #13):
+``GraspPlanner.plan_grasp`` (docs/architecture.md, "The re-grasp loop", step 3; docs/planner.md):
 
 1. entries: the grasp spec's equivalent pre-grasps (``grasping.grasp_entries``: yaws
    about the object's axis its symmetry allows; one with ``entry_choice`` off), each by
