@@ -90,7 +90,7 @@ class GraphClient:
     def _spin(self, executor: MultiThreadedExecutor, context: Context, closing: threading.Event) -> None:
         """Spin until closed. An exception out of a callback ends ``executor.spin()``; were that
         the end of this thread, every later call and subscription of the client would go deaf
-        with no word why (CI, stop 18: the fuzz test's client stopped hearing statuses after
+        with no word why (seen once: the fuzz test's client stopped hearing statuses after
         ~200 messages and every later request timed out). It is printed, and spinning resumes."""
         while not closing.is_set() and context.ok():
             try:
