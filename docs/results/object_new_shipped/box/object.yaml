@@ -1,4 +1,4 @@
-# Made by `regrasp object new` (regrasp object new src/regrasp_common/regrasp_common/data/objects/box/box.obj --name box --out out/objnew/box --force --no-progress).
+# Made by `regrasp object new` (regrasp object new src/regrasp_common/regrasp_common/data/objects/box/box.obj --name box --out /tmp/objnew11/box --no-progress).
 # Mesh: box.obj.
 # mass 0.3535 kg = solid volume 0.000505 m^3 x density 700 kg/m^3
 # symmetry discrete order 4 about z (detected)
@@ -15,16 +15,16 @@ symmetry:
   - 1.0
   order: 4
 grasp:
-  description: top, yaw 45 deg, palm 2.0 cm above the top, row bias 1.0 cm; close root 0.6, distal 0.6/0.3, thumb
+  description: top, yaw 0 deg, palm 3.0 cm above the top, row bias 0.0 cm; close root 0.8, distal 0.6/0.6, thumb
     0.9 (regrasp object new)
   pregrasp_wrist:
     position:
-    - 0.00707
-    - 0.00707
-    - 0.2
+    - 0.0
+    - 0.0
+    - 0.21
     quaternion_xyzw:
-    - -0.382683
-    - 0.92388
+    - 0.0
+    - 1.0
     - 0.0
     - 0.0
   pregrasp_fingers:
@@ -43,32 +43,32 @@ grasp:
     thumb_joint_0: -0.7
     thumb_joint_1: 0.7
   closed_fingers:
-    index_joint_0: 0.6
+    index_joint_0: 0.8
     index_joint_1: 1.3
     index_joint_2: 0.6
-    middle_joint_0: 0.6
+    middle_joint_0: 0.8
     middle_joint_1: 1.3
-    middle_joint_2: 0.3
-    ring_joint_0: 0.6
+    middle_joint_2: 0.6
+    ring_joint_0: 0.8
     ring_joint_1: 1.3
-    ring_joint_2: 0.3
-    little_joint_0: 0.6
+    ring_joint_2: 0.6
+    little_joint_0: 0.8
     little_joint_1: 1.3
     little_joint_2: 0.6
     thumb_joint_0: 0.9
     thumb_joint_1: 1.3
   approach_offset: 0.1
 grasp_alternatives:
-- description: top, yaw 45 deg, palm 3.0 cm above the top, row bias 1.0 cm; close root 0.6, distal 0.6/0.3, thumb
+- description: top, yaw 0 deg, palm 2.0 cm above the top, row bias 0.0 cm; close root 0.8, distal 0.6/0.6, thumb
     0.9 (regrasp object new)
   pregrasp_wrist:
     position:
-    - 0.00707
-    - 0.00707
-    - 0.21
+    - 0.0
+    - 0.0
+    - 0.2
     quaternion_xyzw:
-    - -0.382683
-    - 0.92388
+    - 0.0
+    - 1.0
     - 0.0
     - 0.0
   pregrasp_fingers:
@@ -87,35 +87,35 @@ grasp_alternatives:
     thumb_joint_0: -0.7
     thumb_joint_1: 0.7
   closed_fingers:
-    index_joint_0: 0.6
+    index_joint_0: 0.8
     index_joint_1: 1.3
     index_joint_2: 0.6
-    middle_joint_0: 0.6
+    middle_joint_0: 0.8
     middle_joint_1: 1.3
-    middle_joint_2: 0.3
-    ring_joint_0: 0.6
+    middle_joint_2: 0.6
+    ring_joint_0: 0.8
     ring_joint_1: 1.3
-    ring_joint_2: 0.3
-    little_joint_0: 0.6
+    ring_joint_2: 0.6
+    little_joint_0: 0.8
     little_joint_1: 1.3
     little_joint_2: 0.6
     thumb_joint_0: 0.9
     thumb_joint_1: 1.3
   approach_offset: 0.1
   synthesis:
-    nominal_epsilon: 0.0996
+    nominal_epsilon: 0.0797
     clearance_mm:
-      index: 39.8
-      middle: 15.2
-      ring: 15.2
-      little: 39.9
-      thumb: 22.5
-      hand_palm: 21.0
+      index: 31.8
+      middle: 19.8
+      ring: 19.8
+      little: 31.9
+      thumb: 19.7
+      hand_palm: 11.0
     capture:
-    - '0-1 cm: 3/4'
-    - '1-2 cm: 2/4'
+    - '0-1 cm: 4/4'
+    - '1-2 cm: 4/4'
     - '2-3 cm: 1/4'
-    - '3-4 cm: 0/4'
+    - '3-4 cm: 1/4'
     capture_tolerance_m: 0.02
     reachable_fraction: 1.0
 - description: top, yaw 45 deg, palm 2.0 cm above the top, row bias 0.0 cm; close root 0.8, distal 0.6/0.3, thumb
@@ -178,17 +178,17 @@ grasp_alternatives:
     capture_tolerance_m: 0.02
     reachable_fraction: 1.0
 synthesis:
-  nominal_epsilon: 0.1031
+  nominal_epsilon: 0.0844
   clearance_mm:
-    index: 36.6
-    middle: 9.2
-    ring: 9.3
-    little: 36.7
-    thumb: 17.8
-    hand_palm: 11.1
+    index: 35.3
+    middle: 24.3
+    ring: 24.3
+    little: 35.4
+    thumb: 24.3
+    hand_palm: 21.0
   capture:
-  - '0-1 cm: 3/4'
-  - '1-2 cm: 2/4'
+  - '0-1 cm: 4/4'
+  - '1-2 cm: 4/4'
   - '2-3 cm: 1/4'
   - '3-4 cm: 0/4'
   capture_tolerance_m: 0.02

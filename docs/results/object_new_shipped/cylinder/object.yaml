@@ -1,4 +1,4 @@
-# Made by `regrasp object new` (regrasp object new src/regrasp_common/regrasp_common/data/objects/cylinder/cylinder.obj --name cylinder --out out/objnew/cylinder --force --no-progress).
+# Made by `regrasp object new` (regrasp object new src/regrasp_common/regrasp_common/data/objects/cylinder/cylinder.obj --name cylinder --out /tmp/objnew11/cylinder --no-progress).
 # Mesh: cylinder.obj.
 # mass 0.4313 kg = solid volume 0.0006161 m^3 x density 700 kg/m^3
 # symmetry continuous about z (detected)
@@ -15,51 +15,7 @@ symmetry:
   - 1.0
   order: 1
 grasp:
-  description: top, yaw 0 deg, palm 2.0 cm above the top, row bias 1.0 cm; close root 0.6, distal 0.6/0.6, thumb
-    0.9 (regrasp object new)
-  pregrasp_wrist:
-    position:
-    - 0.01
-    - 0.0
-    - 0.22
-    quaternion_xyzw:
-    - 0.0
-    - 1.0
-    - 0.0
-    - 0.0
-  pregrasp_fingers:
-    index_joint_0: -0.7
-    index_joint_1: 0.7
-    index_joint_2: 0.1
-    middle_joint_0: -0.7
-    middle_joint_1: 0.7
-    middle_joint_2: 0.1
-    ring_joint_0: -0.7
-    ring_joint_1: 0.7
-    ring_joint_2: 0.1
-    little_joint_0: -0.7
-    little_joint_1: 0.7
-    little_joint_2: 0.1
-    thumb_joint_0: -0.7
-    thumb_joint_1: 0.7
-  closed_fingers:
-    index_joint_0: 0.6
-    index_joint_1: 1.3
-    index_joint_2: 0.6
-    middle_joint_0: 0.6
-    middle_joint_1: 1.3
-    middle_joint_2: 0.6
-    ring_joint_0: 0.6
-    ring_joint_1: 1.3
-    ring_joint_2: 0.6
-    little_joint_0: 0.6
-    little_joint_1: 1.3
-    little_joint_2: 0.6
-    thumb_joint_0: 0.9
-    thumb_joint_1: 1.3
-  approach_offset: 0.1
-grasp_alternatives:
-- description: top, yaw 0 deg, palm 2.0 cm above the top, row bias 0.0 cm; close root 1.0, distal 0.6/0.6, thumb
+  description: top, yaw 0 deg, palm 2.0 cm above the top, row bias 0.0 cm; close root 1.0, distal 0.6/0.6, thumb
     0.9 (regrasp object new)
   pregrasp_wrist:
     position:
@@ -102,22 +58,7 @@ grasp_alternatives:
     thumb_joint_0: 0.9
     thumb_joint_1: 1.3
   approach_offset: 0.1
-  synthesis:
-    nominal_epsilon: 0.0977
-    clearance_mm:
-      index: 38.7
-      middle: 18.5
-      ring: 18.4
-      little: 38.8
-      thumb: 15.2
-      hand_palm: 11.0
-    capture:
-    - '0-1 cm: 4/4'
-    - '1-2 cm: 4/4'
-    - '2-3 cm: 1/4'
-    - '3-4 cm: 0/4'
-    capture_tolerance_m: 0.02
-    reachable_fraction: 1.0
+grasp_alternatives:
 - description: top, yaw 0 deg, palm 3.0 cm above the top, row bias 0.0 cm; close root 0.8, distal 0.6/0.6, thumb
     0.7 (regrasp object new)
   pregrasp_wrist:
@@ -177,19 +118,78 @@ grasp_alternatives:
     - '3-4 cm: 0/4'
     capture_tolerance_m: 0.02
     reachable_fraction: 1.0
+- description: top, yaw 0 deg, palm 4.0 cm above the top, row bias 0.0 cm; close root 0.6, distal 0.6/0.6, thumb
+    0.9 (regrasp object new)
+  pregrasp_wrist:
+    position:
+    - 0.0
+    - 0.0
+    - 0.24
+    quaternion_xyzw:
+    - 0.0
+    - 1.0
+    - 0.0
+    - 0.0
+  pregrasp_fingers:
+    index_joint_0: -0.7
+    index_joint_1: 0.7
+    index_joint_2: 0.1
+    middle_joint_0: -0.7
+    middle_joint_1: 0.7
+    middle_joint_2: 0.1
+    ring_joint_0: -0.7
+    ring_joint_1: 0.7
+    ring_joint_2: 0.1
+    little_joint_0: -0.7
+    little_joint_1: 0.7
+    little_joint_2: 0.1
+    thumb_joint_0: -0.7
+    thumb_joint_1: 0.7
+  closed_fingers:
+    index_joint_0: 0.6
+    index_joint_1: 1.3
+    index_joint_2: 0.6
+    middle_joint_0: 0.6
+    middle_joint_1: 1.3
+    middle_joint_2: 0.6
+    ring_joint_0: 0.6
+    ring_joint_1: 1.3
+    ring_joint_2: 0.6
+    little_joint_0: 0.6
+    little_joint_1: 1.3
+    little_joint_2: 0.6
+    thumb_joint_0: 0.9
+    thumb_joint_1: 1.3
+  approach_offset: 0.1
+  synthesis:
+    nominal_epsilon: 0.089
+    clearance_mm:
+      index: 46.3
+      middle: 29.4
+      ring: 29.4
+      little: 46.4
+      thumb: 26.9
+      hand_palm: 31.0
+    capture:
+    - '0-1 cm: 4/4'
+    - '1-2 cm: 4/4'
+    - '2-3 cm: 1/4'
+    - '3-4 cm: 0/4'
+    capture_tolerance_m: 0.02
+    reachable_fraction: 1.0
 synthesis:
-  nominal_epsilon: 0.0814
+  nominal_epsilon: 0.0977
   clearance_mm:
-    index: 32.1
-    middle: 9.7
-    ring: 9.7
-    little: 32.1
-    thumb: 24.6
+    index: 38.7
+    middle: 18.5
+    ring: 18.4
+    little: 38.8
+    thumb: 15.2
     hand_palm: 11.0
   capture:
   - '0-1 cm: 4/4'
-  - '1-2 cm: 3/4'
-  - '2-3 cm: 3/4'
+  - '1-2 cm: 4/4'
+  - '2-3 cm: 1/4'
   - '3-4 cm: 0/4'
-  capture_tolerance_m: 0.03
+  capture_tolerance_m: 0.02
   reachable_fraction: 1.0

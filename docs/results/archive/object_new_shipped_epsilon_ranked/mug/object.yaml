@@ -1,30 +1,30 @@
-# Made by `regrasp object new` (regrasp object new src/regrasp_common/regrasp_common/data/objects/box/box.obj --name box --out /tmp/objnew11/box --no-progress).
-# Mesh: box.obj.
-# mass 0.3535 kg = solid volume 0.000505 m^3 x density 700 kg/m^3
-# symmetry discrete order 4 about z (detected)
+# Made by `regrasp object new` (regrasp object new /work/main/.venv/lib/python3.11/site-packages/pybullet_data/objects/mug_col.obj --name mug --out out/objnew/mug --force --no-progress).
+# Mesh: mug_col.obj.
+# mass 0.3714 kg = solid volume 0.0005305 m^3 x density 700 kg/m^3
+# symmetry none about z (detected)
 # grasp: the best candidate of the search; grasp_alternatives: the next ones, same form (not read
 # by load_object: move one to grasp: to use it); synthesis: what the search measured of each.
-name: box
-mesh: box.obj
-mass: 0.3535
+name: mug
+mesh: mug.obj
+mass: 0.3714
 symmetry:
-  type: discrete
+  type: none
   axis:
   - 0.0
   - 0.0
   - 1.0
-  order: 4
+  order: 1
 grasp:
-  description: top, yaw 0 deg, palm 3.0 cm above the top, row bias 0.0 cm; close root 0.8, distal 0.6/0.6, thumb
+  description: top, yaw 225 deg, palm 3.0 cm above the top, row bias 0.0 cm; close root 1.0, distal 0.6/0.6, thumb
     0.9 (regrasp object new)
   pregrasp_wrist:
     position:
-    - 0.0
-    - 0.0
-    - 0.21
+    - -0.0005
+    - -0.0005
+    - 0.17
     quaternion_xyzw:
-    - 0.0
-    - 1.0
+    - -0.92388
+    - -0.382683
     - 0.0
     - 0.0
   pregrasp_fingers:
@@ -43,91 +43,37 @@ grasp:
     thumb_joint_0: -0.7
     thumb_joint_1: 0.7
   closed_fingers:
-    index_joint_0: 0.8
+    index_joint_0: 1.0
     index_joint_1: 1.3
     index_joint_2: 0.6
-    middle_joint_0: 0.8
+    middle_joint_0: 1.0
     middle_joint_1: 1.3
     middle_joint_2: 0.6
-    ring_joint_0: 0.8
+    ring_joint_0: 1.0
     ring_joint_1: 1.3
     ring_joint_2: 0.6
-    little_joint_0: 0.8
+    little_joint_0: 1.0
     little_joint_1: 1.3
     little_joint_2: 0.6
     thumb_joint_0: 0.9
     thumb_joint_1: 1.3
   approach_offset: 0.1
+  entry_yaws_deg:
+  - 0.0
+  - 90.0
+  - 180.0
+  - 270.0
 grasp_alternatives:
-- description: top, yaw 0 deg, palm 2.0 cm above the top, row bias 0.0 cm; close root 0.8, distal 0.6/0.6, thumb
-    0.9 (regrasp object new)
-  pregrasp_wrist:
-    position:
-    - 0.0
-    - 0.0
-    - 0.2
-    quaternion_xyzw:
-    - 0.0
-    - 1.0
-    - 0.0
-    - 0.0
-  pregrasp_fingers:
-    index_joint_0: -0.7
-    index_joint_1: 0.7
-    index_joint_2: 0.1
-    middle_joint_0: -0.7
-    middle_joint_1: 0.7
-    middle_joint_2: 0.1
-    ring_joint_0: -0.7
-    ring_joint_1: 0.7
-    ring_joint_2: 0.1
-    little_joint_0: -0.7
-    little_joint_1: 0.7
-    little_joint_2: 0.1
-    thumb_joint_0: -0.7
-    thumb_joint_1: 0.7
-  closed_fingers:
-    index_joint_0: 0.8
-    index_joint_1: 1.3
-    index_joint_2: 0.6
-    middle_joint_0: 0.8
-    middle_joint_1: 1.3
-    middle_joint_2: 0.6
-    ring_joint_0: 0.8
-    ring_joint_1: 1.3
-    ring_joint_2: 0.6
-    little_joint_0: 0.8
-    little_joint_1: 1.3
-    little_joint_2: 0.6
-    thumb_joint_0: 0.9
-    thumb_joint_1: 1.3
-  approach_offset: 0.1
-  synthesis:
-    nominal_epsilon: 0.0797
-    clearance_mm:
-      index: 31.8
-      middle: 19.8
-      ring: 19.8
-      little: 31.9
-      thumb: 19.7
-      hand_palm: 11.0
-    capture:
-    - '0-1 cm: 4/4'
-    - '1-2 cm: 4/4'
-    - '2-3 cm: 1/4'
-    - '3-4 cm: 1/4'
-    capture_tolerance_m: 0.02
-    reachable_fraction: 1.0
-- description: top, yaw 45 deg, palm 2.0 cm above the top, row bias 0.0 cm; close root 0.8, distal 0.6/0.3, thumb
+- description: top, yaw 225 deg, palm 4.0 cm above the top, row bias 0.0 cm; close root 1.0, distal 0.6/0.3, thumb
     0.7 (regrasp object new)
   pregrasp_wrist:
     position:
-    - 0.0
-    - 0.0
-    - 0.2
+    - -0.0005
+    - -0.0005
+    - 0.18
     quaternion_xyzw:
+    - -0.92388
     - -0.382683
-    - 0.92388
     - 0.0
     - 0.0
   pregrasp_fingers:
@@ -146,50 +92,118 @@ grasp_alternatives:
     thumb_joint_0: -0.7
     thumb_joint_1: 0.7
   closed_fingers:
-    index_joint_0: 0.8
+    index_joint_0: 1.0
     index_joint_1: 1.3
     index_joint_2: 0.6
-    middle_joint_0: 0.8
+    middle_joint_0: 1.0
     middle_joint_1: 1.3
     middle_joint_2: 0.3
-    ring_joint_0: 0.8
+    ring_joint_0: 1.0
     ring_joint_1: 1.3
     ring_joint_2: 0.3
-    little_joint_0: 0.8
+    little_joint_0: 1.0
     little_joint_1: 1.3
     little_joint_2: 0.6
     thumb_joint_0: 0.7
     thumb_joint_1: 1.3
   approach_offset: 0.1
+  entry_yaws_deg:
+  - 0.0
+  - 90.0
+  - 180.0
+  - 270.0
   synthesis:
-    nominal_epsilon: 0.1024
+    nominal_epsilon: 0.1192
     clearance_mm:
-      index: 43.5
-      middle: 15.7
-      ring: 15.9
-      little: 43.5
-      thumb: 8.7
-      hand_palm: 11.1
+      index: 18.7
+      middle: 25.3
+      ring: 25.9
+      little: 42.0
+      thumb: 24.7
+      hand_palm: 31.0
     capture:
-    - '0-1 cm: 3/4'
+    - '0-1 cm: 4/4'
+    - '1-2 cm: 2/4'
+    - '2-3 cm: 1/4'
+    - '3-4 cm: 2/4'
+    capture_tolerance_m: 0.02
+    reachable_fraction: 1.0
+- description: top, yaw 225 deg, palm 2.0 cm above the top, row bias 0.0 cm; close root 0.6, distal 0.6/0.6, thumb
+    0.7 (regrasp object new)
+  pregrasp_wrist:
+    position:
+    - -0.0005
+    - -0.0005
+    - 0.16
+    quaternion_xyzw:
+    - -0.92388
+    - -0.382683
+    - 0.0
+    - 0.0
+  pregrasp_fingers:
+    index_joint_0: -0.7
+    index_joint_1: 0.7
+    index_joint_2: 0.1
+    middle_joint_0: -0.7
+    middle_joint_1: 0.7
+    middle_joint_2: 0.1
+    ring_joint_0: -0.7
+    ring_joint_1: 0.7
+    ring_joint_2: 0.1
+    little_joint_0: -0.7
+    little_joint_1: 0.7
+    little_joint_2: 0.1
+    thumb_joint_0: -0.7
+    thumb_joint_1: 0.7
+  closed_fingers:
+    index_joint_0: 0.6
+    index_joint_1: 1.3
+    index_joint_2: 0.6
+    middle_joint_0: 0.6
+    middle_joint_1: 1.3
+    middle_joint_2: 0.6
+    ring_joint_0: 0.6
+    ring_joint_1: 1.3
+    ring_joint_2: 0.6
+    little_joint_0: 0.6
+    little_joint_1: 1.3
+    little_joint_2: 0.6
+    thumb_joint_0: 0.7
+    thumb_joint_1: 1.3
+  approach_offset: 0.1
+  entry_yaws_deg:
+  - 0.0
+  - 180.0
+  - 270.0
+  synthesis:
+    nominal_epsilon: 0.1248
+    clearance_mm:
+      index: 18.7
+      middle: 13.2
+      ring: 13.2
+      little: 33.4
+      thumb: 11.5
+      hand_palm: 11.0
+    capture:
+    - '0-1 cm: 4/4'
     - '1-2 cm: 2/4'
     - '2-3 cm: 0/4'
-    - '3-4 cm: 0/4'
+    - '3-4 cm: 1/4'
     capture_tolerance_m: 0.02
     reachable_fraction: 1.0
 synthesis:
-  nominal_epsilon: 0.0844
+  nominal_epsilon: 0.1227
   clearance_mm:
-    index: 35.3
-    middle: 24.3
-    ring: 24.3
-    little: 35.4
-    thumb: 24.3
+    index: 19.2
+    middle: 18.8
+    ring: 18.7
+    little: 37.0
+    thumb: 17.4
     hand_palm: 21.0
   capture:
   - '0-1 cm: 4/4'
-  - '1-2 cm: 4/4'
+  - '1-2 cm: 2/4'
   - '2-3 cm: 1/4'
-  - '3-4 cm: 0/4'
+  - '3-4 cm: 2/4'
   capture_tolerance_m: 0.02
   reachable_fraction: 1.0
