@@ -359,6 +359,19 @@ class BeliefNode(Node):  # type: ignore[misc]
             observation, stop_q, path = validation.update_inputs_from_ros(request, self.robot.joint_names)
             with self._lock:
                 self._apply_parameters()
+                # Before the update: how likely the belief found each contact (the orchestrator
+                # asks with probe_only to tell a contact the belief cannot explain from one it can).
+                probabilities = self.belief.contact_probabilities(observation, stop_q)
+                response.contact_links = [link for link, _ in probabilities]
+                response.contact_probabilities = [value for _, value in probabilities]
+                if request.probe_only:
+                    particles = self.belief.particles
+                    assert particles is not None  # contact_probabilities refuses an empty belief
+                    response.success, response.updated = True, False
+                    response.effective_sample_size = float(particles.effective_sample_size)
+                    response.message = "probe: " + (", ".join(f"{link} {value:.3g}" for link, value in probabilities)
+                                                    or "no contacts")
+                    return response
                 outcome: UpdateOutcome = self.belief.update(observation, stop_q, path)
                 if outcome.updated:
                     response.belief_stamp = self._publish()

@@ -109,9 +109,25 @@ def test_guarded_contact_moves_the_estimate_toward_the_truth(harness: Harness) -
     result = result_future.result().result
     assert result.outcome == ExecuteTrajectory.Result.OUTCOME_CONTACT, result.message
 
+    # A probe reports how likely the belief finds each contact, and changes nothing.
+    published, version = len(estimates), h.belief.belief.version
+    probe = h.call(UpdateBelief, names.BELIEF_UPDATE, UpdateBelief.Request(
+        contacts=result.contacts, stop_state=result.stop_state, executed_path=result.executed_path,
+        probe_only=True))
+    felt = list(dict.fromkeys(c.link_name for c in result.contacts.contacts))
+    assert probe.success and not probe.updated and probe.message.startswith("probe: "), probe.message
+    assert list(probe.contact_links) == felt and len(probe.contact_probabilities) == len(felt)
+    assert all(0.0 <= value <= 1.0 for value in probe.contact_probabilities)
+    assert _stamp_ns(probe.belief_stamp) == stamp and h.belief.belief.version == version
+    time.sleep(0.3)
+    assert len(estimates) == published  # nothing republished
+
     reply = h.call(UpdateBelief, names.BELIEF_UPDATE, UpdateBelief.Request(
         contacts=result.contacts, stop_state=result.stop_state, executed_path=result.executed_path))
     assert reply.success and reply.updated and not reply.recovered, reply.message
+    # The update reports the same numbers, taken before it weighed the particles.
+    assert list(reply.contact_links) == felt
+    assert list(reply.contact_probabilities) == list(probe.contact_probabilities)
     assert reply.effective_sample_size > 0
     new_stamp = _stamp_ns(reply.belief_stamp)
     assert new_stamp > stamp

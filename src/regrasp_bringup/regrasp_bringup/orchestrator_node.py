@@ -43,7 +43,7 @@ from std_srvs.srv import Trigger
 
 from regrasp_bringup import validation
 from regrasp_bringup.core import episode_machine as em
-from regrasp_bringup.core.episode import ON_CONTACT_CHOICES, ContactPolicy, LoopConfig, wire_record
+from regrasp_bringup.core.episode import ON_CONTACT_CHOICES, ContactPolicy, LoopConfig, SuspicionPolicy, wire_record
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
 from regrasp_common.action_client import LockedActionClient, destroy_actions
@@ -82,6 +82,8 @@ _GOAL_DEFAULTS = ("strategy", "regime", "max_iterations", "epsilon_min_fraction"
 """Parameters a goal's loop rules and trial are built from, validated together by building them."""
 _CONTACT_PARAMETERS = tuple(f.name for f in dataclasses.fields(ContactPolicy))
 """Node parameters that make the ``ContactPolicy`` (same names), validated by building it."""
+_SUSPICION_PARAMETERS = tuple(f.name for f in dataclasses.fields(SuspicionPolicy))
+"""Node parameters that make the ``SuspicionPolicy`` (same names), validated by building it."""
 
 
 @dataclass
@@ -137,6 +139,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         self._declare_parameters()
         try:
             self.contact_policy()
+            self.suspicion_policy()
             self.check_goal_defaults()
         except InvalidInputError as exc:  # refused at start-up: the node does not come up
             raise InvalidInputError(f"{names.ORCHESTRATOR_NODE}: refused at start-up: {exc}") from None
@@ -229,6 +232,15 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         d("contact_backoff", policy.contact_backoff,
           "with replan_from_contact: how far the palm backs off from the contact along the executed path "
           "[m] (> 0, finite); read at each goal")
+        suspicion = SuspicionPolicy()
+        d("suspect_h", suspicion.suspect_h,
+          "an approach stop on phalanges whose belief-weighted contact probability (sum of weight x h, before "
+          "the update) is below this on every link is a suspected false contact: the belief is updated with it "
+          "and the same approach resumes with those links masked, in the same attempt; in [0, 1], 0 = off; "
+          "read at each goal")
+        d("max_resumes", suspicion.max_resumes,
+          "resumes per approach after suspected false contacts (>= 0); the next suspected one is handled as any "
+          "contact; read at each goal")
 
     def contact_policy(self, proposed: Sequence[Parameter] = ()) -> ContactPolicy:
         """The ``ContactPolicy`` of the parameters as they are now (with ``proposed`` applied);
@@ -236,6 +248,13 @@ class OrchestratorNode(Node):  # type: ignore[misc]
         values = {name: self.get_parameter(name).value for name in _CONTACT_PARAMETERS}
         values.update({p.name: p.value for p in proposed if p.name in values})
         return ContactPolicy(**values)
+
+    def suspicion_policy(self, proposed: Sequence[Parameter] = ()) -> SuspicionPolicy:
+        """The ``SuspicionPolicy`` of the parameters as they are now (with ``proposed`` applied);
+        raises InvalidInputError naming the bad value."""
+        values = {name: self.get_parameter(name).value for name in _SUSPICION_PARAMETERS}
+        values.update({p.name: p.value for p in proposed if p.name in values})
+        return SuspicionPolicy(**values)
 
     def check_goal_defaults(self, proposed: Sequence[Parameter] = ()) -> None:
         """Raise InvalidInputError unless the goal defaults (with ``proposed`` applied) make a
@@ -250,11 +269,12 @@ class OrchestratorNode(Node):  # type: ignore[misc]
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Refuse a contact-policy or goal-default value the trial could not use (one line, log
         and status); the node keeps its previous value and keeps serving."""
-        checked = _CONTACT_PARAMETERS + _GOAL_DEFAULTS
+        checked = _CONTACT_PARAMETERS + _SUSPICION_PARAMETERS + _GOAL_DEFAULTS
         if not any(p.name in checked for p in parameters):
             return SetParametersResult(successful=True)
         try:
             self.contact_policy(parameters)
+            self.suspicion_policy(parameters)
             self.check_goal_defaults(parameters)
         except InvalidInputError as exc:
             listed = ", ".join(f"{p.name}={p.value!r}" for p in parameters if p.name in checked)
@@ -330,7 +350,7 @@ class OrchestratorNode(Node):  # type: ignore[misc]
             max_iterations=int(goal.max_iterations or self.p_max_iterations), regime=goal.regime or self.p_regime,
             object_name=self.object_name(), camera_true=self.camera_true(),
             epsilon_min_fraction=self.p_eps_fraction, graded_contact=self.p_graded_contact,
-            contact=self.contact_policy(), overrides=self.trial_overrides())
+            contact=self.contact_policy(), suspicion=self.suspicion_policy(), overrides=self.trial_overrides())
 
     def _on_cancel(self, _goal_handle: Any) -> CancelResponse:
         trial = self._trial
@@ -590,7 +610,9 @@ class OrchestratorNode(Node):  # type: ignore[misc]
                 trajectory = request.trajectory
                 if isinstance(trajectory, Trajectory):  # made by the machine (a back-off)
                     trajectory = cv.trajectory_to_ros(trajectory, Header(frame_id=names.WORLD_FRAME))
-                goal = ExecuteTrajectory.Goal(trajectory=trajectory, guarded=request.guarded)
+                goal = ExecuteTrajectory.Goal(trajectory=trajectory, guarded=request.guarded,
+                                              resume_reading=request.resume_reading,
+                                              masked_links=list(request.masked_links))
                 self._send_goal(trial, request, self.a_execute, goal, _motion_reply)
             case em.MoveHand():
                 goal = CloseHand.Goal(target=_hand_target(request.grasp, 0 if request.open else -1),
@@ -609,6 +631,11 @@ class OrchestratorNode(Node):  # type: ignore[misc]
                                           ess=r.effective_sample_size, belief_stamp_ns=_stamp_ns(r.belief_stamp))
 
                 self._call(trial, request, self.c_update, msg, updated)
+            case em.ProbeContacts():  # the belief reports, changes nothing: no new belief to wait for
+                msg = UpdateBelief.Request(contacts=request.contacts, stop_state=request.stop_state, probe_only=True)
+                self._call(trial, request, self.c_update, msg, lambda r: em.ProbeReply(
+                    success=r.success, message=r.message,
+                    probabilities=tuple(zip(r.contact_links, (float(v) for v in r.contact_probabilities)))))
             case em.PlanRetreat():
                 msg = PlanRetreat.Request(start=request.start_state, lift_height=request.lift_height)
                 self._call(trial, request, self.c_retreat, msg, lambda r: em.RetreatPlanReply(
@@ -673,14 +700,16 @@ def _plan_reply(result: PlanGrasp.Result) -> em.PlanReply:
     try:
         approach = cv.trajectory_from_ros(result.approach).reordered(_ROBOT.joint_names)
         positions, end, duration = approach.positions, approach.positions[-1], float(approach.times[-1])
+        times = approach.times
     except (InvalidInputError, IndexError):
-        positions, end, duration = None, None, math.nan
+        positions, end, duration, times = None, None, math.nan, None
     entry = float(result.entry_time)
     return em.PlanReply(success=result.success, message=result.message, plan_time_s=result.plan_time,
                         costs=dict(zip(result.cost_names, result.cost_values)), approach=result.approach,
                         grasp=result.grasp, approach_points=len(result.approach.points),
                         grasp_points=len(result.grasp.points), approach_end_q=end, approach_q=positions,
-                        approach_duration_s=duration, entry_time_s=entry if math.isfinite(entry) else 0.0)
+                        approach_duration_s=duration, approach_times=times,
+                        entry_time_s=entry if math.isfinite(entry) else 0.0)
 
 
 def _motion_reply(result: ExecuteTrajectory.Result) -> em.MotionReply:

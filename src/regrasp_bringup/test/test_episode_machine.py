@@ -13,7 +13,9 @@ import pytest
 
 from regrasp_bringup.core import episode_machine as em
 from regrasp_bringup.core.backoff import BACKOFF_SPEED_SCALE, START_DELAY, backoff_trajectory
-from regrasp_bringup.core.episode import REPLAN_FROM_CONTACT, WITHDRAW, ContactPolicy, LoopConfig, pose_list
+from regrasp_bringup.core.episode import REPLAN_FROM_CONTACT, WITHDRAW, ContactPolicy, LoopConfig, SuspicionPolicy, \
+    pose_list, record_from_wire, wire_record
+from regrasp_bringup.core.resume import RESUME_START, remaining_approach
 from regrasp_common.core.camera_mount import CameraMount
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.robot_model import PALM_LINK, build_robot_model
@@ -28,10 +30,11 @@ FINGER = em.Contact(link="index_distal", environment=False)
 
 
 def make_machine(mug: Any, *, strategy: str = "regrasp_ig", max_iterations: int = 10,
-                 clock: Callable[[], float] | None = None) -> em.EpisodeMachine:
+                 clock: Callable[[], float] | None = None,
+                 suspicion: SuspicionPolicy | None = None) -> em.EpisodeMachine:
     config, spec = em.trial_from_goal(seed=11, strategy=strategy, max_iterations=max_iterations,
                                       regime=DEFAULT_REGIME, object_name="mug", camera_true=CAMERA,
-                                      epsilon_min_fraction=0.5)
+                                      epsilon_min_fraction=0.5, suspicion=suspicion)
     ticks = itertools.count()
     return em.EpisodeMachine(spec, config, mug, options=em.EpisodeOptions(record_particles=3),
                              clock=clock or (lambda: float(next(ticks))))
@@ -42,8 +45,11 @@ class FakeGraph:
 
     def __init__(self, approach: list[em.MotionReply], grasp: list[em.HandReply], *, plan_ok: bool = True,
                  retreat_ok: bool = True, plan: Callable[[em.PlanGrasp], em.PlanReply] | None = None,
-                 backoff: list[em.MotionReply] | None = None) -> None:
+                 backoff: list[em.MotionReply] | None = None,
+                 probabilities: list[dict[str, float]] | None = None) -> None:
         self.approach, self.grasp = list(approach), list(grasp)
+        self.probabilities = list(probabilities or [])
+        """The belief's answers to the probes of approach stops, in order (none scripted: none expected)."""
         self.backoff = None if backoff is None else list(backoff)
         """Scripted back-off replies; None: each back-off completes at its last point."""
         self.plan = plan
@@ -99,6 +105,9 @@ class FakeGraph:
                 return em.RetreatPlanReply(success=True, trajectory="retreat")
             case em.ResetRobot():
                 return em.CallReply(success=True)
+            case em.ProbeContacts():
+                assert self.probabilities, f"unexpected probe {request}"
+                return em.ProbeReply(success=True, probabilities=tuple(self.probabilities.pop(0).items()))
         raise AssertionError(f"unexpected request {request}")
 
     def run(self, machine: em.EpisodeMachine) -> em.EpisodeMachine:
@@ -625,3 +634,179 @@ def test_the_backoff_clips_into_the_limits_and_waits_for_the_clipped_joints(kine
 def test_the_backoff_refuses_a_path_it_cannot_use(kinematics: Any, path: np.ndarray, match: str) -> None:
     with pytest.raises(InvalidInputError, match=match):
         backoff_trajectory(path, 0.03, kinematics=kinematics)
+
+
+# -- suspected false contacts: the belief cannot explain the stop, the approach resumes ---------
+PHALANX = em.Contact(link="index_link_2", environment=False)
+OTHER_PHALANX = em.Contact(link="middle_link_1", environment=False)
+STEPS = np.linspace(0.0, 0.1, 5)[:, None] * (np.arange(21) == 1)
+APPROACH_Q = HOME + STEPS
+APPROACH_TIMES = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
+
+
+def resumable_plan(entry_time: float = 0.0) -> Callable[[em.PlanGrasp], em.PlanReply]:
+    """A planner whose approach (4 s, joint 2 sweeping) the machine can resume from any stop."""
+    def plan(_request: em.PlanGrasp) -> em.PlanReply:
+        return em.PlanReply(success=True, plan_time_s=0.2, approach="approach", grasp="grasp", approach_points=5,
+                            grasp_points=5, approach_end_q=APPROACH_Q[-1], approach_q=APPROACH_Q,
+                            approach_times=APPROACH_TIMES, approach_duration_s=4.0, entry_time_s=entry_time)
+    return plan
+
+
+def stop(contact: em.Contact, fraction: float, payload: str, q: np.ndarray) -> em.MotionReply:
+    return em.MotionReply(outcome=em.CONTACT, fraction=fraction, contacts=(contact,), stop_state=f"{payload} state",
+                          stop_q=q, contact_payload=payload, executed_path=f"{payload} path",
+                          executed_q=np.stack([HOME, q]))
+
+
+PHANTOM = stop(PHALANX, 0.25, "phantom", APPROACH_Q[1])
+"""A stop at 1 s of the 4 s approach on a phalanx (the belief will not explain it)."""
+EXPECTED_SEQUENCE = ["ConfigureNode"] * 3 + ["SetUpSim", "AwaitTruth", "SamplePoses", "InitBelief", "AwaitBelief",
+                                             "PlanGrasp", "ExecuteMotion"]
+
+
+def test_a_contact_the_belief_cannot_explain_is_updated_and_the_same_approach_resumes_with_it_masked(
+        mug: Any) -> None:
+    graph = FakeGraph([PHANTOM, COMPLETED], [GOOD], plan=resumable_plan(), probabilities=[{"index_link_2": 2e-5}])
+    record = graph.run(make_machine(mug)).record
+    assert record.success and record.iterations == 1 and len(record.iteration_log) == 1  # not a new attempt
+    assert graph.kinds() == EXPECTED_SEQUENCE + ["ProbeContacts", "UpdateBelief", "ExecuteMotion", "MoveHand"]
+    probe = next(r for r in graph.requests if isinstance(r, em.ProbeContacts))
+    assert (probe.contacts, probe.stop_state) == ("phantom", "phantom state")
+    update = next(r for r in graph.requests if isinstance(r, em.UpdateBelief))  # through the fp term, as any
+    assert (update.contacts, update.stop_state, update.executed_path) == ("phantom", "phantom state", "phantom path")
+    first, resumed = [r for r in graph.requests if isinstance(r, em.ExecuteMotion)]
+    assert not first.resume_reading and first.masked_links == () and first.trajectory == "approach"
+    assert resumed.guarded and resumed.resume_reading and resumed.masked_links == ("index_link_2",)
+    rest = resumed.trajectory
+    assert isinstance(rest, Trajectory) and rest.times[0] >= RESUME_START
+    assert np.allclose(rest.positions[-1], APPROACH_Q[-1])  # to the plan's pre-grasp
+    it = record.iteration_log[0]
+    [suspected] = it.suspected_false_contacts
+    assert suspected.links == ["index_link_2"] and suspected.probabilities == [2e-5] and suspected.resumed
+    assert suspected.approach_stop_time_s == pytest.approx(1.0) and suspected.ess == 420.0
+    assert it.resumes == 1 and it.approach_contacts == 0 and it.contact_probabilities == [{"index_link_2": 2e-5}]
+    assert it.approach_outcome == "completed" and it.grasp_closed and it.retreat == ""
+    out = record.as_dict()
+    assert (out["suspected_false_contacts_total"], out["resumes_total"], out["approach_contacts_total"]) == (1, 1, 0)
+    assert (record.suspect_h, record.max_resumes) == (SuspicionPolicy().suspect_h, SuspicionPolicy().max_resumes)
+    wired = record_from_wire(wire_record(out))  # a NaN of an entry survives the strict JSON round trip
+    assert wired["iteration_log"][0]["suspected_false_contacts"][0]["approach_stop_time_s"] == pytest.approx(1.0)
+
+
+def test_a_contact_the_belief_explains_withdraws_as_before(mug: Any) -> None:
+    graph = FakeGraph([PHANTOM, COMPLETED], [GOOD], plan=resumable_plan(), probabilities=[{"index_link_2": 0.4}])
+    record = graph.run(make_machine(mug)).record
+    assert record.success and record.iterations == 2
+    assert graph.kinds() == EXPECTED_SEQUENCE + ["ProbeContacts", "UpdateBelief", "MoveHand(open)", "PlanRetreat",
+                                                 "ExecuteMotion", "AwaitBelief", "PlanGrasp", "ExecuteMotion",
+                                                 "MoveHand"]
+    first = record.iteration_log[0]
+    assert first.suspected_false_contacts == [] and first.resumes == 0 and first.approach_contacts == 1
+    assert first.contact_probabilities == [{"index_link_2": 0.4}] and first.ess == 420.0
+
+
+def test_with_suspicion_off_the_loop_asks_nothing_more_than_before(mug: Any) -> None:
+    off_graph = FakeGraph([PHANTOM, COMPLETED], [GOOD], plan=resumable_plan())
+    off = off_graph.run(make_machine(mug, suspicion=SuspicionPolicy(suspect_h=0.0))).record
+    on_graph = FakeGraph([PHANTOM, COMPLETED], [GOOD], plan=resumable_plan(), probabilities=[{"index_link_2": 0.4}])
+    on = on_graph.run(make_machine(mug)).record
+    assert "ProbeContacts" not in off_graph.kinds()
+    assert [kind for kind in on_graph.kinds() if kind != "ProbeContacts"] == off_graph.kinds()
+    # A contact the belief explains: the same trial field for field, but for what the check saw.
+    assert off.suspect_h == 0.0 and off.iteration_log[0].contact_probabilities == []
+    on.iteration_log[0].contact_probabilities = []
+    assert off.iteration_log == on.iteration_log
+
+
+def test_after_max_resumes_a_suspected_contact_is_handled_as_any_contact(mug: Any) -> None:
+    second = stop(OTHER_PHALANX, 0.5, "second phantom", APPROACH_Q[2])
+    graph = FakeGraph([PHANTOM, second, COMPLETED], [GOOD], plan=resumable_plan(),
+                      probabilities=[{"index_link_2": 0.0}, {"middle_link_1": 0.0}])
+    record = graph.run(make_machine(mug, suspicion=SuspicionPolicy(max_resumes=1))).record
+    assert record.success and record.iterations == 2
+    assert graph.kinds() == EXPECTED_SEQUENCE + ["ProbeContacts", "UpdateBelief", "ExecuteMotion", "ProbeContacts",
+                                                 "UpdateBelief", "MoveHand(open)", "PlanRetreat", "ExecuteMotion",
+                                                 "AwaitBelief", "PlanGrasp", "ExecuteMotion", "MoveHand"]
+    first = record.iteration_log[0]
+    assert [s.resumed for s in first.suspected_false_contacts] == [True, False]
+    assert first.resumes == 1 and first.approach_contacts == 1 and first.retreat == "planned"
+    # The second stop happened on the resumed motion: its time is on the plan's approach.
+    resumed = [r for r in graph.requests if isinstance(r, em.ExecuteMotion)][1].trajectory
+    offset = 1.0 + RESUME_START - resumed.times[0]
+    assert first.suspected_false_contacts[1].approach_stop_time_s == pytest.approx(offset + 0.5 * resumed.duration)
+
+
+def test_a_masked_link_that_stops_the_resumed_approach_is_not_suspected_again(mug: Any) -> None:
+    pressed = stop(PHALANX, 0.6, "pressing", APPROACH_Q[3])  # over the sim's bound: it presses on something
+    graph = FakeGraph([PHANTOM, pressed, COMPLETED], [GOOD], plan=resumable_plan(),
+                      probabilities=[{"index_link_2": 0.0}])
+    record = graph.run(make_machine(mug)).record
+    assert record.success and record.iterations == 2
+    assert graph.kinds().count("ProbeContacts") == 1  # no second probe: the graph would refuse one
+    updates = [r for r in graph.requests if isinstance(r, em.UpdateBelief)]
+    assert [u.contacts for u in updates] == ["phantom", "pressing"]
+    assert updates[1].executed_path == "pressing path"  # the resumed motion's path: the first part is in already
+    first = record.iteration_log[0]
+    assert first.approach_contacts == 1 and first.contacts == ["index_link_2"] and first.resumes == 1
+
+
+def test_an_environment_contact_or_a_palm_contact_is_never_suspected(mug: Any) -> None:
+    for contact in (em.Contact(link="index_link_2", environment=True), em.Contact(link=PALM_LINK, environment=False)):
+        graph = FakeGraph([stop(contact, 0.25, "felt", APPROACH_Q[1]), COMPLETED], [GOOD], plan=resumable_plan())
+        record = graph.run(make_machine(mug)).record
+        assert record.success and "ProbeContacts" not in graph.kinds(), contact
+
+
+def test_a_resumed_approach_that_stops_after_the_entry_is_a_graded_contact(mug: Any) -> None:
+    late = stop(em.Contact(link="thumb_link_1", environment=False), 0.9, "entry contact", APPROACH_Q[4])
+    graph = FakeGraph([PHANTOM, late], [GOOD], plan=resumable_plan(entry_time=3.0),
+                      probabilities=[{"index_link_2": 0.0}, {"thumb_link_1": 0.6}])
+    record = graph.run(make_machine(mug)).record
+    assert record.success and record.iterations == 1
+    assert graph.kinds() == EXPECTED_SEQUENCE + ["ProbeContacts", "UpdateBelief", "ExecuteMotion", "ProbeContacts",
+                                                 "UpdateBelief", "MoveHand"]
+    it = record.iteration_log[0]
+    resumed = [r for r in graph.requests if isinstance(r, em.ExecuteMotion)][1].trajectory
+    assert it.approach_stop_time_s == pytest.approx(1.0 + RESUME_START - resumed.times[0] + 0.9 * resumed.duration)
+    assert it.approach_stop_time_s >= 3.0 and it.graded_contact and it.entry_contacts == ["thumb_link_1"]
+    assert it.approach_fraction == pytest.approx(it.approach_stop_time_s / 4.0)
+
+
+def test_the_suspicion_policy_refuses_bad_values() -> None:
+    assert LoopConfig().suspicion == SuspicionPolicy() and SuspicionPolicy().enabled
+    assert not SuspicionPolicy(suspect_h=0.0).enabled and SuspicionPolicy(max_resumes=0).max_resumes == 0
+    for bad, match in ((dict(suspect_h=1.5), "suspect_h must be a probability in \\[0, 1\\], got 1.5"),
+                       (dict(suspect_h=-0.1), "suspect_h"), (dict(suspect_h=math.nan), "suspect_h"),
+                       (dict(max_resumes=-1), "max_resumes must be an integer >= 0, got -1"),
+                       (dict(max_resumes=1.5), "max_resumes")):
+        with pytest.raises(InvalidInputError, match=match):
+            SuspicionPolicy(**bad)  # type: ignore[arg-type]
+
+
+def test_the_rest_of_an_approach_keeps_its_times_and_catches_up_from_the_stop() -> None:
+    robot = build_robot_model()
+    limits = robot.velocity_limits
+    rest = remaining_approach(APPROACH_TIMES, APPROACH_Q, 1.0, APPROACH_Q[1], joint_names=robot.joint_names,
+                              velocity_limits=limits)
+    approach = Trajectory(robot.joint_names, APPROACH_TIMES, APPROACH_Q)
+    assert rest.trajectory.times[0] == pytest.approx(RESUME_START) and rest.time_offset_s == pytest.approx(1.0)
+    assert np.allclose(rest.trajectory.positions[0], approach.sample(1.0 + RESUME_START))
+    # Every later waypoint at its own time on the approach: offset + time.
+    assert np.allclose(rest.time_offset_s + rest.trajectory.times[1:], APPROACH_TIMES[2:])
+    assert np.allclose(rest.trajectory.positions[1:], APPROACH_Q[2:])
+    # A stop the arm lags behind: the first point waits until it can be reached at half speed.
+    lagging = APPROACH_Q[1].copy()
+    lagging[1] -= 0.2
+    slow = remaining_approach(APPROACH_TIMES, APPROACH_Q, 1.0, lagging, joint_names=robot.joint_names,
+                              velocity_limits=limits)
+    gap = abs(approach.sample(1.0 + RESUME_START)[1] - lagging[1])
+    assert slow.trajectory.times[0] == pytest.approx(gap / (0.5 * limits[1]))
+    assert np.allclose(slow.time_offset_s + slow.trajectory.times[1:], APPROACH_TIMES[2:])
+    # A stop during the final hold resumes to the last point.
+    end = remaining_approach(APPROACH_TIMES, APPROACH_Q, 4.2, APPROACH_Q[-1], joint_names=robot.joint_names,
+                             velocity_limits=limits)
+    assert len(end.trajectory.times) == 1 and np.allclose(end.trajectory.positions[0], APPROACH_Q[-1])
+    with pytest.raises(InvalidInputError, match="strictly increasing"):
+        remaining_approach(APPROACH_TIMES[::-1], APPROACH_Q, 1.0, APPROACH_Q[1], joint_names=robot.joint_names,
+                           velocity_limits=limits)

@@ -146,7 +146,9 @@ def test_a_plan_result_gives_the_machine_the_approach_its_duration_and_entry_tim
     assert reply.entry_time_s == 1.5 and reply.approach_duration_s == 2.5
     assert reply.approach_q is not None and np.allclose(reply.approach_q, positions)
     assert np.allclose(reply.approach_end_q, positions[-1])
+    assert reply.approach_times is not None and np.allclose(reply.approach_times, [0.0, 1.0, 2.5])  # a resume's
     assert _plan_reply(PlanGrasp.Result(success=False)).approach_q is None
+    assert _plan_reply(PlanGrasp.Result(success=False)).approach_times is None
 
 
 def test_a_node_tested_alone_is_on_a_domain_of_its_own_and_a_failed_wait_says_what_it_saw(
@@ -182,6 +184,10 @@ def test_a_destroyed_orchestrator_leaves_the_graph_with_its_action_server_and_cl
     ("contact_backoff", -0.02, "contact_backoff must be a finite distance > 0 [m], got -0.02"),
     ("contact_backoff", math.inf, "contact_backoff must be a finite distance > 0 [m], got inf"),
     ("contact_backoff", math.nan, "contact_backoff must be a finite distance > 0 [m], got nan"),
+    ("suspect_h", 1.5, "suspect_h must be a probability in [0, 1], got 1.5"),
+    ("suspect_h", -0.01, "suspect_h must be a probability in [0, 1], got -0.01"),
+    ("suspect_h", math.nan, "suspect_h must be a probability in [0, 1], got nan"),
+    ("max_resumes", -1, "max_resumes must be an integer >= 0, got -1"),
 ])
 def test_a_bad_contact_policy_value_is_refused_on_a_parameter_set_and_the_node_keeps_its_value(
         harness: Harness, name: str, value: object, why: str) -> None:
@@ -245,8 +251,20 @@ def test_a_contact_policy_set_at_run_time_reaches_the_next_trial_s_record(harnes
     assert (record["replans_total"], record["approach_contacts_total"], record["first_attempt_replans"]) == (0, 0, 0)
 
 
+def test_the_suspicion_policy_set_at_run_time_reaches_the_next_trial_s_record(harness: Harness) -> None:
+    results = harness.node.set_parameters([Parameter("suspect_h", value=0.02), Parameter("max_resumes", value=1)])
+    assert all(r.successful for r in results)
+    accepted, result = harness.run(RunTrial.Goal(seed=3, strategy="regrasp", max_iterations=2))
+    assert accepted and result is not None
+    record = json.loads(result.record_json)
+    assert (record["suspect_h"], record["max_resumes"]) == (0.02, 1)
+    assert (record["suspected_false_contacts_total"], record["resumes_total"]) == (0, 0)
+
+
 @pytest.mark.parametrize(("name", "value", "why"), [
     ("on_contact", "always", "on_contact must be one of withdraw, replan_from_contact, got 'always'"),
+    ("suspect_h", 2.0, "suspect_h must be a probability in [0, 1], got 2.0"),
+    ("max_resumes", -2, "max_resumes must be an integer >= 0, got -2"),
     ("max_replans_per_attempt", -3, "max_replans_per_attempt must be an integer >= 0, got -3"),
     ("contact_backoff", math.nan, "contact_backoff must be a finite distance > 0 [m], got nan"),
     ("strategy", "greedy", "unknown strategy 'greedy'; known: single, regrasp, regrasp_ig, regrasp_lookahead"),

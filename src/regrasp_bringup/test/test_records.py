@@ -242,6 +242,15 @@ def test_csv_of_another_version_is_read_by_column_name(tmp_path: Path) -> None:
     assert TrialStore(tmp_path).done() == {(0, "regrasp")}
 
 
+def test_suspected_false_contacts_and_resumes_are_columns_and_read_0_where_a_record_predates_them() -> None:
+    record = synthetic_record(0, "regrasp", np.random.default_rng(0))
+    assert record_to_row(record)["suspected_false_contacts_total"] == record_to_row(record)["resumes_total"] == 0
+    record.update(suspected_false_contacts_total=3, resumes_total=2)
+    row = record_to_row(record)
+    assert (row["suspected_false_contacts_total"], row["resumes_total"]) == (3, 2)
+    assert CSV_COLUMNS.index("resumes_total") < CSV_COLUMNS.index("failure_reason")
+
+
 def test_meta_round_trip_and_differences(tmp_path: Path) -> None:
     store = TrialStore(tmp_path)
     assert store.read_meta() is None

@@ -14,14 +14,17 @@ give the same joint states and contacts, bit for bit.
 from __future__ import annotations
 
 import threading
+from collections.abc import Sequence
 from concurrent.futures import Future
 from typing import Any
 
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
@@ -46,7 +49,8 @@ from regrasp_interfaces.action import CloseHand, ExecuteTrajectory
 from regrasp_interfaces.msg import ContactArray, GraspQuality as GraspQualityMsg
 from regrasp_interfaces.srv import SetupTrial
 from regrasp_sim import validation
-from regrasp_sim.core.execution import ExecutionOptions, ExecutionResult, Outcome, close_hand, execute_trajectory
+from regrasp_sim.core.execution import (ExecutionOptions, ExecutionResult, GuardConfig, Outcome, close_hand,
+                                        execute_trajectory)
 from regrasp_sim.core.faults import TouchFaultConfig, TouchFaults
 from regrasp_sim.core.nominal import nominal_grasp_quality
 from regrasp_sim.core.world import HandSim, SimConfig
@@ -54,15 +58,28 @@ from regrasp_sim.worker import SimWorker
 
 _JOB_TIMEOUT = 600.0  # [s] wall; a stuck job must not hang a client forever
 
+_FAULT_PARAMETERS = {"contact_false_rate": "false_rate", "contact_missed_rate": "missed_rate",
+                     "contact_fault_seed": "seed", "contact_spike_rate": "spike_rate",
+                     "contact_spike_duration_s": "spike_duration"}
+"""Node parameter → ``TouchFaultConfig`` field (read at every set-up)."""
+_GUARD_PARAMETERS = {"guard_debounce_s": "debounce_s", "masked_torque_bound": "masked_torque_bound"}
+"""Node parameter → ``GuardConfig`` field (read at every guarded motion)."""
+
 
 class SimNode(Node):  # type: ignore[misc]
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(names.SIM_NODE, **kwargs)
         self._declare_parameters()
-        robot = build_robot_model()
-        obj = load_object(self.p_object)
         config = SimConfig(hand_torque_threshold=self.p_threshold, free_object=self.p_free_object,
                            depth_noise_std=self.p_depth_noise, grasp_effort=self.p_grasp_effort)
+        self._time_step = config.time_step
+        try:
+            self.fault_config()
+            self.guard_config()
+        except InvalidInputError as exc:  # refused at start-up: the node does not come up
+            raise InvalidInputError(f"{names.SIM_NODE}: refused at start-up: {exc}") from None
+        robot = build_robot_model()
+        obj = load_object(self.p_object)
         self.robot = robot
         self.kinematics = Kinematics(robot, base_pose=config.robot_base)
         self.sim = HandSim(robot, obj, config=config, rng=np.random.default_rng(self.p_seed))
@@ -71,7 +88,10 @@ class SimNode(Node):  # type: ignore[misc]
         self.sim.faults = self._touch_faults(self.p_seed)
         self._nominal: Future[float] | None = None
         """The nominal ε of the current set-up (``_setup_trial``), computed as the worker's next job."""
+        self._reading_open = False
+        """The last motion was a guarded one that stopped on a contact: a goal may resume its reading."""
         self.status = StatusReporter(self)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
 
         # Latest message of each stream, re-sent once to a subscriber that joins later.
         self._latest: dict[str, Any] = {}
@@ -163,19 +183,59 @@ class SimNode(Node):  # type: ignore[misc]
         self.p_friction = declare(self, "grasp_friction", 0.5, "Friction coefficient of the grasp-quality metric",
                                   value_range=(0.01, 2.0))
         # Faulty touch (core/faults.py; docs/reliability.md): read at every set-up, so a
-        # set_parameters call between trials takes effect at the next one.
-        declare(self, "contact_false_rate", 0.0, "Injected false contacts: P(a sensed link not touching is "
-                "reported in contact) per link and reading (guarded motion or closing)", value_range=(0.0, 1.0))
-        declare(self, "contact_missed_rate", 0.0, "Injected missed contacts: P(a link the torque residuals "
-                "flag is not reported) per link and reading", value_range=(0.0, 1.0))
-        declare(self, "contact_fault_seed", 0, "Seed of the injected touch faults (combined with each set-up's "
-                "seed)", value_range=(0, 2**31 - 1))
+        # set_parameters call between trials takes effect at the next one; the guard's settings
+        # at every guarded motion. No ranges in these descriptors: rclpy would refuse a value out
+        # of range before _on_set_parameters, without a line on the log or the status topic.
+        faults = TouchFaultConfig()
+        declare(self, "contact_false_rate", faults.false_rate, "Injected persistent false contacts: P(a sensed "
+                "link not touching is reported in contact, from an onset to the end of the reading) per link and "
+                "reading (guarded motion or closing), in [0, 1]")
+        declare(self, "contact_missed_rate", faults.missed_rate, "Injected missed contacts: P(a link the torque "
+                "residuals flag is not reported) per link and reading, in [0, 1]")
+        declare(self, "contact_fault_seed", faults.seed, "Seed of the injected touch faults (combined with each "
+                "set-up's seed), >= 0")
+        declare(self, "contact_spike_rate", faults.spike_rate, "Injected transient false contacts (spikes): "
+                "onsets per sensed link and second of a guarded motion [1/s], >= 0")
+        declare(self, "contact_spike_duration_s", faults.spike_duration, "How long an injected spike reports its "
+                "link in contact [s], >= 0")
+        guard = GuardConfig()
+        declare(self, "guard_debounce_s", guard.debounce_s, "How long a torque residual must stay over its "
+                "threshold before a guarded motion stops [s], >= 0 (0.008: two 240 Hz steps)")
+        declare(self, "masked_torque_bound", guard.masked_torque_bound, "A phalanx masked in a guarded motion "
+                "(ExecuteTrajectory.masked_links) still stops it when its joint's residual exceeds this [N m], > 0")
+
+    def _values(self, fields: dict[str, str], proposed: Sequence[Parameter]) -> dict[str, Any]:
+        values = {field: self.get_parameter(name).value for name, field in fields.items()}
+        values.update({fields[p.name]: p.value for p in proposed if p.name in fields})
+        return values
+
+    def fault_config(self, proposed: Sequence[Parameter] = ()) -> TouchFaultConfig:
+        """The touch faults of the parameters as they are now (with ``proposed`` applied); raises
+        InvalidInputError naming the bad value."""
+        return TouchFaultConfig(spike_bin=self._time_step, **self._values(_FAULT_PARAMETERS, proposed))
+
+    def guard_config(self, proposed: Sequence[Parameter] = ()) -> GuardConfig:
+        """The guard's settings of the parameters as they are now (with ``proposed`` applied)."""
+        return GuardConfig(**self._values(_GUARD_PARAMETERS, proposed))
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Refuse a fault or guard value a motion could not use (one line, log and status); the
+        node keeps its previous value and keeps serving."""
+        checked = [p for p in parameters if p.name in _FAULT_PARAMETERS or p.name in _GUARD_PARAMETERS]
+        if not checked:
+            return SetParametersResult(successful=True)
+        try:
+            self.fault_config(checked)
+            self.guard_config(checked)
+        except (InvalidInputError, TypeError) as exc:
+            reason = f"refused {', '.join(f'{p.name}={p.value!r}' for p in checked)}: {exc}"
+            self.status.error(reason)  # one line: the log and the status topic
+            return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
 
     def _touch_faults(self, trial_seed: int) -> TouchFaults | None:
         """The fault injector of a trial from the current contact_* parameters (None: no faults)."""
-        config = TouchFaultConfig(false_rate=float(self.get_parameter("contact_false_rate").value),
-                                  missed_rate=float(self.get_parameter("contact_missed_rate").value),
-                                  seed=int(self.get_parameter("contact_fault_seed").value))
+        config = self.fault_config()
         if not config.enabled:
             return None
         return TouchFaults(config, self.sim.sensed_links, trial_seed=trial_seed)
@@ -268,6 +328,7 @@ class SimNode(Node):  # type: ignore[misc]
             self.status.error(f"rejected trajectory on {names.JOINT_TRAJECTORY}: {exc}")
             return
         with self._motion_lock:
+            self._reading_open = False
             result = self._run_job(lambda sim: execute_trajectory(
                 _unguarded(sim), trajectory, options=ExecutionOptions(guarded=False)))
         self.status.ok(f"trajectory: {result.message}", last_outcome=result.outcome.name)
@@ -279,6 +340,12 @@ class SimNode(Node):  # type: ignore[misc]
                 trajectory = self._validated(request.trajectory)
                 watched, threshold_scale = validation.guarded_options(request.guarded_links, self.sim.sensed_links,
                                                                       request.threshold_scale)
+                masked = validation.masked_links(request.masked_links, self.robot.hand_links)
+                resume = bool(request.resume_reading)
+                if resume and not (request.guarded and self._reading_open):
+                    raise InvalidInputError("resume_reading: no reading to continue (the last motion was not a "
+                                            "guarded one that stopped on a contact)")
+                guard = self.guard_config()
             except InvalidInputError as exc:
                 self.status.error(f"rejected trajectory: {exc}")
                 goal_handle.abort()
@@ -287,7 +354,8 @@ class SimNode(Node):  # type: ignore[misc]
                                                 stop_state=self._state_msg())
             options = ExecutionOptions(
                 guarded=request.guarded, watched_links=watched, threshold_scale=threshold_scale,
-                feedback_period=1.0 / self.p_feedback_rate)
+                feedback_period=1.0 / self.p_feedback_rate, masked_links=masked,
+                masked_torque_bound=guard.masked_torque_bound, debounce_steps=guard.debounce_steps(self._time_step))
 
             def feedback(fraction: float, q: np.ndarray, links: list[str]) -> None:
                 goal_handle.publish_feedback(ExecuteTrajectory.Feedback(
@@ -295,15 +363,19 @@ class SimNode(Node):  # type: ignore[misc]
                     state=cv.joint_state_to_ros(self.robot.joint_names, q, header=self._header())))
 
             def run(sim: HandSim) -> ExecutionResult:
-                if sim.faults is not None:  # a guarded motion is one reading; an unguarded one none
-                    if options.guarded:
-                        sim.faults.begin(sim.time, trajectory.duration + options.settle_time)
-                    else:
+                # A guarded motion is one reading (a resumed one continues the reading it resumes:
+                # no new draw); an unguarded one none.
+                if sim.faults is not None:
+                    if not options.guarded:
                         sim.faults.clear()
+                    elif not resume:
+                        sim.faults.begin(sim.time, trajectory.duration + options.settle_time)
                 return execute_trajectory(sim, trajectory, options=options, feedback=feedback,
                                           should_cancel=lambda: goal_handle.is_cancel_requested)
 
+            self._reading_open = False
             result: ExecutionResult = self._run_job(run)
+            self._reading_open = options.guarded and result.outcome == Outcome.CONTACT
         msg = self._execution_result_msg(result)
         if result.outcome == Outcome.CANCELED:
             goal_handle.canceled()
@@ -336,6 +408,7 @@ class SimNode(Node):  # type: ignore[misc]
             goal_handle.abort()
             return CloseHand.Result(success=False, message=f"rejected: {exc}")
         with self._motion_lock:
+            self._reading_open = False
             if request.open:
                 def open_hand(sim: HandSim) -> ExecutionResult:
                     start = sim.joint_positions
@@ -417,6 +490,7 @@ class SimNode(Node):  # type: ignore[misc]
             response.success, response.message = False, str(exc)
             return response
         with self._motion_lock:
+            self._reading_open = False
             placed = self._run_job(setup)
             # The grasp's quality at the true pose is wanted only by the closing's reply: it is
             # the worker's next job, done while perception and the planner work (it restores
@@ -454,6 +528,7 @@ class SimNode(Node):  # type: ignore[misc]
             sim.step()  # settle step: the reset is stamped after everything before it
 
         with self._motion_lock:
+            self._reading_open = False
             self._run_job(reset)
         response.success, response.message = True, "robot reset to home"
         return response

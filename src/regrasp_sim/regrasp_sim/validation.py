@@ -47,6 +47,17 @@ def guarded_options(guarded_links: Sequence[str], sensed_links: Collection[str],
     return (frozenset(guarded_links) if guarded_links else None), scale
 
 
+def masked_links(names: Sequence[str], phalanges: Collection[str]) -> frozenset[str]:
+    """The ``masked_links`` of an ExecuteTrajectory goal: phalanges only (the palm's and the arm
+    links' guard is never masked)."""
+    checked_length(names, "masked_links")
+    unknown = sorted(set(names) - set(phalanges))
+    if unknown:
+        raise InvalidInputError(f"masked_links {unknown[:5]} are not phalanges (the palm and the arm links' guard "
+                                "is never masked)")
+    return frozenset(names)
+
+
 def hand_target(state: Any, hand_joint_names: Sequence[str]) -> dict[str, float]:
     """{hand joint: position} of a CloseHand target (unnamed hand joints keep their place)."""
     checked_length(state.name, "target joint names")

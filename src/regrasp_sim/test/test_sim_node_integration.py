@@ -355,3 +355,131 @@ def test_the_same_setup_and_trajectory_give_bit_identical_states_and_contacts(ha
 def test_a_destroyed_sim_leaves_the_graph_with_its_action_servers() -> None:
     """rclpy's destroy_node leaves action servers alive, and with them the node on the graph."""
     assert node_leaves_the_graph(lambda context: SimNode(context=context))
+
+
+# -- faulty touch: a resumed reading, masked links, refused parameter values ----------------
+
+def _set(h: Harness, **values: object) -> list[object]:
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    response = h.call(SetParameters, f"/{names.SIM_NODE}/set_parameters", SetParameters.Request(
+        parameters=[Parameter(name, value=value).to_parameter_msg() for name, value in values.items()]))
+    return list(response.results)
+
+
+def _goal(h: Harness, goal: ExecuteTrajectory.Goal) -> ExecuteTrajectory.Result:
+    action = ActionClient(h.client, ExecuteTrajectory, names.EXECUTE_TRAJECTORY)
+    assert action.wait_for_server(timeout_sec=10.0)
+    handle = h.result(action.send_goal_async(goal))
+    assert handle.accepted
+    return h.result(handle.get_result_async()).result
+
+
+def test_a_resumed_approach_continues_the_reading_with_its_link_masked_and_reaches_the_grasp(
+        harness: Harness) -> None:
+    """A phantom contact stops the approach; the rest of it, with that link masked and the same
+    reading (no new fault draw), reaches the pre-grasp, and the hand closes on the mug."""
+    from regrasp_common.core.trajectory import Trajectory
+
+    h = harness
+    link = "index_link_2"
+    assert all(r.successful for r in _set(h, contact_false_rate=1.0))  # read at the next set-up
+    try:
+        joints = h.messages.get(names.JOINT_STATES) or h.watch(names.JOINT_STATES, JointState, qos.STREAMS)
+        truth = _setup(h, 0.62, -0.05, yaw=0.3)
+        obj = load_object("mug")
+        assert obj.grasp is not None
+        kin = Kinematics(h.sim.robot)
+        waypoints = straight_approach(kin, _current_q(h, joints), truth, obj.grasp, rng=np.random.default_rng(0))
+        trajectory = time_parameterize(waypoints, joint_names=h.sim.robot.joint_names,
+                                       velocity_limits=h.sim.robot.velocity_limits, speed_scale=0.4)
+        # Only one phalanx guarded: the phantom on it is the one thing that can stop this approach.
+        stopped = _goal(h, ExecuteTrajectory.Goal(trajectory=cv.trajectory_to_ros(trajectory), guarded=True,
+                                                  guarded_links=[link]))
+        assert stopped.outcome == ExecuteTrajectory.Result.OUTCOME_CONTACT, stopped.message
+        assert [c.link_name for c in stopped.contacts.contacts] == [link]
+        assert stopped.contacts.contacts[0].source == Contact.SOURCE_UNKNOWN  # it touches nothing
+        faults = h.sim.sim.faults
+        assert faults is not None
+        readings, reading = faults.counts.readings, faults.current
+        # The rest of the approach from where it stopped (the sim starts it from the current state).
+        t_stop = stopped.fraction_executed * trajectory.duration
+        later = trajectory.times > t_stop + 0.05
+        rest = Trajectory(trajectory.joint_names, np.concatenate([[0.05], trajectory.times[later] - t_stop]),
+                          np.vstack([trajectory.sample(t_stop + 0.05), trajectory.positions[later]]))
+        resumed = _goal(h, ExecuteTrajectory.Goal(trajectory=cv.trajectory_to_ros(rest), guarded=True,
+                                                  guarded_links=[link], resume_reading=True, masked_links=[link]))
+        assert resumed.outcome == ExecuteTrajectory.Result.OUTCOME_COMPLETED, resumed.message
+        assert faults.counts.readings == readings and faults.current is reading  # the same reading
+        assert link not in resumed.contacts.observed_links
+        end = cv.joint_positions_from_ros(resumed.stop_state, h.sim.robot.joint_names)
+        assert np.allclose(end[:7], trajectory.positions[-1, :7], atol=0.02)  # at the pre-grasp
+        action = ActionClient(h.client, CloseHand, names.CLOSE_HAND)
+        assert action.wait_for_server(timeout_sec=10.0)
+        target = JointState(name=list(obj.grasp.closed_fingers), position=list(obj.grasp.closed_fingers.values()))
+        closed = h.result(h.result(action.send_goal_async(CloseHand.Goal(target=target))).get_result_async()).result
+        assert closed.success and closed.quality.force_closure, closed.message
+        # After a closing there is no reading to continue: a resume is refused.
+        refused = _goal(h, ExecuteTrajectory.Goal(trajectory=cv.trajectory_to_ros(rest), guarded=True,
+                                                  resume_reading=True))
+        assert refused.outcome == ExecuteTrajectory.Result.OUTCOME_REJECTED
+        assert "resume_reading: no reading to continue" in refused.message
+    finally:
+        assert all(r.successful for r in _set(h, contact_false_rate=0.0))
+
+
+def test_the_palm_and_the_arm_links_are_never_masked(harness: Harness) -> None:
+    h = harness
+    joints = h.messages.get(names.JOINT_STATES) or h.watch(names.JOINT_STATES, JointState, qos.STREAMS)
+    _setup(h, 0.6, 0.3)
+    start = _current_q(h, joints)
+    for link in ("hand_palm", "lbr_iiwa_link_7", "no_such_link"):
+        result = _goal(h, ExecuteTrajectory.Goal(trajectory=_hand_wave(h, start, 0.5), guarded=True,
+                                                 masked_links=[link]))
+        assert result.outcome == ExecuteTrajectory.Result.OUTCOME_REJECTED
+        assert "are not phalanges" in result.message and link in result.message
+
+
+@pytest.mark.parametrize(("name", "value", "why"), [
+    ("contact_false_rate", 1.5, "touch faults: false_rate must be in [0, 1], got 1.5"),
+    ("contact_missed_rate", -0.1, "touch faults: missed_rate must be in [0, 1], got -0.1"),
+    ("contact_spike_rate", -1.0, "touch faults: spike_rate must be in [0, 240] per link and second, got -1.0"),
+    ("contact_spike_duration_s", -0.01, "touch faults: spike_duration must be >= 0 [s], got -0.01"),
+    ("contact_fault_seed", -3, "touch faults: seed must be an integer >= 0, got -3"),
+    ("guard_debounce_s", -0.001, "guard_debounce_s must be a finite time >= 0 [s], got -0.001"),
+    ("masked_torque_bound", 0.0, "masked_torque_bound must be a finite torque > 0 [N m], got 0.0"),
+    ("masked_torque_bound", -0.5, "masked_torque_bound must be a finite torque > 0 [N m], got -0.5"),
+])
+def test_a_bad_fault_or_guard_value_is_refused_in_one_line_and_the_node_keeps_its_value(
+        harness: Harness, name: str, value: object, why: str) -> None:
+    """What ``ros2 param set /sim NAME VALUE`` sends: the set_parameters service."""
+    h = harness
+    statuses = h.watch(names.status_topic(names.SIM_NODE), DiagnosticArray, qos.LATCHED)
+    before = h.sim.get_parameter(name).value
+    [result] = _set(h, **{name: value})
+    assert not result.successful and result.reason == f"refused {name}={value!r}: {why}", result.reason
+    assert "\n" not in result.reason and h.sim.get_parameter(name).value == before
+    h.wait_for(lambda: any(s.level == DiagnosticStatus.ERROR and s.message == result.reason
+                           for msg in statuses for s in msg.status), what="the refusal on /sim/status")
+    _setup(h, 0.6, 0.1)  # still serving
+
+
+def test_a_bad_fault_or_guard_value_is_refused_at_start_up_in_one_line() -> None:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from regrasp_common.core.errors import InvalidInputError
+    from regrasp_common.ros_env import isolated_domain
+
+    with isolated_domain() as domain:
+        context = Context()
+        rclpy.init(context=context, domain_id=domain)
+        try:
+            with pytest.raises(InvalidInputError) as refused:
+                SimNode(context=context, parameter_overrides=[Parameter("masked_torque_bound", value=-1.0)])
+        finally:
+            context.try_shutdown()
+    assert str(refused.value) == (f"{names.SIM_NODE}: refused at start-up: masked_torque_bound must be a finite "
+                                  "torque > 0 [N m], got -1.0")

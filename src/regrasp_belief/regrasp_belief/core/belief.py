@@ -32,6 +32,7 @@ from regrasp_common.core.observation import ObservationModel, object_bounds
 from regrasp_belief.core.likelihood import (
     HandGeometry,
     contact_log_likelihood,
+    reading_expected_contact,
     reading_groups,
     swept_penetration,
     validate_configuration,
@@ -337,6 +338,29 @@ class ParticleBelief:
         touched = set(contact_links)
         flags = np.array([link in touched for link in observed], dtype=bool)
         return observed, flags, q, path
+
+    def contact_probabilities(self, observation: TactileObservation,
+                              stop_q: ArrayLike) -> tuple[tuple[str, float], ...]:
+        """(link, Σ_i w_i h_i) for each contact link of ``observation`` (in its order), under the
+        current particles: the belief's probability that the link's reading at ``stop_q`` is a
+        true touch, h the shared model's expected contact (``reading_expected_contact``; no
+        false-contact or floor terms). Changes nothing (no random draw). A contact the belief
+        cannot explain scores about 0: no particle puts the object within d_max of the link.
+
+        Raises InvalidInputError for an uninitialised belief, unknown links, non-finite values
+        or a wrong-size configuration.
+        """
+        if self.particles is None:
+            raise InvalidInputError("the belief is not initialised: send pose samples first")
+        _, _, q, _ = self.validate(observation, stop_q, None)
+        particles = self.particles
+        weights, rotations = particles.weights, particles.rotation_matrices()
+        out = []
+        for link in dict.fromkeys(c.link for c in observation.contacts):
+            h = reading_expected_contact(self.geometry, self.object.field, self.config.observation, q, link,
+                                         particles.positions, rotations, object_box=self.object_box)
+            out.append((link, float(np.dot(weights, h))))
+        return tuple(out)
 
     def update(self, observation: TactileObservation, stop_q: ArrayLike,
                swept_q: ArrayLike | None = None) -> UpdateOutcome:

@@ -174,6 +174,24 @@ def contact_log_likelihood(geometry: HandGeometry, field: DistanceField, model: 
     return np.asarray(ll.sum(axis=1)), np.asarray(d), np.asarray(n_world)
 
 
+def reading_expected_contact(geometry: HandGeometry, field: DistanceField, model: ObservationModel,
+                             stop_q: FloatArray, link: str, positions: FloatArray, rotations: FloatArray, *,
+                             object_box: FloatArray | None = None) -> FloatArray:
+    """h (N,) per particle of the reading of a contact on ``link`` at ``stop_q``: the shared
+    model's expected contact of the closest of the reading's links (``reading_groups``: a
+    phalanx's contact is that phalanx or one distal to it touching; the palm and the arm links
+    are read alone). Exact with ``object_box`` (probes beyond d_max of it have h = 0)."""
+    if model != geometry.observation:
+        raise InvalidInputError("the hand geometry's probes were built for another observation model")
+    masks, _ = geometry.groups_of((link,), np.ones(1, dtype=bool))
+    members = tuple(geometry.probes.links[i] for i in np.flatnonzero(masks[0]))
+    frames = geometry.kinematics.link_poses(stop_q, members)  # (1, U, 4, 4)
+    readings = evaluate_links(model, geometry.probes_of(members), field, object_box, frames,
+                              pose_matrices(positions, rotations), with_normals=model.normal_test)
+    closest = np.argmin(readings.distance[0], axis=1)  # (N,) the reading's link nearest each particle
+    return np.asarray(readings.expected[0][np.arange(positions.shape[0]), closest])
+
+
 SWEPT_STOP_BAND = 0.01
 """Path samples whose hand spheres are all within this of the final sample's [m] are at
 the contact (the guarded stop's debounce, the press): the spheres of the links that

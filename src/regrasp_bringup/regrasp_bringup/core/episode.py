@@ -76,6 +76,36 @@ class ContactPolicy:
         return self.on_contact == REPLAN_FROM_CONTACT
 
 
+DEFAULT_SUSPECT_H = 1e-3
+"""Default ``suspect_h``: see ``SuspicionPolicy.suspect_h`` and docs/reliability.md, "Suspected
+false contacts", for the fault-free contacts it was chosen from."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class SuspicionPolicy:
+    """When a guarded approach's stop is a suspected false contact, and how often it resumes."""
+
+    suspect_h: float = DEFAULT_SUSPECT_H
+    """A stop whose every contact link is a phalanx with a belief-weighted contact probability
+    (Σ over particles of weight × h at the stop, the belief's report before its update) below
+    this is a suspected false contact: the belief is updated with it, and the same approach
+    resumes from where it stopped with those links masked in the guard. 0 = off (no check)."""
+    max_resumes: int = 3
+    """Resumes per approach; a suspected false contact after that many is handled as any contact."""
+
+    def __post_init__(self) -> None:
+        value = self.suspect_h
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                or not 0.0 <= value <= 1.0:
+            raise InvalidInputError(f"suspect_h must be a probability in [0, 1], got {value!r}")
+        if isinstance(self.max_resumes, bool) or not isinstance(self.max_resumes, int) or self.max_resumes < 0:
+            raise InvalidInputError(f"max_resumes must be an integer >= 0, got {self.max_resumes!r}")
+
+    @property
+    def enabled(self) -> bool:
+        return self.suspect_h > 0.0
+
+
 @dataclass(frozen=True, kw_only=True)
 class LoopConfig:
     strategy: str = "regrasp_ig"
@@ -91,6 +121,8 @@ class LoopConfig:
     updates the belief. Off, or a plan without an entry time: every approach contact re-plans."""
     contact: ContactPolicy = ContactPolicy()
     """What an object contact on the approach before the entry does (withdraw, or re-plan from it)."""
+    suspicion: SuspicionPolicy = SuspicionPolicy()
+    """Which approach stops are suspected false contacts (resumed, not an attempt's end)."""
 
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGIES:
@@ -161,6 +193,25 @@ class ReplanRecord:
 
 
 @dataclass
+class SuspectedFalseContact:
+    """A guarded approach's stop on contacts the belief could not explain (``SuspicionPolicy``)."""
+
+    links: list[str] = field(default_factory=list)
+    """The stop's contact links (phalanges)."""
+    probabilities: list[float] = field(default_factory=list)
+    """Belief-weighted contact probability of each link (Σ w h, before the update), all below ``suspect_h``."""
+    approach_stop_time_s: float = math.nan
+    """Where on the approach it stopped [s]."""
+    approach_fraction: float = math.nan
+    resumed: bool = False
+    """The approach resumed with the links masked; False: it had used its ``max_resumes``, and the
+    stop was handled as any approach contact."""
+    ess: float = math.nan
+    update_message: str = ""
+    """The belief update with the suspected contact (contacts, stop state, swept path) before the resume."""
+
+
+@dataclass
 class IterationRecord:
     """One attempt (plan → approach → grasp → decide).
 
@@ -217,6 +268,12 @@ class IterationRecord:
     replans: int = 0
     """Re-plans from an approach contact within this attempt (= ``len(replan_log)``)."""
     replan_log: list[ReplanRecord] = field(default_factory=list)
+    contact_probabilities: list[dict[str, float]] = field(default_factory=list)
+    """Per approach stop the suspicion check looked at: each contact link's belief-weighted
+    contact probability before the update (empty with ``suspect_h`` 0)."""
+    suspected_false_contacts: list[SuspectedFalseContact] = field(default_factory=list)
+    resumes: int = 0
+    """Approaches of this attempt resumed after a suspected false contact (not attempts)."""
     grasp_closed: bool = False
     epsilon: float = math.nan
     force_closure: bool = False
@@ -243,6 +300,9 @@ class TrialRecord:
     """The orchestrator's ``on_contact`` for this trial (None: not recorded, i.e. ``withdraw``)."""
     max_replans_per_attempt: int | None = None
     contact_backoff_m: float | None = None
+    suspect_h: float | None = None
+    """The orchestrator's ``suspect_h`` for this trial (None: not recorded, i.e. no suspicion)."""
+    max_resumes: int | None = None
     true_pose: list[float] = field(default_factory=list)
     success: bool = False
     failure_reason: str = ""
@@ -271,6 +331,8 @@ class TrialRecord:
         out["replans_total"] = sum(it.replans for it in self.iteration_log)
         out["approach_contacts_total"] = sum(it.approach_contacts for it in self.iteration_log)
         out["first_attempt_replans"] = self.iteration_log[0].replans if self.iteration_log else 0
+        out["suspected_false_contacts_total"] = sum(len(it.suspected_false_contacts) for it in self.iteration_log)
+        out["resumes_total"] = sum(it.resumes for it in self.iteration_log)
         return out
 
 
@@ -286,6 +348,7 @@ _FLOAT_FIELDS = frozenset({f.name for f in fields(TrialRecord) if f.type == "flo
                           | {"plan_time_mean_s", "plan_time_max_s"})
 _ITERATION_FLOAT_FIELDS = frozenset(f.name for f in fields(IterationRecord) if f.type == "float")
 _REPLAN_FLOAT_FIELDS = frozenset(f.name for f in fields(ReplanRecord) if f.type == "float")
+_SUSPECTED_FLOAT_FIELDS = frozenset(f.name for f in fields(SuspectedFalseContact) if f.type == "float")
 
 
 def record_from_wire(data: Mapping[str, Any]) -> dict[str, Any]:
@@ -298,6 +361,9 @@ def record_from_wire(data: Mapping[str, Any]) -> dict[str, Any]:
         out = floats(it, _ITERATION_FLOAT_FIELDS)
         if "replan_log" in out:
             out["replan_log"] = [floats(entry, _REPLAN_FLOAT_FIELDS) for entry in out["replan_log"]]
+        if "suspected_false_contacts" in out:
+            out["suspected_false_contacts"] = [floats(entry, _SUSPECTED_FLOAT_FIELDS)
+                                               for entry in out["suspected_false_contacts"]]
         return out
 
     out = floats(data, _FLOAT_FIELDS)

@@ -18,10 +18,16 @@ The loop::
     INIT_BELIEF  initialise the belief (samples, scores, fit residuals, the trial's belief seed)
     PLAN         await the belief published after the last init/update, record its error; plan
     EXECUTE_APPROACH  guarded approach: completed → GRASP; contact/tracking error → failed attempt;
+                 a stop on phalanges only, with ``suspect_h`` > 0 → CHECK_CONTACT first;
                  graded contact (an object contact at/after the plan's entry time) → update the
                  belief with it, then GRASP from where the hand stopped
                  with ``on_contact: replan_from_contact``, an object contact before the entry time
                  (at most ``max_replans_per_attempt`` per attempt) → REPLAN_FROM_CONTACT
+    CHECK_CONTACT  ask the belief (a probe: nothing changes) how likely it finds each contact;
+                 every one below ``suspect_h`` (a suspected false contact, at most ``max_resumes``
+                 per approach) → update the belief with it, resume the same approach from where
+                 it stopped with those links masked (the sim's same reading) → EXECUTE_APPROACH,
+                 the same attempt; else the stop goes on as above
     REPLAN_FROM_CONTACT  update the belief with the contact; BACK_OFF: retrace the swept path
                  until the palm is ``contact_backoff`` from the contact (unguarded); await the
                  updated belief, plan from there → EXECUTE_APPROACH, the same attempt; a failed
@@ -55,8 +61,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from regrasp_bringup.core.backoff import backoff_trajectory
-from regrasp_bringup.core.episode import ContactPolicy, IterationRecord, LoopConfig, Next, ReplanRecord, TrialRecord, \
-    pose_errors, pose_list, subsample
+from regrasp_bringup.core.episode import ContactPolicy, IterationRecord, LoopConfig, Next, ReplanRecord, \
+    SuspectedFalseContact, SuspicionPolicy, TrialRecord, pose_errors, pose_list, subsample
+from regrasp_bringup.core.resume import remaining_approach
 from regrasp_common import names
 from regrasp_common.core.errors import InvalidInputError, RegraspError
 from regrasp_common.core.kinematics import Kinematics
@@ -224,6 +231,8 @@ class PlanReply:
     unreadable); compared with the approaches that hit the environment (never re-issue one)."""
     approach_duration_s: float = math.nan
     """Time of the approach's last point [s]."""
+    approach_times: FloatArray | None = None
+    """The approach's point times [s] (None: unreadable), with ``approach_q`` what a resume needs."""
     entry_time_s: float = 0.0
     """Time on the approach [s] where its final guarded entry into the caging pre-grasp starts;
     0 = not known (no graded contact)."""
@@ -270,8 +279,13 @@ class MotionReply:
 @dataclass(frozen=True, kw_only=True)
 class ExecuteMotion(Request):
     trajectory: Any
-    """payload (a planner's trajectory), or a ``Trajectory`` value the machine made (a back-off)."""
+    """payload (a planner's trajectory), or a ``Trajectory`` value the machine made (a back-off, a
+    resumed approach)."""
     guarded: bool
+    resume_reading: bool = False
+    """The sim continues the reading of the motion that just stopped (no new fault draw)."""
+    masked_links: tuple[str, ...] = ()
+    """Phalanges whose guard is masked (they stop the motion only above the sim's bound)."""
     reply: ClassVar[type] = MotionReply
 
 
@@ -317,6 +331,24 @@ class UpdateBelief(Request):
 
 
 @dataclass(frozen=True, kw_only=True)
+class ProbeReply:
+    success: bool
+    message: str = ""
+    probabilities: tuple[tuple[str, float], ...] = ()
+    """(contact link, belief-weighted contact probability Σ w h) as the belief reported them."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class ProbeContacts(Request):
+    """Ask the belief how likely it finds each contact of a stop (``/belief/update`` with
+    ``probe_only``: the belief does not change)."""
+
+    contacts: Any
+    stop_state: Any
+    reply: ClassVar[type] = ProbeReply
+
+
+@dataclass(frozen=True, kw_only=True)
 class RetreatPlanReply:
     success: bool
     message: str = ""
@@ -355,7 +387,7 @@ class EpisodeOptions:
 
 def trial_from_goal(*, seed: int, strategy: str, max_iterations: int, regime: str, object_name: str,
                     camera_true: Pose, epsilon_min_fraction: float, graded_contact: bool = True,
-                    contact: ContactPolicy | None = None,
+                    contact: ContactPolicy | None = None, suspicion: SuspicionPolicy | None = None,
                     overrides: Mapping[str, Any] | None = None) -> tuple[LoopConfig, TrialSpec]:
     """The loop rules and the trial of one run_trial goal, validated.
 
@@ -365,7 +397,8 @@ def trial_from_goal(*, seed: int, strategy: str, max_iterations: int, regime: st
     if seed < 0:
         raise InvalidInputError(f"seed must be >= 0, got {seed}")
     config = LoopConfig(strategy=strategy, max_iterations=max_iterations, epsilon_min_fraction=epsilon_min_fraction,
-                        graded_contact=graded_contact, contact=contact or ContactPolicy())
+                        graded_contact=graded_contact, contact=contact or ContactPolicy(),
+                        suspicion=suspicion or SuspicionPolicy())
     trial_config = regime_config(regime, object_name=object_name)
     if overrides:
         unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(trial_config)})
@@ -390,11 +423,32 @@ def palm_gap(stop_q: FloatArray | None, planned_end_q: FloatArray | None) -> flo
     return float(np.linalg.norm(palms[0, :3, 3] - palms[1, :3, 3]))
 
 
+@cache
+def _phalanges() -> frozenset[str]:
+    """The links whose guard a resume may mask (the palm's and the arm links' never is)."""
+    return frozenset(_palm_kinematics().model.hand_links)
+
+
 def same_approach(a: FloatArray | None, b: FloatArray | None, tolerance: float = REPEAT_TOLERANCE) -> bool:
     """Both known, the same number of points, every joint within ``tolerance`` [rad]."""
     if a is None or b is None or np.shape(a) != np.shape(b):
         return False
     return bool(np.max(np.abs(np.asarray(a) - np.asarray(b)), initial=0.0) <= tolerance)
+
+
+@dataclass
+class _Reading:
+    """The guarded approach in progress: the plan's approach and its resumes (one sim reading)."""
+
+    masked: tuple[str, ...] = ()
+    """Links masked in the guard for the rest of the reading (suspected false contacts)."""
+    resumes: int = 0
+    offset_s: float = 0.0
+    """Time on the plan's approach of the motion in progress' time 0 [s]."""
+    duration_s: float = math.nan
+    """Duration of the resumed motion in progress [s] (its last point's time)."""
+    executed_q: FloatArray | None = None
+    """The swept path of the reading's earlier motions (robot joint order), the stop last."""
 
 
 class _Fail(Exception):
@@ -418,7 +472,8 @@ class EpisodeMachine:
                                   object=object_model.name, params=spec.params(),
                                   graded_contact=config.graded_contact, on_contact=config.contact.on_contact,
                                   max_replans_per_attempt=config.contact.max_replans_per_attempt,
-                                  contact_backoff_m=config.contact.contact_backoff)
+                                  contact_backoff_m=config.contact.contact_backoff,
+                                  suspect_h=config.suspicion.suspect_h, max_resumes=config.suspicion.max_resumes)
         self.state = "SETUP"
         self.message = ""
         self.iteration = 0
@@ -433,6 +488,7 @@ class EpisodeMachine:
         self._plan: PlanReply | None = None
         self._plan_start: Any = None
         self._approach_path: Any = None
+        self._reading = _Reading()
         self._environment_hits: list[tuple[int, FloatArray]] = []
         """(iteration, approach) of every executed approach that ended in an environment contact."""
         self._pending: Request | None = None
@@ -624,35 +680,130 @@ class EpisodeMachine:
     def _approach(self) -> Request:
         plan = self._plan
         assert plan is not None
+        self._reading = _Reading()  # a new approach is a new reading: nothing masked, no resumes
         self._enter("EXECUTE_APPROACH", f"{plan.approach_points} waypoints, guarded")
-
-        def executed(reply: MotionReply) -> Request | None:
-            it = self.current
-            it.approach_outcome, it.approach_fraction = reply.outcome, float(reply.fraction)
-            it.approach_remaining_m = palm_gap(reply.stop_q, plan.approach_end_q)
-            it.entry_time_s = float(plan.entry_time_s) if plan.entry_time_s > 0 else math.nan
-            it.approach_stop_time_s = float(reply.fraction) * float(plan.approach_duration_s)
-            self._approach_path = reply.executed_path
-            if reply.outcome == COMPLETED:
-                return self._close_hand()
-            _require(reply.outcome in (CONTACT, TRACKING_ERROR), f"approach {reply.outcome}: {reply.message}")
-            it.contacts = [c.link for c in reply.contacts]
-            it.environment_contact = any(c.environment for c in reply.contacts)
-            if it.environment_contact and plan.approach_q is not None:
-                self._environment_hits.append((self.iteration, plan.approach_q))
-            if reply.outcome == CONTACT and self._graded(it):
-                return self._entry_contact(reply)
-            if reply.outcome == CONTACT and not it.environment_contact:
-                it.approach_contacts += 1
-                policy = self.config.contact
-                if policy.replans and it.replans < policy.max_replans_per_attempt:
-                    return self._replan_from_contact(reply)
-            return self._failed_attempt(
-                reply.contact_payload, reply.stop_state, reply.executed_path,
-                f"unexpected {reply.outcome} on the approach ({', '.join(it.contacts) or 'arm'})")
-
         return self._ask(ExecuteMotion(what="execute approach", timeout_s=self.options.timeout_motion,
-                                       trajectory=plan.approach, guarded=True), executed)
+                                       trajectory=plan.approach, guarded=True), self._approach_stopped)
+
+    def _approach_stopped(self, reply: MotionReply) -> Request | None:
+        """The approach (or its resumed rest) ended: close, check the contact, or handle it."""
+        plan, reading, it = self._plan, self._reading, self.current
+        assert plan is not None
+        it.approach_outcome = reply.outcome
+        if reading.resumes:  # times on the plan's approach, and the swept path of the whole reading
+            it.approach_stop_time_s = reading.offset_s + float(reply.fraction) * reading.duration_s
+            it.approach_fraction = min(1.0, it.approach_stop_time_s / float(plan.approach_duration_s))
+            if reading.executed_q is not None and reply.executed_q is not None:
+                reply = dataclasses.replace(reply, executed_q=np.vstack([reading.executed_q, reply.executed_q]))
+        else:
+            it.approach_fraction = float(reply.fraction)
+            it.approach_stop_time_s = float(reply.fraction) * float(plan.approach_duration_s)
+        it.approach_remaining_m = palm_gap(reply.stop_q, plan.approach_end_q)
+        it.entry_time_s = float(plan.entry_time_s) if plan.entry_time_s > 0 else math.nan
+        self._approach_path = reply.executed_path
+        if reply.outcome == COMPLETED:
+            return self._close_hand()
+        _require(reply.outcome in (CONTACT, TRACKING_ERROR), f"approach {reply.outcome}: {reply.message}")
+        it.contacts = [c.link for c in reply.contacts]
+        it.environment_contact = any(c.environment for c in reply.contacts)
+        if it.environment_contact and plan.approach_q is not None:
+            self._environment_hits.append((self.iteration, plan.approach_q))
+        if reply.outcome == CONTACT and self._may_be_false(reply):
+            return self._check_contact(reply)
+        return self._approach_contact(reply)
+
+    def _approach_contact(self, reply: MotionReply) -> Request | None:
+        """A stop the belief can explain (or one no check applies to): a graded contact, a
+        re-plan from the contact, or a failed attempt."""
+        it = self.current
+        if reply.outcome == CONTACT and self._graded(it):
+            return self._entry_contact(reply)
+        if reply.outcome == CONTACT and not it.environment_contact:
+            it.approach_contacts += 1
+            policy = self.config.contact
+            if policy.replans and it.replans < policy.max_replans_per_attempt:
+                return self._replan_from_contact(reply)
+        return self._failed_attempt(
+            reply.contact_payload, reply.stop_state, reply.executed_path,
+            f"unexpected {reply.outcome} on the approach ({', '.join(it.contacts) or 'arm'})")
+
+    # -- CHECK_CONTACT ------------------------------------------------------------------
+    def _may_be_false(self, reply: MotionReply) -> bool:
+        """Whether the stop is checked: suspicion on, an object-or-unknown contact on phalanges only
+        that are not masked yet (a masked link over the sim's bound is pressing on something), and
+        a plan and stop the resume can be built from."""
+        plan, it = self._plan, self.current
+        masked, phalanges = set(self._reading.masked), _phalanges()
+        return (self.config.suspicion.enabled and bool(it.contacts) and not it.environment_contact
+                and all(link in phalanges and link not in masked for link in it.contacts)
+                and plan is not None and plan.approach_times is not None and plan.approach_q is not None
+                and reply.stop_q is not None and math.isfinite(it.approach_stop_time_s))
+
+    def _check_contact(self, reply: MotionReply) -> Request:
+        """Ask the belief how likely it finds the stop's contacts; below ``suspect_h`` on every one,
+        a suspected false contact: update with it and resume (at most ``max_resumes`` times)."""
+        it, policy, reading = self.current, self.config.suspicion, self._reading
+        self._enter("CHECK_CONTACT", f"contact on {', '.join(it.contacts)} at {it.approach_stop_time_s:.2f} s: "
+                                     "how likely does the belief find it")
+
+        def probed(probe: ProbeReply) -> Request | None:
+            _require(probe.success, f"belief probe: {probe.message}")
+            found = {link: float(value) for link, value in probe.probabilities if link in it.contacts}
+            it.contact_probabilities.append(found)
+            if not (len(found) == len(set(it.contacts)) and all(v < policy.suspect_h for v in found.values())):
+                return self._approach_contact(reply)
+            suspected = SuspectedFalseContact(links=list(it.contacts), probabilities=[found[k] for k in it.contacts],
+                                              approach_stop_time_s=it.approach_stop_time_s,
+                                              approach_fraction=it.approach_fraction,
+                                              resumed=reading.resumes < policy.max_resumes)
+            it.suspected_false_contacts.append(suspected)
+            if not suspected.resumed:
+                return self._approach_contact(reply)
+            return self._update_and_resume(reply, suspected)
+
+        return self._ask(ProbeContacts(what="belief/update (probe)", timeout_s=self.options.timeout_belief,
+                                       contacts=reply.contact_payload, stop_state=reply.stop_state), probed)
+
+    def _update_and_resume(self, reply: MotionReply, suspected: SuspectedFalseContact) -> Request:
+        """A suspected false contact: update the belief with the stop as with any contact (the
+        observation model's false-positive term weighs it), then resume the approach."""
+        it = self.current
+        shown = ", ".join(f"{k} {v:.2g}" for k, v in zip(suspected.links, suspected.probabilities))
+        self._enter("UPDATE_BELIEF", f"suspected false contact ({shown} < suspect_h "
+                                     f"{self.config.suspicion.suspect_h:g}): update, then resume with it masked")
+
+        def updated(update: UpdateReply) -> Request:
+            suspected.ess, suspected.update_message = float(update.ess), update.message
+            it.belief_updated = it.belief_updated or update.updated
+            _require(update.success, f"belief update: {update.message}")
+            if update.updated:
+                self._belief_stamp_ns = update.belief_stamp_ns
+            return self._resume(reply)
+
+        return self._ask(UpdateBelief(what="belief/update", timeout_s=self.options.timeout_belief,
+                                      contacts=reply.contact_payload, stop_state=reply.stop_state,
+                                      executed_path=reply.executed_path), updated)
+
+    def _resume(self, reply: MotionReply) -> Request:
+        """The same approach from where it stopped, guarded, the suspected links masked for the
+        rest of the reading; the sim continues the reading (no new fault draw)."""
+        plan, reading, it = self._plan, self._reading, self.current
+        assert plan is not None and plan.approach_times is not None and plan.approach_q is not None
+        assert reply.stop_q is not None
+        robot = _palm_kinematics().model
+        rest = remaining_approach(plan.approach_times, plan.approach_q, it.approach_stop_time_s, reply.stop_q,
+                                  joint_names=robot.joint_names, velocity_limits=robot.velocity_limits)
+        reading.masked = tuple(dict.fromkeys([*reading.masked, *it.contacts]))
+        reading.resumes += 1
+        it.resumes += 1
+        reading.offset_s, reading.duration_s = rest.time_offset_s, rest.trajectory.duration
+        reading.executed_q = reply.executed_q
+        self._enter("EXECUTE_APPROACH", f"resumed from {it.approach_stop_time_s:.2f} s with "
+                                        f"{', '.join(reading.masked)} masked (resume {reading.resumes} of at most "
+                                        f"{self.config.suspicion.max_resumes})")
+        return self._ask(ExecuteMotion(what="execute approach (resumed)", timeout_s=self.options.timeout_motion,
+                                       trajectory=rest.trajectory, guarded=True, resume_reading=True,
+                                       masked_links=reading.masked), self._approach_stopped)
 
     def _graded(self, it: IterationRecord) -> bool:
         """Graded contact: an object contact at or after the plan's entry time, with the hand on

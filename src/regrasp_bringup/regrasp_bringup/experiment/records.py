@@ -65,9 +65,10 @@ FloatArray = NDArray[np.float64]
 Key = tuple[int, str]
 """(trial, strategy) — the identity of a record."""
 
-_COUNT_COLUMNS: tuple[str, ...] = ("replans_total", "approach_contacts_total", "first_attempt_replans")
+_COUNT_COLUMNS: tuple[str, ...] = ("replans_total", "approach_contacts_total", "first_attempt_replans",
+                                   "suspected_false_contacts_total", "resumes_total")
 """Per-trial sums over the iteration log (``TrialRecord.as_dict``); 0 where a record or a CSV
-predates them (that loop never re-planned from a contact)."""
+predates them (that loop never re-planned from a contact, nor suspected one)."""
 _INT_COLUMNS: tuple[str, ...] = ("trial", "seed", "iterations", *_COUNT_COLUMNS)
 _BOOL_COLUMNS: tuple[str, ...] = ("success",)
 _STR_COLUMNS: tuple[str, ...] = ("strategy", "object", "regime", "on_contact", "failure_reason")
@@ -103,8 +104,10 @@ CSV_COLUMNS: tuple[str, ...] = (
 finite and ε_nominal > 0); ``on_contact`` is the orchestrator's (``withdraw`` or
 ``replan_from_contact``; "" when not recorded); ``replans_total``, ``approach_contacts_total``:
 re-plans from approach contacts and object contacts on approaches before the entry, over the
-trial's attempts; ``first_attempt_replans``: the first attempt's re-plans; the rest are copied
-from the record (NaN / "" when absent)."""
+trial's attempts; ``first_attempt_replans``: the first attempt's re-plans;
+``suspected_false_contacts_total``, ``resumes_total``: approach stops the belief could not explain
+(below ``suspect_h``) and the resumes of the approach after them; the rest are copied from the
+record (NaN / "" when absent)."""
 
 DEFAULT_META_IGNORE: tuple[str, ...] = ("command", "argv", "commit", "date", "started", "resumed")
 """Keys of ``meta.json`` that :func:`meta_differences` does not compare by default."""

@@ -48,6 +48,16 @@ sim:
     contact_false_rate: 0.0
     contact_missed_rate: 0.0
     contact_fault_seed: 0
+    # Transient false contacts (spikes): onsets per link and second of a guarded motion, each
+    # reporting its link for contact_spike_duration_s; 0 = none.
+    contact_spike_rate: 0.0
+    contact_spike_duration_s: 0.02
+    # The guard stops once a residual has stayed over its threshold this long (0.008 s: two
+    # 240 Hz steps); a spike shorter than it never stops a motion.
+    guard_debounce_s: 0.008
+    # A phalanx masked in a resumed approach (a suspected false contact) still stops the arm
+    # when its joint's residual exceeds this [N m] (3x the contact threshold).
+    masked_torque_bound: 0.5
 perception:
   ros__parameters:
     use_sim_time: true
@@ -196,3 +206,9 @@ orchestrator:
     on_contact: withdraw
     max_replans_per_attempt: 2
     contact_backoff: 0.05
+    # An approach stop on phalanges whose belief-weighted contact probability (sum of w x h, the
+    # belief's probe before its update) is below suspect_h on every link is a suspected false
+    # contact: update the belief with it, resume the same approach with those links masked (the
+    # same attempt), at most max_resumes times per approach; 0 = off (docs/reliability.md).
+    suspect_h: 0.001
+    max_resumes: 3

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.grasp_quality import GraspQuality, ferrari_canny
 from regrasp_common.core.se3 import FloatArray
 from regrasp_common.core.trajectory import Trajectory
@@ -38,11 +40,53 @@ class ExecutionResult:
     observed_links: tuple[str, ...]
 
 
+DEFAULT_DEBOUNCE_S = 0.008
+"""[s] Two consecutive steps at the 240 Hz physics step (``GuardConfig.debounce_steps``): a
+one-step residual spike does not stop a motion, a touch stops it 4 ms after a single-step guard would."""
+
+DEFAULT_MASKED_TORQUE_BOUND = 0.5
+"""[N m] A masked phalanx stops the motion above this residual: 3x the hand's contact threshold
+(0.15), 15x the free-motion peak (0.033), half of what a first firm touch reads (≈ 1;
+docs/architecture.md, "Contacts from torques"): a phantom never reaches it, a finger that keeps
+pressing on something does within a few millimetres."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class GuardConfig:
+    """The torque guard's settings of a guarded motion (sim parameters ``guard_debounce_s``,
+    ``masked_torque_bound``)."""
+
+    debounce_s: float = DEFAULT_DEBOUNCE_S
+    """How long a residual must stay over its threshold before the guard stops [s]: the
+    steps over it in a row, counted as one step each (``debounce_steps``); 0 = the first."""
+    masked_torque_bound: float = DEFAULT_MASKED_TORQUE_BOUND
+    """Residual [N m] above which a masked phalanx still stops the motion (safety)."""
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.debounce_s, (int, float)) and math.isfinite(self.debounce_s)
+                and self.debounce_s >= 0.0):
+            raise InvalidInputError(f"guard_debounce_s must be a finite time >= 0 [s], got {self.debounce_s!r}")
+        bound = self.masked_torque_bound
+        if not (isinstance(bound, (int, float)) and math.isfinite(bound) and bound > 0.0):
+            raise InvalidInputError(f"masked_torque_bound must be a finite torque > 0 [N m], got {bound!r}")
+
+    def debounce_steps(self, time_step: float) -> int:
+        """Consecutive steps over threshold before a contact counts: ceil(debounce / step), at
+        least 1 (0.008 s at 1/240 s: 2, ``ExecutionOptions``' default)."""
+        return max(1, math.ceil(self.debounce_s / time_step - 1e-6))
+
+
 @dataclass(frozen=True)
 class ExecutionOptions:
     guarded: bool = True
     watched_links: frozenset[str] | None = None
     """Guarded links (None: every sensed link, ``HandSim.sensed_links``: phalanges, palm, links 7/6)."""
+    masked_links: frozenset[str] = frozenset()
+    """Phalanges whose guard is masked: they stop the motion only above ``masked_torque_bound``,
+    and they are not observed links of the result (a resumed approach after a suspected false
+    contact on them)."""
+    masked_torque_bound: float = math.inf
+    """[N m] Residual of a masked phalanx's joint above which it still stops the motion."""
     threshold_scale: float = 1.0
     settle_time: float = 0.25
     """Time to hold the final point before reporting completion [s]."""
@@ -96,7 +140,9 @@ def execute_trajectory(sim: HandSim, trajectory: Trajectory, *, options: Executi
     thresholds_backup = sim.thresholds
     sim.thresholds = sim.thresholds * (options.threshold_scale if options.threshold_scale > 0 else 1.0)
     watched = options.watched_links if options.watched_links is not None else frozenset(sim.sensed_links)
-    observed = tuple(link for link in sim.sensed_links if link in watched) if options.guarded else ()
+    masked, bound = options.masked_links, options.masked_torque_bound
+    observed = tuple(link for link in sim.sensed_links if link in watched and link not in masked) \
+        if options.guarded else ()
     recorder = _Recorder(options.record_period)
     recorder.record(0.0, start_q, force=True)
     over_count = 0
@@ -115,10 +161,10 @@ def execute_trajectory(sim: HandSim, trajectory: Trajectory, *, options: Executi
             sim.step()
             q = sim.joint_positions
             recorder.record(t, q)
-            contacts = sim.link_contacts(watched) if options.guarded else []
+            contacts = sim.link_contacts(watched, masked=masked, masked_bound=bound) if options.guarded else []
             over_count = over_count + 1 if contacts else 0
             if options.guarded and over_count >= options.debounce_steps:
-                sensed = tuple(sim.sensed_contacts(watched))
+                sensed = tuple(sim.sensed_contacts(watched, masked=masked, masked_bound=bound))
                 links = ", ".join(c.link for c in sensed)
                 return _stop(sim, Outcome.CONTACT, f"contact on {links} at t={t:.3f} s", sensed,
                              recorder, t, duration, observed)
@@ -126,7 +172,8 @@ def execute_trajectory(sim: HandSim, trajectory: Trajectory, *, options: Executi
             if arm_error > options.tracking_tolerance:
                 return _stop(sim, Outcome.TRACKING_ERROR,
                              f"arm tracking error {arm_error:.3f} rad > {options.tracking_tolerance} at t={t:.3f} s",
-                             tuple(sim.sensed_contacts(watched)), recorder, t, duration, observed)
+                             tuple(sim.sensed_contacts(watched, masked=masked, masked_bound=bound)), recorder, t,
+                             duration, observed)
             if feedback is not None and t >= next_feedback:
                 feedback(min(t / duration, 1.0) if duration > 0 else 1.0, q, [c.link for c in contacts])
                 next_feedback = t + options.feedback_period

@@ -335,15 +335,20 @@ class HandSim:
         """Links a contact is reported on: the phalanges, then the palm and links 7/6."""
         return tuple(self.robot.hand_links) + self._arm_links
 
-    def link_contacts(self, watched: frozenset[str] | None = None) -> list[LinkContact]:
+    def link_contacts(self, watched: frozenset[str] | None = None, *, masked: frozenset[str] = frozenset(),
+                      masked_bound: float = np.inf) -> list[LinkContact]:
         """Torque-detected contacts: per finger its most distal joint over threshold, plus one
         palm/wrist contact when an arm residual is over threshold and a point on the palm or
         links 7/6 explains it better than any point of the flagged fingers; then, with
-        ``faults`` set, without the missed and with the false contacts of the reading."""
+        ``faults`` set, without the missed and with the false contacts of the reading; then
+        without the ``masked`` phalanges whose joint's measured residual is at most
+        ``masked_bound`` [N m] (an injected contact on a masked link has no residual of its own)."""
         contacts = self._residual_contacts(watched)
-        if self.faults is None:
-            return contacts
-        return self.faults.apply(contacts, self.time, watched, self._false_contact)
+        if self.faults is not None:
+            contacts = self.faults.apply(contacts, self.time, watched, self._false_contact)
+        if masked:
+            contacts = [c for c in contacts if c.link not in masked or self.residual[c.joint_index] > masked_bound]
+        return contacts
 
     def _false_contact(self, link: str) -> LinkContact:
         """An injected contact on ``link``: a phalanx at its pad (residual: twice its joint's
@@ -414,11 +419,12 @@ class HandSim:
         return LinkContact(link, joint, float(self.residual[joint]), points[fit.index].copy(),
                            normals[fit.index].copy(), float(np.linalg.norm(fit.force)))
 
-    def sensed_contacts(self, watched: frozenset[str] | None = None) -> list[SensedContact]:
-        """Torque-detected contacts, localised with the robot's kinematics; the object-or-
-        environment flag is the one ground-truth bit the robot is allowed (the paper's)."""
+    def sensed_contacts(self, watched: frozenset[str] | None = None, *, masked: frozenset[str] = frozenset(),
+                        masked_bound: float = np.inf) -> list[SensedContact]:
+        """Torque-detected contacts (``link_contacts``), localised with the robot's kinematics; the
+        object-or-environment flag is the one ground-truth bit the robot is allowed (the paper's)."""
         out = []
-        for contact in self.link_contacts(watched):
+        for contact in self.link_contacts(watched, masked=masked, masked_bound=masked_bound):
             if contact.point is not None and contact.normal is not None:
                 out.append(SensedContact(contact.link, contact.point, contact.normal, contact.residual,
                                          contact.force, self._classify_arm(contact.link)))
