@@ -62,7 +62,7 @@ def install_stack_dump() -> None:
     """Let a node that stopped answering be asked where its threads are, without stopping it.
 
     Why: once, in a 300-trial study, an orchestrator answered no goal for 30 min and logged
-    nothing (docs/reliability.md, "An orchestrator that stopped answering"). The worker now
+    nothing (docs/reliability.md, "An orchestrator that stopped answering"). The worker
     restarts such a node, and sends this signal first, so the next occurrence leaves the
     stacks of its threads in the log instead of nothing. ``faulthandler`` writes from its
     C signal handler: it works even when every Python thread is blocked on a lock."""

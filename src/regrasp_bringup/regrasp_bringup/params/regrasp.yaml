@@ -4,7 +4,7 @@
 # planner (expected contacts h of the IG cost) declare these obs_* parameters through
 # regrasp_common.ros_params.declare_observation_model; other nodes ignore them. Each of the
 # two publishes the model's digest in its status (key observation_digest) and the planner
-# refuses to plan when the belief's digest differs (docs/belief.md, "One observation model").
+# refuses to plan when the belief's digest differs (docs/sensing.md, "One observation model").
 /**:
   ros__parameters:
     obs_eta: 1.0
