@@ -1,8 +1,8 @@
 """Write a bottle-like test mesh (7.2 x 22.5 cm) made with trimesh: ``python scripts/bottle_mesh.py OUT.obj``.
 
 A revolved profile (``trimesh.creation.revolve``): a 3.6 cm radius body up to 14.5 cm, a shoulder,
-a 1.35 cm radius neck to the top at 22.5 cm; origin at the bottom centre, z up, metres. The
-fourth object of ``regrasp object new``'s must-show (docs/grasp.md, "Grasps for your own mesh").
+a 1.35 cm radius neck to the top at 22.5 cm; origin at the bottom centre, z up, metres. A
+fourth object for ``regrasp object new`` (docs/grasp.md, "A fourth mesh: a bottle").
 """
 
 from __future__ import annotations

@@ -27,8 +27,8 @@ GOAL = {"max_iterations": 1}
 KILL_WHEN = {names.SIM_NODE: "EXECUTE_APPROACH", names.PERCEPTION_NODE: "SENSE",
              names.BELIEF_NODE: "INIT_BELIEF", names.PLANNER_NODE: "PLAN", names.ORCHESTRATOR_NODE: "SENSE"}
 """The victim is killed when the orchestrator's status enters the trial state in which the
-victim works. A kill on a timer after the goal (2 s, until stop 20) missed the trial once a
-one-attempt trial became shorter than that on a fast machine."""
+victim works. A kill on a timer after the goal (2 s) would miss a one-attempt trial that
+ends sooner on a fast machine."""
 TRIAL_TIMEOUT_S = 200.0
 """[s] a trial here takes ~10 s: a hang becomes a "timeout" record (with the logs) well
 inside the test's time limit, instead of the runner's 900 s."""
