@@ -31,8 +31,8 @@ Starts every node in its own process with the graph start code (``graph.Graph``)
   (``_min``/``_max`` the extreme pairs). It is what a study long enough for the start-up,
   the first trials' warm-up, the last trial alone and the report not to count gets;
   ``workers_speedup_2_command`` (and ``_command_min``/``_max``) is the ratio of the whole
-  12-trial commands' wall times, those fixed costs included, ``workers_speedup_2_after_up`` the same from the moment the last
-  worker reported its graph up to the end, and ``experiment_workers<N>_{wall,cpu}_s`` the
+  12-trial commands' wall times, those fixed costs included, ``workers_speedup_2_after_up``
+  the same from the moment the last worker reported its graph up to the end, and ``experiment_workers<N>_{wall,cpu}_s`` the
   medians of each command's wall time and CPU seconds (runner, workers and their nodes:
   ``RUSAGE_CHILDREN``).
 

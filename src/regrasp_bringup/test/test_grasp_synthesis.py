@@ -103,7 +103,7 @@ def _rows(*successes: int, attempts: int = 4) -> tuple[gs.CaptureRow, ...]:
 
 
 def test_ranking_takes_the_highest_epsilon_among_captures_within_one_standard_error_of_the_best() -> None:
-    # The cylinder probe of docs/grasp.md's ranking (4 attempts a band): the 3 cm-tolerance candidate's 10/16
+    # The cylinder probe of docs/grasp.md, "Ranking" (4 attempts a band): the 3 cm-tolerance candidate's 10/16
     # is within one standard error (0.12) of the 9/16 of the others, so ε decides.
     tolerant = _evaluation("bias", 0.081, 0.03, _rows(4, 3, 3, 0))
     strong = _evaluation("root1", 0.098, 0.02, _rows(4, 4, 1, 0))

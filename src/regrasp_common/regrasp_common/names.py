@@ -1,4 +1,5 @@
-"""Every topic, service, action, frame and node name of the regrasp graph (docs/architecture.md, "Nodes and names").
+"""Every topic, service, action, frame and node name of the regrasp graph
+(docs/architecture.md, "Nodes and names").
 
 The one module that owns names: nodes, tests and tools import them from here.
 """

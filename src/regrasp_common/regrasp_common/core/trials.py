@@ -1,4 +1,5 @@
-"""The seeded trial generator (docs/architecture.md, "Trials and studies"): where the object stands and how wrong the camera is.
+"""The seeded trial generator: where the object stands and how wrong the camera is
+(docs/architecture.md, "Trials and studies").
 
 A trial is a true object pose on the table, a depth-noise level, and the camera extrinsic
 that perception *believes* (the true mount perturbed). A point ``x`` seen by the camera is
