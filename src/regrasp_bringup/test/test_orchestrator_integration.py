@@ -15,7 +15,7 @@ from rclpy.parameter import Parameter
 
 from regrasp_bringup.orchestrator_node import OrchestratorNode
 from regrasp_common import names, qos
-from regrasp_common.testing import InProcessGraph, graph_report, node_leaves_the_graph
+from regrasp_common.testing import InProcessGraph, graph_report, node_leaves_the_graph, start_up_refusal
 from regrasp_interfaces.action import RunTrial
 
 
@@ -270,18 +270,5 @@ def test_the_suspicion_policy_set_at_run_time_reaches_the_next_trial_s_record(ha
     ("strategy", "greedy", "unknown strategy 'greedy'; known: single, regrasp, regrasp_ig, regrasp_lookahead"),
 ])
 def test_a_bad_contact_policy_or_goal_default_is_refused_at_start_up_in_one_line(name: str, value: object, why: str) -> None:
-    import rclpy
-    from rclpy.context import Context
-
-    from regrasp_common.core.errors import InvalidInputError
-    from regrasp_common.ros_env import isolated_domain
-
-    with isolated_domain() as domain:
-        context = Context()
-        rclpy.init(context=context, domain_id=domain)
-        try:
-            with pytest.raises(InvalidInputError) as refused:
-                OrchestratorNode(context=context, parameter_overrides=[Parameter(name, value=value)])
-        finally:
-            context.try_shutdown()
-    assert str(refused.value) == f"{names.ORCHESTRATOR_NODE}: refused at start-up: {why}"
+    message = start_up_refusal(OrchestratorNode, [Parameter(name, value=value)])
+    assert message == f"{names.ORCHESTRATOR_NODE}: refused at start-up: {why}"

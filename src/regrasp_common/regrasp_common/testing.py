@@ -126,3 +126,20 @@ def node_leaves_the_graph(make_node: Callable[[Context], Node], timeout: float =
             probe.close()
             control.destroy_node()
             context.try_shutdown()
+
+
+def start_up_refusal(node_class: Callable[..., Node], parameters: Sequence[Any]) -> str:
+    """The one-line reason ``node_class`` refuses to start with ``parameters`` (rclpy
+    ``Parameter`` overrides), on a domain of its own; AssertionError if it starts."""
+    from regrasp_common.core.errors import InvalidInputError
+
+    with isolated_domain() as domain:
+        context = Context()
+        rclpy.init(context=context, domain_id=domain)
+        try:
+            node_class(context=context, parameter_overrides=list(parameters))
+        except InvalidInputError as exc:
+            return str(exc)
+        finally:
+            context.try_shutdown()
+    raise AssertionError(f"{getattr(node_class, '__name__', node_class)} started with {parameters}")

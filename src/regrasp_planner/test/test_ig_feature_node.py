@@ -13,15 +13,12 @@ import pytest
 import rclpy
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
 from rclpy.action import ActionClient
-from rclpy.context import Context
 from rclpy.parameter import Parameter
 from std_msgs.msg import Header
 
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
-from regrasp_common.core.errors import InvalidInputError
-from regrasp_common.ros_env import isolated_domain
-from regrasp_common.testing import InProcessGraph
+from regrasp_common.testing import InProcessGraph, start_up_refusal
 from regrasp_interfaces.action import PlanGrasp
 from regrasp_planner.bench import seeded_belief
 from regrasp_planner.node import PlannerNode
@@ -71,15 +68,7 @@ def harness() -> Iterator[Harness]:
 
 @pytest.mark.parametrize(("name", "value"), BAD_VALUES)
 def test_a_bad_ig_value_is_refused_at_start_up_in_one_line(name: str, value: Any) -> None:
-    with isolated_domain() as domain:
-        context = Context()
-        rclpy.init(context=context, domain_id=domain)
-        try:
-            with pytest.raises(InvalidInputError) as refused:
-                PlannerNode(context=context, parameter_overrides=[Parameter(name, value=value)])
-        finally:
-            context.try_shutdown()
-    message = str(refused.value)
+    message = start_up_refusal(PlannerNode, [Parameter(name, value=value)])
     assert name in message and "\n" not in message, message
 
 

@@ -13,15 +13,12 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
 from rclpy.action import ActionClient
-from rclpy.context import Context
 from rclpy.parameter import Parameter
 from std_msgs.msg import Header
 
 from regrasp_common import conversions as cv
 from regrasp_common import names, qos
-from regrasp_common.core.errors import InvalidInputError
-from regrasp_common.ros_env import isolated_domain
-from regrasp_common.testing import InProcessGraph
+from regrasp_common.testing import InProcessGraph, start_up_refusal
 from regrasp_interfaces.action import PlanGrasp
 from regrasp_planner.bench import seeded_belief, seeded_particles
 from regrasp_planner.core.lookahead import ParticleCloud
@@ -133,13 +130,5 @@ def test_particles_of_another_stamp_and_bad_parameters_are_refused(harness: Harn
 @pytest.mark.parametrize(("name", "value"), [("lookahead_truths", 0), ("lookahead_particles", 1),
                                              ("lookahead_variants", "regrasp,regrasp")])
 def test_a_bad_lookahead_value_is_refused_at_start_up_in_one_line(name: str, value: Any) -> None:
-    with isolated_domain() as domain:
-        context = Context()
-        rclpy.init(context=context, domain_id=domain)
-        try:
-            with pytest.raises(InvalidInputError) as refused:
-                PlannerNode(context=context, parameter_overrides=[Parameter(name, value=value)])
-        finally:
-            context.try_shutdown()
-    message = str(refused.value)
+    message = start_up_refusal(PlannerNode, [Parameter(name, value=value)])
     assert name in message and "\n" not in message, message
