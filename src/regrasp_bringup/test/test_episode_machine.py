@@ -755,7 +755,7 @@ def test_an_environment_contact_or_a_palm_contact_is_never_suspected(mug: Any) -
     for contact in (em.Contact(link="index_link_2", environment=True), em.Contact(link=PALM_LINK, environment=False)):
         graph = FakeGraph([stop(contact, 0.25, "felt", APPROACH_Q[1]), COMPLETED], [GOOD], plan=resumable_plan())
         record = graph.run(make_machine(mug)).record
-        assert record.success and "ProbeContacts" not in graph.kinds(), contact
+        assert "ProbeContacts" not in graph.kinds() and record.iteration_log[0].contact_probabilities == [], contact
 
 
 def test_a_resumed_approach_that_stops_after_the_entry_is_a_graded_contact(mug: Any) -> None:

@@ -266,18 +266,27 @@ def test_a_masked_false_contact_does_not_stop_the_approach_and_the_link_is_not_o
 
 
 def test_a_masked_link_that_keeps_pressing_still_stops(world: HandSim, kinematics: Kinematics) -> None:
+    """Masking lifts a phalanx's threshold to the bound, nothing more: a real touch on it stops
+    the arm at once, on the bound, on a proximal joint of its finger, or on the arm's torques."""
     truth = _place(world, 0.6, 0.05, yaw=0.2)
     # The believed mug 5 cm off: the thumb comes down on the rim.
     believed = Pose(truth.position - truth.rotation.apply([0.05, 0.0, 0.0]), truth.quaternion)
     trajectory = _approach(world, kinematics, believed, np.random.default_rng(12345))
     clean = execute_trajectory(world, trajectory)
-    assert clean.outcome == Outcome.CONTACT and clean.contacts, clean.message
-    pressed = clean.contacts[0].link
-    _place(world, 0.6, 0.05, yaw=0.2)
+    assert clean.outcome == Outcome.CONTACT and [c.link for c in clean.contacts] == ["thumb_link_1"], clean.message
     bound = GuardConfig().masked_torque_bound
-    masked = execute_trajectory(world, trajectory, options=ExecutionOptions(masked_links=frozenset({pressed}),
-                                                                            masked_torque_bound=bound))
-    assert masked.outcome == Outcome.CONTACT, masked.message
-    assert masked.fraction_executed > clean.fraction_executed  # it pressed on, masked
-    felt = {c.link: c.torque_residual for c in masked.contacts}
-    assert felt.get(pressed, 0.0) > bound, felt  # stopped by the masked link, over its bound
+    cases = {  # masked links, bound -> the link that stops the arm
+        (frozenset({"thumb_link_1"}), bound): "thumb_link_1",  # its residual is over the bound at once
+        (frozenset({"thumb_link_1"}), 2.0): "thumb_link_0",  # the thumb's proximal joint
+        (frozenset({"thumb_link_0", "thumb_link_1"}), 5.0): "hand_palm",  # the palm/wrist guard (arm torques)
+    }
+    for (masked, limit), stopper in cases.items():
+        _place(world, 0.6, 0.05, yaw=0.2)
+        result = execute_trajectory(world, trajectory, options=ExecutionOptions(masked_links=masked,
+                                                                                masked_torque_bound=limit))
+        assert result.outcome == Outcome.CONTACT, (masked, limit, result.message)
+        assert result.fraction_executed <= clean.fraction_executed + 0.01, (masked, limit)
+        felt = {c.link: c.torque_residual for c in result.contacts}
+        assert stopper in felt, (masked, limit, felt)
+        if stopper in masked:
+            assert felt[stopper] > limit

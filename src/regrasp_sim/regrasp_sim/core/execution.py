@@ -46,9 +46,11 @@ one-step residual spike does not stop a motion, a touch stops it 4 ms after a si
 
 DEFAULT_MASKED_TORQUE_BOUND = 0.5
 """[N m] A masked phalanx stops the motion above this residual: 3x the hand's contact threshold
-(0.15), 15x the free-motion peak (0.033), half of what a first firm touch reads (≈ 1;
-docs/architecture.md, "Contacts from torques"): a phantom never reaches it, a finger that keeps
-pressing on something does within a few millimetres."""
+(0.15), 15x the free-motion peak (0.033), so a phantom never reaches it. A real touch on a masked
+phalanx stops the arm in the same step as unmasked: on this bound (the thumb coming down on the
+mug's rim at 0.4 of the velocity limits reads 0.66 on its joint), else on a proximal joint of
+the same finger over its own threshold, else on the palm/wrist guard, which sees the push in the
+arm's torques and is never masked (``test_faults.py``)."""
 
 
 @dataclass(frozen=True, kw_only=True)

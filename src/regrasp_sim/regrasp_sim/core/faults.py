@@ -97,11 +97,26 @@ class TouchFaultConfig:
         return self.false_rate > 0.0 or self.missed_rate > 0.0 or self.spike_rate > 0.0
 
 
+@dataclass
+class FaultCounts:
+    """Faults that reached a reported reading (for status and tests)."""
+
+    readings: int = 0
+    false_contacts: int = 0
+    """Persistent false links drawn (whether or not the reading lasted until their onset)."""
+    missed_contacts: int = 0
+    """Links drawn as missed (whether or not they touched)."""
+    spikes: int = 0
+    """Spike onsets drawn (within the time the readings ran, to the next bin chunk)."""
+
+
 class SpikeTrain:
     """The spikes of one reading: drawn bin by bin, in order, as far as the reading goes."""
 
-    def __init__(self, rng: np.random.Generator, links: tuple[str, ...], config: TouchFaultConfig) -> None:
+    def __init__(self, rng: np.random.Generator, links: tuple[str, ...], config: TouchFaultConfig,
+                 counts: FaultCounts | None = None) -> None:
         self._rng = rng
+        self._counts = counts
         self._links = links
         self._bin = config.spike_bin
         self._threshold = config.spike_rate * config.spike_bin
@@ -127,6 +142,8 @@ class SpikeTrain:
             self._link_of.append(link)
             self._onset.append((self._bins + row) * self._bin)
         self._bins += rows
+        if self._counts is not None:
+            self._counts.spikes += int(hit_rows.size)
         return int(hit_rows.size)
 
     def active(self, elapsed: float) -> tuple[str, ...]:
@@ -159,19 +176,6 @@ class ReadingFaults:
         return tuple(links)
 
 
-@dataclass
-class FaultCounts:
-    """Faults that reached a reported reading (for status and tests)."""
-
-    readings: int = 0
-    false_contacts: int = 0
-    """Persistent false links drawn (whether or not the reading lasted until their onset)."""
-    missed_contacts: int = 0
-    """Links drawn as missed (whether or not they touched)."""
-    spikes: int = 0
-    """Spike onsets drawn (within the time the readings ran, to the next bin chunk)."""
-
-
 class TouchFaults:
     """Draws and applies the faults of each reading (see the module docstring)."""
 
@@ -194,7 +198,7 @@ class TouchFaults:
         spikes = None
         if cfg.spike_rate > 0.0:
             stream = np.random.default_rng([cfg.seed, self.trial_seed, SPIKE_STREAM, self.counts.readings])
-            spikes = SpikeTrain(stream, self.links, cfg)
+            spikes = SpikeTrain(stream, self.links, cfg, self.counts)
         self.current = ReadingFaults(start, missed, onsets, spikes)
         self.counts.readings += 1
         self.counts.false_contacts += len(onsets)
@@ -223,8 +227,6 @@ class TouchFaults:
             return contacts
         out = [c for c in contacts if c.link not in faults.missed]
         flagged = {c.link for c in contacts}
-        if faults.spikes is not None:
-            self.counts.spikes += faults.spikes.draw_until(now - faults.start)
         for link in faults.false_links(now):
             if link not in flagged and (watched is None or link in watched):
                 out.append(make_false(link))

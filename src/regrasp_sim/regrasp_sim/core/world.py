@@ -340,10 +340,18 @@ class HandSim:
         """Torque-detected contacts: per finger its most distal joint over threshold, plus one
         palm/wrist contact when an arm residual is over threshold and a point on the palm or
         links 7/6 explains it better than any point of the flagged fingers; then, with
-        ``faults`` set, without the missed and with the false contacts of the reading; then
-        without the ``masked`` phalanges whose joint's measured residual is at most
-        ``masked_bound`` [N m] (an injected contact on a masked link has no residual of its own)."""
-        contacts = self._residual_contacts(watched)
+        ``faults`` set, without the missed and with the false contacts of the reading.
+
+        A ``masked`` phalanx's joint counts as over threshold only above ``masked_bound`` [N m]
+        (so a finger whose masked distal joint is under it still reports a proximal one over
+        its threshold), and an injected contact on a masked phalanx, which has no residual of
+        its own, is not reported."""
+        thresholds = self.thresholds
+        if masked:
+            thresholds = thresholds.copy()
+            joints = [self.robot.index_of(self.robot.joint_of_link(link)) for link in masked]
+            thresholds[joints] = np.maximum(thresholds[joints], masked_bound)
+        contacts = self._residual_contacts(watched, thresholds)
         if self.faults is not None:
             contacts = self.faults.apply(contacts, self.time, watched, self._false_contact)
         if masked:
@@ -364,11 +372,11 @@ class HandSim:
         joint = NUM_ARM_JOINTS - 1
         return LinkContact(link, joint, float(2.0 * self.thresholds[joint]), point, normal, 1.0)
 
-    def _residual_contacts(self, watched: frozenset[str] | None) -> list[LinkContact]:
-        fingers = detect_link_contacts(self.residual, self.thresholds, self.fingers, None)
+    def _residual_contacts(self, watched: frozenset[str] | None, thresholds: FloatArray) -> list[LinkContact]:
+        fingers = detect_link_contacts(self.residual, thresholds, self.fingers, None)
         contacts = [c for c in fingers if watched is None or c.link in watched]
         arm = slice(0, NUM_ARM_JOINTS)
-        if not np.any(self.residual[arm] > self.thresholds[arm]):
+        if not np.any(self.residual[arm] > thresholds[arm]):
             return contacts
         wrist = self._arm_contact(fingers)
         if wrist is not None and (watched is None or wrist.link in watched):
