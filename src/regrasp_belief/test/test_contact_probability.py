@@ -14,7 +14,7 @@ from regrasp_common.core.contacts import SensedContact, TactileObservation
 from regrasp_common.core.errors import InvalidInputError
 from regrasp_common.core.se3 import Pose
 
-SUSPECT_H = 1e-3
+SUSPECT_H = 0.005
 """The orchestrator's default ``suspect_h`` (regrasp_bringup.core.episode.DEFAULT_SUSPECT_H)."""
 
 

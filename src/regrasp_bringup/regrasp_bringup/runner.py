@@ -475,6 +475,7 @@ def format_record(record: dict[str, Any]) -> str:
             f"(mean J {it['mean_jbar']:.3f})"
             + (f" on p{it['target_hypothesis'] + 1} (p1 unreachable)" if it.get("target_hypothesis") else "")
             + "".join(f"; {_replan_text(k, r)}" for k, r in enumerate(it.get("replan_log") or [], 1))
+            + "".join(f"; {_suspected_text(s)}" for s in it.get("suspected_false_contacts") or [])
             + f"; approach {it['approach_outcome']}; contacts {contacts}"
             + (f"; grasp eps {it['epsilon']:.4f} fc={it['force_closure']}" if it["grasp_closed"] else "")
             + ("; belief updated" + (f" (ESS {it['ess']:.0f})" if math.isfinite(it["ess"]) else "")
@@ -484,6 +485,13 @@ def format_record(record: dict[str, Any]) -> str:
         lines.append(f"  final epsilon {record['epsilon']:.4f} (nominal {record['epsilon_nominal']:.4f}, "
                      f"min {record['epsilon_min']:.4f})")
     return "\n".join(lines)
+
+
+def _suspected_text(suspected: dict[str, Any]) -> str:
+    """One suspected false contact (the belief could not explain it), within an iteration's log line."""
+    shown = ", ".join(f"{link} (p {p:.1e})" for link, p in zip(suspected["links"], suspected["probabilities"]))
+    then = "resumed" if suspected["resumed"] else "no resume left"
+    return f"suspected false contact {shown} at {suspected['approach_stop_time_s']:.2f} s: {then}"
 
 
 def _replan_text(number: int, replan: dict[str, Any]) -> str:

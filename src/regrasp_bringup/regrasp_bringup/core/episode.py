@@ -76,7 +76,7 @@ class ContactPolicy:
         return self.on_contact == REPLAN_FROM_CONTACT
 
 
-DEFAULT_SUSPECT_H = 1e-3
+DEFAULT_SUSPECT_H = 0.005
 """Default ``suspect_h``: see ``SuspicionPolicy.suspect_h`` and docs/reliability.md, "Suspected
 false contacts", for the fault-free contacts it was chosen from."""
 

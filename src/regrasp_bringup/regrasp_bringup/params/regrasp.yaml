@@ -210,5 +210,5 @@ orchestrator:
     # belief's probe before its update) is below suspect_h on every link is a suspected false
     # contact: update the belief with it, resume the same approach with those links masked (the
     # same attempt), at most max_resumes times per approach; 0 = off (docs/reliability.md).
-    suspect_h: 0.001
+    suspect_h: 0.005
     max_resumes: 3
