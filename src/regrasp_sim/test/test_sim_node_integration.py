@@ -466,20 +466,12 @@ def test_a_bad_fault_or_guard_value_is_refused_in_one_line_and_the_node_keeps_it
 
 
 def test_a_bad_fault_or_guard_value_is_refused_at_start_up_in_one_line() -> None:
-    import rclpy
-    from rclpy.context import Context
     from rclpy.parameter import Parameter
 
-    from regrasp_common.core.errors import InvalidInputError
-    from regrasp_common.ros_env import isolated_domain
+    from regrasp_common.testing import start_up_refusal
 
-    with isolated_domain() as domain:
-        context = Context()
-        rclpy.init(context=context, domain_id=domain)
-        try:
-            with pytest.raises(InvalidInputError) as refused:
-                SimNode(context=context, parameter_overrides=[Parameter("masked_torque_bound", value=-1.0)])
-        finally:
-            context.try_shutdown()
-    assert str(refused.value) == (f"{names.SIM_NODE}: refused at start-up: masked_torque_bound must be a finite "
-                                  "torque > 0 [N m], got -1.0")
+    assert start_up_refusal(SimNode, [Parameter("masked_torque_bound", value=-1.0)]) == (
+        f"{names.SIM_NODE}: refused at start-up: masked_torque_bound must be a finite torque > 0 [N m], got -1.0")
+    assert start_up_refusal(SimNode, [Parameter("contact_spike_rate", value=-0.5)]) == (
+        f"{names.SIM_NODE}: refused at start-up: touch faults: spike_rate must be in [0, 240] per link and second, "
+        "got -0.5")
