@@ -774,10 +774,7 @@ class EpisodeMachine:
 
         def updated(update: UpdateReply) -> Request:
             suspected.ess, suspected.update_message = float(update.ess), update.message
-            it.belief_updated = it.belief_updated or update.updated
-            _require(update.success, f"belief update: {update.message}")
-            if update.updated:
-                self._belief_stamp_ns = update.belief_stamp_ns
+            self._took_update(it, update)
             return self._resume(reply)
 
         return self._ask(UpdateBelief(what="belief/update", timeout_s=self.options.timeout_belief,
@@ -823,10 +820,7 @@ class EpisodeMachine:
 
         def updated(update: UpdateReply) -> Request:
             it.entry_update_message, it.entry_ess = update.message, float(update.ess)
-            it.belief_updated = it.belief_updated or update.updated
-            _require(update.success, f"belief update: {update.message}")
-            if update.updated:
-                self._belief_stamp_ns = update.belief_stamp_ns
+            self._took_update(it, update)
             self._approach_path = None  # its evidence is in; the grasp's update must not count it again
             return self._close_hand()
 
@@ -851,10 +845,7 @@ class EpisodeMachine:
 
         def updated(update: UpdateReply) -> Request | None:
             entry.ess, entry.update_message = float(update.ess), update.message
-            it.belief_updated = it.belief_updated or update.updated
-            _require(update.success, f"belief update: {update.message}")
-            if update.updated:
-                self._belief_stamp_ns = update.belief_stamp_ns
+            self._took_update(it, update)
             return self._back_off(reply, entry)
 
         return self._ask(UpdateBelief(what="belief/update", timeout_s=self.options.timeout_belief,
@@ -978,10 +969,7 @@ class EpisodeMachine:
 
         def updated(reply: UpdateReply) -> Request:
             it.ess, it.update_message = float(reply.ess), reply.message
-            it.belief_updated = it.belief_updated or reply.updated
-            _require(reply.success, f"belief update: {reply.message}")
-            if reply.updated:
-                self._belief_stamp_ns = reply.belief_stamp_ns
+            self._took_update(it, reply)
             return self._open_hand()
 
         return self._ask(UpdateBelief(what="belief/update", timeout_s=self.options.timeout_belief, contacts=contacts,
@@ -997,6 +985,14 @@ class EpisodeMachine:
         return False
 
     # -- RETREAT ------------------------------------------------------------------------
+    def _took_update(self, it: IterationRecord, update: UpdateReply) -> None:
+        """An update reply's bookkeeping, wherever the update came from: the attempt's belief
+        changed if it did; a failed update fails the trial; a new belief's stamp is the one to wait for."""
+        it.belief_updated = it.belief_updated or update.updated
+        _require(update.success, f"belief update: {update.message}")
+        if update.updated:
+            self._belief_stamp_ns = update.belief_stamp_ns
+
     def _open_hand(self) -> Request:
         assert self._plan is not None
         self._enter("RETREAT", "opening the hand")
